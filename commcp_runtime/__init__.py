@@ -1,0 +1,1 @@
+"""commcp_runtime package."""
