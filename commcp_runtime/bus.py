@@ -1,0 +1,355 @@
+"""An asyncio wrapper over one Zenoh session per process.
+
+Zenoh calls back on its own threads; every callback here hands its data to the event loop
+with ``call_soon_threadsafe`` and is a no-op once the loop or the bus is closed, so no
+callback ever runs into a closed loop. :meth:`Bus.close` undeclares everything it declared
+and then closes the session, so the interpreter never hangs at exit.
+
+Subscriptions have bounded queues; when one is full the **oldest** sample is dropped and
+counted (``Subscription.dropped``): a slow consumer sees the newest data, the network and
+the other subscribers never wait for it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import AsyncIterator, Awaitable, Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import zenoh
+
+from commcp_runtime.errors import BusError, CommCPError
+
+log = logging.getLogger(__name__)
+
+QueryHandler = Callable[[str, bytes], Awaitable[bytes]]
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How a process joins the Zenoh network.
+
+    Default: peer mode, listening on a free loopback port, multicast scouting off; peers
+    find each other through the endpoints in ``connect`` (and Zenoh's gossip).
+    """
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
+    connect: tuple[str, ...] = ()
+    multicast: bool = False
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("peer", "client", "router"):
+            raise CommCPError(f"bus mode must be peer, client or router, got {self.mode!r}")
+        for endpoint in (*self.listen, *self.connect):
+            if "/" not in endpoint:
+                raise CommCPError(f"endpoint {endpoint!r} must look like tcp/127.0.0.1:7447")
+        if self.mode == "client" and not self.connect:
+            raise CommCPError("client mode needs at least one --connect endpoint")
+
+    def to_zenoh(self) -> zenoh.Config:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", f'"{self.mode}"')
+        if self.mode != "client":
+            conf.insert_json5("listen/endpoints", _json_list(self.listen))
+        conf.insert_json5("connect/endpoints", _json_list(self.connect))
+        conf.insert_json5("scouting/multicast/enabled", "true" if self.multicast else "false")
+        return conf
+
+
+def _json_list(values: tuple[str, ...]) -> str:
+    return "[" + ",".join(f'"{v}"' for v in values) + "]"
+
+
+@dataclass(frozen=True)
+class Sample:
+    key: str
+    payload: bytes
+
+
+@dataclass(frozen=True)
+class Reply:
+    """One reply to a query: ``payload`` on success, ``error`` text otherwise."""
+
+    key: str
+    payload: bytes
+    error: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return not self.error
+
+
+@dataclass(frozen=True)
+class MemberEvent:
+    key: str
+    joined: bool
+
+
+class Subscription:
+    """A bounded async stream of samples (drop-oldest when full)."""
+
+    def __init__(self, bus: Bus, maxsize: int) -> None:
+        self._bus = bus
+        self._queue: asyncio.Queue[Sample] = asyncio.Queue(maxsize=maxsize)
+        self.dropped = 0
+        self._handle: Any = None
+
+    def _push(self, sample: Sample) -> None:
+        if self._queue.full():
+            self._queue.get_nowait()
+            self.dropped += 1
+        self._queue.put_nowait(sample)
+
+    async def get(self, timeout: float | None = None) -> Sample:
+        return await asyncio.wait_for(self._queue.get(), timeout)
+
+    def get_nowait(self) -> Sample | None:
+        try:
+            return self._queue.get_nowait()
+        except asyncio.QueueEmpty:
+            return None
+
+    def __aiter__(self) -> AsyncIterator[Sample]:
+        return self._iterate()
+
+    async def _iterate(self) -> AsyncIterator[Sample]:
+        while True:
+            yield await self._queue.get()
+
+    def close(self) -> None:
+        self._bus._undeclare(self._handle)
+
+
+@dataclass
+class Bus:
+    """One process' Zenoh session, driven from an asyncio loop."""
+
+    session: Any
+    loop: asyncio.AbstractEventLoop
+    _declared: list[Any] = field(default_factory=list)
+    _closed: bool = False
+
+    @classmethod
+    async def open(cls, config: BusConfig | None = None) -> Bus:
+        config = config or BusConfig()
+        try:
+            session = await asyncio.to_thread(zenoh.open, config.to_zenoh())
+        except Exception as exc:  # zenoh raises its own ZError on bad endpoints / ports
+            raise BusError(f"cannot open Zenoh session ({config}): {exc}") from None
+        return cls(session=session, loop=asyncio.get_running_loop())
+
+    async def __aenter__(self) -> Bus:
+        return self
+
+    async def __aexit__(self, *_exc: object) -> None:
+        await self.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def zid(self) -> str:
+        return str(self.session.info.zid())
+
+    # --- delivering into the loop ---------------------------------------------------------
+
+    def _deliver(self, fn: Callable[..., Any], *args: Any) -> None:
+        """Run ``fn(*args)`` on the loop from any thread; silently skipped once closed."""
+        if self._closed or self.loop.is_closed():
+            return
+        with contextlib.suppress(RuntimeError):  # loop closed between the check and the call
+            self.loop.call_soon_threadsafe(self._guarded, fn, args)
+
+    def _guarded(self, fn: Callable[..., Any], args: tuple[Any, ...]) -> None:
+        if not self._closed:
+            fn(*args)
+
+    def _track(self, handle: Any) -> Any:
+        self._declared.append(handle)
+        return handle
+
+    def _undeclare(self, handle: Any) -> None:
+        if handle in self._declared:
+            self._declared.remove(handle)
+            with contextlib.suppress(Exception):
+                handle.undeclare()
+
+    # --- publish / subscribe --------------------------------------------------------------
+
+    def publish(self, key: str, payload: bytes, encoding: str | None = None) -> None:
+        if self._closed:
+            raise BusError(f"publish on {key}: bus is closed")
+        self.session.put(key, payload, encoding=encoding)
+
+    def subscribe(self, key: str, maxsize: int = 1024) -> Subscription:
+        sub = Subscription(self, maxsize)
+
+        def on_sample(sample: Any) -> None:
+            self._deliver(sub._push, Sample(str(sample.key_expr), sample.payload.to_bytes()))
+
+        sub._handle = self._track(self.session.declare_subscriber(key, on_sample))
+        return sub
+
+    def subscribe_callback(self, key: str, callback: Callable[[Sample], None]) -> Any:
+        """Call ``callback(sample)`` on the loop for each sample; returns a handle to close."""
+
+        def on_sample(sample: Any) -> None:
+            self._deliver(callback, Sample(str(sample.key_expr), sample.payload.to_bytes()))
+
+        return self._track(self.session.declare_subscriber(key, on_sample))
+
+    # --- queries --------------------------------------------------------------------------
+
+    def queryable(self, key: str, handler: QueryHandler) -> Any:
+        """Serve ``key``: ``handler(key, payload)`` runs on the loop; its bytes are the reply.
+
+        A handler that raises CommCPError replies with an error carrying its message; the
+        queryable keeps serving.
+        """
+
+        def on_query(query: Any) -> None:
+            if self._closed or self.loop.is_closed():
+                query.drop()
+                return
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                asyncio.run_coroutine_threadsafe(self._answer(query, key, handler, payload), self.loop)
+            except RuntimeError:
+                query.drop()
+
+        return self._track(self.session.declare_queryable(key, on_query))
+
+    async def _answer(self, query: Any, key: str, handler: QueryHandler, payload: bytes) -> None:
+        try:
+            reply = await handler(str(query.key_expr), payload)
+            if not self._closed:
+                query.reply(str(query.key_expr), reply)
+        except CommCPError as exc:
+            if not self._closed:
+                query.reply_err(f"{type(exc).__name__}: {exc}".encode())
+        except Exception as exc:
+            log.exception("queryable %s failed", key)
+            if not self._closed:
+                query.reply_err(f"internal error: {type(exc).__name__}: {exc}".encode())
+        finally:
+            query.drop()
+
+    async def query(
+        self, key: str, payload: bytes = b"", timeout: float = 10.0, fan_out: bool = False
+    ) -> list[Reply]:
+        """Send a query and collect its replies (all replicas when ``fan_out``)."""
+        if self._closed:
+            raise BusError(f"query {key}: bus is closed")
+        done: asyncio.Future[None] = self.loop.create_future()
+        replies: list[Reply] = []
+
+        def on_reply(reply: Any) -> None:
+            self._deliver(replies.append, _convert_reply(reply))
+
+        def on_done() -> None:
+            self._deliver(lambda: done.done() or done.set_result(None))
+
+        kwargs: dict[str, Any] = {"payload": payload, "timeout": timeout}
+        if fan_out:
+            kwargs["target"] = zenoh.QueryTarget.ALL
+            kwargs["consolidation"] = zenoh.ConsolidationMode.NONE
+        self.session.get(key, zenoh.handlers.Callback(on_reply, on_done), **kwargs)
+        try:
+            await asyncio.wait_for(done, timeout + 1.0)
+        except TimeoutError:
+            raise BusError(f"query {key}: no completion within {timeout + 1.0:.1f} s") from None
+        await asyncio.sleep(0)  # let replies scheduled before completion land
+        return replies
+
+    async def query_one(self, key: str, payload: bytes = b"", timeout: float = 10.0) -> bytes:
+        """A query expecting one successful reply; raises BusError otherwise."""
+        replies = await self.query(key, payload, timeout)
+        for reply in replies:
+            if reply.ok:
+                return reply.payload
+        if replies:
+            raise BusError(f"query {key}: {replies[0].error}")
+        raise BusError(f"query {key}: no reply within {timeout:.1f} s (is its server running?)")
+
+    # --- liveliness -----------------------------------------------------------------------
+
+    def declare_token(self, key: str) -> Any:
+        return self._track(self.session.liveliness().declare_token(key))
+
+    def watch_members(self, key: str, maxsize: int = 1024) -> MembershipWatcher:
+        watcher = MembershipWatcher(maxsize)
+
+        def on_sample(sample: Any) -> None:
+            joined = sample.kind == zenoh.SampleKind.PUT
+            self._deliver(watcher._update, MemberEvent(str(sample.key_expr), joined))
+
+        watcher._handle = self._track(
+            self.session.liveliness().declare_subscriber(key, on_sample, history=True)
+        )
+        return watcher
+
+    async def wait_for_member(self, key: str, timeout: float) -> None:
+        """Wait until a liveliness token matching ``key`` exists (a server is up)."""
+        watcher = self.watch_members(key)
+        try:
+            await watcher.wait_until(lambda members: bool(members), timeout, what=key)
+        finally:
+            self._undeclare(watcher._handle)
+
+    # --- shutdown -------------------------------------------------------------------------
+
+    async def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for handle in reversed(self._declared):
+            with contextlib.suppress(Exception):
+                handle.undeclare()
+        self._declared.clear()
+        with contextlib.suppress(Exception):
+            await asyncio.to_thread(self.session.close)
+
+
+def _convert_reply(reply: Any) -> Reply:
+    if reply.ok is not None:
+        return Reply(str(reply.ok.key_expr), reply.ok.payload.to_bytes())
+    err = reply.err
+    text = err.payload.to_bytes().decode("utf-8", "replace") if err is not None else "error"
+    return Reply("", b"", text or "error")
+
+
+class MembershipWatcher:
+    """The live set of liveliness tokens under a key, with join / leave events."""
+
+    def __init__(self, maxsize: int) -> None:
+        self.members: set[str] = set()
+        self.events: asyncio.Queue[MemberEvent] = asyncio.Queue(maxsize=maxsize)
+        self._changed = asyncio.Event()
+        self._handle: Any = None
+
+    def _update(self, event: MemberEvent) -> None:
+        if event.joined:
+            self.members.add(event.key)
+        else:
+            self.members.discard(event.key)
+        if self.events.full():
+            self.events.get_nowait()
+        self.events.put_nowait(event)
+        self._changed.set()
+
+    async def wait_until(
+        self, predicate: Callable[[set[str]], bool], timeout: float, what: str = "members"
+    ) -> None:
+        async def _wait() -> None:
+            while not predicate(self.members):
+                self._changed.clear()
+                await self._changed.wait()
+
+        try:
+            await asyncio.wait_for(_wait(), timeout)
+        except TimeoutError:
+            raise BusError(f"timed out after {timeout:.1f} s waiting for {what}") from None

@@ -1,0 +1,108 @@
+"""The key-expression scheme of DESIGN §2 (**contract**), in one place.
+
+Everything of a run lives under ``commcp/<run>/``; liveliness tokens under
+``commcp/<run>/@alive/...`` would be invalid (``@`` chunks are verbatim), so they live at
+``commcp/<run>/alive/...`` — the documented equivalent of DESIGN's ``@alive/``.
+Inference keys are shared across runs (``commcp/infer/<model>/...``) so that many runs can
+use the same worker replicas.
+"""
+
+from __future__ import annotations
+
+import re
+
+from commcp_runtime.errors import CommCPError
+
+ROOT = "commcp"
+_CHUNK = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
+
+
+def check_chunk(value: str, what: str) -> str:
+    """A run, robot or model id usable as one key chunk (no '/', '*', '$', '?', '#')."""
+    if not _CHUNK.match(value):
+        raise CommCPError(
+            f"{what} {value!r} is not a valid key chunk: use letters, digits, '_', '-', '.'"
+        )
+    return value
+
+
+def model_chunk(model: str) -> str:
+    """A model name (which may be a path or contain '/') as one key chunk."""
+    cleaned = re.sub(r"[^A-Za-z0-9_.-]", "_", model).strip("_.-") or "model"
+    return check_chunk(cleaned[:128], "model")
+
+
+def run_prefix(run: str) -> str:
+    return f"{ROOT}/{check_chunk(run, 'run id')}"
+
+
+def sim_episode(run: str) -> str:
+    return f"{run_prefix(run)}/sim/episode"
+
+
+def sim_step(run: str, rid: str) -> str:
+    return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/step"
+
+
+def robot_topic(run: str, rid: str, topic: str) -> str:
+    if topic not in ROBOT_TOPICS:
+        raise CommCPError(f"unknown robot topic {topic!r}; one of {', '.join(ROBOT_TOPICS)}")
+    return f"{run_prefix(run)}/robot/{check_chunk(rid, 'robot id')}/{topic}"
+
+
+def robot_topic_all(run: str, topic: str) -> str:
+    """Every robot's ``topic`` in a run (for subscribers)."""
+    if topic not in ROBOT_TOPICS:
+        raise CommCPError(f"unknown robot topic {topic!r}; one of {', '.join(ROBOT_TOPICS)}")
+    return f"{run_prefix(run)}/robot/*/{topic}"
+
+
+def robot_of_key(key: str) -> str:
+    """The robot id in a ``.../robot/<rid>/...`` key."""
+    parts = key.split("/")
+    try:
+        return parts[parts.index("robot") + 1]
+    except (ValueError, IndexError):
+        raise CommCPError(f"key {key!r} names no robot") from None
+
+
+def results(run: str) -> str:
+    return f"{run_prefix(run)}/results"
+
+
+def infer(model: str, kind: str) -> str:
+    if kind not in ("choice", "generate"):
+        raise CommCPError(f"unknown inference kind {kind!r}")
+    return f"{ROOT}/infer/{model_chunk(model)}/{kind}"
+
+
+def infer_replica(model: str, kind: str, replica: str) -> str:
+    """A replica's own queryable key, so fan-out queries see every replica."""
+    return f"{infer(model, kind)}/{check_chunk(replica, 'replica id')}"
+
+
+def alive_sim(run: str) -> str:
+    return f"{run_prefix(run)}/alive/sim"
+
+
+def alive_robot(run: str, rid: str) -> str:
+    return f"{run_prefix(run)}/alive/robot/{check_chunk(rid, 'robot id')}"
+
+
+def alive_robots(run: str) -> str:
+    return f"{run_prefix(run)}/alive/robot/*"
+
+
+def alive_infer(model: str, replica: str) -> str:
+    return f"{ROOT}/alive/infer/{model_chunk(model)}/{check_chunk(replica, 'replica id')}"
+
+
+def alive_infer_all(model: str) -> str:
+    return f"{ROOT}/alive/infer/{model_chunk(model)}/*"
+
+
+def last_chunk(key: str) -> str:
+    return key.rsplit("/", 1)[-1]
+
+
+ROBOT_TOPICS = ("request", "message", "answer", "status")

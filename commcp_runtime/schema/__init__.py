@@ -1,0 +1,47 @@
+"""Message schemas (DESIGN §3): frozen dataclasses with validated binary encoding."""
+
+from commcp_runtime.schema.codec import Message, Record
+from commcp_runtime.schema.messages import (
+    ATTRIBUTES,
+    LETTERS,
+    METHODS,
+    QUESTION_TYPES,
+    Action,
+    AnswerRecord,
+    CalibratedMessage,
+    CameraSpec,
+    ChatMessage,
+    ChoiceQuery,
+    ChoiceReply,
+    Envelope,
+    EpisodeResult,
+    EpisodeSpec,
+    GenerateQuery,
+    GenerateReply,
+    ObjectInfo,
+    Observation,
+    QuestionResult,
+    QuestionSpec,
+    Request,
+    RobotResult,
+    RobotSpec,
+    SeenObject,
+    SenderMark,
+    SharedAnswer,
+    Status,
+    TimeModel,
+)
+
+MESSAGE_TYPES: tuple[type[Message], ...] = (
+    EpisodeSpec, Action, Observation, Request, CalibratedMessage, SharedAnswer, Status,
+    ChoiceQuery, ChoiceReply, GenerateQuery, GenerateReply, EpisodeResult,
+)
+BY_SCHEMA: dict[str, type[Message]] = {cls.SCHEMA: cls for cls in MESSAGE_TYPES}
+
+__all__ = [
+    "ATTRIBUTES", "BY_SCHEMA", "LETTERS", "MESSAGE_TYPES", "METHODS", "QUESTION_TYPES",
+    "Action", "AnswerRecord", "CalibratedMessage", "CameraSpec", "ChatMessage", "ChoiceQuery",
+    "ChoiceReply", "Envelope", "EpisodeResult", "EpisodeSpec", "GenerateQuery", "GenerateReply",
+    "Message", "ObjectInfo", "Observation", "QuestionResult", "QuestionSpec", "Record", "Request",
+    "RobotResult", "RobotSpec", "SeenObject", "SenderMark", "SharedAnswer", "Status", "TimeModel",
+]

@@ -1,0 +1,380 @@
+"""Validated binary codec for frozen dataclass messages.
+
+Wire layout of one payload::
+
+    b"CCP1" | u32 little-endian header length | header (UTF-8 JSON) | array bytes
+
+The header is ``{"schema": "<name>/<version>", "fields": {...}, "arrays": [...]}``. Every
+top-level ``np.ndarray`` field travels as raw C-ordered bytes, described in ``arrays`` by
+name, dtype, shape, offset and byte count; everything else is JSON. Decoding checks every
+field against the dataclass' annotations and field metadata and raises
+:class:`~commcp_runtime.errors.SchemaError` naming the field; nothing else escapes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import re
+import struct
+import types
+import typing
+from collections.abc import Mapping
+from functools import cache
+from typing import Any, ClassVar, TypeVar, Union
+
+import numpy as np
+
+from commcp_runtime.errors import SchemaError
+
+MAGIC = b"CCP1"
+_HEADER = struct.Struct("<4sI")
+MAX_HEADER_BYTES = 8 * 1024 * 1024
+DEFAULT_MAX_TEXT = 256
+DEFAULT_MAX_ITEMS = 4096
+MAX_JSON_DEPTH = 16
+ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+T = TypeVar("T", bound="Record")
+
+
+def num(lo: float | None = None, hi: float | None = None, finite: bool = True) -> Any:
+    """A numeric field with an inclusive range."""
+    return dataclasses.field(metadata={"lo": lo, "hi": hi, "finite": finite})
+
+
+def text(max_len: int = DEFAULT_MAX_TEXT, choices: tuple[str, ...] = (), ident: bool = False) -> Any:
+    """A string field: bounded length, optionally one of ``choices`` or an id."""
+    return dataclasses.field(metadata={"max_len": max_len, "choices": choices, "ident": ident})
+
+
+def items(
+    max_items: int = DEFAULT_MAX_ITEMS, min_items: int = 0, empty: bool = False, **inner: Any
+) -> Any:
+    """A tuple field with bounded length; ``inner`` metadata applies to each element.
+
+    ``empty=True`` makes ``()`` the default.
+    """
+    meta = {"max_items": max_items, "min_items": min_items, **inner}
+    if empty:
+        return dataclasses.field(default=(), metadata=meta)
+    return dataclasses.field(metadata=meta)
+
+
+def array(dtype: str, ndim: int, optional: bool = False) -> Any:
+    """An ``np.ndarray`` field of a fixed dtype and number of dimensions."""
+    meta = {"dtype": dtype, "ndim": ndim}
+    if optional:
+        return dataclasses.field(default=None, metadata=meta)
+    return dataclasses.field(metadata=meta)
+
+
+def json_object(max_bytes: int = 256 * 1024) -> Any:
+    """A free JSON object (string keys), bounded in encoded size and depth."""
+    return dataclasses.field(default_factory=dict, metadata={"max_bytes": max_bytes})
+
+
+def _fail(path: str, reason: str) -> SchemaError:
+    return SchemaError(f"{path}: {reason}")
+
+
+@cache
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+@cache
+def _fields(cls: type) -> tuple[dataclasses.Field[Any], ...]:
+    return dataclasses.fields(cls)
+
+
+def _optional_inner(tp: Any) -> Any | None:
+    origin = typing.get_origin(tp)
+    if origin in (Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1 and len(typing.get_args(tp)) == 2:
+            return args[0]
+    return None
+
+
+def _json_depth(value: Any, depth: int = 0) -> int:
+    if depth > MAX_JSON_DEPTH:
+        return depth
+    if isinstance(value, dict):
+        return max([_json_depth(v, depth + 1) for v in value.values()], default=depth + 1)
+    if isinstance(value, list | tuple):
+        return max([_json_depth(v, depth + 1) for v in value], default=depth + 1)
+    return depth
+
+
+def _check_json(value: Any, meta: Mapping[str, Any], path: str) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise _fail(path, f"expected a JSON object, got {type(value).__name__}")
+    try:
+        encoded = json.dumps(value, allow_nan=False, sort_keys=True)
+    except (TypeError, ValueError) as exc:
+        raise _fail(path, f"not JSON-serialisable ({exc})") from None
+    if len(encoded) > meta.get("max_bytes", 256 * 1024):
+        raise _fail(path, f"JSON object too large ({len(encoded)} bytes)")
+    if _json_depth(value) > MAX_JSON_DEPTH:
+        raise _fail(path, f"nested deeper than {MAX_JSON_DEPTH}")
+    return value
+
+
+def _check_number(value: Any, tp: type, meta: Mapping[str, Any], path: str) -> Any:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise _fail(path, f"expected {tp.__name__}, got {type(value).__name__}")
+    if tp is int and not isinstance(value, int):
+        raise _fail(path, f"expected int, got {type(value).__name__}")
+    out = float(value) if tp is float else int(value)
+    if tp is float and meta.get("finite", True) and not math.isfinite(out):
+        raise _fail(path, f"must be finite, got {out}")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None and out < lo:
+        raise _fail(path, f"must be >= {lo}, got {out}")
+    if hi is not None and out > hi:
+        raise _fail(path, f"must be <= {hi}, got {out}")
+    return out
+
+
+def _check_text(value: Any, meta: Mapping[str, Any], path: str) -> str:
+    if not isinstance(value, str):
+        raise _fail(path, f"expected str, got {type(value).__name__}")
+    max_len = meta.get("max_len", DEFAULT_MAX_TEXT)
+    if len(value) > max_len:
+        raise _fail(path, f"longer than {max_len} characters ({len(value)})")
+    choices = meta.get("choices", ())
+    if choices and value not in choices:
+        raise _fail(path, f"must be one of {', '.join(choices)}; got {value!r}")
+    if meta.get("ident") and not ID_PATTERN.match(value):
+        raise _fail(path, f"not a valid id (letters, digits, '_', '-', '.'; max 64): {value!r}")
+    return value
+
+
+def _check_array(value: Any, meta: Mapping[str, Any], path: str) -> np.ndarray:
+    if not isinstance(value, np.ndarray):
+        raise _fail(path, f"expected numpy array, got {type(value).__name__}")
+    if value.dtype != np.dtype(meta["dtype"]):
+        raise _fail(path, f"dtype must be {meta['dtype']}, got {value.dtype}")
+    if value.ndim != meta["ndim"]:
+        raise _fail(path, f"must have {meta['ndim']} dimensions, got shape {value.shape}")
+    return value
+
+
+def _check_tuple(value: Any, tp: Any, meta: Mapping[str, Any], path: str) -> tuple[Any, ...]:
+    if not isinstance(value, tuple | list):
+        raise _fail(path, f"expected a sequence, got {type(value).__name__}")
+    n = len(value)
+    if n > meta.get("max_items", DEFAULT_MAX_ITEMS) or n < meta.get("min_items", 0):
+        lo, hi = meta.get("min_items", 0), meta.get("max_items", DEFAULT_MAX_ITEMS)
+        raise _fail(path, f"must hold {lo}..{hi} items, got {n}")
+    args = typing.get_args(tp)
+    if len(args) == 2 and args[1] is Ellipsis:
+        return tuple(check_value(v, args[0], meta, f"{path}[{i}]") for i, v in enumerate(value))
+    if len(args) != n:
+        raise _fail(path, f"expected {len(args)} items, got {n}")
+    return tuple(check_value(v, a, meta, f"{path}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
+
+
+def check_value(value: Any, tp: Any, meta: Mapping[str, Any], path: str) -> Any:
+    """Validate ``value`` against annotation ``tp`` and ``meta``; return it normalised."""
+    inner = _optional_inner(tp)
+    if inner is not None:
+        return None if value is None else check_value(value, inner, meta, path)
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        return _check_tuple(value, tp, meta, path)
+    if origin is dict or tp is dict:
+        return _check_json(value, meta, path)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise _fail(path, f"expected bool, got {type(value).__name__}")
+        return value
+    if tp in (int, float):
+        return _check_number(value, tp, meta, path)
+    if tp is str:
+        return _check_text(value, meta, path)
+    if tp is np.ndarray:
+        return _check_array(value, meta, path)
+    if isinstance(tp, type) and issubclass(tp, Record):
+        if not isinstance(value, tp):
+            raise _fail(path, f"expected {tp.__name__}, got {type(value).__name__}")
+        return value
+    raise _fail(path, f"unsupported annotation {tp!r}")
+
+
+def _from_json(value: Any, tp: Any, path: str) -> Any:
+    """Turn decoded JSON into the annotated Python shape (lists to tuples, nested records)."""
+    inner = _optional_inner(tp)
+    if inner is not None:
+        return None if value is None else _from_json(value, inner, path)
+    origin = typing.get_origin(tp)
+    if origin is tuple and isinstance(value, list):
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_from_json(v, args[0], f"{path}[{i}]") for i, v in enumerate(value))
+        if len(args) == len(value):
+            return tuple(_from_json(v, a, f"{path}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
+        return tuple(value)
+    if isinstance(tp, type) and issubclass(tp, Record):
+        if not isinstance(value, dict):
+            raise _fail(path, f"expected an object for {tp.__name__}, got {type(value).__name__}")
+        return tp._from_fields(value, path)
+    return value
+
+
+def _to_json(value: Any) -> Any:
+    if isinstance(value, Record):
+        return {f.name: _to_json(getattr(value, f.name)) for f in _fields(type(value))}
+    if isinstance(value, tuple):
+        return [_to_json(v) for v in value]
+    return value
+
+
+class Record:
+    """Base of every schema dataclass: validation on construction, JSON field conversion."""
+
+    def __post_init__(self) -> None:
+        hints = _hints(type(self))
+        for f in _fields(type(self)):
+            value = check_value(getattr(self, f.name), hints[f.name], f.metadata, f.name)
+            object.__setattr__(self, f.name, value)
+        self.check()
+
+    def check(self) -> None:
+        """Cross-field checks; subclasses raise SchemaError naming the fields."""
+
+    @classmethod
+    def _from_fields(cls: type[T], data: Mapping[str, Any], path: str = "") -> T:
+        hints = _hints(cls)
+        names = {f.name for f in _fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise _fail(path or cls.__name__, f"unknown field(s) {', '.join(unknown)}")
+        kwargs = {}
+        for f in _fields(cls):
+            sub = f"{path}.{f.name}" if path else f.name
+            if f.name not in data:
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                    raise _fail(sub, "missing")
+                continue
+            kwargs[f.name] = _from_json(data[f.name], hints[f.name], sub)
+        try:
+            return cls(**kwargs)
+        except SchemaError as exc:
+            if path:
+                raise SchemaError(f"{path}.{exc}") from None
+            raise
+
+
+class Message(Record):
+    """A top-level payload with a versioned schema name and a binary encoding."""
+
+    SCHEMA: ClassVar[str] = ""
+
+    def to_bytes(self) -> bytes:
+        fields_json: dict[str, Any] = {}
+        arrays: list[dict[str, Any]] = []
+        blobs: list[bytes] = []
+        offset = 0
+        for f in _fields(type(self)):
+            value = getattr(self, f.name)
+            if isinstance(value, np.ndarray):
+                blob = np.ascontiguousarray(value).tobytes()
+                arrays.append(
+                    {"name": f.name, "dtype": value.dtype.str, "shape": list(value.shape),
+                     "offset": offset, "nbytes": len(blob)}
+                )
+                blobs.append(blob)
+                offset += len(blob)
+            else:
+                fields_json[f.name] = _to_json(value)
+        header = json.dumps(
+            {"schema": self.SCHEMA, "fields": fields_json, "arrays": arrays},
+            allow_nan=False, separators=(",", ":"),
+        ).encode()
+        return b"".join([_HEADER.pack(MAGIC, len(header)), header, *blobs])
+
+    @classmethod
+    def from_bytes(cls: type[T], payload: bytes | bytearray | memoryview) -> T:
+        try:
+            header, body = _split(bytes(payload))
+            if header.get("schema") != getattr(cls, "SCHEMA", None):
+                raise _fail("schema", f"expected {getattr(cls, 'SCHEMA', '?')}, got {header.get('schema')!r}")
+            data = _fields_of(header)
+            data.update(_arrays_of(cls, header, body))
+            return cls._from_fields(data)
+        except SchemaError:
+            raise
+        except (ValueError, TypeError, KeyError, OverflowError, RecursionError, MemoryError) as exc:
+            raise SchemaError(f"payload: malformed ({type(exc).__name__}: {exc})") from None
+
+
+def _split(payload: bytes) -> tuple[dict[str, Any], bytes]:
+    if len(payload) < _HEADER.size:
+        raise _fail("payload", f"too short ({len(payload)} bytes)")
+    magic, length = _HEADER.unpack_from(payload)
+    if magic != MAGIC:
+        raise _fail("payload", "not a CommCP payload (bad magic)")
+    if length > MAX_HEADER_BYTES or _HEADER.size + length > len(payload):
+        raise _fail("payload", f"header length {length} exceeds payload")
+    raw = payload[_HEADER.size : _HEADER.size + length]
+    try:
+        header = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise _fail("header", f"invalid JSON ({exc})") from None
+    if not isinstance(header, dict):
+        raise _fail("header", "must be a JSON object")
+    return header, payload[_HEADER.size + length :]
+
+
+def _fields_of(header: Mapping[str, Any]) -> dict[str, Any]:
+    fields = header.get("fields")
+    if not isinstance(fields, dict):
+        raise _fail("fields", "missing or not an object")
+    return dict(fields)
+
+
+def _arrays_of(cls: type, header: Mapping[str, Any], body: bytes) -> dict[str, np.ndarray]:
+    specs = header.get("arrays")
+    if not isinstance(specs, list):
+        raise _fail("arrays", "missing or not a list")
+    meta = {f.name: f.metadata for f in _fields(cls) if "dtype" in f.metadata}
+    out: dict[str, np.ndarray] = {}
+    expected_offset = 0
+    for i, spec in enumerate(specs):
+        name, arr = _one_array(spec, meta, body, expected_offset, f"arrays[{i}]")
+        if name in out:
+            raise _fail(f"arrays[{i}]", f"duplicate array {name!r}")
+        out[name] = arr
+        expected_offset += arr.nbytes
+    if expected_offset != len(body):
+        raise _fail("arrays", f"{len(body) - expected_offset} trailing bytes after the arrays")
+    return out
+
+
+def _one_array(
+    spec: Any, meta: Mapping[str, Mapping[str, Any]], body: bytes, offset: int, path: str
+) -> tuple[str, np.ndarray]:
+    if not isinstance(spec, dict):
+        raise _fail(path, "must be an object")
+    name = spec.get("name")
+    if not isinstance(name, str) or name not in meta:
+        raise _fail(path, f"unknown array field {name!r}")
+    want = np.dtype(meta[name]["dtype"])
+    if spec.get("dtype") != want.str:
+        raise _fail(name, f"dtype must be {want.str}, header says {spec.get('dtype')!r}")
+    shape = spec.get("shape")
+    if not isinstance(shape, list) or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 1 << 31 for s in shape):
+        raise _fail(name, f"bad shape {shape!r}")
+    nbytes = int(np.prod(shape, dtype=np.int64)) * want.itemsize
+    if spec.get("offset") != offset or spec.get("nbytes") != nbytes:
+        raise _fail(name, f"offset/nbytes {spec.get('offset')}/{spec.get('nbytes')} do not match shape {shape}")
+    if offset + nbytes > len(body):
+        raise _fail(name, f"truncated: needs {nbytes} bytes at {offset}, body has {len(body)}")
+    if nbytes == 0:
+        return name, np.empty(shape, dtype=want)
+    arr = np.frombuffer(body, dtype=want, count=nbytes // want.itemsize, offset=offset)
+    return name, arr.reshape(shape)
+
