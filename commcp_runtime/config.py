@@ -1,0 +1,332 @@
+"""Typed run configuration: TOML file + dotted overrides, checked on load.
+
+One :class:`RunConfig` describes a run: scene, robots, camera, time model, method switches,
+models, conformal calibration, bus and visualisation. Every section is a dataclass whose
+``__post_init__`` checks its values; :func:`load_config` rejects unknown keys and bad values
+with a :class:`~commcp_runtime.errors.ConfigError` that names the key.
+
+Overrides are ``section.key=value`` strings (the CLI accepts ``--agent.tau2=10``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from commcp_runtime.errors import ConfigError
+
+METHOD_NAMES = ("commcp", "no-cp", "com-control", "no-answer-sharing", "mmeuc", "mmfbe")
+
+
+def _need(ok: bool, key: str, reason: str) -> None:
+    if not ok:
+        raise ConfigError(f"{key}: {reason}")
+
+
+@dataclass
+class SceneConfig:
+    """Where the world comes from: a procedural household, a scene JSON file or a mesh."""
+
+    source: str = "procedural"
+    path: str = ""
+    seed: int = 0
+    size: str = "small"
+
+    def __post_init__(self) -> None:
+        _need(self.source in ("procedural", "file", "mesh"), "scene.source",
+              f"one of procedural, file, mesh; got {self.source!r}")
+        _need(self.size in ("small", "medium", "large"), "scene.size",
+              f"one of small (<150 m²), medium, large (>=250 m²); got {self.size!r}")
+        _need(self.source == "procedural" or bool(self.path), "scene.path",
+              f"required when scene.source = {self.source!r}")
+
+
+@dataclass
+class RobotsConfig:
+    count: int = 2
+    questions_per_robot: int = 3
+
+    def __post_init__(self) -> None:
+        _need(1 <= self.count <= 64, "robots.count", f"between 1 and 64, got {self.count}")
+        _need(1 <= self.questions_per_robot <= 16, "robots.questions_per_robot",
+              f"between 1 and 16, got {self.questions_per_robot}")
+
+
+@dataclass
+class CameraConfig:
+    """Defaults are a CPU-friendly 320x240; EUC used 640x480 (same hfov, height, tilt)."""
+
+    width: int = 320
+    height: int = 240
+    hfov_deg: float = 120.0
+    height_m: float = 1.5
+    tilt_deg: float = -30.0
+    max_depth_m: float = 10.0
+
+    def __post_init__(self) -> None:
+        _need(16 <= self.width <= 4096 and 16 <= self.height <= 4096, "camera.width/height",
+              f"between 16 and 4096 pixels, got {self.width}x{self.height}")
+        _need(10.0 <= self.hfov_deg <= 170.0, "camera.hfov_deg", f"10..170, got {self.hfov_deg}")
+        _need(-90.0 <= self.tilt_deg <= 90.0, "camera.tilt_deg", f"-90..90, got {self.tilt_deg}")
+        _need(0.1 <= self.height_m <= 3.0, "camera.height_m", f"0.1..3 m, got {self.height_m}")
+        _need(self.max_depth_m > 0.5, "camera.max_depth_m", f"> 0.5 m, got {self.max_depth_m}")
+
+
+@dataclass
+class TimeConfig:
+    """DESIGN §4. ``t_max`` = 0 means ``t_max_per_sqrt_m2 * sqrt(area)``."""
+
+    mode: str = "sim"
+    speed: float = 1.0
+    message_rate: float = 1.0
+    t_max: float = 0.0
+    t_max_per_sqrt_m2: float = 75.0
+    step_length: float = 3.0
+    barrier_timeout_s: float = 120.0
+
+    def __post_init__(self) -> None:
+        _need(self.mode in ("sim", "realtime"), "time.mode", f"sim or realtime, got {self.mode!r}")
+        _need(self.speed > 0, "time.speed", f"> 0 m/s, got {self.speed}")
+        _need(self.message_rate > 0, "time.message_rate", f"> 0 messages/s, got {self.message_rate}")
+        _need(self.t_max >= 0, "time.t_max", f">= 0 s, got {self.t_max}")
+        _need(self.t_max_per_sqrt_m2 > 0, "time.t_max_per_sqrt_m2", "must be > 0")
+        _need(0.1 <= self.step_length <= 50, "time.step_length", f"0.1..50 m, got {self.step_length}")
+        _need(self.barrier_timeout_s > 0, "time.barrier_timeout_s", "must be > 0")
+
+    def horizon(self, area_m2: float) -> float:
+        return self.t_max if self.t_max > 0 else self.t_max_per_sqrt_m2 * area_m2**0.5
+
+
+@dataclass
+class AgentConfig:
+    """The method and its switches (DESIGN §5); ``method`` sets the defaults of the switches."""
+
+    method: str = "commcp"
+    eps2: float = 0.3
+    tau1: float = 1.0
+    tau2: float = 10.0
+    perception: str = "semantic"
+    skip_analysis: bool = False
+    judge_once: bool = True
+    new_objects_only: bool = True
+    value_warmup_steps: int = 2
+    max_prompt_points: int = 3
+    log_decisions: bool = True
+
+    def __post_init__(self) -> None:
+        _need(self.method in METHOD_NAMES, "agent.method",
+              f"one of {', '.join(METHOD_NAMES)}; got {self.method!r}")
+        _need(0.0 < self.eps2 < 1.0, "agent.eps2", f"in (0, 1), got {self.eps2}")
+        _need(self.tau1 >= 0 and self.tau2 >= 0, "agent.tau1/tau2", "must be >= 0")
+        _need(self.perception in ("semantic", "vlm"), "agent.perception",
+              f"semantic (the sim's semantic sensor) or vlm, got {self.perception!r}")
+        _need(self.value_warmup_steps >= 0, "agent.value_warmup_steps", "must be >= 0")
+        _need(1 <= self.max_prompt_points <= 4, "agent.max_prompt_points", "1..4")
+
+
+@dataclass
+class ModelConfig:
+    """One model role served by inference workers."""
+
+    name: str = "oracle"
+    backend: str = "oracle"
+    path: str = ""
+    timeout_s: float = 120.0
+
+    def __post_init__(self) -> None:
+        _need(bool(self.name), "models.*.name", "must not be empty")
+        _need(self.timeout_s > 0, "models.*.timeout_s", f"> 0, got {self.timeout_s}")
+
+
+@dataclass
+class ModelsConfig:
+    """``llm``: relevance reasoning (CommCP messages); ``vlm``: answers, relevance, values."""
+
+    llm: ModelConfig = field(default_factory=ModelConfig)
+    vlm: ModelConfig = field(default_factory=ModelConfig)
+    replicas: int = 1
+
+    def __post_init__(self) -> None:
+        _need(1 <= self.replicas <= 32, "models.replicas", f"1..32, got {self.replicas}")
+
+
+@dataclass
+class ConformalConfig:
+    eps1: float = 0.1
+    thresholds: str = ""
+
+    def __post_init__(self) -> None:
+        _need(0.0 < self.eps1 < 1.0, "conformal.eps1", f"in (0, 1), got {self.eps1}")
+
+
+@dataclass
+class BusSection:
+    mode: str = "peer"
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
+    connect: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        _need(self.mode in ("peer", "client", "router"), "bus.mode",
+              f"peer, client or router, got {self.mode!r}")
+
+
+@dataclass
+class RerunConfig:
+    mode: str = "off"
+    target: str = ""
+
+    def __post_init__(self) -> None:
+        _need(self.mode in ("off", "serve", "save", "connect"), "rerun.mode",
+              f"off, serve, save or connect; got {self.mode!r}")
+        _need(self.mode in ("off", "serve") or bool(self.target), "rerun.target",
+              f"a path (save) or URL (connect) is required for rerun.mode = {self.mode!r}")
+
+
+@dataclass
+class RunConfig:
+    run: str = "run0"
+    seed: int = 0
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    robots: RobotsConfig = field(default_factory=RobotsConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    time: TimeConfig = field(default_factory=TimeConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    models: ModelsConfig = field(default_factory=ModelsConfig)
+    conformal: ConformalConfig = field(default_factory=ConformalConfig)
+    bus: BusSection = field(default_factory=BusSection)
+    rerun: RerunConfig = field(default_factory=RerunConfig)
+
+    def __post_init__(self) -> None:
+        from commcp_runtime.keys import check_chunk
+
+        try:
+            check_chunk(self.run, "run id")
+        except Exception as exc:
+            raise ConfigError(f"run: {exc}") from None
+        _need(0 <= self.seed < 2**63, "seed", f"0..2^63, got {self.seed}")
+
+
+# --- loading ------------------------------------------------------------------------------
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> RunConfig:
+    """Read a TOML file (optional), apply ``key.sub=value`` overrides, check everything."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"config file {path} does not exist") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"config file {path}: invalid TOML ({exc})") from None
+    for item in overrides:
+        _apply_override(data, item)
+    return build(RunConfig, data)
+
+
+def _apply_override(data: dict[str, Any], item: str) -> None:
+    text = item[2:] if item.startswith("--") else item
+    key, sep, raw = text.partition("=")
+    if not sep or not key:
+        raise ConfigError(f"override {item!r}: expected section.key=value")
+    parts = key.split(".")
+    target = data
+    for part in parts[:-1]:
+        nxt = target.setdefault(part, {})
+        if not isinstance(nxt, dict):
+            raise ConfigError(f"override {item!r}: {part} is not a section")
+        target = nxt
+    target[parts[-1]] = _RawOverride(raw)
+
+
+@dataclass(frozen=True)
+class _RawOverride:
+    """A command-line string, converted by the field's type when the config is built."""
+
+    text: str
+
+
+def build(cls: type[Any], data: dict[str, Any], prefix: str = "") -> Any:
+    """Build dataclass ``cls`` from nested ``data``, rejecting unknown keys."""
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in data:
+        if key not in names:
+            close = difflib.get_close_matches(key, names, n=1)
+            hint = f" (did you mean {prefix}{close[0]}?)" if close else ""
+            raise ConfigError(f"{prefix}{key}: unknown key{hint}; known: {', '.join(names)}")
+    kwargs = {k: _convert(v, hints[k], f"{prefix}{k}") for k, v in data.items()}
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise ConfigError(f"{prefix or 'config'}: {exc}") from None
+
+
+def _convert(value: Any, tp: Any, key: str) -> Any:
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: is a section; set its keys as {key}.<key>=...")
+        return build(tp, value, f"{key}.")  # type: ignore[arg-type]
+    if isinstance(value, _RawOverride):
+        return _parse_text(value.text, tp, key)
+    return _check_type(value, tp, key)
+
+
+def _parse_text(text: str, tp: Any, key: str) -> Any:
+    try:
+        if tp is bool:
+            lowered = text.strip().lower()
+            if lowered not in ("true", "false", "1", "0", "yes", "no", "on", "off"):
+                raise ValueError(text)
+            return lowered in ("true", "1", "yes", "on")
+        if tp is int:
+            return int(text)
+        if tp is float:
+            return float(text)
+        if typing.get_origin(tp) is tuple:
+            return tuple(s.strip() for s in text.split(",") if s.strip())
+        return text
+    except ValueError:
+        raise ConfigError(f"{key}: cannot read {text!r} as {getattr(tp, '__name__', tp)}") from None
+
+
+def _check_type(value: Any, tp: Any, key: str) -> Any:
+    if typing.get_origin(tp) is tuple:
+        if isinstance(value, str):
+            value = [value]
+        if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"{key}: expected a list of strings, got {value!r}")
+        return tuple(value)
+    if tp is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if tp in (bool, int, float, str) and (type(value) is not tp):
+        raise ConfigError(f"{key}: expected {tp.__name__}, got {type(value).__name__} {value!r}")
+    return value
+
+
+def to_dict(config: Any) -> dict[str, Any]:
+    """A plain nested dict (for results records and logs)."""
+    return dataclasses.asdict(config)
+
+
+def to_overrides(config: RunConfig) -> list[str]:
+    """``key=value`` strings that rebuild ``config`` (to hand a config to a child process)."""
+    out: list[str] = []
+
+    def walk(obj: Any, prefix: str) -> None:
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            if dataclasses.is_dataclass(value):
+                walk(value, f"{prefix}{f.name}.")
+            elif isinstance(value, tuple):
+                out.append(f"{prefix}{f.name}={','.join(value)}")
+            else:
+                out.append(f"{prefix}{f.name}={value}")
+
+    walk(config, "")
+    return out
