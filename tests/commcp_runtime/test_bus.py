@@ -1,0 +1,125 @@
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import time
+
+import pytest
+
+from commcp_runtime.bus import Bus, BusConfig
+from commcp_runtime.errors import BusError, CommCPError
+
+from ..conftest import Children
+
+
+def start_server(children: Children, port: int):  # type: ignore[no-untyped-def]
+    proc = children.start("-m", "tests.commcp_runtime.bus_peer", str(port))
+    assert proc.stdout is not None
+    line = proc.stdout.readline()
+    assert line.strip() == b"READY", (line, proc.stderr.read() if proc.poll() is not None else b"")
+    return proc
+
+
+async def connect(port: int) -> Bus:
+    return await Bus.open(BusConfig(connect=(f"tcp/127.0.0.1:{port}",)))
+
+
+def test_two_processes_pub_sub_and_query(children: Children, port: int) -> None:
+    start_server(children, port)
+
+    async def scenario() -> None:
+        async with await connect(port) as bus:
+            await bus.wait_for_member("t/alive/*", timeout=5)
+            pongs = bus.subscribe("t/pong")
+            await asyncio.sleep(0.3)  # let the subscription's declaration reach the server
+            for i in range(5):
+                bus.publish("t/ping", f"ping{i}".encode())
+            got = [(await pongs.get(timeout=5)).payload for _ in range(5)]
+            assert got == [f"ping{i}".encode() for i in range(5)]
+            assert await bus.query_one("t/echo", b"abc", timeout=5) == b"cba"
+
+    asyncio.run(scenario())
+
+
+def test_killed_process_leave_seen_within_a_second(children: Children, port: int) -> None:
+    proc = start_server(children, port)
+
+    async def scenario() -> float:
+        async with await connect(port) as bus:
+            watcher = bus.watch_members("t/alive/*")
+            await watcher.wait_until(lambda m: len(m) == 1, timeout=5)
+            start = time.perf_counter()
+            os.killpg(proc.pid, signal.SIGKILL)
+            await watcher.wait_until(lambda m: not m, timeout=5)
+            return time.perf_counter() - start
+
+    assert asyncio.run(scenario()) < 1.0
+
+
+def test_sigterm_exits_within_two_seconds(children: Children, port: int) -> None:
+    proc = start_server(children, port)
+    start = time.perf_counter()
+    os.killpg(proc.pid, signal.SIGTERM)
+    assert proc.wait(timeout=5) == 0
+    assert time.perf_counter() - start < 2.0
+
+
+def test_query_without_server_is_a_clear_error() -> None:
+    async def scenario() -> None:
+        async with await Bus.open() as bus:
+            with pytest.raises(BusError, match="no reply"):
+                await bus.query_one("t/nobody", b"", timeout=0.3)
+
+    asyncio.run(scenario())
+
+
+def test_queryable_error_reply_keeps_serving() -> None:
+    async def scenario() -> None:
+        async with await Bus.open() as bus:
+            async def handler(_key: str, payload: bytes) -> bytes:
+                if payload == b"bad":
+                    raise CommCPError("bad request")
+                return b"ok"
+
+            bus.queryable("t/q", handler)
+            with pytest.raises(BusError, match="bad request"):
+                await bus.query_one("t/q", b"bad", timeout=2)
+            assert await bus.query_one("t/q", b"good", timeout=2) == b"ok"
+
+    asyncio.run(scenario())
+
+
+def test_subscription_drops_oldest_when_full() -> None:
+    async def scenario() -> None:
+        async with await Bus.open() as bus:
+            sub = bus.subscribe("t/flood", maxsize=4)
+            await asyncio.sleep(0.1)
+            for i in range(20):
+                bus.publish("t/flood", bytes([i]))
+            await asyncio.sleep(0.5)
+            got = []
+            while (s := sub.get_nowait()) is not None:
+                got.append(s.payload[0])
+            assert got == [16, 17, 18, 19] and sub.dropped == 16
+
+    asyncio.run(scenario())
+
+
+def test_closed_bus_refuses_work_and_close_is_idempotent() -> None:
+    async def scenario() -> None:
+        bus = await Bus.open()
+        bus.subscribe("t/x")
+        await bus.close()
+        await bus.close()
+        with pytest.raises(BusError):
+            bus.publish("t/x", b"")
+
+    asyncio.run(scenario())
+
+
+def test_bad_config_is_rejected() -> None:
+    with pytest.raises(CommCPError, match="client mode"):
+        BusConfig(mode="client")
+    with pytest.raises(CommCPError, match="endpoint"):
+        BusConfig(connect=("localhost",))

@@ -1,0 +1,61 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from commcp_runtime.config import RunConfig, load_config, to_overrides
+from commcp_runtime.errors import ConfigError
+
+
+def test_defaults_are_valid() -> None:
+    cfg = load_config()
+    assert cfg == RunConfig()
+    assert cfg.agent.tau1 == 1.0 and cfg.agent.tau2 == 10.0
+    assert cfg.time.horizon(100.0) == pytest.approx(750.0)
+
+
+def test_toml_file_and_dotted_overrides(tmp_path: Path) -> None:
+    path = tmp_path / "run.toml"
+    path.write_text('run = "exp1"\n[agent]\nmethod = "mmfbe"\ntau2 = 4\n[time]\nmessage_rate = 2.0\n')
+    cfg = load_config(path, ["--agent.tau2=10", "time.t_max=300", "bus.connect=tcp/127.0.0.1:1"])
+    assert cfg.run == "exp1" and cfg.agent.method == "mmfbe"
+    assert cfg.agent.tau2 == 10.0 and cfg.time.message_rate == 2.0 and cfg.time.t_max == 300.0
+    assert cfg.bus.connect == ("tcp/127.0.0.1:1",)
+
+
+def test_overrides_round_trip() -> None:
+    cfg = load_config(None, ["agent.skip_analysis=true", "robots.count=3", "models.llm.backend=transformers"])
+    assert load_config(None, to_overrides(cfg)) == cfg
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("agent.tua2=1", "agent.tua2: unknown key .*did you mean agent.tau2"),
+        ("agent.method=best", "agent.method: one of"),
+        ("robots.count=0", "robots.count"),
+        ("robots.count=two", "robots.count: cannot read 'two' as int"),
+        ("agent.eps2=1.5", "agent.eps2"),
+        ("agent=3", "agent: is a section"),
+        ("run=a/b", "run:"),
+        ("time.mode=fast", "time.mode"),
+        ("rerun.mode=save", "rerun.target"),
+        ("nokey", "expected section.key=value"),
+    ],
+)
+def test_bad_values_are_named(override: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        load_config(None, [override])
+
+
+def test_bad_toml_types(tmp_path: Path) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text('[agent]\ntau2 = "ten"\n')
+    with pytest.raises(ConfigError, match="agent.tau2: expected float"):
+        load_config(path)
+    path.write_text("[agent\n")
+    with pytest.raises(ConfigError, match="invalid TOML"):
+        load_config(path)
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "missing.toml")

@@ -1,0 +1,166 @@
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+import pytest
+
+from commcp_runtime.errors import SchemaError
+from commcp_runtime.schema import (
+    BY_SCHEMA,
+    MESSAGE_TYPES,
+    Action,
+    AnswerRecord,
+    CalibratedMessage,
+    CameraSpec,
+    ChatMessage,
+    ChoiceQuery,
+    ChoiceReply,
+    EpisodeResult,
+    EpisodeSpec,
+    GenerateQuery,
+    GenerateReply,
+    Message,
+    ObjectInfo,
+    Observation,
+    QuestionResult,
+    QuestionSpec,
+    Request,
+    RobotResult,
+    RobotSpec,
+    SeenObject,
+    SenderMark,
+    SharedAnswer,
+    Status,
+    TimeModel,
+)
+
+ENV = {"run": "run0", "sender": "r0", "seq": 3, "sim_time": 12.5}
+
+
+def obj(i: int = 1) -> ObjectInfo:
+    return ObjectInfo(instance_id=i, category="pillow", colour="red", position=(1.0, 2.0, 0.5),
+                      room="bedroom 1", state="", pixels=120)
+
+
+def question() -> QuestionSpec:
+    return QuestionSpec(qid="q0", owner="r0", qtype="identification", text="What colour is the pillow?",
+                        choices=("red", "blue", "green", "white"), target_categories=("pillow",),
+                        evidence_ids=(1,), attribute="colour", room="")
+
+
+def samples() -> dict[type[Message], Message]:
+    rgb = np.random.default_rng(0).integers(0, 255, (24, 32, 3), dtype=np.uint8)
+    depth = np.linspace(0, 5, 24 * 32, dtype=np.float32).reshape(24, 32)
+    inst = np.arange(24 * 32, dtype=np.int32).reshape(24, 32)
+    seen = SeenObject(category="bed", colour="white", position=(3.2, 1.5), probability=0.9, instance_id=4)
+    out: list[Message] = [
+        EpisodeSpec(**ENV, scene_id="s1", area_m2=120.0, bounds=(0, 0, 10, 12), rooms=("bedroom 1",),
+                    robots=(RobotSpec(rid="r0", start=(1, 1, 0)),), questions=(question(),),
+                    time=TimeModel(mode="sim", speed=1, message_rate=1, t_max=800, step_length=3),
+                    camera=CameraSpec(width=32, height=24, hfov_deg=120, height_m=1.5, tilt_deg=-30,
+                                      max_depth_m=10), seed=7),
+        Action(**ENV, kind="move", goal=(1.0, 2.0), goal_yaw=0.5,
+               answers=(AnswerRecord(qid="q0", letter="B", answered_by="r1", confidence=0.8),),
+               message_seqs=(1, 2), comm_seq=2),
+        Observation(**ENV, robot="r0", step=4, pose=(1, 2, 0.1), rgb=rgb, depth=depth, instance=inst,
+                    visible=(obj(),), marks=(SenderMark(sender="r1", seq=5),), path_length=3.0,
+                    reason=""),
+        Request(**ENV, qid="q0", question="Where is the pillow?", target_categories=("pillow",)),
+        CalibratedMessage(**ENV, recipient="r1", qid="q3", target="pillow", relevant=(seen,),
+                          possible_targets=(), position=(3.2, 1.5), text="I see bed", filter="conformal"),
+        SharedAnswer(**ENV, owner="r1", qid="q3", letter="A", confidence=0.9,
+                     probabilities=(0.9, 0.05, 0.03, 0.02), relevance=0.95),
+        Status(**ENV, step=2, answered=("q0",), open=("q1",), note="exploring"),
+        ChoiceQuery(**ENV, model="smollm2", messages=(ChatMessage(role="user", content="Hi's 'x'"),),
+                    options=("A", "B"), image=rgb, context={"kind": "answer", "n": [1, 2]}, seed=5),
+        ChoiceReply(**ENV, model="smollm2", backend="oracle", oracle=True, options=("A", "B"),
+                    probabilities=(0.25, 0.75), error="", queue_s=0.001, compute_s=0.02,
+                    batch_size=4, replica="w0"),
+        GenerateQuery(**ENV, model="smollm2", messages=(ChatMessage(role="system", content="s"),),
+                      max_new_tokens=32, temperature=0.7, seed=3),
+        GenerateReply(**ENV, model="smollm2", backend="transformers", text="ok", error="",
+                      queue_s=0, compute_s=0.1, batch_size=1, replica="w0"),
+        EpisodeResult(**ENV, scene_id="s1", area_m2=120.0, method="commcp", seed=1, t_max=800,
+                      questions=(QuestionResult(qid="q0", owner="r0", qtype="state", correct_letter="A",
+                                                letter="A", answered_by="r1", correct=True,
+                                                time_answered=12.0),),
+                      robots=(RobotResult(rid="r0", path_length=10, messages_sent=2, steps=5,
+                                          finish_time=30),),
+                      success_rate=1.0, completion_time=30.0, ntc=0.04, wall_time_s=3.0,
+                      backend="oracle", note=""),
+    ]
+    return {type(m): m for m in out}
+
+
+def assert_same(a: Any, b: Any) -> None:
+    assert type(a) is type(b)
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            assert x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y)
+        else:
+            assert x == y, f.name
+
+
+def test_every_message_type_has_a_sample_and_a_versioned_schema() -> None:
+    assert set(samples()) == set(MESSAGE_TYPES)
+    for cls in MESSAGE_TYPES:
+        name, _, version = cls.SCHEMA.partition("/")
+        assert name.startswith("commcp.") and version.isdigit()
+    assert len(BY_SCHEMA) == len(MESSAGE_TYPES)
+
+
+@pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=lambda c: c.__name__)
+def test_round_trip(cls: type[Message]) -> None:
+    msg = samples()[cls]
+    assert_same(cls.from_bytes(msg.to_bytes()), msg)
+
+
+def test_observation_arrays_travel_raw_not_as_json() -> None:
+    msg = samples()[Observation]
+    payload = msg.to_bytes()
+    assert len(payload) > msg.rgb.nbytes + msg.depth.nbytes + msg.instance.nbytes
+    assert b"[[" not in payload[:2000]
+
+
+def test_wrong_schema_name_is_rejected() -> None:
+    payload = samples()[Request].to_bytes()
+    with pytest.raises(SchemaError, match="schema"):
+        Status.from_bytes(payload)
+
+
+@pytest.mark.parametrize(
+    ("build", "field"),
+    [
+        (lambda: dataclasses.replace(samples()[Request], seq=-1), "seq"),
+        (lambda: dataclasses.replace(samples()[Request], run="bad/run"), "run"),
+        (lambda: dataclasses.replace(samples()[Request], sim_time=float("nan")), "sim_time"),
+        (lambda: dataclasses.replace(samples()[Request], question="x" * 600), "question"),
+        (lambda: dataclasses.replace(samples()[SharedAnswer], letter="E"), "letter"),
+        (lambda: dataclasses.replace(samples()[SharedAnswer], confidence=1.5), "confidence"),
+        (lambda: dataclasses.replace(samples()[Action], seq=True), "seq"),
+        (lambda: dataclasses.replace(samples()[Observation], depth=np.zeros((24, 32), np.float64)), "depth"),
+        (lambda: dataclasses.replace(samples()[Observation], rgb=np.zeros((24, 31, 3), np.uint8)), "rgb"),
+        (lambda: dataclasses.replace(question(), choices=("a", "b", "c")), "choices"),
+        (lambda: dataclasses.replace(samples()[ChoiceQuery], context={"x": float("inf")}), "context"),
+    ],
+)
+def test_invalid_fields_are_named(build: Any, field: str) -> None:
+    with pytest.raises(SchemaError, match=field):
+        build()
+
+
+def test_array_header_must_match_the_bytes() -> None:
+    payload = bytearray(samples()[Observation].to_bytes())
+    with pytest.raises(SchemaError):
+        Observation.from_bytes(bytes(payload[:-10]))
+    with pytest.raises(SchemaError, match="trailing"):
+        Observation.from_bytes(bytes(payload) + b"xx")
+
+
+def test_unknown_fields_are_rejected() -> None:
+    payload = samples()[Status].to_bytes().replace(b'"note"', b'"nose"')
+    with pytest.raises(SchemaError, match="nose"):
+        Status.from_bytes(payload)
