@@ -196,7 +196,7 @@ class Action(Envelope):
     """A robot's step: answers given now, messages it sent, then where to go next."""
 
     SCHEMA: ClassVar[str] = "commcp.Action/1"
-    kind: str = txt(8, choices=("move", "stop"))
+    kind: str = txt(8, choices=("observe", "move", "stop"))
     goal: tuple[float, float] = num(-BIG, BIG)
     goal_yaw: float = num(-10.0, 10.0)
     answers: tuple[AnswerRecord, ...] = items(64)
