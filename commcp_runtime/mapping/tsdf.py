@@ -68,18 +68,29 @@ class TsdfVolume:
         """Number of allocated voxel blocks (a measure of the mapped volume)."""
         return int(self._vbg.hashmap().size())
 
-    def mesh(self, weight_threshold: float = 1.0) -> o3d.t.geometry.TriangleMesh:
-        """Marching-cubes surface of voxels observed with at least ``weight_threshold``
-        total weight. Costs a full read of the volume: call it for visualisation only."""
-        return self._vbg.extract_triangle_mesh(weight_threshold=weight_threshold)
+    def mesh(self, min_weight: float = 1.0) -> o3d.t.geometry.TriangleMesh:
+        """Marching-cubes surface of voxels observed with at least ``min_weight`` total
+        weight (an empty mesh when there are none). Reads the whole volume: for
+        visualisation only."""
+        try:
+            # open3d keeps voxels with weight strictly above the threshold.
+            return self._vbg.extract_triangle_mesh(weight_threshold=min_weight - 1e-3)
+        except RuntimeError:
+            # open3d 0.20 raises instead of returning an empty mesh when nothing passes.
+            return o3d.t.geometry.TriangleMesh()
 
-    def surface_points(self, weight_threshold: float = 1.0) -> FloatArray:
-        """Surface points (N x 3, world) — the mesh's vertices.
+    def surface_points(self, min_weight: float = 1.0) -> FloatArray:
+        """Centres (N x 3, world) of observed voxels within one voxel of the surface.
 
-        open3d 0.20's ``extract_point_cloud`` fails on grids without a colour attribute,
-        so the mesh vertices (zero crossings of the TSDF) serve as the point cloud.
+        Read back from the voxel blocks directly: open3d 0.20's ``extract_point_cloud``
+        fails on grids without a colour attribute.
         """
         if self.frames == 0:
             return np.zeros((0, 3))
-        mesh = self.mesh(weight_threshold)
-        return np.asarray(mesh.vertex.positions.numpy(), dtype=np.float64)
+        coords, index = self._vbg.voxel_coordinates_and_flattened_indices()
+        flat = index.numpy().reshape(-1)
+        tsdf = self._vbg.attribute("tsdf").numpy().reshape(-1)[flat]
+        weight = self._vbg.attribute("weight").numpy().reshape(-1)[flat]
+        # The stored TSDF is the signed distance divided by the truncation distance.
+        near = (weight >= min_weight) & (np.abs(tsdf) * self.trunc_m < self.voxel_size)
+        return np.asarray(coords.numpy()[near], dtype=np.float64)
