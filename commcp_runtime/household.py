@@ -15,7 +15,9 @@ from dataclasses import dataclass
 from functools import cache
 
 RGB = tuple[int, int, int]
-Size = tuple[float, float, float]  # width (x), depth (y), height (z) in metres
+# Width (object x), depth (object y), height (z) in metres. For furniture against a wall the
+# width runs along the wall and the depth away from it (a bed is 1.6 wide, 2.0 deep).
+Size = tuple[float, float, float]
 
 ROOM_TYPES: tuple[str, ...] = (
     "living room",
@@ -114,7 +116,7 @@ FURNITURE: dict[str, FurnitureSpec] = {
         _F("fridge", (0.8, 0.7, 1.8), ("kitchen",), (1, 1), True, _APPLIANCE, _OPEN_CLOSED),
         _F("stove", (0.75, 0.65, 0.9), ("kitchen",), (1, 1), True, _APPLIANCE, _ON_OFF),
         _F("kitchen table", (1.2, 0.8, 0.75), ("kitchen",), (0, 1), False, _WOOD),
-        _F("bed", (2.0, 1.6, 0.55), ("bedroom",), (1, 1), True, _FABRIC),
+        _F("bed", (1.6, 2.0, 0.55), ("bedroom",), (1, 1), True, _FABRIC),
         _F("nightstand", (0.5, 0.45, 0.55), ("bedroom",), (1, 2), True, _WOOD),
         _F("wardrobe", (1.4, 0.6, 2.0), ("bedroom",), (1, 1), True, _WOOD, _OPEN_CLOSED),
         _F("dresser", (1.2, 0.5, 0.9), ("bedroom",), (0, 1), True, _WOOD),

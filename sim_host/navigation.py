@@ -1,0 +1,231 @@
+"""Robot motion on the floor plan: an occupancy grid, shortest paths, truncated moves.
+
+The grid (0.1 m cells) blocks walls and floor-standing objects inflated by the robot
+radius and everything outside the rooms; door gaps stay open. Shortest paths are
+Dijkstra on the 8-connected free cells (no corner cutting), then shortened by dropping
+waypoints while the straight segment stays on free cells, so movement time reflects a
+sensible path rather than grid zig-zags.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from commcp_runtime.geometry import Pose2D, wrap_angle
+from sim_host.world import grid
+from sim_host.world.model import Scene
+
+XY = tuple[float, float]
+_NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1))  # half of the 8-neighbourhood
+
+
+@dataclass(frozen=True)
+class MoveResult:
+    """Where a move ended and how it got there.
+
+    ``target`` is the point the robot headed for: the requested goal, or, when that is
+    blocked or unreachable (``blocked``), the nearest reachable free cell's centre.
+    ``reached``: the robot is at ``target`` (the step length did not cut the path).
+    """
+
+    pose: Pose2D
+    path: tuple[XY, ...]  # from the start to the final position, inclusive
+    path_length: float
+    reached: bool
+    blocked: bool
+    target: XY
+
+
+class NavGrid:
+    """The navigable cells of a scene and paths across them."""
+
+    def __init__(self, scene: Scene, cell: float = 0.1, robot_radius: float = 0.2) -> None:
+        self.scene = scene
+        self.robot_radius = robot_radius
+        self.spec = grid.GridSpec.covering(scene.bounds, cell, margin=cell)
+        self.free = grid.free_space(self.spec, [r.rect for r in scene.rooms], scene.walls,
+                                    scene.objects, robot_radius)
+        self._graph = self._build_graph()
+
+    def _build_graph(self) -> csr_matrix:
+        """Edges between 8-neighbouring free cells; diagonals only past two free cells."""
+        free, cell = self.free, self.spec.cell
+        rows, cols = free.shape
+        index = np.arange(rows * cols).reshape(rows, cols)
+        src, dst, weight = [], [], []
+        for dr, dc in _NEIGHBOURS:
+            here, there = _pair_slices(rows, cols, dr, dc)
+            ok = free[here] & free[there]
+            if dc:  # a diagonal: no corner cutting, both orthogonal neighbours free
+                side_a, side_b = _pair_slices(rows, cols, dr, 0)[1], _pair_slices(
+                    rows, cols, 0, dc)[1]
+                ok &= free[side_a[0], here[1]] & free[here[0], side_b[1]]
+            ia, ib = index[here][ok], index[there][ok]
+            src += [ia, ib]
+            dst += [ib, ia]
+            weight.append(np.full(2 * len(ia), cell * math.hypot(dr, dc)))
+        n = rows * cols
+        return csr_matrix((np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))),
+                          shape=(n, n))
+
+    def is_free(self, x: float, y: float) -> bool:
+        """Whether the cell containing the point is navigable (outside the grid: no)."""
+        if not (self.spec.x0 <= x < self.spec.x0 + self.spec.cols * self.spec.cell
+                and self.spec.y0 <= y < self.spec.y0 + self.spec.rows * self.spec.cell):
+            return False
+        return bool(self.free[self.spec.cell_of(x, y)])
+
+    def _nearest_cell(self, x: float, y: float, mask: NDArray[np.bool_]) -> tuple[int, int]:
+        """The cell of ``mask`` whose centre is nearest to the point."""
+        cells = np.argwhere(mask)
+        if len(cells) == 0:
+            raise ValueError("no free cell in the scene")
+        xs, ys = self.spec.centres()
+        dist = (xs[cells[:, 1]] - x) ** 2 + (ys[cells[:, 0]] - y) ** 2
+        row, col = cells[int(np.argmin(dist))]
+        return int(row), int(col)
+
+    def _start_cell(self, x: float, y: float) -> tuple[int, int]:
+        row, col = self.spec.cell_of(x, y)
+        return (row, col) if self.is_free(x, y) else self._nearest_cell(x, y, self.free)
+
+    def shortest_path(self, start: XY, goal: XY) -> tuple[list[XY], bool] | None:
+        """Shortest free path from ``start`` towards ``goal``.
+
+        Returns the waypoints (start first) and whether the goal itself was reachable;
+        when it was not, the path ends at the reachable cell nearest to the goal. None
+        when the start has no free cell at all.
+        """
+        if not self.free.any():
+            return None
+        srow, scol = self._start_cell(*start)
+        cols = self.spec.cols
+        dist, pred = dijkstra(self._graph, indices=srow * cols + scol, return_predecessors=True)
+        reachable = np.isfinite(dist).reshape(self.free.shape)
+        grow, gcol = self.spec.cell_of(*goal)
+        exact = self.is_free(*goal) and bool(reachable[grow, gcol])
+        if not exact:
+            grow, gcol = self._nearest_cell(*goal, reachable)
+        chain = [grow * cols + gcol]
+        while chain[-1] != srow * cols + scol:
+            chain.append(int(pred[chain[-1]]))
+        cells = [self.spec.centre_of(i // cols, i % cols) for i in reversed(chain)]
+        end = (float(goal[0]), float(goal[1])) if exact else cells[-1]
+        # A start off the free cells (e.g. nudged into the inflation) first steps onto
+        # the nearest free cell's centre; otherwise the start lies in the first cell.
+        mids = cells[1:-1] if self.is_free(*start) else cells[:-1]
+        points = [(float(start[0]), float(start[1])), *mids, end]
+        return self._shorten(points), exact
+
+    def segment_free(self, a: XY, b: XY) -> bool:
+        """Whether every cell the straight segment passes through is free."""
+        steps = max(1, math.ceil(math.dist(a, b) / (self.spec.cell / 4.0)))
+        ts = np.linspace(0.0, 1.0, steps + 1)
+        cols = np.floor((a[0] + ts * (b[0] - a[0]) - self.spec.x0) / self.spec.cell)
+        rows = np.floor((a[1] + ts * (b[1] - a[1]) - self.spec.y0) / self.spec.cell)
+        inside = (cols >= 0) & (cols < self.spec.cols) & (rows >= 0) & (rows < self.spec.rows)
+        if not inside.all():
+            return False
+        return bool(self.free[rows.astype(np.intp), cols.astype(np.intp)].all())
+
+    def _shorten(self, points: list[XY]) -> list[XY]:
+        """Greedy string pulling: from each kept waypoint, skip ahead while in sight.
+
+        Scanning forward (not back from the goal) keeps this linear in the path length.
+        """
+        if len(points) <= 2:
+            return points
+        out, i = [points[0]], 0
+        while i < len(points) - 1:
+            j = i + 1
+            while j + 1 < len(points) and self.segment_free(points[i], points[j + 1]):
+                j += 1
+            out.append(points[j])
+            i = j
+        return out
+
+    def move(self, start: Pose2D, goal_xy: XY, goal_yaw: float, max_step_m: float) -> MoveResult:
+        """Follow the shortest free path towards the goal for at most ``max_step_m``."""
+        found = self.shortest_path(start.position(), goal_xy)
+        if found is None:
+            return MoveResult(start, (start.position(),), 0.0, False, True, start.position())
+        path, exact = found
+        walked, length = _truncate(path, max_step_m)
+        reached = walked[-1] == path[-1]
+        if reached:
+            yaw = goal_yaw
+        elif len(walked) >= 2 and walked[-1] != walked[-2]:
+            (ax, ay), (bx, by) = walked[-2], walked[-1]
+            yaw = math.atan2(by - ay, bx - ax)
+        else:
+            yaw = start.yaw
+        pose = Pose2D(walked[-1][0], walked[-1][1], wrap_angle(yaw))
+        return MoveResult(pose, tuple(walked), length, reached, not exact, path[-1])
+
+    def sample_free_poses(
+        self, rng: np.random.Generator, count: int, min_separation_m: float = 1.0
+    ) -> list[Pose2D]:
+        """``count`` poses on free cells of the largest connected free region.
+
+        Poses are at least ``min_separation_m`` apart where the region allows it (the
+        separation is halved after repeated failures rather than giving up).
+        """
+        labels, n = ndimage.label(self.free, structure=np.ones((3, 3), dtype=bool))
+        if n == 0:
+            raise ValueError("no free cell in the scene")
+        largest = 1 + int(np.argmax(np.bincount(labels.ravel())[1:]))
+        cells = np.argwhere(labels == largest)
+        poses: list[Pose2D] = []
+        separation, failures = min_separation_m, 0
+        while len(poses) < count:
+            row, col = cells[int(rng.integers(len(cells)))]
+            x, y = self.spec.centre_of(int(row), int(col))
+            if all(math.hypot(x - p.x, y - p.y) >= separation for p in poses):
+                poses.append(Pose2D(x, y, float(rng.uniform(-math.pi, math.pi))))
+                continue
+            failures += 1
+            if failures % 200 == 0:
+                separation /= 2.0
+        return poses
+
+    def reachable_from(self, x: float, y: float) -> NDArray[np.bool_]:
+        """Free cells connected to the point's cell (8-connected, as paths move)."""
+        srow, scol = self._start_cell(x, y)
+        dist = dijkstra(self._graph, indices=srow * self.spec.cols + scol)
+        return np.asarray(np.isfinite(dist).reshape(self.free.shape))
+
+
+Slices = tuple[slice, slice]
+
+
+def _pair_slices(rows: int, cols: int, dr: int, dc: int) -> tuple[Slices, Slices]:
+    """Slices selecting every cell (r, c) and its neighbour (r + dr, c + dc), dr >= 0."""
+    c0, c1 = max(0, -dc), cols - max(0, dc)
+    return (slice(0, rows - dr), slice(c0, c1)), (slice(dr, rows), slice(c0 + dc, c1 + dc))
+
+
+def path_length(path: list[XY] | tuple[XY, ...]) -> float:
+    return float(sum(math.dist(a, b) for a, b in itertools.pairwise(path)))
+
+
+def _truncate(path: list[XY], max_len: float) -> tuple[list[XY], float]:
+    """The path's prefix of at most ``max_len`` metres (cut inside a segment if need be)."""
+    out, total = [path[0]], 0.0
+    for a, b in itertools.pairwise(path):
+        seg = math.dist(a, b)
+        if total + seg <= max_len + 1e-9:
+            out.append(b)
+            total += seg
+            continue
+        t = (max_len - total) / seg
+        out.append((a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])))
+        return out, max_len
+    return out, total

@@ -1,0 +1,134 @@
+"""Occupancy rasterization shared by the generator (reachability checks) and navigation.
+
+Cell ``(row, col)`` of a :class:`GridSpec` has its centre at
+``(x0 + (col + 0.5) * cell, y0 + (row + 0.5) * cell)``; rows grow with y. A cell is an
+obstacle when its centre lies inside (or on the edge of) a wall or footprint box;
+inflation then blocks every cell whose centre is within the robot radius of one.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from sim_host.world.model import WALL_THICKNESS, Rect, SceneObject, Wall
+
+BoolGrid = NDArray[np.bool_]
+# An oriented box on the floor: centre x, centre y, half width, half depth, yaw.
+Box2D = tuple[float, float, float, float, float]
+
+# Objects flatter than this (mats, napkins on the floor) do not stop a robot.
+MIN_OBSTACLE_HEIGHT = 0.05
+_EPS = 1e-6
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """A regular grid over the floor plan."""
+
+    x0: float
+    y0: float
+    cell: float
+    rows: int
+    cols: int
+
+    @classmethod
+    def covering(cls, rect: Rect, cell: float, margin: float = 0.0) -> GridSpec:
+        x0, y0 = rect[0] - margin, rect[1] - margin
+        cols = math.ceil((rect[2] + margin - x0) / cell - _EPS)
+        rows = math.ceil((rect[3] + margin - y0) / cell - _EPS)
+        return cls(x0, y0, cell, rows, cols)
+
+    def centres(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Cell-centre x (per column) and y (per row)."""
+        xs = self.x0 + (np.arange(self.cols, dtype=np.float64) + 0.5) * self.cell
+        ys = self.y0 + (np.arange(self.rows, dtype=np.float64) + 0.5) * self.cell
+        return xs, ys
+
+    def cell_of(self, x: float, y: float) -> tuple[int, int]:
+        """(row, col) of the cell containing the point, clipped to the grid."""
+        col = min(max(math.floor((x - self.x0) / self.cell), 0), self.cols - 1)
+        row = min(max(math.floor((y - self.y0) / self.cell), 0), self.rows - 1)
+        return row, col
+
+    def centre_of(self, row: int, col: int) -> tuple[float, float]:
+        return (self.x0 + (col + 0.5) * self.cell, self.y0 + (row + 0.5) * self.cell)
+
+
+def wall_boxes(walls: Iterable[Wall]) -> list[Box2D]:
+    """Solid wall pieces as boxes, lengthened by half a thickness to close corners."""
+    half_t = WALL_THICKNESS / 2.0
+    boxes: list[Box2D] = []
+    for wall in walls:
+        for (ax, ay), (bx, by) in wall.solid_pieces():
+            half_len = math.hypot(bx - ax, by - ay) / 2.0 + half_t
+            yaw = 0.0 if wall.along_x else math.pi / 2.0
+            boxes.append(((ax + bx) / 2.0, (ay + by) / 2.0, half_len, half_t, yaw))
+    return boxes
+
+
+def object_box(obj: SceneObject) -> Box2D:
+    return (obj.position[0], obj.position[1], obj.size[0] / 2.0, obj.size[1] / 2.0, obj.yaw)
+
+
+def obstacle_objects(objects: Iterable[SceneObject]) -> list[SceneObject]:
+    """Objects that block a robot: those standing on the floor and tall enough."""
+    return [o for o in objects if o.on_floor and o.size[2] >= MIN_OBSTACLE_HEIGHT]
+
+
+def rasterize(spec: GridSpec, boxes: Iterable[Box2D], grid: BoolGrid | None = None) -> BoolGrid:
+    """Mark every cell whose centre lies in one of the boxes."""
+    out = np.zeros((spec.rows, spec.cols), dtype=bool) if grid is None else grid
+    xs, ys = spec.centres()
+    for cx, cy, hw, hd, yaw in boxes:
+        reach = math.hypot(hw, hd)
+        c0, c1 = np.searchsorted(xs, [cx - reach - _EPS, cx + reach + _EPS])
+        r0, r1 = np.searchsorted(ys, [cy - reach - _EPS, cy + reach + _EPS])
+        if c0 >= c1 or r0 >= r1:
+            continue
+        dx = xs[c0:c1][None, :] - cx
+        dy = ys[r0:r1][:, None] - cy
+        c, s = math.cos(yaw), math.sin(yaw)
+        u = np.abs(c * dx + s * dy)
+        v = np.abs(-s * dx + c * dy)
+        out[r0:r1, c0:c1] |= (u <= hw + _EPS) & (v <= hd + _EPS)
+    return out
+
+
+def inflate(obstacles: BoolGrid, radius: float, cell: float) -> BoolGrid:
+    """Cells whose centre is within ``radius`` of an obstacle cell's centre."""
+    if radius <= 0.0 or not obstacles.any():
+        return obstacles.copy()
+    dist = ndimage.distance_transform_edt(~obstacles) * cell
+    return np.asarray(dist <= radius + _EPS)
+
+
+def inside_rects(spec: GridSpec, rects: Iterable[Rect]) -> BoolGrid:
+    """Cells whose centre lies in one of the (axis-aligned) rectangles."""
+    boxes = [((x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2, 0.0)
+             for x0, y0, x1, y1 in rects]
+    return rasterize(spec, boxes)
+
+
+def free_space(
+    spec: GridSpec,
+    rects: Iterable[Rect],
+    walls: Iterable[Wall],
+    objects: Iterable[SceneObject],
+    robot_radius: float,
+) -> BoolGrid:
+    """Navigable cells: inside the rooms, clear of inflated walls and obstacles."""
+    obstacles = rasterize(spec, wall_boxes(walls))
+    rasterize(spec, [object_box(o) for o in obstacle_objects(objects)], obstacles)
+    return inside_rects(spec, rects) & ~inflate(obstacles, robot_radius, spec.cell)
+
+
+def component_count(free: BoolGrid) -> int:
+    """Number of 8-connected components of free cells."""
+    _, count = ndimage.label(free, structure=np.ones((3, 3), dtype=bool))
+    return int(count)
