@@ -1,0 +1,133 @@
+"""Split conformal prediction for the relevance options (KnowNo style, paper §IV-B).
+
+For a calibration set of probabilities ``p_i`` that the model gave to each example's
+**true** option, the non-conformity score is ``s_i = 1 - p_i``. With ``n`` scores and
+miscoverage ``eps``, ``q_hat`` is the ``ceil((n + 1)(1 - eps)) / n`` empirical quantile of
+the scores (method "higher"), and an option is kept when ``p >= 1 - q_hat``. On
+exchangeable test data the true option is kept with probability >= 1 - eps (marginal).
+
+CommCP keeps two calibration sets and two thresholds: option A (the observed object may
+be the target) and option B (highly relevant).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from commcp_runtime.errors import CommCPError
+
+FORMAT = "commcp.Thresholds/1"
+
+
+def conformal_quantile(scores: Sequence[float], eps: float) -> float:
+    """``q_hat``: the ceil((n+1)(1-eps))/n "higher" quantile of non-conformity ``scores``.
+
+    Returns ``inf`` when ``n`` is too small for the requested coverage (keep everything).
+    """
+    if not 0.0 < eps < 1.0:
+        raise CommCPError(f"miscoverage eps must be in (0, 1), got {eps}")
+    n = len(scores)
+    if n == 0:
+        raise CommCPError("conformal calibration needs at least one calibration score")
+    rank = math.ceil((n + 1) * (1.0 - eps))
+    if rank > n:
+        return math.inf
+    return float(np.sort(np.asarray(scores, dtype=np.float64))[rank - 1])
+
+
+def probability_threshold(true_option_probs: Sequence[float], eps: float) -> float:
+    """The probability an option needs to be kept: ``1 - q_hat`` of the scores ``1 - p``."""
+    q_hat = conformal_quantile([1.0 - p for p in true_option_probs], eps)
+    return max(0.0, 1.0 - q_hat) if math.isfinite(q_hat) else 0.0
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Calibrated thresholds for options A and B, with their provenance."""
+
+    a: float
+    b: float
+    eps1: float
+    n_a: int
+    n_b: int
+    model: str
+    backend: str
+    command: str = ""
+    pairs_hash: str = ""
+
+    def keeps(self, option: str, probability: float) -> bool:
+        if option == "A":
+            return probability >= self.a
+        if option == "B":
+            return probability >= self.b
+        return False
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"format": FORMAT, **asdict(self)}, indent=2, sort_keys=True) + "\n")
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Thresholds:
+        try:
+            data = json.loads(Path(path).read_text())
+        except FileNotFoundError:
+            raise CommCPError(f"thresholds file {path} does not exist") from None
+        except json.JSONDecodeError as exc:
+            raise CommCPError(f"thresholds file {path} is not JSON ({exc})") from None
+        if not isinstance(data, dict) or data.pop("format", None) != FORMAT:
+            raise CommCPError(f"thresholds file {path} is not a {FORMAT} file")
+        try:
+            out = cls(**data)
+        except TypeError as exc:
+            raise CommCPError(f"thresholds file {path}: {exc}") from None
+        if not (0.0 <= out.a <= 1.0 and 0.0 <= out.b <= 1.0):
+            raise CommCPError(f"thresholds file {path}: thresholds must lie in [0, 1]")
+        return out
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def calibrate(probs_a: Sequence[float], probs_b: Sequence[float], eps1: float, model: str,
+              backend: str, command: str = "", pairs_hash: str = "") -> Thresholds:
+    """Thresholds from the true-option probabilities of the A and B calibration sets."""
+    return Thresholds(a=probability_threshold(probs_a, eps1), b=probability_threshold(probs_b, eps1),
+                      eps1=eps1, n_a=len(probs_a), n_b=len(probs_b), model=model, backend=backend,
+                      command=command, pairs_hash=pairs_hash)
+
+
+@dataclass(frozen=True)
+class CoverageReport:
+    coverage_a: float
+    coverage_b: float
+    coverage: float
+    mean_set_size: float
+    n: int
+
+
+def coverage(thresholds: Thresholds, labelled: Sequence[tuple[str, dict[str, float]]]) -> CoverageReport:
+    """Empirical coverage on held-out (true option, probabilities) pairs with true option A or B.
+
+    The prediction set of a pair is the options among A and B whose probability passes its
+    threshold; it covers when the true option is in it.
+    """
+    rows = [(t, p) for t, p in labelled if t in ("A", "B")]
+    if not rows:
+        raise CommCPError("coverage check needs held-out pairs whose true option is A or B")
+    sets = [{o for o in ("A", "B") if thresholds.keeps(o, p.get(o, 0.0))} for _, p in rows]
+    hits = [t in s for (t, _), s in zip(rows, sets, strict=True)]
+    by = {o: [h for (t, _), h in zip(rows, hits, strict=True) if t == o] for o in ("A", "B")}
+    return CoverageReport(
+        coverage_a=float(np.mean(by["A"])) if by["A"] else float("nan"),
+        coverage_b=float(np.mean(by["B"])) if by["B"] else float("nan"),
+        coverage=float(np.mean(hits)), mean_set_size=float(np.mean([len(s) for s in sets])), n=len(rows),
+    )
