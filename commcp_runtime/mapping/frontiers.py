@@ -59,10 +59,9 @@ def frontier_mask(
     island: BoolArray, explored: BoolArray, unexplored: BoolArray, params: FrontierParams
 ) -> BoolArray:
     """Cells that are explored island cells with 3-4 unexplored 8-neighbours."""
-    kernel = np.ones((3, 3))
-    kernel[1, 1] = 0.0
-    counts = ndimage.correlate(unexplored.astype(np.float64), kernel, mode="constant", cval=0.0)
-    counts = np.rint(counts)
+    src = unexplored.astype(np.float64)
+    box = _separable(src, np.ones(3), np.ones(3))  # 3x3 sums, separably: cheaper
+    counts = np.rint(box - src)
     in_range = (counts >= params.min_unexplored) & (counts <= params.max_unexplored)
     return np.asarray(island & explored & in_range, dtype=bool)
 
@@ -72,34 +71,49 @@ def cluster_cells(mask: BoolArray, params: FrontierParams) -> list[np.ndarray]:
     cells = np.argwhere(mask)
     if len(cells) <= params.cluster_when_more_than:
         return [c[None, :] for c in cells]
-    labels, n = ndimage.label(mask, structure=_EIGHT_CONNECTED)
-    groups = [np.argwhere(labels == lab) for lab in range(1, n + 1)]
+    labels, _ = ndimage.label(mask, structure=_EIGHT_CONNECTED)
+    # argwhere and boolean indexing both walk the grid in row-major order, so a stable
+    # sort by label groups the cells without one full-grid pass per label.
+    lab = labels[mask]
+    order = np.argsort(lab, kind="stable")
+    _, starts = np.unique(lab[order], return_index=True)
+    groups = np.split(cells[order], starts[1:])
     return [g for g in groups if len(g) >= params.min_cluster_cells]
 
 
 def normal_field(unexplored: BoolArray, radius: int) -> tuple[FloatArray, FloatArray]:
     """Per cell, the summed offsets (x, y) to unexplored cells within a square window."""
     offsets = np.arange(-radius, radius + 1, dtype=np.float64)
-    kx = np.repeat(offsets[:, None], 2 * radius + 1, axis=1)
+    ones = np.ones_like(offsets)
     src = unexplored.astype(np.float64)
-    gx = ndimage.correlate(src, kx, mode="constant", cval=0.0)
-    gy = ndimage.correlate(src, kx.T, mode="constant", cval=0.0)
-    return gx, gy
+    return _separable(src, offsets, ones), _separable(src, ones, offsets)
 
 
-def backoff_viewpoint(
-    spec: GridSpec, island: BoolArray, cell: tuple[int, int], normal: FloatArray, max_m: float
-) -> tuple[float, float]:
-    """Walk from ``cell`` against ``normal`` while on the island; the last island point."""
-    start = spec.cell_to_world(np.array(cell))
-    best = start
-    for step in range(1, spec.cells(max_m) + 1):
-        p = start - normal * step * spec.voxel
-        ij = spec.world_to_cell(p)
-        if not (spec.in_bounds(ij) and island[ij[0], ij[1]]):
-            break
-        best = spec.cell_to_world(ij)
-    return (float(best[0]), float(best[1]))
+def _separable(src: FloatArray, along_x: FloatArray, along_y: FloatArray) -> FloatArray:
+    """Correlation with the outer product kernel ``along_x ⊗ along_y`` (zero borders)."""
+    tmp = ndimage.correlate1d(src, along_x, axis=0, mode="constant", cval=0.0)
+    return np.asarray(ndimage.correlate1d(tmp, along_y, axis=1, mode="constant", cval=0.0))
+
+
+def backoff_viewpoints(
+    spec: GridSpec, island: BoolArray, points: FloatArray, normals: FloatArray, max_m: float
+) -> FloatArray:
+    """For each point (F x 2), walk one cell at a time against its normal while on the
+    island, up to ``max_m``; the last island cell centre reached (the point itself when
+    the first step already leaves the island)."""
+    n = spec.cells(max_m)
+    steps = np.arange(1, n + 1, dtype=np.float64) * spec.voxel
+    walk = points[:, None, :] - normals[:, None, :] * steps[None, :, None]  # F x n x 2
+    cells = spec.world_to_cell(walk)
+    inside = spec.in_bounds(cells)
+    safe = np.where(inside[..., None], cells, 0)
+    ok = inside & island[safe[..., 0], safe[..., 1]]
+    reached = np.cumprod(ok, axis=1).sum(axis=1)  # steps before the first failure
+    out = points.copy()
+    moved = reached > 0
+    last = cells[np.nonzero(moved)[0], reached[moved] - 1]
+    out[moved] = spec.cell_to_world(last)
+    return out
 
 
 def _unit(v: FloatArray, fallback: FloatArray) -> FloatArray:
@@ -125,25 +139,31 @@ def detect_frontiers(
         return []
     gx, gy = normal_field(unexplored, p.normal_radius_cells)
     robot = np.asarray(robot_xy, dtype=np.float64)
-    out = []
-    for cells in clusters:
-        mean = cells.mean(axis=0)
-        rep = cells[int(np.argmin(((cells - mean) ** 2).sum(axis=1)))]
-        xy = spec.cell_to_world(rep)
-        summed = np.array([gx[cells[:, 0], cells[:, 1]].sum(), gy[cells[:, 0], cells[:, 1]].sum()])
-        normal = _unit(summed, xy - robot)
-        cell = (int(rep[0]), int(rep[1]))
-        view = backoff_viewpoint(spec, island, cell, normal, p.backoff_m)
-        out.append(
-            Frontier(
-                cell,
-                (float(xy[0]), float(xy[1])),
-                (float(normal[0]), float(normal[1])),
-                len(cells),
-                view,
-            )
+    reps = np.array([_representative(c) for c in clusters])
+    points = spec.cell_to_world(reps)
+    normals = np.array(
+        [
+            _unit(np.array([gx[c[:, 0], c[:, 1]].sum(), gy[c[:, 0], c[:, 1]].sum()]), pt - robot)
+            for c, pt in zip(clusters, points, strict=True)
+        ]
+    )
+    views = backoff_viewpoints(spec, island, points, normals, p.backoff_m)
+    return [
+        Frontier(
+            (int(r[0]), int(r[1])),
+            (float(pt[0]), float(pt[1])),
+            (float(nv[0]), float(nv[1])),
+            len(c),
+            (float(v[0]), float(v[1])),
         )
-    return out
+        for c, r, pt, nv, v in zip(clusters, reps, points, normals, views, strict=True)
+    ]
+
+
+def _representative(cells: np.ndarray) -> np.ndarray:
+    """The cluster cell nearest the cluster mean."""
+    mean = cells.mean(axis=0)
+    return np.asarray(cells[int(np.argmin(((cells - mean) ** 2).sum(axis=1)))])
 
 
 def heading_to(src: tuple[float, float], dst: tuple[float, float], default: float) -> float:

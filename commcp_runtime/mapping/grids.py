@@ -77,8 +77,14 @@ def depth_points(
     z = sub[valid].astype(np.float64)
     xn = np.broadcast_to((cols - k[0, 2]) / k[0, 0], sub.shape)[valid]
     yn = np.broadcast_to(((rows - k[1, 2]) / k[1, 1])[:, None], sub.shape)[valid]
-    cam = np.stack([xn * z, yn * z, z], axis=1)
-    return np.asarray(cam @ c2w[:3, :3].T + c2w[:3, 3])
+    x, y = xn * z, yn * z
+    r, t = c2w[:3, :3], c2w[:3, 3]
+    # Written out rather than as an (N x 3) @ (3 x 3) product: BLAS threads gain nothing
+    # on a 3x3 and slow down badly when the cores are shared.
+    out = np.empty((len(z), 3))
+    for row in range(3):
+        out[:, row] = r[row, 0] * x + r[row, 1] * y + r[row, 2] * z + t[row]
+    return out
 
 
 def _stride(depth: NDArray[np.float32], width_px: int) -> int:

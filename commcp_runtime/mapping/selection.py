@@ -66,35 +66,37 @@ class MapView:
 
 
 def sample_along(
-    spec: GridSpec, grid: np.ndarray, frontier: Frontier, length_m: float
-) -> np.ndarray:
-    """Grid values at one-cell steps from the frontier point along its normal (the point
-    itself excluded), for the samples that fall inside the grid."""
-    n = spec.cells(length_m)
-    steps = np.arange(1, n + 1, dtype=np.float64) * spec.voxel
-    pts = np.asarray(frontier.xy) + np.outer(steps, frontier.normal)
-    cells = spec.world_to_cell(pts)
-    cells = cells[spec.in_bounds(cells)]
-    return np.asarray(grid[cells[:, 0], cells[:, 1]])
+    spec: GridSpec, grid: np.ndarray, frontiers: list[Frontier], length_m: float
+) -> FloatArray:
+    """Per frontier, the mean of ``grid`` at one-cell steps from its point along its normal
+    (the point itself excluded), over the samples inside the grid (0 when none is)."""
+    steps = np.arange(1, spec.cells(length_m) + 1, dtype=np.float64) * spec.voxel
+    pts = np.array([f.xy for f in frontiers])[:, None, :]
+    normals = np.array([f.normal for f in frontiers])[:, None, :]
+    cells = spec.world_to_cell(pts + normals * steps[None, :, None])  # F x n x 2
+    inside = spec.in_bounds(cells)
+    safe = np.where(inside[..., None], cells, 0)
+    vals = np.where(inside, grid[safe[..., 0], safe[..., 1]], 0.0).astype(np.float64)
+    return np.asarray(vals.sum(axis=1) / np.maximum(inside.sum(axis=1), 1))
 
 
-def _mean(x: np.ndarray) -> float:
-    return float(np.mean(x)) if len(x) else 0.0
+def exploration_terms(view: MapView, frontiers: list[Frontier], p: SelectionParams) -> FloatArray:
+    """log of exp(unexplored_rate / T) · exp(unoccupied_rate / T), per frontier."""
+    unexplored = sample_along(view.spec, view.unexplored, frontiers, p.unexplored_len_m)
+    unoccupied = 1.0 - sample_along(view.spec, view.occupied, frontiers, p.unoccupied_len_m)
+    return np.asarray(unexplored / p.unexplored_temp + unoccupied / p.unoccupied_temp)
 
 
-def exploration_terms(view: MapView, f: Frontier, p: SelectionParams) -> float:
-    """log of exp(unexplored_rate / T) · exp(unoccupied_rate / T)."""
-    unexplored = _mean(sample_along(view.spec, view.unexplored, f, p.unexplored_len_m))
-    unoccupied = 1.0 - _mean(sample_along(view.spec, view.occupied, f, p.unoccupied_len_m))
-    return unexplored / p.unexplored_temp + unoccupied / p.unoccupied_temp
-
-
-def value_inputs(view: MapView, f: Frontier, p: SelectionParams) -> tuple[float, float]:
-    """(value at the frontier point, mean value along its normal)."""
+def value_inputs(
+    view: MapView, frontiers: list[Frontier], p: SelectionParams
+) -> tuple[FloatArray, FloatArray]:
+    """Per frontier: (value at its point, mean value along its normal)."""
     if view.values is None:
-        return (0.0, 0.0)
-    at_point = float(view.values[f.cell[0], f.cell[1]])
-    return at_point, _mean(sample_along(view.spec, view.values, f, p.value_len_m))
+        zeros = np.zeros(len(frontiers))
+        return zeros, zeros
+    cells = np.array([f.cell for f in frontiers])
+    at_point = np.asarray(view.values[cells[:, 0], cells[:, 1]], dtype=np.float64)
+    return at_point, sample_along(view.spec, view.values, frontiers, p.value_len_m)
 
 
 def log_weights(
@@ -104,14 +106,11 @@ def log_weights(
     use_values: bool,
     p: SelectionParams,
 ) -> FloatArray:
-    out = np.empty(len(frontiers))
-    for i, f in enumerate(frontiers):
-        w = exploration_terms(view, f, p) - distances_m[i] / p.distance_scale_m
-        if use_values:
-            at_point, along = value_inputs(view, f, p)
-            w += at_point / p.point_value_temp + along / p.normal_value_temp
-        out[i] = w
-    return out
+    w = exploration_terms(view, frontiers, p) - distances_m / p.distance_scale_m
+    if use_values:
+        at_point, along = value_inputs(view, frontiers, p)
+        w = w + at_point / p.point_value_temp + along / p.normal_value_temp
+    return np.asarray(w)
 
 
 def _probabilities(log_w: FloatArray) -> FloatArray:
@@ -135,8 +134,8 @@ def frontier_probabilities(
         distances_m = np.linalg.norm(pts - np.asarray(robot_xy), axis=1)
     use_values = step >= p.value_free_steps
     if use_values:
-        inputs = [value_inputs(view, f, p) for f in frontiers]
-        if all(a == 0.0 and b == 0.0 for a, b in inputs):
+        at_point, along = value_inputs(view, frontiers, p)
+        if not (np.any(at_point) or np.any(along)):
             return np.full(len(frontiers), 1.0 / len(frontiers))
     return _probabilities(log_weights(view, frontiers, distances_m, use_values, p))
 

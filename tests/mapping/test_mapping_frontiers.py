@@ -8,6 +8,7 @@ from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics
 from commcp_runtime.mapping.boxworld import two_room_scene
 from commcp_runtime.mapping.frontiers import (
     FrontierParams,
+    backoff_viewpoints,
     cluster_cells,
     detect_frontiers,
     frontier_mask,
@@ -94,3 +95,15 @@ def test_raycast_exploration_of_left_room_leaves_frontier_at_door() -> None:
     for f in frontiers:
         assert f.xy[0] > 5.0 and np.linalg.norm(np.array(f.xy) - door) < 1.8, f
     assert max(f.normal[0] for f in frontiers) > 0.5
+
+
+def test_viewpoint_stays_on_the_island() -> None:
+    spec = GridSpec.from_bounds(0.0, 0.0, 5.0, 5.0)
+    island = spec.zeros_bool()
+    island[10:30, 20] = True  # a 2 m corridor along x at y = 2.05
+    points = spec.cell_to_world(np.array([[12, 20], [12, 20], [12, 20]]))
+    normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0]])
+    views = backoff_viewpoints(spec, island, points, normals, 1.5)
+    np.testing.assert_allclose(views[0], spec.cell_to_world(np.array([10, 20])))  # corridor end
+    np.testing.assert_allclose(views[1], spec.cell_to_world(np.array([27, 20])))  # full 1.5 m
+    np.testing.assert_allclose(views[2], points[2])  # off the corridor at once: stays put
