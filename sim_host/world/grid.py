@@ -61,14 +61,22 @@ class GridSpec:
 
 
 def wall_boxes(walls: Iterable[Wall]) -> list[Box2D]:
-    """Solid wall pieces as boxes, lengthened by half a thickness to close corners."""
+    """Solid wall pieces as boxes.
+
+    A wall's two outer ends are lengthened by half a thickness so that corners close;
+    the edges of door gaps are not, so a doorway keeps its full width.
+    """
     half_t = WALL_THICKNESS / 2.0
     boxes: list[Box2D] = []
     for wall in walls:
-        for (ax, ay), (bx, by) in wall.solid_pieces():
-            half_len = math.hypot(bx - ax, by - ay) / 2.0 + half_t
+        axis = 0 if wall.along_x else 1
+        for a, b in wall.solid_pieces():
+            lo = a[axis] - (half_t if a == wall.start else 0.0)
+            hi = b[axis] + (half_t if b == wall.end else 0.0)
+            mid = (lo + hi) / 2.0
+            cx, cy = (mid, a[1]) if wall.along_x else (a[0], mid)
             yaw = 0.0 if wall.along_x else math.pi / 2.0
-            boxes.append(((ax + bx) / 2.0, (ay + by) / 2.0, half_len, half_t, yaw))
+            boxes.append((cx, cy, (hi - lo) / 2.0, half_t, yaw))
     return boxes
 
 

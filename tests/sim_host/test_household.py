@@ -12,10 +12,10 @@ def test_every_host_is_furniture_and_every_room_is_known() -> None:
         assert spec.hosts, spec.category
         assert all(h in hh.FURNITURE for h in spec.hosts), spec.category
         assert all(c in hh.COLOURS for c in spec.colours), spec.category
-    for spec in hh.FURNITURE.values():
-        assert all(r in hh.ROOM_TYPES for r in spec.rooms), spec.category
-        assert all(c in hh.COLOURS for c in spec.colours), spec.category
-        assert 0 <= spec.count[0] <= spec.count[1]
+    for furniture in hh.FURNITURE.values():
+        assert all(r in hh.ROOM_TYPES for r in furniture.rooms), furniture.category
+        assert all(c in hh.COLOURS for c in furniture.colours), furniture.category
+        assert 0 <= furniture.count[0] <= furniture.count[1]
 
 
 def test_every_room_type_has_required_furniture() -> None:
