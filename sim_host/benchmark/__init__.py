@@ -1,0 +1,1 @@
+"""The MM-EQA benchmark: questions, calibration pairs and benchmark files."""
