@@ -11,10 +11,11 @@ import itertools
 import os
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
+from commcp_runtime.geometry import Pose2D
 from sim_host.navigation import NavGrid
 from sim_host.render import Camera, SceneRenderer
 from sim_host.world import generate_scene
@@ -37,8 +38,11 @@ def main() -> None:
     print(f"cpus={os.cpu_count()} load={os.getloadavg()[0]:.2f}")
     for size in ("small", "medium", "large"):
         seeds = iter(range(1000))
-        ms = _median_ms(lambda size=size, seeds=seeds: generate_scene(next(seeds), size),
-                        args.runs)
+
+        def generate(size: str = size, seeds: Iterator[int] = seeds) -> None:
+            generate_scene(next(seeds), size)
+
+        ms = _median_ms(generate, args.runs)
         s = generate_scene(0, size)
         print(f"generate {size:6s}: {ms:7.1f} ms median of {args.runs}  "
               f"(seed 0: {s.area_m2:.0f} m2, {len(s.rooms)} rooms, {len(s.objects)} objects)")
@@ -52,8 +56,11 @@ def main() -> None:
         camera = Camera(width, height, 120.0, 1.5, -30.0)
         renderer.render(poses[0], camera)  # warm the ray cache
         frames = iter(poses * 2)
-        ms = _median_ms(lambda camera=camera, frames=frames: renderer.render(next(frames), camera),
-                        args.frames)
+
+        def render(camera: Camera = camera, frames: Iterator[Pose2D] = frames) -> None:
+            renderer.render(next(frames), camera)
+
+        ms = _median_ms(render, args.frames)
         print(f"render {width}x{height} (RGB+depth+ids): {ms:7.1f} ms/frame median of "
               f"{args.frames}")
     nav_ms = _median_ms(lambda: NavGrid(scene), 3)
