@@ -38,7 +38,7 @@ def _names(scene: Scene, obj: SceneObject) -> set[str]:
     names = {obj.category, f"{obj.colour} {obj.category}"}
     if obj.host:
         host = next(o for o in scene.objects if o.instance_id == obj.host)
-        names |= {f"{obj.category} on the {host.category}", f"{obj.category} by the {host.category}"}
+        names |= {f"{obj.category} {prep} the {host.category}" for prep in ("on", "by")}
     return names
 
 
