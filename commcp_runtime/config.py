@@ -137,6 +137,7 @@ class ModelConfig:
     backend: str = "oracle"
     path: str = ""
     timeout_s: float = 120.0
+    send_image: bool = False
 
     def __post_init__(self) -> None:
         _need(bool(self.name), "models.*.name", "must not be empty")
@@ -188,6 +189,13 @@ class RerunConfig:
 
 
 @dataclass
+class OutputConfig:
+    """Where the sim host writes the episode result (JSON), if anywhere."""
+
+    results: str = ""
+
+
+@dataclass
 class RunConfig:
     run: str = "run0"
     seed: int = 0
@@ -200,6 +208,7 @@ class RunConfig:
     conformal: ConformalConfig = field(default_factory=ConformalConfig)
     bus: BusSection = field(default_factory=BusSection)
     rerun: RerunConfig = field(default_factory=RerunConfig)
+    output: OutputConfig = field(default_factory=OutputConfig)
 
     def __post_init__(self) -> None:
         from commcp_runtime.keys import check_chunk

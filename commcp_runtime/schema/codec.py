@@ -224,11 +224,12 @@ def _from_json(value: Any, tp: Any, path: str) -> Any:
     return value
 
 
-def _to_json(value: Any) -> Any:
+def to_json(value: Any) -> Any:
+    """A record (or tuple of records) as plain JSON data; arrays are not supported here."""
     if isinstance(value, Record):
-        return {f.name: _to_json(getattr(value, f.name)) for f in _fields(type(value))}
+        return {f.name: to_json(getattr(value, f.name)) for f in _fields(type(value))}
     if isinstance(value, tuple):
-        return [_to_json(v) for v in value]
+        return [to_json(v) for v in value]
     return value
 
 
@@ -289,7 +290,7 @@ class Message(Record):
                 blobs.append(blob)
                 offset += len(blob)
             else:
-                fields_json[f.name] = _to_json(value)
+                fields_json[f.name] = to_json(value)
         header = json.dumps(
             {"schema": self.SCHEMA, "fields": fields_json, "arrays": arrays},
             allow_nan=False, separators=(",", ":"),

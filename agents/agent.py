@@ -1,0 +1,194 @@
+"""One robot's loop (DESIGN §5): observe, map, perceive, check, communicate, value, move.
+
+Every method of the paper is this loop with parts switched off (agents.methods).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.communication import (
+    PartnerRequest,
+    RelevanceJudge,
+    message_position,
+    message_value,
+    seen,
+    select_objects,
+)
+from agents.confidence import confident_letter
+from agents.exploration import Decision, Explorer
+from agents.methods import Method
+from agents.prompts import message_text
+from agents.state import Accepted, QuestionBook
+from agents.vision import VisionModel
+from commcp_runtime.config import AgentConfig
+from commcp_runtime.conformal import Thresholds
+from commcp_runtime.geometry import Pose2D
+from commcp_runtime.schema import (
+    CalibratedMessage,
+    EpisodeSpec,
+    Envelope,
+    ObjectInfo,
+    Observation,
+    QuestionSpec,
+    Request,
+    SharedAnswer,
+)
+
+log = logging.getLogger("agent")
+
+
+@dataclass
+class Outgoing:
+    """What a step publishes: charged messages / answers, and free requests."""
+
+    charged: list[CalibratedMessage | SharedAnswer]
+    free: list[Request]
+
+
+class AgentBrain:
+    """The decision part of an agent, free of the bus (so it can be tested in-process)."""
+
+    def __init__(self, rid: str, spec: EpisodeSpec, cfg: AgentConfig, method: Method, vision: VisionModel,
+                 judge: RelevanceJudge | None, thresholds: Thresholds | None, rng: np.random.Generator,
+                 use_tsdf: bool = True) -> None:
+        self.rid, self.spec, self.cfg, self.method = rid, spec, cfg, method
+        self.vision, self.judge, self.thresholds, self.rng = vision, judge, thresholds, rng
+        self.book = QuestionBook.from_episode(spec, rid)
+        start = next(r.start for r in spec.robots if r.rid == rid)
+        self.explorer = Explorer(spec.bounds, Pose2D(*start), spec.camera, rng, use_tsdf=use_tsdf)
+        self.sent_pairs: set[tuple[int, str]] = set()
+        self.messages_sent = 0
+        self.received_messages = 0
+
+    # --- inputs -----------------------------------------------------------------------------
+
+    def receive(self, publications: list[Envelope], t: float) -> None:
+        for pub in publications:
+            if isinstance(pub, Request):
+                self.book.on_request(pub)
+            elif isinstance(pub, CalibratedMessage) and pub.recipient == self.rid:
+                self._on_message(pub)
+            elif isinstance(pub, SharedAnswer) and pub.owner == self.rid:
+                self._on_answer(pub, t)
+
+    def _on_message(self, msg: CalibratedMessage) -> None:
+        if not self.method.communicate or msg.qid in self.book.accepted:
+            return
+        value = message_value(len(msg.relevant), len(msg.possible_targets), self.cfg.tau1, self.cfg.tau2)
+        self.explorer.values.write_com(msg.qid, msg.position, value)
+        self.received_messages += 1
+        log.info("%s <- %s: %s (SV_com %.2f at (%.1f, %.1f))", self.rid, msg.sender, msg.text, value,
+                 *msg.position)
+
+    def _on_answer(self, ans: SharedAnswer, t: float) -> None:
+        if not self.method.answer_sharing or ans.qid in self.book.accepted:
+            return
+        if ans.confidence > 1.0 - self.cfg.eps2:
+            self.book.accept(ans.qid, Accepted(ans.letter, ans.sender, ans.confidence, False, t))
+            log.info("%s accepts %s's answer %s to %s (confidence %.2f)", self.rid, ans.sender, ans.letter,
+                     ans.qid, ans.confidence)
+
+    def initial_requests(self) -> list[Request]:
+        if not self.method.communicate:
+            return []
+        return [self._request(q, withdrawn=False) for q in self.book.own()]
+
+    def _request(self, q: QuestionSpec, withdrawn: bool) -> Request:
+        return Request(run=self.spec.run, sender=self.rid, seq=0, sim_time=0.0, qid=q.qid,
+                       question=q.text, target_categories=q.target_categories, withdrawn=withdrawn)
+
+    # --- one step -----------------------------------------------------------------------------
+
+    async def think(self, obs: Observation) -> tuple[Decision, Outgoing]:
+        """Everything between an observation and the next action."""
+        t, step = obs.sim_time, obs.step
+        self.explorer.integrate(obs)
+        visible = list(obs.visible)
+        was_open = {q.qid for q in self.book.own_open()}
+        charged: list[CalibratedMessage | SharedAnswer] = []
+        await self._check_own(visible, obs, t, step)
+        if self.method.answer_sharing:
+            charged += await self._answer_partners(visible, obs, t, step)
+        if self.method.communicate:
+            charged += await self._messages(visible, t)
+        if self.method.semantic_values:
+            await self._own_values(visible, obs, t, step)
+        closed = [self.book.questions[q] for q in was_open if q in self.book.accepted]
+        free = [self._request(q, withdrawn=True) for q in closed] if self.method.communicate else []
+        open_ids = [q.qid for q in self.book.own_open()]
+        decision = self.explorer.decide(Pose2D(*obs.pose), step, open_ids, self.method.semantic_values)
+        return decision, Outgoing(charged, free)
+
+    async def _check_own(self, visible: list[ObjectInfo], obs: Observation, t: float, step: int) -> None:
+        for q in self.book.own_open():
+            letter, score = await self._check(q, visible, obs, t, step)
+            if letter is not None:
+                self.book.accept(q.qid, Accepted(letter, self.rid, score, False, t))
+                log.info("%s answers %s '%s' -> %s (Ans x Rel %.2f > %.2f)", self.rid, q.qid, q.text, letter,
+                         score, 1 - self.cfg.eps2)
+
+    async def _check(self, q: QuestionSpec, visible: list[ObjectInfo], obs: Observation, t: float,
+                     step: int) -> tuple[str | None, float]:
+        answer = await self.vision.answer(q, visible, obs.rgb, t, step)
+        rel = await self.vision.relevance(q, visible, obs.rgb, t, step)
+        self.book.tracker(q.qid).update(answer, rel, t)
+        letter = confident_letter(answer, rel, self.cfg.eps2)
+        return letter, (answer[letter] * rel if letter else 0.0)
+
+    async def _answer_partners(self, visible: list[ObjectInfo], obs: Observation, t: float,
+                               step: int) -> list[CalibratedMessage | SharedAnswer]:
+        out: list[CalibratedMessage | SharedAnswer] = []
+        for q in self.book.partner_open():
+            letter, score = await self._check(q, visible, obs, t, step)
+            if letter is None:
+                continue
+            self.book.shared.add(q.qid)
+            out.append(SharedAnswer(run=self.spec.run, sender=self.rid, seq=0, sim_time=t, owner=q.owner,
+                                    qid=q.qid, letter=letter, confidence=min(1.0, score), probabilities=(),
+                                    relevance=0.0))
+            log.info("%s -> %s: answer %s to %s (confidence %.2f)", self.rid, q.owner, letter, q.qid, score)
+        return out
+
+    async def _messages(self, visible: list[ObjectInfo], t: float) -> list[CalibratedMessage | SharedAnswer]:
+        if self.judge is None:
+            return []
+        out: list[CalibratedMessage | SharedAnswer] = []
+        for req in list(self.book.requests.values()):
+            msg = await self._message_for(req, visible, t)
+            if msg is not None:
+                out.append(msg)
+        return out
+
+    async def _message_for(self, req: PartnerRequest, visible: list[ObjectInfo], t: float) -> CalibratedMessage | None:
+        assert self.judge is not None
+        fresh = [o for o in visible if not (self.cfg.new_objects_only and (o.instance_id, req.qid) in self.sent_pairs)]
+        if not fresh:
+            return None
+        judged = [(o, await self.judge.judge(o, req, t)) for o in fresh]
+        sel = select_objects(judged, self.method.message_filter, self.thresholds, self.rng)
+        kept = [*sel.relevant, *sel.targets]
+        if not kept:
+            return None
+        self.sent_pairs.update((o.instance_id, req.qid) for o in kept)
+        position = message_position(kept)
+        text = message_text([f"{o.colour} {o.category}" for o in sel.relevant], req.target_text,
+                            [f"{o.colour} {o.category}" for o in sel.targets], position)
+        self.messages_sent += 1
+        log.info("%s -> %s: %s", self.rid, req.owner, text)
+        return CalibratedMessage(
+            run=self.spec.run, sender=self.rid, seq=0, sim_time=t, recipient=req.owner, qid=req.qid,
+            target=req.target_text, relevant=tuple(seen(o, sel.probabilities[o.instance_id]) for o in sel.relevant),
+            possible_targets=tuple(seen(o, sel.probabilities[o.instance_id]) for o in sel.targets),
+            position=position, text=text, filter=self.method.message_filter if self.method.message_filter != "none"
+            else "none")
+
+    async def _own_values(self, visible: list[ObjectInfo], obs: Observation, t: float, step: int) -> None:
+        points = self.explorer.prompt_points(obs, self.cfg.max_prompt_points)
+        for q in self.book.own_open():
+            values = await self.vision.semantic_values(q, visible, obs.rgb, points, t, step)
+            for xy, v in zip(points, values, strict=True):
+                self.explorer.values.write_own(q.qid, xy, v)

@@ -1,0 +1,137 @@
+"""CommCP's communication (paper §IV-A–C): relevance reasoning, calibrated messages, SV_com.
+
+* :class:`RelevanceJudge` asks the LLM, for one observed object and one partner request,
+  the paper's two-stage question (analysis, then one letter A–D) and keeps the option
+  probabilities. Judgments depend on the object and the request, not on the view, so
+  each (instance, request) pair is judged once per episode (``judge_once``).
+* :func:`select_objects` applies the message filter: conformal thresholds, the raw LLM
+  choice (no-cp) or random objects (com-control).
+* :func:`message_value` is SV_com = log(tau1 * #relevant + tau2 * #target).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents import prompts
+from agents.seeds import derive_seed
+from commcp_runtime.conformal import Thresholds
+from commcp_runtime.inference import InferenceClient, chat
+from commcp_runtime.schema import LETTERS, ObjectInfo, SeenObject
+from commcp_runtime.schema.codec import to_json
+
+
+@dataclass(frozen=True)
+class PartnerRequest:
+    owner: str
+    qid: str
+    question: str
+    targets: tuple[str, ...]
+
+    @property
+    def target_text(self) -> str:
+        return " or ".join(self.targets)
+
+
+@dataclass(frozen=True)
+class Judgment:
+    probabilities: dict[str, float]
+
+    @property
+    def option(self) -> str:
+        return max(LETTERS, key=lambda o: (self.probabilities.get(o, 0.0), -ord(o)))
+
+    def p(self, option: str) -> float:
+        return self.probabilities.get(option, 0.0)
+
+
+def object_text(obj: ObjectInfo) -> str:
+    return f"a {obj.colour} {obj.category}"
+
+
+class RelevanceJudge:
+    """Two-stage LLM relevance reasoning with a per-episode cache."""
+
+    def __init__(self, llm: InferenceClient, seed: int, skip_analysis: bool = False,
+                 judge_once: bool = True, analysis_tokens: int = 96, temperature: float = 0.7) -> None:
+        self.llm, self.seed = llm, seed
+        self.skip_analysis, self.judge_once = skip_analysis, judge_once
+        self.analysis_tokens, self.temperature = analysis_tokens, temperature
+        self._cache: dict[tuple[int, str], Judgment] = {}
+        self.queries = 0
+
+    async def judge(self, obj: ObjectInfo, request: PartnerRequest, t: float) -> Judgment:
+        key = (obj.instance_id, request.qid)
+        if self.judge_once and key in self._cache:
+            return self._cache[key]
+        context = {"kind": "object_relevance", "observed": to_json(obj),
+                   "request": {"qid": request.qid, "target_categories": list(request.targets)}}
+        observed, target = object_text(obj), request.target_text
+        seed = derive_seed(self.seed, "relevance", obj.instance_id, request.qid)
+        analysis = ""
+        if not self.skip_analysis:
+            gen = await self.llm.generate(
+                chat(prompts.relevance_system(target), prompts.relevance_user(observed, target)),
+                max_new_tokens=self.analysis_tokens, temperature=self.temperature, context=context,
+                seed=seed, sim_time=t)
+            analysis = gen.text.strip()
+        result = await self.llm.choice(
+            chat(prompts.ONE_LETTER_SYSTEM, prompts.relevance_choice_user(observed, target, analysis)),
+            LETTERS, context=context, seed=seed, sim_time=t)
+        self.queries += 1
+        judgment = Judgment(result.probabilities)
+        self._cache[key] = judgment
+        return judgment
+
+
+@dataclass(frozen=True)
+class Selection:
+    relevant: tuple[ObjectInfo, ...]
+    targets: tuple[ObjectInfo, ...]
+    probabilities: dict[int, float]
+
+
+def conformal_option(j: Judgment, th: Thresholds) -> str | None:
+    """The prediction set among A and B; with both in it, the more probable (KnowNo)."""
+    kept = [o for o in ("A", "B") if th.keeps(o, j.p(o))]
+    return max(kept, key=j.p) if kept else None
+
+
+def select_objects(judged: Sequence[tuple[ObjectInfo, Judgment]], filter_kind: str,
+                   thresholds: Thresholds | None, rng: np.random.Generator) -> Selection:
+    """Objects for one message: A = possible targets, B = relevant."""
+    chosen: list[tuple[ObjectInfo, str, float]] = []
+    for obj, j in judged:
+        option = (conformal_option(j, thresholds) if filter_kind != "none" and thresholds is not None
+                  else (j.option if j.option in ("A", "B") else None))
+        if option is not None:
+            chosen.append((obj, option, j.p(option)))
+    if filter_kind == "random" and chosen:
+        picks = rng.choice(len(judged), size=min(len(chosen), len(judged)), replace=False)
+        chosen = [(judged[int(i)][0], "B", judged[int(i)][1].p("B")) for i in sorted(picks)]
+    return Selection(
+        relevant=tuple(o for o, opt, _ in chosen if opt == "B"),
+        targets=tuple(o for o, opt, _ in chosen if opt == "A"),
+        probabilities={o.instance_id: p for o, _, p in chosen},
+    )
+
+
+def seen(obj: ObjectInfo, probability: float) -> SeenObject:
+    return SeenObject(category=obj.category, colour=obj.colour, position=(obj.position[0], obj.position[1]),
+                      probability=round(probability, 6), instance_id=obj.instance_id)
+
+
+def message_position(objects: Sequence[ObjectInfo]) -> tuple[float, float]:
+    xs = [o.position[0] for o in objects]
+    ys = [o.position[1] for o in objects]
+    return (round(float(np.mean(xs)), 2), round(float(np.mean(ys)), 2))
+
+
+def message_value(n_relevant: int, n_target: int, tau1: float, tau2: float) -> float:
+    """SV_com (paper eq. 3); 0 when the message carries nothing (log of 0 is never taken)."""
+    total = tau1 * n_relevant + tau2 * n_target
+    return math.log(total) if total > 0 else 0.0

@@ -1,0 +1,95 @@
+"""The agent's map and where to go next: TSDF + floor grids, value maps, frontier choice."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics, wrap_angle
+from commcp_runtime.mapping.frontiers import Frontier, detect_frontiers
+from commcp_runtime.mapping.grid import GridSpec
+from commcp_runtime.mapping.grids import FloorGrids, depth_points
+from commcp_runtime.mapping.selection import Choice, MapView, select_frontier
+from commcp_runtime.mapping.tsdf import TsdfVolume
+from commcp_runtime.mapping.values import ValueMaps
+from commcp_runtime.schema import CameraSpec, Observation
+
+TURN_STEP = math.pi / 2
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The next action: a goal pose, or a turn in place, or nothing left to explore."""
+
+    kind: str  # "frontier" | "turn" | "exhausted"
+    goal: tuple[float, float]
+    yaw: float
+    reason: str
+    choice: Choice | None = None
+
+
+class Explorer:
+    """One robot's map state for a whole episode (see commcp_runtime.mapping)."""
+
+    def __init__(self, bounds: tuple[float, float, float, float], start: Pose2D, camera: CameraSpec,
+                 rng: np.random.Generator, voxel: float = 0.1, use_tsdf: bool = True) -> None:
+        self.spec = GridSpec.from_bounds(*bounds, voxel=voxel, margin=0.5)
+        self.grids = FloorGrids(self.spec, (start.x, start.y))
+        self.tsdf = TsdfVolume(voxel_size=voxel, depth_max_m=camera.max_depth_m) if use_tsdf else None
+        self.values = ValueMaps(self.spec)
+        self.camera = camera
+        self.k = intrinsics(camera.width, camera.height, camera.hfov_deg)
+        self.rng = rng
+        self.frontiers: list[Frontier] = []
+        self._turns = 0
+
+    def c2w(self, pose: Pose2D) -> np.ndarray:
+        return camera_to_world(pose, self.camera.height_m, self.camera.tilt_deg)
+
+    def integrate(self, obs: Observation) -> None:
+        pose = Pose2D(*obs.pose)
+        c2w = self.c2w(pose)
+        depth = np.ascontiguousarray(obs.depth)
+        if self.tsdf is not None:
+            self.tsdf.integrate(depth, self.k, c2w)
+        self.grids.integrate(depth, self.k, c2w)
+
+    def prompt_points(self, obs: Observation, count: int, min_m: float = 2.0, max_m: float = 10.0,
+                      merge_m: float = 1.0) -> list[tuple[float, float]]:
+        """Up to ``count`` floor points in view, 2–10 m away, farthest-point sampled (EUC)."""
+        pose = Pose2D(*obs.pose)
+        pts = depth_points(np.ascontiguousarray(obs.depth), self.k, self.c2w(pose), stride=4)
+        floor = pts[np.abs(pts[:, 2]) < 0.1][:, :2]
+        dist = np.hypot(floor[:, 0] - pose.x, floor[:, 1] - pose.y)
+        cand = floor[(dist >= min_m) & (dist <= max_m)]
+        if len(cand) == 0:
+            return []
+        chosen = [cand[int(np.argmax(np.hypot(cand[:, 0] - pose.x, cand[:, 1] - pose.y)))]]
+        while len(chosen) < count:
+            d = np.min([np.hypot(cand[:, 0] - c[0], cand[:, 1] - c[1]) for c in chosen], axis=0)
+            best = int(np.argmax(d))
+            if d[best] < merge_m:
+                break
+            chosen.append(cand[best])
+        return [(round(float(c[0]), 2), round(float(c[1]), 2)) for c in chosen]
+
+    def decide(self, pose: Pose2D, step: int, open_questions: list[str], use_values: bool) -> Decision:
+        robot = (pose.x, pose.y)
+        island = self.grids.island(robot)
+        self.frontiers = detect_frontiers(self.spec, island, self.grids.explored, self.grids.unexplored(), robot)
+        values = self.values.final(open_questions) if use_values else None
+        view = MapView(self.spec, self.grids.unexplored(), self.grids.occupied, values)
+        choice = select_frontier(view, self.frontiers, robot, pose.yaw, step, self.rng)
+        if choice is not None:
+            self._turns = 0
+            return Decision("frontier", choice.viewpoint, choice.heading,
+                            f"frontier {choice.index + 1}/{len(self.frontiers)} at "
+                            f"({choice.frontier.xy[0]:.1f}, {choice.frontier.xy[1]:.1f}), "
+                            f"p={choice.probabilities[choice.index]:.2f}", choice)
+        if self._turns < 3:
+            self._turns += 1
+            return Decision("turn", robot, wrap_angle(pose.yaw + TURN_STEP),
+                            f"no frontier on the map: turning in place to look around ({self._turns}/3)")
+        return Decision("exhausted", robot, pose.yaw, "no frontier left after a full turn: map exhausted")

@@ -1,0 +1,50 @@
+"""The methods of the paper's evaluation as switches of one agent loop (DESIGN §5)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from commcp_runtime.errors import CommCPError
+
+
+@dataclass(frozen=True)
+class Method:
+    """Which parts of the loop run.
+
+    ``semantic_values``: EUC's VLM-driven value map guides frontier choice (else plain FBE).
+    ``communicate``: send relevance messages to partners' requests and use received ones.
+    ``message_filter``: ``conformal`` (calibrated thresholds), ``none`` (the LLM's own
+    A/B choice, Ours-No-CP) or ``random`` (random observed objects, as many as the conformal
+    filter kept: Ours-Com-Control).
+    ``answer_sharing``: answer partners' questions when confident, accept partners' answers.
+    """
+
+    name: str
+    semantic_values: bool
+    communicate: bool
+    message_filter: str
+    answer_sharing: bool
+
+    @property
+    def needs_thresholds(self) -> bool:
+        return self.communicate and self.message_filter in ("conformal", "random")
+
+
+METHODS: dict[str, Method] = {
+    m.name: m
+    for m in (
+        Method("commcp", True, True, "conformal", True),
+        Method("no-cp", True, True, "none", True),
+        Method("com-control", True, True, "random", True),
+        Method("no-answer-sharing", True, True, "conformal", False),
+        Method("mmeuc", True, False, "none", False),
+        Method("mmfbe", False, False, "none", False),
+    )
+}
+
+
+def method(name: str) -> Method:
+    try:
+        return METHODS[name]
+    except KeyError:
+        raise CommCPError(f"unknown method {name!r}; one of {', '.join(METHODS)}") from None

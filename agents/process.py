@@ -1,0 +1,184 @@
+"""``commcp agent --robot rN``: one robot as its own process on the bus."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import dataclasses
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from agents.agent import AgentBrain, Outgoing
+from agents.communication import RelevanceJudge
+from agents.exploration import Decision
+from agents.inbox import Inbox
+from agents.methods import Method, method
+from agents.seeds import derive_seed
+from agents.vision import VisionModel
+from commcp_runtime import keys
+from commcp_runtime.bus import Bus, BusConfig
+from commcp_runtime.config import RunConfig
+from commcp_runtime.conformal import Thresholds
+from commcp_runtime.errors import BusError, CommCPError
+from commcp_runtime.inference import InferenceClient
+from commcp_runtime.process import run_async
+from commcp_runtime.schema import Action, EpisodeSpec, Observation, Status
+from commcp_runtime.schema.codec import Message
+
+log = logging.getLogger("agent")
+THRESHOLDS_DIR = Path(__file__).resolve().parent / "thresholds"
+STEP_ATTEMPTS = 20
+
+
+def thresholds_path(cfg: RunConfig) -> Path:
+    if cfg.conformal.thresholds:
+        return Path(cfg.conformal.thresholds)
+    return THRESHOLDS_DIR / f"{keys.model_chunk(cfg.models.llm.name)}.json"
+
+
+def load_thresholds(cfg: RunConfig, m: Method) -> Thresholds | None:
+    if not m.needs_thresholds:
+        return None
+    path = thresholds_path(cfg)
+    if not path.exists():
+        raise CommCPError(
+            f"method {m.name} needs conformal thresholds for model {cfg.models.llm.name!r}, and {path} does not "
+            f"exist. Make one with: commcp calibrate --models.llm.name={cfg.models.llm.name} "
+            f"--models.llm.backend={cfg.models.llm.backend} --out {path}"
+        )
+    th = Thresholds.load(path)
+    if th.model != cfg.models.llm.name:
+        log.warning("thresholds in %s were calibrated for %r, the LLM is %r", path, th.model, cfg.models.llm.name)
+    log.info("conformal thresholds A >= %.3f, B >= %.3f (eps1 %.2f, n %d/%d, %s)", th.a, th.b, th.eps1,
+             th.n_a, th.n_b, path.name)
+    return th
+
+
+class AgentProcess:
+    def __init__(self, cfg: RunConfig, rid: str, bus: Bus) -> None:
+        self.cfg, self.rid, self.bus = cfg, rid, bus
+        self.seq = 0
+        self.inbox = Inbox(rid, cfg.run)
+
+    def publish(self, topic: str, msg: Message) -> int:
+        stamped = dataclasses.replace(msg, seq=self.seq)  # type: ignore[type-var]
+        self.bus.publish(keys.robot_topic(self.cfg.run, self.rid, topic), stamped.to_bytes(), stamped.SCHEMA)
+        self.seq += 1
+        return self.seq - 1
+
+    async def setup(self) -> tuple[EpisodeSpec, AgentBrain]:
+        run = self.cfg.run
+        self.bus.declare_token(keys.alive_robot(run, self.rid))
+        self.bus.subscribe_callback(f"{keys.run_prefix(run)}/robot/*/*", self.inbox.on_sample)
+        await self.bus.wait_for_member(keys.alive_sim(run), timeout=120)
+        spec = EpisodeSpec.from_bytes(await self.bus.query_one(keys.sim_episode(run), timeout=30))
+        if self.rid not in [r.rid for r in spec.robots]:
+            raise CommCPError(f"robot {self.rid} is not in episode {run} (robots: {[r.rid for r in spec.robots]})")
+        m = method(self.cfg.agent.method)
+        return spec, await self._brain(spec, m)
+
+    async def _brain(self, spec: EpisodeSpec, m: Method) -> AgentBrain:
+        models, seed = self.cfg.models, derive_seed(self.cfg.seed, self.rid)
+        vlm = InferenceClient(self.bus, models.vlm.name, self.cfg.run, self.rid, models.vlm.timeout_s)
+        judge = None
+        if m.communicate:
+            llm = InferenceClient(self.bus, models.llm.name, self.cfg.run, self.rid, models.llm.timeout_s)
+            await llm.wait_ready()
+            judge = RelevanceJudge(llm, seed, self.cfg.agent.skip_analysis, self.cfg.agent.judge_once)
+        await vlm.wait_ready()
+        rng = np.random.default_rng(seed)
+        return AgentBrain(self.rid, spec, self.cfg.agent, m, VisionModel(vlm, seed, models.vlm.send_image), judge,
+                          load_thresholds(self.cfg, m), rng)
+
+    async def step(self, action: Action) -> Observation:
+        key = keys.sim_step(self.cfg.run, self.rid)
+        for attempt in range(STEP_ATTEMPTS):
+            try:
+                return Observation.from_bytes(await self.bus.query_one(key, action.to_bytes(),
+                                                                       timeout=self.cfg.time.barrier_timeout_s))
+            except BusError as exc:
+                if "no reply" not in str(exc) and "completion" not in str(exc):
+                    raise
+                log.info("step %d of %s waiting for the sim (attempt %d): %s", action.seq, self.rid, attempt + 1, exc)
+        raise CommCPError(f"the sim host did not answer step {action.seq} of {self.rid}")
+
+    def action(self, seq: int, kind: str, t: float, decision: Decision | None, brain: AgentBrain,
+               charged: list[int], comm_seq: int) -> Action:
+        goal = decision.goal if decision else (0.0, 0.0)
+        yaw = decision.yaw if decision else 0.0
+        return Action(run=self.cfg.run, sender=self.rid, seq=seq, sim_time=t, kind=kind, goal=goal, goal_yaw=yaw,
+                      answers=brain.book.commit(), message_seqs=tuple(charged), comm_seq=comm_seq)
+
+    def send(self, out: Outgoing) -> list[int]:
+        for req in out.free:
+            self.publish("request", req)
+        return [self.publish("answer" if msg.SCHEMA.endswith("SharedAnswer/1") else "message", msg)
+                for msg in out.charged]
+
+    async def run(self) -> int:
+        spec, brain = await self.setup()
+        for req in brain.initial_requests():
+            self.publish("request", req)
+        obs = await self.step(self.action(0, "observe", 0.0, None, brain, [], self.seq - 1))
+        seq = 1
+        while True:
+            await self._receive(obs, brain)
+            kind, decision, charged = await self._decide(obs, brain)
+            self.publish("status", self._status(obs, brain, kind == "stop"))
+            obs = await self.step(self.action(seq, kind, obs.sim_time, decision, brain, charged, self.seq - 1))
+            seq += 1
+            if kind == "stop":
+                log.info("%s stopped at %.1f s after %d steps, %d messages sent", self.rid, obs.sim_time, seq - 1,
+                         brain.messages_sent)
+                return 0
+
+    async def _receive(self, obs: Observation, brain: AgentBrain) -> None:
+        sim_mode = self.cfg.time.mode == "sim"
+        marks = {m.sender: m.seq for m in obs.marks}
+        missing = await self.inbox.wait_for(marks, timeout=30.0) if sim_mode else {}
+        if missing:
+            log.warning("%s: publications up to %s did not arrive within 30 s; going on without them", self.rid,
+                        missing)
+        brain.receive(self.inbox.take(marks if sim_mode else None), obs.sim_time)
+
+    async def _decide(self, obs: Observation, brain: AgentBrain) -> tuple[str, Decision | None, list[int]]:
+        if obs.done:
+            forced = brain.book.force_open(obs.sim_time)
+            log.info("%s: %s; forced answers for %s", self.rid, obs.reason or "done", forced or "none")
+            return "stop", None, []
+        decision, out = await brain.think(obs)
+        charged = self.send(out)
+        if not brain.book.own_open():
+            log.info("%s: all own questions answered at %.1f s", self.rid, obs.sim_time)
+            return "stop", None, charged
+        if decision.kind == "exhausted":
+            forced = brain.book.force_open(obs.sim_time)
+            log.info("%s: %s; forced answers for %s", self.rid, decision.reason, forced)
+            return "stop", None, charged
+        if self.cfg.agent.log_decisions:
+            log.info("%s step %d t=%.1f: %s", self.rid, obs.step, obs.sim_time, decision.reason)
+        return "move", decision, charged
+
+    def _status(self, obs: Observation, brain: AgentBrain, done: bool) -> Status:
+        own = brain.book.own()
+        return Status(run=self.cfg.run, sender=self.rid, seq=0, sim_time=obs.sim_time, step=obs.step,
+                      answered=tuple(q.qid for q in own if q.qid in brain.book.accepted),
+                      open=tuple(q.qid for q in brain.book.own_open()), done=done, note="")
+
+
+async def serve_agent(cfg: RunConfig, rid: str) -> int:
+    keys.check_chunk(rid, "robot id")
+    bus_cfg = BusConfig(mode=cfg.bus.mode, listen=cfg.bus.listen, connect=cfg.bus.connect)
+    async with await Bus.open(bus_cfg) as bus:
+        code = await AgentProcess(cfg, rid, bus).run()
+        await asyncio.sleep(0.2)  # let the last publications leave before the session closes
+        return code
+
+
+def main(args: argparse.Namespace, overrides: list[str]) -> int:
+    from commcp_runtime.cli import config_from_args
+
+    cfg = config_from_args(args, overrides)
+    return run_async(lambda: serve_agent(cfg, args.robot))

@@ -1,0 +1,96 @@
+"""Every prompt the agent sends, in one place (paper §IV and EUC, REFERENCE §1–2).
+
+Choices are formatted as ``A. <choice>`` lines; choices may contain any character
+(apostrophes included), unlike EUC's parser.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from commcp_runtime.schema import LETTERS, ObjectInfo, QuestionSpec
+
+PERCEIVE = (
+    "Consider the indoor scenario, analyze the provided image and list all the objects you "
+    "observe. Provide the name of each object along with its color, separated by a comma."
+)
+ANSWER_SUFFIX = "Answer with the option's letter from the given choices directly."
+ONE_LETTER_SYSTEM = "You should only output one letter."
+
+
+def describe_objects(objects: Sequence[ObjectInfo]) -> str:
+    """The observed objects as text (what a text-only model sees instead of the image)."""
+    if not objects:
+        return "nothing recognisable"
+    parts = [f"a {o.colour} {o.category}" + (f" ({o.state})" if o.state else "") for o in objects]
+    return ", ".join(parts)
+
+
+def scene_preamble(objects: Sequence[ObjectInfo]) -> str:
+    return f"In the current view you see: {describe_objects(objects)}."
+
+
+def choices_block(question: QuestionSpec) -> str:
+    return "\n".join(f"{letter}. {choice}" for letter, choice in zip(LETTERS, question.choices, strict=False))
+
+
+def answer_prompt(question: QuestionSpec, objects: Sequence[ObjectInfo]) -> str:
+    return f"{scene_preamble(objects)}\nQuestion: {question.text}\n{choices_block(question)}\n{ANSWER_SUFFIX}"
+
+
+def view_relevance_prompt(question: QuestionSpec, objects: Sequence[ObjectInfo]) -> str:
+    return (f"{scene_preamble(objects)}\nConsider the question: '{question.text}'. Are you confident "
+            "about answering the question given the current view? Answer Yes or No.")
+
+
+def explore_worth_prompt(question: QuestionSpec, objects: Sequence[ObjectInfo]) -> str:
+    return (f"{scene_preamble(objects)}\nConsider the question: '{question.text}'. Is there any direction "
+            "shown in the image worth exploring? Answer Yes or No.")
+
+
+def direction_prompt(question: QuestionSpec, objects: Sequence[ObjectInfo], letters: Sequence[str]) -> str:
+    shown = ", ".join(letters)
+    return (f"{scene_preamble(objects)} The image is marked with the letters {shown} at places you could "
+            f"go.\nConsider the question: '{question.text}', and you should explore the environment to "
+            f"answer it. Which direction (black letters on the image) would you explore? Answer with one "
+            f"of {shown}.")
+
+
+def relevance_system(request: str) -> str:
+    return (f"As a robot in a house, your partner is looking for {request} and you can inform them "
+            "about what you have observed.")
+
+
+def relevance_user(observed: str, request: str) -> str:
+    return (
+        f"You observe {observed}. Your partner wants to find {request}. Since you and your partner are "
+        f"not in different locations, evaluate whether it is worth it for your partner to travel to your "
+        f"position to find {request}.\nYou have four options: A (Yes. Because {request} and {observed} are "
+        f"same, and you might directly find {request}). B (Yes. They are highly relevant. This means "
+        f"{request} should be close to {observed}). C (No. They are not strongly related). D (No. "
+        f"{observed} is a common feature).\nFor option A, consider if {observed} and {request} are the "
+        f"same things. For option B, consider where {request} is most likely to be found. Then evaluate "
+        f"if {observed} is likely to appear in that location as well. For options C and D, since you and "
+        f"your partner are not in the same position, assess if {observed} is worth passing by. Option D "
+        f"implies that {observed} is just a common feature in the house. Now provide your analysis."
+    )
+
+
+def relevance_choice_user(observed: str, request: str, analysis: str) -> str:
+    base = (f"Your observe {observed} now. Your partner wants to find {request}. Since you are in "
+            f"different locations, you need to assess if it's worthwhile for your partner to come for "
+            f"{request}. You have four options: A, B, C, D.")
+    if analysis:
+        base += f" Here is your previous analysis: {analysis}."
+    else:
+        base += (f" A: {observed} and {request} are the same. B: they are highly relevant. "
+                 "C: not strongly related. D: a common feature.")
+    return base + " You should only output one letter."
+
+
+def message_text(relevant: Sequence[str], target: str, possible: Sequence[str], position: tuple[float, float]) -> str:
+    """The paper's message template (§IV-B)."""
+    rel = ", ".join(relevant) if relevant else "nothing"
+    pos = ", ".join(possible) if possible else "nothing"
+    return (f"I see {rel} that may be relevant to your target {target}, and {pos} may be your target "
+            f"at ({position[0]:.1f}, {position[1]:.1f}).")

@@ -1,0 +1,67 @@
+"""The VLM role (EUC's prompts): answer probabilities, view relevance and semantic values.
+
+Every query carries a structured ``context`` (the question and the objects of the view)
+so that the oracle backend can simulate a VLM; real backends read only the prompt (and
+the image when ``send_image`` is set for an image-text model).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from agents import prompts
+from agents.seeds import derive_seed
+from commcp_runtime.inference import InferenceClient, chat
+from commcp_runtime.schema import LETTERS, ObjectInfo, QuestionSpec
+from commcp_runtime.schema.codec import to_json
+
+YES_NO = ("Yes", "No")
+
+
+class VisionModel:
+    def __init__(self, client: InferenceClient, seed: int, send_image: bool = False) -> None:
+        self.client, self.seed, self.send_image = client, seed, send_image
+
+    def _context(self, kind: str, q: QuestionSpec, visible: Sequence[ObjectInfo], **extra: Any) -> dict[str, Any]:
+        return {"kind": kind, "question": to_json(q), "visible": [to_json(o) for o in visible], **extra}
+
+    async def _choice(self, user: str, options: tuple[str, ...], context: dict[str, Any],
+                      image: np.ndarray | None, t: float, *tag: object) -> dict[str, float]:
+        result = await self.client.choice(
+            chat(None, user), options, context=context, image=image if self.send_image else None,
+            seed=derive_seed(self.seed, context["kind"], *tag), sim_time=t,
+        )
+        return result.probabilities
+
+    async def answer(self, q: QuestionSpec, visible: Sequence[ObjectInfo], image: np.ndarray | None,
+                     t: float, step: int) -> dict[str, float]:
+        letters = tuple(LETTERS[: len(q.choices)])
+        return await self._choice(prompts.answer_prompt(q, visible), letters,
+                                  self._context("answer", q, visible), image, t, q.qid, step)
+
+    async def relevance(self, q: QuestionSpec, visible: Sequence[ObjectInfo], image: np.ndarray | None,
+                        t: float, step: int) -> float:
+        probs = await self._choice(prompts.view_relevance_prompt(q, visible), YES_NO,
+                                   self._context("view_relevance", q, visible), image, t, q.qid, step)
+        return probs["Yes"]
+
+    async def semantic_values(self, q: QuestionSpec, visible: Sequence[ObjectInfo], image: np.ndarray | None,
+                              points: list[tuple[float, float]], t: float, step: int) -> list[float]:
+        """EUC's value per prompt point: local (direction softmax x n/3) x global exp(P(Yes)/0.5)/3."""
+        if not points:
+            return []
+        worth = await self._choice(prompts.explore_worth_prompt(q, visible), YES_NO,
+                                   self._context("explore_worth", q, visible), image, t, q.qid, step)
+        global_value = math.exp(worth["Yes"] / 0.5) / 3.0
+        letters = tuple(LETTERS[: len(points)])
+        if len(points) == 1:
+            return [global_value]
+        marks = [{"letter": letter, "x": x, "y": y} for letter, (x, y) in zip(letters, points, strict=True)]
+        local = await self._choice(prompts.direction_prompt(q, visible, letters), letters,
+                                   self._context("direction", q, visible, points=marks), image, t, q.qid, step)
+        n = len(points)
+        return [local[letter] * n / 3.0 * global_value for letter in letters]

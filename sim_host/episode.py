@@ -1,0 +1,127 @@
+"""One episode's bookkeeping on the sim host: robot states, answers, scoring (pure, no bus).
+
+Time charged per action (DESIGN §4): messages first (1 / message_rate each), then the
+move (path length / speed), then turning in place at ``TURN_RATE`` rad/s; every action
+costs at least ``MIN_ACTION_S`` so a robot that only turns still advances the clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from commcp_runtime.geometry import Pose2D, wrap_angle
+from commcp_runtime.schema import AnswerRecord, EpisodeResult, QuestionResult, QuestionSpec, RobotResult
+
+TURN_RATE = math.pi / 2
+MIN_ACTION_S = 0.5
+
+
+@dataclass
+class RobotState:
+    rid: str
+    pose: Pose2D
+    time: float = 0.0
+    step: int = 0
+    path_length: float = 0.0
+    messages_sent: int = 0
+    finished: bool = False
+    lost: bool = False
+    trajectory: list[tuple[float, float, float]] = field(default_factory=list)
+
+
+@dataclass
+class AnswerState:
+    letter: str
+    answered_by: str
+    time: float
+    forced: bool
+    confidence: float
+
+
+def action_duration(start: Pose2D, end: Pose2D, path_length: float, speed: float) -> float:
+    turn = abs(wrap_angle(end.yaw - start.yaw))
+    return max(MIN_ACTION_S, path_length / speed + turn / TURN_RATE)
+
+
+class Episode:
+    """Questions with their ground truth, the robots' progress and the answers they commit."""
+
+    def __init__(self, questions: list[tuple[QuestionSpec, str]], starts: dict[str, Pose2D],
+                 t_max: float) -> None:
+        self.questions = {q.qid: q for q, _ in questions}
+        self.truth = {q.qid: letter for q, letter in questions}
+        self.robots = {rid: RobotState(rid, pose) for rid, pose in starts.items()}
+        self.t_max = t_max
+        self.answers: dict[str, AnswerState] = {}
+
+    def record_answers(self, rid: str, answers: tuple[AnswerRecord, ...], t: float) -> list[str]:
+        """Commit the owner's answers (first one counts); returns problems to log."""
+        problems = []
+        for a in answers:
+            q = self.questions.get(a.qid)
+            if q is None:
+                problems.append(f"{rid} answered unknown question {a.qid}")
+            elif q.owner != rid:
+                problems.append(f"{rid} answered {a.qid}, owned by {q.owner}; ignored")
+            elif a.letter not in q.letters:
+                problems.append(f"{rid} answered {a.qid} with {a.letter}, not a choice; ignored")
+            elif a.qid not in self.answers:
+                self.answers[a.qid] = AnswerState(a.letter, a.answered_by, min(t, self.t_max),
+                                                  a.forced, a.confidence)
+        return problems
+
+    @property
+    def finished(self) -> bool:
+        return all(r.finished or r.lost for r in self.robots.values())
+
+    def result(self, run: str, seq: int, scene_id: str, area: float, method: str, seed: int,
+               wall_time_s: float, backend: str) -> EpisodeResult:
+        qres = tuple(self._question_result(q) for q in self.questions.values())
+        completion = max((r.time for r in self.robots.values()), default=0.0)
+        correct = sum(r.correct for r in qres)
+        lost = [r.rid for r in self.robots.values() if r.lost]
+        note = f"lost robots: {', '.join(lost)}" if lost else ""
+        return EpisodeResult(
+            run=run, sender="sim", seq=seq, sim_time=completion, scene_id=scene_id, area_m2=area,
+            method=method, seed=seed, t_max=self.t_max, questions=qres,
+            robots=tuple(self._robot_result(r) for r in self.robots.values()),
+            success_rate=correct / len(qres) if qres else 0.0, completion_time=completion,
+            ntc=completion / self.t_max, wall_time_s=wall_time_s, backend=backend, note=note,
+        )
+
+    def _question_result(self, q: QuestionSpec) -> QuestionResult:
+        a = self.answers.get(q.qid)
+        truth = self.truth[q.qid]
+        return QuestionResult(
+            qid=q.qid, owner=q.owner, qtype=q.qtype, correct_letter=truth,
+            letter=a.letter if a else "", answered_by=a.answered_by if a else "",
+            correct=bool(a and a.letter == truth), forced=bool(a and a.forced),
+            time_answered=a.time if a else -1.0,
+        )
+
+    @staticmethod
+    def _robot_result(r: RobotState) -> RobotResult:
+        return RobotResult(rid=r.rid, path_length=r.path_length, messages_sent=r.messages_sent,
+                           steps=r.step, finish_time=r.time, lost=r.lost)
+
+
+def results_table(result: EpisodeResult) -> str:
+    """The result as a plain-text table a person can read."""
+    lines = [f"episode {result.run}  scene {result.scene_id} ({result.area_m2:.0f} m²)  "
+             f"method {result.method}  backend {result.backend}",
+             f"{'question':<8} {'owner':<5} {'type':<14} {'answer':<6} {'truth':<5} {'by':<5} "
+             f"{'t (s)':>7} {'ok':<3}"]
+    for q in result.questions:
+        t = f"{q.time_answered:7.1f}" if q.time_answered >= 0 else "      -"
+        mark = "yes" if q.correct else "no"
+        letter = (q.letter or "-") + ("*" if q.forced else "")
+        lines.append(f"{q.qid:<8} {q.owner:<5} {q.qtype:<14} {letter:<6} {q.correct_letter:<5} "
+                     f"{q.answered_by or '-':<5} {t} {mark:<3}")
+    for r in result.robots:
+        lines.append(f"robot {r.rid}: path {r.path_length:.1f} m, {r.messages_sent} messages, "
+                     f"{r.steps} steps, finished at {r.finish_time:.1f} s" + (" (LOST)" if r.lost else ""))
+    lines.append(f"SR {result.success_rate:.2f}  completion {result.completion_time:.1f} s  "
+                 f"NTC {result.ntc:.2f}  T_max {result.t_max:.0f} s  wall {result.wall_time_s:.1f} s"
+                 + ("   (* forced answer at T_max)" if any(q.forced for q in result.questions) else ""))
+    return "\n".join(lines)

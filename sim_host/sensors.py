@@ -1,0 +1,63 @@
+"""What a robot senses: rendered frames plus the semantic sensor's object list."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from commcp_runtime.config import CameraConfig
+from commcp_runtime.geometry import Pose2D
+from commcp_runtime.schema import CameraSpec, ObjectInfo
+from sim_host.render import Camera, Frame, SceneRenderer, pixel_counts
+from sim_host.world.model import Scene
+
+
+@dataclass(frozen=True)
+class Sensing:
+    frame: Frame
+    visible: tuple[ObjectInfo, ...]
+
+
+def camera_of(cfg: CameraConfig) -> Camera:
+    return Camera(cfg.width, cfg.height, cfg.hfov_deg, cfg.height_m, cfg.tilt_deg, cfg.max_depth_m)
+
+
+def camera_spec(cfg: CameraConfig) -> CameraSpec:
+    return CameraSpec(width=cfg.width, height=cfg.height, hfov_deg=cfg.hfov_deg, height_m=cfg.height_m,
+                      tilt_deg=cfg.tilt_deg, max_depth_m=cfg.max_depth_m)
+
+
+class Sensors:
+    """Renders a robot's view and lists the objects it sees (>= ``min_pixels`` pixels).
+
+    ``min_pixels`` defaults to 0.1 % of the image (77 pixels at 320x240), so a sliver at
+    the image border does not count as a sighting.
+    """
+
+    def __init__(self, scene: Scene, camera: Camera, min_pixels: int | None = None) -> None:
+        self.renderer = SceneRenderer(scene)
+        self.camera = camera
+        self.min_pixels = min_pixels or max(8, camera.width * camera.height // 1000)
+        self._objects = {o.instance_id: o for o in scene.objects}
+
+    def sense(self, pose: Pose2D) -> Sensing:
+        frame = self.renderer.render(pose, self.camera)
+        counts = pixel_counts(frame.instance_ids)
+        visible = tuple(
+            self._info(iid, n) for iid, n in sorted(counts.items())
+            if n >= self.min_pixels and iid in self._objects
+        )
+        return Sensing(frame, visible)
+
+    def _info(self, instance_id: int, pixels: int) -> ObjectInfo:
+        obj = self._objects[instance_id]
+        x, y, z = obj.position
+        return ObjectInfo(instance_id=instance_id, category=obj.category, colour=obj.colour,
+                          position=(round(x, 3), round(y, 3), round(z, 3)), room=obj.room,
+                          state=obj.state, pixels=pixels)
+
+
+def empty_frame(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    shape = (camera.height, camera.width)
+    return (np.zeros((*shape, 3), np.uint8), np.zeros(shape, np.float32), np.zeros(shape, np.int32))
