@@ -1,0 +1,109 @@
+"""``commcp up`` and ``commcp demo``: one run's processes, started and supervised locally."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import sys
+
+from commcp_runtime import keys
+from commcp_runtime.config import ModelConfig, RunConfig, to_overrides
+from commcp_runtime.errors import CommCPError
+from commcp_runtime.launcher import ProcSpec, free_port, launch, module_argv
+
+# Agents and the sim are many small numpy processes on few cores: one BLAS thread each.
+SMALL_PROCESS_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def rerun_overrides(values: list[str] | None) -> list[str]:
+    if not values:
+        return []
+    mode, *rest = values
+    out = [f"rerun.mode={mode}"]
+    if rest:
+        out.append(f"rerun.target={rest[0]}")
+    return out
+
+
+def worker_models(cfg: RunConfig) -> list[ModelConfig]:
+    """One worker per distinct (name, backend) among the model roles the method needs."""
+    from agents.methods import method
+
+    roles = [cfg.models.vlm] + ([cfg.models.llm] if method(cfg.agent.method).communicate else [])
+    seen: dict[tuple[str, str], ModelConfig] = {}
+    for model in roles:
+        key = (model.name, model.backend)
+        if key in seen and seen[key].path != model.path:
+            raise CommCPError(f"model {model.name!r} is configured with two paths")
+        seen.setdefault(key, model)
+    return list(seen.values())
+
+
+def process_specs(cfg: RunConfig, port: int, worker_endpoint: str | None) -> list[ProcSpec]:
+    hub = f"tcp/127.0.0.1:{port}"
+    base = [o for o in to_overrides(cfg) if not o.startswith("bus.")]
+    peer = [f"--{o}" for o in base] + ["--connect", worker_endpoint or hub, "--connect", hub] if worker_endpoint \
+        else [f"--{o}" for o in base] + ["--connect", hub]
+    specs = [ProcSpec("sim", module_argv("commcp_runtime", "sim", *[f"--{o}" for o in base], "--listen", hub),
+                      primary=True, env=SMALL_PROCESS_ENV)]
+    if worker_endpoint is None:
+        for model in worker_models(cfg):
+            for i in range(cfg.models.replicas):
+                name = f"worker-{keys.model_chunk(model.name)}" + (f"-{i}" if cfg.models.replicas > 1 else "")
+                argv = module_argv("commcp_runtime", "worker", "--model", model.name, "--backend", model.backend,
+                                   "--replica", f"{cfg.run}-{i}", "--connect", hub,
+                                   *(["--path", model.path] if model.path else []))
+                specs.append(ProcSpec(name, argv))
+    for i in range(cfg.robots.count):
+        specs.append(ProcSpec(f"r{i}", module_argv("commcp_runtime", "agent", "--robot", f"r{i}", *peer),
+                              env=SMALL_PROCESS_ENV))
+    return specs
+
+
+def up_config(args: argparse.Namespace, overrides: list[str]) -> RunConfig:
+    from commcp_runtime.cli import config_from_args
+
+    extra = list(overrides)
+    if getattr(args, "robots", None) is not None:
+        extra.append(f"robots.count={args.robots}")
+    if getattr(args, "method", None):
+        extra.append(f"agent.method={args.method}")
+    extra += rerun_overrides(getattr(args, "rerun", None))
+    return config_from_args(args, extra)
+
+
+def main(args: argparse.Namespace, overrides: list[str]) -> int:
+    cfg = up_config(args, overrides)
+    return run_up(cfg, getattr(args, "worker_connect", None))
+
+
+def run_up(cfg: RunConfig, worker_endpoint: str | None = None) -> int:
+    port = free_port()
+    specs = process_specs(cfg, port, worker_endpoint)
+    names = ", ".join(s.name for s in specs)
+    print(f"[up] run {cfg.run}: {cfg.robots.count} robots, method {cfg.agent.method}, "
+          f"llm {cfg.models.llm.backend}:{cfg.models.llm.name}, vlm {cfg.models.vlm.backend}:{cfg.models.vlm.name}; "
+          f"processes {names}; bus tcp/127.0.0.1:{port}", flush=True)
+    return asyncio.run(launch(specs))
+
+
+DEMO_DEFAULTS = [
+    "run=demo", "scene.size=small", "scene.seed=3", "robots.count=2", "agent.method=commcp",
+    "models.llm.name=smollm2", "models.llm.backend=transformers", "models.vlm.name=oracle",
+    "models.vlm.backend=oracle", "agent.log_decisions=false",
+]
+
+
+def demo_main(args: argparse.Namespace, overrides: list[str]) -> int:
+    defaults = list(DEMO_DEFAULTS)
+    if getattr(args, "oracle_llm", False):
+        defaults += ["models.llm.name=oracle", "models.llm.backend=oracle"]
+    cfg = up_config(args, defaults + list(overrides))
+    print("[demo] CommCP on a small procedural household with 2 robots. Relevance reasoning (messages) "
+          f"uses the LLM {cfg.models.llm.backend}:{cfg.models.llm.name}; the VLM role (answers, view "
+          "relevance, semantic values) is the ORACLE backend, a simulated VLM driven by the sim's ground "
+          "truth, because no VLM weights ship offline.", flush=True)
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    sys.stdout.flush()
+    return run_up(cfg)
