@@ -229,7 +229,8 @@ def _pick(pools: dict[str, list[Draft]], order: list[str], count: int) -> list[D
                     continue
                 picked.append(draft)
                 texts.add(draft.text)
-                subjects.add(single) if single else None
+                if single:
+                    subjects.add(single)
                 break
             if len(picked) == count:
                 break

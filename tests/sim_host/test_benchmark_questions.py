@@ -9,29 +9,31 @@ import pytest
 
 from commcp_runtime.schema.messages import QUESTION_TYPES
 from sim_host.benchmark.phrases import plural, room_phrase
-from sim_host.benchmark.questions import generate_questions
+from sim_host.benchmark.questions import Question, generate_questions
 from sim_host.benchmark.questions_check import CheckFailure, check_question
-from sim_host.world import generate_scene
+from sim_host.world import Scene, generate_scene
+
+Generated = list[tuple[Scene, list[Question]]]
 
 SIZES = ("small", "medium", "large")
 
 
 @pytest.fixture(scope="module")
-def generated() -> list:
-    out = []
+def generated() -> Generated:
+    out: Generated = []
     for i in range(10):
         scene = generate_scene(100 + i, SIZES[i % 3])
         out.append((scene, generate_questions(scene, np.random.default_rng(i))))
     return out
 
 
-def test_independent_check_agrees(generated: list) -> None:
+def test_independent_check_agrees(generated: Generated) -> None:
     for scene, questions in generated:
         for spec, letter in questions:
             check_question(scene, spec, letter)
 
 
-def test_checker_catches_wrong_letters(generated: list) -> None:
+def test_checker_catches_wrong_letters(generated: Generated) -> None:
     scene, questions = generated[0]
     for spec, letter in questions:
         wrong = next(x for x in spec.letters if x != letter)
@@ -39,7 +41,7 @@ def test_checker_catches_wrong_letters(generated: list) -> None:
             check_question(scene, spec, wrong)
 
 
-def test_balance_owners_and_prefixes(generated: list) -> None:
+def test_balance_owners_and_prefixes(generated: Generated) -> None:
     totals: Counter[str] = Counter()
     for _, questions in generated:
         assert len(questions) >= 12
@@ -54,7 +56,7 @@ def test_balance_owners_and_prefixes(generated: list) -> None:
     assert min(totals.values()) >= 20
 
 
-def test_choice_shapes(generated: list) -> None:
+def test_choice_shapes(generated: Generated) -> None:
     letters: Counter[str] = Counter()
     for scene, questions in generated:
         rooms = {r.name for r in scene.rooms}
@@ -76,7 +78,7 @@ def test_choice_shapes(generated: list) -> None:
     assert {"A", "B", "C", "D"} <= set(letters)
 
 
-def test_existence_is_balanced(generated: list) -> None:
+def test_existence_is_balanced(generated: Generated) -> None:
     answers = Counter(letter for _, qs in generated for s, letter in qs if s.qtype == "existence")
     assert answers["A"] > 0 and answers["B"] > 0
     assert abs(answers["A"] - answers["B"]) <= max(answers.values()) // 2 + 1

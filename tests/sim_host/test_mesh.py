@@ -36,7 +36,7 @@ ANNOTATIONS = (f"{HM3D_HEADER}\n"
 
 def _box(lo: tuple[float, float, float], hi: tuple[float, float, float],
          rgb: tuple[int, int, int]) -> o3d.geometry.TriangleMesh:
-    box = o3d.geometry.TriangleMesh.create_box(*(h - lo_ for lo_, h in zip(lo, hi, strict=True)))
+    box = o3d.geometry.TriangleMesh.create_box(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])
     box.translate(lo)
     box.paint_uniform_color(np.array(rgb) / 255.0)
     return box
@@ -89,7 +89,7 @@ def mesh_file(request: pytest.FixtureRequest, tmp_path: Path) -> Path:
     path = tmp_path / f"00001-test.semantic.{request.param}"
     y_up = _to_y_up(_world_z_up())
     if request.param == "ply":
-        assert o3d.io.write_triangle_mesh(str(path), y_up)
+        assert o3d.io.write_triangle_mesh(path, y_up)
     else:
         write_glb(path, y_up)
     (tmp_path / "00001-test.semantic.txt").write_text(ANNOTATIONS)
@@ -137,7 +137,7 @@ def test_free_space_and_paths(mesh_file: Path) -> None:
 
 def test_z_up_input(tmp_path: Path) -> None:
     path = tmp_path / "scene.ply"
-    o3d.io.write_triangle_mesh(str(path), _world_z_up())
+    o3d.io.write_triangle_mesh(path, _world_z_up())
     (tmp_path / "scene.txt").write_text(ANNOTATIONS)
     mesh = load_mesh_scene(path, up="z")
     assert mesh.scene.object(9).position[2] == pytest.approx(0.91)
