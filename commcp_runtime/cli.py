@@ -90,7 +90,7 @@ def _up_parser(sub: Any) -> None:
 def _tool_parsers(sub: Any) -> None:
     bench = _add(sub, "benchmark", "MM-EQA benchmark files: generate scenes and questions", bus=False)
     bench.add_argument("action", choices=("generate", "summary"))
-    bench.add_argument("--out", default="data/mmeqa", help="output directory")
+    bench.add_argument("--out", default="data/mmeqa", help="output directory (--seed sets the scene plan's seed, default 2024)")
     bench.add_argument("--test-scenes", type=int, default=70)
     bench.add_argument("--calibration-scenes", type=int, default=20)
     cal = _add(sub, "calibrate", "conformal calibration of the relevance reasoning (thresholds file)", bus=False)

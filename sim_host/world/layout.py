@@ -200,6 +200,7 @@ def _place_door(rng: np.random.Generator, adj: _Adjacency, rooms: tuple[Room, ..
     split = adj.split
     half = DOOR_WIDTH / 2.0
     lo, hi = split.lo + DOOR_MARGIN + half, split.hi - DOOR_MARGIN - half
+    hi = max(hi, lo)  # an edge exactly door-sized leaves lo > hi by rounding
     along = round(_snap(float(rng.uniform(lo, hi)), 0.05), 3)
     along = min(max(along, lo), hi)
     centre = (along, split.fixed) if split.along_x else (split.fixed, along)
