@@ -130,15 +130,15 @@ def available_backends() -> list[str]:
     return sorted(set(_REGISTRY) | set(_BUILTIN_MODULES))
 
 
-def create_backend(name: str, **options: Any) -> Backend:
-    """Build the backend registered as ``name`` with its keyword options."""
-    if name not in _REGISTRY and name in _BUILTIN_MODULES:
-        importlib.import_module(_BUILTIN_MODULES[name])
-    factory = _REGISTRY.get(name)
+def create_backend(backend: str, /, **options: Any) -> Backend:
+    """Build the backend registered as ``backend`` with its keyword options (``name`` is one)."""
+    if backend not in _REGISTRY and backend in _BUILTIN_MODULES:
+        importlib.import_module(_BUILTIN_MODULES[backend])
+    factory = _REGISTRY.get(backend)
     if factory is None:
-        raise CommCPError(f"unknown backend {name!r}; available: {available_backends()}")
+        raise CommCPError(f"unknown backend {backend!r}; available: {available_backends()}")
     try:
         inspect.signature(factory).bind(**options)
     except TypeError as exc:
-        raise CommCPError(f"bad options for backend {name!r}: {exc}") from exc
+        raise CommCPError(f"bad options for backend {backend!r}: {exc}") from exc
     return factory(**options)

@@ -1,0 +1,183 @@
+"""The inference worker process: one model replica served over the bus.
+
+Queryables (DESIGN §2): ``commcp/infer/<model>/{choice,generate}/<replica>`` (the
+per-replica keys the agents' client uses) and ``commcp/infer/<model>/{choice,generate}``;
+liveliness token ``commcp/alive/infer/<model>/<replica>``, declared once the model is
+loaded. Each query is decoded (schema-validated), turned into a backend item and sent
+through a :class:`~inference_worker.batching.Batcher`; the reply carries the timing and
+batch size. A full queue answers with an error starting ``overload:`` so the client
+retries another replica; a bad query (e.g. a multi-token option) fails alone with its
+reason in ``error``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import itertools
+import logging
+import os
+import re
+import socket
+from typing import Any
+
+from commcp_runtime import keys
+from commcp_runtime.bus import Bus, BusConfig
+from commcp_runtime.errors import CommCPError
+from commcp_runtime.process import run_async
+from commcp_runtime.schema import ChoiceQuery, ChoiceReply, GenerateQuery, GenerateReply
+from inference_worker.backends.base import Backend, ChoiceItem, GenerateItem, create_backend
+from inference_worker.batching import Batcher, OverloadError, Timed
+
+log = logging.getLogger(__name__)
+
+
+def default_replica_id() -> str:
+    """``<host>-<pid>``, cleaned into a key chunk."""
+    host = re.sub(r"[^A-Za-z0-9_.-]", "-", socket.gethostname()).strip("-.") or "host"
+    return f"{host}-{os.getpid()}"
+
+
+class WorkerServer:
+    """Serves one backend's choice and generate queries, batched."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        backend: Backend,
+        model: str,
+        replica: str,
+        *,
+        max_batch_size: int = 16,
+        window_s: float = 0.005,
+        max_pending: int = 256,
+        backend_label: str = "",
+    ) -> None:
+        self.bus, self.backend, self.model = bus, backend, model
+        self.backend_label = (backend_label or backend.name)[:64]
+        self.replica = keys.check_chunk(replica, "replica id")
+        batching: dict[str, Any] = {
+            "max_batch_size": max_batch_size,
+            "window_s": window_s,
+            "max_pending": max_pending,
+        }
+        self.choices: Batcher[ChoiceItem, list[float]] = Batcher(backend.choice_batch, **batching)
+        self.generations: Batcher[GenerateItem, str] = Batcher(backend.generate_batch, **batching)
+        self._seq = itertools.count()
+
+    def serve(self) -> None:
+        """Declare the queryables, then the liveliness token."""
+        for kind, handler in (("choice", self.on_choice), ("generate", self.on_generate)):
+            self.bus.queryable(keys.infer_replica(self.model, kind, self.replica), handler)
+            self.bus.queryable(keys.infer(self.model, kind), handler)
+        self.bus.declare_token(keys.alive_infer(self.model, self.replica))
+        log.info("serving %s (backend %s%s) as replica %s", self.model, self.backend.name,
+                 ", oracle" if self.backend.is_oracle else "", self.replica)  # fmt: skip
+
+    async def close(self) -> None:
+        await self.choices.close()
+        await self.generations.close()
+
+    async def on_choice(self, _key: str, payload: bytes) -> bytes:
+        query = ChoiceQuery.from_bytes(payload)
+        item = ChoiceItem(
+            messages=tuple((m.role, m.content) for m in query.messages),
+            options=tuple(query.options),
+            image=query.image,
+            context=dict(query.context),
+            seed=query.seed,
+        )
+        timed, error = await self._run(self.choices, item, query.model)
+        reply = ChoiceReply(
+            **self._envelope(query.run, query.sim_time, query.model, timed, error),
+            options=tuple(query.options),
+            probabilities=tuple(timed.value) if timed else (),
+        )
+        return reply.to_bytes()
+
+    async def on_generate(self, _key: str, payload: bytes) -> bytes:
+        query = GenerateQuery.from_bytes(payload)
+        item = GenerateItem(
+            messages=tuple((m.role, m.content) for m in query.messages),
+            max_new_tokens=query.max_new_tokens,
+            temperature=query.temperature,
+            image=query.image,
+            context=dict(query.context),
+            seed=query.seed,
+        )
+        timed, error = await self._run(self.generations, item, query.model)
+        reply = GenerateReply(
+            **self._envelope(query.run, query.sim_time, query.model, timed, error),
+            text=timed.value if timed else "",
+        )
+        return reply.to_bytes()
+
+    async def _run(
+        self, batcher: Batcher[Any, Any], item: Any, model: str
+    ) -> tuple[Timed[Any] | None, str]:
+        """(result, "") or (None, reason) — reasons go back in the reply's ``error``."""
+        if keys.model_chunk(model) != keys.model_chunk(self.model):
+            return None, f"this replica serves {self.model!r}, not {model!r}"
+        try:
+            return await batcher.submit(item), ""
+        except OverloadError as exc:
+            return None, f"overload: {exc}"
+        except CommCPError as exc:
+            return None, str(exc)[:2000]
+
+    def _envelope(
+        self, run: str, sim_time: float, model: str, timed: Timed[Any] | None, error: str
+    ) -> dict[str, Any]:
+        return {
+            "run": run,
+            "sender": self.replica,
+            "seq": next(self._seq),
+            "sim_time": sim_time,
+            "model": model,
+            "backend": self.backend_label,
+            "oracle": self.backend.is_oracle,
+            "error": error,
+            "queue_s": timed.queue_s if timed else 0.0,
+            "compute_s": timed.compute_s if timed else 0.0,
+            "batch_size": timed.batch_size if timed else 0,
+            "replica": self.replica,
+        }
+
+
+def backend_options(backend: str, model: str, path: str) -> dict[str, Any]:
+    """Constructor options for the named backend from the worker's command line."""
+    if backend == "transformers":
+        return {"model": path or None, "name": model}
+    if backend == "oracle":
+        return {"name": model}
+    return {"model": path} if path else {}
+
+
+async def serve_worker(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    """Load the backend, join the bus, serve until cancelled."""
+    options = backend_options(args.backend, args.model, args.path)
+    backend = await asyncio.to_thread(create_backend, args.backend, **options)
+    if not backend.is_oracle:  # the first forward pass is slow; pay it before joining
+        warm = ChoiceItem(messages=(("user", "Answer A or B."),), options=("A", "B"))
+        await asyncio.to_thread(backend.choice_batch, [warm])
+    async with await Bus.open(bus_config) as bus:
+        server = WorkerServer(
+            bus, backend, args.model, args.replica or default_replica_id(),
+            max_batch_size=args.max_batch, window_s=args.batch_window_ms / 1000.0,
+            max_pending=args.max_pending, backend_label=args.backend,
+        )  # fmt: skip
+        server.serve()
+        try:
+            await asyncio.Event().wait()
+        finally:
+            await server.close()
+    return 0
+
+
+def main(args: argparse.Namespace, overrides: list[str]) -> int:
+    """``commcp worker`` entry point."""
+    from commcp_runtime.cli import config_from_args
+
+    cfg = config_from_args(args, overrides)
+    bus_config = BusConfig(mode=cfg.bus.mode, listen=cfg.bus.listen, connect=cfg.bus.connect)
+    return run_async(lambda: serve_worker(args, bus_config))
