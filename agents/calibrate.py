@@ -48,22 +48,23 @@ async def judge_pairs(judge: RelevanceJudge, pairs: list[CalibrationPair], jobs:
     """Judge every pair (several in flight, so a batching worker can batch), with progress."""
     sem = asyncio.Semaphore(jobs)
     done = 0
-    start = time.perf_counter()
+    start = last = time.perf_counter()
 
     async def one(i: int, pair: CalibrationPair) -> Judgment:
-        nonlocal done
+        nonlocal done, last
         async with sem:
             req = PartnerRequest("partner", f"cal{i}", "", (pair.target_category,))
             j = await judge.judge(pair_object(i, pair), req, 0.0)
         done += 1
-        rate = done / max(time.perf_counter() - start, 1e-9)
-        sys.stderr.write(f"\r[calibrate] {done}/{len(pairs)} pairs, {rate:.2f}/s, "
-                         f"ETA {(len(pairs) - done) / rate:5.0f} s ")
+        now = time.perf_counter()
+        if now - last >= 2.0 or done == len(pairs):
+            last = now
+            rate = done / max(now - start, 1e-9)
+            sys.stderr.write(f"[calibrate] {done}/{len(pairs)} pairs, {rate:.2f}/s, "
+                             f"ETA {(len(pairs) - done) / rate:.0f} s\n")
         return j
 
-    results = await asyncio.gather(*(one(i, p) for i, p in enumerate(pairs)))
-    sys.stderr.write("\n")
-    return list(results)
+    return list(await asyncio.gather(*(one(i, p) for i, p in enumerate(pairs))))
 
 
 def true_probs(pairs: list[CalibrationPair], judged: list[Judgment], option: str) -> list[float]:
@@ -96,7 +97,7 @@ def report(th: Thresholds) -> str:
 
 async def run_calibration(cfg: RunConfig, args: argparse.Namespace, judge: RelevanceJudge) -> int:
     pairs = cap(load_pairs(Path(args.data) / "calibration" / "pairs.json"), args.max_pairs)
-    used = [p for p in pairs if p.option in ("A", "B")] + [p for p in pairs if p.option in ("C", "D")]
+    used = [p for p in pairs if p.option in ("A", "B")]  # only true-A and true-B scores calibrate
     cal, held = split_by_scene(used) if args.check else (used, [])
     log.info("judging %d calibration pairs%s with %s", len(cal) + len(held),
              f" ({len(cal)} to calibrate, {len(held)} held out)" if held else "", cfg.models.llm.name)

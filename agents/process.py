@@ -35,7 +35,8 @@ STEP_ATTEMPTS = 20
 def thresholds_path(cfg: RunConfig) -> Path:
     if cfg.conformal.thresholds:
         return Path(cfg.conformal.thresholds)
-    return THRESHOLDS_DIR / f"{keys.model_chunk(cfg.models.llm.name)}.json"
+    mode = "-direct" if cfg.agent.skip_analysis else ""  # one-stage reasoning has its own scores
+    return THRESHOLDS_DIR / f"{keys.model_chunk(cfg.models.llm.name)}{mode}.json"
 
 
 def load_thresholds(cfg: RunConfig, m: Method) -> Thresholds | None:
@@ -46,7 +47,8 @@ def load_thresholds(cfg: RunConfig, m: Method) -> Thresholds | None:
         raise CommCPError(
             f"method {m.name} needs conformal thresholds for model {cfg.models.llm.name!r}, and {path} does not "
             f"exist. Make one with: commcp calibrate --models.llm.name={cfg.models.llm.name} "
-            f"--models.llm.backend={cfg.models.llm.backend} --out {path}"
+            f"--models.llm.backend={cfg.models.llm.backend} --agent.skip_analysis={cfg.agent.skip_analysis} "
+            f"--out {path}"
         )
     th = Thresholds.load(path)
     if th.model != cfg.models.llm.name:

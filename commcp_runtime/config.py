@@ -158,7 +158,7 @@ class ModelsConfig:
 
 @dataclass
 class ConformalConfig:
-    eps1: float = 0.1
+    eps1: float = 0.2
     thresholds: str = ""
 
     def __post_init__(self) -> None:
