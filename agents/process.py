@@ -17,6 +17,7 @@ from agents.inbox import Inbox
 from agents.methods import Method, method
 from agents.seeds import derive_seed
 from agents.vision import VisionModel
+from agents.viz import AgentViz
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.config import RunConfig
@@ -63,6 +64,7 @@ class AgentProcess:
         self.cfg, self.rid, self.bus = cfg, rid, bus
         self.seq = 0
         self.inbox = Inbox(rid, cfg.run)
+        self.viz = AgentViz(cfg, rid)
 
     def publish(self, topic: str, msg: Message) -> int:
         stamped = dataclasses.replace(msg, seq=self.seq)  # type: ignore[type-var]
@@ -128,6 +130,7 @@ class AgentProcess:
         while True:
             await self._receive(obs, brain)
             kind, decision, charged = await self._decide(obs, brain)
+            self.viz.step(obs, brain, decision)
             self.publish("status", self._status(obs, brain, kind == "stop"))
             obs = await self.step(self.action(seq, kind, obs.sim_time, decision, brain, charged, self.seq - 1))
             seq += 1
@@ -143,7 +146,9 @@ class AgentProcess:
         if missing:
             log.warning("%s: publications up to %s did not arrive within 30 s; going on without them", self.rid,
                         missing)
-        brain.receive(self.inbox.take(marks if sim_mode else None), obs.sim_time)
+        publications = self.inbox.take(marks if sim_mode else None)
+        self.viz.received(publications, obs)
+        brain.receive(publications, obs.sim_time)
 
     async def _decide(self, obs: Observation, brain: AgentBrain) -> tuple[str, Decision | None, list[int]]:
         if obs.done:
@@ -152,6 +157,7 @@ class AgentProcess:
             return "stop", None, []
         decision, out = await brain.think(obs)
         charged = self.send(out)
+        self.viz.sent(out, obs)
         if not brain.book.own_open():
             log.info("%s: all own questions answered at %.1f s", self.rid, obs.sim_time)
             return "stop", None, charged

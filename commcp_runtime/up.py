@@ -79,13 +79,18 @@ def main(args: argparse.Namespace, overrides: list[str]) -> int:
 
 
 def run_up(cfg: RunConfig, worker_endpoint: str | None = None) -> int:
+    from commcp_runtime.viz import launch as viz_launch
+
     port = free_port()
-    specs = process_specs(cfg, port, worker_endpoint)
+    run_cfg, viewers = viz_launch.prepare(cfg)  # rerun: serve adds the viewer, save clears old parts
+    specs = viewers + process_specs(run_cfg, port, worker_endpoint)
     names = ", ".join(s.name for s in specs)
     print(f"[up] run {cfg.run}: {cfg.robots.count} robots, method {cfg.agent.method}, "
           f"llm {cfg.models.llm.backend}:{cfg.models.llm.name}, vlm {cfg.models.vlm.backend}:{cfg.models.vlm.name}; "
           f"processes {names}; bus tcp/127.0.0.1:{port}", flush=True)
-    return asyncio.run(launch(specs))
+    code = asyncio.run(launch(specs))
+    viz_launch.finish(run_cfg)  # rerun save: merge the processes' parts into one file
+    return code
 
 
 DEMO_DEFAULTS = [

@@ -1,0 +1,224 @@
+"""What one agent logs to Rerun each step (entity tree in docs/rerun.md).
+
+On the event loop only cheap snapshots are taken (copies of the grids, references to the
+observation's fresh images); building archetypes and logging happen on the sink's thread.
+With ``rerun.mode = off`` every call returns at once and rerun is never imported.
+"""
+
+from __future__ import annotations
+
+import atexit
+import logging
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.agent import AgentBrain, Outgoing
+from agents.exploration import Decision
+from commcp_runtime.config import RunConfig
+from commcp_runtime.mapping.grid import GridSpec
+from commcp_runtime.schema import CalibratedMessage, Envelope, Observation, Request, SharedAnswer
+from commcp_runtime.viz import Sink, open_sink, paths
+
+if TYPE_CHECKING:
+    from rerun import GridMap, RecordingStream
+    from rerun.components import Colormap
+
+log = logging.getLogger("viz")
+MAP_Z = -0.02
+MARK_Z = 0.15
+SENT, RECEIVED = (255, 150, 40), (60, 200, 255)
+
+
+@dataclass(frozen=True)
+class MapSnapshot:
+    """Copies of one agent's map state at one step."""
+
+    spec: GridSpec
+    explored: NDArray[np.bool_]
+    occupied: NDArray[np.bool_]
+    values: NDArray[np.float64] | None
+    frontiers: list[tuple[float, float]]
+    weights: list[float]
+    goal: tuple[float, float] | None
+    pose: tuple[float, float, float]
+    path: list[tuple[float, float]]
+
+    def log(self, rec: RecordingStream, rid: str) -> None:
+        import rerun as rr
+
+        rec.log(paths.robot(rid, "map/grid"), grid_map(self.spec, occupancy(self.explored, self.occupied),
+                                                       rr.components.Colormap.RvizMap))
+        if self.values is not None:
+            rec.log(paths.robot(rid, "values"), grid_map(self.spec, value_image(self.values),
+                                                         rr.components.Colormap.Viridis))
+        rec.log(paths.robot(rid, "map/frontiers"), rr.Points3D(
+            [(x, y, MARK_Z) for x, y in self.frontiers], radii=[0.1 + 0.4 * w for w in self.weights],
+            labels=[f"{w:.2f}" for w in self.weights], colors=(255, 210, 0)))
+        goal = [(*self.goal, MARK_Z)] if self.goal else []
+        rec.log(paths.robot(rid, "map/goal"), rr.Points3D(goal, radii=0.15, colors=(255, 60, 60)))
+        x, y, yaw = self.pose
+        rec.log(paths.robot(rid, "map/pose"), rr.Arrows3D(origins=[(x, y, MARK_Z)],
+                                                         vectors=[(0.8 * np.cos(yaw), 0.8 * np.sin(yaw), 0.0)],
+                                                         radii=0.08, labels=[rid], colors=(255, 255, 255)))
+        rec.log(paths.robot(rid, "map/path"), rr.LineStrips3D([[(px, py, MARK_Z) for px, py in self.path]],
+                                                              radii=0.04, colors=(255, 120, 200)))
+
+
+def occupancy(explored: NDArray[np.bool_], occupied: NDArray[np.bool_]) -> NDArray[np.uint8]:
+    """ROS occupancy convention for the RvizMap colormap: 0 free, 100 occupied, 255 unknown."""
+    out = np.full(explored.shape, 255, dtype=np.uint8)
+    out[explored] = 0
+    out[occupied] = 100
+    return out
+
+
+def value_image(values: NDArray[np.float64]) -> NDArray[np.uint8]:
+    top = float(values.max()) if values.size else 0.0
+    scaled = values / top if top > 1e-9 else np.zeros_like(values)
+    return np.asarray(np.clip(scaled * 255.0, 0, 255), dtype=np.uint8)
+
+
+def grid_map(spec: GridSpec, cells: NDArray[np.uint8], colormap: Colormap) -> GridMap:
+    """A grid indexed [ix, iy] as a GridMap whose lower-left corner is the grid origin."""
+    import rerun as rr
+
+    rows = np.ascontiguousarray(cells.T)  # row iy, column ix; row 0 is the lowest y
+    fmt = rr.components.ImageFormat(width=spec.nx, height=spec.ny, color_model="L", channel_datatype="U8")
+    return rr.GridMap(data=rows.tobytes(), format=fmt, cell_size=spec.voxel,
+                      translation=[spec.origin_x, spec.origin_y, MAP_Z], colormap=colormap)
+
+
+def log_camera(rec: RecordingStream, rid: str, obs: Observation) -> None:
+    import rerun as rr
+
+    rec.log(paths.robot(rid, "camera/rgb"), rr.Image(obs.rgb))
+    rec.log(paths.robot(rid, "camera/depth"), rr.DepthImage(obs.depth, meter=1.0))
+    ids = obs.instance
+    seg = ids.astype(np.uint16) if ids.size == 0 or (ids.min() >= 0 and ids.max() < 65536) else ids.astype(np.uint32)
+    rec.log(paths.robot(rid, "camera/instance"), rr.SegmentationImage(seg))
+
+
+def snapshot(brain: AgentBrain, obs: Observation, decision: Decision | None, path: list[tuple[float, float]],
+             ) -> MapSnapshot:
+    ex = brain.explorer
+    values = ex.values.final([q.qid for q in brain.book.own_open()]) if brain.method.semantic_values else None
+    choice = decision.choice if decision else None
+    weights = [float(p) for p in choice.probabilities] if choice is not None else [0.0] * len(ex.frontiers)
+    goal = decision.goal if decision and decision.kind == "frontier" else None
+    return MapSnapshot(ex.spec, ex.grids.explored.copy(), ex.grids.occupied.copy(), values,
+                       [f.xy for f in ex.frontiers], weights, goal, obs.pose, list(path))
+
+
+def describe(pub: Envelope, me: str, sent: bool) -> tuple[str, tuple[float, float] | None] | None:
+    """A text-log line for a publication (and the map position it speaks of), or None."""
+    arrow = "->" if sent else "<-"
+    if isinstance(pub, CalibratedMessage) and (sent or pub.recipient == me):
+        other = pub.recipient if sent else pub.sender
+        return f"{me} {arrow} {other} [{pub.qid}] message: {pub.text}", pub.position
+    if isinstance(pub, SharedAnswer) and (sent or pub.owner == me):
+        other = pub.owner if sent else pub.sender
+        return f"{me} {arrow} {other} [{pub.qid}] answer {pub.letter} (confidence {pub.confidence:.2f})", None
+    if isinstance(pub, Request) and (sent or pub.sender != me):
+        verb = "withdraws" if pub.withdrawn else "asks"
+        who = me if sent else pub.sender
+        return f"{who} {verb} [{pub.qid}] {pub.question}", None
+    return None
+
+
+@dataclass
+class _Marks:
+    """Map positions of the messages this robot sent or received (all kept, logged together)."""
+
+    xy: list[tuple[float, float]]
+    labels: list[str]
+    colors: list[tuple[int, int, int]]
+
+
+class AgentViz:
+    """Owned by an agent process: one call per step and per publication batch."""
+
+    def __init__(self, cfg: RunConfig, rid: str, sink: Sink | None = None) -> None:
+        self.rid = rid
+        self.sink = sink if sink is not None else open_sink(cfg.rerun, cfg.run, rid)
+        self.path: list[tuple[float, float]] = []
+        self.marks = _Marks([], [], [])
+        self.status: tuple[tuple[str, ...], tuple[str, ...]] | None = None
+        self.steps, self.spent_s = 0, 0.0
+        if self.sink.enabled:
+            atexit.register(self.report)
+
+    def step(self, obs: Observation, brain: AgentBrain, decision: Decision | None) -> None:
+        """After a decision: camera, map, frontiers, goal, pose and path, status changes."""
+        if not self.sink.enabled:
+            return
+        start = time.perf_counter()
+        self.path.append((obs.pose[0], obs.pose[1]))
+        snap = snapshot(brain, obs, decision, self.path)
+        self.sink.submit(lambda rec: _step_job(rec, self.rid, obs, snap), obs.sim_time, obs.step)
+        self._status(brain, obs)
+        self.steps += 1
+        self.spent_s += time.perf_counter() - start
+
+    def _status(self, brain: AgentBrain, obs: Observation) -> None:
+        answered = tuple(sorted(q for q in brain.book.accepted if brain.book.questions[q].owner == self.rid))
+        still = tuple(q.qid for q in brain.book.own_open())
+        if (answered, still) == self.status:
+            return
+        self.status = (answered, still)
+        text = f"{self.rid} step {obs.step}: answered {list(answered) or '-'}, open {list(still) or '-'}"
+        self.sink.submit(lambda rec: _text(rec, paths.robot(self.rid, "status"), text), obs.sim_time, obs.step)
+
+    def sent(self, out: Outgoing, obs: Observation) -> None:
+        self._publications([*out.charged, *out.free], obs, sent=True)
+
+    def received(self, pubs: list[Envelope], obs: Observation) -> None:
+        self._publications(pubs, obs, sent=False)
+
+    def _publications(self, pubs: list[Envelope], obs: Observation, sent: bool) -> None:
+        if not self.sink.enabled or not pubs:
+            return
+        start = time.perf_counter()
+        lines = [d for d in (describe(p, self.rid, sent) for p in pubs) if d is not None]
+        for text, xy in lines:
+            if xy is not None:
+                self.marks.xy.append(xy)
+                self.marks.labels.append(text.split(" [", 1)[0])
+                self.marks.colors.append(SENT if sent else RECEIVED)
+        if lines:
+            marks = _Marks(list(self.marks.xy), list(self.marks.labels), list(self.marks.colors))
+            texts = [text for text, _ in lines]
+            self.sink.submit(lambda rec: _comm(rec, self.rid, texts, marks), obs.sim_time, obs.step)
+        self.spent_s += time.perf_counter() - start
+
+    def report(self) -> None:
+        if self.steps:
+            log.info("rerun: %s logged %d steps, %.2f ms per step on the event loop", self.rid, self.steps,
+                     1000 * self.spent_s / self.steps)
+
+    def close(self) -> None:
+        self.sink.close()
+
+
+def _step_job(rec: RecordingStream, rid: str, obs: Observation, snap: MapSnapshot) -> None:
+    log_camera(rec, rid, obs)
+    snap.log(rec, rid)
+
+
+def _text(rec: RecordingStream, path: str, text: str) -> None:
+    import rerun as rr
+
+    rec.log(path, rr.TextLog(text, level="INFO"))
+
+
+def _comm(rec: RecordingStream, rid: str, texts: list[str], marks: _Marks) -> None:
+    import rerun as rr
+
+    for text in texts:
+        rec.log(paths.robot(rid, "comm"), rr.TextLog(text, level="INFO"))
+    if marks.xy:
+        rec.log(paths.robot(rid, "map/messages"), rr.Points3D(
+            [(x, y, MARK_Z) for x, y in marks.xy], radii=0.2, colors=marks.colors, labels=marks.labels))
