@@ -104,9 +104,13 @@ def _tool_parsers(sub: Any) -> None:
     ev.add_argument("--methods", default="commcp,no-cp,com-control,no-answer-sharing,mmeuc,mmfbe")
     ev.add_argument("--split", default="test")
     ev.add_argument("--robots", type=int, default=2)
-    ev.add_argument("--seeds", type=int, default=3)
+    ev.add_argument("--out", help="results directory (same as the positional RESULTS)")
+    ev.add_argument("--seeds", type=int, help="seeds per (method, scene) (default 3; 1 with --quick)")
+    ev.add_argument("--scenes", type=int, help="first N scenes of the split (default all; 3 with --quick)")
+    ev.add_argument("--data", default="data/mmeqa", help="benchmark directory (generated when missing)")
+    ev.add_argument("--timeout", type=float, default=300.0, help="hard per-episode wall-clock limit (s)")
     ev.add_argument("--jobs", type=int, default=2)
-    ev.add_argument("--quick", action="store_true")
+    ev.add_argument("--quick", action="store_true", help="3 scenes, 1 seed (smoke preset)")
 
 
 def config_from_args(args: argparse.Namespace, overrides: Sequence[str]) -> RunConfig:
