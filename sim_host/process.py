@@ -26,6 +26,7 @@ from sim_host.clock import Scheduler
 from sim_host.episode import Episode, action_duration, results_table
 from sim_host.loading import World, load_world
 from sim_host.sensors import Sensors, camera_of, camera_spec
+from sim_host.viz import SimViz
 
 log = logging.getLogger("sim")
 JOIN_TIMEOUT_S = 120.0
@@ -43,6 +44,7 @@ class SimHost:
         self._next_seq = {rid: 0 for rid in world.starts}
         self.done = asyncio.Event()
         self._started = time.perf_counter()
+        self.viz = SimViz(cfg, world.scene, list(world.starts), [q for q, _ in world.questions])
 
     def _episode_spec(self) -> EpisodeSpec:
         scene, cfg = self.world.scene, self.cfg
@@ -117,6 +119,7 @@ class SimHost:
             return self._observation(rid, None, done=True, reason="robot already stopped").to_bytes()
         for problem in self.episode.record_answers(rid, action.answers, robot.time):
             log.warning("%s", problem)
+        self.viz.answers(self.episode, rid, robot.time, robot.step)
         t = self.scheduler.record_messages(rid, robot.time, action.message_seqs, action.comm_seq)
         robot.messages_sent += len(action.message_seqs)
         if action.kind == "stop":
@@ -163,6 +166,7 @@ class SimHost:
             self.cfg.seed, time.perf_counter() - self._started, backend_label(self.cfg),
         )
         self.bus.publish(keys.results(self.cfg.run), result.to_bytes())
+        self.viz.result(result)
         print(results_table(result), flush=True)
         if self.cfg.output.results:
             path = Path(self.cfg.output.results)
