@@ -180,10 +180,14 @@ class Bus:
 
     # --- publish / subscribe --------------------------------------------------------------
 
-    def publish(self, key: str, payload: bytes, encoding: str | None = None) -> None:
+    def publish(self, key: str, payload: bytes, encoding: str | None = None, lossy: bool = False) -> None:
+        """Publish ``payload``. By default congestion blocks the sender instead of dropping
+        the sample (Zenoh's default for puts is to drop): the protocol's messages must all
+        arrive. ``lossy=True`` is for high-rate data where the newest sample is enough."""
         if self._closed:
             raise BusError(f"publish on {key}: bus is closed")
-        self.session.put(key, payload, encoding=encoding)
+        control = zenoh.CongestionControl.DROP if lossy else zenoh.CongestionControl.BLOCK
+        self.session.put(key, payload, encoding=encoding, congestion_control=control)
 
     def subscribe(self, key: str, maxsize: int = 1024) -> Subscription:
         sub = Subscription(self, maxsize)

@@ -2,10 +2,9 @@
 
 Children are started with ``subprocess`` (never ``fork`` after a Zenoh session exists), in
 their own process groups so that the launcher decides how they stop: on Ctrl-C, on
-SIGTERM, when the primary process (the sim host) ends, or when any process fails, every
-child gets SIGINT, then SIGTERM, then SIGKILL, each after a grace period. Their output is
-streamed line by line with a ``[name]`` prefix. The exit code is non-zero if any child
-failed.
+SIGTERM or when the primary process (the sim host) ends, every child gets SIGINT, then SIGTERM, then SIGKILL, each after a grace period. Their output is
+streamed line by line with a ``[name]`` prefix. A child that fails does not end the run
+(the sim host goes on without a lost robot), but the exit code is then non-zero.
 """
 
 from __future__ import annotations
@@ -117,8 +116,11 @@ async def _watch(running: list[_Running], interrupted: asyncio.Event) -> None:
             pending.discard(stop_wait)
             for task in done:
                 r = waits[task]
-                if r.spec.primary or _failed(r):
+                if r.spec.primary:
                     return
+                if _failed(r):  # the run goes on: the sim schedules around a lost robot
+                    sys.stdout.write(f"[up] {r.spec.name} exited with code {r.proc.returncode}; "
+                                     "the run goes on without it\n")
     finally:
         stop_wait.cancel()
 

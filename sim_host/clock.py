@@ -23,6 +23,7 @@ import bisect
 from dataclasses import dataclass, field
 
 THINKING, PENDING, OUT = "thinking", "pending", "out"
+FREE_DELAY = 1e-3
 
 
 @dataclass
@@ -30,6 +31,7 @@ class _Robot:
     state: str = THINKING
     time: float = 0.0
     waiter: asyncio.Future[None] | None = None
+    marks: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -72,15 +74,16 @@ class Scheduler:
         """Charge ``seqs`` (sent back to back from ``start``); return the time after sending.
 
         Seqs up to ``comm_seq`` that are not charged are free publications (requests,
-        status): those before the first charged one are visible at ``start``, those after
-        it with the last charged message.
+        status): those before the first charged one are visible just after ``start``
+        (``FREE_DELAY``, so a robot released at the same instant never sees them: ties stay
+        independent of wall-clock order), those after it with the last charged message.
         """
         box = self._outboxes[rid]
         interval = 1.0 / self.message_rate
         charged = sorted(seqs)
         first = charged[0] if charged else comm_seq + 1
         if min(first - 1, comm_seq) >= 0:
-            box.add(start, min(first - 1, comm_seq))
+            box.add(start + FREE_DELAY, min(first - 1, comm_seq))
         t = start
         for seq in charged:
             t += interval
@@ -94,14 +97,16 @@ class Scheduler:
             return {}
         return {s: box.mark(t) for s, box in self._outboxes.items() if s != rid}
 
-    async def advance(self, rid: str, t: float) -> None:
-        """Robot ``rid`` acted; its next observation is at ``t``. Returns when released."""
+    async def advance(self, rid: str, t: float) -> dict[str, int]:
+        """Robot ``rid`` acted; its next observation is at ``t``. Returns when released,
+        with the marks taken at the moment of release (later actions cannot change them)."""
         robot = self._robots[rid]
         robot.state, robot.time = PENDING, t
         robot.waiter = asyncio.get_running_loop().create_future()
         waiter = robot.waiter
         self._release()
         await waiter
+        return robot.marks
 
     def retire(self, rid: str, t: float | None = None) -> None:
         """Robot ``rid`` stopped, ran out of time or was lost: it no longer holds others back."""
@@ -133,6 +138,7 @@ class Scheduler:
     def _wake(self, rid: str, t: float) -> None:
         self.release_log.append((t, rid))
         robot = self._robots[rid]
+        robot.marks = self.marks(rid, t)
         robot.state = THINKING
         if robot.waiter is not None and not robot.waiter.done():
             robot.waiter.set_result(None)

@@ -25,6 +25,7 @@ from commcp_runtime.schema.codec import to_json
 from sim_host.clock import Scheduler
 from sim_host.episode import Episode, action_duration, results_table
 from sim_host.loading import World, load_world
+from sim_host.navigation import MoveResult
 from sim_host.sensors import Sensors, camera_of, camera_spec
 from sim_host.viz import SimViz
 
@@ -116,7 +117,7 @@ class SimHost:
     async def _step(self, rid: str, action: Action) -> bytes:
         robot = self.episode.robots[rid]
         if robot.finished or robot.lost:
-            return self._observation(rid, None, done=True, reason="robot already stopped").to_bytes()
+            return self._observation(rid, {}, None, done=True, reason="robot already stopped").to_bytes()
         for problem in self.episode.record_answers(rid, action.answers, robot.time):
             log.warning("%s", problem)
         self.viz.answers(self.episode, rid, robot.time, robot.step)
@@ -125,7 +126,7 @@ class SimHost:
         if action.kind == "stop":
             robot.time = min(t, self.t_max)
             self._retire(rid, lost=False)
-            return self._observation(rid, None, done=True, reason="stopped").to_bytes()
+            return self._observation(rid, {}, None, done=True, reason="stopped").to_bytes()
         moved = None
         if action.kind == "move":
             moved = await asyncio.to_thread(self.world.nav.move, robot.pose, action.goal, action.goal_yaw,
@@ -134,14 +135,14 @@ class SimHost:
             robot.pose, robot.path_length = moved.pose, robot.path_length + moved.path_length
         done = t >= self.t_max
         robot.time, robot.step = min(t, self.t_max), robot.step + 1
-        await self.scheduler.advance(rid, robot.time)
+        marks = await self.scheduler.advance(rid, robot.time)
         reason = "time budget T_max reached" if done else ""
-        return (await asyncio.to_thread(self._observation, rid, moved, done, reason)).to_bytes()
+        return (await asyncio.to_thread(self._observation, rid, marks, moved, done, reason)).to_bytes()
 
-    def _observation(self, rid: str, moved, done: bool, reason: str) -> Observation:  # type: ignore[no-untyped-def]
+    def _observation(self, rid: str, marks: dict[str, int], moved: MoveResult | None, done: bool,
+                     reason: str) -> Observation:
         robot = self.episode.robots[rid]
         sensing = self.sensors.sense(robot.pose)
-        marks = self.scheduler.marks(rid, robot.time)
         robot.trajectory.append((robot.pose.x, robot.pose.y, robot.time))
         frame = sensing.frame
         return Observation(

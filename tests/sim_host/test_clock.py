@@ -56,7 +56,8 @@ def test_marks_follow_message_visibility() -> None:
     sched = Scheduler(["r0", "r1"], message_rate=2.0)
     end = sched.record_messages("r0", 1.0, (3, 4), comm_seq=2)
     assert end == pytest.approx(2.0)
-    assert sched.marks("r1", 1.0) == {"r0": 2}
+    assert sched.marks("r1", 1.0) == {"r0": -1}  # free publications become visible just after
+    assert sched.marks("r1", 1.01) == {"r0": 2}
     assert sched.marks("r1", 1.5) == {"r0": 3}
     assert sched.marks("r1", 2.0) == {"r0": 4}
     assert sched.marks("r0", 9.0) == {"r1": -1}

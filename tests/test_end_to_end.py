@@ -1,0 +1,81 @@
+"""Whole runs as separate OS processes (sim, worker, agents) on loopback."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from agents.methods import METHODS
+
+from .conftest import ROOT, Children
+
+SHORT = ["--scene.seed=4", "--time.t_max=120"]
+
+
+def up(tmp_path: Path, *args: str, timeout: float = 240) -> tuple[dict[str, Any], str]:
+    out = tmp_path / "result.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "commcp_runtime", "up", *args, f"--output.results={out}"],
+        cwd=ROOT, capture_output=True, text=True, timeout=timeout,
+        env={**os.environ, "RERUN": "off"},
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return json.loads(out.read_text()), proc.stdout
+
+
+def without_wall_time(result: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in result.items() if k != "wall_time_s"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", sorted(METHODS))
+def test_every_method_runs_an_episode(tmp_path: Path, method: str) -> None:
+    result, stdout = up(tmp_path, "--robots", "2", "--method", method, *SHORT)
+    assert result["method"] == method and len(result["questions"]) == 6
+    assert "SR " in stdout and "completion" in stdout
+    for q in result["questions"]:
+        assert q["letter"], f"{q['qid']} has no answer (forced answers are given at T_max)"
+    if not METHODS[method].communicate:
+        assert all(r["messages_sent"] == 0 for r in result["robots"])
+
+
+@pytest.mark.slow
+def test_same_seed_gives_the_same_episode(tmp_path: Path) -> None:
+    first, log1 = up(tmp_path, "--robots", "2", "--method", "commcp", "--seed", "11", *SHORT)
+    second, log2 = up(tmp_path, "--robots", "2", "--method", "commcp", "--seed", "11", *SHORT)
+    warnings = [line for line in (log1 + log2).splitlines() if " W " in line]
+    diff = [(a, b) for a, b in zip(first["questions"], second["questions"], strict=True) if a != b]
+    assert without_wall_time(first) == without_wall_time(second), (diff, warnings)
+
+
+@pytest.mark.slow
+def test_three_robots(tmp_path: Path) -> None:
+    result, _ = up(tmp_path, "--robots", "3", "--method", "commcp", *SHORT)
+    assert len(result["questions"]) == 9 and len(result["robots"]) == 3
+
+
+@pytest.mark.slow
+def test_run_survives_a_robot_dying(tmp_path: Path, children: Children, port: int) -> None:
+    hub = f"tcp/127.0.0.1:{port}"
+    out = tmp_path / "result.json"
+    common = ["--run", "lost", "--time.t_max=300", "--scene.seed=4"]
+    sim = children.start("-m", "commcp_runtime", "sim", *common, "--listen", hub, f"--output.results={out}")
+    children.start("-m", "commcp_runtime", "worker", "--connect", hub)
+    children.start("-m", "commcp_runtime", "agent", "--robot", "r0", *common, "--connect", hub)
+    victim = children.start("-m", "commcp_runtime", "agent", "--robot", "r1", *common, "--connect", hub,
+                            "--agent.method=mmfbe")
+    time.sleep(4.0)
+    os.killpg(victim.pid, signal.SIGKILL)
+    assert sim.wait(timeout=120) == 0
+    result = json.loads(out.read_text())
+    robots = {r["rid"]: r for r in result["robots"]}
+    assert robots["r1"]["lost"] and not robots["r0"]["lost"]
+    assert "lost robots: r1" in result["note"]
