@@ -59,7 +59,8 @@ class AgentBrain:
         self.vision, self.judge, self.thresholds, self.rng = vision, judge, thresholds, rng
         self.book = QuestionBook.from_episode(spec, rid)
         start = next(r.start for r in spec.robots if r.rid == rid)
-        self.explorer = Explorer(spec.bounds, Pose2D(*start), spec.camera, rng, use_tsdf=use_tsdf)
+        self.explorer = Explorer(spec.bounds, Pose2D(*start), spec.camera, rng, use_tsdf=use_tsdf,
+                                 value_warmup_steps=cfg.value_warmup_steps)
         self.sent_pairs: set[tuple[int, str]] = set()
         self.messages_sent = 0
         self.received_messages = 0

@@ -110,7 +110,6 @@ class AgentConfig:
     eps2: float = 0.3
     tau1: float = 1.0
     tau2: float = 10.0
-    perception: str = "semantic"
     skip_analysis: bool = False
     judge_once: bool = True
     new_objects_only: bool = True
@@ -123,8 +122,6 @@ class AgentConfig:
               f"one of {', '.join(METHOD_NAMES)}; got {self.method!r}")
         _need(0.0 < self.eps2 < 1.0, "agent.eps2", f"in (0, 1), got {self.eps2}")
         _need(self.tau1 >= 0 and self.tau2 >= 0, "agent.tau1/tau2", "must be >= 0")
-        _need(self.perception in ("semantic", "vlm"), "agent.perception",
-              f"semantic (the sim's semantic sensor) or vlm, got {self.perception!r}")
         _need(self.value_warmup_steps >= 0, "agent.value_warmup_steps", "must be >= 0")
         _need(1 <= self.max_prompt_points <= 4, "agent.max_prompt_points", "1..4")
 

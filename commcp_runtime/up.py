@@ -96,7 +96,7 @@ def run_up(cfg: RunConfig, worker_endpoint: str | None = None) -> int:
 DEMO_DEFAULTS = [
     "run=demo", "scene.size=small", "scene.seed=3", "robots.count=2", "agent.method=commcp",
     "models.llm.name=smollm2", "models.llm.backend=transformers", "models.vlm.name=oracle",
-    "models.vlm.backend=oracle", "agent.log_decisions=false",
+    "models.vlm.backend=oracle", "agent.log_decisions=false", "agent.skip_analysis=true",
 ]
 
 
@@ -108,7 +108,10 @@ def demo_main(args: argparse.Namespace, overrides: list[str]) -> int:
     print("[demo] CommCP on a small procedural household with 2 robots. Relevance reasoning (messages) "
           f"uses the LLM {cfg.models.llm.backend}:{cfg.models.llm.name}; the VLM role (answers, view "
           "relevance, semantic values) is the ORACLE backend, a simulated VLM driven by the sim's ground "
-          "truth, because no VLM weights ship offline.", flush=True)
+          "truth, because no VLM weights ship offline. To finish in minutes on a CPU the relevance "
+          "reasoning is one-stage (agent.skip_analysis=true, a documented deviation from the paper's "
+          "analysis-then-letter prompts; pass --agent.skip_analysis=false for the paper's two stages).",
+          flush=True)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     sys.stdout.flush()
     return run_up(cfg)
