@@ -1,0 +1,82 @@
+"""``commcp bench run | report RESULTS``: the benchmark at scale, then its report."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import shlex
+import sys
+from pathlib import Path
+
+from commcp_runtime.config import load_config
+from commcp_runtime.errors import CommCPError
+from commcp_runtime.evaluation.plan import DEFAULT_SEEDS, QUICK_SCENES, PlanSpec, build_plan, parse_methods
+from commcp_runtime.evaluation.runner import BenchOptions, run_bench
+
+
+def results_dir(args: argparse.Namespace) -> Path:
+    return Path(args.out or args.results)
+
+
+def ensure_benchmark(data: Path, split: str) -> Path:
+    """The split's directory, generating the benchmark files first when they are missing."""
+    split_dir = data / split
+    if not any(split_dir.glob("scene_*.json")):
+        from sim_host.benchmark.cli import generate
+        from sim_host.benchmark.files import DEFAULT_SEED
+
+        print(f"[bench] {split_dir} has no scenes: generating the benchmark into {data}", flush=True)
+        generate(data, 70, 20, DEFAULT_SEED)
+    if not split_dir.is_dir():
+        raise CommCPError(f"no split {split!r} in {data}")
+    return split_dir
+
+
+def plan_spec(args: argparse.Namespace, overrides: list[str]) -> PlanSpec:
+    scenes = args.scenes if args.scenes is not None else (QUICK_SCENES if args.quick else None)
+    seeds = args.seeds if args.seeds is not None else (1 if args.quick else DEFAULT_SEEDS)
+    if seeds < 1 or (scenes is not None and scenes < 1) or args.robots < 1:
+        raise CommCPError("--seeds, --scenes and --robots must be >= 1")
+    load_config(None, overrides)  # reject bad overrides before anything starts
+    return PlanSpec(parse_methods(args.methods), ensure_benchmark(Path(args.data), args.split), args.robots, seeds,
+                    scenes, tuple(overrides))
+
+
+def log_command(out: Path) -> None:
+    """Append this invocation's command line to ``<results>/commands.txt`` (the report quotes it)."""
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "commands.txt").open("a", encoding="utf-8") as fh:
+        fh.write("commcp " + shlex.join(sys.argv[1:]) + "\n")
+
+
+def run_main(args: argparse.Namespace, overrides: list[str]) -> int:
+    if args.jobs < 1 or args.timeout <= 0:
+        raise CommCPError("--jobs must be >= 1 and --timeout > 0")
+    plan = build_plan(plan_spec(args, overrides))
+    out = results_dir(args)
+    replicas = load_config(None, overrides).models.replicas
+    print(f"[bench] {len(plan)} episodes into {out} ({args.jobs} at a time, timeout {args.timeout:.0f} s); "
+          f"children's output under {out / 'logs'}", flush=True)
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    log_command(out)
+    return asyncio.run(run_bench(plan, BenchOptions(out, args.jobs, args.timeout), replicas))
+
+
+def report_main(args: argparse.Namespace, overrides: list[str]) -> int:
+    from commcp_runtime.evaluation.report import write_report
+
+    if overrides:
+        raise CommCPError(f"bench report takes no config overrides, got {overrides}")
+    path = write_report(results_dir(args), Path(args.data))
+    print(f"[bench] report written to {path}")
+    return 0
+
+
+def main(args: argparse.Namespace, overrides: list[str]) -> int:
+    if args.action == "run":
+        return run_main(args, overrides)
+    if args.action == "report":
+        return report_main(args, overrides)
+    sys.stderr.write(f"unknown bench action {args.action!r}\n")
+    return 2

@@ -1,0 +1,85 @@
+"""PNG figures of a bench report (matplotlib, Agg backend). Every figure names its backend."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+from matplotlib.axes import Axes
+
+from commcp_runtime.evaluation.metrics import DEFAULT_TAUS, Band
+
+COLOURS = {"commcp": "tab:red", "no-cp": "tab:orange", "com-control": "tab:purple",
+           "no-answer-sharing": "tab:brown", "mmeuc": "tab:blue", "mmfbe": "tab:green", "oracle-tour": "black"}
+
+
+def _axes_sr(ax: Axes, bands: dict[str, Band], title: str, xmax: float) -> None:
+    for name, band in bands.items():
+        colour = COLOURS.get(name)
+        style = "--" if name == "oracle-tour" else "-"
+        ax.plot(DEFAULT_TAUS, band.mean, style, color=colour, label=name, linewidth=1.6)
+        if band.low != band.high:
+            ax.fill_between(DEFAULT_TAUS, band.low, band.high, color=colour, alpha=0.18, linewidth=0)
+    ax.set_xlim(0.0, xmax)
+    ax.set_ylim(0.0, 1.02)
+    ax.set_xlabel("NTC (time / T_max)")
+    ax.set_ylabel("SR (correct answers by then)")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+
+
+def sr_panels(panels: Sequence[tuple[str, dict[str, Band]]], xmax: float, backend: str, path: Path) -> Path:
+    """One SR-versus-NTC axes per panel (e.g. all scenes, or one per size bucket)."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.0 * len(panels), 4.2), squeeze=False)
+    for ax, (title, bands) in zip(axes[0], panels, strict=True):
+        _axes_sr(ax, bands, title, xmax)
+    axes[0][0].legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"SR vs NTC (band: min..max over seeds) — backend: {backend}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def bars(groups: dict[str, dict[str, float]], ylabel: str, title: str, backend: str, path: Path) -> Path:
+    """Grouped bars: ``groups[x_label][series] = value``."""
+    labels = list(groups)
+    series = sorted({s for g in groups.values() for s in g})
+    width = 0.8 / max(1, len(series))
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.2 * len(labels) + 2), 4.0))
+    for k, name in enumerate(series):
+        xs = [i + (k - (len(series) - 1) / 2) * width for i in range(len(labels))]
+        ax.bar(xs, [groups[label].get(name, 0.0) for label in labels], width, label=name,
+               color=COLOURS.get(name))
+    ax.set_xticks(range(len(labels)), labels)
+    ax.set_ylabel(ylabel)
+    ax.axhline(0.0, color="grey", linewidth=0.8)
+    ax.set_title(f"{title} — backend: {backend}", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def lines(xs: Sequence[float], series: dict[str, list[float]], xlabel: str, ylabel: str, title: str,
+          backend: str, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(5.5, 4.0))
+    for name, ys in series.items():
+        ax.plot(xs, ys, "o-", color=COLOURS.get(name), label=name)
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(list(xs), [f"{x:g}" for x in xs])
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"{title} — backend: {backend}", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

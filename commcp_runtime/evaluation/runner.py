@@ -1,0 +1,185 @@
+"""``commcp bench run``: every planned episode as its own run against shared workers.
+
+Episodes run ``jobs`` at a time; each starts only its sim host and agents (their argv
+connect to the shared worker endpoint), writes its children's output to
+``logs/<run>.log`` and its result JSON to ``episodes/<run>.json``, and appends one record
+to ``episodes.jsonl``. Finished episodes are skipped on the next invocation; failed ones
+are recorded and retried. A hard per-episode timeout kills the episode's process groups.
+Ctrl-C (or SIGTERM) stops every child and records nothing for the interrupted episodes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import signal
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from commcp_runtime.errors import CommCPError
+from commcp_runtime.evaluation.plan import Episode
+from commcp_runtime.evaluation.procs import ProcessGroup
+from commcp_runtime.evaluation.progress import Progress
+from commcp_runtime.evaluation.records import RECORDS_FILE, Record, RecordFile, make_record
+from commcp_runtime.evaluation.workers import SharedWorkers, shared_models
+from commcp_runtime.launcher import free_port
+
+
+@dataclass(frozen=True)
+class BenchOptions:
+    results_dir: Path
+    jobs: int
+    timeout_s: float
+
+
+async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoint: str,
+                      cleanup: set[asyncio.Task[None]]) -> Record:
+    """One episode; once its result file is written the lane moves on while ``cleanup`` stops it."""
+    from commcp_runtime.up import process_specs
+
+    out_json = opts.results_dir / "episodes" / f"{ep.run_id}.json"
+    log_path = opts.results_dir / "logs" / f"{ep.run_id}.log"
+    for path in (out_json, log_path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+    out_json.unlink(missing_ok=True)
+    cfg = ep.config(out_json)
+    start = time.monotonic()
+    log = log_path.open("w", encoding="utf-8")
+    group = ProcessGroup(process_specs(cfg, free_port(), worker_endpoint), log)
+    try:
+        await group.start()
+        error = await asyncio.wait_for(_until_result(group, out_json), opts.timeout_s)
+    except TimeoutError:
+        error = f"timed out after {opts.timeout_s:.0f} s (process groups killed)"
+    except BaseException:
+        await _stop_and_close(group, log)
+        raise
+    result = _result(out_json)
+    if not error and result is None:
+        error = f"the sim wrote no result file {out_json.name}"
+    if error:
+        await _stop_and_close(group, log)
+    else:
+        task = asyncio.create_task(_stop_and_close(group, log))
+        cleanup.add(task)
+        task.add_done_callback(cleanup.discard)
+    return make_record(cfg, result if not error else None, error, time.monotonic() - start)
+
+
+async def _stop_and_close(group: ProcessGroup, log: TextIO) -> None:
+    try:
+        await group.stop()
+    finally:
+        log.close()
+
+
+async def _until_result(group: ProcessGroup, out_json: Path) -> str:
+    """"" once the result file holds a result (or the sim ended cleanly); else the failure."""
+    watch = asyncio.create_task(group.watch())
+    try:
+        while not watch.done():
+            if _result(out_json) is not None:
+                return ""
+            await asyncio.wait([watch], timeout=0.25)
+        return watch.result()
+    finally:
+        watch.cancel()
+
+
+def _result(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+@dataclass
+class Scheduler:
+    todo: deque[Episode]
+    opts: BenchOptions
+    records: RecordFile
+    progress: Progress
+    workers: SharedWorkers
+    cleanup: set[asyncio.Task[None]] = field(default_factory=set)
+
+    async def lane(self) -> None:
+        while self.todo:
+            if self.workers.failed():
+                raise CommCPError(f"shared inference worker died: {self.workers.failed()}")
+            ep = self.todo.popleft()
+            self.progress.running += 1
+            try:
+                record = await run_episode(ep, self.opts, self.workers.endpoint, self.cleanup)
+            finally:
+                self.progress.running -= 1
+            self.records.append(record)
+            if record["status"] == "ok":
+                self.progress.done += 1
+            else:
+                self.progress.failed += 1
+                self.progress.stream.write(f"\n[bench] {ep.run_id} failed: {record['error']}\n")
+            self.progress.show()
+
+    async def ticker(self) -> None:
+        while True:
+            self.progress.show()
+            await asyncio.sleep(1.0)
+
+
+async def run_bench(plan: list[Episode], opts: BenchOptions, replicas: int) -> int:
+    records = RecordFile(opts.results_dir / RECORDS_FILE)
+    finished = records.done()
+    todo = deque(ep for ep in plan if ep.run_id not in finished)
+    progress = Progress(total=len(plan), done=len(plan) - len(todo))
+    if not todo:
+        progress.close()
+        return 0
+    models = shared_models([ep.config(Path("unused.json")) for ep in _one_per_method(todo)])
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(signum, stop.set)
+    try:
+        async with SharedWorkers(models, replicas, opts.results_dir / "logs" / "workers.log") as workers:
+            sched = Scheduler(todo, opts, records, progress, workers)
+            interrupted = await _until_done_or_stopped(sched, min(opts.jobs, len(todo)), stop)
+    finally:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(signum)
+        progress.close()
+    if interrupted:
+        progress.stream.write("[bench] interrupted; every process stopped, unfinished episodes not recorded\n")
+        return 130
+    return 1 if progress.failed else 0
+
+
+async def _until_done_or_stopped(sched: Scheduler, jobs: int, stop: asyncio.Event) -> bool:
+    lanes = [asyncio.create_task(sched.lane()) for _ in range(jobs)]
+    ticker = asyncio.create_task(sched.ticker())
+    stopper = asyncio.create_task(stop.wait())
+    try:
+        all_lanes: asyncio.Future[list[None]] = asyncio.gather(*lanes)
+        waits: list[asyncio.Future[Any]] = [all_lanes, stopper]
+        done, _ = await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+        if all_lanes in done:
+            all_lanes.result()  # re-raise a lane's error
+        return stop.is_set()
+    finally:
+        for task in (*lanes, ticker, stopper):
+            task.cancel()
+        for task in (*lanes, ticker, stopper):
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        await asyncio.gather(*list(sched.cleanup), return_exceptions=True)
+
+
+def _one_per_method(todo: deque[Episode]) -> list[Episode]:
+    seen: dict[str, Episode] = {}
+    for ep in todo:
+        seen.setdefault(ep.method, ep)
+    return list(seen.values())
