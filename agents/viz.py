@@ -30,6 +30,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("viz")
 MAP_Z = -0.02
 MARK_Z = 0.15
+LABEL_WEIGHT = 0.1  # frontiers below this sampling weight get no label (less clutter)
 SENT, RECEIVED = (255, 150, 40), (60, 200, 255)
 
 
@@ -57,7 +58,7 @@ class MapSnapshot:
                                                          rr.components.Colormap.Viridis))
         rec.log(paths.robot(rid, "map/frontiers"), rr.Points3D(
             [(x, y, MARK_Z) for x, y in self.frontiers], radii=[0.1 + 0.4 * w for w in self.weights],
-            labels=[f"{w:.2f}" for w in self.weights], colors=(255, 210, 0)))
+            labels=[f"{w:.2f}" if w >= LABEL_WEIGHT else "" for w in self.weights], colors=(255, 210, 0)))
         goal = [(*self.goal, MARK_Z)] if self.goal else []
         rec.log(paths.robot(rid, "map/goal"), rr.Points3D(goal, radii=0.15, colors=(255, 60, 60)))
         x, y, yaw = self.pose
@@ -173,7 +174,8 @@ class AgentViz:
         self.sink.submit(lambda rec: _text(rec, paths.robot(self.rid, "status"), text), obs.sim_time, obs.step)
 
     def sent(self, out: Outgoing, obs: Observation) -> None:
-        self._publications([*out.charged, *out.free], obs, sent=True)
+        if self.sink.enabled:
+            self._publications([*out.charged, *out.free], obs, sent=True)
 
     def received(self, pubs: list[Envelope], obs: Observation) -> None:
         self._publications(pubs, obs, sent=False)

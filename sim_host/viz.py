@@ -45,8 +45,8 @@ def log_scene(rec: RecordingStream, scene: Scene) -> None:
 
 
 def question_table(questions: list[QuestionSpec], state: dict[str, str]) -> str:
-    rows = ["| question | owner | type | text | state |", "|---|---|---|---|---|"]
-    rows += [f"| {q.qid} | {q.owner} | {q.qtype} | {q.text} | {state.get(q.qid, 'open')} |" for q in questions]
+    rows = ["| question | state | owner | type | text |", "|---|---|---|---|---|"]
+    rows += [f"| {q.qid} | {state.get(q.qid, 'open')} | {q.owner} | {q.qtype} | {q.text} |" for q in questions]
     return "\n".join(rows)
 
 

@@ -40,7 +40,7 @@ def parse(argv: Sequence[str] | None) -> argparse.Namespace:
 def serve(args: argparse.Namespace, stop: threading.Event) -> int:
     import rerun as rr
 
-    rr.init("commcp", recording_id=args.run, spawn=False, init_logging=False, send_properties=False)
+    rr.init("commcp", recording_id=args.run, spawn=False, send_properties=False)
     url = rr.serve_grpc(grpc_port=args.grpc_port, server_memory_limit=args.memory_limit)
     rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=url)
     print(f"Rerun web viewer: {web_url(args.web_port, url)}  (gRPC {url})", flush=True)

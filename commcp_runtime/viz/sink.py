@@ -15,8 +15,10 @@ import collections
 import logging
 import os
 import signal
+import socket
 import threading
 import time
+import urllib.parse
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +35,7 @@ APPLICATION_ID = "commcp"
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 QUEUE_SIZE = 256
 CLOSE_TIMEOUT_S = 15.0
+CONNECT_WAIT_S = 10.0
 
 Job = Callable[["RecordingStream"], None]
 BlueprintFactory = Callable[[], Any]
@@ -83,7 +86,7 @@ class RerunSink:
         self.blueprint = blueprint
         self.dropped = 0
         self.logged = 0
-        self._queue: collections.deque[_Item | None] = collections.deque(maxlen=queue_size)
+        self._queue: collections.deque[_Item] = collections.deque(maxlen=queue_size)
         self._cond = threading.Condition()
         self._closed = False
         self._thread = threading.Thread(target=self._work, name=f"rerun-{process}", daemon=True)
@@ -110,7 +113,6 @@ class RerunSink:
             if self._closed:
                 return
             self._closed = True
-            self._queue.append(None)  # a full queue drops its oldest job for the sentinel
             self._cond.notify()
         if at_exit:
             _ignore_stop_signals()
@@ -124,10 +126,11 @@ class RerunSink:
     # --- worker thread ----------------------------------------------------------------------
 
     def _next(self) -> _Item | None:
+        """The oldest job; None once the sink is closed and drained."""
         with self._cond:
-            while not self._queue:
+            while not self._queue and not self._closed:
                 self._cond.wait()
-            return self._queue.popleft()
+            return self._queue.popleft() if self._queue else None
 
     def _work(self) -> None:
         rec = self._open()
@@ -156,7 +159,12 @@ class RerunSink:
                 path.parent.mkdir(parents=True, exist_ok=True)
                 rec.save(path, default_blueprint=blueprint)
             else:
-                rec.connect_grpc(self.target or DEFAULT_URL, default_blueprint=blueprint)
+                url = self.target or DEFAULT_URL
+                if not reachable(url, CONNECT_WAIT_S):
+                    log.warning("rerun: no viewer at %s after %.0f s; %s logs nothing", url, CONNECT_WAIT_S,
+                                self.process)
+                    return None
+                rec.connect_grpc(url, default_blueprint=blueprint)
             return rec
         except Exception as exc:
             log.warning("rerun: %s logs nothing (%s %s: %s: %s)", self.process, self.mode, self.target,
@@ -171,6 +179,22 @@ class RerunSink:
         except Exception as exc:
             log.warning("rerun: %s could not flush its recording: %s", self.process, exc)
         log.debug("rerun: %s flushed in %.2f s", self.process, time.perf_counter() - start)
+
+
+def reachable(url: str, wait_s: float) -> bool:
+    """Whether the gRPC server's TCP port accepts a connection within ``wait_s`` (the
+    launcher's server may start a moment after its clients)."""
+    parsed = urllib.parse.urlsplit(url.removeprefix("rerun+"))
+    host, port = parsed.hostname or "127.0.0.1", parsed.port or 9876
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            with socket.create_connection((host, port), timeout=1.0):
+                return True
+        except OSError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.25)
 
 
 def _run_item(rec: RecordingStream, item: _Item) -> None:
