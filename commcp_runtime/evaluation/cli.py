@@ -51,6 +51,8 @@ def log_command(out: Path) -> None:
 
 
 def run_main(args: argparse.Namespace, overrides: list[str]) -> int:
+    if args.seed is not None or args.run is not None or args.config:
+        raise CommCPError("bench sets the run id and seed per episode and takes overrides, not --seed/--run/--config")
     if args.jobs < 1 or args.timeout <= 0:
         raise CommCPError("--jobs must be >= 1 and --timeout > 0")
     plan = build_plan(plan_spec(args, overrides))

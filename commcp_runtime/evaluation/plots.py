@@ -32,10 +32,10 @@ def _axes_sr(ax: Axes, bands: dict[str, Band], title: str, xmax: float) -> None:
     ax.grid(alpha=0.3)
 
 
-def sr_panels(panels: Sequence[tuple[str, dict[str, Band]]], xmax: float, backend: str, path: Path) -> Path:
-    """One SR-versus-NTC axes per panel (e.g. all scenes, or one per size bucket)."""
+def sr_panels(panels: Sequence[tuple[str, dict[str, Band], float]], backend: str, path: Path) -> Path:
+    """One SR-versus-NTC axes per panel ``(title, bands, NTC axis limit)``."""
     fig, axes = plt.subplots(1, len(panels), figsize=(5.0 * len(panels), 4.2), squeeze=False)
-    for ax, (title, bands) in zip(axes[0], panels, strict=True):
+    for ax, (title, bands, xmax) in zip(axes[0], panels, strict=True):
         _axes_sr(ax, bands, title, xmax)
     axes[0][0].legend(fontsize=8, loc="lower right")
     fig.suptitle(f"SR vs NTC (band: min..max over seeds) — backend: {backend}", fontsize=10)

@@ -80,8 +80,9 @@ class RecordFile:
 
     def append(self, record: Record) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        torn = self.path.exists() and self.path.stat().st_size > 0 and not self.path.read_bytes().endswith(b"\n")
         with self.path.open("a", encoding="utf-8") as fh:
-            fh.write(json.dumps(record, sort_keys=True) + "\n")
+            fh.write(("\n" if torn else "") + json.dumps(record, sort_keys=True) + "\n")
 
     def latest(self) -> dict[str, Record]:
         """The last record of every run id (unreadable lines, e.g. a torn last line, skipped)."""

@@ -1,0 +1,56 @@
+"""``commcp bench run --quick`` end to end on one scene and two methods, then ``bench report``."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ..conftest import ROOT, Children
+
+
+def bench(children: Children, *args: str, timeout: float = 600) -> str:
+    proc = children.start("-m", "commcp_runtime", "bench", *args, env={"RERUN": "off"})
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"commcp bench {' '.join(args)} did not finish in {timeout} s")
+    text = out.decode(errors="replace") + err.decode(errors="replace")
+    assert proc.returncode == 0, text[-4000:]
+    return text
+
+
+@pytest.mark.slow
+def test_quick_bench_runs_resumes_and_reports(tmp_path: Path, children: Children) -> None:
+    data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
+    results = tmp_path / "results"
+    args = ["run", str(results), "--quick", "--scenes", "1", "--methods", "commcp,mmfbe", "--jobs", "2",
+            "--data", str(data), "--timeout", "240"]
+    bench(children, *args)
+    lines = (results / "episodes.jsonl").read_text().splitlines()
+    records = [json.loads(line) for line in lines]
+    assert sorted(r["run_id"] for r in records) == ["b-commcp-scene000-s0", "b-mmfbe-scene000-s0"]
+    for r in records:
+        assert r["status"] == "ok", r["error"]
+        assert r["result"]["method"] == r["config"]["agent"]["method"]
+        assert r["provenance"]["thresholds_sha256"] and r["provenance"]["commcp_runtime"]
+        assert r["provenance"]["llm"] == "oracle:oracle"
+        assert (results / "logs" / f"{r['run_id']}.log").stat().st_size > 0
+    again = bench(children, *args)
+    assert "2/2 done" in again
+    assert len((results / "episodes.jsonl").read_text().splitlines()) == len(lines)  # nothing ran again
+    bench(children, "report", str(results), "--data", str(data))
+    report = (results / "report.md").read_text()
+    assert "| commcp | 1 |" in report and "oracle-tour" in report and "llm=oracle:oracle" in report
+    for png in ("sr_vs_ntc.png", "sr_vs_ntc_by_size.png", "size_advantage.png"):
+        assert (results / png).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_bench_rejects_per_episode_overrides(tmp_path: Path) -> None:
+    for bad in ("--agent.method=mmfbe", "--seed=1"):
+        proc = subprocess.run([sys.executable, "-m", "commcp_runtime", "bench", "run", str(tmp_path), bad],
+                              cwd=ROOT, capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2 and "per episode" in proc.stderr, proc.stderr
