@@ -70,7 +70,7 @@ def report_main(args: argparse.Namespace, overrides: list[str]) -> int:
 
     if overrides:
         raise CommCPError(f"bench report takes no config overrides, got {overrides}")
-    path = write_report(results_dir(args), Path(args.data))
+    path = write_report(results_dir(args))
     print(f"[bench] report written to {path}")
     return 0
 

@@ -161,7 +161,7 @@ def commands(results_dir: Path) -> list[str]:
     return ["## Commands", "", "```", *seen, f"commcp bench report {results_dir}", "```", ""]
 
 
-def write_report(results_dir: Path, data_dir: Path | None = None) -> Path:
+def write_report(results_dir: Path) -> Path:
     latest = list(RecordFile(results_dir / RECORDS_FILE).latest().values())
     ok = [r for r in latest if r.get("status") == "ok" and r.get("result")]
     groups = a.main_setting(ok)

@@ -54,3 +54,17 @@ def test_bench_rejects_per_episode_overrides(tmp_path: Path) -> None:
         proc = subprocess.run([sys.executable, "-m", "commcp_runtime", "bench", "run", str(tmp_path), bad],
                               cwd=ROOT, capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2 and "per episode" in proc.stderr, proc.stderr
+
+
+@pytest.mark.slow
+def test_episode_timeout_kills_the_episode_and_records_the_failure(tmp_path: Path, children: Children) -> None:
+    data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
+    results = tmp_path / "results"
+    proc = children.start("-m", "commcp_runtime", "bench", "run", str(results), "--scenes", "1", "--seeds", "1",
+                          "--methods", "mmfbe", "--data", str(data), "--timeout", "1", env={"RERUN": "off"})
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 1, (out + err).decode(errors="replace")[-3000:]
+    [record] = [json.loads(line) for line in (results / "episodes.jsonl").read_text().splitlines()]
+    assert record["status"] == "failed" and "timed out" in record["error"]
+    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True, check=True).stdout
+    assert f"--output.results={results}" not in ps  # the episode's processes are gone
