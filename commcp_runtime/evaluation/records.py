@@ -24,14 +24,16 @@ RECORDS_FILE = "episodes.jsonl"
 Record = dict[str, Any]
 
 
-@functools.cache
 def code_version() -> dict[str, str]:
-    """``git rev-parse HEAD`` (plus a dirty flag) where available, and the package version."""
-    out = {"git": "", "git_dirty": "", "commcp_runtime": _package_version()}
+    """``git rev-parse HEAD``, a dirty flag and the sha256 of ``git diff HEAD`` where available
+    (taken per episode: the working tree may change while a bench runs), and the package version."""
+    out = {"git": "", "git_dirty": "", "git_diff_sha256": "", "commcp_runtime": _package_version()}
     try:
         out["git"] = _git("rev-parse", "HEAD")
-        out["git_dirty"] = "yes" if _git("status", "--porcelain", "--untracked-files=no") else "no"
-    except (OSError, subprocess.CalledProcessError):
+        diff = _git("diff", "HEAD")
+        out["git_dirty"] = "yes" if diff else "no"
+        out["git_diff_sha256"] = hashlib.sha256(diff.encode()).hexdigest() if diff else ""
+    except (OSError, subprocess.CalledProcessError, subprocess.TimeoutExpired):
         pass
     return out
 
@@ -42,6 +44,7 @@ def _git(*args: str) -> str:
                           timeout=10).stdout.strip()
 
 
+@functools.cache
 def _package_version() -> str:
     try:
         return metadata.version("commcp-runtime")

@@ -67,7 +67,7 @@ async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoint: str,
         task = asyncio.create_task(_stop_and_close(group, log))
         cleanup.add(task)
         task.add_done_callback(cleanup.discard)
-    return make_record(cfg, result if not error else None, error, time.monotonic() - start)
+    return await asyncio.to_thread(make_record, cfg, result if not error else None, error, time.monotonic() - start)
 
 
 async def _stop_and_close(group: ProcessGroup, log: TextIO) -> None:
