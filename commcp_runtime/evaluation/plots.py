@@ -48,7 +48,8 @@ def sr_panels(panels: Sequence[tuple[str, dict[str, Band], float]], backend: str
 def bars(groups: dict[str, dict[str, float]], ylabel: str, title: str, backend: str, path: Path) -> Path:
     """Grouped bars: ``groups[x_label][series] = value``."""
     labels = list(groups)
-    series = sorted({s for g in groups.values() for s in g})
+    present = {s for g in groups.values() for s in g}
+    series = [s for s in COLOURS if s in present] + sorted(present - set(COLOURS))
     width = 0.8 / max(1, len(series))
     fig, ax = plt.subplots(figsize=(max(5.0, 1.2 * len(labels) + 2), 4.0))
     for k, name in enumerate(series):
@@ -58,7 +59,7 @@ def bars(groups: dict[str, dict[str, float]], ylabel: str, title: str, backend: 
     ax.set_xticks(range(len(labels)), labels)
     ax.set_ylabel(ylabel)
     ax.axhline(0.0, color="grey", linewidth=0.8)
-    ax.set_title(f"{title} — backend: {backend}", fontsize=10)
+    ax.set_title(f"{title}\nbackend: {backend}", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
@@ -76,7 +77,7 @@ def lines(xs: Sequence[float], series: dict[str, list[float]], xlabel: str, ylab
     ax.set_xticks(list(xs), [f"{x:g}" for x in xs])
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(f"{title} — backend: {backend}", fontsize=10)
+    ax.set_title(f"{title}\nbackend: {backend}", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
