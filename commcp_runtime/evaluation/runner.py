@@ -41,11 +41,7 @@ async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoint: str,
     """One episode; once its result file is written the lane moves on while ``cleanup`` stops it."""
     from commcp_runtime.up import process_specs
 
-    out_json = opts.results_dir / "episodes" / f"{ep.run_id}.json"
-    log_path = opts.results_dir / "logs" / f"{ep.run_id}.log"
-    for path in (out_json, log_path):
-        path.parent.mkdir(parents=True, exist_ok=True)
-    out_json.unlink(missing_ok=True)
+    out_json, log_path = _episode_paths(ep, opts.results_dir)
     cfg = ep.config(out_json)
     start = time.monotonic()
     log = log_path.open("w", encoding="utf-8")
@@ -68,6 +64,16 @@ async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoint: str,
         cleanup.add(task)
         task.add_done_callback(cleanup.discard)
     return await asyncio.to_thread(make_record, cfg, result if not error else None, error, time.monotonic() - start)
+
+
+def _episode_paths(ep: Episode, results_dir: Path) -> tuple[Path, Path]:
+    """The episode's result file (removed: a stale one must not count) and its log file."""
+    out_json = results_dir / "episodes" / f"{ep.run_id}.json"
+    log_path = results_dir / "logs" / f"{ep.run_id}.log"
+    for path in (out_json, log_path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+    out_json.unlink(missing_ok=True)
+    return out_json, log_path
 
 
 async def _stop_and_close(group: ProcessGroup, log: TextIO) -> None:
