@@ -29,8 +29,8 @@ from commcp_runtime.conformal import Thresholds
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.schema import (
     CalibratedMessage,
-    EpisodeSpec,
     Envelope,
+    EpisodeSpec,
     ObjectInfo,
     Observation,
     QuestionSpec,

@@ -13,7 +13,7 @@ import numpy as np
 from agents.agent import AgentBrain, Outgoing
 from agents.communication import RelevanceJudge
 from agents.exploration import Decision
-from agents.inbox import Inbox
+from agents.inbox import Inbox, pack_history, unpack_history
 from agents.methods import Method, method
 from agents.seeds import derive_seed
 from agents.vision import VisionModel
@@ -63,17 +63,32 @@ class AgentProcess:
     def __init__(self, cfg: RunConfig, rid: str, bus: Bus) -> None:
         self.cfg, self.rid, self.bus = cfg, rid, bus
         self.seq = 0
-        self.inbox = Inbox(rid, cfg.run)
+        self.sent: list[bytes] = []  # every publication, by seq, for partners that missed one
+        self.inbox = Inbox(rid, cfg.run, self.recover)
         self.viz = AgentViz(cfg, rid)
 
     def publish(self, topic: str, msg: Message) -> int:
         stamped = dataclasses.replace(msg, seq=self.seq)  # type: ignore[type-var]
-        self.bus.publish(keys.robot_topic(self.cfg.run, self.rid, topic), stamped.to_bytes(), stamped.SCHEMA)
+        payload = stamped.to_bytes()
+        self.sent.append(payload)
+        self.bus.publish(keys.robot_topic(self.cfg.run, self.rid, topic), payload, stamped.SCHEMA)
         self.seq += 1
         return self.seq - 1
 
+    async def serve_history(self, _key: str, payload: bytes) -> bytes:
+        try:
+            first, last = (int(v) for v in payload.decode().split(","))
+        except ValueError:
+            raise CommCPError(f"history query wants 'first,last' seqs, got {payload[:40]!r}") from None
+        return pack_history(self.sent[max(first, 0) : last + 1])
+
+    async def recover(self, sender: str, first: int, last: int) -> list[bytes]:
+        key = keys.robot_history(self.cfg.run, sender)
+        return unpack_history(await self.bus.query_one(key, f"{first},{last}".encode(), timeout=5.0))
+
     async def setup(self) -> tuple[EpisodeSpec, AgentBrain]:
         run = self.cfg.run
+        self.bus.queryable(keys.robot_history(run, self.rid), self.serve_history)
         self.bus.declare_token(keys.alive_robot(run, self.rid))
         self.bus.subscribe_callback(f"{keys.run_prefix(run)}/robot/*/*", self.inbox.on_sample)
         await self.bus.wait_for_member(keys.alive_sim(run), timeout=120)
@@ -122,7 +137,7 @@ class AgentProcess:
                 for msg in out.charged]
 
     async def run(self) -> int:
-        spec, brain = await self.setup()
+        _spec, brain = await self.setup()
         for req in brain.initial_requests():
             self.publish("request", req)
         obs = await self.step(self.action(0, "observe", 0.0, None, brain, [], self.seq - 1))

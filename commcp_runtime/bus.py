@@ -254,8 +254,12 @@ class Bus:
         def on_reply(reply: Any) -> None:
             self._deliver(replies.append, _convert_reply(reply))
 
+        def finish() -> None:
+            if not done.done():
+                done.set_result(None)
+
         def on_done() -> None:
-            self._deliver(lambda: done.done() or done.set_result(None))
+            self._deliver(finish)
 
         kwargs: dict[str, Any] = {"payload": payload, "timeout": timeout}
         if fan_out:

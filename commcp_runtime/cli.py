@@ -75,7 +75,8 @@ def _worker_parser(sub: Any) -> None:
     worker.add_argument("--replica", default="", help="replica id (default: host-pid)")
     worker.add_argument("--batch-window-ms", type=float, default=5.0, help="batch collection window")
     worker.add_argument("--max-batch", type=int, default=16, help="largest batch (1 turns batching off)")
-    worker.add_argument("--max-pending", type=int, default=256, help="queue bound; beyond it queries get an overload error")
+    worker.add_argument("--max-pending", type=int, default=256,
+                        help="queue bound; beyond it queries get an overload error")
 
 
 def _up_parser(sub: Any) -> None:
@@ -90,7 +91,8 @@ def _up_parser(sub: Any) -> None:
 def _tool_parsers(sub: Any) -> None:
     bench = _add(sub, "benchmark", "MM-EQA benchmark files: generate scenes and questions", bus=False)
     bench.add_argument("action", choices=("generate", "summary"))
-    bench.add_argument("--out", default="data/mmeqa", help="output directory (--seed sets the scene plan's seed, default 2024)")
+    bench.add_argument("--out", default="data/mmeqa",
+                       help="output directory (--seed sets the scene plan's seed, default 2024)")
     bench.add_argument("--test-scenes", type=int, default=70)
     bench.add_argument("--calibration-scenes", type=int, default=20)
     cal = _add(sub, "calibrate", "conformal calibration of the relevance reasoning (thresholds file)", bus=False)

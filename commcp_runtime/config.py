@@ -232,7 +232,8 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
             raise ConfigError(f"config file {path}: invalid TOML ({exc})") from None
     for item in overrides:
         _apply_override(data, item)
-    return build(RunConfig, data)
+    config: RunConfig = build(RunConfig, data)
+    return config
 
 
 def _apply_override(data: dict[str, Any], item: str) -> None:

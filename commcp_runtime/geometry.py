@@ -84,7 +84,8 @@ def backproject(depth: NDArray[np.float32], k: FloatArray, c2w: FloatArray) -> F
     x = (cols - k[0, 2]) * z / k[0, 0]
     y = (rows - k[1, 2]) * z / k[1, 1]
     cam = np.stack([x, y, z, np.ones_like(z)], axis=0)
-    return (c2w @ cam)[:3].T
+    points: FloatArray = (c2w @ cam)[:3].T
+    return points
 
 
 def wrap_angle(angle: float) -> float:

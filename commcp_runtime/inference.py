@@ -12,8 +12,8 @@ from __future__ import annotations
 import asyncio
 import itertools
 import logging
-from dataclasses import dataclass
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar
 
 import numpy as np
@@ -42,6 +42,8 @@ class ChoiceResult:
     backend: str
     oracle: bool
     compute_s: float
+    queue_s: float = 0.0
+    batch_size: int = 1
 
 
 @dataclass(frozen=True)
@@ -90,7 +92,7 @@ class InferenceClient:
                             context=context or {}, seed=seed)
         reply = await self._ask("choice", query.to_bytes(), ChoiceReply.from_bytes)
         return ChoiceResult(dict(zip(reply.options, reply.probabilities, strict=True)), reply.model,
-                            reply.backend, reply.oracle, reply.compute_s)
+                            reply.backend, reply.oracle, reply.compute_s, reply.queue_s, reply.batch_size)
 
     async def generate(self, messages: tuple[ChatMessage, ...], max_new_tokens: int = 128,
                        temperature: float = 0.0, context: dict[str, Any] | None = None,

@@ -66,6 +66,11 @@ def robot_of_key(key: str) -> str:
         raise CommCPError(f"key {key!r} names no robot") from None
 
 
+def robot_history(run: str, rid: str) -> str:
+    """A robot's queryable that re-serves its past publications (recovery of lost samples)."""
+    return f"{run_prefix(run)}/robot/{check_chunk(rid, 'robot id')}/history"
+
+
 def results(run: str) -> str:
     return f"{run_prefix(run)}/results"
 

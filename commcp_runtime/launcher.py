@@ -2,7 +2,8 @@
 
 Children are started with ``subprocess`` (never ``fork`` after a Zenoh session exists), in
 their own process groups so that the launcher decides how they stop: on Ctrl-C, on
-SIGTERM or when the primary process (the sim host) ends, every child gets SIGINT, then SIGTERM, then SIGKILL, each after a grace period. Their output is
+SIGTERM or when the primary process (the sim host) ends, every child gets SIGINT, then
+SIGTERM, then SIGKILL, each after a grace period. Their output is
 streamed line by line with a ``[name]`` prefix. A child that fails does not end the run
 (the sim host goes on without a lost robot), but the exit code is then non-zero.
 """
@@ -81,7 +82,8 @@ async def _stop(running: list[_Running]) -> None:
 
 def _failed(r: _Running) -> bool:
     code = r.proc.returncode
-    return code not in (0, None) and not (r.stopped_by_us and code in (-signal.SIGINT, -signal.SIGTERM, -signal.SIGKILL))
+    killed = code in (-signal.SIGINT, -signal.SIGTERM, -signal.SIGKILL)
+    return code not in (0, None) and not (r.stopped_by_us and killed)
 
 
 async def launch(specs: list[ProcSpec]) -> int:

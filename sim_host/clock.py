@@ -6,6 +6,9 @@ Each robot is in one of three states:
 * **pending** at time t: it has acted; its next observation is stamped t and waits;
 * **out**: it stopped, reached T_max or was lost.
 
+Before its first action a robot counts as thinking at t = -1, so the first observations
+are released only once every robot has joined.
+
 A pending observation at t is released only when no live robot is thinking at a time
 earlier than t (ties release together: a message sent at t is visible from
 t + 1/message_rate, so equal times cannot influence each other). Messages are recorded
@@ -28,8 +31,11 @@ FREE_DELAY = 1e-3
 
 @dataclass
 class _Robot:
+    # Until its first action a robot "thinks" before the start: nobody is released until
+    # every robot has joined (subscribed and acted) or was retired, so no publication is
+    # sent before every partner listens.
     state: str = THINKING
-    time: float = 0.0
+    time: float = -1.0
     waiter: asyncio.Future[None] | None = None
     marks: dict[str, int] = field(default_factory=dict)
 

@@ -21,7 +21,6 @@ import struct
 import types
 import typing
 from collections.abc import Mapping
-from functools import cache
 from typing import Any, ClassVar, TypeVar, Union
 
 import numpy as np
@@ -79,14 +78,20 @@ def _fail(path: str, reason: str) -> SchemaError:
     return SchemaError(f"{path}: {reason}")
 
 
-@cache
+_HINTS: dict[type, dict[str, Any]] = {}
+_FIELDS: dict[type, tuple[dataclasses.Field[Any], ...]] = {}
+
+
 def _hints(cls: type) -> dict[str, Any]:
-    return typing.get_type_hints(cls)
+    if cls not in _HINTS:
+        _HINTS[cls] = typing.get_type_hints(cls)
+    return _HINTS[cls]
 
 
-@cache
 def _fields(cls: type) -> tuple[dataclasses.Field[Any], ...]:
-    return dataclasses.fields(cls)
+    if cls not in _FIELDS:
+        _FIELDS[cls] = dataclasses.fields(cls)  # type: ignore[arg-type]
+    return _FIELDS[cls]
 
 
 def _optional_inner(tp: Any) -> Any | None:
@@ -355,6 +360,10 @@ def _arrays_of(cls: type, header: Mapping[str, Any], body: bytes) -> dict[str, n
     return out
 
 
+def _is_dim(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 1 << 31
+
+
 def _one_array(
     spec: Any, meta: Mapping[str, Mapping[str, Any]], body: bytes, offset: int, path: str
 ) -> tuple[str, np.ndarray]:
@@ -367,7 +376,7 @@ def _one_array(
     if spec.get("dtype") != want.str:
         raise _fail(name, f"dtype must be {want.str}, header says {spec.get('dtype')!r}")
     shape = spec.get("shape")
-    if not isinstance(shape, list) or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 1 << 31 for s in shape):
+    if not isinstance(shape, list) or not all(_is_dim(s) for s in shape):
         raise _fail(name, f"bad shape {shape!r}")
     nbytes = int(np.prod(shape, dtype=np.int64)) * want.itemsize
     if spec.get("offset") != offset or spec.get("nbytes") != nbytes:

@@ -114,5 +114,6 @@ def test_requests_open_and_withdraw_partner_questions() -> None:
                        withdrawn=True)], 1.0)
     assert b.book.partner_open() == []
     # A robot cannot open a request for a question it does not own.
-    b.receive([Request(run="t", sender="r1", seq=2, sim_time=1.0, qid="q0", question="?", target_categories=("x",))], 1.0)
+    foreign = Request(run="t", sender="r1", seq=2, sim_time=1.0, qid="q0", question="?", target_categories=("x",))
+    b.receive([foreign], 1.0)
     assert b.book.partner_open() == []

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import sys
 
 from commcp_runtime.bus import Bus, BusConfig

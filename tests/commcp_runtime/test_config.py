@@ -32,7 +32,7 @@ def test_overrides_round_trip() -> None:
 @pytest.mark.parametrize(
     ("override", "message"),
     [
-        ("agent.tua2=1", "agent.tua2: unknown key .*did you mean agent.tau2"),
+        ("agent.tua2=1", r"agent.tua2: unknown key .*did you mean agent\.tau2"),
         ("agent.method=best", "agent.method: one of"),
         ("robots.count=0", "robots.count"),
         ("robots.count=two", "robots.count: cannot read 'two' as int"),
@@ -52,7 +52,7 @@ def test_bad_values_are_named(override: str, message: str) -> None:
 def test_bad_toml_types(tmp_path: Path) -> None:
     path = tmp_path / "bad.toml"
     path.write_text('[agent]\ntau2 = "ten"\n')
-    with pytest.raises(ConfigError, match="agent.tau2: expected float"):
+    with pytest.raises(ConfigError, match=r"agent\.tau2: expected float"):
         load_config(path)
     path.write_text("[agent\n")
     with pytest.raises(ConfigError, match="invalid TOML"):

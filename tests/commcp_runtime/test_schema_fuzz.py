@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -16,10 +18,8 @@ PAYLOADS = {cls: samples()[cls].to_bytes() for cls in MESSAGE_TYPES}
 
 
 def decode_or_schema_error(cls: type[Message], payload: bytes) -> None:
-    try:
+    with contextlib.suppress(SchemaError):
         cls.from_bytes(payload)
-    except SchemaError:
-        pass
 
 
 @settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -83,3 +83,15 @@ def test_realtime_mode_never_waits() -> None:
         assert sched.marks("r0", 100.0) == {}
 
     asyncio.run(scenario())
+
+
+def test_nobody_starts_before_every_robot_joined() -> None:
+    async def scenario() -> None:
+        sched = Scheduler(["r0", "r1"], message_rate=1.0)
+        first = asyncio.create_task(sched.advance("r0", 0.0))
+        await asyncio.sleep(0.01)
+        assert not first.done()  # r1 has not sent its first action yet
+        second = asyncio.create_task(sched.advance("r1", 0.0))
+        await asyncio.wait_for(asyncio.gather(first, second), 1)
+
+    asyncio.run(scenario())

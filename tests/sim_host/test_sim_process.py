@@ -30,7 +30,7 @@ async def drive(port: int) -> tuple[EpisodeSpec, list[Observation], EpisodeResul
         spec = EpisodeSpec.from_bytes(await bus.query_one(keys.sim_episode(RUN), timeout=10))
         step_key = keys.sim_step(RUN, "r0")
         obs = [Observation.from_bytes(await bus.query_one(step_key, action(0, "observe"), timeout=30))]
-        x, y, _ = obs[0].pose
+        _, y, _ = obs[0].pose
         wall_x = spec.bounds[2] + 5.0  # far outside the house: the walk must stop at the wall
         obs.append(Observation.from_bytes(await bus.query_one(step_key, action(1, "move", (wall_x, y)), timeout=30)))
         # A retried step (same seq) gets the same observation, not a second move.
