@@ -139,8 +139,8 @@ class InferenceClient:
             error = reply.error
             if not error:
                 return reply, ""
-        if OVERLOAD_MARK in error.lower():
-            return None, error
+        if OVERLOAD_MARK in error.lower() or error.strip().lower() == "timeout":
+            return None, error  # Zenoh's own query timeout arrives as an error reply "Timeout"
         raise CommCPError(f"{kind} on {self.model!r} (replica {replica}): {error}")
 
     def _pick(self, exclude: list[str]) -> str | None:
