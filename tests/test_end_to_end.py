@@ -31,6 +31,19 @@ def up(tmp_path: Path, *args: str, timeout: float = 240) -> tuple[dict[str, Any]
     return json.loads(out.read_text()), proc.stdout
 
 
+def wait_for_line(proc: subprocess.Popen[bytes], text: str, timeout: float) -> None:
+    """Read the process' log (stderr) until a line contains ``text``."""
+    assert proc.stderr is not None
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline().decode(errors="replace")
+        if text in line:
+            return
+        if not line and proc.poll() is not None:
+            break
+    raise AssertionError(f"{text!r} not seen in the log within {timeout} s")
+
+
 def without_wall_time(result: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in result.items() if k != "wall_time_s"}
 
@@ -66,13 +79,14 @@ def test_three_robots(tmp_path: Path) -> None:
 def test_run_survives_a_robot_dying(tmp_path: Path, children: Children, port: int) -> None:
     hub = f"tcp/127.0.0.1:{port}"
     out = tmp_path / "result.json"
-    common = ["--run", "lost", "--time.t_max=300", "--scene.seed=4"]
+    common = ["--run", "lost", "--time.t_max=300", "--scene.seed=4", "--agent.log_decisions=false"]
     sim = children.start("-m", "commcp_runtime", "sim", *common, "--listen", hub, f"--output.results={out}")
     children.start("-m", "commcp_runtime", "worker", "--connect", hub)
     children.start("-m", "commcp_runtime", "agent", "--robot", "r0", *common, "--connect", hub)
     victim = children.start("-m", "commcp_runtime", "agent", "--robot", "r1", *common, "--connect", hub,
                             "--agent.method=mmfbe")
-    time.sleep(4.0)
+    wait_for_line(sim, "robot r1 joined", timeout=120)
+    time.sleep(1.0)
     os.killpg(victim.pid, signal.SIGKILL)
     assert sim.wait(timeout=120) == 0
     result = json.loads(out.read_text())
