@@ -36,6 +36,12 @@ def on_common_pairs(groups: dict[str, list[Record]]) -> dict[str, list[Record]]:
     return {name: m.restrict(recs, pairs) for name, recs in groups.items()}
 
 
+def _mostly_complete(groups: dict[str, list[Record]]) -> dict[str, list[Record]]:
+    """Groups with at least half the pairs of the largest (a rate still running is left out)."""
+    most = max((len({m.pair_key(r) for r in v}) for v in groups.values()), default=0)
+    return {k: v for k, v in groups.items() if 2 * len({m.pair_key(r) for r in v}) >= most}
+
+
 def main_setting(records: Sequence[Record]) -> dict[str, list[Record]]:
     return on_common_pairs(by_method([r for r in records if variant(r) == ""]))
 
@@ -47,7 +53,8 @@ def rate_sweep(records: Sequence[Record]) -> dict[str, dict[float, list[Record]]
     out: dict[str, dict[float, list[Record]]] = {}
     for name in ordered(list(swept)):
         groups = m.group([r for r in two if m.method_of(r) == name], m.rate_of)
-        cut = on_common_pairs({str(k): v for k, v in groups.items()})
+        swept_groups = _mostly_complete({str(k): v for k, v in groups.items() if k != 1.0})
+        cut = on_common_pairs({**swept_groups, **({"1.0": groups[1.0]} if 1.0 in groups else {})})
         out[name] = {float(k): cut[k] for k in sorted(cut, key=float)}
     return out
 

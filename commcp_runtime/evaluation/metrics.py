@@ -127,6 +127,15 @@ def summarize(records: Sequence[Record]) -> Summary:
         messages=statistics.fmean(messages(r) for r in results))
 
 
+def accuracy_by_qtype(records: Sequence[Record]) -> dict[str, float]:
+    """Fraction of questions answered correctly (at any time), per question type."""
+    hits: dict[str, list[bool]] = defaultdict(list)
+    for rec in records:
+        for q in result(rec)["questions"]:
+            hits[str(q.get("qtype", "?"))].append(bool(q["correct"]))
+    return {k: sum(v) / len(v) for k, v in sorted(hits.items())}
+
+
 def pair_key(rec: Record) -> tuple[str, int]:
     return scene_of(rec), seed_of(rec)
 

@@ -42,6 +42,14 @@ def summary_table(groups: dict[str, list[Record]], label: str = "method") -> lis
     return rows
 
 
+def qtype_table(groups: dict[str, list[Record]]) -> list[str]:
+    per = {name: m.accuracy_by_qtype(recs) for name, recs in groups.items()}
+    kinds = sorted({k for v in per.values() for k in v})
+    rows = ["| method | " + " | ".join(kinds) + " |", "|---|" + "---:|" * len(kinds)]
+    rows += [f"| {name} | " + " | ".join(fmt(v[k]) if k in v else "–" for k in kinds) + " |" for name, v in per.items()]
+    return ["Final accuracy per question type:", "", *rows]
+
+
 def zoom_limit(groups: dict[str, list[Record]]) -> float:
     """An NTC axis limit that shows where the curves rise (95th percentile, >= 0.1)."""
     ntcs = sorted(float(m.result(r)["ntc"]) for recs in groups.values() for r in recs)
@@ -171,7 +179,7 @@ def write_report(results_dir: Path) -> Path:
     with_tour = {**groups, "oracle-tour": tours} if tours else groups
     body = [*header(latest, ok, results_dir), "## Definitions", "", DEFINITIONS, "",
             "## Main setting (2 robots, 1 message/s)", "", *summary_table(with_tour), "",
-            *sr_figures(with_tour, backend, results_dir), "", "## Scene size", "",
+            *qtype_table(groups), "", *sr_figures(with_tour, backend, results_dir), "", "## Scene size", "",
             *size_section(groups, backend, results_dir), "", "## Upper bound: oracle tour", "",
             *oracle_section(groups, tours), "", "## Message-rate sweep", "",
             *rate_section(ok, backend, results_dir), "", "## Team size", "", *team_section(ok), "",
