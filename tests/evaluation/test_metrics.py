@@ -118,3 +118,10 @@ def test_tour_ordering_helpers() -> None:
     assert arrival_times(order, dist, 0.5) == {2: 2.0, 3: 6.0, 1: 10.0}
     bad = [1, 2, 3]
     assert tour_length(two_opt(bad, dist), dist) <= tour_length(bad, dist)
+
+
+def test_accuracy_by_qtype() -> None:
+    r = rec("commcp", "a", 0, [(1.0, True), (2.0, False), (3.0, True)])
+    for q, kind in zip(r["result"]["questions"], ("counting", "counting", "state"), strict=True):
+        q["qtype"] = kind
+    assert metrics.accuracy_by_qtype([r]) == {"counting": 0.5, "state": 1.0}
