@@ -11,12 +11,14 @@ from commcp_runtime.viz import paths
 if TYPE_CHECKING:
     import rerun.blueprint as rrb
 
-Bounds = tuple[float, float, float, float]
+Bounds = tuple[float, float, float, float] | None  # None: the viewer frames the scene itself
 
 
-def top_down(bounds: Bounds) -> rrb.EyeControls3D:
+def top_down(bounds: Bounds) -> rrb.EyeControls3D | None:
     import rerun.blueprint as rrb
 
+    if bounds is None:
+        return None
     x0, y0, x1, y1 = bounds
     cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
     height = 1.1 * max(x1 - x0, y1 - y0)

@@ -35,7 +35,8 @@ def prepare(cfg: RunConfig) -> tuple[RunConfig, list[ProcSpec]]:
     grpc_port, web_port = free_port(), free_port()
     url = grpc_url(grpc_port)
     viewer = ProcSpec("viewer", module_argv("commcp_runtime.viz.serve", "--run", cfg.run, "--grpc-port",
-                                            str(grpc_port), "--web-port", str(web_port)))
+                                            str(grpc_port), "--web-port", str(web_port), "--robots",
+                                            ",".join(f"r{i}" for i in range(cfg.robots.count))))
     print(f"[up] rerun: open {web_url(web_port, url)} in a browser (or `rerun {url}`)", flush=True)
     return dataclasses.replace(cfg, rerun=RerunConfig(mode="connect", target=url)), [viewer]
 

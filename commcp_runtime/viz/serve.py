@@ -33,6 +33,7 @@ def parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--run", default="run0", help="run id (the recording id)")
     p.add_argument("--grpc-port", type=int, default=9876, help="gRPC port the processes log into")
     p.add_argument("--web-port", type=int, default=9090, help="HTTP port of the web viewer")
+    p.add_argument("--robots", default="", help="robot ids for the default blueprint, e.g. r0,r1")
     p.add_argument("--memory-limit", default="2GiB", help="how much the server keeps for late viewers")
     return p.parse_args(argv)
 
@@ -41,7 +42,11 @@ def serve(args: argparse.Namespace, stop: threading.Event) -> int:
     import rerun as rr
 
     rr.init("commcp", recording_id=args.run, spawn=False, send_properties=False)
-    url = rr.serve_grpc(grpc_port=args.grpc_port, server_memory_limit=args.memory_limit)
+    from commcp_runtime.viz import blueprint
+
+    robots = [r for r in args.robots.split(",") if r]
+    layout = blueprint.build(robots, None) if robots else None
+    url = rr.serve_grpc(grpc_port=args.grpc_port, server_memory_limit=args.memory_limit, default_blueprint=layout)
     rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=url)
     print(f"Rerun web viewer: {web_url(args.web_port, url)}  (gRPC {url})", flush=True)
     stop.wait()

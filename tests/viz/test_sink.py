@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import subprocess
 import sys
 import threading
@@ -59,7 +60,7 @@ def synthetic_steps(sink: RerunSink, steps: int) -> None:
         snap = MapSnapshot(spec, explored, explored & (rng.random(spec.shape) < 0.2), rng.random(spec.shape),
                            [(0.5, 0.5), (1.5, -1.0)], [0.7, 0.3], (0.5, 0.5), (0.0, 0.0, 0.3 * i),
                            [(0.0, 0.0), (0.1 * i, 0.0)])
-        sink.submit(lambda rec, snap=snap: snap.log(rec, "r0"), t=1.5 * i, step=i)
+        sink.submit(functools.partial(MapSnapshot.log, snap, rid="r0"), t=1.5 * i, step=i)
 
 
 def test_save_writes_a_part_on_the_sim_timeline(tmp_path: Path) -> None:
@@ -79,8 +80,8 @@ def test_merge_joins_the_processes_parts(tmp_path: Path) -> None:
     target = tmp_path / "run.rrd"
     for process in ("sim", "r0"):
         sink = RerunSink("save", str(target), "run-merge", process)
-        sink.submit(lambda rec, p=process: _points(rec, f"robots/{p}/map/pose"), t=2.0, step=1)
-        sink.submit(lambda rec: _points(rec, "world/rooms", static=True))
+        sink.submit(functools.partial(_points, path=f"robots/{process}/map/pose"), t=2.0, step=1)
+        sink.submit(functools.partial(_points, path="world/rooms", static=True))
         sink.close()
     start = time.perf_counter()
     assert merge_parts(target, "run-merge") == target
@@ -100,11 +101,15 @@ def _points(rec: object, path: str, static: bool = False) -> None:
 def test_full_queue_drops_the_oldest_and_never_blocks(tmp_path: Path) -> None:
     sink = RerunSink("save", str(tmp_path / "run.rrd"), "run-drop", "r0", queue_size=3)
     gate = threading.Event()
-    sink.submit(lambda rec: gate.wait(10))
+
+    def hold(rec: object) -> None:
+        gate.wait(10)
+
+    sink.submit(hold)
     time.sleep(0.5)  # the worker holds the first job
     start = time.perf_counter()
     for i in range(10):
-        sink.submit(lambda rec, i=i: _points(rec, f"p/{i}"), t=float(i))
+        sink.submit(functools.partial(_points, path=f"p/{i}"), t=float(i))
     assert time.perf_counter() - start < 0.05
     gate.set()
     sink.close()
@@ -118,7 +123,7 @@ def test_unreachable_viewer_is_a_warning_not_a_block(port: int, monkeypatch: pyt
     sink = RerunSink("connect", f"rerun+http://127.0.0.1:{port}/proxy", "run-closed", "r0")
     start = time.perf_counter()
     for i in range(20):
-        sink.submit(lambda rec, i=i: _points(rec, "p"), t=float(i))
+        sink.submit(functools.partial(_points, path="p"), t=float(i))
     assert time.perf_counter() - start < 0.05
     sink.close()
     assert not sink._thread.is_alive() and "no viewer" in caplog.text
