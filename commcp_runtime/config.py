@@ -107,7 +107,7 @@ class AgentConfig:
     """The method and its switches (DESIGN §5); ``method`` sets the defaults of the switches."""
 
     method: str = "commcp"
-    eps2: float = 0.3
+    eps2: float = 0.1
     tau1: float = 1.0
     tau2: float = 10.0
     skip_analysis: bool = False

@@ -34,6 +34,8 @@ def _axes_sr(ax: Axes, bands: dict[str, Band], title: str, xmax: float) -> None:
 
 def sr_panels(panels: Sequence[tuple[str, dict[str, Band], float]], backend: str, path: Path) -> Path:
     """One SR-versus-NTC axes per panel ``(title, bands, NTC axis limit)``."""
+    if not panels:
+        return path
     fig, axes = plt.subplots(1, len(panels), figsize=(5.0 * len(panels), 4.2), squeeze=False)
     for ax, (title, bands, xmax) in zip(axes[0], panels, strict=True):
         _axes_sr(ax, bands, title, xmax)
