@@ -3,6 +3,6 @@
 # Locally, skip the slow lane with: bash scripts/test.sh -m "not slow"
 set -euo pipefail
 cd "$(dirname "$0")/.."
-export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1 RERUN=off
+export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1
 # pytest exits 5 when it collects no tests; set -e makes that a failure, never a pass.
 exec .venv/bin/python -m pytest "$@"
