@@ -184,8 +184,7 @@ class AgentBrain:
             run=self.spec.run, sender=self.rid, seq=0, sim_time=t, recipient=req.owner, qid=req.qid,
             target=req.target_text, relevant=tuple(seen(o, sel.probabilities[o.instance_id]) for o in sel.relevant),
             possible_targets=tuple(seen(o, sel.probabilities[o.instance_id]) for o in sel.targets),
-            position=position, text=text, filter=self.method.message_filter if self.method.message_filter != "none"
-            else "none")
+            position=position, text=text, filter=self.method.message_filter)
 
     async def _own_values(self, visible: list[ObjectInfo], obs: Observation, t: float, step: int) -> None:
         points = self.explorer.prompt_points(obs, self.cfg.max_prompt_points)

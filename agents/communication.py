@@ -62,7 +62,6 @@ class RelevanceJudge:
         self.skip_analysis, self.judge_once = skip_analysis, judge_once
         self.analysis_tokens, self.temperature = analysis_tokens, temperature
         self._cache: dict[tuple[int, str], Judgment] = {}
-        self.queries = 0
 
     async def judge(self, obj: ObjectInfo, request: PartnerRequest, t: float) -> Judgment:
         key = (obj.instance_id, request.qid)
@@ -82,7 +81,6 @@ class RelevanceJudge:
         result = await self.llm.choice(
             chat(prompts.ONE_LETTER_SYSTEM, prompts.relevance_choice_user(observed, target, analysis)),
             LETTERS, context=context, seed=seed, sim_time=t)
-        self.queries += 1
         judgment = Judgment(result.probabilities)
         self._cache[key] = judgment
         return judgment

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import struct
 from collections.abc import Awaitable, Callable
@@ -46,9 +47,6 @@ def unpack_history(blob: bytes) -> list[bytes]:
 
 def decode_any(payload: bytes) -> Message:
     """Decode a payload whose schema is named in its header."""
-    import json
-    import struct
-
     if len(payload) < 8:
         raise SchemaError("payload: too short")
     (length,) = struct.unpack_from("<I", payload, 4)

@@ -25,7 +25,7 @@ from commcp_runtime.conformal import Thresholds
 from commcp_runtime.errors import BusError, CommCPError
 from commcp_runtime.inference import InferenceClient
 from commcp_runtime.process import run_async
-from commcp_runtime.schema import Action, EpisodeSpec, Observation, Status
+from commcp_runtime.schema import Action, EpisodeSpec, Observation, SharedAnswer, Status
 from commcp_runtime.schema.codec import Message
 
 log = logging.getLogger("agent")
@@ -133,7 +133,7 @@ class AgentProcess:
     def send(self, out: Outgoing) -> list[int]:
         for req in out.free:
             self.publish("request", req)
-        return [self.publish("answer" if msg.SCHEMA.endswith("SharedAnswer/1") else "message", msg)
+        return [self.publish("answer" if isinstance(msg, SharedAnswer) else "message", msg)
                 for msg in out.charged]
 
     async def run(self) -> int:

@@ -9,7 +9,6 @@ none is left it fails with a clear :class:`~commcp_runtime.errors.CommCPError`.
 
 from __future__ import annotations
 
-import asyncio
 import itertools
 import logging
 from collections.abc import Callable
@@ -149,13 +148,3 @@ class InferenceClient:
             return None
         return min(live, key=lambda r: (self._in_flight.get(r, 0), r))
 
-
-async def gather_limited(coros: list[Any], limit: int) -> list[Any]:
-    """Run awaitables concurrently, at most ``limit`` at a time, results in order."""
-    sem = asyncio.Semaphore(limit)
-
-    async def one(c: Any) -> Any:
-        async with sem:
-            return await c
-
-    return list(await asyncio.gather(*(one(c) for c in coros)))

@@ -43,8 +43,8 @@ def worker_models(cfg: RunConfig) -> list[ModelConfig]:
 def process_specs(cfg: RunConfig, port: int, worker_endpoint: str | None) -> list[ProcSpec]:
     hub = f"tcp/127.0.0.1:{port}"
     base = [o for o in to_overrides(cfg) if not o.startswith("bus.")]
-    peer = [f"--{o}" for o in base] + ["--connect", worker_endpoint or hub, "--connect", hub] if worker_endpoint \
-        else [f"--{o}" for o in base] + ["--connect", hub]
+    endpoints = [worker_endpoint, hub] if worker_endpoint else [hub]
+    peer = [f"--{o}" for o in base] + [arg for e in endpoints for arg in ("--connect", e)]
     specs = [ProcSpec("sim", module_argv("commcp_runtime", "sim", *[f"--{o}" for o in base], "--listen", hub),
                       primary=True, env=SMALL_PROCESS_ENV)]
     if worker_endpoint is None:

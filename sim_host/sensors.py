@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from commcp_runtime.config import CameraConfig
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.schema import CameraSpec, ObjectInfo
@@ -57,7 +55,3 @@ class Sensors:
                           position=(round(x, 3), round(y, 3), round(z, 3)), room=obj.room,
                           state=obj.state, pixels=pixels)
 
-
-def empty_frame(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    shape = (camera.height, camera.width)
-    return (np.zeros((*shape, 3), np.uint8), np.zeros(shape, np.float32), np.zeros(shape, np.int32))
