@@ -54,12 +54,14 @@ class AgentBrain:
 
     def __init__(self, rid: str, spec: EpisodeSpec, cfg: AgentConfig, method: Method, vision: VisionModel,
                  judge: RelevanceJudge | None, thresholds: Thresholds | None, rng: np.random.Generator,
-                 use_tsdf: bool = True) -> None:
+                 use_tsdf: bool | None = None) -> None:
+        """``use_tsdf`` overrides ``cfg.fuse_tsdf`` (tests)."""
         self.rid, self.spec, self.cfg, self.method = rid, spec, cfg, method
         self.vision, self.judge, self.thresholds, self.rng = vision, judge, thresholds, rng
         self.book = QuestionBook.from_episode(spec, rid)
         start = next(r.start for r in spec.robots if r.rid == rid)
-        self.explorer = Explorer(spec.bounds, Pose2D(*start), spec.camera, rng, use_tsdf=use_tsdf,
+        self.explorer = Explorer(spec.bounds, Pose2D(*start), spec.camera, rng,
+                                 use_tsdf=cfg.fuse_tsdf if use_tsdf is None else use_tsdf,
                                  value_warmup_steps=cfg.value_warmup_steps)
         self.sent_pairs: set[tuple[int, str]] = set()
         self.messages_sent = 0

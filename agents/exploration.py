@@ -1,9 +1,10 @@
-"""The agent's map and where to go next: TSDF + floor grids, value maps, frontier choice."""
+"""The agent's map and where to go next: floor grids (+ an optional TSDF), value maps, frontier choice."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -12,9 +13,11 @@ from commcp_runtime.mapping.frontiers import Frontier, detect_frontiers
 from commcp_runtime.mapping.grid import GridSpec
 from commcp_runtime.mapping.grids import FloorGrids, depth_points
 from commcp_runtime.mapping.selection import Choice, MapView, SelectionParams, select_frontier
-from commcp_runtime.mapping.tsdf import TsdfVolume
 from commcp_runtime.mapping.values import ValueMaps
 from commcp_runtime.schema import CameraSpec, Observation
+
+if TYPE_CHECKING:
+    from commcp_runtime.mapping.tsdf import TsdfVolume
 
 TURN_STEP = math.pi / 2
 
@@ -34,11 +37,15 @@ class Explorer:
     """One robot's map state for a whole episode (see commcp_runtime.mapping)."""
 
     def __init__(self, bounds: tuple[float, float, float, float], start: Pose2D, camera: CameraSpec,
-                 rng: np.random.Generator, voxel: float = 0.1, use_tsdf: bool = True,
+                 rng: np.random.Generator, voxel: float = 0.1, use_tsdf: bool = False,
                  value_warmup_steps: int = 2) -> None:
         self.spec = GridSpec.from_bounds(*bounds, voxel=voxel, margin=0.5)
         self.grids = FloorGrids(self.spec, (start.x, start.y))
-        self.tsdf = TsdfVolume(voxel_size=voxel, depth_max_m=camera.max_depth_m) if use_tsdf else None
+        self.tsdf: TsdfVolume | None = None
+        if use_tsdf:  # open3d is imported only when a volume is wanted
+            from commcp_runtime.mapping.tsdf import TsdfVolume
+
+            self.tsdf = TsdfVolume(voxel_size=voxel, depth_max_m=camera.max_depth_m)
         self.values = ValueMaps(self.spec)
         self.camera = camera
         self.k = intrinsics(camera.width, camera.height, camera.hfov_deg)

@@ -113,6 +113,9 @@ def _tool_parsers(sub: Any) -> None:
     ev.add_argument("--timeout", type=float, default=300.0, help="hard per-episode wall-clock limit (s)")
     ev.add_argument("--jobs", type=int, default=2)
     ev.add_argument("--quick", action="store_true", help="3 scenes, 1 seed (smoke preset)")
+    ev.add_argument("--fresh-processes", action="store_true",
+                    help="start each episode's sim and agents as fresh interpreters instead of forking them "
+                         "from a pre-imported server (slower: about 1.8 s of imports per process)")
 
 
 def config_from_args(args: argparse.Namespace, overrides: Sequence[str]) -> RunConfig:

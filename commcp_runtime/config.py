@@ -116,6 +116,10 @@ class AgentConfig:
     value_warmup_steps: int = 2
     max_prompt_points: int = 3
     log_decisions: bool = True
+    # Also fuse every depth frame into a 3D TSDF volume (open3d). Nothing in planning reads
+    # it (the floor grids come from the depth points directly), so it is off by default:
+    # it costs about 3 ms per step and open3d's 1 s import in every agent.
+    fuse_tsdf: bool = False
 
     def __post_init__(self) -> None:
         _need(self.method in METHOD_NAMES, "agent.method",

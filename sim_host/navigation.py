@@ -12,6 +12,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +25,14 @@ from sim_host.world import grid
 from sim_host.world.model import Scene
 
 XY = tuple[float, float]
+
+
+@lru_cache(maxsize=1024)
+def _unit_steps(count: int) -> NDArray[np.float64]:
+    """``np.linspace(0, 1, count)``, cached: path shortening asks for the same few lengths."""
+    ts = np.linspace(0.0, 1.0, count)
+    ts.setflags(write=False)
+    return ts
 _NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1))  # half of the 8-neighbourhood
 
 
@@ -128,7 +137,7 @@ class NavGrid:
     def segment_free(self, a: XY, b: XY) -> bool:
         """Whether every cell the straight segment passes through is free."""
         steps = max(1, math.ceil(math.dist(a, b) / (self.spec.cell / 4.0)))
-        ts = np.linspace(0.0, 1.0, steps + 1)
+        ts = _unit_steps(steps + 1)
         cols = np.floor((a[0] + ts * (b[0] - a[0]) - self.spec.x0) / self.spec.cell)
         rows = np.floor((a[1] + ts * (b[1] - a[1]) - self.spec.y0) / self.spec.cell)
         inside = (cols >= 0) & (cols < self.spec.cols) & (rows >= 0) & (rows < self.spec.rows)

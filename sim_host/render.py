@@ -168,8 +168,14 @@ class SceneRenderer:
 
 def pixel_counts(instance_ids: NDArray[np.int32]) -> dict[int, int]:
     """Pixels per object instance in an id image (background 0 left out)."""
-    ids, counts = np.unique(instance_ids, return_counts=True)
-    return {int(i): int(c) for i, c in zip(ids, counts, strict=True) if i != 0}
+    flat = instance_ids.reshape(-1)
+    if flat.size == 0:
+        return {}
+    if int(flat.min()) < 0:  # ids are non-negative; keep the general path for anything else
+        ids, counts = np.unique(flat, return_counts=True)
+        return {int(i): int(c) for i, c in zip(ids, counts, strict=True) if i != 0}
+    per_id = np.bincount(flat)  # a counting pass: several times cheaper than np.unique's sort
+    return {int(i): int(per_id[i]) for i in np.flatnonzero(per_id) if i != 0}
 
 
 def visible_objects(instance_ids: NDArray[np.int32], min_pixels: int = 1) -> list[int]:

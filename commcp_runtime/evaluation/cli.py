@@ -12,7 +12,9 @@ from pathlib import Path
 from commcp_runtime.config import load_config
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.evaluation.plan import DEFAULT_SEEDS, QUICK_SCENES, PlanSpec, build_plan, parse_methods
+from commcp_runtime.evaluation.prefork import Prefork
 from commcp_runtime.evaluation.runner import BenchOptions, run_bench
+from commcp_runtime.up import SMALL_PROCESS_ENV
 
 
 def results_dir(args: argparse.Namespace) -> Path:
@@ -62,7 +64,8 @@ def run_main(args: argparse.Namespace, overrides: list[str]) -> int:
           f"children's output under {out / 'logs'}", flush=True)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     log_command(out)
-    return asyncio.run(run_bench(plan, BenchOptions(out, args.jobs, args.timeout), replicas))
+    prefork = None if args.fresh_processes else Prefork(dict(SMALL_PROCESS_ENV))
+    return asyncio.run(run_bench(plan, BenchOptions(out, args.jobs, args.timeout, prefork), replicas))
 
 
 def report_main(args: argparse.Namespace, overrides: list[str]) -> int:

@@ -7,18 +7,31 @@ import contextlib
 import os
 import signal
 from dataclasses import dataclass, field
-from typing import TextIO
+from typing import Protocol, TextIO
 
+from commcp_runtime.evaluation.prefork import Prefork
 from commcp_runtime.launcher import ProcSpec
 
 GRACE_S = 5.0
 _STOPPED = (-signal.SIGINT, -signal.SIGTERM, -signal.SIGKILL)
 
 
+class ChildProcess(Protocol):
+    """An exec'd ``asyncio.subprocess.Process`` or a :class:`~commcp_runtime.evaluation.prefork.ForkedProcess`."""
+
+    @property
+    def pid(self) -> int: ...
+
+    @property
+    def returncode(self) -> int | None: ...
+
+    async def wait(self) -> int: ...
+
+
 @dataclass
 class Child:
     spec: ProcSpec
-    proc: asyncio.subprocess.Process
+    proc: ChildProcess
     pump: asyncio.Task[None]
 
 
@@ -32,19 +45,26 @@ async def _pump(name: str, stream: asyncio.StreamReader | None, log: TextIO) -> 
 
 @dataclass
 class ProcessGroup:
-    """Start ``specs`` (each in its own session), watch them, stop them all."""
+    """Start ``specs`` (each in its own session, forked from ``prefork`` where it can), watch them, stop them all."""
 
     specs: list[ProcSpec]
     log: TextIO
+    prefork: Prefork | None = None
     children: list[Child] = field(default_factory=list)
 
     async def start(self) -> None:
         for spec in self.specs:
-            env = {**os.environ, "PYTHONUNBUFFERED": "1", **spec.env}
-            proc = await asyncio.create_subprocess_exec(
-                *spec.argv, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
-                stdin=asyncio.subprocess.DEVNULL, env=env, start_new_session=True)
-            self.children.append(Child(spec, proc, asyncio.create_task(_pump(spec.name, proc.stdout, self.log))))
+            if self.prefork is not None and self.prefork.accepts(spec):
+                forked = await self.prefork.spawn(spec)
+                proc: ChildProcess = forked
+                stdout: asyncio.StreamReader | None = forked.stdout
+            else:
+                env = {**os.environ, "PYTHONUNBUFFERED": "1", **spec.env}
+                execd = await asyncio.create_subprocess_exec(
+                    *spec.argv, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
+                    stdin=asyncio.subprocess.DEVNULL, env=env, start_new_session=True)
+                proc, stdout = execd, execd.stdout
+            self.children.append(Child(spec, proc, asyncio.create_task(_pump(spec.name, stdout, self.log))))
 
     async def watch(self) -> str:
         """Wait until the primary exits or any child fails; the error ("" when none)."""
@@ -72,8 +92,7 @@ class ProcessGroup:
             if not alive:
                 break
             for child in alive:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(child.proc.pid, sig)
+                _signal(child.proc.pid, sig)
             await asyncio.wait([asyncio.create_task(c.proc.wait()) for c in alive], timeout=GRACE_S)
             alive = [c for c in alive if c.proc.returncode is None]
         await asyncio.gather(*(c.pump for c in self.children), return_exceptions=True)
@@ -84,3 +103,12 @@ class ProcessGroup:
             if child.proc.returncode is not None and child.proc.returncode not in _STOPPED:
                 return f"{child.spec.name} exited with code {child.proc.returncode}"
         return ""
+
+
+def _signal(pid: int, sig: int) -> None:
+    """Signal the child's process group (or the child alone if it has not made its group yet)."""
+    try:
+        os.killpg(pid, sig)
+    except ProcessLookupError:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, sig)

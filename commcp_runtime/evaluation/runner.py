@@ -1,7 +1,8 @@
 """``commcp bench run``: every planned episode as its own run against shared workers.
 
 Episodes run ``jobs`` at a time; each starts only its sim host and agents (their argv
-connect to the shared worker endpoint), writes its children's output to
+connect to the shared worker endpoint; they are forked from a pre-imported server, see
+:mod:`commcp_runtime.evaluation.prefork`, unless ``--fresh-processes``), writes its children's output to
 ``logs/<run>.log`` and its result JSON to ``episodes/<run>.json``, and appends one record
 to ``episodes.jsonl``. Finished episodes are skipped on the next invocation; failed ones
 are recorded and retried. A hard per-episode timeout kills the episode's process groups.
@@ -22,6 +23,7 @@ from typing import Any, TextIO
 
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.evaluation.plan import Episode
+from commcp_runtime.evaluation.prefork import Prefork
 from commcp_runtime.evaluation.procs import ProcessGroup
 from commcp_runtime.evaluation.progress import Progress
 from commcp_runtime.evaluation.records import RECORDS_FILE, Record, RecordFile, make_record
@@ -34,6 +36,7 @@ class BenchOptions:
     results_dir: Path
     jobs: int
     timeout_s: float
+    prefork: Prefork | None = None  # None: every episode process is a fresh interpreter
 
 
 async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoint: str,
@@ -45,7 +48,7 @@ async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoint: str,
     cfg = ep.config(out_json)
     start = time.monotonic()
     log = log_path.open("w", encoding="utf-8")
-    group = ProcessGroup(process_specs(cfg, free_port(), worker_endpoint), log)
+    group = ProcessGroup(process_specs(cfg, free_port(), worker_endpoint), log, opts.prefork)
     try:
         await group.start()
         error = await asyncio.wait_for(_until_result(group, out_json), opts.timeout_s)

@@ -14,6 +14,7 @@ field against the dataclass' annotations and field metadata and raises
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import re
@@ -94,11 +95,23 @@ def _fields(cls: type) -> tuple[dataclasses.Field[Any], ...]:
     return _FIELDS[cls]
 
 
+@functools.lru_cache(maxsize=512)
+def _origin(tp: Any) -> Any:
+    """``typing.get_origin``, cached: every field of every message asks it on each construction."""
+    return typing.get_origin(tp)
+
+
+@functools.lru_cache(maxsize=512)
+def _args(tp: Any) -> tuple[Any, ...]:
+    return typing.get_args(tp)
+
+
+@functools.lru_cache(maxsize=512)
 def _optional_inner(tp: Any) -> Any | None:
-    origin = typing.get_origin(tp)
+    origin = _origin(tp)
     if origin in (Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if len(args) == 1 and len(typing.get_args(tp)) == 2:
+        args = [a for a in _args(tp) if a is not type(None)]
+        if len(args) == 1 and len(_args(tp)) == 2:
             return args[0]
     return None
 
@@ -174,7 +187,7 @@ def _check_tuple(value: Any, tp: Any, meta: Mapping[str, Any], path: str) -> tup
     if n > meta.get("max_items", DEFAULT_MAX_ITEMS) or n < meta.get("min_items", 0):
         lo, hi = meta.get("min_items", 0), meta.get("max_items", DEFAULT_MAX_ITEMS)
         raise _fail(path, f"must hold {lo}..{hi} items, got {n}")
-    args = typing.get_args(tp)
+    args = _args(tp)
     if len(args) == 2 and args[1] is Ellipsis:
         return tuple(check_value(v, args[0], meta, f"{path}[{i}]") for i, v in enumerate(value))
     if len(args) != n:
@@ -187,7 +200,7 @@ def check_value(value: Any, tp: Any, meta: Mapping[str, Any], path: str) -> Any:
     inner = _optional_inner(tp)
     if inner is not None:
         return None if value is None else check_value(value, inner, meta, path)
-    origin = typing.get_origin(tp)
+    origin = _origin(tp)
     if origin is tuple:
         return _check_tuple(value, tp, meta, path)
     if origin is dict or tp is dict:
@@ -214,9 +227,9 @@ def _from_json(value: Any, tp: Any, path: str) -> Any:
     inner = _optional_inner(tp)
     if inner is not None:
         return None if value is None else _from_json(value, inner, path)
-    origin = typing.get_origin(tp)
+    origin = _origin(tp)
     if origin is tuple and isinstance(value, list):
-        args = typing.get_args(tp)
+        args = _args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_from_json(v, args[0], f"{path}[{i}]") for i, v in enumerate(value))
         if len(args) == len(value):

@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import uuid
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -39,6 +41,12 @@ def test_quick_bench_runs_resumes_and_reports(tmp_path: Path, children: Children
         assert r["provenance"]["thresholds_sha256"] and r["provenance"]["commcp_runtime"]
         assert r["provenance"]["llm"] == "oracle:oracle"
         assert (results / "logs" / f"{r['run_id']}.log").stat().st_size > 0
+    fresh = tmp_path / "fresh"
+    bench(children, "run", str(fresh), "--quick", "--scenes", "1", "--methods", "commcp", "--jobs", "1",
+          "--data", str(data), "--timeout", "240", "--fresh-processes")
+    [exec_record] = [json.loads(line) for line in (fresh / "episodes.jsonl").read_text().splitlines()]
+    [fork_record] = [r for r in records if r["run_id"] == "b-commcp-scene000-s0"]
+    assert _outcome(exec_record) == _outcome(fork_record)  # forked or exec'd: the same episode
     again = bench(children, *args)
     assert "2/2 done" in again
     assert len((results / "episodes.jsonl").read_text().splitlines()) == len(lines)  # nothing ran again
@@ -47,6 +55,10 @@ def test_quick_bench_runs_resumes_and_reports(tmp_path: Path, children: Children
     assert "| commcp | 1 |" in report and "oracle-tour" in report and "llm=oracle:oracle" in report
     for png in ("sr_vs_ntc.png", "sr_vs_ntc_by_size.png", "size_advantage.png"):
         assert (results / png).read_bytes()[:4] == b"\x89PNG"
+
+
+def _outcome(record: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in record["result"].items() if k != "wall_time_s"}
 
 
 def test_bench_rejects_per_episode_overrides(tmp_path: Path) -> None:
@@ -60,11 +72,26 @@ def test_bench_rejects_per_episode_overrides(tmp_path: Path) -> None:
 def test_episode_timeout_kills_the_episode_and_records_the_failure(tmp_path: Path, children: Children) -> None:
     data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
     results = tmp_path / "results"
+    mark = f"bench-timeout-{uuid.uuid4().hex}"
     proc = children.start("-m", "commcp_runtime", "bench", "run", str(results), "--scenes", "1", "--seeds", "1",
-                          "--methods", "mmfbe", "--data", str(data), "--timeout", "1", env={"RERUN": "off"})
+                          "--methods", "mmfbe", "--data", str(data), "--timeout", "3",
+                          env={"RERUN": "off", "COMMCP_TEST_MARK": mark})
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 1, (out + err).decode(errors="replace")[-3000:]
     [record] = [json.loads(line) for line in (results / "episodes.jsonl").read_text().splitlines()]
     assert record["status"] == "failed" and "timed out" in record["error"]
-    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True, check=True).stdout
-    assert f"--output.results={results}" not in ps  # the episode's processes are gone
+    assert not _marked_processes(mark)  # the episode's processes (forked ones included) are gone
+
+
+def _marked_processes(mark: str) -> list[int]:
+    """Processes whose environment carries ``COMMCP_TEST_MARK=mark`` (forked children inherit it too)."""
+    found = []
+    needle = f"COMMCP_TEST_MARK={mark}".encode()
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if needle in (entry / "environ").read_bytes():
+                    found.append(int(entry.name))
+            except OSError:
+                continue
+    return found

@@ -1,0 +1,57 @@
+"""Episode processes forked from the bench's pre-imported server behave like exec'd ones."""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import os
+import signal
+import sys
+
+import pytest
+
+from commcp_runtime.evaluation.prefork import Prefork
+from commcp_runtime.evaluation.procs import ProcessGroup
+from commcp_runtime.launcher import ProcSpec, free_port, module_argv
+
+ENV = {"OMP_NUM_THREADS": "1"}
+
+
+def test_accepts_only_runtime_modules_with_the_servers_environment() -> None:
+    prefork = Prefork(dict(ENV))
+    assert prefork.accepts(ProcSpec("sim", module_argv("commcp_runtime", "sim"), env=ENV))
+    assert prefork.accepts(ProcSpec("sim", module_argv("commcp_runtime", "sim")))
+    assert not prefork.accepts(ProcSpec("sim", module_argv("commcp_runtime", "sim"), env={"OMP_NUM_THREADS": "4"}))
+    assert not prefork.accepts(ProcSpec("other", [sys.executable, "-c", "pass"], env=ENV))
+    assert not prefork.accepts(ProcSpec("other", module_argv("inference_worker"), env=ENV))
+
+
+async def _run_and_stop(log: io.StringIO, port: int) -> tuple[list[int | None], int, int]:
+    specs = [ProcSpec("help", module_argv("commcp_runtime", "--help"), env=ENV),
+             ProcSpec("router", module_argv("commcp_runtime", "router", "--listen", f"tcp/127.0.0.1:{port}"),
+                      env=ENV),
+             ProcSpec("plain", [sys.executable, "-c", "print('exec path')"])]
+    group = ProcessGroup(specs, log, Prefork(dict(ENV)))
+    try:
+        await group.start()
+        helper, router, plain = (c.proc for c in group.children)
+        assert await asyncio.wait_for(helper.wait(), 60) == 0
+        assert await asyncio.wait_for(plain.wait(), 60) == 0
+        assert router.returncode is None
+        session = os.getsid(router.pid)  # the forked router leads its own session
+    finally:
+        await asyncio.wait_for(group.stop(), 30)
+    return [c.proc.returncode for c in group.children], session, router.pid
+
+
+def test_forked_children_log_exit_and_stop_like_execd_ones() -> None:
+    log = io.StringIO()
+    codes, session, router_pid = asyncio.run(_run_and_stop(log, free_port()))
+    assert session == router_pid and session != os.getsid(0)
+    assert codes[0] == 0 and codes[2] == 0
+    assert codes[1] in (0, -signal.SIGINT), codes  # SIGINT from stop(): a clean exit
+    text = log.getvalue()
+    assert "[help] usage: commcp" in text, text[-2000:]
+    assert "[plain] exec path" in text
+    with pytest.raises(ProcessLookupError):
+        os.kill(router_pid, 0)
