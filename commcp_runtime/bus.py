@@ -265,7 +265,9 @@ class Bus:
         if fan_out:
             kwargs["target"] = zenoh.QueryTarget.ALL
             kwargs["consolidation"] = zenoh.ConsolidationMode.NONE
-        self.session.get(key, zenoh.handlers.Callback(on_reply, on_done), **kwargs)
+        # indirect=False: the two callbacks only hand over to the loop, so they run on Zenoh's
+        # own thread; the default starts a Python thread per query (about 1 ms of CPU each).
+        self.session.get(key, zenoh.handlers.Callback(on_reply, on_done, indirect=False), **kwargs)
         try:
             await asyncio.wait_for(done, timeout + 1.0)
         except TimeoutError:

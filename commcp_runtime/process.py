@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
 import signal
 import sys
 from collections.abc import Awaitable, Callable
+from pathlib import Path
 
 from commcp_runtime.errors import CommCPError
 
@@ -25,7 +27,20 @@ def run_async(main: Callable[[], Awaitable[int]]) -> int:
     exit code is 0 for a requested stop, the main's own code otherwise, 2 for a
     CommCPError (printed as one line, no traceback).
     """
-    return asyncio.run(_supervise(main))
+    profile_dir = os.environ.get("COMMCP_PROFILE", "")
+    if not profile_dir:
+        return asyncio.run(_supervise(main))
+    # A developer's switch: cProfile the process's main thread (the event loop) into
+    # ``$COMMCP_PROFILE/<argv0>-<pid>.prof`` (read it with ``python -m pstats``).
+    import cProfile
+
+    profiler = cProfile.Profile()
+    try:
+        return profiler.runcall(asyncio.run, _supervise(main))
+    finally:
+        Path(profile_dir).mkdir(parents=True, exist_ok=True)
+        name = "-".join(a.replace("/", "_") for a in sys.argv[1:4] if a and not a.startswith("-")) or "commcp"
+        profiler.dump_stats(str(Path(profile_dir) / f"{name}-{os.getpid()}.prof"))
 
 
 async def _supervise(main: Callable[[], Awaitable[int]]) -> int:

@@ -149,7 +149,8 @@ class SceneRenderer:
         rays = np.empty((cam_dirs.shape[1], 6), dtype=np.float32)
         rays[:, :3] = c2w[:3, 3]
         rays[:, 3:] = (c2w[:3, :3].astype(np.float32) @ cam_dirs).T
-        hits = self._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays))
+        # One thread per cast: the sim serves its robots from a thread pool and episodes run side by side.
+        hits = self._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=1)
         depth = hits["t_hit"].numpy()
         tri = hits["primitive_ids"].numpy()
         miss = ~(depth <= camera.max_depth_m)  # inf (no hit) compares False

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import re
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from commcp_runtime.config import load_config
+from commcp_runtime.config import load_config, to_dict
 from commcp_runtime.evaluation import metrics as m
 from commcp_runtime.evaluation.records import Record
 
@@ -16,9 +18,55 @@ METHOD_ORDER = ("commcp", "no-cp", "com-control", "no-answer-sharing", "mmeuc", 
 TOUR_CACHE = "oracle_tour.json"
 
 
-def variant(rec: Record) -> str:
-    """What follows ``-s<seed>`` in the run id: "" for the main setting, ``-mr0.5``, ``-n3``..."""
+_OVERRIDES_TAG = re.compile(r"-x[0-9a-f]{8}$")
+# Keys every episode sets itself, or that the run-id variant already names.
+_PER_EPISODE = ("run", "seed", "agent.method", "scene.", "output.", "bus.", "robots.count", "time.message_rate")
+
+
+def _suffix(rec: Record) -> str:
     return str(rec["run_id"]).partition(f"-s{m.seed_of(rec)}")[2]
+
+
+def overrides_tag(rec: Record) -> str:
+    """The run id's ``-x<hash>`` of an invocation's other config overrides ("" for none)."""
+    found = _OVERRIDES_TAG.search(_suffix(rec))
+    return found.group(0) if found else ""
+
+
+def variant(rec: Record) -> str:
+    """What follows ``-s<seed>`` in the run id, less the overrides tag: "" for the main
+    setting, ``-mr0.5``, ``-n3``..."""
+    return _OVERRIDES_TAG.sub("", _suffix(rec))
+
+
+def one_override_set(records: Sequence[Record]) -> tuple[list[Record], int]:
+    """The records of the most common overrides tag (a report compares like with like) and
+    how many records with other overrides were left out."""
+    counts = Counter(overrides_tag(r) for r in records)
+    if not counts:
+        return [], 0
+    tag = max(counts, key=lambda t: (counts[t], t == ""))
+    kept = [r for r in records if overrides_tag(r) == tag]
+    return kept, len(records) - len(kept)
+
+
+def _flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def non_default_settings(rec: Record) -> list[str]:
+    """``key=value`` for every setting of the record's config that differs from the defaults,
+    leaving out what each episode sets itself (seed, method, scene, rate, team size)."""
+    defaults = _flat(to_dict(load_config(None, [])))
+    used = _flat(rec.get("config", {}))
+    return [f"{k}={v}" for k, v in sorted(used.items())
+            if defaults.get(k) != v and not any(k == p or (p.endswith(".") and k.startswith(p)) for p in _PER_EPISODE)]
 
 
 def ordered(methods: Sequence[str]) -> list[str]:

@@ -21,6 +21,7 @@ import asyncio
 import multiprocessing
 import multiprocessing.forkserver
 import os
+import resource
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -49,7 +50,10 @@ def _child_main(args: list[str], env: dict[str, str], out: Connection) -> None:
     sys.argv = ["commcp", *args]
     from commcp_runtime.cli import main
 
-    sys.exit(main(args))
+    code = main(args)
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    print(f"process cpu: user {usage.ru_utime:.2f} s, system {usage.ru_stime:.2f} s, exit code {code}", flush=True)
+    sys.exit(code)
 
 
 @contextmanager

@@ -161,6 +161,17 @@ def header(all_recs: list[Record], ok: list[Record], results_dir: Path) -> list[
     return lines_out
 
 
+def settings_lines(ok: list[Record], other_overrides: int) -> list[str]:
+    """The non-default settings every reported episode ran with (and what was left out)."""
+    changed = a.non_default_settings(ok[0]) if ok else []
+    out = [f"Settings other than the defaults: {', '.join(f'`{c}`' for c in changed)}." if changed
+           else "Settings: the defaults (besides each episode's method, scene, seed, rate and team size)."]
+    if other_overrides:
+        out.append(f"{other_overrides} finished episode(s) run with other config overrides are left out "
+                   "of this report.")
+    return [*out, ""]
+
+
 def commands(results_dir: Path) -> list[str]:
     path = results_dir / "commands.txt"
     if not path.exists():
@@ -171,13 +182,14 @@ def commands(results_dir: Path) -> list[str]:
 
 def write_report(results_dir: Path) -> Path:
     latest = list(RecordFile(results_dir / RECORDS_FILE).latest().values())
-    ok = [r for r in latest if r.get("status") == "ok" and r.get("result")]
+    ok, other_overrides = a.one_override_set([r for r in latest if r.get("status") == "ok" and r.get("result")])
     groups = a.main_setting(ok)
     backend = ", ".join(m.backends(ok)) or "none"
     like = next(iter(groups.values()), [])
     tours = a.tour_records(a.TourCache(results_dir / a.TOUR_CACHE).results(like), like)
     with_tour = {**groups, "oracle-tour": tours} if tours else groups
-    body = [*header(latest, ok, results_dir), "## Definitions", "", DEFINITIONS, "",
+    body = [*header(latest, ok, results_dir), *settings_lines(ok, other_overrides),
+            "## Definitions", "", DEFINITIONS, "",
             "## Main setting (2 robots, 1 message/s)", "", *summary_table(with_tour), "",
             *qtype_table(groups), "", *sr_figures(with_tour, backend, results_dir), "", "## Scene size", "",
             *size_section(groups, backend, results_dir), "", "## Upper bound: oracle tour", "",

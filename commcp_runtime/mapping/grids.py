@@ -65,26 +65,26 @@ def depth_points(
     """World points (N x 3) of every ``stride``-th pixel with a positive depth, skipping the
     first ``window[0]`` rows and ``window[1]`` columns on each side (EUC's narrowed view).
 
-    Same maths as :func:`commcp_runtime.geometry.backproject`, but on separable per-row and
-    per-column ray coordinates, which makes it several times cheaper on whole frames.
+    Same maths as :func:`commcp_runtime.geometry.backproject` (to rounding), arranged as
+    ``z * (R @ (xn, yn, 1)) + t``: the per-pixel ray direction in world axes is one broadcast
+    sum of a per-column and a per-row term, so a whole frame costs a few array passes.
     """
     h, w = depth.shape
     top, side = window
-    rows = np.arange(top, h, stride)
-    cols = np.arange(side, w - side, stride)
     sub = depth[top::stride, side : w - side : stride]
+    xn = (np.arange(side, w - side, stride) - k[0, 2]) / k[0, 0]
+    yn = (np.arange(top, h, stride) - k[1, 2]) / k[1, 1]
     valid = sub > 0
     z = sub[valid].astype(np.float64)
-    xn = np.broadcast_to((cols - k[0, 2]) / k[0, 0], sub.shape)[valid]
-    yn = np.broadcast_to(((rows - k[1, 2]) / k[1, 1])[:, None], sub.shape)[valid]
-    x, y = xn * z, yn * z
     r, t = c2w[:3, :3], c2w[:3, 3]
     # Written out rather than as an (N x 3) @ (3 x 3) product: BLAS threads gain nothing
     # on a 3x3 and slow down badly when the cores are shared.
-    out = np.empty((len(z), 3))
+    out = np.empty((3, len(z)))
     for row in range(3):
-        out[:, row] = r[row, 0] * x + r[row, 1] * y + r[row, 2] * z + t[row]
-    return out
+        direction = (r[row, 0] * xn)[None, :] + (r[row, 1] * yn + r[row, 2])[:, None]
+        np.multiply(direction[valid], z, out=out[row])
+        out[row] += t[row]
+    return out.T
 
 
 def _stride(depth: NDArray[np.float32], width_px: int) -> int:
@@ -140,10 +140,11 @@ class FloorGrids:
         p = self.params
         pts = depth_points(depth, k, c2w, _stride(depth, p.occupancy_width_px))
         z = pts[:, 2]
-        floor = np.abs(z) < p.floor_max_z
-        obstacle = (z >= p.floor_max_z) & (z <= p.obstacle_max_z)
-        self._set_cells(self.floor_seen, pts[floor])
-        self._set_cells(self.occupied, pts[obstacle])
+        flat, inside = self._cells(pts)
+        floor = (np.abs(z) < p.floor_max_z) & inside
+        obstacle = (z >= p.floor_max_z) & (z <= p.obstacle_max_z) & inside
+        self.floor_seen.reshape(-1)[flat[floor]] = True
+        self.occupied.reshape(-1)[flat[obstacle]] = True
 
     def _mark_explored(self, depth: NDArray[np.float32], k: FloatArray, c2w: FloatArray) -> None:
         p = self.params
@@ -155,12 +156,13 @@ class FloorGrids:
         flat = ray_cells(self.spec, c2w[:2, 3], pts[:, :2], p.explored_range_m)
         self.explored.reshape(-1)[flat] = True
 
-    def _set_cells(self, grid: BoolArray, pts: FloatArray) -> None:
+    def _cells(self, pts: FloatArray) -> tuple[NDArray[np.int64], BoolArray]:
+        """Each point's flat cell index and whether it lies on the grid (computed once per frame)."""
         s = self.spec
         i = np.floor((pts[:, 0] - s.origin_x) / s.voxel).astype(np.int64)
         j = np.floor((pts[:, 1] - s.origin_y) / s.voxel).astype(np.int64)
-        ok = (i >= 0) & (i < s.nx) & (j >= 0) & (j < s.ny)
-        grid.reshape(-1)[i[ok] * s.ny + j[ok]] = True
+        inside = (i >= 0) & (i < s.nx) & (j >= 0) & (j < s.ny)
+        return i * s.ny + j, inside
 
     def free(self) -> BoolArray:
         """Observed floor that is not occupied."""
