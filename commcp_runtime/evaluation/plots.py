@@ -40,7 +40,10 @@ def sr_panels(panels: Sequence[tuple[str, dict[str, Band], float]], backend: str
     for ax, (title, bands, xmax) in zip(axes[0], panels, strict=True):
         _axes_sr(ax, bands, title, xmax)
     axes[0][0].legend(fontsize=8, loc="lower right")
-    fig.suptitle(f"SR vs NTC (band: min..max over seeds) — backend: {backend}", fontsize=10)
+    title = f"SR vs NTC (band: min..max over seeds) — backend: {backend}"
+    if len(panels) == 1:  # one panel is too narrow for the title on one line
+        title = title.replace(" — ", "\n")
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

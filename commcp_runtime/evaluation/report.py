@@ -62,8 +62,10 @@ def zoom_limit(groups: dict[str, list[Record]]) -> float:
 def sr_figures(groups: dict[str, list[Record]], backend: str, out: Path) -> list[str]:
     bands = {name: m.sr_band(recs) for name, recs in groups.items()}
     xmax = zoom_limit(groups)
-    plots.sr_panels([("all scenes, NTC 0..1", bands, 1.0), (f"all scenes, NTC 0..{xmax:g}", bands, xmax)], backend,
-                    out / "sr_vs_ntc.png")
+    panels_all = [("all scenes, NTC 0..1", bands, 1.0)]
+    if xmax < 1.0:  # a zoomed panel only where the curves rise early
+        panels_all.append((f"all scenes, NTC 0..{xmax:g}", bands, xmax))
+    plots.sr_panels(panels_all, backend, out / "sr_vs_ntc.png")
     panels = []
     for name, lo, hi in m.BUCKETS:
         cut = {k: [r for r in v if lo <= float(m.result(r)["area_m2"]) < hi] for k, v in groups.items()}
