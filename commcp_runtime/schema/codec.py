@@ -13,6 +13,7 @@ field against the dataclass' annotations and field metadata and raises
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import functools
 import json
@@ -27,6 +28,7 @@ from typing import Any, ClassVar, TypeVar, Union
 import numpy as np
 
 from commcp_runtime.errors import SchemaError
+from commcp_runtime.schema.compiled import Check, Invalid, compile_check, compile_from_json
 
 MAGIC = b"CCP1"
 _HEADER = struct.Struct("<4sI")
@@ -81,6 +83,8 @@ def _fail(path: str, reason: str) -> SchemaError:
 
 _HINTS: dict[type, dict[str, Any]] = {}
 _FIELDS: dict[type, tuple[dataclasses.Field[Any], ...]] = {}
+_CHECKS: dict[type, list[tuple[str, Check]]] = {}
+_CONVERTERS: dict[type, tuple[list[tuple[str, Check, bool]], frozenset[str]]] = {}
 
 
 def _hints(cls: type) -> dict[str, Any]:
@@ -106,6 +110,30 @@ def _args(tp: Any) -> tuple[Any, ...]:
     return typing.get_args(tp)
 
 
+def _checks(cls: type) -> list[tuple[str, Check]]:
+    """The class's compiled field checks (see :mod:`commcp_runtime.schema.compiled`)."""
+    found = _CHECKS.get(cls)
+    if found is None:
+        hints = _hints(cls)
+        found = [(f.name, compile_check(hints[f.name], f.metadata, Record, _check_json, DEFAULT_MAX_ITEMS,
+                                        DEFAULT_MAX_TEXT, ID_PATTERN)) for f in _fields(cls)]
+        _CHECKS[cls] = found
+    return found
+
+
+def _converters(cls: type) -> tuple[list[tuple[str, Check, bool]], frozenset[str]]:
+    """The class's compiled JSON-to-field converters, whether each field is required, the names."""
+    found = _CONVERTERS.get(cls)
+    if found is None:
+        hints = _hints(cls)
+        fields = _fields(cls)
+        found = ([(f.name, compile_from_json(hints[f.name], Record),
+                   f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING) for f in fields],
+                 frozenset(f.name for f in fields))
+        _CONVERTERS[cls] = found
+    return found
+
+
 @functools.lru_cache(maxsize=512)
 def _optional_inner(tp: Any) -> Any | None:
     origin = _origin(tp)
@@ -117,24 +145,35 @@ def _optional_inner(tp: Any) -> Any | None:
 
 
 def _json_depth(value: Any, depth: int = 0) -> int:
-    if depth > MAX_JSON_DEPTH:
-        return depth
-    if isinstance(value, dict):
-        return max([_json_depth(v, depth + 1) for v in value.values()], default=depth + 1)
-    if isinstance(value, list | tuple):
-        return max([_json_depth(v, depth + 1) for v in value], default=depth + 1)
+    """Nesting depth of containers (a scalar adds none); stops counting past the limit."""
+    level = [value] if isinstance(value, dict | list | tuple) else []
+    while level and depth <= MAX_JSON_DEPTH:  # one pass per nesting level, no call per container
+        depth += 1
+        below: list[Any] = []
+        for container in level:
+            for child in (container.values() if isinstance(container, dict) else container):
+                if isinstance(child, dict | list | tuple):
+                    below.append(child)
+        level = below
     return depth
+
+
+# While a payload is decoded: its header's length when the header held no NaN/Infinity
+# constants, so any JSON object inside it is JSON-serialisable and at most that long.
+_DECODED_JSON_BYTES: contextvars.ContextVar[int] = contextvars.ContextVar("decoded_json_bytes", default=-1)
 
 
 def _check_json(value: Any, meta: Mapping[str, Any], path: str) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise _fail(path, f"expected a JSON object, got {type(value).__name__}")
-    try:
-        encoded = json.dumps(value, allow_nan=False, sort_keys=True)
-    except (TypeError, ValueError) as exc:
-        raise _fail(path, f"not JSON-serialisable ({exc})") from None
-    if len(encoded) > meta.get("max_bytes", 256 * 1024):
-        raise _fail(path, f"JSON object too large ({len(encoded)} bytes)")
+    max_bytes = meta.get("max_bytes", 256 * 1024)
+    if not 0 <= _DECODED_JSON_BYTES.get() <= max_bytes:  # else: known valid and small enough
+        try:
+            encoded = json.dumps(value, allow_nan=False, separators=(",", ":"))
+        except (TypeError, ValueError) as exc:
+            raise _fail(path, f"not JSON-serialisable ({exc})") from None
+        if len(encoded) > max_bytes:
+            raise _fail(path, f"JSON object too large ({len(encoded)} bytes)")
     if _json_depth(value) > MAX_JSON_DEPTH:
         raise _fail(path, f"nested deeper than {MAX_JSON_DEPTH}")
     return value
@@ -245,9 +284,13 @@ def _from_json(value: Any, tp: Any, path: str) -> Any:
 def to_json(value: Any) -> Any:
     """A record (or tuple of records) as plain JSON data; arrays are not supported here."""
     if isinstance(value, Record):
-        return {f.name: to_json(getattr(value, f.name)) for f in _fields(type(value))}
+        out = {}
+        for f in _fields(type(value)):
+            v = getattr(value, f.name)
+            out[f.name] = v if v is None or isinstance(v, str | int | float) else to_json(v)
+        return out
     if isinstance(value, tuple):
-        return [to_json(v) for v in value]
+        return [v if v is None or isinstance(v, str | int | float) else to_json(v) for v in value]
     return value
 
 
@@ -255,10 +298,14 @@ class Record:
     """Base of every schema dataclass: validation on construction, JSON field conversion."""
 
     def __post_init__(self) -> None:
-        hints = _hints(type(self))
-        for f in _fields(type(self)):
-            value = check_value(getattr(self, f.name), hints[f.name], f.metadata, f.name)
-            object.__setattr__(self, f.name, value)
+        try:
+            for name, check in _checks(type(self)):
+                object.__setattr__(self, name, check(getattr(self, name)))
+        except Exception:  # the interpreted checks below raise the precise SchemaError
+            hints = _hints(type(self))
+            for f in _fields(type(self)):
+                value = check_value(getattr(self, f.name), hints[f.name], f.metadata, f.name)
+                object.__setattr__(self, f.name, value)
         self.check()
 
     def check(self) -> None:
@@ -266,6 +313,26 @@ class Record:
 
     @classmethod
     def _from_fields(cls: type[T], data: Mapping[str, Any], path: str = "") -> T:
+        try:
+            return cls._from_fields_fast(data)
+        except Exception:  # the interpreted path below raises the precise SchemaError
+            return cls._from_fields_checked(data, path)
+
+    @classmethod
+    def _from_fields_fast(cls: type[T], data: Mapping[str, Any]) -> T:
+        converters, names = _converters(cls)
+        if not names.issuperset(data):
+            raise Invalid
+        kwargs = {}
+        for name, convert, required in converters:
+            if name in data:
+                kwargs[name] = convert(data[name])
+            elif required:
+                raise Invalid
+        return cls(**kwargs)
+
+    @classmethod
+    def _from_fields_checked(cls: type[T], data: Mapping[str, Any], path: str = "") -> T:
         hints = _hints(cls)
         names = {f.name for f in _fields(cls)}
         unknown = sorted(set(data) - names)
@@ -317,20 +384,32 @@ class Message(Record):
 
     @classmethod
     def from_bytes(cls: type[T], payload: bytes | bytearray | memoryview) -> T:
+        token = None
         try:
-            header, body = _split(bytes(payload))
+            header, body, json_bytes = _split(bytes(payload))
             if header.get("schema") != getattr(cls, "SCHEMA", None):
                 raise _fail("schema", f"expected {getattr(cls, 'SCHEMA', '?')}, got {header.get('schema')!r}")
             data = _fields_of(header)
             data.update(_arrays_of(cls, header, body))
+            token = _DECODED_JSON_BYTES.set(json_bytes)
             return cls._from_fields(data)
         except SchemaError:
             raise
         except (ValueError, TypeError, KeyError, OverflowError, RecursionError, MemoryError) as exc:
             raise SchemaError(f"payload: malformed ({type(exc).__name__}: {exc})") from None
+        finally:
+            if token is not None:
+                _DECODED_JSON_BYTES.reset(token)
 
 
-def _split(payload: bytes) -> tuple[dict[str, Any], bytes]:
+def _constant(name: str, seen: list[str]) -> float:
+    """json's default for NaN / Infinity / -Infinity, noting that the header held one."""
+    seen.append(name)
+    return float(name)
+
+
+def _split(payload: bytes) -> tuple[dict[str, Any], bytes, int]:
+    """The header, the array bytes, and the header's length (-1 when it held NaN/Infinity)."""
     if len(payload) < _HEADER.size:
         raise _fail("payload", f"too short ({len(payload)} bytes)")
     magic, length = _HEADER.unpack_from(payload)
@@ -339,13 +418,14 @@ def _split(payload: bytes) -> tuple[dict[str, Any], bytes]:
     if length > MAX_HEADER_BYTES or _HEADER.size + length > len(payload):
         raise _fail("payload", f"header length {length} exceeds payload")
     raw = payload[_HEADER.size : _HEADER.size + length]
+    constants: list[str] = []
     try:
-        header = json.loads(raw.decode("utf-8"))
+        header = json.loads(raw.decode("utf-8"), parse_constant=lambda c: _constant(c, constants))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise _fail("header", f"invalid JSON ({exc})") from None
     if not isinstance(header, dict):
         raise _fail("header", "must be a JSON object")
-    return header, payload[_HEADER.size + length :]
+    return header, payload[_HEADER.size + length :], -1 if constants else length
 
 
 def _fields_of(header: Mapping[str, Any]) -> dict[str, Any]:
