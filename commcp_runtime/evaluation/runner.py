@@ -171,8 +171,8 @@ async def _until_done_or_stopped(sched: Scheduler, jobs: int, stop: asyncio.Even
     lanes = [asyncio.create_task(sched.lane()) for _ in range(jobs)]
     ticker = asyncio.create_task(sched.ticker())
     stopper = asyncio.create_task(stop.wait())
+    all_lanes: asyncio.Future[list[None]] = asyncio.gather(*lanes)
     try:
-        all_lanes: asyncio.Future[list[None]] = asyncio.gather(*lanes)
         waits: list[asyncio.Future[Any]] = [all_lanes, stopper]
         done, _ = await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
         if all_lanes in done:
@@ -184,6 +184,8 @@ async def _until_done_or_stopped(sched: Scheduler, jobs: int, stop: asyncio.Even
         for task in (*lanes, ticker, stopper):
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await task
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await all_lanes  # retrieved, so asyncio does not log it as never retrieved
         await asyncio.gather(*list(sched.cleanup), return_exceptions=True)
 
 
