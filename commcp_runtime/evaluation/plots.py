@@ -56,7 +56,7 @@ def bars(groups: dict[str, dict[str, float]], ylabel: str, title: str, backend: 
     present = {s for g in groups.values() for s in g}
     series = [s for s in COLOURS if s in present] + sorted(present - set(COLOURS))
     width = 0.8 / max(1, len(series))
-    fig, ax = plt.subplots(figsize=(max(5.0, 1.2 * len(labels) + 2), 4.0))
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.2 * len(labels) + 2) + 1.6, 4.0))
     for k, name in enumerate(series):
         xs = [i + (k - (len(series) - 1) / 2) * width for i in range(len(labels))]
         ax.bar(xs, [groups[label].get(name, 0.0) for label in labels], width, label=name,
@@ -65,7 +65,7 @@ def bars(groups: dict[str, dict[str, float]], ylabel: str, title: str, backend: 
     ax.set_ylabel(ylabel)
     ax.axhline(0.0, color="grey", linewidth=0.8)
     ax.set_title(f"{title}\nbackend: {backend}", fontsize=10)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, never over them
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
