@@ -106,7 +106,8 @@ class ForkedProcess:
 
 @dataclass
 class Prefork:
-    """The fork server, started on the first :meth:`spawn` with ``env`` and :data:`PRELOAD`."""
+    """The fork server with ``env`` and :data:`PRELOAD`: :meth:`start` it before any child
+    process is started (it swaps ``os.environ`` while it starts); :meth:`spawn` starts it too."""
 
     env: dict[str, str]
     _ctx: ForkServerContext = field(default_factory=lambda: multiprocessing.get_context("forkserver"))
@@ -129,7 +130,7 @@ class Prefork:
         if not self.accepts(spec):
             raise ValueError(f"{spec.name} cannot be forked from the bench's server")
         loop = asyncio.get_running_loop()
-        await asyncio.to_thread(self.start)
+        self.start()  # on the loop's thread: the environment swap never races another start
         reader, writer = self._ctx.Pipe(duplex=False)
         # daemon: should the bench itself die, multiprocessing's exit handler terminates these too.
         proc = self._ctx.Process(target=_child_main, args=(spec.argv[len(_MODULE_ARGV):], spec.env, writer),

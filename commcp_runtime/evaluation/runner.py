@@ -149,6 +149,8 @@ async def run_bench(plan: list[Episode], opts: BenchOptions, replicas: int) -> i
         progress.close()
         return 0
     models = shared_models([ep.config(Path("unused.json")) for ep in _one_per_method(todo)])
+    if opts.prefork is not None:
+        opts.prefork.start()  # before the workers: nothing else starts while it sets its environment
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for signum in (signal.SIGINT, signal.SIGTERM):

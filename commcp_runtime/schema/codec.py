@@ -15,20 +15,21 @@ from __future__ import annotations
 
 import contextvars
 import dataclasses
-import functools
 import json
 import math
 import re
 import struct
-import types
 import typing
 from collections.abc import Mapping
-from typing import Any, ClassVar, TypeVar, Union
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
 from commcp_runtime.errors import SchemaError
 from commcp_runtime.schema.compiled import Check, Invalid, compile_check, compile_from_json
+from commcp_runtime.schema.compiled import args as _args
+from commcp_runtime.schema.compiled import optional_inner as _optional_inner
+from commcp_runtime.schema.compiled import origin as _origin
 
 MAGIC = b"CCP1"
 _HEADER = struct.Struct("<4sI")
@@ -99,17 +100,6 @@ def _fields(cls: type) -> tuple[dataclasses.Field[Any], ...]:
     return _FIELDS[cls]
 
 
-@functools.lru_cache(maxsize=512)
-def _origin(tp: Any) -> Any:
-    """``typing.get_origin``, cached: every field of every message asks it on each construction."""
-    return typing.get_origin(tp)
-
-
-@functools.lru_cache(maxsize=512)
-def _args(tp: Any) -> tuple[Any, ...]:
-    return typing.get_args(tp)
-
-
 def _checks(cls: type) -> list[tuple[str, Check]]:
     """The class's compiled field checks (see :mod:`commcp_runtime.schema.compiled`)."""
     found = _CHECKS.get(cls)
@@ -132,16 +122,6 @@ def _converters(cls: type) -> tuple[list[tuple[str, Check, bool]], frozenset[str
                  frozenset(f.name for f in fields))
         _CONVERTERS[cls] = found
     return found
-
-
-@functools.lru_cache(maxsize=512)
-def _optional_inner(tp: Any) -> Any | None:
-    origin = _origin(tp)
-    if origin in (Union, types.UnionType):
-        args = [a for a in _args(tp) if a is not type(None)]
-        if len(args) == 1 and len(_args(tp)) == 2:
-            return args[0]
-    return None
 
 
 def _json_depth(value: Any, depth: int = 0) -> int:

@@ -11,6 +11,7 @@ annotation already resolved, and build no error text: on any failure they raise
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import types
@@ -32,11 +33,23 @@ def _fail(_value: Any) -> Any:
     raise Invalid
 
 
+@functools.lru_cache(maxsize=512)
+def origin(tp: Any) -> Any:
+    """``typing.get_origin``, cached (the interpreted checks ask it for every field)."""
+    return typing.get_origin(tp)
+
+
+@functools.lru_cache(maxsize=512)
+def args(tp: Any) -> tuple[Any, ...]:
+    return typing.get_args(tp)
+
+
+@functools.lru_cache(maxsize=512)
 def optional_inner(tp: Any) -> Any | None:
-    if typing.get_origin(tp) in (Union, types.UnionType):
-        args = typing.get_args(tp)
-        rest = [a for a in args if a is not type(None)]
-        if len(rest) == 1 and len(args) == 2:
+    """``X`` for ``X | None`` (or ``Optional[X]``), else None."""
+    if origin(tp) in (Union, types.UnionType):
+        rest = [a for a in args(tp) if a is not type(None)]
+        if len(rest) == 1 and len(args(tp)) == 2:
             return rest[0]
     return None
 
@@ -52,10 +65,10 @@ def compile_check(tp: Any, meta: Mapping[str, Any], record: type, check_json: Js
     if inner is not None:
         check_inner = sub(inner)
         return lambda v: None if v is None else check_inner(v)
-    origin = typing.get_origin(tp)
-    if origin is tuple:
-        return _tuple_check(typing.get_args(tp), meta, sub, default_max_items)
-    if origin is dict or tp is dict:
+    kind = origin(tp)
+    if kind is tuple:
+        return _tuple_check(args(tp), meta, sub, default_max_items)
+    if kind is dict or tp is dict:
         return lambda v: check_json(v, meta, "")
     if tp is bool:
         return lambda v: v if isinstance(v, bool) else _fail(v)
@@ -71,11 +84,11 @@ def compile_check(tp: Any, meta: Mapping[str, Any], record: type, check_json: Js
     return _fail
 
 
-def _tuple_check(args: tuple[Any, ...], meta: Mapping[str, Any], sub: Callable[[Any], Check],
+def _tuple_check(shape: tuple[Any, ...], meta: Mapping[str, Any], sub: Callable[[Any], Check],
                  default_max_items: int) -> Check:
     hi, lo = meta.get("max_items", default_max_items), meta.get("min_items", 0)
-    if len(args) == 2 and args[1] is Ellipsis:
-        item = sub(args[0])
+    if len(shape) == 2 and shape[1] is Ellipsis:
+        item = sub(shape[0])
 
         def homogeneous(v: Any) -> Any:
             if not isinstance(v, tuple | list) or len(v) > hi or len(v) < lo:
@@ -83,7 +96,7 @@ def _tuple_check(args: tuple[Any, ...], meta: Mapping[str, Any], sub: Callable[[
             return tuple([item(x) for x in v])
 
         return homogeneous
-    checks = [sub(a) for a in args]
+    checks = [sub(a) for a in shape]
 
     def fixed(v: Any) -> Any:
         if not isinstance(v, tuple | list) or len(v) > hi or len(v) < lo or len(v) != len(checks):
@@ -128,12 +141,12 @@ def compile_from_json(tp: Any, record: type) -> Check:
     if inner is not None:
         convert_inner = compile_from_json(inner, record)
         return lambda v: None if v is None else convert_inner(v)
-    if typing.get_origin(tp) is tuple:
-        args = typing.get_args(tp)
-        if len(args) == 2 and args[1] is Ellipsis:
-            item = compile_from_json(args[0], record)
+    if origin(tp) is tuple:
+        shape = args(tp)
+        if len(shape) == 2 and shape[1] is Ellipsis:
+            item = compile_from_json(shape[0], record)
             return lambda v: tuple([item(x) for x in v]) if isinstance(v, list) else v
-        parts = [compile_from_json(a, record) for a in args]
+        parts = [compile_from_json(a, record) for a in shape]
 
         def fixed(v: Any) -> Any:
             if not isinstance(v, list):
