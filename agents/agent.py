@@ -5,12 +5,14 @@ Every method of the paper is this loop with parts switched off (agents.methods).
 
 from __future__ import annotations
 
+import asyncio
 import logging
 from dataclasses import dataclass
 
 import numpy as np
 
 from agents.communication import (
+    Judgment,
     PartnerRequest,
     RelevanceJudge,
     message_position,
@@ -107,46 +109,61 @@ class AgentBrain:
     # --- one step -----------------------------------------------------------------------------
 
     async def think(self, obs: Observation) -> tuple[Decision, Outgoing]:
-        """Everything between an observation and the next action."""
+        """Everything between an observation and the next action.
+
+        The step's independent prompts (answer and view relevance of every open question,
+        relevance of every fresh object to every partner request) are asked concurrently,
+        so the inference client sends them as one batch; their results are then applied in
+        a fixed order, so the step does not depend on which reply comes first.
+        """
         t, step = obs.sim_time, obs.step
         self.explorer.integrate(obs)
         visible = list(obs.visible)
-        was_open = {q.qid for q in self.book.own_open()}
+        own = self.book.own_open()
+        partners = self.book.partner_open() if self.method.answer_sharing else []
+        requests = list(self.book.requests.values()) if self.method.communicate and self.judge else []
+        checks, judged = await asyncio.gather(
+            asyncio.gather(*(self._probe(q, visible, obs, t, step) for q in [*own, *partners])),
+            asyncio.gather(*(self._judge_fresh(req, visible, t) for req in requests)),
+        )
         charged: list[CalibratedMessage | SharedAnswer] = []
-        await self._check_own(visible, obs, t, step)
-        if self.method.answer_sharing:
-            charged += await self._answer_partners(visible, obs, t, step)
-        if self.method.communicate:
-            charged += await self._messages(visible, t)
+        self._accept_own(own, checks[: len(own)], t)
+        charged += self._partner_answers(partners, checks[len(own) :], t)
+        charged += [msg for req, js in zip(requests, judged, strict=True)
+                    if (msg := self._message_for(req, js, t)) is not None]
         if self.method.semantic_values:
             await self._own_values(visible, obs, t, step)
-        closed = [self.book.questions[q] for q in was_open if q in self.book.accepted]
+        closed = [q for q in own if q.qid in self.book.accepted]
         free = [self._request(q, withdrawn=True) for q in closed] if self.method.communicate else []
         open_ids = [q.qid for q in self.book.own_open()]
         decision = self.explorer.decide(Pose2D(*obs.pose), step, open_ids, self.method.semantic_values)
         return decision, Outgoing(charged, free)
 
-    async def _check_own(self, visible: list[ObjectInfo], obs: Observation, t: float, step: int) -> None:
-        for q in self.book.own_open():
-            letter, score = await self._check(q, visible, obs, t, step)
+    async def _probe(self, q: QuestionSpec, visible: list[ObjectInfo], obs: Observation, t: float,
+                     step: int) -> tuple[dict[str, float], float]:
+        """The VLM's answer probabilities and view relevance for one question."""
+        return await asyncio.gather(self.vision.answer(q, visible, obs.rgb, t, step),
+                                    self.vision.relevance(q, visible, obs.rgb, t, step))
+
+    def _confident(self, q: QuestionSpec, probe: tuple[dict[str, float], float], t: float) -> tuple[str | None, float]:
+        answer, rel = probe
+        self.book.tracker(q.qid).update(answer, rel, t)
+        letter = confident_letter(answer, rel, self.cfg.eps2)
+        return letter, (answer[letter] * rel if letter else 0.0)
+
+    def _accept_own(self, own: list[QuestionSpec], probes: list[tuple[dict[str, float], float]], t: float) -> None:
+        for q, probe in zip(own, probes, strict=True):
+            letter, score = self._confident(q, probe, t)
             if letter is not None:
                 self.book.accept(q.qid, Accepted(letter, self.rid, score, False, t))
                 log.info("%s answers %s '%s' -> %s (Ans x Rel %.2f > %.2f)", self.rid, q.qid, q.text, letter,
                          score, 1 - self.cfg.eps2)
 
-    async def _check(self, q: QuestionSpec, visible: list[ObjectInfo], obs: Observation, t: float,
-                     step: int) -> tuple[str | None, float]:
-        answer = await self.vision.answer(q, visible, obs.rgb, t, step)
-        rel = await self.vision.relevance(q, visible, obs.rgb, t, step)
-        self.book.tracker(q.qid).update(answer, rel, t)
-        letter = confident_letter(answer, rel, self.cfg.eps2)
-        return letter, (answer[letter] * rel if letter else 0.0)
-
-    async def _answer_partners(self, visible: list[ObjectInfo], obs: Observation, t: float,
-                               step: int) -> list[CalibratedMessage | SharedAnswer]:
+    def _partner_answers(self, partners: list[QuestionSpec], probes: list[tuple[dict[str, float], float]],
+                         t: float) -> list[CalibratedMessage | SharedAnswer]:
         out: list[CalibratedMessage | SharedAnswer] = []
-        for q in self.book.partner_open():
-            letter, score = await self._check(q, visible, obs, t, step)
+        for q, probe in zip(partners, probes, strict=True):
+            letter, score = self._confident(q, probe, t)
             if letter is None:
                 continue
             self.book.shared.add(q.qid)
@@ -156,22 +173,18 @@ class AgentBrain:
             log.info("%s -> %s: answer %s to %s (confidence %.2f)", self.rid, q.owner, letter, q.qid, score)
         return out
 
-    async def _messages(self, visible: list[ObjectInfo], t: float) -> list[CalibratedMessage | SharedAnswer]:
-        if self.judge is None:
-            return []
-        out: list[CalibratedMessage | SharedAnswer] = []
-        for req in list(self.book.requests.values()):
-            msg = await self._message_for(req, visible, t)
-            if msg is not None:
-                out.append(msg)
-        return out
-
-    async def _message_for(self, req: PartnerRequest, visible: list[ObjectInfo], t: float) -> CalibratedMessage | None:
+    async def _judge_fresh(self, req: PartnerRequest, visible: list[ObjectInfo],
+                           t: float) -> list[tuple[ObjectInfo, Judgment]]:
+        """The LLM's relevance judgment of each object not yet sent for this request."""
         assert self.judge is not None
         fresh = [o for o in visible if not (self.cfg.new_objects_only and (o.instance_id, req.qid) in self.sent_pairs)]
-        if not fresh:
+        judgments = await asyncio.gather(*(self.judge.judge(o, req, t) for o in fresh))
+        return list(zip(fresh, judgments, strict=True))
+
+    def _message_for(self, req: PartnerRequest, judged: list[tuple[ObjectInfo, Judgment]],
+                     t: float) -> CalibratedMessage | None:
+        if not judged:
             return None
-        judged = [(o, await self.judge.judge(o, req, t)) for o in fresh]
         sel = select_objects(judged, self.method.message_filter, self.thresholds, self.rng)
         kept = [*sel.relevant, *sel.targets]
         if not kept:
@@ -190,7 +203,9 @@ class AgentBrain:
 
     async def _own_values(self, visible: list[ObjectInfo], obs: Observation, t: float, step: int) -> None:
         points = self.explorer.prompt_points(obs, self.cfg.max_prompt_points)
-        for q in self.book.own_open():
-            values = await self.vision.semantic_values(q, visible, obs.rgb, points, t, step)
+        own = self.book.own_open()
+        per_question = await asyncio.gather(
+            *(self.vision.semantic_values(q, visible, obs.rgb, points, t, step) for q in own))
+        for q, values in zip(own, per_question, strict=True):
             for xy, v in zip(points, values, strict=True):
                 self.explorer.values.write_own(q.qid, xy, v)

@@ -7,6 +7,7 @@ the image when ``send_image`` is set for an image-text model).
 
 from __future__ import annotations
 
+import asyncio
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -54,14 +55,15 @@ class VisionModel:
         """EUC's value per prompt point: local (direction softmax x n/3) x global exp(P(Yes)/0.5)/3."""
         if not points:
             return []
-        worth = await self._choice(prompts.explore_worth_prompt(q, visible), YES_NO,
+        worth_query = self._choice(prompts.explore_worth_prompt(q, visible), YES_NO,
                                    self._context("explore_worth", q, visible), image, t, q.qid, step)
-        global_value = math.exp(worth["Yes"] / 0.5) / 3.0
-        letters = tuple(LETTERS[: len(points)])
         if len(points) == 1:
-            return [global_value]
+            return [math.exp((await worth_query)["Yes"] / 0.5) / 3.0]
+        letters = tuple(LETTERS[: len(points)])
         marks = [{"letter": letter, "x": x, "y": y} for letter, (x, y) in zip(letters, points, strict=True)]
-        local = await self._choice(prompts.direction_prompt(q, visible, letters), letters,
-                                   self._context("direction", q, visible, points=marks), image, t, q.qid, step)
+        worth, local = await asyncio.gather(worth_query, self._choice(
+            prompts.direction_prompt(q, visible, letters), letters,
+            self._context("direction", q, visible, points=marks), image, t, q.qid, step))
+        global_value = math.exp(worth["Yes"] / 0.5) / 3.0
         n = len(points)
         return [local[letter] * n / 3.0 * global_value for letter in letters]

@@ -5,10 +5,16 @@ Replicas of a model announce themselves with liveliness tokens
 The client sends each query to the live replica with the fewest queries in flight, and
 retries on another replica after a timeout, an overload reply or a vanished replica; when
 none is left it fails with a clear :class:`~commcp_runtime.errors.CommCPError`.
+
+Choice queries issued in the same event-loop turn (e.g. under ``asyncio.gather``) travel
+together as one :class:`~commcp_runtime.schema.ChoiceBatch` on ``choice-batch`` (at most
+:data:`BATCH_CHUNK` prompts each, one image per batch); a lone query goes as a plain
+``ChoiceQuery``. Each prompt still gets its own result or its own error.
 """
 
 from __future__ import annotations
 
+import asyncio
 import itertools
 import logging
 from collections.abc import Callable
@@ -20,7 +26,16 @@ import numpy as np
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, MembershipWatcher
 from commcp_runtime.errors import BusError, CommCPError
-from commcp_runtime.schema import ChatMessage, ChoiceQuery, ChoiceReply, GenerateQuery, GenerateReply
+from commcp_runtime.schema import (
+    ChatMessage,
+    ChoiceBatch,
+    ChoiceBatchReply,
+    ChoicePrompt,
+    ChoiceQuery,
+    ChoiceReply,
+    GenerateQuery,
+    GenerateReply,
+)
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +47,7 @@ class _Reply(Protocol):
 
 R = TypeVar("R", bound=_Reply)
 OVERLOAD_MARK = "overload"
+BATCH_CHUNK = 64  # prompts per ChoiceBatch message
 
 
 @dataclass(frozen=True)
@@ -54,6 +70,16 @@ class GenerateResult:
     compute_s: float
 
 
+@dataclass
+class _Queued:
+    """A choice prompt waiting for the end of the event-loop turn."""
+
+    prompt: ChoicePrompt
+    image: np.ndarray | None
+    sim_time: float
+    future: asyncio.Future[ChoiceResult]
+
+
 def chat(system: str | None, user: str) -> tuple[ChatMessage, ...]:
     """Chat messages for a system + user prompt."""
     turns = [ChatMessage(role="system", content=system)] if system else []
@@ -64,9 +90,13 @@ class InferenceClient:
     """Queries one model's worker replicas over the bus."""
 
     def __init__(self, bus: Bus, model: str, run: str, sender: str, timeout: float = 120.0,
-                 attempts: int = 3) -> None:
+                 attempts: int = 3, coalesce: bool = True) -> None:
+        """``coalesce=False`` sends every choice query on its own."""
         self.bus, self.model, self.run, self.sender = bus, model, run, sender
-        self.timeout, self.attempts = timeout, attempts
+        self.timeout, self.attempts, self.coalesce = timeout, attempts, coalesce
+        self._queued: list[_Queued] = []
+        self._flush_scheduled = False
+        self._sending: set[asyncio.Task[None]] = set()
         self._seq = itertools.count()
         self._in_flight: dict[str, int] = {}
         self._watcher: MembershipWatcher = bus.watch_members(keys.alive_infer_all(model))
@@ -86,12 +116,82 @@ class InferenceClient:
     async def choice(self, messages: tuple[ChatMessage, ...], options: tuple[str, ...],
                      context: dict[str, Any] | None = None, image: np.ndarray | None = None,
                      seed: int = 0, sim_time: float = 0.0) -> ChoiceResult:
+        if not self.coalesce:
+            return await self._choice_one(messages, options, context or {}, image, seed, sim_time)
+        prompt = ChoicePrompt(messages=messages, options=options, context=context or {}, seed=seed,
+                              with_image=image is not None)  # validated here, in the caller
+        loop = asyncio.get_running_loop()
+        future: asyncio.Future[ChoiceResult] = loop.create_future()
+        self._queued.append(_Queued(prompt, image, sim_time, future))
+        if not self._flush_scheduled:
+            self._flush_scheduled = True
+            loop.call_soon(self._flush)
+        return await future
+
+    async def _choice_one(self, messages: tuple[ChatMessage, ...], options: tuple[str, ...],
+                          context: dict[str, Any], image: np.ndarray | None, seed: int,
+                          sim_time: float) -> ChoiceResult:
         query = ChoiceQuery(run=self.run, sender=self.sender, seq=next(self._seq), sim_time=sim_time,
                             model=self.model, messages=messages, options=options, image=image,
-                            context=context or {}, seed=seed)
+                            context=context, seed=seed)
         reply = await self._ask("choice", query.to_bytes(), ChoiceReply.from_bytes)
         return ChoiceResult(dict(zip(reply.options, reply.probabilities, strict=True)), reply.model,
                             reply.backend, reply.oracle, reply.compute_s, reply.queue_s, reply.batch_size)
+
+    def _flush(self) -> None:
+        """Send what this turn queued: one message per image, :data:`BATCH_CHUNK` prompts at most."""
+        self._flush_scheduled = False
+        queued = [q for q in self._queued if not q.future.done()]  # a cancelled caller drops out
+        self._queued = []
+        for group in _by_image(queued):
+            for start in range(0, len(group), BATCH_CHUNK):
+                task = asyncio.get_running_loop().create_task(self._send(group[start : start + BATCH_CHUNK]))
+                self._sending.add(task)
+                task.add_done_callback(self._sending.discard)
+
+    async def _send(self, group: list[_Queued]) -> None:
+        results: list[ChoiceResult | CommCPError]
+        try:
+            if len(group) == 1:
+                q = group[0]
+                p = q.prompt
+                results = [await self._choice_one(p.messages, p.options, p.context, q.image, p.seed, q.sim_time)]
+            else:
+                results = await self._choice_batch(group)
+        except BaseException as exc:  # every waiting caller hears why
+            for q in group:
+                if not q.future.done():
+                    q.future.set_exception(exc if isinstance(exc, Exception) else CommCPError("query cancelled"))
+            if not isinstance(exc, Exception):
+                raise
+            return
+        for q, result in zip(group, results, strict=True):
+            if q.future.done():
+                continue
+            if isinstance(result, ChoiceResult):
+                q.future.set_result(result)
+            else:
+                q.future.set_exception(result)
+
+    async def _choice_batch(self, group: list[_Queued]) -> list[ChoiceResult | CommCPError]:
+        image = next((q.image for q in group if q.image is not None), None)
+        batch = ChoiceBatch(run=self.run, sender=self.sender, seq=next(self._seq),
+                            sim_time=max(q.sim_time for q in group), model=self.model,
+                            prompts=tuple(q.prompt for q in group), image=image)
+        reply = await self._ask("choice-batch", batch.to_bytes(), ChoiceBatchReply.from_bytes)
+        if len(reply.outcomes) != len(group):
+            raise CommCPError(f"choice-batch on {self.model!r}: {len(reply.outcomes)} outcomes for "
+                              f"{len(group)} prompts")
+        results: list[ChoiceResult | CommCPError] = []
+        for q, outcome in zip(group, reply.outcomes, strict=True):
+            if outcome.error or len(outcome.probabilities) != len(q.prompt.options):
+                reason = outcome.error or "one probability per option expected"
+                results.append(CommCPError(f"choice on {self.model!r} (replica {reply.replica}): {reason}"))
+            else:
+                results.append(ChoiceResult(dict(zip(q.prompt.options, outcome.probabilities, strict=True)),
+                                            reply.model, reply.backend, reply.oracle, reply.compute_s,
+                                            reply.queue_s, reply.batch_size))
+        return results
 
     async def generate(self, messages: tuple[ChatMessage, ...], max_new_tokens: int = 128,
                        temperature: float = 0.0, context: dict[str, Any] | None = None,
@@ -148,3 +248,18 @@ class InferenceClient:
             return None
         return min(live, key=lambda r: (self._in_flight.get(r, 0), r))
 
+
+def _by_image(queued: list[_Queued]) -> list[list[_Queued]]:
+    """One group per distinct image (by identity); prompts without one join the first group."""
+    groups: dict[int, list[_Queued]] = {}
+    plain: list[_Queued] = []
+    for q in queued:
+        if q.image is None:
+            plain.append(q)
+        else:
+            groups.setdefault(id(q.image), []).append(q)
+    ordered = list(groups.values())
+    if not ordered:
+        return [plain] if plain else []
+    ordered[0].extend(plain)
+    return ordered

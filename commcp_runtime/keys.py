@@ -75,8 +75,11 @@ def results(run: str) -> str:
     return f"{run_prefix(run)}/results"
 
 
+INFER_KINDS = ("choice", "choice-batch", "generate")
+
+
 def infer(model: str, kind: str) -> str:
-    if kind not in ("choice", "generate"):
+    if kind not in INFER_KINDS:
         raise CommCPError(f"unknown inference kind {kind!r}")
     return f"{ROOT}/infer/{model_chunk(model)}/{kind}"
 

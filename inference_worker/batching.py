@@ -89,6 +89,16 @@ class Batcher(Generic[I, R]):
             self._task = loop.create_task(self._consume(), name="batcher")
         return future
 
+    def submit_many(self, items: list[I]) -> list[asyncio.Future[Timed[R]]]:
+        """Queue all of ``items`` or none: OverloadError when they do not all fit."""
+        free = self._queue.maxsize - self._queue.qsize()
+        if len(items) > free:
+            raise OverloadError(
+                f"inference queue cannot take {len(items)} items ({self._queue.qsize()} of "
+                f"{self._queue.maxsize} pending); try again later"
+            )
+        return [self.submit(item) for item in items]
+
     async def close(self) -> None:
         """Stop the consumer; queued items fail with CommCPError."""
         self._closed = True

@@ -1,13 +1,15 @@
 """The inference worker process: one model replica served over the bus.
 
-Queryables (DESIGN §2): ``commcp/infer/<model>/{choice,generate}/<replica>`` (the
-per-replica keys the agents' client uses) and ``commcp/infer/<model>/{choice,generate}``;
+Queryables (DESIGN §2): ``commcp/infer/<model>/{choice,choice-batch,generate}/<replica>``
+(the per-replica keys the agents' client uses) and the same keys without ``/<replica>``;
 liveliness token ``commcp/alive/infer/<model>/<replica>``, declared once the model is
 loaded. Each query is decoded (schema-validated), turned into a backend item and sent
 through a :class:`~inference_worker.batching.Batcher`; the reply carries the timing and
 batch size. A full queue answers with an error starting ``overload:`` so the client
 retries another replica; a bad query (e.g. a multi-token option) fails alone with its
-reason in ``error``.
+reason in ``error``. A :class:`~commcp_runtime.schema.ChoiceBatch` (``choice-batch``) puts
+all its prompts into the batcher at once and answers them in one reply; a bad prompt fails
+in its own outcome.
 """
 
 from __future__ import annotations
@@ -25,7 +27,15 @@ from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.process import run_async
-from commcp_runtime.schema import ChoiceQuery, ChoiceReply, GenerateQuery, GenerateReply
+from commcp_runtime.schema import (
+    ChoiceBatch,
+    ChoiceBatchReply,
+    ChoiceOutcome,
+    ChoiceQuery,
+    ChoiceReply,
+    GenerateQuery,
+    GenerateReply,
+)
 from inference_worker.backends.base import Backend, ChoiceItem, GenerateItem, create_backend
 from inference_worker.batching import Batcher, OverloadError, Timed
 
@@ -67,7 +77,9 @@ class WorkerServer:
 
     def serve(self) -> None:
         """Declare the queryables, then the liveliness token."""
-        for kind, handler in (("choice", self.on_choice), ("generate", self.on_generate)):
+        handlers = (("choice", self.on_choice), ("choice-batch", self.on_choice_batch),
+                    ("generate", self.on_generate))
+        for kind, handler in handlers:
             self.bus.queryable(keys.infer_replica(self.model, kind, self.replica), handler)
             self.bus.queryable(keys.infer(self.model, kind), handler)
         self.bus.declare_token(keys.alive_infer(self.model, self.replica))
@@ -94,6 +106,49 @@ class WorkerServer:
             probabilities=tuple(timed.value) if timed else (),
         )
         return reply.to_bytes()
+
+    async def on_choice_batch(self, _key: str, payload: bytes) -> bytes:
+        batch = ChoiceBatch.from_bytes(payload)
+        items = [
+            ChoiceItem(
+                messages=tuple((m.role, m.content) for m in p.messages),
+                options=tuple(p.options),
+                image=batch.image if p.with_image else None,
+                context=dict(p.context),
+                seed=p.seed,
+            )
+            for p in batch.prompts
+        ]
+        timed, outcomes, error = await self._run_many(self.choices, items, batch.model)
+        reply = ChoiceBatchReply(
+            **self._envelope(batch.run, batch.sim_time, batch.model, timed, error),
+            outcomes=outcomes,
+        )
+        return reply.to_bytes()
+
+    async def _run_many(
+        self, batcher: Batcher[ChoiceItem, list[float]], items: list[ChoiceItem], model: str
+    ) -> tuple[Timed[Any] | None, tuple[ChoiceOutcome, ...], str]:
+        """(the slowest prompt's timing, one outcome per prompt, "") or (None, (), reason)."""
+        if keys.model_chunk(model) != keys.model_chunk(self.model):
+            return None, (), f"this replica serves {self.model!r}, not {model!r}"
+        try:
+            futures = batcher.submit_many(items)
+        except OverloadError as exc:
+            return None, (), f"overload: {exc}"
+        results = await asyncio.gather(*futures, return_exceptions=True)
+        outcomes: list[ChoiceOutcome] = []
+        timings: list[Timed[Any]] = []
+        for result in results:
+            if isinstance(result, Timed):
+                timings.append(result)
+                outcomes.append(ChoiceOutcome(probabilities=tuple(result.value), error=""))
+            elif isinstance(result, CommCPError):
+                outcomes.append(ChoiceOutcome(probabilities=(), error=str(result)[:2000]))
+            else:
+                raise result
+        slowest = max(timings, key=lambda t: t.queue_s + t.compute_s, default=None)
+        return slowest, tuple(outcomes), ""
 
     async def on_generate(self, _key: str, payload: bytes) -> bytes:
         query = GenerateQuery.from_bytes(payload)

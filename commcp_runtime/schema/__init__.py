@@ -11,6 +11,10 @@ from commcp_runtime.schema.messages import (
     CalibratedMessage,
     CameraSpec,
     ChatMessage,
+    ChoiceBatch,
+    ChoiceBatchReply,
+    ChoiceOutcome,
+    ChoicePrompt,
     ChoiceQuery,
     ChoiceReply,
     Envelope,
@@ -34,13 +38,14 @@ from commcp_runtime.schema.messages import (
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     EpisodeSpec, Action, Observation, Request, CalibratedMessage, SharedAnswer, Status,
-    ChoiceQuery, ChoiceReply, GenerateQuery, GenerateReply, EpisodeResult,
+    ChoiceQuery, ChoiceReply, ChoiceBatch, ChoiceBatchReply, GenerateQuery, GenerateReply, EpisodeResult,
 )
 BY_SCHEMA: dict[str, type[Message]] = {cls.SCHEMA: cls for cls in MESSAGE_TYPES}
 
 __all__ = [
     "ATTRIBUTES", "BY_SCHEMA", "LETTERS", "MESSAGE_TYPES", "METHODS", "QUESTION_TYPES",
-    "Action", "AnswerRecord", "CalibratedMessage", "CameraSpec", "ChatMessage", "ChoiceQuery",
+    "Action", "AnswerRecord", "CalibratedMessage", "CameraSpec", "ChatMessage", "ChoiceBatch", "ChoiceBatchReply",
+    "ChoiceOutcome", "ChoicePrompt", "ChoiceQuery",
     "ChoiceReply", "Envelope", "EpisodeResult", "EpisodeSpec", "GenerateQuery", "GenerateReply",
     "Message", "ObjectInfo", "Observation", "QuestionResult", "QuestionSpec", "Record", "Request",
     "RobotResult", "RobotSpec", "SeenObject", "SenderMark", "SharedAnswer", "Status", "TimeModel",

@@ -1,6 +1,8 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+import struct
 from typing import Any
 
 import numpy as np
@@ -15,6 +17,10 @@ from commcp_runtime.schema import (
     CalibratedMessage,
     CameraSpec,
     ChatMessage,
+    ChoiceBatch,
+    ChoiceBatchReply,
+    ChoiceOutcome,
+    ChoicePrompt,
     ChoiceQuery,
     ChoiceReply,
     EpisodeResult,
@@ -78,6 +84,15 @@ def samples() -> dict[type[Message], Message]:
         ChoiceReply(**ENV, model="smollm2", backend="oracle", oracle=True, options=("A", "B"),
                     probabilities=(0.25, 0.75), error="", queue_s=0.001, compute_s=0.02,
                     batch_size=4, replica="w0"),
+        ChoiceBatch(**ENV, model="smollm2", image=rgb, prompts=(
+            ChoicePrompt(messages=(ChatMessage(role="user", content="Is it on?"),), options=("Yes", "No"),
+                         context={"kind": "answer", "visible": [{"id": 1}]}, seed=2, with_image=True),
+            ChoicePrompt(messages=(ChatMessage(role="user", content="Which?"),), options=("A", "B", "C"),
+                         seed=3))),
+        ChoiceBatchReply(**ENV, model="smollm2", backend="oracle", oracle=True, outcomes=(
+            ChoiceOutcome(probabilities=(0.9, 0.1), error=""),
+            ChoiceOutcome(probabilities=(), error="option 'C' is not one token")),
+            error="", queue_s=0.001, compute_s=0.02, batch_size=2, replica="w0"),
         GenerateQuery(**ENV, model="smollm2", messages=(ChatMessage(role="system", content="s"),),
                       max_new_tokens=32, temperature=0.7, seed=3),
         GenerateReply(**ENV, model="smollm2", backend="transformers", text="ok", error="",
@@ -164,3 +179,23 @@ def test_unknown_fields_are_rejected() -> None:
     payload = samples()[Status].to_bytes().replace(b'"note"', b'"nose"')
     with pytest.raises(SchemaError, match="nose"):
         Status.from_bytes(payload)
+
+
+def test_choice_batch_needs_its_image_when_a_prompt_asks_for_it() -> None:
+    batch = samples()[ChoiceBatch]
+    assert isinstance(batch, ChoiceBatch)
+    with pytest.raises(SchemaError, match="image"):
+        dataclasses.replace(batch, image=None)
+    plain = tuple(dataclasses.replace(p, with_image=False) for p in batch.prompts)
+    assert dataclasses.replace(batch, image=None, prompts=plain).image is None
+
+
+def test_choice_batch_bad_prompt_is_named() -> None:
+    payload = samples()[ChoiceBatch].to_bytes()
+    (length,) = struct.unpack_from("<I", payload, 4)
+    header = json.loads(payload[8 : 8 + length])
+    header["fields"]["prompts"][1]["options"] = ["A"]
+    raw = json.dumps(header).encode()
+    bad = payload[:4] + struct.pack("<I", len(raw)) + raw + payload[8 + length :]
+    with pytest.raises(SchemaError, match=r"prompts\[1\]\.options"):
+        ChoiceBatch.from_bytes(bad)

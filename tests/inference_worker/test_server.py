@@ -7,11 +7,13 @@ import signal
 import time
 from collections.abc import Awaitable, Callable
 
+import numpy as np
 import pytest
 
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.inference import InferenceClient, chat
+from commcp_runtime.schema import ChoiceBatch
 from inference_worker.backends.base import ChoiceItem
 from inference_worker.backends.oracle import OracleBackend
 from inference_worker.batching import Batcher
@@ -61,7 +63,7 @@ def test_full_queue_answers_overload(port: int) -> None:
 
     async def scenario(bus: Bus, server: WorkerServer) -> None:
         server.choices = Batcher(slow, max_batch_size=1, max_pending=1)
-        llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5)
+        llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5, coalesce=False)
         await llm.wait_ready(5)
         await asyncio.sleep(0.2)
         calls = [llm.choice(chat(None, "x"), ("A", "B"), CONTEXT) for _ in range(4)]
@@ -69,6 +71,86 @@ def test_full_queue_answers_overload(port: int) -> None:
         errors = [r for r in results if isinstance(r, BaseException)]
         assert errors and all("overload" in str(e) for e in errors)
         assert any(not isinstance(r, BaseException) for r in results)
+        await server.choices.close()
+
+    with_worker(port, scenario)
+
+
+def counting(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """Patch the server's batch handler to record each batch's prompt count."""
+    sizes: list[int] = []
+    original = WorkerServer.on_choice_batch
+
+    async def on_choice_batch(self: WorkerServer, key: str, payload: bytes) -> bytes:
+        sizes.append(len(ChoiceBatch.from_bytes(payload).prompts))
+        return await original(self, key, payload)
+
+    monkeypatch.setattr(WorkerServer, "on_choice_batch", on_choice_batch)
+    return sizes
+
+
+def test_gathered_choices_travel_as_one_batch_with_their_own_results(
+        port: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    sizes = counting(monkeypatch)
+
+    async def scenario(bus: Bus, _server: WorkerServer) -> None:
+        batched = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5)
+        single = InferenceClient(bus, "oracle", run="t", sender="r1", timeout=5, coalesce=False)
+        await batched.wait_ready(5)
+        await single.wait_ready(5)
+        await asyncio.sleep(0.2)
+        prompt = chat(None, "Is a pillow relevant to a bed?")
+        calls = [batched.choice(prompt, ("A", "B", "C", "D"), CONTEXT, seed=s, sim_time=3.0) for s in range(5)]
+        calls.insert(2, batched.choice(prompt, ("A", "B"), {}))  # fails alone
+        results = await asyncio.gather(*calls, return_exceptions=True)
+        assert sizes == [6]
+        bad = results.pop(2)
+        assert isinstance(bad, CommCPError) and "'kind'" in str(bad)
+        alone = [await single.choice(prompt, ("A", "B", "C", "D"), CONTEXT, seed=s) for s in range(5)]
+        assert [r.probabilities for r in results] == [r.probabilities for r in alone]  # type: ignore[union-attr]
+        lone = await batched.choice(prompt, ("A", "B", "C", "D"), CONTEXT, seed=0)
+        assert lone.probabilities == alone[0].probabilities and sizes == [6]  # a lone query goes plain
+
+    with_worker(port, scenario)
+
+
+def test_a_batch_goes_whole_or_answers_overload(port: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    sizes = counting(monkeypatch)
+
+    async def scenario(bus: Bus, server: WorkerServer) -> None:
+        server.choices = Batcher(OracleBackend().choice_batch, max_pending=3)
+        llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5)
+        await llm.wait_ready(5)
+        await asyncio.sleep(0.2)
+        results = await asyncio.gather(*(llm.choice(chat(None, "x"), ("A", "B"), CONTEXT, seed=s) for s in range(4)),
+                                       return_exceptions=True)
+        assert all(isinstance(r, CommCPError) and "overload" in str(r) for r in results)
+        ok = await asyncio.gather(*(llm.choice(chat(None, "x"), ("A", "B"), CONTEXT, seed=s) for s in range(3)))
+        assert len(ok) == 3 and sizes[-1] == 3
+        await server.choices.close()
+
+    with_worker(port, scenario)
+
+
+def test_each_image_gets_its_own_batch_and_reaches_the_backend(port: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    sizes = counting(monkeypatch)
+
+    def sees(items: list[ChoiceItem]) -> list[list[float]]:
+        return [[float(item.image[0, 0, 0]) / 255, 1 - float(item.image[0, 0, 0]) / 255] if item.image is not None
+                else [0.0, 1.0] for item in items]
+
+    async def scenario(bus: Bus, server: WorkerServer) -> None:
+        server.choices = Batcher(sees)
+        vlm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5)
+        await vlm.wait_ready(5)
+        await asyncio.sleep(0.2)
+        dark, light = np.zeros((2, 2, 3), np.uint8), np.full((2, 2, 3), 255, np.uint8)
+        results = await asyncio.gather(
+            vlm.choice(chat(None, "a"), ("Yes", "No"), image=dark), vlm.choice(chat(None, "b"), ("Yes", "No")),
+            vlm.choice(chat(None, "c"), ("Yes", "No"), image=light), vlm.choice(chat(None, "d"), ("Yes", "No"),
+                                                                               image=dark))
+        assert [r.probabilities["Yes"] for r in results] == [0.0, 0.0, 1.0, 0.0]
+        assert sizes == [3]  # the light image's lone prompt goes as a plain query
         await server.choices.close()
 
     with_worker(port, scenario)
