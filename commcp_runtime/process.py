@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import faulthandler
 import logging
 import os
 import signal
@@ -56,6 +57,7 @@ async def _supervise(main: Callable[[], Awaitable[int]]) -> int:
 
     for signum in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(signum, on_signal, signum)
+    loop.add_signal_handler(signal.SIGUSR1, dump_state)
     try:
         return await task
     except asyncio.CancelledError:
@@ -64,5 +66,22 @@ async def _supervise(main: Callable[[], Awaitable[int]]) -> int:
         log.error("%s", exc)
         return 2
     finally:
-        for signum in (signal.SIGINT, signal.SIGTERM):
+        for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
             loop.remove_signal_handler(signum)
+
+
+def dump_state() -> None:
+    """SIGUSR1: write every asyncio task's stack and every thread's stack to stderr.
+
+    For a stalled process: the bench sends it to an episode's surviving processes before
+    it stops them, so the episode log shows where each one waited. The process goes on.
+    """
+    tasks = sorted(asyncio.all_tasks(), key=lambda t: t.get_name())
+    lines = [f"state dump (SIGUSR1): {len(tasks)} asyncio task(s)"]
+    for task in tasks:
+        frames = task.get_stack(limit=8)
+        where = " <- ".join(f"{f.f_code.co_name} ({Path(f.f_code.co_filename).name}:{f.f_lineno})"
+                            for f in reversed(frames)) or "not started"
+        lines.append(f"  task {task.get_name()}: {where}")
+    print("\n".join(lines), file=sys.stderr, flush=True)
+    faulthandler.dump_traceback(file=sys.stderr, all_threads=True)

@@ -85,6 +85,14 @@ class ProcessGroup:
             for task in pending:
                 task.cancel()
 
+    async def dump_state(self, wait_s: float = 1.0) -> None:
+        """Ask every live child to write its tasks' and threads' stacks into the log (SIGUSR1)."""
+        alive = [c for c in self.children if c.proc.returncode is None]
+        for child in alive:
+            _signal(child.proc.pid, signal.SIGUSR1)
+        if alive:
+            await asyncio.sleep(wait_s)
+
     async def stop(self) -> None:
         """SIGINT, then SIGTERM, then SIGKILL to every live child's process group."""
         alive = [c for c in self.children if c.proc.returncode is None]

@@ -61,6 +61,7 @@ async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoint: str,
     if not error and result is None:
         error = f"the sim wrote no result file {out_json.name}"
     if error:
+        await group.dump_state()  # where the survivors waited, for the log
         await _stop_and_close(group, log)
     else:
         task = asyncio.create_task(_stop_and_close(group, log))

@@ -123,3 +123,15 @@ def test_bad_config_is_rejected() -> None:
         BusConfig(mode="client")
     with pytest.raises(CommCPError, match="endpoint"):
         BusConfig(connect=("localhost",))
+
+
+def test_sigusr1_dumps_tasks_and_threads_and_the_process_goes_on(children: Children, port: int) -> None:
+    proc = start_server(children, port)
+    os.killpg(proc.pid, signal.SIGUSR1)
+    time.sleep(1.0)
+    os.killpg(proc.pid, signal.SIGTERM)
+    assert proc.wait(timeout=5) == 0  # the dump did not stop it; SIGTERM did, cleanly
+    assert proc.stderr is not None
+    err = proc.stderr.read().decode()
+    assert "state dump (SIGUSR1)" in err and "task " in err and "serve (bus_peer.py:" in err
+    assert "Current thread" in err or "Thread 0x" in err  # faulthandler's thread stacks

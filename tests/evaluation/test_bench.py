@@ -80,6 +80,8 @@ def test_episode_timeout_kills_the_episode_and_records_the_failure(tmp_path: Pat
     assert proc.returncode == 1, (out + err).decode(errors="replace")[-3000:]
     [record] = [json.loads(line) for line in (results / "episodes.jsonl").read_text().splitlines()]
     assert record["status"] == "failed" and "timed out" in record["error"]
+    log = (results / "logs" / f"{record['run_id']}.log").read_text()
+    assert "state dump (SIGUSR1)" in log  # where the survivors waited, before they were stopped
     assert not _marked_processes(mark)  # the episode's processes (forked ones included) are gone
 
 
