@@ -110,6 +110,7 @@ class Prefork:
     process is started (it swaps ``os.environ`` while it starts); :meth:`spawn` starts it too."""
 
     env: dict[str, str]
+    code: dict[str, str] = field(default_factory=dict)  # the code version it preloaded (set by start)
     _ctx: ForkServerContext = field(default_factory=lambda: multiprocessing.get_context("forkserver"))
     _started: bool = False
 
@@ -120,6 +121,9 @@ class Prefork:
     def start(self) -> None:
         if self._started:
             return
+        from commcp_runtime.evaluation.records import code_version
+
+        self.code = code_version()  # forked children run this code, whatever the tree holds later
         self._ctx.set_forkserver_preload(PRELOAD)
         with _environment(self.env):
             multiprocessing.forkserver.ensure_running()

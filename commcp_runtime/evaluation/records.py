@@ -26,7 +26,7 @@ Record = dict[str, Any]
 
 def code_version() -> dict[str, str]:
     """``git rev-parse HEAD``, a dirty flag and the sha256 of ``git diff HEAD`` where available
-    (taken per episode: the working tree may change while a bench runs), and the package version."""
+    (an exec'd episode takes it when it ends, a forked one gets the fork server's), and the package version."""
     out = {"git": "", "git_dirty": "", "git_diff_sha256": "", "commcp_runtime": _package_version()}
     try:
         out["git"] = _git("rev-parse", "HEAD")
@@ -58,12 +58,14 @@ def file_sha256(path: str) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else ""
 
 
-def provenance(cfg: RunConfig) -> dict[str, Any]:
+def provenance(cfg: RunConfig, code: dict[str, str] | None = None) -> dict[str, Any]:
+    """``code``: the code version the episode ran (forked from a server that imported it
+    earlier); by default the working tree's now."""
     from agents.process import thresholds_path
 
     th = thresholds_path(cfg)
     return {
-        **code_version(),
+        **(code or code_version()),
         "llm": f"{cfg.models.llm.backend}:{cfg.models.llm.name}",
         "vlm": f"{cfg.models.vlm.backend}:{cfg.models.vlm.name}",
         "thresholds": str(th), "thresholds_sha256": file_sha256(str(th)),
@@ -71,10 +73,11 @@ def provenance(cfg: RunConfig) -> dict[str, Any]:
     }
 
 
-def make_record(cfg: RunConfig, result: dict[str, Any] | None, error: str, wall_s: float) -> Record:
+def make_record(cfg: RunConfig, result: dict[str, Any] | None, error: str, wall_s: float,
+                code: dict[str, str] | None = None) -> Record:
     return {"run_id": cfg.run, "status": "ok" if result is not None and not error else "failed",
             "error": error, "wall_s": round(wall_s, 3), "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
-            "config": to_dict(cfg), "provenance": provenance(cfg), "result": result}
+            "config": to_dict(cfg), "provenance": provenance(cfg, code), "result": result}
 
 
 @dataclass

@@ -67,7 +67,9 @@ async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoint: str,
         task = asyncio.create_task(_stop_and_close(group, log))
         cleanup.add(task)
         task.add_done_callback(cleanup.discard)
-    return await asyncio.to_thread(make_record, cfg, result if not error else None, error, time.monotonic() - start)
+    code = opts.prefork.code if opts.prefork is not None else None
+    return await asyncio.to_thread(make_record, cfg, result if not error else None, error, time.monotonic() - start,
+                                   code)
 
 
 def _episode_paths(ep: Episode, results_dir: Path) -> tuple[Path, Path]:

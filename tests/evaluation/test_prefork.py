@@ -10,6 +10,7 @@ import sys
 
 import pytest
 
+from commcp_runtime.config import RunConfig
 from commcp_runtime.evaluation.prefork import Prefork
 from commcp_runtime.evaluation.procs import ProcessGroup
 from commcp_runtime.launcher import ProcSpec, free_port, module_argv
@@ -55,3 +56,14 @@ def test_forked_children_log_exit_and_stop_like_execd_ones() -> None:
     assert "[plain] exec path" in text
     with pytest.raises(ProcessLookupError):
         os.kill(router_pid, 0)
+
+
+def test_the_server_remembers_the_code_version_it_preloaded(monkeypatch: pytest.MonkeyPatch) -> None:
+    from commcp_runtime.evaluation import records
+
+    monkeypatch.setattr(records, "code_version", lambda: {"git": "abc", "git_dirty": "no"})
+    prefork = Prefork(dict(ENV))
+    prefork.start()
+    assert prefork.code == {"git": "abc", "git_dirty": "no"}
+    cfg = RunConfig()
+    assert records.make_record(cfg, None, "x", 1.0, prefork.code)["provenance"]["git"] == "abc"
