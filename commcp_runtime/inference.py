@@ -90,10 +90,11 @@ class InferenceClient:
     """Queries one model's worker replicas over the bus."""
 
     def __init__(self, bus: Bus, model: str, run: str, sender: str, timeout: float = 120.0,
-                 attempts: int = 3, coalesce: bool = True) -> None:
+                 attempts: int = 3, coalesce: bool = True, overload_wait_s: float = 30.0) -> None:
         """``coalesce=False`` sends every choice query on its own."""
         self.bus, self.model, self.run, self.sender = bus, model, run, sender
         self.timeout, self.attempts, self.coalesce = timeout, attempts, coalesce
+        self.overload_wait_s = overload_wait_s
         self._queued: list[_Queued] = []
         self._flush_scheduled = False
         self._sending: set[asyncio.Task[None]] = set()
@@ -203,21 +204,36 @@ class InferenceClient:
         return GenerateResult(reply.text, reply.model, reply.backend, reply.oracle, reply.compute_s)
 
     async def _ask(self, kind: str, payload: bytes, decode: Callable[[bytes], R]) -> R:
+        """Ask the least busy replica; another one after a timeout or a vanished replica.
+
+        ``overload`` replies do not use up ``attempts``: when every live replica answered
+        one, the client waits (50 ms, doubling up to 1 s) and asks again, for up to
+        ``overload_wait_s`` in all, before it fails.
+        """
         tried: list[str] = []
+        asked: list[str] = []
         last_error = ""
-        for _ in range(self.attempts):
+        failures, waited, delay = 0, 0.0, 0.05
+        while failures < self.attempts:
             replica = self._pick(exclude=tried)
             if replica is None:
-                break
+                if OVERLOAD_MARK not in last_error.lower() or waited >= self.overload_wait_s:
+                    break
+                await asyncio.sleep(delay)
+                waited, delay, tried = waited + delay, min(2 * delay, 1.0), []
+                continue
             tried.append(replica)
+            asked += [replica] if replica not in asked else []
             reply, error = await self._ask_replica(kind, replica, payload, decode)
             if reply is not None:
                 return reply
             last_error = error
-            log.warning("replica %s of %s: %s; retrying elsewhere", replica, self.model, error)
-        if not tried:
+            if OVERLOAD_MARK not in error.lower():
+                failures += 1
+                log.warning("replica %s of %s: %s; retrying elsewhere", replica, self.model, error)
+        if not asked:
             raise CommCPError(f"no live inference replica for model {self.model!r}")
-        raise CommCPError(f"{kind} on {self.model!r} failed on replicas {', '.join(tried)}: {last_error}")
+        raise CommCPError(f"{kind} on {self.model!r} failed on replicas {', '.join(asked)}: {last_error}")
 
     async def _ask_replica(
         self, kind: str, replica: str, payload: bytes, decode: Callable[[bytes], R]

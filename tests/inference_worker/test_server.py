@@ -63,14 +63,19 @@ def test_full_queue_answers_overload(port: int) -> None:
 
     async def scenario(bus: Bus, server: WorkerServer) -> None:
         server.choices = Batcher(slow, max_batch_size=1, max_pending=1)
-        llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5, coalesce=False)
-        await llm.wait_ready(5)
+        impatient = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5, coalesce=False,
+                                    overload_wait_s=0.0)
+        await impatient.wait_ready(5)
         await asyncio.sleep(0.2)
-        calls = [llm.choice(chat(None, "x"), ("A", "B"), CONTEXT) for _ in range(4)]
+        calls = [impatient.choice(chat(None, "x"), ("A", "B"), CONTEXT) for _ in range(4)]
         results = await asyncio.gather(*calls, return_exceptions=True)
         errors = [r for r in results if isinstance(r, BaseException)]
         assert errors and all("overload" in str(e) for e in errors)
         assert any(not isinstance(r, BaseException) for r in results)
+        patient = InferenceClient(bus, "oracle", run="t", sender="r1", timeout=5, coalesce=False)
+        await patient.wait_ready(5)
+        calls = [patient.choice(chat(None, "x"), ("A", "B"), CONTEXT) for _ in range(4)]
+        assert len(await asyncio.gather(*calls)) == 4  # it waited for the queue, and every one got through
         await server.choices.close()
 
     with_worker(port, scenario)
@@ -119,7 +124,7 @@ def test_a_batch_goes_whole_or_answers_overload(port: int, monkeypatch: pytest.M
 
     async def scenario(bus: Bus, server: WorkerServer) -> None:
         server.choices = Batcher(OracleBackend().choice_batch, max_pending=3)
-        llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5)
+        llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5, overload_wait_s=0.0)
         await llm.wait_ready(5)
         await asyncio.sleep(0.2)
         results = await asyncio.gather(*(llm.choice(chat(None, "x"), ("A", "B"), CONTEXT, seed=s) for s in range(4)),
