@@ -245,26 +245,39 @@ class Bus:
     async def query(
         self, key: str, payload: bytes = b"", timeout: float = 10.0, fan_out: bool = False
     ) -> list[Reply]:
-        """Send a query and collect its replies (all replicas when ``fan_out``)."""
+        """Send a query and collect its replies (all replicas when ``fan_out``).
+
+        Without ``fan_out`` the query ends at its first reply: it does not wait for the
+        query's completion, which needs a final message from every peer the query went
+        to (a peer that never sends one would hold a served query until its timeout).
+        Replies are not consolidated, so each is delivered as it arrives.
+        """
         if self._closed:
             raise BusError(f"query {key}: bus is closed")
         done: asyncio.Future[None] = self.loop.create_future()
         replies: list[Reply] = []
 
-        def on_reply(reply: Any) -> None:
-            self._deliver(replies.append, _convert_reply(reply))
-
         def finish() -> None:
             if not done.done():
                 done.set_result(None)
 
+        def collect(reply: Reply) -> None:
+            if done.done():
+                return  # after the first reply of a single-answer query
+            replies.append(reply)
+            if not fan_out:
+                finish()
+
+        def on_reply(reply: Any) -> None:
+            self._deliver(collect, _convert_reply(reply))
+
         def on_done() -> None:
             self._deliver(finish)
 
-        kwargs: dict[str, Any] = {"payload": payload, "timeout": timeout}
+        kwargs: dict[str, Any] = {"payload": payload, "timeout": timeout,
+                                  "consolidation": zenoh.ConsolidationMode.NONE}
         if fan_out:
             kwargs["target"] = zenoh.QueryTarget.ALL
-            kwargs["consolidation"] = zenoh.ConsolidationMode.NONE
         # indirect=False: the two callbacks only hand over to the loop, so they run on Zenoh's
         # own thread; the default starts a Python thread per query (about 1 ms of CPU each).
         self.session.get(key, zenoh.handlers.Callback(on_reply, on_done, indirect=False), **kwargs)

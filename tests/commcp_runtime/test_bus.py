@@ -135,3 +135,32 @@ def test_sigusr1_dumps_tasks_and_threads_and_the_process_goes_on(children: Child
     err = proc.stderr.read().decode()
     assert "state dump (SIGUSR1)" in err and "task " in err and "serve (bus_peer.py:" in err
     assert "Current thread" in err or "Thread 0x" in err  # faulthandler's thread stacks
+
+
+def test_a_query_ends_at_its_first_reply_not_at_the_slowest_peer(port: int) -> None:
+    """A peer that holds a query (here a second, slow queryable) must not hold a served one."""
+
+    async def scenario() -> tuple[bytes, float, list[bytes]]:
+        endpoint = f"tcp/127.0.0.1:{port}"
+        async with await Bus.open(BusConfig(listen=(endpoint,))) as fast, \
+                await Bus.open(BusConfig(connect=(endpoint,))) as slow, \
+                await Bus.open(BusConfig(connect=(endpoint,))) as client:
+            async def quick(_key: str, _payload: bytes) -> bytes:
+                return b"fast"
+
+            async def lazy(_key: str, _payload: bytes) -> bytes:
+                await asyncio.sleep(3.0)
+                return b"slow"
+
+            fast.queryable("t/q", quick)
+            slow.queryable("t/q", lazy)
+            await asyncio.sleep(1.0)  # declarations spread
+            start = time.perf_counter()
+            first = await client.query_one("t/q", b"", timeout=10)
+            took = time.perf_counter() - start
+            every = await client.query("t/q", b"", timeout=10, fan_out=True)
+            return first, took, sorted(r.payload for r in every)
+
+    first, took, every = asyncio.run(scenario())
+    assert first == b"fast" and took < 1.5
+    assert every == [b"fast", b"slow"]  # fan-out still waits for every replica
