@@ -152,5 +152,5 @@ def _tour(rec: Record) -> dict[str, Any]:
 
 def tour_records(tours: Sequence[dict[str, Any]], like: Sequence[Record]) -> list[Record]:
     """Oracle-tour results wrapped as records (same scene/seed keys as ``like``)."""
-    return [{"run_id": f"oracle-{r['run_id']}", "config": r["config"], "result": t} for t, r in zip(tours, like,
-                                                                                                     strict=True)]
+    return [{"run_id": f"oracle-{r['run_id']}", "config": r["config"], "provenance": r.get("provenance", {}),
+             "result": t} for t, r in zip(tours, like, strict=True)]

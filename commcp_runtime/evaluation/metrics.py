@@ -37,7 +37,9 @@ def method_of(rec: Record) -> str:
 
 
 def scene_of(rec: Record) -> str:
-    return str(rec["config"]["scene"]["path"])
+    """The scene's identity: its file's sha256 (the same scene whatever path a run gave it)."""
+    prov = rec.get("provenance") or {}
+    return str(prov.get("scene_sha256") or rec["config"]["scene"]["path"])
 
 
 def seed_of(rec: Record) -> int:

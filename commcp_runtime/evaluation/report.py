@@ -151,7 +151,7 @@ def header(all_recs: list[Record], ok: list[Record], results_dir: Path) -> list[
     lines_out = ["# CommCP benchmark report", "",
                  f"Backend(s): **{', '.join(m.backends(ok)) or 'none'}**. Records: {len(ok)} finished episodes, "
                  f"{len(failed)} failed (latest record per run id) in `{results_dir / RECORDS_FILE}`.",
-                 f"Code: git `{prov.get('git', '?')}` (dirty: {prov.get('git_dirty', '?')}), commcp_runtime "
+                 f"Code: {code_versions(ok)}, commcp_runtime "
                  f"{prov.get('commcp_runtime', '?')}; thresholds `{Path(str(prov.get('thresholds', ''))).name}` "
                  f"sha256 `{str(prov.get('thresholds_sha256', ''))[:16]}…`.", ""]
     wall = [float(r["wall_s"]) for r in ok]
@@ -161,6 +161,22 @@ def header(all_recs: list[Record], ok: list[Record], results_dir: Path) -> list[
     for r in failed[:20]:
         lines_out.append(f"- failed: `{r['run_id']}`: {r.get('error', '')}")
     return lines_out
+
+
+def code_versions(ok: list[Record]) -> str:
+    """Every git commit the episodes ran, with its episode count (a resumed run may span several)."""
+    counts: dict[str, int] = {}
+    dirty = 0
+    for r in ok:
+        prov = r.get("provenance") or {}
+        counts[str(prov.get("git", "") or "?")[:12]] = counts.get(str(prov.get("git", "") or "?")[:12], 0) + 1
+        dirty += prov.get("git_dirty") == "yes"
+    if len(counts) == 1:
+        (commit,) = counts
+        listed = f"git `{commit}`"
+    else:
+        listed = f"{len(counts)} git commits (" + ", ".join(f"`{c}` × {n}" for c, n in counts.items()) + ")"
+    return f"{listed}, {dirty} episode(s) from a dirty tree"
 
 
 def settings_lines(ok: list[Record], other_overrides: int) -> list[str]:

@@ -125,3 +125,16 @@ def test_accuracy_by_qtype() -> None:
     for q, kind in zip(r["result"]["questions"], ("counting", "counting", "state"), strict=True):
         q["qtype"] = kind
     assert metrics.accuracy_by_qtype([r]) == {"counting": 0.5, "state": 1.0}
+
+
+def test_the_same_scene_under_two_paths_is_one_pair() -> None:
+    """A resumed run may name the data directory differently: the scene file's hash pairs them."""
+    a = rec("commcp", "/abs/data/test/scene_001.json", 0, [(10.0, True)])
+    b = rec("mmfbe", "data/test/scene_001.json", 0, [(20.0, True)])
+    other = rec("mmfbe", "data/test/scene_002.json", 0, [(20.0, True)])
+    for r, sha in ((a, "abc"), (b, "abc"), (other, "def")):
+        r["provenance"] = {"scene_sha256": sha}
+    assert metrics.pair_key(a) == metrics.pair_key(b) != metrics.pair_key(other)
+    assert len(metrics.common_pairs([[a], [b, other]])) == 1
+    del a["provenance"]
+    assert metrics.pair_key(a) != metrics.pair_key(b)  # without a hash, the path is all there is
