@@ -290,18 +290,24 @@ class ChoiceQuery(Envelope):
 
 
 @dataclass(frozen=True, kw_only=True)
-class ChoiceReply(Envelope):
-    SCHEMA: ClassVar[str] = "commcp.ChoiceReply/1"
+class InferenceReply(Envelope):
+    """What every worker reply carries besides its answer: who served it, how, how fast."""
+
     model: str = txt(128)
     backend: str = txt(64)
     oracle: bool = False
-    options: tuple[str, ...] = items(64, max_len=32)
-    probabilities: tuple[float, ...] = items(64, lo=0.0, hi=1.0)
     error: str = txt(2048)
     queue_s: float = num(0.0, BIG)
     compute_s: float = num(0.0, BIG)
     batch_size: int = num(0, 1 << 20)
     replica: str = txt(128)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ChoiceReply(InferenceReply):
+    SCHEMA: ClassVar[str] = "commcp.ChoiceReply/1"
+    options: tuple[str, ...] = items(64, max_len=32)
+    probabilities: tuple[float, ...] = items(64, lo=0.0, hi=1.0)
 
     def check(self) -> None:
         if not self.error and len(self.probabilities) != len(self.options):
@@ -346,19 +352,11 @@ class ChoiceOutcome(Record):
 
 
 @dataclass(frozen=True, kw_only=True)
-class ChoiceBatchReply(Envelope):
+class ChoiceBatchReply(InferenceReply):
     """``error`` fails the whole batch (e.g. ``overload: ...``); a prompt fails in its outcome."""
 
     SCHEMA: ClassVar[str] = "commcp.ChoiceBatchReply/1"
-    model: str = txt(128)
-    backend: str = txt(64)
-    oracle: bool = False
     outcomes: tuple[ChoiceOutcome, ...] = items(MAX_BATCH_ITEMS, empty=True)
-    error: str = txt(2048)
-    queue_s: float = num(0.0, BIG)
-    compute_s: float = num(0.0, BIG)
-    batch_size: int = num(0, 1 << 20)
-    replica: str = txt(128)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -374,17 +372,9 @@ class GenerateQuery(Envelope):
 
 
 @dataclass(frozen=True, kw_only=True)
-class GenerateReply(Envelope):
+class GenerateReply(InferenceReply):
     SCHEMA: ClassVar[str] = "commcp.GenerateReply/1"
-    model: str = txt(128)
-    backend: str = txt(64)
-    oracle: bool = False
     text: str = txt(MAX_PROMPT)
-    error: str = txt(2048)
-    queue_s: float = num(0.0, BIG)
-    compute_s: float = num(0.0, BIG)
-    batch_size: int = num(0, 1 << 20)
-    replica: str = txt(128)
 
 
 @dataclass(frozen=True, kw_only=True)
