@@ -223,7 +223,8 @@ class InferenceClient:
                 waited, delay, tried = waited + delay, min(2 * delay, 1.0), []
                 continue
             tried.append(replica)
-            asked += [replica] if replica not in asked else []
+            if replica not in asked:
+                asked.append(replica)
             reply, error = await self._ask_replica(kind, replica, payload, decode)
             if reply is not None:
                 return reply

@@ -10,6 +10,7 @@ import signal
 import sys
 from collections.abc import Awaitable, Callable
 from pathlib import Path
+from typing import Any
 
 from commcp_runtime.errors import CommCPError
 
@@ -79,9 +80,16 @@ def dump_state() -> None:
     tasks = sorted(asyncio.all_tasks(), key=lambda t: t.get_name())
     lines = [f"state dump (SIGUSR1): {len(tasks)} asyncio task(s)"]
     for task in tasks:
-        frames = task.get_stack(limit=8)
-        where = " <- ".join(f"{f.f_code.co_name} ({Path(f.f_code.co_filename).name}:{f.f_lineno})"
-                            for f in reversed(frames)) or "not started"
-        lines.append(f"  task {task.get_name()}: {where}")
+        lines.append(f"  task {task.get_name()}: {' -> '.join(_await_chain(task.get_coro())) or 'not started'}")
     print("\n".join(lines), file=sys.stderr, flush=True)
     faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+
+
+def _await_chain(coro: Any) -> list[str]:
+    """Where a task waits, outermost coroutine first (``get_stack`` shows only one frame)."""
+    chain = []
+    while coro is not None and getattr(coro, "cr_frame", None) is not None:
+        frame = coro.cr_frame
+        chain.append(f"{frame.f_code.co_name} ({Path(frame.f_code.co_filename).name}:{frame.f_lineno})")
+        coro = coro.cr_await
+    return chain

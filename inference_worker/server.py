@@ -23,6 +23,8 @@ import re
 import socket
 from typing import Any
 
+import numpy as np
+
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.errors import CommCPError
@@ -31,6 +33,7 @@ from commcp_runtime.schema import (
     ChoiceBatch,
     ChoiceBatchReply,
     ChoiceOutcome,
+    ChoicePrompt,
     ChoiceQuery,
     ChoiceReply,
     GenerateQuery,
@@ -92,13 +95,7 @@ class WorkerServer:
 
     async def on_choice(self, _key: str, payload: bytes) -> bytes:
         query = ChoiceQuery.from_bytes(payload)
-        item = ChoiceItem(
-            messages=tuple((m.role, m.content) for m in query.messages),
-            options=tuple(query.options),
-            image=query.image,
-            context=dict(query.context),
-            seed=query.seed,
-        )
+        item = _choice_item(query, query.image)
         timed, error = await self._run(self.choices, item, query.model)
         reply = ChoiceReply(
             **self._envelope(query.run, query.sim_time, query.model, timed, error),
@@ -109,16 +106,7 @@ class WorkerServer:
 
     async def on_choice_batch(self, _key: str, payload: bytes) -> bytes:
         batch = ChoiceBatch.from_bytes(payload)
-        items = [
-            ChoiceItem(
-                messages=tuple((m.role, m.content) for m in p.messages),
-                options=tuple(p.options),
-                image=batch.image if p.with_image else None,
-                context=dict(p.context),
-                seed=p.seed,
-            )
-            for p in batch.prompts
-        ]
+        items = [_choice_item(p, batch.image if p.with_image else None) for p in batch.prompts]
         timed, outcomes, error = await self._run_many(self.choices, items, batch.model)
         reply = ChoiceBatchReply(
             **self._envelope(batch.run, batch.sim_time, batch.model, timed, error),
@@ -130,8 +118,8 @@ class WorkerServer:
         self, batcher: Batcher[ChoiceItem, list[float]], items: list[ChoiceItem], model: str
     ) -> tuple[Timed[Any] | None, tuple[ChoiceOutcome, ...], str]:
         """(the slowest prompt's timing, one outcome per prompt, "") or (None, (), reason)."""
-        if keys.model_chunk(model) != keys.model_chunk(self.model):
-            return None, (), f"this replica serves {self.model!r}, not {model!r}"
+        if wrong := self._wrong_model(model):
+            return None, (), wrong
         try:
             futures = batcher.submit_many(items)
         except OverloadError as exc:
@@ -171,14 +159,20 @@ class WorkerServer:
         self, batcher: Batcher[Any, Any], item: Any, model: str
     ) -> tuple[Timed[Any] | None, str]:
         """(result, "") or (None, reason) — reasons go back in the reply's ``error``."""
-        if keys.model_chunk(model) != keys.model_chunk(self.model):
-            return None, f"this replica serves {self.model!r}, not {model!r}"
+        if wrong := self._wrong_model(model):
+            return None, wrong
         try:
             return await batcher.submit(item), ""
         except OverloadError as exc:
             return None, f"overload: {exc}"
         except CommCPError as exc:
             return None, str(exc)[:2000]
+
+    def _wrong_model(self, model: str) -> str:
+        """Why this replica cannot serve ``model`` ("" when it can)."""
+        if keys.model_chunk(model) != keys.model_chunk(self.model):
+            return f"this replica serves {self.model!r}, not {model!r}"
+        return ""
 
     def _envelope(
         self, run: str, sim_time: float, model: str, timed: Timed[Any] | None, error: str
@@ -197,6 +191,17 @@ class WorkerServer:
             "batch_size": timed.batch_size if timed else 0,
             "replica": self.replica,
         }
+
+
+def _choice_item(prompt: ChoiceQuery | ChoicePrompt, image: np.ndarray | None) -> ChoiceItem:
+    """The backend's item for one choice prompt (a whole query, or one prompt of a batch)."""
+    return ChoiceItem(
+        messages=tuple((m.role, m.content) for m in prompt.messages),
+        options=tuple(prompt.options),
+        image=image,
+        context=dict(prompt.context),
+        seed=prompt.seed,
+    )
 
 
 def backend_options(backend: str, model: str, path: str) -> dict[str, Any]:

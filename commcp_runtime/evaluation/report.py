@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -165,15 +166,11 @@ def header(all_recs: list[Record], ok: list[Record], results_dir: Path) -> list[
 
 def code_versions(ok: list[Record]) -> str:
     """Every git commit the episodes ran, with its episode count (a resumed run may span several)."""
-    counts: dict[str, int] = {}
-    dirty = 0
-    for r in ok:
-        prov = r.get("provenance") or {}
-        counts[str(prov.get("git", "") or "?")[:12]] = counts.get(str(prov.get("git", "") or "?")[:12], 0) + 1
-        dirty += prov.get("git_dirty") == "yes"
+    provs = [r.get("provenance") or {} for r in ok]
+    counts = Counter(str(p.get("git") or "?")[:12] for p in provs)
+    dirty = sum(p.get("git_dirty") == "yes" for p in provs)
     if len(counts) == 1:
-        (commit,) = counts
-        listed = f"git `{commit}`"
+        listed = f"git `{next(iter(counts))}`"
     else:
         listed = f"{len(counts)} git commits (" + ", ".join(f"`{c}` × {n}" for c, n in counts.items()) + ")"
     return f"{listed}, {dirty} episode(s) from a dirty tree"
