@@ -24,8 +24,8 @@ from agents.confidence import confident_letter
 from agents.exploration import Decision, Explorer
 from agents.methods import Method
 from agents.prompts import message_text
-from agents.state import Accepted, QuestionBook
-from agents.vision import VisionModel
+from agents.state import Accepted, Detections, QuestionBook
+from agents.vision import View, VisionModel
 from commcp_runtime.config import AgentConfig
 from commcp_runtime.conformal import Thresholds
 from commcp_runtime.geometry import Pose2D
@@ -66,6 +66,7 @@ class AgentBrain:
                                  use_tsdf=cfg.fuse_tsdf if use_tsdf is None else use_tsdf,
                                  value_warmup_steps=cfg.value_warmup_steps)
         self.sent_pairs: set[tuple[int, str]] = set()
+        self.detections = Detections()
         self.messages_sent = 0
         self.received_messages = 0
 
@@ -119,6 +120,7 @@ class AgentBrain:
         t, step = obs.sim_time, obs.step
         self.explorer.integrate(obs)
         visible = list(obs.visible)
+        self.detections.add(visible)
         own = self.book.own_open()
         partners = self.book.partner_open() if self.method.answer_sharing else []
         requests = list(self.book.requests.values()) if self.method.communicate and self.judge else []
@@ -142,8 +144,9 @@ class AgentBrain:
     async def _probe(self, q: QuestionSpec, visible: list[ObjectInfo], obs: Observation, t: float,
                      step: int) -> tuple[dict[str, float], float]:
         """The VLM's answer probabilities and view relevance for one question."""
-        return await asyncio.gather(self.vision.answer(q, visible, obs.rgb, t, step),
-                                    self.vision.relevance(q, visible, obs.rgb, t, step))
+        view = View(visible, self.detections.for_question(q), int(obs.rgb.shape[0] * obs.rgb.shape[1]))
+        return await asyncio.gather(self.vision.answer(q, view, obs.rgb, t),
+                                    self.vision.relevance(q, view, obs.rgb, t))
 
     def _confident(self, q: QuestionSpec, probe: tuple[dict[str, float], float], t: float) -> tuple[str | None, float]:
         answer, rel = probe
@@ -191,8 +194,8 @@ class AgentBrain:
             return None
         self.sent_pairs.update((o.instance_id, req.qid) for o in kept)
         position = message_position(kept)
-        text = message_text([f"{o.colour} {o.category}" for o in sel.relevant], req.target_text,
-                            [f"{o.colour} {o.category}" for o in sel.targets], position)
+        text = message_text([o.category for o in sel.relevant], req.target_text,
+                            [o.category for o in sel.targets], position)
         self.messages_sent += 1
         log.info("%s -> %s: %s", self.rid, req.owner, text)
         return CalibratedMessage(
@@ -205,7 +208,7 @@ class AgentBrain:
         points = self.explorer.prompt_points(obs, self.cfg.max_prompt_points)
         own = self.book.own_open()
         per_question = await asyncio.gather(
-            *(self.vision.semantic_values(q, visible, obs.rgb, points, t, step) for q in own))
+            *(self.vision.semantic_values(q, visible, obs.rgb, points, t) for q in own))
         for q, values in zip(own, per_question, strict=True):
             for xy, v in zip(points, values, strict=True):
                 self.explorer.values.write_own(q.qid, xy, v)

@@ -50,7 +50,9 @@ class Judgment:
 
 
 def object_text(obj: ObjectInfo) -> str:
-    return f"a {obj.colour} {obj.category}"
+    """An observed object as the relevance prompts name it: its category (what a detector
+    reports; its colour is a ground-truth attribute the LLM role is not given)."""
+    return f"a {obj.category}"
 
 
 class RelevanceJudge:

@@ -19,11 +19,13 @@ ONE_LETTER_SYSTEM = "You should only output one letter."
 
 
 def describe_objects(objects: Sequence[ObjectInfo]) -> str:
-    """The observed objects as text (what a text-only model sees instead of the image)."""
+    """The detected objects as text (what a text-only model sees instead of the image).
+
+    Only what a detector gives: the category and where it stands. Colour, state and room
+    are what the questions ask, so they never enter a prompt."""
     if not objects:
         return "nothing recognisable"
-    parts = [f"a {o.colour} {o.category}" + (f" ({o.state})" if o.state else "") for o in objects]
-    return ", ".join(parts)
+    return ", ".join(f"a {o.category} at ({o.position[0]:.1f}, {o.position[1]:.1f})" for o in objects)
 
 
 def scene_preamble(objects: Sequence[ObjectInfo]) -> str:

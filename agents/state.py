@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 from agents.communication import PartnerRequest
 from agents.confidence import QuestionTracker
-from commcp_runtime.schema import AnswerRecord, EpisodeSpec, QuestionSpec, Request
+from commcp_runtime.schema import AnswerRecord, EpisodeSpec, ObjectInfo, QuestionSpec, Request
 
 
 @dataclass
@@ -77,3 +77,28 @@ class QuestionBook:
             self.accept(q.qid, Accepted(letter, self.me, max(tracker.best_score, 0.0), True, t))
             forced.append(q.qid)
         return forced
+
+
+@dataclass
+class Detections:
+    """Every object instance the robot has detected, as its best sighting (most pixels).
+
+    What a robot with a map knows: counting and existence questions are answered from the
+    instances detected so far, not from one frame."""
+
+    best: dict[int, ObjectInfo] = field(default_factory=dict)
+
+    def add(self, sightings: list[ObjectInfo]) -> None:
+        for obj in sightings:
+            known = self.best.get(obj.instance_id)
+            if known is None or obj.pixels > known.pixels:
+                self.best[obj.instance_id] = obj
+
+    def for_question(self, q: QuestionSpec) -> tuple[ObjectInfo, ...]:
+        """The detections a question's prompts are about: its evidence and target-category
+        objects (the oracle reads only these; sending them all would only cost bytes)."""
+        if q.qtype not in ("counting", "existence"):
+            return ()
+        evidence, targets = set(q.evidence_ids), {t.lower() for t in q.target_categories}
+        return tuple(o for iid, o in sorted(self.best.items())
+                     if iid in evidence or o.category.lower() in targets)

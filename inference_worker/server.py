@@ -209,7 +209,7 @@ def backend_options(backend: str, model: str, path: str) -> dict[str, Any]:
     if backend == "transformers":
         return {"model": path or None, "name": model}
     if backend == "oracle":
-        return {"name": model}
+        return {"name": model, "path": path or None}
     return {"model": path} if path else {}
 
 

@@ -1,7 +1,10 @@
-"""The oracle backend: ground truth, determinism, noise and overconfidence."""
+"""The oracle backend: ground truth, content-seeded determinism, confidence that means something."""
 
 from __future__ import annotations
 
+import itertools
+import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -10,7 +13,8 @@ import pytest
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.household import relation
 from inference_worker.backends.base import ChoiceItem, GenerateItem, create_backend
-from inference_worker.backends.oracle import OracleBackend
+from inference_worker.backends.oracle import OracleBackend, answer_confuser
+from inference_worker.backends.standin import PROFILES, StandInParams, expected_calibration_error, observe
 
 LETTERS = ("A", "B", "C", "D")
 SOFA = {"instance_id": 7, "category": "sofa", "colour": "red", "position": [2.0, 1.0, 0.4],
@@ -19,16 +23,16 @@ LAMP = {"instance_id": 8, "category": "lamp", "colour": "white", "position": [9.
         "room": "bedroom", "state": "on", "pixels": 300}  # fmt: skip
 
 
-def colour_question() -> dict[str, Any]:
-    return {"qid": "q0", "owner": "r0", "qtype": "identification",
-            "text": "What colour is the sofa?", "choices": ["blue", "Red", "green", "black"],
+def colour_question(qid: str = "q0") -> dict[str, Any]:
+    return {"qid": qid, "owner": "r0", "qtype": "identification",
+            "text": f"What colour is the sofa ({qid})?", "choices": ["blue", "Red", "green", "black"],
             "target_categories": ["sofa"], "evidence_ids": [7], "attribute": "colour",
             "room": ""}  # fmt: skip
 
 
-def ask(kind: str, visible: list[dict[str, Any]], seed: int, options: tuple[str, ...] = LETTERS,
-        **extra: Any) -> ChoiceItem:  # fmt: skip
-    context = {"kind": kind, "question": colour_question(), "visible": visible, **extra}
+def ask(kind: str, visible: list[dict[str, Any]], seed: int = 0, options: tuple[str, ...] = LETTERS,
+        question: dict[str, Any] | None = None, **extra: Any) -> ChoiceItem:  # fmt: skip
+    context = {"kind": kind, "question": question or colour_question(), "visible": visible, **extra}
     return ChoiceItem(messages=(("user", "ignored"),), options=options, context=context, seed=seed)
 
 
@@ -39,44 +43,116 @@ def oracle() -> OracleBackend:
     return backend
 
 
-def test_deterministic_for_equal_seed_and_context(oracle: OracleBackend) -> None:
-    item = ask("answer", [SOFA], seed=3)
-    first = oracle.choice_batch([item])[0]
-    assert oracle.choice_batch([ask("answer", [LAMP], 1), item])[1] == first
-    assert OracleBackend().choice_batch([item])[0] == first
-    assert oracle.choice_batch([ask("answer", [SOFA], seed=4)])[0] != first
+def test_same_evidence_same_belief_whatever_the_seed_step_or_robot(oracle: OracleBackend) -> None:
+    """The query's seed (run seed, step) is ignored; the visible evidence decides."""
+    first = oracle.choice_batch([ask("answer", [SOFA], seed=3)])[0]
+    assert oracle.choice_batch([ask("answer", [LAMP], 1), ask("answer", [SOFA], seed=99)])[1] == first
+    assert OracleBackend().choice_batch([ask("answer", [LAMP, SOFA], seed=12345)])[0] == first
+    moved = {**SOFA, "position": [2.1, 1.0, 0.4]}  # another robot's sighting of the same object
+    assert oracle.choice_batch([ask("answer", [moved], seed=7)])[0] == first
+    closer = {**SOFA, "pixels": 40}  # different evidence quality: may differ
+    assert oracle.choice_batch([ask("answer", [closer])])[0] != first
 
 
-def sweep(oracle: OracleBackend, visible: list[dict[str, Any]]) -> tuple[float, float]:
-    """(accuracy, mean reported top probability) of the colour question over 400 seeds."""
-    probs = np.array(oracle.choice_batch([ask("answer", visible, s) for s in range(400)]))
+def questions(n: int) -> list[dict[str, Any]]:
+    return [colour_question(f"q{i}") for i in range(n)]
+
+
+def accuracy_and_confidence(oracle: OracleBackend, pixels: int, n: int = 400) -> tuple[float, float]:
+    """Over ``n`` distinct questions: accuracy and mean top probability at one view quality."""
+    obj = {**SOFA, "pixels": pixels}
+    probs = np.array(oracle.choice_batch([ask("answer", [obj], question=q) for q in questions(n)]))
     np.testing.assert_allclose(probs.sum(axis=1), 1.0)
     return float(np.mean(probs.argmax(axis=1) == 1)), float(probs.max(axis=1).mean())
 
 
-def test_right_most_of_the_time_when_evidence_visible(oracle: OracleBackend) -> None:
-    accuracy, confidence = sweep(oracle, [SOFA, LAMP])
-    assert 0.85 <= accuracy <= 0.95
-    assert confidence > accuracy  # overconfident even when informed
+def test_accuracy_and_confidence_rise_with_view_quality(oracle: OracleBackend) -> None:
+    levels = [accuracy_and_confidence(oracle, px) for px in (5, 20, 60, 150, 2000)]
+    accuracies, confidences = zip(*levels, strict=True)
+    assert all(b >= a - 0.02 for a, b in itertools.pairwise(accuracies))
+    assert all(b > a for a, b in itertools.pairwise(confidences))
+    assert accuracies[-1] > 0.85 and confidences[0] < 0.4
 
 
-def test_overconfident_when_evidence_hidden(oracle: OracleBackend) -> None:
-    accuracy, confidence = sweep(oracle, [LAMP])
-    assert accuracy < 0.4
-    assert confidence > accuracy + 0.25
+def test_confidence_is_monotone_in_quality_when_right(oracle: OracleBackend) -> None:
+    for q in questions(50):
+        reports = [oracle.choice_batch([ask("answer", [{**SOFA, "pixels": px}], question=q)])[0]
+                   for px in (30, 60, 120, 240, 480, 960)]
+        tops = [max(r) for r in reports if int(np.argmax(r)) == 1]
+        assert all(b >= a - 1e-12 for a, b in itertools.pairwise(tops))
 
 
-def test_tiny_objects_are_not_seen(oracle: OracleBackend) -> None:
+def reliability(oracle: OracleBackend, n: int = 1500) -> tuple[list[float], list[bool]]:
+    """Confidence and correctness of answer reports over questions and qualities."""
+    rng = np.random.default_rng(0)
+    conf, hit = [], []
+    for i, q in enumerate(questions(n)):
+        obj = {**SOFA, "pixels": int(rng.integers(1, 400))}
+        p = oracle.choice_batch([ask("answer", [obj], question={**q, "qid": f"r{i}"})])[0]
+        conf.append(max(p))
+        hit.append(int(np.argmax(p)) == 1)
+    return conf, hit
+
+
+def test_answers_are_calibrated_within_a_bound(oracle: OracleBackend) -> None:
+    conf, hit = reliability(oracle)
+    assert expected_calibration_error(conf, hit) < 0.06
+    wrong = [c for c, h in zip(conf, hit, strict=True) if not h]
+    right = [c for c, h in zip(conf, hit, strict=True) if h]
+    assert np.mean(right) > np.mean(wrong) + 0.2  # confidence predicts correctness
+
+
+def test_no_evidence_no_claim(oracle: OracleBackend) -> None:
+    probs = oracle.choice_batch([ask("answer", [LAMP])])[0]
+    assert probs == [0.25] * 4  # uniform: can never pass a confidence check
     faint = {**SOFA, "pixels": 0}
-    assert oracle.truth(ask("answer", [faint], 0).context, LETTERS).index is None
+    assert oracle.truth(ask("answer", [faint]).context, LETTERS).index is None
 
 
-def test_view_relevance_is_low_without_evidence(oracle: OracleBackend) -> None:
+def test_view_relevance_rises_with_quality(oracle: OracleBackend) -> None:
     def rel(visible: list[dict[str, Any]]) -> float:
-        items = [ask("view_relevance", visible, s, ("Yes", "No")) for s in range(100)]
-        return float(np.mean([p[0] for p in oracle.choice_batch(items)]))
+        return oracle.choice_batch([ask("view_relevance", visible, options=("Yes", "No"))])[0][0]
 
-    assert rel([SOFA]) > 0.8 > 0.2 > rel([LAMP])
+    assert rel([SOFA]) > 0.9 > rel([{**SOFA, "pixels": 60}]) > rel([{**SOFA, "pixels": 10}]) > rel([LAMP])
+    assert rel([LAMP]) < 0.01
+
+
+def test_systematic_confusions() -> None:
+    colour = colour_question()
+    assert answer_confuser({**colour, "choices": ["blue", "red", "orange", "grey"]}, 1, "red") == 2
+    count = {"qid": "c", "qtype": "counting", "choices": ["1", "2", "3", "4"]}
+    assert answer_confuser(count, 2, "3") == 1 and answer_confuser(count, 0, "1") == 1
+    exists = {"qid": "e", "qtype": "existence", "choices": ["Yes", "No"]}
+    assert answer_confuser(exists, 1, "no") == 0
+
+
+def counting_question() -> dict[str, Any]:
+    return {"qid": "qc", "owner": "r0", "qtype": "counting", "text": "How many chairs are in the kitchen?",
+            "choices": ["1", "2", "3", "4"], "target_categories": ["chair"], "evidence_ids": [1, 2, 3],
+            "attribute": "count", "room": "kitchen"}  # fmt: skip
+
+
+def chair(i: int, pixels: int = 2000) -> dict[str, Any]:
+    return {**SOFA, "instance_id": i, "category": "chair", "room": "kitchen", "pixels": pixels}
+
+
+def test_counting_accumulates_detections_over_views(oracle: OracleBackend) -> None:
+    q = counting_question()
+    one_view = oracle.truth(ask("answer", [chair(1)], question=q).context, LETTERS)
+    assert one_view.index == 0  # counts what it has detected: 1, with a weak signal
+    remembered = ask("answer", [chair(3)], question=q, seen=[chair(1), chair(2)])
+    truth = oracle.truth(remembered.context, LETTERS)
+    assert truth.index == 2 and truth.strength > 2 * one_view.strength
+
+
+def test_existence_no_needs_the_rooms_furniture(oracle: OracleBackend) -> None:
+    q = {**counting_question(), "qtype": "existence", "choices": ["Yes", "No"], "target_categories": ["oven"]}
+    partial = oracle.truth(ask("answer", [chair(1)], options=("A", "B"), question=q).context, ("A", "B"))
+    full = oracle.truth(ask("answer", [chair(1)], options=("A", "B"), question=q,
+                            seen=[chair(2), chair(3)]).context, ("A", "B"))  # fmt: skip
+    assert partial.index == full.index == 1 and full.strength == pytest.approx(3 * partial.strength)
+    oven = {**chair(9), "category": "oven"}
+    assert oracle.truth(ask("answer", [oven], options=("A", "B"), question=q).context, ("A", "B")).index == 0
 
 
 def test_other_kinds_follow_ground_truth(oracle: OracleBackend) -> None:
@@ -89,14 +165,53 @@ def test_other_kinds_follow_ground_truth(oracle: OracleBackend) -> None:
                         ("A", "B")).index is None  # fmt: skip
 
 
+def relevance_context(observed: str, target: str = "sofa", iid: int = 7) -> dict[str, Any]:
+    return {"kind": "object_relevance", "observed": {**SOFA, "category": observed, "instance_id": iid},
+            "request": {"qid": "q0", "target_categories": [target]}}
+
+
 @pytest.mark.parametrize("observed", ["sofa", "pillow", "toilet", "wall", "couch"])
 def test_object_relevance_follows_household_relation(oracle: OracleBackend, observed: str) -> None:
-    context = {"kind": "object_relevance", "observed": {**SOFA, "category": observed},
-               "request": {"qid": "q0", "target_categories": ["sofa"]}}  # fmt: skip
+    context = relevance_context(observed)
     truth = oracle.truth(context, LETTERS)
     assert truth.index is not None and LETTERS[truth.index] == relation(observed, "sofa")
     (text,) = oracle.generate_batch([GenerateItem((("user", "x"),), context=context)])
     assert text.startswith("[oracle]") and observed in text
+
+
+def test_object_relevance_is_one_judgment_per_category_pair(oracle: OracleBackend) -> None:
+    first = oracle.choice_batch([ChoiceItem((("user", "x"),), LETTERS, context=relevance_context("pillow"))])
+    other = oracle.choice_batch([ChoiceItem((("user", "y"),), LETTERS, seed=5,
+                                            context=relevance_context("pillow", iid=99))])  # fmt: skip
+    assert first == other
+
+
+def test_llm_over_assigns_relevance_to_unrelated_objects() -> None:
+    """With its bias, the simulated LLM calls an unrelated (C) object relevant (B) more
+    often than the reverse, and those mistakes come with lower confidence."""
+    p = PROFILES["oracle"]
+    c_as_b, b_as_c, wrong_conf, right_conf = 0, 0, [], []
+    for seed in range(3000):
+        probs = observe(4, 2, p.llm_signal, seed, 1, p.llm_relevance_bias)
+        c_as_b += int(np.argmax(probs)) == 1
+        (right_conf if int(np.argmax(probs)) == 2 else wrong_conf).append(max(probs))
+        b_as_c += int(np.argmax(observe(4, 1, p.llm_signal, seed + 10**6))) == 2
+    assert c_as_b > 2 * b_as_c
+    assert np.mean(right_conf) > np.mean(wrong_conf) + 0.1
+
+
+def test_profiles_and_parameter_files(tmp_path: Path) -> None:
+    assert OracleBackend("oracle-llm-weak").params.llm_signal < OracleBackend("oracle").params.llm_signal
+    with pytest.raises(CommCPError, match="unknown oracle profile"):
+        OracleBackend("oracle-nonsense")
+    path = tmp_path / "params.json"
+    path.write_text(json.dumps({"llm_signal": 1.0}))
+    assert OracleBackend("oracle", path=str(path)).params.llm_signal == 1.0
+    path.write_text(json.dumps({"llm_sigal": 1.0}))
+    with pytest.raises(CommCPError, match="unknown keys"):
+        OracleBackend("oracle", path=str(path))
+    with pytest.raises(CommCPError, match="must be > 0"):
+        StandInParams(vlm_signal=0.0)
 
 
 def test_bad_context_is_a_clear_error(oracle: OracleBackend) -> None:
