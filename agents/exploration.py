@@ -12,7 +12,14 @@ from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics, wrap_an
 from commcp_runtime.mapping.frontiers import Frontier, detect_frontiers
 from commcp_runtime.mapping.grid import GridSpec
 from commcp_runtime.mapping.grids import FloorGrids, depth_points
-from commcp_runtime.mapping.selection import Choice, MapView, SelectionParams, select_frontier
+from commcp_runtime.mapping.selection import (
+    Choice,
+    FrontierRule,
+    MapView,
+    SelectionParams,
+    check_rule,
+    select_frontier,
+)
 from commcp_runtime.mapping.values import ValueMaps
 from commcp_runtime.schema import CameraSpec, Observation
 
@@ -34,11 +41,15 @@ class Decision:
 
 
 class Explorer:
-    """One robot's map state for a whole episode (see commcp_runtime.mapping)."""
+    """One robot's map state for a whole episode (see commcp_runtime.mapping).
+
+    ``frontier_rule``: ``"sample"`` (EUC's weighted sampling, drawing from ``rng``) or
+    ``"best"`` (plain FBE's fixed rule: the best-scored frontier, no random draws).
+    """
 
     def __init__(self, bounds: tuple[float, float, float, float], start: Pose2D, camera: CameraSpec,
                  rng: np.random.Generator, voxel: float = 0.1, use_tsdf: bool = False,
-                 value_warmup_steps: int = 2) -> None:
+                 value_warmup_steps: int = 2, frontier_rule: FrontierRule = "sample") -> None:
         self.spec = GridSpec.from_bounds(*bounds, voxel=voxel, margin=0.5)
         self.grids = FloorGrids(self.spec, (start.x, start.y))
         self.tsdf: TsdfVolume | None = None
@@ -51,6 +62,7 @@ class Explorer:
         self.k = intrinsics(camera.width, camera.height, camera.hfov_deg)
         self.rng = rng
         self.selection = SelectionParams(value_free_steps=value_warmup_steps)
+        self.frontier_rule: FrontierRule = check_rule(frontier_rule)
         self.frontiers: list[Frontier] = []
         self._turns = 0
 
@@ -90,7 +102,8 @@ class Explorer:
         self.frontiers = detect_frontiers(self.spec, island, self.grids.explored, self.grids.unexplored(), robot)
         values = self.values.final(open_questions) if use_values else None
         view = MapView(self.spec, self.grids.unexplored(), self.grids.occupied, values)
-        choice = select_frontier(view, self.frontiers, robot, pose.yaw, step, self.rng, self.selection)
+        choice = select_frontier(view, self.frontiers, robot, pose.yaw, step, self.rng, self.selection,
+                                 rule=self.frontier_rule)
         if choice is not None:
             self._turns = 0
             return Decision("frontier", choice.viewpoint, choice.heading,

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.mapping.selection import FrontierRule
 
 
 @dataclass(frozen=True)
@@ -17,6 +18,8 @@ class Method:
     A/B choice, Ours-No-CP) or ``random`` (random observed objects, as many as the conformal
     filter kept: Ours-Com-Control).
     ``answer_sharing``: answer partners' questions when confident, accept partners' answers.
+    ``frontier_rule``: ``sample`` (EUC's weighted sampling) or ``best`` (FBE's fixed rule:
+    the best-scored frontier, no random draws; the paper's MMFBE is deterministic).
     """
 
     name: str
@@ -24,6 +27,7 @@ class Method:
     communicate: bool
     message_filter: str
     answer_sharing: bool
+    frontier_rule: FrontierRule = "sample"
 
     @property
     def needs_thresholds(self) -> bool:
@@ -38,7 +42,7 @@ METHODS: dict[str, Method] = {
         Method("com-control", True, True, "random", True),
         Method("no-answer-sharing", True, True, "conformal", False),
         Method("mmeuc", True, False, "none", False),
-        Method("mmfbe", False, False, "none", False),
+        Method("mmfbe", False, False, "none", False, frontier_rule="best"),
     )
 }
 

@@ -16,6 +16,12 @@ Which rule applies at a step:
   exploration, or nothing written yet near any frontier): a uniformly random frontier;
 * otherwise: all five terms.
 
+That is the ``"sample"`` rule. The ``"best"`` rule (plain frontier-based exploration, the
+paper's MMFBE, a deterministic rule-based method) never samples: it takes the frontier of
+the largest exploration weight without value terms (unexplored rate, unoccupied rate and
+distance), ties going to the smallest x, then the smallest y, and draws nothing from the
+generator.
+
 Every random draw comes from the caller's ``np.random.Generator``. Approaching goals more
 than 3 m away in 3 m steps is the simulator's job; this returns the goal only.
 """
@@ -23,11 +29,24 @@ than 3 m away in 3 m steps is the simulator's job; this returns the goal only.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import numpy as np
 
+from commcp_runtime.errors import CommCPError
 from commcp_runtime.mapping.frontiers import Frontier, heading_to
 from commcp_runtime.mapping.grid import BoolArray, FloatArray, GridSpec
+
+FrontierRule = Literal["sample", "best"]
+FRONTIER_RULES: tuple[FrontierRule, ...] = get_args(FrontierRule)
+
+
+def check_rule(rule: str) -> FrontierRule:
+    """``rule`` as a :data:`FrontierRule`, or a :class:`CommCPError` naming the known ones."""
+    for known in FRONTIER_RULES:
+        if rule == known:
+            return known
+    raise CommCPError(f"unknown frontier rule {rule!r}; one of {', '.join(FRONTIER_RULES)}")
 
 
 @dataclass(frozen=True)
@@ -45,8 +64,8 @@ class SelectionParams:
 
 @dataclass(frozen=True)
 class Choice:
-    """The chosen frontier, where to stand and which way to face, and the sampling
-    probabilities of all frontiers (for logs and visualisation)."""
+    """The chosen frontier, where to stand and which way to face, and the probability with
+    which each frontier was chosen (for logs and visualisation; one-hot for the "best" rule)."""
 
     index: int
     frontier: Frontier
@@ -118,6 +137,14 @@ def _probabilities(log_w: FloatArray) -> FloatArray:
     return np.asarray(w / w.sum())
 
 
+def _distances(frontiers: list[Frontier], robot_xy: tuple[float, float],
+               distances_m: FloatArray | None) -> FloatArray:
+    if distances_m is not None:
+        return distances_m
+    pts = np.array([f.xy for f in frontiers])
+    return np.asarray(np.linalg.norm(pts - np.asarray(robot_xy), axis=1))
+
+
 def frontier_probabilities(
     view: MapView,
     frontiers: list[Frontier],
@@ -129,15 +156,29 @@ def frontier_probabilities(
     """Sampling probability of each frontier at this step (see the module docstring).
     ``distances_m`` overrides the straight-line robot-frontier distance (e.g. path length)."""
     p = params or SelectionParams()
-    if distances_m is None:
-        pts = np.array([f.xy for f in frontiers])
-        distances_m = np.linalg.norm(pts - np.asarray(robot_xy), axis=1)
+    distances_m = _distances(frontiers, robot_xy, distances_m)
     use_values = step >= p.value_free_steps
     if use_values:
         at_point, along = value_inputs(view, frontiers, p)
         if not (np.any(at_point) or np.any(along)):
             return np.full(len(frontiers), 1.0 / len(frontiers))
     return _probabilities(log_weights(view, frontiers, distances_m, use_values, p))
+
+
+def best_frontier(
+    view: MapView,
+    frontiers: list[Frontier],
+    robot_xy: tuple[float, float],
+    params: SelectionParams | None = None,
+    distances_m: FloatArray | None = None,
+) -> int:
+    """Index of the frontier with the largest exploration weight, value terms left out; ties
+    go to the smallest x, then the smallest y (the "best" rule; no randomness)."""
+    p = params or SelectionParams()
+    log_w = log_weights(view, frontiers, _distances(frontiers, robot_xy, distances_m), False, p)
+    xy = np.array([f.xy for f in frontiers], dtype=np.float64)
+    order = np.lexsort((xy[:, 1], xy[:, 0], -log_w))  # last key first: weight, then x, then y
+    return int(order[0])
 
 
 def select_frontier(
@@ -149,12 +190,19 @@ def select_frontier(
     rng: np.random.Generator,
     params: SelectionParams | None = None,
     distances_m: FloatArray | None = None,
+    rule: FrontierRule = "sample",
 ) -> Choice | None:
-    """Sample the next frontier; None when there is none (the caller turns or stops)."""
+    """The next frontier by ``rule`` (sampled, or the best one); None when there is none
+    (the caller turns or stops). Only the "sample" rule draws from ``rng``, once."""
     if not frontiers:
         return None
-    probs = frontier_probabilities(view, frontiers, robot_xy, step, params, distances_m)
-    index = int(rng.choice(len(frontiers), p=probs))
+    if check_rule(rule) == "best":
+        index = best_frontier(view, frontiers, robot_xy, params, distances_m)
+        probs = np.zeros(len(frontiers))
+        probs[index] = 1.0
+    else:
+        probs = frontier_probabilities(view, frontiers, robot_xy, step, params, distances_m)
+        index = int(rng.choice(len(frontiers), p=probs))
     f = frontiers[index]
     default = heading_to((0.0, 0.0), f.normal, robot_yaw)
     heading = heading_to(f.viewpoint, f.xy, default)

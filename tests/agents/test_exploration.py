@@ -1,9 +1,18 @@
 from __future__ import annotations
 
-import numpy as np
+from typing import Any, cast
 
+import numpy as np
+import pytest
+
+from agents.agent import AgentBrain
 from agents.exploration import Explorer
+from agents.methods import METHODS
+from commcp_runtime.config import AgentConfig
+from commcp_runtime.errors import CommCPError
 from commcp_runtime.geometry import Pose2D
+from commcp_runtime.mapping.grid import disc_mask
+from commcp_runtime.mapping.selection import FrontierRule
 
 from .helpers import episode
 
@@ -19,3 +28,53 @@ def test_no_frontier_means_turning_then_stopping_never_stalling() -> None:
         pose = Pose2D(pose.x, pose.y, d.yaw)
         assert d.reason
     assert kinds == ["turn", "turn", "turn", "exhausted", "exhausted"]
+
+
+def goals(rule: FrontierRule, seed: int, steps: int = 4) -> tuple[tuple[float, float], ...]:
+    """The goals an explorer picks on a fixed partly seen map (two overlapping seen discs,
+    dozens of frontiers around them), without a value map, as MMFBE runs."""
+    spec = episode()
+    rng = np.random.default_rng(seed)
+    ex = Explorer(spec.bounds, Pose2D(5.0, 5.0, 0.0), spec.camera, rng, frontier_rule=rule)
+    seen = disc_mask(ex.spec, 4.0, 5.0, 3.0) | disc_mask(ex.spec, 6.5, 5.0, 2.0)
+    ex.grids.floor_seen |= seen
+    ex.grids.explored |= seen
+    before = rng.bit_generator.state
+    out = []
+    for step in range(steps):
+        d = ex.decide(Pose2D(5.0, 5.0, 0.0), step, ["q0"], use_values=False)
+        assert d.kind == "frontier" and len(ex.frontiers) > 10
+        out.append(d.goal)
+    assert (rng.bit_generator.state == before) == (rule == "best")  # only sampling draws
+    return tuple(out)
+
+
+def test_best_rule_explorer_picks_the_same_frontiers_for_every_seed() -> None:
+    assert len({goals("best", seed) for seed in range(6)}) == 1
+
+
+def test_sampling_explorer_depends_on_the_seed() -> None:
+    assert len({goals("sample", seed) for seed in range(6)}) > 1
+
+
+def test_explorer_refuses_an_unknown_rule() -> None:
+    spec = episode()
+    with pytest.raises(CommCPError, match="frontier rule"):
+        Explorer(spec.bounds, Pose2D(1.0, 1.0, 0.0), spec.camera, np.random.default_rng(0),
+                 frontier_rule=cast(Any, "greedy"))
+
+
+def test_only_mmfbe_uses_the_fixed_rule() -> None:
+    assert {m.name: m.frontier_rule for m in METHODS.values()} == {
+        "commcp": "sample", "no-cp": "sample", "com-control": "sample", "no-answer-sharing": "sample",
+        "mmeuc": "sample", "mmfbe": "best"}
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="agents/agent.py does not yet pass "
+                   "frontier_rule=method.frontier_rule to its Explorer")
+def test_agent_brain_explores_by_its_methods_rule() -> None:
+    spec = episode()
+    for m in METHODS.values():
+        brain = AgentBrain("r0", spec, AgentConfig(), m, cast(Any, None), None, None,
+                           np.random.default_rng(0), use_tsdf=False)
+        assert brain.explorer.frontier_rule == m.frontier_rule, m.name

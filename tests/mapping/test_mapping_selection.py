@@ -7,11 +7,14 @@ import math
 import numpy as np
 import pytest
 
+from commcp_runtime.errors import CommCPError
 from commcp_runtime.mapping.frontiers import Frontier
 from commcp_runtime.mapping.grid import GridSpec
 from commcp_runtime.mapping.selection import (
     MapView,
+    SelectionParams,
     frontier_probabilities,
+    log_weights,
     select_frontier,
 )
 from commcp_runtime.mapping.values import ValueMaps
@@ -85,3 +88,65 @@ def test_choice_is_seeded_and_faces_the_frontier() -> None:
     expected = math.atan2(a.frontier.xy[1] - a.viewpoint[1], a.frontier.xy[0] - a.viewpoint[0])
     assert a.heading == pytest.approx(expected)
     assert a.probabilities.sum() == pytest.approx(1.0)
+
+
+# --- the "best" rule (plain FBE: deterministic) ---------------------------------------------
+
+FAR = Frontier(SPEC.cell_of(9.05, 9.05), (9.05, 9.05), (0.0, 1.0), 2, (9.05, 8.05))
+
+
+def test_best_rule_is_the_same_for_every_seed_and_draws_nothing() -> None:
+    view = east_valued_view()
+    picks = set()
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        before = rng.bit_generator.state
+        c = select_frontier(view, [FAR, EAST, WEST], ROBOT, 0.0, 5, rng, rule="best")
+        assert c is not None and rng.bit_generator.state == before  # no draw consumed
+        picks.add(c.frontier)
+        np.testing.assert_array_equal(c.probabilities, np.eye(3)[c.index])
+    assert len(picks) == 1
+
+
+def test_sample_rule_depends_on_the_seed() -> None:
+    view = symmetric_view(None)
+    picks = {select_frontier(view, [EAST, WEST], ROBOT, 0.0, 5, np.random.default_rng(s)).index  # type: ignore[union-attr]
+             for s in range(10)}
+    assert picks == {0, 1}
+
+
+def test_best_rule_takes_the_largest_exploration_weight() -> None:
+    view = symmetric_view(None)
+    c = select_frontier(view, [FAR, EAST], ROBOT, 0.0, 0, np.random.default_rng(0), rule="best")
+    assert c is not None and c.frontier is EAST  # nearer, and unexplored space behind it
+    rng = np.random.default_rng(11)
+    cells = rng.integers(5, SPEC.shape[0] - 5, size=(12, 2))
+    many = [Frontier((int(i), int(j)), SPEC.cell_to_world(np.array([[i, j]]))[0].tolist(), (1.0, 0.0), 3,
+                     (5.0, 5.0)) for i, j in cells]
+    dist = np.linalg.norm(np.array([f.xy for f in many]) - np.asarray(ROBOT), axis=1)
+    expected = int(np.argmax(log_weights(view, many, dist, False, SelectionParams())))
+    got = select_frontier(view, many, ROBOT, 0.0, 5, np.random.default_rng(0), rule="best")
+    assert got is not None and got.index == expected
+
+
+def test_best_rule_ignores_values_and_breaks_ties_by_position() -> None:
+    # East and west tie on the exploration terms; the value map favours east, the rule does not look.
+    view = east_valued_view()
+    dist = np.linalg.norm(np.array([EAST.xy, WEST.xy]) - np.asarray(ROBOT), axis=1)
+    tie = log_weights(view, [EAST, WEST], dist, False, SelectionParams())
+    assert tie[0] == tie[1]
+    for order in ([EAST, WEST], [WEST, EAST]):
+        c = select_frontier(view, order, ROBOT, 0.0, 5, np.random.default_rng(0), rule="best")
+        assert c is not None and c.frontier is WEST  # smaller x
+    south = Frontier(SPEC.cell_of(5.05, 2.95), (5.05, 2.95), (0.0, -1.0), 4, (5.05, 3.45))
+    north = Frontier(SPEC.cell_of(5.05, 7.05), (5.05, 7.05), (0.0, 1.0), 4, (5.05, 6.55))
+    for order in ([north, south], [south, north]):
+        c = select_frontier(view, order, ROBOT, 0.0, 5, np.random.default_rng(0),
+                            distances_m=np.array([2.0, 2.0]), rule="best")
+        assert c is not None and c.frontier is south  # same x: smaller y
+
+
+def test_unknown_rule_is_refused() -> None:
+    with pytest.raises(CommCPError, match="frontier rule"):
+        select_frontier(east_valued_view(), [EAST], ROBOT, 0.0, 5, np.random.default_rng(0),
+                        rule="greedy")  # type: ignore[arg-type]
