@@ -5,7 +5,8 @@
   probabilities. Judgments depend on the object and the request, not on the view, so
   each (instance, request) pair is judged once per episode (``judge_once``).
 * :func:`select_objects` applies the message filter: conformal thresholds, the raw LLM
-  choice (no-cp) or random objects (com-control).
+  choice (no-cp) or random objects in the conformal filter's numbers of A and B
+  (com-control).
 * :func:`message_value` is SV_com = log(tau1 * #relevant + tau2 * #target).
 """
 
@@ -99,18 +100,43 @@ def conformal_option(j: Judgment, th: Thresholds) -> str | None:
     return max(kept, key=j.p) if kept else None
 
 
+def filter_option(j: Judgment, filter_kind: str, thresholds: Thresholds | None) -> str | None:
+    """The option (A or B) one judgment is kept as, or None: the conformal prediction set
+    (``conformal`` and ``random``) or the LLM's own choice (``none``, or no thresholds)."""
+    if filter_kind != "none" and thresholds is not None:
+        return conformal_option(j, thresholds)
+    return j.option if j.option in ("A", "B") else None
+
+
+Kept = tuple[ObjectInfo, str, float]  # object, option (A or B), its judged probability
+
+
+def random_like(judged: Sequence[tuple[ObjectInfo, Judgment]], kept: Sequence[Kept],
+                rng: np.random.Generator) -> list[Kept]:
+    """Com-Control: as many random objects as ``kept`` holds, with its A/B proportions.
+
+    Draws ``len(kept)`` distinct objects uniformly from all of ``judged`` (one draw, none
+    when nothing was kept); the first ``n_A`` drawn become possible targets (A), the rest
+    relevant (B). Returned in ``judged`` order.
+    """
+    if not kept:
+        return []
+    n_a = sum(opt == "A" for _, opt, _ in kept)
+    picks = [int(i) for i in rng.choice(len(judged), size=len(kept), replace=False)]
+    labels = {i: "A" if k < n_a else "B" for k, i in enumerate(picks)}
+    return [(judged[i][0], opt, judged[i][1].p(opt)) for i, opt in sorted(labels.items())]
+
+
 def select_objects(judged: Sequence[tuple[ObjectInfo, Judgment]], filter_kind: str,
                    thresholds: Thresholds | None, rng: np.random.Generator) -> Selection:
     """Objects for one message: A = possible targets, B = relevant."""
-    chosen: list[tuple[ObjectInfo, str, float]] = []
+    chosen: list[Kept] = []
     for obj, j in judged:
-        option = (conformal_option(j, thresholds) if filter_kind != "none" and thresholds is not None
-                  else (j.option if j.option in ("A", "B") else None))
+        option = filter_option(j, filter_kind, thresholds)
         if option is not None:
             chosen.append((obj, option, j.p(option)))
-    if filter_kind == "random" and chosen:
-        picks = rng.choice(len(judged), size=min(len(chosen), len(judged)), replace=False)
-        chosen = [(judged[int(i)][0], "B", judged[int(i)][1].p("B")) for i in sorted(picks)]
+    if filter_kind == "random":
+        chosen = random_like(judged, chosen, rng)
     return Selection(
         relevant=tuple(o for o, opt, _ in chosen if opt == "B"),
         targets=tuple(o for o, opt, _ in chosen if opt == "A"),

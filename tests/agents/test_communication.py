@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agents.agent import AgentBrain
-from agents.communication import Judgment, conformal_option, message_value, select_objects
+from agents.communication import Judgment, Selection, conformal_option, message_value, select_objects
 from agents.methods import METHODS
 from agents.prompts import message_text
 from commcp_runtime.config import AgentConfig
@@ -50,6 +50,56 @@ def test_conformal_filter_uses_each_options_threshold() -> None:
     assert [o.instance_id for o in sel.targets] == [1] and [o.instance_id for o in sel.relevant] == [2]
     raw = select_objects(judged, "none", TH, np.random.default_rng(0))
     assert [o.instance_id for o in raw.relevant] == [2, 3]  # no-cp keeps the LLM's own B for the sink
+
+
+def random_judged(rng: np.random.Generator) -> list[tuple[ObjectInfo, Judgment]]:
+    """3-12 objects with random A-D probabilities, peaked enough that some pass TH."""
+    n = int(rng.integers(3, 13))
+    probs = rng.dirichlet([0.3] * 4, size=n)
+    return [(obj(i + 1, "thing"), Judgment(dict(zip("ABCD", map(float, p), strict=True))))
+            for i, p in enumerate(probs)]
+
+
+def counts(sel: Selection) -> tuple[int, int]:
+    return len(sel.targets), len(sel.relevant)
+
+
+def test_com_control_keeps_the_conformal_filters_a_and_b_counts() -> None:
+    rng = np.random.default_rng(2024)
+    mixed = 0
+    for _ in range(40):
+        judged = random_judged(rng)
+        cp = select_objects(judged, "conformal", TH, np.random.default_rng(0))
+        control = select_objects(judged, "random", TH, rng)
+        assert counts(control) == counts(cp)
+        ids = [o.instance_id for o in (*control.targets, *control.relevant)]
+        assert len(set(ids)) == len(ids)  # distinct objects
+        by_id = {o.instance_id: j for o, j in judged}
+        assert all(control.probabilities[o.instance_id] == by_id[o.instance_id].p("A") for o in control.targets)
+        assert all(control.probabilities[o.instance_id] == by_id[o.instance_id].p("B") for o in control.relevant)
+        mixed += min(counts(cp)) > 0
+    assert mixed >= 3  # the sets exercise messages with both options
+
+
+def test_com_control_draws_its_objects_from_the_rng() -> None:
+    judged = [(obj(i, "thing"), Judgment({"A": 0.05, "B": 0.05, "C": 0.9})) for i in range(1, 9)]
+    judged[0] = (judged[0][0], Judgment({"A": 0.9, "B": 0.1}))
+    judged[1] = (judged[1][0], Judgment({"A": 0.1, "B": 0.85}))
+    picks = set()
+    for seed in range(8):
+        sel = select_objects(judged, "random", TH, np.random.default_rng(seed))
+        assert counts(sel) == (1, 1)
+        (target,), (relevant,) = sel.targets, sel.relevant
+        picks.add((target.instance_id, relevant.instance_id))
+    assert len(picks) > 1
+
+
+def test_com_control_sends_nothing_and_draws_nothing_when_the_filter_keeps_nothing() -> None:
+    judged = [(obj(i, "thing"), Judgment({"C": 0.9, "B": 0.1})) for i in range(1, 5)]
+    rng = np.random.default_rng(0)
+    before = rng.bit_generator.state
+    assert counts(select_objects(judged, "random", TH, rng)) == (0, 0)
+    assert rng.bit_generator.state == before
 
 
 def test_received_message_updates_the_right_cells_with_the_formula() -> None:
