@@ -3,9 +3,11 @@
 Runs the agents' own two-stage relevance reasoning (:class:`RelevanceJudge`, through an
 inference worker) over the calibration pairs of the calibration scenes, then takes the
 split-conformal thresholds of the true-option probabilities: one set for pairs whose
-true option is A (same object), one for B (highly relevant). True options come from the
-scene geometry (sim_host.benchmark.calibration). ``--check`` calibrates on half of the
-calibration scenes and reports coverage and mean prediction-set size on the other half.
+true option is A (same object), one for B (highly relevant), each at its own miscoverage
+(``conformal.eps1_a``, ``conformal.eps1_b``). True options come from the household
+taxonomy and the scene geometry (sim_host.benchmark.calibration). ``--check`` calibrates
+on half of the calibration scenes and reports, on the other half, each option's coverage
+against its target (1 - eps1 of that option) and the mean prediction-set size.
 
 Without ``--connect`` a worker for the configured LLM is started as a child process and
 stopped at the end.
@@ -28,7 +30,7 @@ from agents.communication import Judgment, PartnerRequest, RelevanceJudge
 from agents.process import thresholds_path
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.config import RunConfig
-from commcp_runtime.conformal import Thresholds, calibrate, coverage
+from commcp_runtime.conformal import CoverageReport, Thresholds, calibrate, coverage
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.inference import InferenceClient
 from commcp_runtime.launcher import free_port, module_argv
@@ -91,8 +93,15 @@ def cap(pairs: list[CalibrationPair], max_pairs: int) -> list[CalibrationPair]:
 
 
 def report(th: Thresholds) -> str:
-    return (f"model {th.model} ({th.backend}), eps1 {th.eps1}: threshold A {th.a:.4f} (n={th.n_a}), "
-            f"threshold B {th.b:.4f} (n={th.n_b})")
+    return (f"model {th.model} ({th.backend}): threshold A {th.a:.4f} (eps1_a {th.eps1_a}, n={th.n_a}), "
+            f"threshold B {th.b:.4f} (eps1_b {th.eps1_b}, n={th.n_b})")
+
+
+def coverage_report(th: Thresholds, rep: CoverageReport) -> str:
+    """The held-out coverage of each option against its own target, 1 - eps1 of the option."""
+    return (f"held-out coverage: A {rep.coverage_a:.3f} (target >= {1 - th.eps1_a:.2f}), "
+            f"B {rep.coverage_b:.3f} (target >= {1 - th.eps1_b:.2f}), overall {rep.coverage:.3f}; "
+            f"mean set size {rep.mean_set_size:.2f}; n={rep.n}")
 
 
 async def run_calibration(cfg: RunConfig, args: argparse.Namespace, judge: RelevanceJudge) -> int:
@@ -104,13 +113,12 @@ async def run_calibration(cfg: RunConfig, args: argparse.Namespace, judge: Relev
     judged = await judge_pairs(judge, cal + held)
     cal_j, held_j = judged[: len(cal)], judged[len(cal):]
     command = "commcp calibrate " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "commcp calibrate"
-    th = calibrate(true_probs(cal, cal_j, "A"), true_probs(cal, cal_j, "B"), cfg.conformal.eps1,
-                   cfg.models.llm.name, cfg.models.llm.backend, command, pairs_digest(cal))
+    th = calibrate(true_probs(cal, cal_j, "A"), true_probs(cal, cal_j, "B"), cfg.conformal.eps1_a,
+                   cfg.conformal.eps1_b, cfg.models.llm.name, cfg.models.llm.backend, command, pairs_digest(cal))
     print(report(th))
     if args.check:
         rep = coverage(th, [(p.option, j.probabilities) for p, j in zip(held, held_j, strict=True)])
-        print(f"held-out coverage: A {rep.coverage_a:.3f}, B {rep.coverage_b:.3f}, overall {rep.coverage:.3f} "
-              f"(target >= {1 - cfg.conformal.eps1:.2f}); mean set size {rep.mean_set_size:.2f}; n={rep.n}")
+        print(coverage_report(th, rep))
         return 0
     out = Path(args.out) if args.out else thresholds_path(cfg)
     th.save(out)

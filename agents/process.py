@@ -54,8 +54,12 @@ def load_thresholds(cfg: RunConfig, m: Method) -> Thresholds | None:
     th = Thresholds.load(path)
     if th.model != cfg.models.llm.name:
         log.warning("thresholds in %s were calibrated for %r, the LLM is %r", path, th.model, cfg.models.llm.name)
-    log.info("conformal thresholds A >= %.3f, B >= %.3f (eps1 %.2f, n %d/%d, %s)", th.a, th.b, th.eps1,
-             th.n_a, th.n_b, path.name)
+    if (th.eps1_a, th.eps1_b) != (cfg.conformal.eps1_a, cfg.conformal.eps1_b):
+        log.warning("thresholds in %s were calibrated at eps1_a %g, eps1_b %g; the config asks for %g, %g "
+                    "(re-run `commcp calibrate` to match)", path, th.eps1_a, th.eps1_b,
+                    cfg.conformal.eps1_a, cfg.conformal.eps1_b)
+    log.info("conformal thresholds A >= %.3f (eps1_a %.2f, n %d), B >= %.3f (eps1_b %.2f, n %d) from %s",
+             th.a, th.eps1_a, th.n_a, th.b, th.eps1_b, th.n_b, path.name)
     return th
 
 

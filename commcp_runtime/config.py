@@ -159,11 +159,16 @@ class ModelsConfig:
 
 @dataclass
 class ConformalConfig:
-    eps1: float = 0.2
+    """Miscoverage of each option's calibration (paper: option A kept at the 0.6 quantile,
+    option B at the 0.82 quantile) and an explicit thresholds file (else the model's own)."""
+
+    eps1_a: float = 0.4
+    eps1_b: float = 0.18
     thresholds: str = ""
 
     def __post_init__(self) -> None:
-        _need(0.0 < self.eps1 < 1.0, "conformal.eps1", f"in (0, 1), got {self.eps1}")
+        _need(0.0 < self.eps1_a < 1.0, "conformal.eps1_a", f"in (0, 1), got {self.eps1_a}")
+        _need(0.0 < self.eps1_b < 1.0, "conformal.eps1_b", f"in (0, 1), got {self.eps1_b}")
 
 
 @dataclass
@@ -223,6 +228,12 @@ class RunConfig:
 
 # --- loading ------------------------------------------------------------------------------
 
+# Keys that existed once, with what replaced them (a targeted hint beats a close match).
+RETIRED_KEYS: dict[str, str] = {
+    "conformal.eps1": "replaced by conformal.eps1_a (option A, default 0.4) and conformal.eps1_b "
+                      "(option B, default 0.18): each option has its own miscoverage",
+}
+
 
 def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> RunConfig:
     """Read a TOML file (optional), apply ``key.sub=value`` overrides, check everything."""
@@ -267,6 +278,8 @@ def build(cls: type[Any], data: dict[str, Any], prefix: str = "") -> Any:
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     for key in data:
+        if f"{prefix}{key}" in RETIRED_KEYS:
+            raise ConfigError(f"{prefix}{key}: {RETIRED_KEYS[prefix + key]}")
         if key not in names:
             close = difflib.get_close_matches(key, names, n=1)
             hint = f" (did you mean {prefix}{close[0]}?)" if close else ""

@@ -6,8 +6,9 @@ miscoverage ``eps``, ``q_hat`` is the ``ceil((n + 1)(1 - eps)) / n`` empirical q
 the scores (method "higher"), and an option is kept when ``p >= 1 - q_hat``. On
 exchangeable test data the true option is kept with probability >= 1 - eps (marginal).
 
-CommCP keeps two calibration sets and two thresholds: option A (the observed object may
-be the target) and option B (highly relevant).
+CommCP keeps two calibration sets and two thresholds, each with its own miscoverage:
+option A (the observed object may be the target; the paper's eps1 = 0.4, the 0.6 quantile)
+and option B (highly relevant; eps1 = 0.18, the 0.82 quantile).
 """
 
 from __future__ import annotations
@@ -18,12 +19,14 @@ import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from commcp_runtime.errors import CommCPError
 
-FORMAT = "commcp.Thresholds/1"
+FORMAT = "commcp.Thresholds/2"
+OLD_FORMATS = ("commcp.Thresholds/1",)  # one eps1 for both options
 
 
 def conformal_quantile(scores: Sequence[float], eps: float) -> float:
@@ -50,11 +53,12 @@ def probability_threshold(true_option_probs: Sequence[float], eps: float) -> flo
 
 @dataclass(frozen=True)
 class Thresholds:
-    """Calibrated thresholds for options A and B, with their provenance."""
+    """Calibrated thresholds for options A and B, their miscoverages and their provenance."""
 
     a: float
     b: float
-    eps1: float
+    eps1_a: float
+    eps1_b: float
     n_a: int
     n_b: int
     model: str
@@ -77,32 +81,46 @@ class Thresholds:
 
     @classmethod
     def load(cls, path: str | Path) -> Thresholds:
-        try:
-            data = json.loads(Path(path).read_text())
-        except FileNotFoundError:
-            raise CommCPError(f"thresholds file {path} does not exist") from None
-        except json.JSONDecodeError as exc:
-            raise CommCPError(f"thresholds file {path} is not JSON ({exc})") from None
-        if not isinstance(data, dict) or data.pop("format", None) != FORMAT:
-            raise CommCPError(f"thresholds file {path} is not a {FORMAT} file")
+        data = _read_format(path)
         try:
             out = cls(**data)
         except TypeError as exc:
             raise CommCPError(f"thresholds file {path}: {exc}") from None
         if not (0.0 <= out.a <= 1.0 and 0.0 <= out.b <= 1.0):
             raise CommCPError(f"thresholds file {path}: thresholds must lie in [0, 1]")
+        if not (0.0 < out.eps1_a < 1.0 and 0.0 < out.eps1_b < 1.0):
+            raise CommCPError(f"thresholds file {path}: eps1_a and eps1_b must lie in (0, 1)")
         return out
 
     def digest(self) -> str:
         return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
 
 
-def calibrate(probs_a: Sequence[float], probs_b: Sequence[float], eps1: float, model: str,
-              backend: str, command: str = "", pairs_hash: str = "") -> Thresholds:
-    """Thresholds from the true-option probabilities of the A and B calibration sets."""
-    return Thresholds(a=probability_threshold(probs_a, eps1), b=probability_threshold(probs_b, eps1),
-                      eps1=eps1, n_a=len(probs_a), n_b=len(probs_b), model=model, backend=backend,
-                      command=command, pairs_hash=pairs_hash)
+def _read_format(path: str | Path) -> dict[str, Any]:
+    """The JSON object of a thresholds file of the current format, without its format field."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise CommCPError(f"thresholds file {path} does not exist") from None
+    except json.JSONDecodeError as exc:
+        raise CommCPError(f"thresholds file {path} is not JSON ({exc})") from None
+    found = data.pop("format", None) if isinstance(data, dict) else None
+    if found in OLD_FORMATS:
+        made = f" (it was made with `{data['command']}`)" if data.get("command") else ""
+        raise CommCPError(f"thresholds file {path} is an old {found} file, one eps1 for both options; "
+                          f"re-run `commcp calibrate`{made} to write a {FORMAT} file")
+    if found != FORMAT:
+        raise CommCPError(f"thresholds file {path} is not a {FORMAT} file")
+    return dict(data)
+
+
+def calibrate(probs_a: Sequence[float], probs_b: Sequence[float], eps1_a: float, eps1_b: float,
+              model: str, backend: str, command: str = "", pairs_hash: str = "") -> Thresholds:
+    """Thresholds from the true-option probabilities of the A and B calibration sets, each
+    at its own miscoverage."""
+    return Thresholds(a=probability_threshold(probs_a, eps1_a), b=probability_threshold(probs_b, eps1_b),
+                      eps1_a=eps1_a, eps1_b=eps1_b, n_a=len(probs_a), n_b=len(probs_b), model=model,
+                      backend=backend, command=command, pairs_hash=pairs_hash)
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from commcp_runtime.schema import CalibratedMessage, ObjectInfo, Request, SeenOb
 
 from .helpers import episode
 
-TH = Thresholds(a=0.6, b=0.8, eps1=0.1, n_a=50, n_b=50, model="m", backend="b")
+TH = Thresholds(a=0.6, b=0.8, eps1_a=0.4, eps1_b=0.18, n_a=50, n_b=50, model="m", backend="b")
 
 
 def obj(i: int, cat: str) -> ObjectInfo:

@@ -13,6 +13,7 @@ def test_defaults_are_valid() -> None:
     assert cfg == RunConfig()
     assert cfg.agent.tau1 == 1.0 and cfg.agent.tau2 == 10.0
     assert cfg.time.horizon(100.0) == pytest.approx(750.0)
+    assert (cfg.conformal.eps1_a, cfg.conformal.eps1_b) == (0.4, 0.18)  # the paper's 0.6 and 0.82 quantiles
 
 
 def test_toml_file_and_dotted_overrides(tmp_path: Path) -> None:
@@ -42,6 +43,9 @@ def test_overrides_round_trip() -> None:
         ("time.mode=fast", "time.mode"),
         ("rerun.mode=save", "rerun.target"),
         ("nokey", "expected section.key=value"),
+        ("conformal.eps1=0.2", r"conformal\.eps1: replaced by conformal\.eps1_a .* and conformal\.eps1_b"),
+        ("conformal.eps1_a=0", r"conformal\.eps1_a: in \(0, 1\)"),
+        ("conformal.eps1_b=1", r"conformal\.eps1_b: in \(0, 1\)"),
     ],
 )
 def test_bad_values_are_named(override: str, message: str) -> None:
@@ -59,3 +63,10 @@ def test_bad_toml_types(tmp_path: Path) -> None:
         load_config(path)
     with pytest.raises(ConfigError, match="does not exist"):
         load_config(tmp_path / "missing.toml")
+
+
+def test_a_retired_key_in_a_file_is_named_with_its_replacement(tmp_path: Path) -> None:
+    path = tmp_path / "old.toml"
+    path.write_text("[conformal]\neps1 = 0.2\n")
+    with pytest.raises(ConfigError, match=r"conformal\.eps1: replaced by conformal\.eps1_a"):
+        load_config(path)
