@@ -64,7 +64,7 @@ class AgentBrain:
         start = next(r.start for r in spec.robots if r.rid == rid)
         self.explorer = Explorer(spec.bounds, Pose2D(*start), spec.camera, rng,
                                  use_tsdf=cfg.fuse_tsdf if use_tsdf is None else use_tsdf,
-                                 value_warmup_steps=cfg.value_warmup_steps)
+                                 value_warmup_steps=cfg.value_warmup_steps, frontier_rule=method.frontier_rule)
         self.sent_pairs: set[tuple[int, str]] = set()
         self.detections = Detections()
         self.messages_sent = 0

@@ -34,7 +34,10 @@ def load_world(cfg: RunConfig) -> World:
     rids = robot_ids(cfg.robots.count)
     pool = _question_pool(cfg, scene)
     questions = assign_owners(pool, rids, cfg.robots.questions_per_robot)
-    rng = np.random.default_rng([cfg.seed, 1])
+    # Start poses belong to the scene, as in the paper's benchmark: the run's seed varies
+    # only the methods' own random choices (so a deterministic method, MMFBE, gives one
+    # result per scene whatever the seed).
+    rng = np.random.default_rng([scene.seed, 1])
     starts = dict(zip(rids, nav.sample_free_poses(rng, len(rids), min_separation_m=2.0), strict=True))
     return World(scene, nav, questions, starts)
 

@@ -69,6 +69,18 @@ def test_same_seed_gives_the_same_episode(tmp_path: Path) -> None:
     assert without_wall_time(first) == without_wall_time(second), (diff, warnings)
 
 
+SEED_FREE = ("run", "seed", "wall_time_s", "sender", "seq")
+
+
+@pytest.mark.slow
+def test_mmfbe_is_the_same_for_every_seed(tmp_path: Path) -> None:
+    """FBE is a fixed rule and start poses belong to the scene: the seed changes nothing."""
+    first, _ = up(tmp_path, "--robots", "2", "--method", "mmfbe", "--seed", "1", *SHORT)
+    second, _ = up(tmp_path, "--robots", "2", "--method", "mmfbe", "--seed", "2", *SHORT)
+    assert {k: v for k, v in first.items() if k not in SEED_FREE} == \
+        {k: v for k, v in second.items() if k not in SEED_FREE}
+
+
 @pytest.mark.slow
 def test_three_robots(tmp_path: Path) -> None:
     result, _ = up(tmp_path, "--robots", "3", "--method", "commcp", *SHORT)

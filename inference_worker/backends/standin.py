@@ -48,11 +48,11 @@ class StandInParams:
     """Every parameter of the simulated VLM and LLM roles (see ``docs/standin.md``)."""
 
     # VLM role: answers, view relevance, exploration values.
-    vlm_signal: float = 3.0  # evidence strength of the true option at full view quality
+    vlm_signal: float = 3.5  # evidence strength of the true option at full view quality
     vlm_overconfidence: float = 1.0  # 1: the observer's Bayes posterior
     vlm_confusion_bias: float = 0.5  # pull towards the systematic confuser
     existence_yes_bias: float = 0.5  # pull towards "yes" in existence questions
-    pixel_scale: float = 0.002  # image fraction at which a sighting reaches quality 1 - 1/e
+    pixel_scale: float = 0.0005  # image fraction at which a sighting reaches quality 1 - 1/e
     relevance_mid: float = 0.5  # view relevance P(Yes) = sigmoid((q - mid) / width)
     relevance_width: float = 0.08
     # LLM role: relevance of an observed object to a partner's target.

@@ -70,8 +70,6 @@ def test_only_mmfbe_uses_the_fixed_rule() -> None:
         "mmeuc": "sample", "mmfbe": "best"}
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="agents/agent.py does not yet pass "
-                   "frontier_rule=method.frontier_rule to its Explorer")
 def test_agent_brain_explores_by_its_methods_rule() -> None:
     spec = episode()
     for m in METHODS.values():

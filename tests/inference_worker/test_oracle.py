@@ -113,7 +113,7 @@ def test_view_relevance_rises_with_quality(oracle: OracleBackend) -> None:
     def rel(visible: list[dict[str, Any]]) -> float:
         return oracle.choice_batch([ask("view_relevance", visible, options=("Yes", "No"))])[0][0]
 
-    assert rel([SOFA]) > 0.9 > rel([{**SOFA, "pixels": 60}]) > rel([{**SOFA, "pixels": 10}]) > rel([LAMP])
+    assert rel([SOFA]) > 0.9 > rel([{**SOFA, "pixels": 15}]) > rel([{**SOFA, "pixels": 5}]) > rel([LAMP])
     assert rel([LAMP]) < 0.01
 
 
