@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt
 from matplotlib.axes import Axes
 
 from commcp_runtime.evaluation.metrics import DEFAULT_TAUS, Band
+from commcp_runtime.evaluation.reliability import Reliability
 
 COLOURS = {"commcp": "tab:red", "no-cp": "tab:orange", "com-control": "tab:purple",
            "no-answer-sharing": "tab:brown", "mmeuc": "tab:blue", "mmfbe": "tab:green", "oracle-tour": "black"}
@@ -85,6 +86,46 @@ def lines(xs: Sequence[float], series: dict[str, list[float]], xlabel: str, ylab
     ax.set_title(f"{title}\nbackend: {backend}", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# Okabe & Ito's colour-blind-safe palette, and one marker per series so that the lines
+# stay apart in grey-scale too.
+SAFE_COLOURS = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#D55E00", "#56B4E9", "#F0E442", "#000000")
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+
+
+def reliability_diagram(series: dict[str, Reliability], title: str, path: Path, min_count: int = 10) -> Path:
+    """Accuracy per confidence bin against the diagonal (top; bins with fewer than
+    ``min_count`` queries left out), each series' share of its queries per bin (bottom);
+    one line (colour and marker) per series."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 7.2), sharex=True,
+                                      gridspec_kw={"height_ratios": [3, 1.3]})
+    top.plot([0, 1], [0, 1], ":", color="grey", linewidth=1.2, label="calibrated (diagonal)")
+    for k, (name, rel) in enumerate(series.items()):
+        colour, marker = SAFE_COLOURS[k % len(SAFE_COLOURS)], MARKERS[k % len(MARKERS)]
+        filled = rel.populated(min_count)
+        top.plot([b.confidence for b in filled], [b.accuracy for b in filled], "-", marker=marker, color=colour,
+                 markersize=6, linewidth=1.4, label=f"{name} (n={rel.n}, ECE {rel.ece:.3f})")
+        lo = [b.lo for b in rel.bins]
+        step = rel.bins[0].hi - rel.bins[0].lo if rel.bins else 0.1
+        width = step / (len(series) + 1)
+        shares = [b.count / max(rel.n, 1) for b in rel.bins]
+        bottom.bar([x + (k + 1) * width for x in lo], shares, width, color=colour, label=name,
+                   hatch=("", "//", "..", "xx", "\\\\", "++", "oo", "--")[k % 8], edgecolor="white", linewidth=0.3)
+    top.set_xlim(0.0, 1.0)
+    top.set_ylim(0.0, 1.02)
+    top.set_ylabel("accuracy in the bin")
+    top.set_title(title, fontsize=10)
+    top.grid(alpha=0.3)
+    top.legend(fontsize=7.5, loc="upper left")
+    bottom.set_xlabel(f"confidence (top probability); markers at each bin's mean confidence (bins of >= {min_count})")
+    bottom.set_ylabel("share of queries")
+    bottom.set_xticks([i / 10 for i in range(11)])
+    bottom.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
