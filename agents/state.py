@@ -96,9 +96,11 @@ class Detections:
 
     def for_question(self, q: QuestionSpec) -> tuple[ObjectInfo, ...]:
         """The detections a question's prompts are about: its evidence and target-category
-        objects (the oracle reads only these; sending them all would only cost bytes)."""
+        objects, and for existence every object of its room (the oracle reads only these;
+        sending them all would only cost bytes)."""
         if q.qtype not in ("counting", "existence"):
             return ()
         evidence, targets = set(q.evidence_ids), {t.lower() for t in q.target_categories}
+        room = q.room.lower() if q.qtype == "existence" else None
         return tuple(o for iid, o in sorted(self.best.items())
-                     if iid in evidence or o.category.lower() in targets)
+                     if iid in evidence or o.category.lower() in targets or o.room.lower() == room)

@@ -13,11 +13,14 @@ Per question type (quality ``q`` in [0, 1]; see :func:`standin.sighting_quality`
 - location / identification / state: the best *visible* evidence object; its room,
   colour or state; ``q`` its sighting quality.
 - counting: the evidence instances detected so far (visible or seen), counted;
-  ``q`` = (share of the evidence detected) x (their mean quality). A partial view counts
-  too few, with a confidence that says so.
+  ``q`` = (share of the evidence detected)² x (their mean quality). A partial view counts
+  too few and is not trusted (2 of 3 chairs: 0.44).
 - existence: "yes" when an object of a target category in the question's room has been
-  detected (``q`` its quality); else "no" from the room's furniture (the evidence)
-  detected so far, ``q`` = share detected x mean quality.
+  detected (``q`` its quality); else "no" from the other objects detected in that room,
+  ``q`` = ``absence_weight`` x min(1, their number / ``room_objects``) x their mean
+  quality (not seeing something is weaker evidence than seeing it). Alike for "yes"
+  and "no" questions: a robot that has looked around a room without seeing the target
+  believes "no", whether the target is there or not (a miss).
 
 Nothing detected: no value, ``q = 0``.
 """
@@ -96,7 +99,8 @@ def parse_view(context: dict[str, Any], min_pixels: int) -> View:
                 _objects(context, "seen", min_pixels, False), pixels)
 
 
-def question_evidence(view: View, pixel_scale: float) -> Evidence:
+def question_evidence(view: View, pixel_scale: float, room_objects: int = 6,
+                      absence_weight: float = 0.85) -> Evidence:
     """The value the view supports for its question, with quality and instances."""
     q = view.question
     evidence = set(q["evidence_ids"])
@@ -120,14 +124,18 @@ def question_evidence(view: View, pixel_scale: float) -> Evidence:
         if hits:
             best = max(hits, key=lambda o: (quality(o), -o["instance_id"]))
             return Evidence("yes", quality(best), (best["instance_id"],))
-    if qtype not in ("counting", "existence"):
+        in_room = sorted(i for i, o in detected.items() if norm(o.get("room")) == room)
+        if not in_room:
+            return Evidence(None, 0.0, ())
+        share = min(1.0, len(in_room) / room_objects)
+        mean_quality = sum(quality(detected[i]) for i in in_room) / len(in_room)
+        return Evidence("no", absence_weight * share * mean_quality, tuple(in_room))
+    if qtype != "counting":
         raise CommCPError(f"oracle context: unknown question type {qtype!r}")
     found = sorted(i for i in detected if i in evidence)
     if not found:
         return Evidence(None, 0.0, ())
     share = len(found) / len(evidence)
     mean_quality = sum(quality(detected[i]) for i in found) / len(found)
-    if qtype == "existence":
-        return Evidence("no", share * mean_quality, tuple(found))
     count = sum(norm(detected[i]["category"]) in targets for i in found)
-    return Evidence(str(count), share * mean_quality, tuple(found))
+    return Evidence(str(count), share**2 * mean_quality, tuple(found))

@@ -189,7 +189,8 @@ class OracleBackend:
 
     def _view(self, context: dict[str, Any]) -> tuple[View, Evidence]:
         view = parse_view(context, self.params.min_pixels)
-        return view, question_evidence(view, self.params.pixel_scale)
+        return view, question_evidence(view, self.params.pixel_scale, self.params.room_objects,
+                                       self.params.absence_weight)
 
     def _answer(self, context: dict[str, Any], options: tuple[str, ...]) -> Truth:
         view, ev = self._view(context)

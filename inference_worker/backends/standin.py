@@ -52,9 +52,11 @@ class StandInParams:
     vlm_overconfidence: float = 1.0  # 1: the observer's Bayes posterior
     vlm_confusion_bias: float = 0.5  # pull towards the systematic confuser
     existence_yes_bias: float = 0.5  # pull towards "yes" in existence questions
-    pixel_scale: float = 0.0005  # image fraction at which a sighting reaches quality 1 - 1/e
+    pixel_scale: float = 0.001  # image fraction at which a sighting reaches quality 1 - 1/e
     relevance_mid: float = 0.5  # view relevance P(Yes) = sigmoid((q - mid) / width)
     relevance_width: float = 0.08
+    room_objects: int = 6  # objects of a room to detect for a full-strength existence "no"
+    absence_weight: float = 0.85  # the most an absence ("no") is trusted
     # LLM role: relevance of an observed object to a partner's target.
     llm_signal: float = 2.5
     llm_overconfidence: float = 1.0
@@ -70,6 +72,10 @@ class StandInParams:
         for name in positive:
             if not float(getattr(self, name)) > 0:
                 raise CommCPError(f"stand-in parameter {name} must be > 0, got {getattr(self, name)}")
+        if self.room_objects < 1:
+            raise CommCPError(f"stand-in parameter room_objects must be >= 1, got {self.room_objects}")
+        if not 0.0 < self.absence_weight <= 1.0:
+            raise CommCPError(f"stand-in parameter absence_weight must be in (0, 1], got {self.absence_weight}")
         for name in ("vlm_confusion_bias", "existence_yes_bias", "llm_relevance_bias", "target_weight"):
             if float(getattr(self, name)) < 0:
                 raise CommCPError(f"stand-in parameter {name} must be >= 0, got {getattr(self, name)}")
@@ -88,13 +94,14 @@ class StandInParams:
         unknown = sorted(set(data) - set(known))
         if unknown:
             raise CommCPError(f"stand-in parameter file {path}: unknown keys {unknown}; known: {sorted(known)}")
-        cast: dict[str, Any] = {k: (int(v) if k == "min_pixels" else float(v)) for k, v in data.items()}
+        cast: dict[str, Any] = {k: (int(v) if k in INTEGER_PARAMS else float(v)) for k, v in data.items()}
         return replace(self, **cast)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
+INTEGER_PARAMS = ("min_pixels", "room_objects")
 DEFAULT = StandInParams()
 PROFILES: dict[str, StandInParams] = {
     "oracle": DEFAULT,

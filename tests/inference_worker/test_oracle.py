@@ -145,7 +145,9 @@ def test_counting_accumulates_detections_over_views(oracle: OracleBackend) -> No
     assert truth.index == 2 and truth.strength > 2 * one_view.strength
 
 
-def test_existence_no_needs_the_rooms_furniture(oracle: OracleBackend) -> None:
+def test_existence_no_needs_a_look_around_the_room(oracle: OracleBackend) -> None:
+    """Three objects of the room detected make a full-strength "no", whatever the
+    question's evidence; an object of another room says nothing."""
     q = {**counting_question(), "qtype": "existence", "choices": ["Yes", "No"], "target_categories": ["oven"]}
     partial = oracle.truth(ask("answer", [chair(1)], options=("A", "B"), question=q).context, ("A", "B"))
     full = oracle.truth(ask("answer", [chair(1)], options=("A", "B"), question=q,
@@ -153,6 +155,13 @@ def test_existence_no_needs_the_rooms_furniture(oracle: OracleBackend) -> None:
     assert partial.index == full.index == 1 and full.strength == pytest.approx(3 * partial.strength)
     oven = {**chair(9), "category": "oven"}
     assert oracle.truth(ask("answer", [oven], options=("A", "B"), question=q).context, ("A", "B")).index == 0
+    yes_question = {**q, "evidence_ids": [9]}  # the oven is there, but out of sight: a miss
+    missed = oracle.truth(ask("answer", [chair(1)], options=("A", "B"), question=yes_question,
+                              seen=[chair(2), chair(3)]).context, ("A", "B"))  # fmt: skip
+    assert missed.index == 1 and missed.strength == pytest.approx(full.strength)
+    elsewhere = {**chair(4), "room": "bedroom"}
+    assert oracle.truth(ask("answer", [elsewhere], options=("A", "B"), question=q).context,
+                        ("A", "B")).index is None  # fmt: skip
 
 
 def test_other_kinds_follow_ground_truth(oracle: OracleBackend) -> None:

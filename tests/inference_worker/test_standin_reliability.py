@@ -129,7 +129,7 @@ def test_answer_confidence_predicts_correctness(probe: AnswerProbe) -> None:
     for b in rel.populated():
         assert b.lo <= b.confidence <= b.hi and 0.0 <= b.accuracy <= 1.0
     high = [h for c, h in zip(conf, hits, strict=True) if c >= 0.9]
-    low = [h for c, h in zip(conf, hits, strict=True) if c < 0.6]
+    low = [h for c, h in zip(conf, hits, strict=True) if c < 0.75]
     assert len(high) >= 30 and len(low) >= 10
     assert np.mean(high) > np.mean(low) + 0.2
     assert 0.6 < rel.accuracy < 1.0  # a noisy observer: neither always right nor guessing
