@@ -15,6 +15,7 @@ from typing import Any
 
 from commcp_runtime.config import RunConfig, load_config
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.evaluation.sweep import LLM_LEVELS, SWEEPS
 from commcp_runtime.process import setup_logging
 
 OVERRIDE_HELP = "any config key as --section.key=value (e.g. --agent.tau2=10, --time.message_rate=2)"
@@ -103,7 +104,8 @@ def _tool_parsers(sub: Any) -> None:
     ev = _add(sub, "bench", "evaluation: run the benchmark at scale and report", bus=False)
     ev.add_argument("action", choices=("run", "report"))
     ev.add_argument("results", nargs="?", default="results/bench")
-    ev.add_argument("--methods", default="commcp,no-cp,com-control,no-answer-sharing,mmeuc,mmfbe")
+    ev.add_argument("--methods", help="comma-separated methods (default: all six; commcp,no-cp,com-control "
+                                      "with --sweep)")
     ev.add_argument("--split", default="test")
     ev.add_argument("--robots", type=int, default=2)
     ev.add_argument("--out", help="results directory (same as the positional RESULTS)")
@@ -113,6 +115,10 @@ def _tool_parsers(sub: Any) -> None:
     ev.add_argument("--timeout", type=float, default=300.0, help="hard per-episode wall-clock limit (s)")
     ev.add_argument("--jobs", type=int, default=2)
     ev.add_argument("--quick", action="store_true", help="3 scenes, 1 seed (smoke preset)")
+    ev.add_argument("--sweep", choices=tuple(SWEEPS),
+                    help="run: the bench once per level into RESULTS/<level>/; llm: the oracle stand-in's LLM "
+                         f"profiles {', '.join(LLM_LEVELS)} (models.llm.name=<level>; each needs its thresholds "
+                         "file; {level} in an override becomes the level). report detects a sweep directory")
     ev.add_argument("--fresh-processes", action="store_true",
                     help="start each episode's sim and agents as fresh interpreters instead of forking them "
                          "from a pre-imported server (slower: about 1.8 s of imports per process)")

@@ -9,11 +9,12 @@ import shlex
 import sys
 from pathlib import Path
 
-from commcp_runtime.config import load_config
+from commcp_runtime.config import METHOD_NAMES, load_config
 from commcp_runtime.errors import CommCPError
-from commcp_runtime.evaluation.plan import DEFAULT_SEEDS, QUICK_SCENES, PlanSpec, build_plan, parse_methods
+from commcp_runtime.evaluation.plan import DEFAULT_SEEDS, QUICK_SCENES, Episode, PlanSpec, build_plan, parse_methods
 from commcp_runtime.evaluation.prefork import Prefork
 from commcp_runtime.evaluation.runner import BenchOptions, run_bench
+from commcp_runtime.evaluation.sweep import SWEEP_METHODS, check_levels, run_levels, shared_file_note, sweep_levels
 from commcp_runtime.up import SMALL_PROCESS_ENV
 
 
@@ -35,13 +36,18 @@ def ensure_benchmark(data: Path, split: str) -> Path:
     return split_dir
 
 
+def method_list(args: argparse.Namespace) -> tuple[str, ...]:
+    """``--methods``, or the default set: the sweep's three, else every method."""
+    return parse_methods(args.methods or (SWEEP_METHODS if args.sweep else ",".join(METHOD_NAMES)))
+
+
 def plan_spec(args: argparse.Namespace, overrides: list[str]) -> PlanSpec:
     scenes = args.scenes if args.scenes is not None else (QUICK_SCENES if args.quick else None)
     seeds = args.seeds if args.seeds is not None else (1 if args.quick else DEFAULT_SEEDS)
     if seeds < 1 or (scenes is not None and scenes < 1) or args.robots < 1:
         raise CommCPError("--seeds, --scenes and --robots must be >= 1")
     load_config(None, overrides)  # reject bad overrides before anything starts
-    return PlanSpec(parse_methods(args.methods), ensure_benchmark(Path(args.data), args.split), args.robots, seeds,
+    return PlanSpec(method_list(args), ensure_benchmark(Path(args.data), args.split), args.robots, seeds,
                     scenes, tuple(overrides))
 
 
@@ -57,23 +63,51 @@ def run_main(args: argparse.Namespace, overrides: list[str]) -> int:
         raise CommCPError("bench sets the run id and seed per episode and takes overrides, not --seed/--run/--config")
     if args.jobs < 1 or args.timeout <= 0:
         raise CommCPError("--jobs must be >= 1 and --timeout > 0")
-    plan = build_plan(plan_spec(args, overrides))
-    out = results_dir(args)
+    if args.sweep:
+        return sweep_main(args, overrides)
+    return run_plan(build_plan(plan_spec(args, overrides)), results_dir(args), args, overrides, new_prefork(args))
+
+
+def new_prefork(args: argparse.Namespace) -> Prefork | None:
+    return None if args.fresh_processes else Prefork(dict(SMALL_PROCESS_ENV))
+
+
+def run_plan(plan: list[Episode], out: Path, args: argparse.Namespace, overrides: list[str],
+             prefork: Prefork | None) -> int:
+    """Run one plan into ``out`` (its records, logs and command line)."""
     replicas = load_config(None, overrides).models.replicas
     print(f"[bench] {len(plan)} episodes into {out} ({args.jobs} at a time, timeout {args.timeout:.0f} s); "
           f"children's output under {out / 'logs'}", flush=True)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     log_command(out)
-    prefork = None if args.fresh_processes else Prefork(dict(SMALL_PROCESS_ENV))
     return asyncio.run(run_bench(plan, BenchOptions(out, args.jobs, args.timeout, prefork), replicas))
+
+
+def sweep_main(args: argparse.Namespace, overrides: list[str]) -> int:
+    """``--sweep KIND``: one bench per level into ``RESULTS/<level>/``, checked before any starts."""
+    out = results_dir(args)
+    levels = sweep_levels(args.sweep, out, overrides)
+    check_levels(levels, method_list(args), Path(args.data))
+    plans = [build_plan(plan_spec(args, list(level.overrides))) for level in levels]
+    note = shared_file_note(overrides)
+    if note:
+        print(note, flush=True)
+    print(f"[bench] sweep {args.sweep}: {len(levels)} levels ({', '.join(lv.name for lv in levels)}), "
+          f"{sum(map(len, plans))} episodes into {out}/<level>", flush=True)
+    log_command(out)
+    prefork = new_prefork(args)  # one fork server for all levels: they run (and record) the code it imported
+    return run_levels(levels, plans, lambda level, plan: run_plan(plan, level.results_dir, args,
+                                                                  list(level.overrides), prefork))
 
 
 def report_main(args: argparse.Namespace, overrides: list[str]) -> int:
     from commcp_runtime.evaluation.report import write_report
+    from commcp_runtime.evaluation.sweep_report import is_sweep, write_sweep_report
 
     if overrides:
         raise CommCPError(f"bench report takes no config overrides, got {overrides}")
-    path = write_report(results_dir(args))
+    out = results_dir(args)
+    path = write_sweep_report(out) if is_sweep(out) else write_report(out)
     print(f"[bench] report written to {path}")
     return 0
 

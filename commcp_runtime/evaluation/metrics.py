@@ -10,10 +10,13 @@ Definitions (stated in the report):
   ``completion_time / t_max``; messages: the sum of the robots' ``messages_sent``.
 - NTC advantage over MMFBE in a size bucket: mean over the (scene, seed) pairs both
   methods ran of ``NTC(MMFBE) − NTC(method)``; positive means the method finishes earlier.
+- paired difference of a value between two groups: mean and standard error (sample
+  standard deviation / √n) over the n (scene, seed) pairs both ran of ``value(a) − value(b)``.
 """
 
 from __future__ import annotations
 
+import math
 import statistics
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
@@ -151,6 +154,34 @@ def ntc_advantage(method_recs: Sequence[Record], base_recs: Sequence[Record]) ->
         if key in base:
             diffs[bucket_of(float(result(rec)["area_m2"]))].append(base[key] - float(result(rec)["ntc"]))
     return {name: (statistics.fmean(diffs[name]), len(diffs[name])) for name, _, _ in BUCKETS if diffs.get(name)}
+
+
+def ntc_of(rec: Record) -> float:
+    return float(result(rec)["ntc"])
+
+
+def final_sr_of(rec: Record) -> float:
+    return float(result(rec)["success_rate"])
+
+
+@dataclass(frozen=True)
+class Paired:
+    """A paired difference: mean and standard error over ``n`` pairs (nan where undefined)."""
+
+    mean: float
+    se: float
+    n: int
+
+
+def paired_difference(a_recs: Sequence[Record], b_recs: Sequence[Record],
+                      value: Callable[[Record], float]) -> Paired:
+    """``value(a) − value(b)`` over the (scene, seed) pairs both groups ran: mean ± standard error."""
+    base = {pair_key(r): value(r) for r in b_recs}
+    diffs = [value(r) - base[pair_key(r)] for r in a_recs if pair_key(r) in base]
+    if not diffs:
+        return Paired(math.nan, math.nan, 0)
+    se = statistics.stdev(diffs) / math.sqrt(len(diffs)) if len(diffs) > 1 else math.nan
+    return Paired(statistics.fmean(diffs), se, len(diffs))
 
 
 def common_pairs(groups: Iterable[Sequence[Record]]) -> set[tuple[str, int]]:

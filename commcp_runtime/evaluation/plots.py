@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -85,6 +86,44 @@ def lines(xs: Sequence[float], series: dict[str, list[float]], xlabel: str, ylab
     ax.set_title(f"{title}\nbackend: {backend}", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# Okabe–Ito colours (safe for the common colour-vision deficiencies), one marker per series.
+CB_SAFE = (("#0072B2", "o"), ("#D55E00", "s"), ("#009E73", "^"), ("#CC79A7", "D"), ("#E69F00", "v"))
+
+
+def _axes_paired(ax: Axes, levels: Sequence[str], series: dict[str, list[tuple[float, float]]],
+                 ylabel: str) -> None:
+    """Points ``(mean, se)`` per level for each series (unjoined: the levels are categories), ±1 SE bars, a zero
+    line."""
+    shift = 0.08
+    for k, (name, points) in enumerate(series.items()):
+        colour, marker = CB_SAFE[k % len(CB_SAFE)]
+        xs = [i + (k - (len(series) - 1) / 2) * shift for i in range(len(levels))]
+        ys = [p[0] for p in points]
+        errs = [0.0 if math.isnan(p[1]) else p[1] for p in points]  # no bar where the SE is undefined (nan)
+        ax.errorbar(xs, ys, yerr=errs, color=colour, marker=marker, markersize=7, linestyle="none",
+                    capsize=4, label=name)
+    ax.axhline(0.0, color="black", linewidth=0.9)
+    ax.set_xticks(range(len(levels)), list(levels), rotation=15)
+    ax.set_xlim(-0.5, len(levels) - 0.5)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3, axis="y")
+
+
+def paired_levels(levels: Sequence[str], panels: Sequence[tuple[str, dict[str, list[tuple[float, float]]]]],
+                  title: str, backend: str, path: Path) -> Path:
+    """One axes per panel ``(y label, {series: [(mean, se) per level]})`` over categorical levels."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), 4.4), squeeze=False)
+    for ax, (ylabel, series) in zip(axes[0], panels, strict=True):
+        _axes_paired(ax, levels, series, ylabel)
+    if panels and panels[0][1]:
+        axes[0][0].legend(fontsize=8, loc="best")
+    fig.suptitle(f"{title}\nbackend: {backend}", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
