@@ -136,8 +136,15 @@ class Bus:
     @classmethod
     async def open(cls, config: BusConfig | None = None) -> Bus:
         config = config or BusConfig()
+        opening = asyncio.ensure_future(asyncio.to_thread(zenoh.open, config.to_zenoh()))
         try:
-            session = await asyncio.to_thread(zenoh.open, config.to_zenoh())
+            session = await asyncio.shield(opening)
+        except asyncio.CancelledError:
+            # Stopped while the session was opening (a signal during start-up): let the
+            # open finish and close the session, so the process exits cleanly.
+            with contextlib.suppress(Exception):
+                await asyncio.to_thread((await opening).close)
+            raise
         except Exception as exc:  # zenoh raises its own ZError on bad endpoints / ports
             raise BusError(f"cannot open Zenoh session ({config}): {exc}") from None
         return cls(session=session, loop=asyncio.get_running_loop())

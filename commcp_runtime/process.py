@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import faulthandler
 import logging
 import os
@@ -62,7 +63,14 @@ async def _supervise(main: Callable[[], Awaitable[int]]) -> int:
     try:
         return await task
     except asyncio.CancelledError:
-        return 0 if stopped else 1
+        # A SIGINT before our handlers were installed reaches asyncio.run's own handler,
+        # which cancels this supervisor: a requested stop too. Let main clean up first.
+        current = asyncio.current_task()
+        interrupted = current is not None and current.cancelling() > 0
+        if interrupted and not task.done():
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        return 0 if stopped or interrupted else 1
     except CommCPError as exc:
         log.error("%s", exc)
         return 2

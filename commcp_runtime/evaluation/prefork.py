@@ -22,6 +22,7 @@ import multiprocessing
 import multiprocessing.forkserver
 import os
 import resource
+import signal
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -37,7 +38,18 @@ _MODULE_ARGV = module_argv("commcp_runtime")
 
 
 def _child_main(args: list[str], env: dict[str, str], out: Connection) -> None:
-    """Runs in the forked child: own session, output into the pipe, then the CLI."""
+    """Runs in the forked child: the CLI; a SIGINT before the CLI could catch it ends the
+    child by the signal, as it would end an exec'd process (not with multiprocessing's 1)."""
+    try:
+        _child_body(args, env, out)
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGINT)
+        raise
+
+
+def _child_body(args: list[str], env: dict[str, str], out: Connection) -> None:
+    """Own session, output into the pipe, then the CLI."""
     os.setsid()
     fd = out.fileno()
     os.dup2(fd, 1)

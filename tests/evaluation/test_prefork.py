@@ -39,6 +39,10 @@ async def _run_and_stop(log: io.StringIO, port: int) -> tuple[list[int | None], 
         assert await asyncio.wait_for(helper.wait(), 60) == 0
         assert await asyncio.wait_for(plain.wait(), 60) == 0
         assert router.returncode is None
+        for _ in range(300):  # stop a started router, not one still in its fork's bootstrap
+            if "listening on" in log.getvalue():
+                break
+            await asyncio.sleep(0.1)
         session = os.getsid(router.pid)  # the forked router leads its own session
     finally:
         await asyncio.wait_for(group.stop(), 30)
@@ -50,7 +54,8 @@ def test_forked_children_log_exit_and_stop_like_execd_ones() -> None:
     codes, session, router_pid = asyncio.run(_run_and_stop(log, free_port()))
     assert session == router_pid and session != os.getsid(0)
     assert codes[0] == 0 and codes[2] == 0
-    assert codes[1] in (0, -signal.SIGINT), codes  # SIGINT from stop(): a clean exit
+    # SIGINT from stop(): a clean exit (130 or death by SIGINT when it lands before the handlers)
+    assert codes[1] in (0, 130, -signal.SIGINT), codes
     text = log.getvalue()
     assert "[help] usage: commcp" in text, text[-2000:]
     assert "[plain] exec path" in text
