@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from commcp_runtime.evaluation import analysis as a
@@ -187,6 +187,44 @@ def settings_lines(ok: list[Record], other_overrides: int) -> list[str]:
     return [*out, ""]
 
 
+def sr_at(tau: float) -> Callable[[Record], float]:
+    """SR(τ) of one episode record."""
+    return lambda rec: m.sr_at(m.result(rec), tau)
+
+
+def paired_section(groups: dict[str, list[Record]], base: str = "commcp") -> list[str]:
+    """CommCP minus every other method on the (scene, seed) pairs both ran: mean ± SE."""
+    if base not in groups:
+        return ["(no CommCP episodes to compare with)"]
+    values = (("SR@0.4", sr_at(0.4)), ("SR@0.8", sr_at(0.8)), ("final SR", m.final_sr_of), ("NTC", m.ntc_of))
+    rows = ["| CommCP − method | pairs | " + " | ".join(name for name, _ in values) + " |",
+            "|---|---:|" + "---:|" * len(values)]
+    for name, recs in groups.items():
+        if name == base:
+            continue
+        diffs = [m.paired_difference(groups[base], recs, value) for _, value in values]
+        cells = " | ".join(f"{d.mean:+.3f} ± {d.se:.3f}" if d.n > 1 else "–" for d in diffs)
+        rows.append(f"| {name} | {diffs[0].n} | {cells} |")
+    return ["Paired differences (mean ± standard error over the (scene, seed) pairs; positive SR and "
+            "negative NTC favour CommCP):", "", *rows]
+
+
+def seed_spread(groups: dict[str, list[Record]]) -> list[str]:
+    """Per method, how much a scene's NTC and final SR vary over its seeds (0 for a deterministic method)."""
+    rows = ["| method | scenes with ≥ 2 seeds | max NTC spread | max final-SR spread |", "|---|---:|---:|---:|"]
+    for name, recs in groups.items():
+        by_scene: dict[str, list[Record]] = {}
+        for rec in recs:
+            by_scene.setdefault(m.pair_key(rec)[0], []).append(rec)
+        multi = [rs for rs in by_scene.values() if len(rs) > 1]
+        if not multi:
+            continue
+        ntc = max(max(map(m.ntc_of, rs)) - min(map(m.ntc_of, rs)) for rs in multi)
+        sr = max(max(map(m.final_sr_of, rs)) - min(map(m.final_sr_of, rs)) for rs in multi)
+        rows.append(f"| {name} | {len(multi)} | {ntc:.3f} | {sr:.3f} |")
+    return ["Spread over seeds (max − min per scene):", "", *rows] if len(rows) > 2 else []
+
+
 def commands(results_dir: Path) -> list[str]:
     path = results_dir / "commands.txt"
     if not path.exists():
@@ -206,7 +244,8 @@ def write_report(results_dir: Path) -> Path:
     body = [*header(latest, ok, results_dir), *settings_lines(ok, other_overrides),
             "## Definitions", "", DEFINITIONS, "",
             "## Main setting (2 robots, 1 message/s)", "", *summary_table(with_tour), "",
-            *qtype_table(groups), "", *sr_figures(with_tour, backend, results_dir), "", "## Scene size", "",
+            *qtype_table(groups), "", *paired_section(groups), "", *seed_spread(groups), "",
+            *sr_figures(with_tour, backend, results_dir), "", "## Scene size", "",
             *size_section(groups, backend, results_dir), "", "## Upper bound: oracle tour", "",
             *oracle_section(groups, tours), "", "## Message-rate sweep", "",
             *rate_section(ok, backend, results_dir), "", "## Team size", "", *team_section(ok), "",
