@@ -45,7 +45,16 @@ class Explorer:
 
     ``frontier_rule``: ``"sample"`` (EUC's weighted sampling, drawing from ``rng``) or
     ``"best"`` (plain FBE's fixed rule: the best-scored frontier, no random draws).
+
+    The fixed rule gives up on a frontier the robot has stood at for ``give_up_steps``
+    steps without it clearing (a frontier its camera cannot resolve from where it can
+    stand), as frontier explorers do: frontiers within ``give_up_radius_m`` of it are not
+    chosen again. Without this, a deterministic explorer picks the same frontier forever;
+    the sampled rule escapes by chance.
     """
+
+    give_up_steps = 3
+    give_up_radius_m = 1.0
 
     def __init__(self, bounds: tuple[float, float, float, float], start: Pose2D, camera: CameraSpec,
                  rng: np.random.Generator, voxel: float = 0.1, use_tsdf: bool = False,
@@ -65,6 +74,8 @@ class Explorer:
         self.frontier_rule: FrontierRule = check_rule(frontier_rule)
         self.frontiers: list[Frontier] = []
         self._turns = 0
+        self._given_up: list[tuple[float, float]] = []
+        self._last: tuple[tuple[float, float], tuple[float, float], int] | None = None  # goal, robot, repeats
 
     def c2w(self, pose: Pose2D) -> np.ndarray:
         return camera_to_world(pose, self.camera.height_m, self.camera.tilt_deg)
@@ -96,16 +107,36 @@ class Explorer:
             chosen.append(cand[best])
         return [(round(float(c[0]), 2), round(float(c[1]), 2)) for c in chosen]
 
+    def _near_given_up(self, xy: tuple[float, float]) -> bool:
+        return any(math.hypot(xy[0] - g[0], xy[1] - g[1]) <= self.give_up_radius_m for g in self._given_up)
+
+    def _track(self, goal: tuple[float, float], robot: tuple[float, float]) -> None:
+        """Count the steps the same frontier is chosen with the robot standing still."""
+        repeats = 0
+        if self._last is not None:
+            last_goal, last_robot, last_repeats = self._last
+            same_goal = math.hypot(goal[0] - last_goal[0], goal[1] - last_goal[1]) <= 0.5
+            still = math.hypot(robot[0] - last_robot[0], robot[1] - last_robot[1]) <= 0.3
+            repeats = last_repeats + 1 if same_goal and still else 0
+        self._last = (goal, robot, repeats)
+        if repeats + 1 >= self.give_up_steps:
+            self._given_up.append(goal)
+            self._last = None
+
     def decide(self, pose: Pose2D, step: int, open_questions: list[str], use_values: bool) -> Decision:
         robot = (pose.x, pose.y)
         island = self.grids.island(robot)
         self.frontiers = detect_frontiers(self.spec, island, self.grids.explored, self.grids.unexplored(), robot)
+        if self.frontier_rule == "best":
+            self.frontiers = [f for f in self.frontiers if not self._near_given_up(f.xy)]
         values = self.values.final(open_questions) if use_values else None
         view = MapView(self.spec, self.grids.unexplored(), self.grids.occupied, values)
         choice = select_frontier(view, self.frontiers, robot, pose.yaw, step, self.rng, self.selection,
                                  rule=self.frontier_rule)
         if choice is not None:
             self._turns = 0
+            if self.frontier_rule == "best":
+                self._track(choice.frontier.xy, robot)
             return Decision("frontier", choice.viewpoint, choice.heading,
                             f"frontier {choice.index + 1}/{len(self.frontiers)} at "
                             f"({choice.frontier.xy[0]:.1f}, {choice.frontier.xy[1]:.1f}), "

@@ -76,3 +76,30 @@ def test_agent_brain_explores_by_its_methods_rule() -> None:
         brain = AgentBrain("r0", spec, AgentConfig(), m, cast(Any, None), None, None,
                            np.random.default_rng(0), use_tsdf=False)
         assert brain.explorer.frontier_rule == m.frontier_rule, m.name
+
+
+def test_fixed_rule_gives_up_a_frontier_it_cannot_clear() -> None:
+    """Standing still while the same frontier stays best: after ``give_up_steps`` steps the
+    explorer moves on, and never picks a frontier within ``give_up_radius_m`` of it again."""
+    spec = episode()
+    ex = Explorer(spec.bounds, Pose2D(5.0, 5.0, 0.0), spec.camera, np.random.default_rng(0), frontier_rule="best")
+    seen = disc_mask(ex.spec, 4.0, 5.0, 3.0) | disc_mask(ex.spec, 6.5, 5.0, 2.0)
+    ex.grids.floor_seen |= seen
+    ex.grids.explored |= seen
+    picked = [ex.decide(Pose2D(5.0, 5.0, 0.0), step, ["q0"], use_values=False).goal for step in range(8)]
+    first = picked[0]
+    assert picked[: Explorer.give_up_steps] == [first] * Explorer.give_up_steps
+    later = picked[Explorer.give_up_steps]
+    assert np.hypot(later[0] - first[0], later[1] - first[1]) > 0.1
+    assert len(set(picked)) >= 8 // Explorer.give_up_steps
+
+
+def test_fixed_rule_keeps_a_frontier_while_the_robot_moves_towards_it() -> None:
+    spec = episode()
+    ex = Explorer(spec.bounds, Pose2D(5.0, 5.0, 0.0), spec.camera, np.random.default_rng(0), frontier_rule="best")
+    seen = disc_mask(ex.spec, 4.0, 5.0, 3.0) | disc_mask(ex.spec, 6.5, 5.0, 2.0)
+    ex.grids.floor_seen |= seen
+    ex.grids.explored |= seen
+    for step in range(6):  # the robot advances 0.5 m a step: never "stuck"
+        ex.decide(Pose2D(5.0 + 0.5 * step, 5.0, 0.0), step, ["q0"], use_values=False)
+    assert not ex._given_up
