@@ -244,7 +244,7 @@ def write_report(results_dir: Path) -> Path:
     body = [*header(latest, ok, results_dir), *settings_lines(ok, other_overrides),
             "## Definitions", "", DEFINITIONS, "",
             "## Main setting (2 robots, 1 message/s)", "", *summary_table(with_tour), "",
-            *qtype_table(groups), "", *paired_section(groups), "", *seed_spread(groups), "",
+            *qtype_table(groups), "", *paired_section(groups), "", *seed_spread(a.by_method([r for r in ok if a.variant(r) == ""])), "",
             *sr_figures(with_tour, backend, results_dir), "", "## Scene size", "",
             *size_section(groups, backend, results_dir), "", "## Upper bound: oracle tour", "",
             *oracle_section(groups, tours), "", "## Message-rate sweep", "",
