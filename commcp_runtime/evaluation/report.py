@@ -237,6 +237,7 @@ def write_report(results_dir: Path) -> Path:
     latest = list(RecordFile(results_dir / RECORDS_FILE).latest().values())
     ok, other_overrides = a.one_override_set([r for r in latest if r.get("status") == "ok" and r.get("result")])
     groups = a.main_setting(ok)
+    main_records = a.by_method([r for r in ok if a.variant(r) == ""])  # every seed, not only common pairs
     backend = ", ".join(m.backends(ok)) or "none"
     like = next(iter(groups.values()), [])
     tours = a.tour_records(a.TourCache(results_dir / a.TOUR_CACHE).results(like), like)
@@ -244,7 +245,7 @@ def write_report(results_dir: Path) -> Path:
     body = [*header(latest, ok, results_dir), *settings_lines(ok, other_overrides),
             "## Definitions", "", DEFINITIONS, "",
             "## Main setting (2 robots, 1 message/s)", "", *summary_table(with_tour), "",
-            *qtype_table(groups), "", *paired_section(groups), "", *seed_spread(a.by_method([r for r in ok if a.variant(r) == ""])), "",
+            *qtype_table(groups), "", *paired_section(groups), "", *seed_spread(main_records), "",
             *sr_figures(with_tour, backend, results_dir), "", "## Scene size", "",
             *size_section(groups, backend, results_dir), "", "## Upper bound: oracle tour", "",
             *oracle_section(groups, tours), "", "## Message-rate sweep", "",

@@ -20,12 +20,13 @@ from commcp_runtime.evaluation import analysis as a
 from commcp_runtime.evaluation import metrics as m
 from commcp_runtime.evaluation import plots
 from commcp_runtime.evaluation.records import RECORDS_FILE, Record, RecordFile, file_sha256
-from commcp_runtime.evaluation.report import code_versions, commands, fmt, summary_table
+from commcp_runtime.evaluation.report import code_versions, commands, fmt, sr_at, summary_table
 from commcp_runtime.evaluation.sweep import LLM_LEVELS
 
 COMPARISONS = (("commcp", "no-cp"), ("commcp", "com-control"))
 LABELS = {"commcp": "CommCP", "no-cp": "No-CP", "com-control": "Com-Control"}
-VALUES: tuple[tuple[str, Callable[[Record], float]], ...] = (("NTC", m.ntc_of), ("final SR", m.final_sr_of))
+VALUES: tuple[tuple[str, Callable[[Record], float]], ...] = (
+    ("SR@0.4", sr_at(0.4)), ("NTC", m.ntc_of), ("final SR", m.final_sr_of))
 
 DEFINITIONS = """\
 - Each level is its own bench run in `<level>/`; its table and differences use only the
@@ -34,8 +35,9 @@ DEFINITIONS = """\
   **final SR**: the episode's success rate; **NTC**: completion time / T_max; **messages**:
   messages sent per episode (all robots).
 - **Δ CommCP − X**: mean over the n pairs of value(CommCP) − value(X), ± one standard error
-  (sample standard deviation / √n; `–` below 2 pairs). Negative ΔNTC: CommCP finishes earlier;
-  positive Δfinal SR: CommCP answers more questions correctly.
+  (sample standard deviation / √n; `–` below 2 pairs). Positive ΔSR@0.4: CommCP has more
+  questions right by 0.4·T_max; negative ΔNTC: CommCP finishes earlier; positive Δfinal SR:
+  CommCP answers more questions correctly.
 - **CP thresholds** (from the level's thresholds file, if it is unchanged since the run): a
   partner's observed object is sent as "same" (A) when the LLM gives A a probability ≥ a,
   as "relevant" (B) when it gives B ≥ b; ε₁ is the calibration's miscoverage level."""
@@ -117,7 +119,8 @@ def thresholds_facts(lv: LevelData) -> str:
         return f"CP thresholds: `{path}` is missing or changed since the run."
     th = json.loads(Path(path).read_text())
     return (f"CP thresholds (`{Path(path).name}`, model {th.get('model')}): a = {fmt(float(th['a']), 3)}, "
-            f"b = {fmt(float(th['b']), 3)}, ε₁ = {th.get('eps1')}, calibrated on {th.get('n_a')} + "
+            f"b = {fmt(float(th['b']), 3)}, ε₁ = {th.get('eps1_a')} (A) / {th.get('eps1_b')} (B), "
+            f"calibrated on {th.get('n_a')} + "
             f"{th.get('n_b')} pairs.")
 
 

@@ -178,7 +178,8 @@ def test_sweep_report_pairs_by_scene_and_seed(tmp_path: Path, monkeypatch: pytes
     from commcp_runtime.evaluation.records import file_sha256
 
     th = tmp_path / "th.json"
-    th.write_text(json.dumps({"a": 0.15, "b": 0.2366, "eps1": 0.2, "model": "oracle-llm-weak", "n_a": 7, "n_b": 8}))
+    th.write_text(json.dumps({"a": 0.15, "b": 0.2366, "eps1_a": 0.4, "eps1_b": 0.18,
+                              "model": "oracle-llm-weak", "n_a": 7, "n_b": 8}))
     res = tmp_path / "res"
     sweep_records(res, th, file_sha256(str(th)))
     assert is_sweep(res) and not is_sweep(res / "oracle")
@@ -196,19 +197,22 @@ def test_sweep_report_pairs_by_scene_and_seed(tmp_path: Path, monkeypatch: pytes
     path = write_sweep_report(res, level_reports=False)
     report = path.read_text()
     rows = {line.split(" | ")[0]: line for line in report.splitlines() if line.startswith("| oracle")}
-    assert rows["| oracle-llm-weak"] == ("| oracle-llm-weak | -0.117 ± 0.044 (n=3) | -0.100 ± 0.050 (n=3) | "
+    # SR@0.4 equals the final SR here (every answer comes by 0.2 T_max)
+    assert rows["| oracle-llm-weak"] == ("| oracle-llm-weak | +0.333 ± 0.167 (n=3) | +0.167 ± 0.167 (n=3) | "
+                                         "-0.117 ± 0.044 (n=3) | -0.100 ± 0.050 (n=3) | "
                                          "+0.333 ± 0.167 (n=3) | +0.167 ± 0.167 (n=3) |")
-    assert rows["| oracle"] == ("| oracle | +0.100 ± 0.200 (n=2) | -0.250 ± 0.050 (n=2) | "
+    assert rows["| oracle"] == ("| oracle | +0.250 ± 0.250 (n=2) | +0.250 ± 0.250 (n=2) | "
+                                "+0.100 ± 0.200 (n=2) | -0.250 ± 0.050 (n=2) | "
                                 "+0.250 ± 0.250 (n=2) | +0.250 ± 0.250 (n=2) |")
-    assert rows["| oracle-llm-strong"] == "| oracle-llm-strong | – | – | – | – |"
+    assert rows["| oracle-llm-strong"] == "| oracle-llm-strong | – | – | – | – | – | – |"
     assert "| no-cp | 3 | 0.33 | 0.33 | 0.33 |" in report  # (b, 1) left out of the weak level's table
-    assert "a = 0.150, b = 0.237, ε₁ = 0.2, calibrated on 7 + 8 pairs" in report
+    assert "a = 0.150, b = 0.237, ε₁ = 0.4 (A) / 0.18 (B), calibrated on 7 + 8 pairs" in report
     assert "1 failed" in report and "signal 1.5, relevance bias 1.2" in report
     assert (res / "sweep.png").read_bytes()[:4] == b"\x89PNG"
     [(levels, panels, _title, backend, _path)] = calls
     assert levels == ["oracle-llm-weak", "oracle", "oracle-llm-strong"]  # sweep order, not directory order
     assert "oracle" in backend and "vlm=oracle:oracle" in backend
-    ntc_panel = panels[0][1]
+    ntc_panel = panels[1][1]
     assert ntc_panel["CommCP − No-CP"][:2] == [pytest.approx((-0.116667, 0.044096), abs=1e-6),
                                               pytest.approx((0.1, 0.2))]
     assert all(math.isnan(x) for x in ntc_panel["CommCP − No-CP"][2])  # one level without pairs
