@@ -1,0 +1,71 @@
+"""No ground-truth attribute (colour, state, room) of a seen object reaches any prompt.
+
+The oracle gets the truth through the query's ``context``; the prompt text is what a real
+model reads, and it must not be handed the answer."""
+
+from __future__ import annotations
+
+import asyncio
+from dataclasses import dataclass, field
+from typing import Any, cast
+
+import numpy as np
+
+from agents.agent import AgentBrain
+from agents.communication import RelevanceJudge
+from agents.methods import METHODS
+from agents.vision import VisionModel
+from commcp_runtime.config import AgentConfig
+from commcp_runtime.inference import ChatMessage
+from commcp_runtime.schema import ObjectInfo, Observation, Request
+
+from .helpers import episode
+
+COLOUR, ROOM, STATE = "vermilion", "scullery seven", "closed"
+
+
+@dataclass
+class RecordingClient:
+    """Stands in for the inference client: answers uniformly, keeps every prompt and context."""
+
+    prompts: list[str] = field(default_factory=list)
+    contexts: list[dict[str, Any]] = field(default_factory=list)
+
+    def _keep(self, messages: tuple[ChatMessage, ...], context: dict[str, Any] | None) -> None:
+        self.prompts += [m.content for m in messages]
+        self.contexts.append(context or {})
+
+    async def choice(self, messages: tuple[ChatMessage, ...], options: tuple[str, ...],
+                     context: dict[str, Any] | None = None, **_: Any) -> Any:
+        self._keep(messages, context)
+        return type("Result", (), {"probabilities": {o: 1.0 / len(options) for o in options}})()
+
+    async def generate(self, messages: tuple[ChatMessage, ...], context: dict[str, Any] | None = None,
+                       **_: Any) -> Any:
+        self._keep(messages, context)
+        return type("Result", (), {"text": "an analysis"})()
+
+
+def observation() -> Observation:
+    h, w = 48, 64
+    objs = tuple(ObjectInfo(instance_id=i, category=c, colour=COLOUR, position=(3.0 + i, 1.5, 0.5), room=ROOM,
+                            state=STATE, pixels=400) for i, c in ((7, "pillow"), (8, "bed"), (9, "wardrobe")))
+    return Observation(run="t", sender="sim", seq=0, sim_time=0.0, robot="r0", step=0, pose=(1.0, 1.0, 0.0),
+                       rgb=np.zeros((h, w, 3), np.uint8), depth=np.full((h, w), 3.0, np.float32),
+                       instance=np.zeros((h, w), np.int32), visible=objs, marks=(), path_length=0.0, reason="")
+
+
+def test_no_ground_truth_attribute_reaches_a_prompt() -> None:
+    client = RecordingClient()
+    spec = episode()
+    llm = cast(Any, client)
+    brain = AgentBrain("r0", spec, AgentConfig(), METHODS["commcp"], VisionModel(llm, seed=1),
+                       RelevanceJudge(llm, seed=1), None, np.random.default_rng(0), use_tsdf=False)
+    brain.receive([Request(run="t", sender="r1", seq=0, sim_time=0.0, qid="q1", question="Is the tv on?",
+                           target_categories=("tv",), withdrawn=False)], 0.0)
+    asyncio.run(brain.think(observation()))
+    kinds = {c.get("kind") for c in client.contexts}
+    assert {"answer", "view_relevance", "object_relevance"} <= kinds  # the VLM and the LLM roles were asked
+    assert client.prompts and all(COLOUR not in p and ROOM not in p and STATE not in p for p in client.prompts)
+    assert any("pillow" in p for p in client.prompts)  # the detections themselves are named
+    assert any(COLOUR in str(c) for c in client.contexts)  # the oracle's own channel has the truth
