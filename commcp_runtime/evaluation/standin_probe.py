@@ -28,7 +28,6 @@ from commcp_runtime.geometry import Pose2D
 from commcp_runtime.schema import LETTERS, ObjectInfo, QuestionSpec
 from commcp_runtime.schema.codec import to_json
 from inference_worker.backends.base import ChoiceItem
-from inference_worker.backends.evidence import parse_view, question_evidence
 from inference_worker.backends.oracle import OracleBackend
 from sim_host.benchmark.calibration import CalibrationPair
 from sim_host.navigation import NavGrid
@@ -110,7 +109,7 @@ def probe_views(backend: OracleBackend, scene_id: str, questions: Sequence[Quest
         probe.asked += len(items)
         for (q, letter), item, report in zip(questions, items, reports, strict=True):
             truth = backend.truth(item.context, item.options)
-            ev = question_evidence(parse_view(item.context, backend.params.min_pixels), backend.params.pixel_scale)
+            _, ev = backend.evidence(item.context)
             if truth.index is None:
                 (probe.not_in_view if ev.value is None else probe.off_choices)[q.qtype] += 1
                 continue

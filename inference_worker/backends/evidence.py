@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from commcp_runtime.errors import CommCPError
-from inference_worker.backends.standin import sighting_quality
+from inference_worker.backends.standin import StandInParams, sighting_quality
 
 DEFAULT_IMAGE_PIXELS = 320 * 240
 
@@ -99,9 +99,9 @@ def parse_view(context: dict[str, Any], min_pixels: int) -> View:
                 _objects(context, "seen", min_pixels, False), pixels)
 
 
-def question_evidence(view: View, pixel_scale: float, room_objects: int = 6,
-                      absence_weight: float = 0.85) -> Evidence:
+def question_evidence(view: View, params: StandInParams) -> Evidence:
     """The value the view supports for its question, with quality and instances."""
+    pixel_scale, room_objects, absence_weight = params.pixel_scale, params.room_objects, params.absence_weight
     q = view.question
     evidence = set(q["evidence_ids"])
     targets = {norm(t) for t in q["target_categories"]}

@@ -187,13 +187,13 @@ class OracleBackend:
 
     # ---- kinds ---------------------------------------------------------------------
 
-    def _view(self, context: dict[str, Any]) -> tuple[View, Evidence]:
+    def evidence(self, context: dict[str, Any]) -> tuple[View, Evidence]:
+        """An answer-style context as this model sees it: the checked view and its evidence."""
         view = parse_view(context, self.params.min_pixels)
-        return view, question_evidence(view, self.params.pixel_scale, self.params.room_objects,
-                                       self.params.absence_weight)
+        return view, question_evidence(view, self.params)
 
     def _answer(self, context: dict[str, Any], options: tuple[str, ...]) -> Truth:
-        view, ev = self._view(context)
+        view, ev = self.evidence(context)
         q, p = view.question, self.params
         if len(q["choices"]) != len(options):
             raise CommCPError(f"oracle answer query: {len(options)} options for {len(q['choices'])} choices")
@@ -209,7 +209,7 @@ class OracleBackend:
                      overconfidence=p.vlm_overconfidence)
 
     def _view_relevance(self, context: dict[str, Any], options: tuple[str, ...]) -> Truth:
-        _, ev = self._view(context)
+        _, ev = self.evidence(context)
         quality = ev.quality if ev.value is not None else 0.0
         yes = sigmoid((quality - self.params.relevance_mid) / self.params.relevance_width)
         index = _option(options, "Yes", "view_relevance")
