@@ -33,7 +33,7 @@ from commcp_runtime.config import RunConfig
 from commcp_runtime.conformal import CoverageReport, Thresholds, calibrate, coverage
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.inference import InferenceClient
-from commcp_runtime.launcher import free_port, module_argv
+from commcp_runtime.launcher import local_hub, module_argv, socket_dir
 from commcp_runtime.process import run_async
 from commcp_runtime.schema import ObjectInfo
 from sim_host.benchmark.calibration import CalibrationPair, load_pairs
@@ -128,23 +128,28 @@ async def run_calibration(cfg: RunConfig, args: argparse.Namespace, judge: Relev
 
 @contextlib.asynccontextmanager
 async def worker_for(cfg: RunConfig):  # type: ignore[no-untyped-def]
-    """Start a worker for the LLM on a free loopback port; yield the endpoint; stop it."""
-    port = free_port()
+    """Start a worker for the LLM listening on a Unix socket of its own; yield the endpoint; stop it."""
     llm = cfg.models.llm
-    argv = module_argv("commcp_runtime", "worker", "--model", llm.name, "--backend", llm.backend,
-                       "--listen", f"tcp/127.0.0.1:{port}", "--replica", "calibrate",
-                       *(["--path", llm.path] if llm.path else []))
-    proc = await asyncio.create_subprocess_exec(*argv, start_new_session=True)
+    with socket_dir() as sockets:
+        endpoint = local_hub(sockets, "calibrate")
+        argv = module_argv("commcp_runtime", "worker", "--model", llm.name, "--backend", llm.backend,
+                           "--listen", endpoint, "--replica", "calibrate", *(["--path", llm.path] if llm.path else []))
+        proc = await asyncio.create_subprocess_exec(*argv, start_new_session=True)
+        try:
+            yield endpoint
+        finally:
+            await _stop_worker(proc)
+
+
+async def _stop_worker(proc: asyncio.subprocess.Process) -> None:
+    if proc.returncode is not None:
+        return
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGINT)
     try:
-        yield f"tcp/127.0.0.1:{port}"
-    finally:
-        if proc.returncode is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGINT)
-            try:
-                await asyncio.wait_for(proc.wait(), 10)
-            except TimeoutError:
-                os.killpg(proc.pid, signal.SIGKILL)
+        await asyncio.wait_for(proc.wait(), 10)
+    except TimeoutError:
+        os.killpg(proc.pid, signal.SIGKILL)
 
 
 async def calibrate_main(cfg: RunConfig, args: argparse.Namespace) -> int:

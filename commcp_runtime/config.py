@@ -139,10 +139,12 @@ class ModelConfig:
     path: str = ""
     timeout_s: float = 120.0
     send_image: bool = False
+    replica_wait_s: float = 60.0  # how long a query waits for a live replica (e.g. one restarting)
 
     def __post_init__(self) -> None:
         _need(bool(self.name), "models.*.name", "must not be empty")
         _need(self.timeout_s > 0, "models.*.timeout_s", f"> 0, got {self.timeout_s}")
+        _need(self.replica_wait_s >= 0, "models.*.replica_wait_s", f">= 0, got {self.replica_wait_s}")
 
 
 @dataclass
@@ -184,14 +186,39 @@ class BusSection:
 
 @dataclass
 class RerunConfig:
+    """``serve``: the viewer process listens on ``grpc_port`` and ``web_port`` (Rerun's own
+    defaults; choose others when those are taken, the viewer says so)."""
+
     mode: str = "off"
     target: str = ""
+    grpc_port: int = 9876
+    web_port: int = 9090
 
     def __post_init__(self) -> None:
+        for name in ("grpc_port", "web_port"):
+            _need(1 <= getattr(self, name) <= 65535, f"rerun.{name}", f"1..65535, got {getattr(self, name)}")
         _need(self.mode in ("off", "serve", "save", "connect"), "rerun.mode",
               f"off, serve, save or connect; got {self.mode!r}")
         _need(self.mode in ("off", "serve") or bool(self.target), "rerun.target",
               f"a path (save) or URL (connect) is required for rerun.mode = {self.mode!r}")
+
+
+@dataclass
+class SuperviseConfig:
+    """Restart policies of ``commcp up`` and the bench: ``never`` or ``on-failure`` (with a
+    backoff doubling from ``backoff_s`` up to 8 s, at most ``max_restarts`` per process)."""
+
+    workers: str = "on-failure"
+    agents: str = "never"
+    max_restarts: int = 5
+    backoff_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("workers", "agents"):
+            value = getattr(self, name)
+            _need(value in ("never", "on-failure"), f"supervise.{name}", f"never or on-failure, got {value!r}")
+        _need(0 <= self.max_restarts <= 100, "supervise.max_restarts", f"0..100, got {self.max_restarts}")
+        _need(0 <= self.backoff_s <= 8, "supervise.backoff_s", f"0..8, got {self.backoff_s}")
 
 
 @dataclass
@@ -214,6 +241,7 @@ class RunConfig:
     conformal: ConformalConfig = field(default_factory=ConformalConfig)
     bus: BusSection = field(default_factory=BusSection)
     rerun: RerunConfig = field(default_factory=RerunConfig)
+    supervise: SuperviseConfig = field(default_factory=SuperviseConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
 
     def __post_init__(self) -> None:

@@ -18,7 +18,7 @@ import asyncio
 import itertools
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol, TypeVar
 
 import numpy as np
@@ -47,6 +47,7 @@ class _Reply(Protocol):
 
 R = TypeVar("R", bound=_Reply)
 OVERLOAD_MARK = "overload"
+_VANISHED = "no reply (the replica went away)"
 BATCH_CHUNK = 64  # prompts per ChoiceBatch message
 
 
@@ -71,6 +72,18 @@ class GenerateResult:
 
 
 @dataclass
+class _AskState:
+    """One query's progress over the replicas."""
+
+    tried: list[str] = field(default_factory=list)
+    asked: list[str] = field(default_factory=list)
+    last_error: str = ""
+    failures: int = 0
+    waiting_since: float | None = None
+    delay: float = 0.05
+
+
+@dataclass
 class _Queued:
     """A choice prompt waiting for the end of the event-loop turn."""
 
@@ -90,11 +103,13 @@ class InferenceClient:
     """Queries one model's worker replicas over the bus."""
 
     def __init__(self, bus: Bus, model: str, run: str, sender: str, timeout: float = 120.0,
-                 attempts: int = 3, coalesce: bool = True, overload_wait_s: float = 30.0) -> None:
-        """``coalesce=False`` sends every choice query on its own."""
+                 attempts: int = 3, coalesce: bool = True, overload_wait_s: float = 30.0,
+                 replica_wait_s: float = 60.0) -> None:
+        """``coalesce=False`` sends every choice query on its own; ``replica_wait_s``: how long
+        a query waits for a live replica when none is left (one being restarted, say)."""
         self.bus, self.model, self.run, self.sender = bus, model, run, sender
         self.timeout, self.attempts, self.coalesce = timeout, attempts, coalesce
-        self.overload_wait_s = overload_wait_s
+        self.overload_wait_s, self.replica_wait_s = overload_wait_s, replica_wait_s
         self._queued: list[_Queued] = []
         self._flush_scheduled = False
         self._sending: set[asyncio.Task[None]] = set()
@@ -206,35 +221,57 @@ class InferenceClient:
     async def _ask(self, kind: str, payload: bytes, decode: Callable[[bytes], R]) -> R:
         """Ask the least busy replica; another one after a timeout or a vanished replica.
 
-        ``overload`` replies do not use up ``attempts``: when every live replica answered
-        one, the client waits (50 ms, doubling up to 1 s) and asks again, for up to
-        ``overload_wait_s`` in all, before it fails.
+        A replica that vanishes while it holds the query (its process died: the query ends
+        at once with no reply) does not use up ``attempts``; the query goes to another live
+        replica. When no live replica is left, the client waits for one (backing off from
+        50 ms to 1 s), for up to ``replica_wait_s`` in all — long enough for a supervisor to
+        restart a worker. ``overload`` replies do not use up ``attempts`` either: when every
+        live replica answered one, the client waits the same way, for up to
+        ``overload_wait_s``, before it fails.
         """
-        tried: list[str] = []
-        asked: list[str] = []
-        last_error = ""
-        failures, waited, delay = 0, 0.0, 0.05
-        while failures < self.attempts:
-            replica = self._pick(exclude=tried)
+        state = _AskState()
+        loop = asyncio.get_running_loop()
+        while state.failures < self.attempts:
+            replica = self._pick(exclude=state.tried)
             if replica is None:
-                if OVERLOAD_MARK not in last_error.lower() or waited >= self.overload_wait_s:
+                if not await self._wait_for_replica(state, loop.time()):
                     break
-                await asyncio.sleep(delay)
-                waited, delay, tried = waited + delay, min(2 * delay, 1.0), []
                 continue
-            tried.append(replica)
-            if replica not in asked:
-                asked.append(replica)
+            state.tried.append(replica)
+            if replica not in state.asked:
+                state.asked.append(replica)
+            started = loop.time()
             reply, error = await self._ask_replica(kind, replica, payload, decode)
             if reply is not None:
                 return reply
-            last_error = error
+            state.last_error = error
+            if error == _VANISHED and loop.time() - started < self.timeout:
+                log.info("replica %s of %s went away during a %s query; asking another", replica, self.model, kind)
+                continue
+            if error == _VANISHED:
+                state.last_error = error = f"no reply within {self.timeout:.0f} s"
             if OVERLOAD_MARK not in error.lower():
-                failures += 1
+                state.failures += 1
                 log.warning("replica %s of %s: %s; retrying elsewhere", replica, self.model, error)
-        if not asked:
-            raise CommCPError(f"no live inference replica for model {self.model!r}")
-        raise CommCPError(f"{kind} on {self.model!r} failed on replicas {', '.join(asked)}: {last_error}")
+        if not state.asked:
+            raise CommCPError(f"no live inference replica for model {self.model!r} within {self.replica_wait_s:.0f} s "
+                              f"(is a `commcp worker --model {self.model}` running on this bus?)")
+        raise CommCPError(f"{kind} on {self.model!r} failed on replicas {', '.join(state.asked)}: {state.last_error}")
+
+    async def _wait_for_replica(self, state: _AskState, now: float) -> bool:
+        """Every live replica was tried: wait a little and try them all again (False: give up)."""
+        overloaded = OVERLOAD_MARK in state.last_error.lower()
+        limit = self.overload_wait_s if overloaded else self.replica_wait_s
+        if state.waiting_since is None:
+            state.waiting_since = now
+            if not overloaded:
+                log.info("no live replica of %s answers; waiting up to %.0f s for one", self.model, limit)
+        waited = now - state.waiting_since
+        if waited >= limit:
+            return False
+        await asyncio.sleep(min(state.delay, limit - waited))
+        state.delay, state.tried = min(2 * state.delay, 1.0), []
+        return True
 
     async def _ask_replica(
         self, kind: str, replica: str, payload: bytes, decode: Callable[[bytes], R]
@@ -247,7 +284,7 @@ class InferenceClient:
         finally:
             self._in_flight[replica] -= 1
         if not replies:
-            return None, f"no reply within {self.timeout:.0f} s"
+            return None, _VANISHED
         if not replies[0].ok:
             error = replies[0].error
         else:

@@ -1,11 +1,18 @@
-"""``commcp up``: start the processes of one run as separate OS processes and supervise them.
+"""Process supervision for ``commcp up`` and the bench: start, watch, restart, stop.
 
-Children are started with ``subprocess`` (never ``fork`` after a Zenoh session exists), in
-their own process groups so that the launcher decides how they stop: on Ctrl-C, on
-SIGTERM or when the primary process (the sim host) ends, every child gets SIGINT, then
-SIGTERM, then SIGKILL, each after a grace period. Their output is
-streamed line by line with a ``[name]`` prefix. A child that fails does not end the run
-(the sim host goes on without a lost robot), but the exit code is then non-zero.
+Children are started with ``subprocess`` (never ``fork`` after a Zenoh session exists) or
+from the bench's pre-imported fork server, each in its own process group so that the
+supervisor decides how they stop: every child gets SIGINT, then SIGTERM, then SIGKILL,
+each after a grace period. Their output is streamed line by line with a ``[name]`` prefix.
+
+Each :class:`ProcSpec` carries a :class:`RestartPolicy`, as dora and systemd have:
+``never`` (the default), or ``on-failure``: a child that exits with a non-zero code (or is
+killed by a signal) that the supervisor did not ask for is started again with the same
+argv, after a backoff that doubles from ``backoff_s`` up to ``backoff_max_s``, at most
+``max_restarts`` times. Every loss and restart is kept in :attr:`Supervisor.events`.
+
+Local runs need no TCP port picked in advance: :func:`local_hub` is a Unix socket path in
+a directory the launcher made, which the listening process binds itself.
 """
 
 from __future__ import annotations
@@ -13,12 +20,39 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import os
+import shutil
 import signal
-import socket
 import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+from commcp_runtime.errors import CommCPError
 
 GRACE_S = 5.0
+NEVER, ON_FAILURE = "never", "on-failure"
+RESTART_MODES = (NEVER, ON_FAILURE)
+
+
+@dataclass(frozen=True)
+class RestartPolicy:
+    mode: str = NEVER
+    max_restarts: int = 5
+    backoff_s: float = 0.5
+    backoff_max_s: float = 8.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in RESTART_MODES:
+            raise CommCPError(f"restart policy must be one of {', '.join(RESTART_MODES)}, got {self.mode!r}")
+        if self.max_restarts < 0 or self.backoff_s < 0 or self.backoff_max_s < self.backoff_s:
+            raise CommCPError("restart policy: max_restarts >= 0 and 0 <= backoff_s <= backoff_max_s")
+
+    def delay(self, restarts: int) -> float:
+        """Seconds to wait before restart number ``restarts + 1``."""
+        return float(min(self.backoff_s * 2**restarts, self.backoff_max_s))
 
 
 @dataclass
@@ -27,110 +61,255 @@ class ProcSpec:
     argv: list[str]
     primary: bool = False
     env: dict[str, str] = field(default_factory=dict)
+    restart: RestartPolicy = field(default_factory=RestartPolicy)
+
+
+class ChildProcess(Protocol):
+    """An exec'd ``asyncio.subprocess.Process`` or a forked one (the bench's fork server)."""
+
+    @property
+    def pid(self) -> int: ...
+
+    @property
+    def returncode(self) -> int | None: ...
+
+    async def wait(self) -> int: ...
+
+
+class Spawner(Protocol):
+    """Starts some specs another way (the bench's fork server); the rest are exec'd."""
+
+    def accepts(self, spec: ProcSpec) -> bool: ...
+
+    async def spawn(self, spec: ProcSpec) -> ChildProcess: ...
+
+
+@dataclass(frozen=True)
+class Event:
+    """A child's exit as the supervisor saw it (``action``: restarted, gave-up, stopped, exited)."""
+
+    wall_s: float
+    name: str
+    code: int
+    action: str
 
 
 @dataclass
-class _Running:
+class Child:
     spec: ProcSpec
-    proc: asyncio.subprocess.Process
+    proc: ChildProcess
     pump: asyncio.Task[None]
+    restarts: int = 0
     stopped_by_us: bool = False
+    final: bool = False  # exited and will not be restarted
 
-
-def free_port() -> int:
-    """A free TCP port on loopback (bound and released; good enough for local runs)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+    @property
+    def failed(self) -> bool:
+        """Exited non-zero on its own (a child the supervisor stopped never counts as failed)."""
+        code = self.proc.returncode
+        return self.final and code not in (0, None) and not self.stopped_by_us
 
 
 def module_argv(module: str, *args: str) -> list[str]:
     return [sys.executable, "-m", module, *args]
 
 
-async def _pump(name: str, stream: asyncio.StreamReader | None, width: int) -> None:
-    if stream is None:
-        return
-    prefix = f"[{name}]".ljust(width + 2)
-    while line := await stream.readline():
-        sys.stdout.write(f"{prefix} {line.decode(errors='replace').rstrip()}\n")
+def local_hub(directory: Path, name: str = "hub") -> str:
+    """A Unix-socket Zenoh endpoint in ``directory`` (bound by whoever listens on it)."""
+    path = directory / f"{name}.sock"
+    if len(str(path)) > 100:
+        raise CommCPError(f"socket path {path} is too long for a Unix socket (at most 100 characters here)")
+    return f"unixsock-stream/{path}"
+
+
+@contextlib.contextmanager
+def socket_dir() -> Iterator[Path]:
+    """A short private directory for a run's Unix sockets, removed afterwards."""
+    path = Path(tempfile.mkdtemp(prefix="commcp-"))
+    try:
+        yield path
+    finally:
+        shutil.rmtree(path, ignore_errors=True)
+
+
+Sink = Callable[[str, str], None]  # (child name, line)
+
+
+def stdout_sink(width: int) -> Sink:
+    def write(name: str, line: str) -> None:
+        sys.stdout.write(f"{f'[{name}]'.ljust(width + 2)} {line}\n")
         sys.stdout.flush()
 
-
-async def _start(spec: ProcSpec, width: int) -> _Running:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1", **spec.env}
-    proc = await asyncio.create_subprocess_exec(
-        *spec.argv, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
-        env=env, start_new_session=True,
-    )
-    return _Running(spec, proc, asyncio.create_task(_pump(spec.name, proc.stdout, width)))
+    return write
 
 
-async def _stop(running: list[_Running]) -> None:
-    alive = [r for r in running if r.proc.returncode is None]
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        if not alive:
-            return
-        for r in alive:
-            r.stopped_by_us = True
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(r.proc.pid, sig)
-        waits = [asyncio.create_task(r.proc.wait()) for r in alive]
-        await asyncio.wait(waits, timeout=GRACE_S)
-        alive = [r for r in alive if r.proc.returncode is None]
+async def _pump(name: str, stream: asyncio.StreamReader | None, sink: Sink) -> None:
+    if stream is None:
+        return
+    while line := await stream.readline():
+        sink(name, line.decode(errors="replace").rstrip())
 
 
-def _failed(r: _Running) -> bool:
-    code = r.proc.returncode
-    killed = code in (-signal.SIGINT, -signal.SIGTERM, -signal.SIGKILL)
-    return code not in (0, None) and not (r.stopped_by_us and killed)
+def _signal(pid: int, sig: int) -> None:
+    """Signal the child's process group (or the child alone if it has not made its group yet)."""
+    try:
+        os.killpg(pid, sig)
+    except ProcessLookupError:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, sig)
+
+
+class Supervisor:
+    """Start ``specs``, restart the ones whose policy says so, stop them all.
+
+    ``notify(line)`` hears the supervisor's own lines (losses, restarts, give-ups).
+    """
+
+    def __init__(self, specs: list[ProcSpec], sink: Sink, spawner: Spawner | None = None,
+                 notify: Callable[[str], None] | None = None) -> None:
+        self.specs, self.sink, self.spawner = specs, sink, spawner
+        self.notify = notify or (lambda line: None)
+        self.children: list[Child] = []
+        self.events: list[Event] = []
+        self._exits: asyncio.Queue[Child] = asyncio.Queue()
+        self._monitors: list[asyncio.Task[None]] = []
+        self._stopping = False
+        self._t0 = time.monotonic()
+
+    async def _spawn(self, spec: ProcSpec) -> tuple[ChildProcess, asyncio.StreamReader | None]:
+        if self.spawner is not None and self.spawner.accepts(spec):
+            forked = await self.spawner.spawn(spec)
+            return forked, getattr(forked, "stdout", None)
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **spec.env}
+        proc = await asyncio.create_subprocess_exec(
+            *spec.argv, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
+            stdin=asyncio.subprocess.DEVNULL, env=env, start_new_session=True)
+        return proc, proc.stdout
+
+    async def start(self) -> None:
+        for spec in self.specs:
+            proc, stdout = await self._spawn(spec)
+            child = Child(spec, proc, asyncio.create_task(_pump(spec.name, stdout, self.sink)))
+            self.children.append(child)
+            self._monitors.append(asyncio.create_task(self._monitor(child)))
+
+    async def _monitor(self, child: Child) -> None:
+        """Wait for the child; restart it while its policy allows; report its final exit."""
+        while True:
+            code = await child.proc.wait()
+            if self._stopping or child.stopped_by_us:
+                self._event(child, code, "stopped")
+                break
+            policy = child.spec.restart
+            if code == 0 or policy.mode == NEVER:
+                self._event(child, code, "exited")
+                break
+            if child.restarts >= policy.max_restarts:
+                self._event(child, code, "gave-up")
+                self.notify(f"{child.spec.name} exited with code {code}; not restarted "
+                            f"(already restarted {child.restarts} times)")
+                break
+            delay = policy.delay(child.restarts)
+            self.notify(f"{child.spec.name} exited with code {code}; restarting in {delay:.1f} s "
+                        f"(restart {child.restarts + 1} of at most {policy.max_restarts})")
+            self._event(child, code, "restarted")
+            await asyncio.sleep(delay)
+            if self._stopping:
+                break
+            await asyncio.gather(child.pump, return_exceptions=True)
+            proc, stdout = await self._spawn(child.spec)
+            child.proc, child.restarts = proc, child.restarts + 1
+            child.pump = asyncio.create_task(_pump(child.spec.name, stdout, self.sink))
+        child.final = True
+        self._exits.put_nowait(child)
+
+    def _event(self, child: Child, code: int, action: str) -> None:
+        self.events.append(Event(round(time.monotonic() - self._t0, 3), child.spec.name, code, action))
+
+    async def next_exit(self) -> Child:
+        """The next child that exited for good (after its restarts, if any)."""
+        return await self._exits.get()
+
+    def restarts(self) -> dict[str, int]:
+        return {c.spec.name: c.restarts for c in self.children if c.restarts}
+
+    def failed(self) -> list[Child]:
+        return [c for c in self.children if c.failed]
+
+    async def dump_state(self, wait_s: float = 1.0) -> None:
+        """Ask every live child to write its tasks' and threads' stacks into its output (SIGUSR1)."""
+        alive = [c for c in self.children if c.proc.returncode is None]
+        for child in alive:
+            _signal(child.proc.pid, signal.SIGUSR1)
+        if alive:
+            await asyncio.sleep(wait_s)
+
+    async def stop(self) -> None:
+        """SIGINT, then SIGTERM, then SIGKILL to every live child's process group."""
+        self._stopping = True
+        alive = [c for c in self.children if c.proc.returncode is None]
+        for child in alive:
+            child.stopped_by_us = True
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if not alive:
+                break
+            for child in alive:
+                _signal(child.proc.pid, sig)
+            await asyncio.wait([asyncio.create_task(c.proc.wait()) for c in alive], timeout=GRACE_S)
+            alive = [c for c in alive if c.proc.returncode is None]
+        for task in self._monitors:
+            task.cancel()
+        await asyncio.gather(*self._monitors, return_exceptions=True)
+        await asyncio.gather(*(c.pump for c in self.children), return_exceptions=True)
 
 
 async def launch(specs: list[ProcSpec]) -> int:
-    """Run ``specs`` until the primary exits, a child fails or the launcher is signalled."""
+    """``commcp up``: run ``specs`` until the primary exits or the launcher is signalled.
+
+    A child that fails for good does not end the run (the sim host goes on without a lost
+    robot), but the exit code is then non-zero.
+    """
     width = max(len(s.name) for s in specs)
-    running: list[_Running] = []
+    sup = Supervisor(specs, stdout_sink(width), notify=lambda line: print(f"[up] {line}", flush=True))
     loop = asyncio.get_running_loop()
     interrupted = asyncio.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(signum, interrupted.set)
     try:
-        for spec in specs:
-            running.append(await _start(spec, width))
-        await _watch(running, interrupted)
+        await sup.start()
+        await _until_primary(sup, interrupted)
     finally:
-        await _stop(running)
-        await asyncio.gather(*(r.pump for r in running), return_exceptions=True)
+        await sup.stop()
         for signum in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(signum)
-    return _summary(running, interrupted.is_set())
+    return _summary(sup, interrupted.is_set())
 
 
-async def _watch(running: list[_Running], interrupted: asyncio.Event) -> None:
-    waits = {asyncio.create_task(r.proc.wait()): r for r in running}
+async def _until_primary(sup: Supervisor, interrupted: asyncio.Event) -> None:
     stop_wait = asyncio.create_task(interrupted.wait())
-    pending = set(waits)
     try:
-        while pending:
-            done, pending = await asyncio.wait(pending | {stop_wait}, return_when=asyncio.FIRST_COMPLETED)
+        while True:
+            exit_wait = asyncio.create_task(sup.next_exit())
+            done, _ = await asyncio.wait({exit_wait, stop_wait}, return_when=asyncio.FIRST_COMPLETED)
             if stop_wait in done:
+                exit_wait.cancel()
                 return
-            pending.discard(stop_wait)
-            for task in done:
-                r = waits[task]
-                if r.spec.primary:
-                    return
-                if _failed(r):  # the run goes on: the sim schedules around a lost robot
-                    sys.stdout.write(f"[up] {r.spec.name} exited with code {r.proc.returncode}; "
-                                     "the run goes on without it\n")
+            child = exit_wait.result()
+            if child.spec.primary:
+                return
+            if child.failed:  # the run goes on: the sim schedules around a lost robot
+                print(f"[up] {child.spec.name} exited with code {child.proc.returncode}; the run goes on without it",
+                      flush=True)
     finally:
         stop_wait.cancel()
 
 
-def _summary(running: list[_Running], interrupted: bool) -> int:
-    failed = [r for r in running if _failed(r)]
-    for r in failed:
-        sys.stdout.write(f"[up] {r.spec.name} failed with exit code {r.proc.returncode}\n")
+def _summary(sup: Supervisor, interrupted: bool) -> int:
+    for name, count in sup.restarts().items():
+        print(f"[up] {name} was restarted {count} time{'s' if count != 1 else ''}", flush=True)
+    failed = sup.failed()
+    for child in failed:
+        print(f"[up] {child.spec.name} failed with exit code {child.proc.returncode}", flush=True)
     if interrupted:
-        sys.stdout.write("[up] interrupted; all processes stopped\n")
+        print("[up] interrupted; all processes stopped", flush=True)
     return 1 if failed else (130 if interrupted else 0)

@@ -10,7 +10,7 @@ import sys
 from commcp_runtime import keys
 from commcp_runtime.config import ModelConfig, RunConfig, to_overrides
 from commcp_runtime.errors import CommCPError
-from commcp_runtime.launcher import ProcSpec, free_port, launch, module_argv
+from commcp_runtime.launcher import ProcSpec, RestartPolicy, launch, local_hub, module_argv, socket_dir
 
 # Agents and the sim are many small numpy processes on few cores: one BLAS thread each.
 SMALL_PROCESS_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -40,24 +40,30 @@ def worker_models(cfg: RunConfig) -> list[ModelConfig]:
     return list(seen.values())
 
 
-def process_specs(cfg: RunConfig, port: int, worker_endpoint: str | None) -> list[ProcSpec]:
-    hub = f"tcp/127.0.0.1:{port}"
+def restart_policy(cfg: RunConfig, mode: str) -> RestartPolicy:
+    sup = cfg.supervise
+    return RestartPolicy(mode=mode, max_restarts=sup.max_restarts, backoff_s=sup.backoff_s)
+
+
+def process_specs(cfg: RunConfig, hub: str, worker_endpoints: tuple[str, ...] = ()) -> list[ProcSpec]:
+    """The run's processes: the sim listens on ``hub``; workers (unless ``worker_endpoints``
+    lead to running ones) and agents connect to it."""
     base = [o for o in to_overrides(cfg) if not o.startswith("bus.")]
-    endpoints = [worker_endpoint, hub] if worker_endpoint else [hub]
+    endpoints = [*worker_endpoints, hub]
     peer = [f"--{o}" for o in base] + [arg for e in endpoints for arg in ("--connect", e)]
     specs = [ProcSpec("sim", module_argv("commcp_runtime", "sim", *[f"--{o}" for o in base], "--listen", hub),
                       primary=True, env=SMALL_PROCESS_ENV)]
-    if worker_endpoint is None:
+    if not worker_endpoints:
         for model in worker_models(cfg):
             for i in range(cfg.models.replicas):
                 name = f"worker-{keys.model_chunk(model.name)}" + (f"-{i}" if cfg.models.replicas > 1 else "")
                 argv = module_argv("commcp_runtime", "worker", "--model", model.name, "--backend", model.backend,
                                    "--replica", f"{cfg.run}-{i}", "--connect", hub,
                                    *(["--path", model.path] if model.path else []))
-                specs.append(ProcSpec(name, argv))
+                specs.append(ProcSpec(name, argv, restart=restart_policy(cfg, cfg.supervise.workers)))
     for i in range(cfg.robots.count):
         specs.append(ProcSpec(f"r{i}", module_argv("commcp_runtime", "agent", "--robot", f"r{i}", *peer),
-                              env=SMALL_PROCESS_ENV))
+                              env=SMALL_PROCESS_ENV, restart=restart_policy(cfg, cfg.supervise.agents)))
     return specs
 
 
@@ -81,14 +87,16 @@ def main(args: argparse.Namespace, overrides: list[str]) -> int:
 def run_up(cfg: RunConfig, worker_endpoint: str | None = None) -> int:
     from commcp_runtime.viz import launch as viz_launch
 
-    port = free_port()
     run_cfg, viewers = viz_launch.prepare(cfg)  # rerun: serve adds the viewer, save clears old parts
-    specs = viewers + process_specs(run_cfg, port, worker_endpoint)
-    names = ", ".join(s.name for s in specs)
-    print(f"[up] run {cfg.run}: {cfg.robots.count} robots, method {cfg.agent.method}, "
-          f"llm {cfg.models.llm.backend}:{cfg.models.llm.name}, vlm {cfg.models.vlm.backend}:{cfg.models.vlm.name}; "
-          f"processes {names}; bus tcp/127.0.0.1:{port}", flush=True)
-    code = asyncio.run(launch(specs))
+    with socket_dir() as sockets:
+        hub = local_hub(sockets)
+        specs = viewers + process_specs(run_cfg, hub, (worker_endpoint,) if worker_endpoint else ())
+        names = ", ".join(s.name for s in specs)
+        llm, vlm = cfg.models.llm, cfg.models.vlm
+        print(f"[up] run {cfg.run}: {cfg.robots.count} robots, method {cfg.agent.method}, "
+              f"llm {llm.backend}:{llm.name}, vlm {vlm.backend}:{vlm.name}; processes {names}; bus {hub}; "
+              f"restarts: workers {cfg.supervise.workers}, agents {cfg.supervise.agents}", flush=True)
+        code = asyncio.run(launch(specs))
     viz_launch.finish(run_cfg)  # rerun save: merge the processes' parts into one file
     return code
 

@@ -1,4 +1,4 @@
-"""Shared fixtures: free loopback ports, child processes that are always stopped."""
+"""Shared fixtures: a bus endpoint of the test's own, child processes that are always stopped."""
 
 from __future__ import annotations
 
@@ -11,14 +11,17 @@ from pathlib import Path
 
 import pytest
 
-from commcp_runtime.launcher import free_port
+from commcp_runtime.launcher import local_hub, socket_dir
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture
-def port() -> int:
-    return free_port()
+def endpoint() -> Iterator[str]:
+    """A Unix-socket Zenoh endpoint in a fresh directory: whoever listens on it binds it,
+    so parallel tests never race for a port."""
+    with socket_dir() as sockets:
+        yield local_hub(sockets)
 
 
 class Children:

@@ -88,8 +88,8 @@ def test_three_robots(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_run_survives_a_robot_dying(tmp_path: Path, children: Children, port: int) -> None:
-    hub = f"tcp/127.0.0.1:{port}"
+def test_run_survives_a_robot_dying(tmp_path: Path, children: Children, endpoint: str) -> None:
+    hub = endpoint  # bound by the sim host below
     out = tmp_path / "result.json"
     common = ["--run", "lost", "--time.t_max=300", "--scene.seed=4", "--agent.log_decisions=false"]
     sim = children.start("-m", "commcp_runtime", "sim", *common, "--listen", hub, f"--output.results={out}")

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
+import itertools
 import json
 import signal
 import time
@@ -28,7 +30,9 @@ from commcp_runtime.evaluation.procs import ProcessGroup
 from commcp_runtime.evaluation.progress import Progress
 from commcp_runtime.evaluation.records import RECORDS_FILE, Record, RecordFile, make_record
 from commcp_runtime.evaluation.workers import SharedWorkers, shared_models
-from commcp_runtime.launcher import free_port
+from commcp_runtime.launcher import local_hub, socket_dir
+
+_HUBS = itertools.count()
 
 
 @dataclass(frozen=True)
@@ -37,9 +41,10 @@ class BenchOptions:
     jobs: int
     timeout_s: float
     prefork: Prefork | None = None  # None: every episode process is a fresh interpreter
+    sockets: Path = Path("/tmp")  # where episode hubs (Unix sockets) live; set by run_bench
 
 
-async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoint: str,
+async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoints: tuple[str, ...],
                       cleanup: set[asyncio.Task[None]]) -> Record:
     """One episode; once its result file is written the lane moves on while ``cleanup`` stops it."""
     from commcp_runtime.up import process_specs
@@ -48,7 +53,8 @@ async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoint: str,
     cfg = ep.config(out_json)
     start = time.monotonic()
     log = log_path.open("w", encoding="utf-8")
-    group = ProcessGroup(process_specs(cfg, free_port(), worker_endpoint), log, opts.prefork)
+    hub = local_hub(opts.sockets, f"e{next(_HUBS)}")  # bound by the episode's sim host itself
+    group = ProcessGroup(process_specs(cfg, hub, worker_endpoints), log, opts.prefork)
     try:
         await group.start()
         error = await asyncio.wait_for(_until_result(group, out_json), opts.timeout_s)
@@ -68,8 +74,10 @@ async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoint: str,
         cleanup.add(task)
         task.add_done_callback(cleanup.discard)
     code = opts.prefork.code if opts.prefork is not None else None
-    return await asyncio.to_thread(make_record, cfg, result if not error else None, error, time.monotonic() - start,
-                                   code)
+    record = await asyncio.to_thread(make_record, cfg, result if not error else None, error,
+                                     time.monotonic() - start, code)
+    record["restarts"] = group.restarts()  # processes of this episode restarted by their policy
+    return record
 
 
 def _episode_paths(ep: Episode, results_dir: Path) -> tuple[Path, Path]:
@@ -126,7 +134,7 @@ class Scheduler:
             ep = self.todo.popleft()
             self.progress.running += 1
             try:
-                record = await run_episode(ep, self.opts, self.workers.endpoint, self.cleanup)
+                record = await run_episode(ep, self.opts, self.workers.endpoints, self.cleanup)
             finally:
                 self.progress.running -= 1
             self.records.append(record)
@@ -151,7 +159,10 @@ async def run_bench(plan: list[Episode], opts: BenchOptions, replicas: int) -> i
     if not todo:
         progress.close()
         return 0
-    models = shared_models([ep.config(Path("unused.json")) for ep in _one_per_method(todo)])
+    from commcp_runtime.up import restart_policy
+
+    configs = [ep.config(Path("unused.json")) for ep in _one_per_method(todo)]
+    models, first = shared_models(configs), configs[0]
     if opts.prefork is not None:
         opts.prefork.start()  # before the workers: nothing else starts while it sets its environment
     stop = asyncio.Event()
@@ -159,9 +170,12 @@ async def run_bench(plan: list[Episode], opts: BenchOptions, replicas: int) -> i
     for signum in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(signum, stop.set)
     try:
-        async with SharedWorkers(models, replicas, opts.results_dir / "logs" / "workers.log") as workers:
-            sched = Scheduler(todo, opts, records, progress, workers)
-            interrupted = await _until_done_or_stopped(sched, min(opts.jobs, len(todo)), stop)
+        with socket_dir() as sockets:
+            log_path = opts.results_dir / "logs" / "workers.log"
+            policy = restart_policy(first, first.supervise.workers)
+            async with SharedWorkers(models, replicas, log_path, sockets, policy) as workers:
+                sched = Scheduler(todo, dataclasses.replace(opts, sockets=sockets), records, progress, workers)
+                interrupted = await _until_done_or_stopped(sched, min(opts.jobs, len(todo)), stop)
     finally:
         for signum in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(signum)

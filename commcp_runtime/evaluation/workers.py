@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import os
 import time
 from contextlib import ExitStack
 from dataclasses import dataclass, field
@@ -11,7 +12,7 @@ from pathlib import Path
 from commcp_runtime.config import ModelConfig, RunConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.evaluation.procs import ProcessGroup
-from commcp_runtime.launcher import ProcSpec, free_port, module_argv
+from commcp_runtime.launcher import ProcSpec, RestartPolicy, local_hub, module_argv
 
 READY_TEXT = "serving "
 READY_TIMEOUT_S = 300.0
@@ -28,17 +29,23 @@ def shared_models(configs: list[RunConfig]) -> list[ModelConfig]:
     return list(seen.values())
 
 
-def worker_specs(models: list[ModelConfig], replicas: int, port: int, tag: str) -> list[ProcSpec]:
-    """The first replica listens on ``port``; the others connect to it (one endpoint for agents)."""
+def worker_specs(models: list[ModelConfig], replicas: int, sockets: Path, tag: str,
+                 policy: RestartPolicy) -> tuple[list[ProcSpec], tuple[str, ...]]:
+    """Every replica listens on its own Unix socket in ``sockets`` and connects to the
+    earlier ones; agents connect to all of them, so losing any one replica (or restarting
+    it) never cuts an agent off from the others. Returns the specs and the endpoints."""
     specs: list[ProcSpec] = []
+    endpoints: list[str] = []
     for model in models:
         for _i in range(replicas):
-            bus = ["--listen", f"tcp/127.0.0.1:{port}"] if not specs else ["--connect", f"tcp/127.0.0.1:{port}"]
+            endpoint = local_hub(sockets, f"w{len(specs)}")
+            bus = ["--listen", endpoint, *(arg for e in endpoints for arg in ("--connect", e))]
             argv = module_argv("commcp_runtime", "worker", "--model", model.name, "--backend", model.backend,
                                "--replica", f"{tag}-{len(specs)}", *bus,
                                *(["--path", model.path] if model.path else []))
-            specs.append(ProcSpec(f"worker-{len(specs)}", argv))
-    return specs
+            specs.append(ProcSpec(f"worker-{len(specs)}", argv, restart=policy))
+            endpoints.append(endpoint)
+    return specs, tuple(endpoints)
 
 
 @dataclass
@@ -48,16 +55,18 @@ class SharedWorkers:
     models: list[ModelConfig]
     replicas: int
     log_path: Path
-    endpoint: str = ""
+    sockets: Path
+    policy: RestartPolicy = field(default_factory=RestartPolicy)
+    endpoints: tuple[str, ...] = ()
     group: ProcessGroup | None = None
     _stack: ExitStack = field(default_factory=ExitStack)
 
     async def __aenter__(self) -> SharedWorkers:
-        port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{port}"
+        specs, self.endpoints = worker_specs(self.models, self.replicas, self.sockets, f"bench{os.getpid()}",
+                                             self.policy)
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         log = self._stack.enter_context(self.log_path.open("w", encoding="utf-8"))
-        self.group = ProcessGroup(worker_specs(self.models, self.replicas, port, f"bench{port}"), log)
+        self.group = ProcessGroup(specs, log)
         try:
             await self.group.start()
             await self._ready(len(self.group.specs))

@@ -13,8 +13,8 @@ import logging
 import time
 from pathlib import Path
 
-from commcp_runtime.config import RerunConfig, RunConfig
-from commcp_runtime.launcher import ProcSpec, free_port, module_argv
+from commcp_runtime.config import RunConfig
+from commcp_runtime.launcher import ProcSpec, module_argv
 from commcp_runtime.viz import merge
 from commcp_runtime.viz.serve import grpc_url, web_url
 
@@ -29,16 +29,16 @@ def prepare(cfg: RunConfig) -> tuple[RunConfig, list[ProcSpec]]:
         merge.clear_parts(target)
         print(f"[up] rerun: each process saves into {merge.parts_dir(target)}/, merged into {target} at the end",
               flush=True)
-        return dataclasses.replace(cfg, rerun=RerunConfig(mode="save", target=target)), []
+        return dataclasses.replace(cfg, rerun=dataclasses.replace(cfg.rerun, mode="save", target=target)), []
     if mode != "serve":
         return cfg, []
-    grpc_port, web_port = free_port(), free_port()
+    grpc_port, web_port = cfg.rerun.grpc_port, cfg.rerun.web_port  # bound by the viewer process itself
     url = grpc_url(grpc_port)
     viewer = ProcSpec("viewer", module_argv("commcp_runtime.viz.serve", "--run", cfg.run, "--grpc-port",
                                             str(grpc_port), "--web-port", str(web_port), "--robots",
                                             ",".join(f"r{i}" for i in range(cfg.robots.count))))
     print(f"[up] rerun: open {web_url(web_port, url)} in a browser (or `rerun {url}`)", flush=True)
-    return dataclasses.replace(cfg, rerun=RerunConfig(mode="connect", target=url)), [viewer]
+    return dataclasses.replace(cfg, rerun=dataclasses.replace(cfg.rerun, mode="connect", target=url)), [viewer]
 
 
 def finish(cfg: RunConfig) -> None:

@@ -52,9 +52,8 @@ def counting(monkeypatch: pytest.MonkeyPatch) -> dict[str, int]:
     return seen
 
 
-def run_steps(port: int, coalesce: bool, steps: int = 3) -> list[tuple[object, ...]]:
+def run_steps(endpoint: str, coalesce: bool, steps: int = 3) -> list[tuple[object, ...]]:
     async def main() -> list[tuple[object, ...]]:
-        endpoint = f"tcp/127.0.0.1:{port}"
         async with await Bus.open(BusConfig(listen=(endpoint,))) as worker_bus:
             server = WorkerServer(worker_bus, OracleBackend(), "oracle", "w0")
             server.serve()
@@ -79,13 +78,13 @@ def run_steps(port: int, coalesce: bool, steps: int = 3) -> list[tuple[object, .
 
 
 def test_a_step_asks_its_prompts_in_a_few_batches_with_the_same_outcome(
-        port: int, monkeypatch: pytest.MonkeyPatch) -> None:
+        endpoint: str, monkeypatch: pytest.MonkeyPatch) -> None:
     seen = counting(monkeypatch)
-    batched = run_steps(port, coalesce=True)
+    batched = run_steps(endpoint, coalesce=True)
     batched_counts = dict(seen)
     for kind in seen:
         seen[kind] = 0
-    single = run_steps(port, coalesce=False)
+    single = run_steps(endpoint, coalesce=False)
     assert batched == single
     # one by one, 3 steps ask 20 prompts: answer and view relevance of q0 and q1, the
     # judgments of the 2 objects (first step), explore worth and direction of q0

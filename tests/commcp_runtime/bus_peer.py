@@ -8,8 +8,8 @@ from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.process import run_async
 
 
-async def serve(port: int) -> int:
-    async with await Bus.open(BusConfig(listen=(f"tcp/127.0.0.1:{port}",))) as bus:
+async def serve(endpoint: str) -> int:
+    async with await Bus.open(BusConfig(listen=(endpoint,))) as bus:
 
         async def echo(_key: str, payload: bytes) -> bytes:
             return payload[::-1]
@@ -24,4 +24,4 @@ async def serve(port: int) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(run_async(lambda: serve(int(sys.argv[1]))))
+    sys.exit(run_async(lambda: serve(sys.argv[1])))

@@ -13,23 +13,23 @@ from commcp_runtime.errors import BusError, CommCPError
 from ..conftest import Children
 
 
-def start_server(children: Children, port: int):  # type: ignore[no-untyped-def]
-    proc = children.start("-m", "tests.commcp_runtime.bus_peer", str(port))
+def start_server(children: Children, endpoint: str):  # type: ignore[no-untyped-def]
+    proc = children.start("-m", "tests.commcp_runtime.bus_peer", str(endpoint))
     assert proc.stdout is not None
     line = proc.stdout.readline()
     assert line.strip() == b"READY", (line, proc.stderr.read() if proc.poll() is not None else b"")
     return proc
 
 
-async def connect(port: int) -> Bus:
-    return await Bus.open(BusConfig(connect=(f"tcp/127.0.0.1:{port}",)))
+async def connect(endpoint: str) -> Bus:
+    return await Bus.open(BusConfig(connect=(endpoint,)))
 
 
-def test_two_processes_pub_sub_and_query(children: Children, port: int) -> None:
-    start_server(children, port)
+def test_two_processes_pub_sub_and_query(children: Children, endpoint: str) -> None:
+    start_server(children, endpoint)
 
     async def scenario() -> None:
-        async with await connect(port) as bus:
+        async with await connect(endpoint) as bus:
             await bus.wait_for_member("t/alive/*", timeout=5)
             pongs = bus.subscribe("t/pong")
             await asyncio.sleep(0.3)  # let the subscription's declaration reach the server
@@ -42,11 +42,11 @@ def test_two_processes_pub_sub_and_query(children: Children, port: int) -> None:
     asyncio.run(scenario())
 
 
-def test_killed_process_leave_seen_within_a_second(children: Children, port: int) -> None:
-    proc = start_server(children, port)
+def test_killed_process_leave_seen_within_a_second(children: Children, endpoint: str) -> None:
+    proc = start_server(children, endpoint)
 
     async def scenario() -> float:
-        async with await connect(port) as bus:
+        async with await connect(endpoint) as bus:
             watcher = bus.watch_members("t/alive/*")
             await watcher.wait_until(lambda m: len(m) == 1, timeout=5)
             start = time.perf_counter()
@@ -57,8 +57,8 @@ def test_killed_process_leave_seen_within_a_second(children: Children, port: int
     assert asyncio.run(scenario()) < 1.0
 
 
-def test_sigterm_exits_within_two_seconds(children: Children, port: int) -> None:
-    proc = start_server(children, port)
+def test_sigterm_exits_within_two_seconds(children: Children, endpoint: str) -> None:
+    proc = start_server(children, endpoint)
     start = time.perf_counter()
     os.killpg(proc.pid, signal.SIGTERM)
     assert proc.wait(timeout=5) == 0
@@ -125,8 +125,8 @@ def test_bad_config_is_rejected() -> None:
         BusConfig(connect=("localhost",))
 
 
-def test_sigusr1_dumps_tasks_and_threads_and_the_process_goes_on(children: Children, port: int) -> None:
-    proc = start_server(children, port)
+def test_sigusr1_dumps_tasks_and_threads_and_the_process_goes_on(children: Children, endpoint: str) -> None:
+    proc = start_server(children, endpoint)
     os.killpg(proc.pid, signal.SIGUSR1)
     time.sleep(1.0)
     os.killpg(proc.pid, signal.SIGTERM)
@@ -137,11 +137,10 @@ def test_sigusr1_dumps_tasks_and_threads_and_the_process_goes_on(children: Child
     assert "Current thread" in err or "Thread 0x" in err  # faulthandler's thread stacks
 
 
-def test_a_query_ends_at_its_first_reply_not_at_the_slowest_peer(port: int) -> None:
+def test_a_query_ends_at_its_first_reply_not_at_the_slowest_peer(endpoint: str) -> None:
     """A peer that holds a query (here a second, slow queryable) must not hold a served one."""
 
     async def scenario() -> tuple[bytes, float, list[bytes]]:
-        endpoint = f"tcp/127.0.0.1:{port}"
         async with await Bus.open(BusConfig(listen=(endpoint,))) as fast, \
                 await Bus.open(BusConfig(connect=(endpoint,))) as slow, \
                 await Bus.open(BusConfig(connect=(endpoint,))) as client:

@@ -13,7 +13,7 @@ import pytest
 from commcp_runtime.config import RunConfig
 from commcp_runtime.evaluation.prefork import Prefork
 from commcp_runtime.evaluation.procs import ProcessGroup
-from commcp_runtime.launcher import ProcSpec, free_port, module_argv
+from commcp_runtime.launcher import ProcSpec, module_argv
 
 ENV = {"OMP_NUM_THREADS": "1"}
 
@@ -27,9 +27,9 @@ def test_accepts_only_runtime_modules_with_the_servers_environment() -> None:
     assert not prefork.accepts(ProcSpec("other", module_argv("inference_worker"), env=ENV))
 
 
-async def _run_and_stop(log: io.StringIO, port: int) -> tuple[list[int | None], int, int]:
+async def _run_and_stop(log: io.StringIO, endpoint: str) -> tuple[list[int | None], int, int]:
     specs = [ProcSpec("help", module_argv("commcp_runtime", "--help"), env=ENV),
-             ProcSpec("router", module_argv("commcp_runtime", "router", "--listen", f"tcp/127.0.0.1:{port}"),
+             ProcSpec("router", module_argv("commcp_runtime", "router", "--listen", endpoint),
                       env=ENV),
              ProcSpec("plain", [sys.executable, "-c", "print('exec path')"])]
     group = ProcessGroup(specs, log, Prefork(dict(ENV)))
@@ -49,9 +49,9 @@ async def _run_and_stop(log: io.StringIO, port: int) -> tuple[list[int | None], 
     return [c.proc.returncode for c in group.children], session, router.pid
 
 
-def test_forked_children_log_exit_and_stop_like_execd_ones() -> None:
+def test_forked_children_log_exit_and_stop_like_execd_ones(endpoint: str) -> None:
     log = io.StringIO()
-    codes, session, router_pid = asyncio.run(_run_and_stop(log, free_port()))
+    codes, session, router_pid = asyncio.run(_run_and_stop(log, endpoint))
     assert session == router_pid and session != os.getsid(0)
     assert codes[0] == 0 and codes[2] == 0
     # SIGINT from stop(): a clean exit (130 or death by SIGINT when it lands before the handlers)

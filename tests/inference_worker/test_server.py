@@ -25,9 +25,8 @@ CONTEXT = {"kind": "object_relevance", "observed": {"category": "pillow"},
            "request": {"qid": "q0", "target_categories": ["bed"]}}  # fmt: skip
 
 
-def with_worker(port: int, scenario: Callable[[Bus, WorkerServer], Awaitable[None]]) -> None:
+def with_worker(endpoint: str, scenario: Callable[[Bus, WorkerServer], Awaitable[None]]) -> None:
     async def main() -> None:
-        endpoint = f"tcp/127.0.0.1:{port}"
         async with await Bus.open(BusConfig(listen=(endpoint,))) as worker_bus:
             server = WorkerServer(worker_bus, OracleBackend(), "oracle", "w0")
             server.serve()
@@ -38,7 +37,7 @@ def with_worker(port: int, scenario: Callable[[Bus, WorkerServer], Awaitable[Non
     asyncio.run(main())
 
 
-def test_choice_and_generate_through_the_client(port: int) -> None:
+def test_choice_and_generate_through_the_client(endpoint: str) -> None:
     async def scenario(bus: Bus, _server: WorkerServer) -> None:
         llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5)
         await llm.wait_ready(5)
@@ -53,10 +52,10 @@ def test_choice_and_generate_through_the_client(port: int) -> None:
         with pytest.raises(CommCPError, match="'kind'"):
             await llm.choice(prompt, ("A", "B"), {})
 
-    with_worker(port, scenario)
+    with_worker(endpoint, scenario)
 
 
-def test_full_queue_answers_overload(port: int) -> None:
+def test_full_queue_answers_overload(endpoint: str) -> None:
     def slow(items: list[ChoiceItem]) -> list[list[float]]:
         time.sleep(0.3)
         return [[0.5, 0.5] for _ in items]
@@ -78,7 +77,7 @@ def test_full_queue_answers_overload(port: int) -> None:
         assert len(await asyncio.gather(*calls)) == 4  # it waited for the queue, and every one got through
         await server.choices.close()
 
-    with_worker(port, scenario)
+    with_worker(endpoint, scenario)
 
 
 def counting(monkeypatch: pytest.MonkeyPatch) -> list[int]:
@@ -95,7 +94,7 @@ def counting(monkeypatch: pytest.MonkeyPatch) -> list[int]:
 
 
 def test_gathered_choices_travel_as_one_batch_with_their_own_results(
-        port: int, monkeypatch: pytest.MonkeyPatch) -> None:
+        endpoint: str, monkeypatch: pytest.MonkeyPatch) -> None:
     sizes = counting(monkeypatch)
 
     async def scenario(bus: Bus, _server: WorkerServer) -> None:
@@ -116,10 +115,10 @@ def test_gathered_choices_travel_as_one_batch_with_their_own_results(
         lone = await batched.choice(prompt, ("A", "B", "C", "D"), CONTEXT, seed=0)
         assert lone.probabilities == alone[0].probabilities and sizes == [6]  # a lone query goes plain
 
-    with_worker(port, scenario)
+    with_worker(endpoint, scenario)
 
 
-def test_a_batch_goes_whole_or_answers_overload(port: int, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_batch_goes_whole_or_answers_overload(endpoint: str, monkeypatch: pytest.MonkeyPatch) -> None:
     sizes = counting(monkeypatch)
 
     async def scenario(bus: Bus, server: WorkerServer) -> None:
@@ -134,10 +133,10 @@ def test_a_batch_goes_whole_or_answers_overload(port: int, monkeypatch: pytest.M
         assert len(ok) == 3 and sizes[-1] == 3
         await server.choices.close()
 
-    with_worker(port, scenario)
+    with_worker(endpoint, scenario)
 
 
-def test_each_image_gets_its_own_batch_and_reaches_the_backend(port: int, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_each_image_gets_its_own_batch_and_reaches_the_backend(endpoint: str, monkeypatch: pytest.MonkeyPatch) -> None:
     sizes = counting(monkeypatch)
 
     def sees(items: list[ChoiceItem]) -> list[list[float]]:
@@ -158,11 +157,10 @@ def test_each_image_gets_its_own_batch_and_reaches_the_backend(port: int, monkey
         assert sizes == [3]  # the light image's lone prompt goes as a plain query
         await server.choices.close()
 
-    with_worker(port, scenario)
+    with_worker(endpoint, scenario)
 
 
-def test_worker_process_serves_and_stops_on_sigterm(children: Children, port: int) -> None:
-    endpoint = f"tcp/127.0.0.1:{port}"
+def test_worker_process_serves_and_stops_on_sigterm(children: Children, endpoint: str) -> None:
     proc = children.start("-m", "inference_worker", "--backend", "oracle", "--model", "oracle",
                           "--replica", "p0", "--listen", endpoint)  # fmt: skip
 

@@ -23,8 +23,8 @@ def action(seq: int, kind: str, goal: tuple[float, float] = (0.0, 0.0), yaw: flo
                   answers=answers, message_seqs=(), comm_seq=-1).to_bytes()
 
 
-async def drive(port: int) -> tuple[EpisodeSpec, list[Observation], EpisodeResult]:
-    async with await Bus.open(BusConfig(connect=(f"tcp/127.0.0.1:{port}",))) as bus:
+async def drive(endpoint: str) -> tuple[EpisodeSpec, list[Observation], EpisodeResult]:
+    async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
         results = bus.subscribe(keys.results(RUN))
         await bus.wait_for_member(keys.alive_sim(RUN), timeout=60)
         spec = EpisodeSpec.from_bytes(await bus.query_one(keys.sim_episode(RUN), timeout=10))
@@ -44,10 +44,10 @@ async def drive(port: int) -> tuple[EpisodeSpec, list[Observation], EpisodeResul
 
 
 @pytest.mark.slow
-def test_sim_serves_a_benchmark_scene_to_a_client(children: Children, port: int) -> None:
-    sim = children.start("-m", "commcp_runtime", "sim", "--run", RUN, "--listen", f"tcp/127.0.0.1:{port}",
+def test_sim_serves_a_benchmark_scene_to_a_client(children: Children, endpoint: str) -> None:
+    sim = children.start("-m", "commcp_runtime", "sim", "--run", RUN, "--listen", endpoint,
                          "--robots.count=1", "--scene.seed=5")
-    spec, obs, result = asyncio.run(asyncio.wait_for(drive(port), 90))
+    spec, obs, result = asyncio.run(asyncio.wait_for(drive(endpoint), 90))
     first, moved, last = obs
     assert first.sim_time == 0.0 and first.rgb.shape == (240, 320, 3) and first.visible
     assert moved.blocked or moved.pose[0] < spec.bounds[2]  # never through the outer wall

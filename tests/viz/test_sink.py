@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import socket
 import subprocess
 import sys
 import threading
@@ -117,9 +118,19 @@ def test_full_queue_drops_the_oldest_and_never_blocks(tmp_path: Path) -> None:
     assert set(rows_on(part_path(tmp_path / "run.rrd", "r0"))) == {"p/7", "p/8", "p/9"}
 
 
-def test_unreachable_viewer_is_a_warning_not_a_block(port: int, monkeypatch: pytest.MonkeyPatch,
+def test_unreachable_viewer_is_a_warning_not_a_block(monkeypatch: pytest.MonkeyPatch,
                                                      caplog: pytest.LogCaptureFixture) -> None:
     monkeypatch.setattr(sink_module, "CONNECT_WAIT_S", 1.0)
+    closed = socket.socket()  # bound and never listening: connections to it are refused,
+    closed.bind(("127.0.0.1", 0))  # and nobody else can take the port during the test
+    port = closed.getsockname()[1]
+    try:
+        _check_unreachable(port, caplog)
+    finally:
+        closed.close()
+
+
+def _check_unreachable(port: int, caplog: pytest.LogCaptureFixture) -> None:
     sink = RerunSink("connect", f"rerun+http://127.0.0.1:{port}/proxy", "run-closed", "r0")
     start = time.perf_counter()
     for i in range(20):
