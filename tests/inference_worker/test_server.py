@@ -176,3 +176,61 @@ def test_worker_process_serves_and_stops_on_sigterm(children: Children, endpoint
     asyncio.run(scenario())
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=5) == 0
+
+
+def test_a_query_waits_for_a_replica_that_comes_back(endpoint: str) -> None:
+    """No live replica: the query waits (here 0.8 s) until one serves, then gets its answer."""
+
+    async def main() -> float:
+        async with await Bus.open(BusConfig(listen=(endpoint,))) as bus:
+            llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5, replica_wait_s=20)
+            prompt = chat(None, "Is a pillow relevant to a bed?")
+            loop = asyncio.get_running_loop()
+            start = loop.time()
+            pending = asyncio.ensure_future(llm.choice(prompt, ("A", "B", "C", "D"), CONTEXT))
+            await asyncio.sleep(0.8)
+            assert not pending.done()
+            async with await Bus.open(BusConfig(connect=(endpoint,))) as worker_bus:
+                server = WorkerServer(worker_bus, OracleBackend(), "oracle", "w-late")
+                server.serve()
+                result = await asyncio.wait_for(pending, 20)
+                await server.close()
+            assert result.oracle
+            return loop.time() - start
+
+    assert asyncio.run(main()) >= 0.8
+
+
+def test_no_replica_within_the_wait_is_one_clear_error(endpoint: str) -> None:
+    async def main() -> None:
+        async with await Bus.open(BusConfig(listen=(endpoint,))) as bus:
+            llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5, replica_wait_s=0.5)
+            with pytest.raises(CommCPError, match="no live inference replica for model 'oracle' within 0 s"):
+                await asyncio.wait_for(llm.choice(chat(None, "x"), ("A", "B"), CONTEXT), 10)
+
+    asyncio.run(main())
+
+
+def test_a_query_whose_replica_dies_goes_to_the_restarted_one(children: Children, endpoint: str) -> None:
+    """The replica process is killed while it holds a query; the same replica id comes back
+    (as a supervisor restarts it) and the query is answered, using no failed attempt."""
+    argv = ("-m", "commcp_runtime", "worker", "--model", "oracle", "--backend", "oracle", "--replica", "w0",
+            "--connect", endpoint, "--batch-window-ms", "3000")  # the first query waits 3 s in the batcher
+
+    async def main() -> None:
+        async with await Bus.open(BusConfig(listen=(endpoint,))) as bus:
+            llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=30, attempts=1, replica_wait_s=60)
+            first = children.start(*argv)
+            await llm.wait_ready(60)
+            await asyncio.sleep(0.3)
+            pending = asyncio.ensure_future(llm.choice(chat(None, "Is a pillow relevant?"), ("A", "B", "C", "D"),
+                                                       CONTEXT))
+            await asyncio.sleep(1.0)
+            first.send_signal(signal.SIGKILL)
+            first.wait(10)
+            assert not pending.done()
+            children.start(*argv)
+            result = await asyncio.wait_for(pending, 60)
+            assert result.oracle and sum(result.probabilities.values()) == pytest.approx(1)
+
+    asyncio.run(main())
