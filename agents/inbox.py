@@ -16,48 +16,33 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
-import struct
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
 from commcp_runtime.bus import Sample
 from commcp_runtime.errors import CommCPError, SchemaError
-from commcp_runtime.schema import BY_SCHEMA, Envelope
-from commcp_runtime.schema.codec import Message
+from commcp_runtime.schema import Envelope
+from commcp_runtime.schema.publications import decode_any, pack_history, unpack_history
 
 log = logging.getLogger(__name__)
 RECOVER_AFTER_S = 1.0
+RECOVER_MAX_S = 5.0  # recovery attempts back off from RECOVER_AFTER_S to this
+INFO_EVERY_S = 10.0
 Recover = Callable[[str, int, int], Awaitable[list[bytes]]]
 
-
-def pack_history(payloads: list[bytes]) -> bytes:
-    return b"".join(struct.pack("<I", len(p)) + p for p in payloads)
+__all__ = ["Inbox", "decode_any", "pack_history", "seq_ranges", "unpack_history"]
 
 
-def unpack_history(blob: bytes) -> list[bytes]:
-    out, i = [], 0
-    while i + 4 <= len(blob):
-        (n,) = struct.unpack_from("<I", blob, i)
-        out.append(blob[i + 4 : i + 4 + n])
-        i += 4 + n
-    return out
-
-
-def decode_any(payload: bytes) -> Message:
-    """Decode a payload whose schema is named in its header."""
-    if len(payload) < 8:
-        raise SchemaError("payload: too short")
-    (length,) = struct.unpack_from("<I", payload, 4)
-    try:
-        name = json.loads(payload[8 : 8 + length]).get("schema")
-    except (ValueError, AttributeError) as exc:
-        raise SchemaError(f"header: {exc}") from None
-    cls = BY_SCHEMA.get(name) if isinstance(name, str) else None
-    if cls is None:
-        raise SchemaError(f"schema: unknown {name!r}")
-    return cls.from_bytes(payload)
+def seq_ranges(seqs: list[int]) -> str:
+    """``[3, 4, 5, 9]`` as ``3..5, 9``."""
+    runs: list[list[int]] = []
+    for s in sorted(seqs):
+        if runs and runs[-1][1] == s - 1:
+            runs[-1][1] = s
+        else:
+            runs.append([s, s])
+    return ", ".join(str(a) if a == b else f"{a}..{b}" for a, b in runs)
 
 
 @dataclass
@@ -100,35 +85,66 @@ class Inbox:
         return {s: m for s, m in marks.items()
                 if self._senders.setdefault(s, _Sender()).contiguous() < m}
 
-    async def wait_for(self, marks: dict[str, int], timeout: float) -> dict[str, int]:
-        """Wait until every sender's publications up to its mark are here; returns what is missing."""
+    def missing_seqs(self, marks: dict[str, int]) -> dict[str, list[int]]:
+        """Per sender, the seqs up to its mark that have not arrived."""
+        out = {}
+        for name, mark in self._missing(marks).items():
+            sender = self._senders[name]
+            out[name] = [s for s in range(sender.used_up_to + 1, mark + 1) if s not in sender.received]
+        return out
+
+    def describe(self, marks: dict[str, int]) -> str:
+        return "; ".join(f"{name}'s seqs {seq_ranges(seqs)}" for name, seqs in sorted(self.missing_seqs(marks).items()))
+
+    async def wait_for(self, marks: dict[str, int], timeout: float,
+                       info_every: float = INFO_EVERY_S) -> dict[str, int]:
+        """Wait until every sender's publications up to its mark are here; returns what is missing.
+
+        Missing publications are asked from their senders' histories after
+        ``RECOVER_AFTER_S``, then again with a doubling pause up to ``RECOVER_MAX_S``; every
+        ``info_every`` s of waiting an info line says what it waits for.
+        """
         loop = asyncio.get_running_loop()
-        deadline = loop.time() + timeout
-        recover_at = loop.time() + RECOVER_AFTER_S
+        started = loop.time()
+        deadline = started + timeout
+        pause = RECOVER_AFTER_S
+        recover_at = started + pause
+        info_at = started + info_every
         while missing := self._missing(marks):
-            remaining = deadline - loop.time()
+            now = loop.time()
+            remaining = deadline - now
             if remaining <= 0:
                 return missing
-            if self.recover is not None and loop.time() >= recover_at:
-                await self._recover(missing)
-                recover_at = loop.time() + RECOVER_AFTER_S
+            if now >= info_at:
+                log.info("%s waits for %s (%.0f s so far, asking their senders' histories)", self.me,
+                         self.describe(marks), now - started)
+                info_at = now + info_every
+            if self.recover is not None and now >= recover_at:
+                await self._recover(missing, quiet=now - started > info_every)
+                pause = min(pause * 2, RECOVER_MAX_S)
+                recover_at = loop.time() + pause
                 continue
             self._arrived.clear()
-            wait = min(remaining, recover_at - loop.time()) if self.recover is not None else remaining
+            wake = min(deadline, info_at, recover_at if self.recover is not None else deadline)
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._arrived.wait(), max(wait, 0.0))
+                await asyncio.wait_for(self._arrived.wait(), max(wake - now, 0.0))
         return {}
 
-    async def _recover(self, missing: dict[str, int]) -> None:
+    async def _recover(self, missing: dict[str, int], quiet: bool = False) -> None:
+        """Ask each sender's history for what is missing (``quiet``: failures at debug level,
+        the periodic info line says what is still awaited)."""
         assert self.recover is not None
         for sender, mark in missing.items():
             first = self._senders[sender].contiguous() + 1
             try:
                 payloads = await self.recover(sender, first, mark)
             except CommCPError as exc:
-                log.warning("could not recover %s's publications %d..%d: %s", sender, first, mark, exc)
+                log.log(logging.DEBUG if quiet else logging.WARNING,
+                        "could not recover %s's publications %d..%d: %s", sender, first, mark, exc)
                 continue
-            log.info("recovered %d of %s's publications %d..%d from its history", len(payloads), sender, first, mark)
+            if payloads:
+                log.info("recovered %d of %s's publications %d..%d from its history", len(payloads), sender,
+                         first, mark)
             for payload in payloads:
                 self.on_payload(payload, f"{sender}/history")
 

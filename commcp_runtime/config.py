@@ -48,13 +48,21 @@ class SceneConfig:
 
 @dataclass
 class RobotsConfig:
+    """``rejoin_grace_s``: how long the sim keeps a vanished robot's place for it to come
+    back (restarted) before retiring it as lost; ``join_timeout_s``: how long it waits for a
+    robot's first action before retiring it as lost (docs/architecture.md, Faults)."""
+
     count: int = 2
     questions_per_robot: int = 3
+    rejoin_grace_s: float = 30.0
+    join_timeout_s: float = 600.0
 
     def __post_init__(self) -> None:
         _need(1 <= self.count <= 64, "robots.count", f"between 1 and 64, got {self.count}")
         _need(1 <= self.questions_per_robot <= 16, "robots.questions_per_robot",
               f"between 1 and 16, got {self.questions_per_robot}")
+        _need(self.rejoin_grace_s >= 0, "robots.rejoin_grace_s", f">= 0 s, got {self.rejoin_grace_s}")
+        _need(self.join_timeout_s > 0, "robots.join_timeout_s", f"> 0 s, got {self.join_timeout_s}")
 
 
 @dataclass
@@ -88,6 +96,9 @@ class TimeConfig:
     t_max_per_sqrt_m2: float = 75.0
     step_length: float = 3.0
     barrier_timeout_s: float = 120.0
+    # sim mode: how long an agent waits for the publications an observation's marks name
+    # (asking their senders' histories meanwhile) before it fails (exit 2).
+    publication_timeout_s: float = 600.0
 
     def __post_init__(self) -> None:
         _need(self.mode in ("sim", "realtime"), "time.mode", f"sim or realtime, got {self.mode!r}")
@@ -97,6 +108,7 @@ class TimeConfig:
         _need(self.t_max_per_sqrt_m2 > 0, "time.t_max_per_sqrt_m2", "must be > 0")
         _need(0.1 <= self.step_length <= 50, "time.step_length", f"0.1..50 m, got {self.step_length}")
         _need(self.barrier_timeout_s > 0, "time.barrier_timeout_s", "must be > 0")
+        _need(self.publication_timeout_s > 0, "time.publication_timeout_s", "must be > 0")
 
     def horizon(self, area_m2: float) -> float:
         return self.t_max if self.t_max > 0 else self.t_max_per_sqrt_m2 * area_m2**0.5

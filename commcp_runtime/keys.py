@@ -44,6 +44,16 @@ def sim_step(run: str, rid: str) -> str:
     return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/step"
 
 
+def sim_rejoin(run: str, rid: str) -> str:
+    """What the sim knows of a robot's progress, for a restarted agent (``Rejoin``)."""
+    return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/rejoin"
+
+
+def sim_view(run: str, rid: str) -> str:
+    """A robot's past observation ``i`` re-rendered (payload ``i``), to rebuild its maps."""
+    return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/view"
+
+
 def robot_topic(run: str, rid: str, topic: str) -> str:
     if topic not in ROBOT_TOPICS:
         raise CommCPError(f"unknown robot topic {topic!r}; one of {', '.join(ROBOT_TOPICS)}")

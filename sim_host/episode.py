@@ -11,7 +11,15 @@ import math
 from dataclasses import dataclass, field
 
 from commcp_runtime.geometry import Pose2D, wrap_angle
-from commcp_runtime.schema import AnswerRecord, EpisodeResult, QuestionResult, QuestionSpec, RobotResult
+from commcp_runtime.schema import (
+    AnswerRecord,
+    EpisodeResult,
+    PastView,
+    QuestionResult,
+    QuestionSpec,
+    RobotEvent,
+    RobotResult,
+)
 
 TURN_RATE = math.pi / 2
 MIN_ACTION_S = 0.5
@@ -28,6 +36,17 @@ class RobotState:
     finished: bool = False
     lost: bool = False
     trajectory: list[tuple[float, float, float]] = field(default_factory=list)
+    views: list[PastView] = field(default_factory=list)  # one per observation served, for a rejoin
+    rejoins: int = 0
+    events: list[RobotEvent] = field(default_factory=list)
+
+    def event(self, kind: str, reason: str) -> RobotEvent:
+        """Record a fault event at the robot's current simulated time."""
+        ev = RobotEvent(kind=kind, sim_time=self.time, reason=reason[:256])
+        self.events.append(ev)
+        if kind == "rejoined":
+            self.rejoins += 1
+        return ev
 
 
 @dataclass
@@ -71,6 +90,12 @@ class Episode:
                                                   a.forced, a.confidence)
         return problems
 
+    def committed(self, rid: str) -> tuple[AnswerRecord, ...]:
+        """The answers to ``rid``'s own questions committed so far (what a rejoining agent restores)."""
+        return tuple(AnswerRecord(qid=qid, letter=a.letter, answered_by=a.answered_by, confidence=a.confidence,
+                                  forced=a.forced)
+                     for qid, a in self.answers.items() if self.questions[qid].owner == rid)
+
     @property
     def finished(self) -> bool:
         return all(r.finished or r.lost for r in self.robots.values())
@@ -103,7 +128,7 @@ class Episode:
     @staticmethod
     def _robot_result(r: RobotState) -> RobotResult:
         return RobotResult(rid=r.rid, path_length=r.path_length, messages_sent=r.messages_sent,
-                           steps=r.step, finish_time=r.time, lost=r.lost)
+                           steps=r.step, finish_time=r.time, lost=r.lost, rejoins=r.rejoins, events=tuple(r.events))
 
 
 def results_table(result: EpisodeResult) -> str:
@@ -119,8 +144,11 @@ def results_table(result: EpisodeResult) -> str:
         lines.append(f"{q.qid:<8} {q.owner:<5} {q.qtype:<14} {letter:<6} {q.correct_letter:<5} "
                      f"{q.answered_by or '-':<5} {t} {mark:<3}")
     for r in result.robots:
+        rejoined = f", rejoined {r.rejoins}x" if r.rejoins else ""
         lines.append(f"robot {r.rid}: path {r.path_length:.1f} m, {r.messages_sent} messages, "
-                     f"{r.steps} steps, finished at {r.finish_time:.1f} s" + (" (LOST)" if r.lost else ""))
+                     f"{r.steps} steps, finished at {r.finish_time:.1f} s{rejoined}" + (" (LOST)" if r.lost else ""))
+        for ev in r.events:
+            lines.append(f"  {ev.kind:<8} at {ev.sim_time:7.1f} s: {ev.reason}")
     lines.append(f"SR {result.success_rate:.2f}  completion {result.completion_time:.1f} s  "
                  f"NTC {result.ntc:.2f}  T_max {result.t_max:.0f} s  wall {result.wall_time_s:.1f} s"
                  + ("   (* forced answer at T_max)" if any(q.forced for q in result.questions) else ""))

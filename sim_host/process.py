@@ -1,9 +1,15 @@
 """``commcp sim``: the sim host process (world, rendering, motion, clock, scoring).
 
-Serves ``sim/episode`` and one ``sim/robot/<rid>/step`` queryable per robot, declares
-``alive/sim``, watches the robots' liveliness (a robot that vanishes leaves the schedule
-and is reported lost) and publishes the :class:`EpisodeResult` on ``results`` when every
-robot has stopped. Step queries are idempotent per ``seq``, so an agent may retry one.
+Serves ``sim/episode`` and, per robot, ``sim/robot/<rid>/step`` (idempotent per ``seq``,
+so an agent may retry one), ``.../rejoin`` and ``.../view`` (for a restarted agent),
+declares ``alive/sim``, records every robot's publications, watches the robots'
+liveliness and publishes the :class:`EpisodeResult` on ``results`` when every robot has
+stopped or was lost.
+
+A robot whose liveliness token vanishes keeps its place in the schedule for
+``robots.rejoin_grace_s``: a restarted agent asks ``rejoin`` and goes on where it was; one
+that does not come back in time is retired as lost, its questions open. Exit codes: 0,
+or ``EXIT_ALL_LOST`` (3) when every robot of the episode was lost.
 """
 
 from __future__ import annotations
@@ -15,22 +21,38 @@ import logging
 import time
 from pathlib import Path
 
+import numpy as np
+
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.geometry import Pose2D
 from commcp_runtime.process import run_async
-from commcp_runtime.schema import Action, EpisodeSpec, Observation, RobotSpec, SenderMark, TimeModel
+from commcp_runtime.schema import (
+    Action,
+    EpisodeSpec,
+    Observation,
+    PastView,
+    Rejoin,
+    RobotSpec,
+    SenderMark,
+    TimeModel,
+)
 from commcp_runtime.schema.codec import to_json
+from commcp_runtime.schema.publications import pack_history, unpack_history
 from sim_host.clock import Scheduler
 from sim_host.episode import Episode, action_duration, results_table
+from sim_host.faults import PublicationRecord
 from sim_host.loading import World, load_world
 from sim_host.navigation import MoveResult
 from sim_host.sensors import Sensors, camera_of, camera_spec
 from sim_host.viz import SimViz
 
 log = logging.getLogger("sim")
-JOIN_TIMEOUT_S = 120.0
+EXIT_ALL_LOST = 3
+RECORD_WAIT_S = 10.0  # how long a rejoin waits for the robot's reported publications to reach the record
+FILL_AFTER_S = 1.0  # a gap in a live robot's record is asked from its history after this
 
 
 class SimHost:
@@ -43,6 +65,12 @@ class SimHost:
         self.spec = self._episode_spec()
         self._steps: dict[tuple[str, int], asyncio.Task[bytes]] = {}
         self._next_seq = {rid: 0 for rid in world.starts}
+        self._comm_seq = {rid: -1 for rid in world.starts}  # highest publication seq its actions reported
+        self.record = PublicationRecord(cfg.run, list(world.starts))
+        self._grace: dict[str, asyncio.Task[None]] = {}
+        self._contact: dict[str, float] = {}  # loop time of a robot's last step or rejoin query
+        self._members: set[str] = set()
+        self._tasks: set[asyncio.Task[None]] = set()
         self.done = asyncio.Event()
         self._started = time.perf_counter()
         self.viz = SimViz(cfg, world.scene, list(world.starts), [q for q, _ in world.questions])
@@ -63,13 +91,22 @@ class SimHost:
 
     def serve(self) -> None:
         run = self.cfg.run
+        self.bus.subscribe_callback(f"{keys.run_prefix(run)}/robot/*/*", self.record.on_sample)
         self.bus.queryable(keys.sim_episode(run), self._on_episode)
         for rid in self.world.starts:
             self.bus.queryable(keys.sim_step(run, rid), self._make_step_handler(rid))
+            self.bus.queryable(keys.sim_rejoin(run, rid), self._make_rejoin_handler(rid))
+            self.bus.queryable(keys.sim_view(run, rid), self._make_view_handler(rid))
         watcher = self.bus.watch_members(keys.alive_robots(run))
-        asyncio.get_running_loop().create_task(self._watch_robots(watcher))
-        asyncio.get_running_loop().create_task(self._join_deadline())
+        self._spawn(self._watch_robots(watcher))
+        self._spawn(self._join_deadline())
         self.bus.declare_token(keys.alive_sim(run))
+
+    def _spawn(self, coro) -> asyncio.Task[None]:  # type: ignore[no-untyped-def]
+        task = asyncio.get_running_loop().create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+        return task
 
     async def _on_episode(self, _key: str, _payload: bytes) -> bytes:
         return self.spec.to_bytes()
@@ -79,6 +116,7 @@ class SimHost:
             action = Action.from_bytes(payload)
             if action.run != self.cfg.run or action.sender != rid:
                 raise CommCPError(f"step for {rid} in run {self.cfg.run} got {action.sender}@{action.run}")
+            self._contact[rid] = asyncio.get_running_loop().time()
             task = self._steps.get((rid, action.seq))
             if task is None:
                 if action.seq != self._next_seq[rid]:
@@ -99,18 +137,119 @@ class SimHost:
             if robot is None:
                 continue
             if event.joined:
+                self._members.add(rid)
                 log.info("robot %s joined", rid)
-            elif not robot.finished and not robot.lost:
-                log.warning("robot %s vanished at %.1f s: it leaves the schedule, its questions stay open",
-                            rid, robot.time)
-                self._retire(rid, lost=True)
+                grace = self._grace.pop(rid, None)
+                if grace is not None:
+                    grace.cancel()
+                    log.info("robot %s is back on the bus: its place is kept while it rejoins", rid)
+            else:
+                self._members.discard(rid)
+                if not robot.finished and not robot.lost:
+                    self._vanished(rid)
+
+    def _vanished(self, rid: str) -> None:
+        """A robot's liveliness token vanished: keep its place for the grace, then retire it."""
+        robot, grace = self.episode.robots[rid], self.cfg.robots.rejoin_grace_s
+        if rid in self._grace:
+            return
+        robot.event("vanished", f"liveliness token vanished; its place is kept {grace:g} s for it to rejoin")
+        log.warning("robot %s vanished at %.1f s: its place in the schedule is kept %g s for it to rejoin "
+                    "(robots.rejoin_grace_s)", rid, robot.time, grace)
+        self._grace[rid] = self._spawn(self._expire(rid, asyncio.get_running_loop().time(), grace))
+
+    async def _expire(self, rid: str, since: float, grace: float) -> None:
+        await asyncio.sleep(grace)
+        self._grace.pop(rid, None)
+        robot = self.episode.robots[rid]
+        back = rid in self._members or self._contact.get(rid, -1.0) > since
+        if back or robot.finished or robot.lost:
+            return
+        reason = f"did not rejoin within {grace:g} s after its process vanished"
+        robot.event("lost", reason)
+        log.warning("robot %s %s: it leaves the schedule, its questions stay open", rid, reason)
+        self._retire(rid, lost=True)
 
     async def _join_deadline(self) -> None:
-        await asyncio.sleep(JOIN_TIMEOUT_S)
+        timeout = self.cfg.robots.join_timeout_s
+        await asyncio.sleep(timeout)
         for rid, robot in self.episode.robots.items():
             if robot.step == 0 and not robot.lost and not robot.finished and self._next_seq[rid] == 0:
-                log.warning("robot %s did not start within %.0f s: run goes on without it", rid, JOIN_TIMEOUT_S)
+                reason = f"did not start within {timeout:g} s (robots.join_timeout_s)"
+                robot.event("lost", reason)
+                log.warning("robot %s %s: run goes on without it", rid, reason)
                 self._retire(rid, lost=True)
+
+    # --- rejoining --------------------------------------------------------------------------
+
+    def _make_rejoin_handler(self, rid: str):  # type: ignore[no-untyped-def]
+        async def handler(_key: str, _payload: bytes) -> bytes:
+            return (await self._rejoin(rid)).to_bytes()
+
+        return handler
+
+    async def _rejoin(self, rid: str) -> Rejoin:
+        """What a (re)started agent of ``rid`` needs: its progress, answers and publications.
+
+        A step in flight is waited for, so ``views[-1]`` is the observation the agent gets
+        again by re-sending its last action (steps are idempotent per seq).
+        """
+        robot = self.episode.robots[rid]
+        self._contact[rid] = asyncio.get_running_loop().time()
+        next_seq = self._next_seq[rid]
+        in_flight = self._steps.get((rid, next_seq - 1))
+        if in_flight is not None:
+            await asyncio.shield(in_flight)
+        if robot.lost or robot.finished:
+            state = "lost" if robot.lost else "finished"
+            reason = robot.events[-1].reason if robot.lost and robot.events else state
+        elif next_seq == 0:
+            state, reason = "fresh", "no action yet"
+        else:
+            state, reason = "rejoin", f"takes over at action {next_seq}"
+            grace = self._grace.pop(rid, None)
+            if grace is not None:
+                grace.cancel()
+            robot.event("rejoined", f"a restarted agent took over at action {next_seq}")
+            log.warning("robot %s rejoins at %.1f s (action %d, %d observations to re-render)", rid, robot.time,
+                        next_seq, len(robot.views) - 1)
+        if not await self.record.wait_contiguous(rid, self._comm_seq[rid], RECORD_WAIT_S):
+            log.warning("robot %s rejoins with publications up to %d of %d recorded: its later seqs are "
+                        "renumbered", rid, self.record.contiguous(rid), self._comm_seq[rid])
+        blob = pack_history(self.record.payloads(rid))
+        return Rejoin(run=self.cfg.run, sender="sim", seq=0, sim_time=max(robot.time, 0.0), robot=rid, state=state,
+                      next_seq=next_seq, comm_seq=self._comm_seq[rid],
+                      pose=(robot.pose.x, robot.pose.y, robot.pose.yaw), answers=self.episode.committed(rid),
+                      views=tuple(robot.views), publications=np.frombuffer(blob, dtype=np.uint8),
+                      reason=reason)
+
+    def _make_view_handler(self, rid: str):  # type: ignore[no-untyped-def]
+        async def handler(_key: str, payload: bytes) -> bytes:
+            views = self.episode.robots[rid].views
+            try:
+                i = int(payload.decode())
+                view = views[i]
+            except (ValueError, IndexError):
+                raise CommCPError(f"view query of {rid} wants an index 0..{len(views) - 1}, got "
+                                  f"{payload[:20]!r}") from None
+            return (await asyncio.to_thread(self._render, rid, view, {}, False, False, "re-rendered")).to_bytes()
+
+        return handler
+
+    async def _fill_record(self, rid: str, seq: int) -> None:
+        """Ask a live robot's history for publications the record missed (so a rejoin has them)."""
+        await asyncio.sleep(FILL_AFTER_S)
+        first = self.record.contiguous(rid) + 1
+        if first > seq:
+            return
+        try:
+            blob = await self.bus.query_one(keys.robot_history(self.cfg.run, rid), f"{first},{seq}".encode(),
+                                            timeout=5.0)
+        except CommCPError as exc:
+            log.info("could not fill %s's publications %d..%d into the record: %s", rid, first, seq, exc)
+            return
+        for payload in unpack_history(blob):
+            self.record.add(keys.robot_topic(self.cfg.run, rid, "status"), payload)
 
     # --- stepping ---------------------------------------------------------------------------
 
@@ -122,6 +261,9 @@ class SimHost:
             log.warning("%s", problem)
         self.viz.answers(self.episode, rid, robot.time, robot.step)
         t = self.scheduler.record_messages(rid, robot.time, action.message_seqs, action.comm_seq)
+        self._comm_seq[rid] = max(self._comm_seq[rid], action.comm_seq)
+        if self.record.contiguous(rid) < action.comm_seq:
+            self._spawn(self._fill_record(rid, action.comm_seq))
         robot.messages_sent += len(action.message_seqs)
         if action.kind == "stop":
             robot.time = min(t, self.t_max)
@@ -142,16 +284,23 @@ class SimHost:
     def _observation(self, rid: str, marks: dict[str, int], moved: MoveResult | None, done: bool,
                      reason: str) -> Observation:
         robot = self.episode.robots[rid]
-        sensing = self.sensors.sense(robot.pose)
         robot.trajectory.append((robot.pose.x, robot.pose.y, robot.time))
+        view = PastView(step=robot.step, sim_time=robot.time, pose=(robot.pose.x, robot.pose.y, robot.pose.yaw))
+        robot.views.append(view)
+        return self._render(rid, view, marks, bool(moved is not None and moved.blocked), done, reason)
+
+    def _render(self, rid: str, view: PastView, marks: dict[str, int], blocked: bool, done: bool,
+                reason: str) -> Observation:
+        """The observation of ``rid`` at ``view`` (rendering is a pure function of the pose)."""
+        robot = self.episode.robots[rid]
+        sensing = self.sensors.sense(Pose2D(*view.pose))
         frame = sensing.frame
         return Observation(
-            run=self.cfg.run, sender="sim", seq=robot.step, sim_time=robot.time, robot=rid, step=robot.step,
-            pose=(robot.pose.x, robot.pose.y, robot.pose.yaw), rgb=frame.rgb, depth=frame.depth,
+            run=self.cfg.run, sender="sim", seq=view.step, sim_time=view.sim_time, robot=rid, step=view.step,
+            pose=view.pose, rgb=frame.rgb, depth=frame.depth,
             instance=frame.instance_ids, visible=sensing.visible,
             marks=tuple(SenderMark(sender=s, seq=q) for s, q in sorted(marks.items())),
-            path_length=robot.path_length, blocked=bool(moved is not None and moved.blocked),
-            done=done, reason=reason,
+            path_length=robot.path_length, blocked=blocked, done=done, reason=reason,
         )
 
     def _retire(self, rid: str, lost: bool) -> None:
@@ -195,6 +344,9 @@ async def serve_sim(cfg: RunConfig, linger_s: float = 1.0) -> int:
                  len(world.questions), host.t_max, cfg.time.mode)
         await host.done.wait()
         await asyncio.sleep(linger_s)  # let the result reach subscribers before the session closes
+    if all(r.lost for r in host.episode.robots.values()):
+        log.error("every robot of run %s was lost: exit code %d", cfg.run, EXIT_ALL_LOST)
+        return EXIT_ALL_LOST
     return 0
 
 

@@ -24,9 +24,12 @@ from commcp_runtime.schema.messages import (
     GenerateReply,
     ObjectInfo,
     Observation,
+    PastView,
     QuestionResult,
     QuestionSpec,
+    Rejoin,
     Request,
+    RobotEvent,
     RobotResult,
     RobotSpec,
     SeenObject,
@@ -39,6 +42,7 @@ from commcp_runtime.schema.messages import (
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     EpisodeSpec, Action, Observation, Request, CalibratedMessage, SharedAnswer, Status,
     ChoiceQuery, ChoiceReply, ChoiceBatch, ChoiceBatchReply, GenerateQuery, GenerateReply, EpisodeResult,
+    Rejoin,
 )
 BY_SCHEMA: dict[str, type[Message]] = {cls.SCHEMA: cls for cls in MESSAGE_TYPES}
 
@@ -47,6 +51,7 @@ __all__ = [
     "Action", "AnswerRecord", "CalibratedMessage", "CameraSpec", "ChatMessage", "ChoiceBatch", "ChoiceBatchReply",
     "ChoiceOutcome", "ChoicePrompt", "ChoiceQuery",
     "ChoiceReply", "Envelope", "EpisodeResult", "EpisodeSpec", "GenerateQuery", "GenerateReply",
-    "Message", "ObjectInfo", "Observation", "QuestionResult", "QuestionSpec", "Record", "Request",
-    "RobotResult", "RobotSpec", "SeenObject", "SenderMark", "SharedAnswer", "Status", "TimeModel",
+    "Message", "ObjectInfo", "Observation", "PastView", "QuestionResult", "QuestionSpec", "Record", "Rejoin",
+    "Request", "RobotEvent", "RobotResult", "RobotSpec", "SeenObject", "SenderMark", "SharedAnswer", "Status",
+    "TimeModel",
 ]

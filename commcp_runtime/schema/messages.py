@@ -2,7 +2,9 @@
 
 Envelope: every :class:`Message` carries ``run``, ``sender``, ``seq`` (per sender, from 0)
 and ``sim_time``. Nested records (objects, questions, chat turns...) are :class:`Record`.
-Bump a message's ``SCHEMA`` version when its fields change incompatibly.
+Bump a message's ``SCHEMA`` version when its fields change incompatibly. A new field
+with a default is compatible (a payload written without it still decodes), so it keeps
+the version: ``RobotResult.rejoins`` / ``events`` were added this way.
 """
 
 from __future__ import annotations
@@ -154,6 +156,21 @@ class QuestionResult(Record):
     time_answered: float = num(-1.0, BIG)
 
 
+ROBOT_EVENTS = ("vanished", "rejoined", "lost")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotEvent(Record):
+    """A fault in a robot's episode: its process ``vanished`` (liveliness token gone), it
+    ``rejoined`` (a restarted agent took over its place) or it was retired as ``lost``.
+    ``sim_time`` is the robot's simulated time then; ``reason`` says what happened in
+    wall-clock terms (these are the episode's only wall-clock-driven facts)."""
+
+    kind: str = txt(16, choices=ROBOT_EVENTS)
+    sim_time: float = num(-1.0, BIG)
+    reason: str = txt(256)
+
+
 @dataclass(frozen=True, kw_only=True)
 class RobotResult(Record):
     rid: str = txt(ident=True)
@@ -162,6 +179,17 @@ class RobotResult(Record):
     steps: int = num(0, 2**31)
     finish_time: float = num(0.0, BIG)
     lost: bool = False
+    rejoins: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**31})
+    events: tuple[RobotEvent, ...] = items(256, empty=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PastView(Record):
+    """Where a robot stood for one of its past observations (``step``, at ``sim_time``)."""
+
+    step: int = num(0, 2**31)
+    sim_time: float = num(0.0, BIG)
+    pose: tuple[float, float, float] = num(-BIG, BIG)
 
 
 # --- messages ---------------------------------------------------------------------------
@@ -229,6 +257,34 @@ class Observation(Envelope):
             raise SchemaError(f"rgb: shape {self.rgb.shape} does not match depth {(h, w)} x 3")
         if self.instance.shape != (h, w):
             raise SchemaError(f"instance: shape {self.instance.shape} does not match depth {(h, w)}")
+
+
+REJOIN_STATES = ("fresh", "rejoin", "finished", "lost")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Rejoin(Envelope):
+    """The sim's reply to ``sim/robot/<rid>/rejoin``: what it knows of a robot's progress.
+
+    ``state``: ``fresh`` (no action yet: start from scratch), ``rejoin`` (take over at
+    ``next_seq``), ``finished`` or ``lost`` (nothing left to do). ``comm_seq``: the highest
+    publication seq the robot's actions have reported; ``publications``: every publication
+    of the robot the sim received, seqs 0.. in order, length-prefixed
+    (:func:`~commcp_runtime.schema.publications.pack_history`); ``answers``: the answers to
+    its own questions the sim has committed; ``views``: the poses of its observations so
+    far, the last being the latest one (re-rendered on ``sim/robot/<rid>/view``).
+    """
+
+    SCHEMA: ClassVar[str] = "commcp.Rejoin/1"
+    robot: str = txt(ident=True)
+    state: str = txt(16, choices=REJOIN_STATES)
+    next_seq: int = num(0, 2**31)
+    comm_seq: int = num(-1, 2**53)
+    pose: tuple[float, float, float] = num(-BIG, BIG)
+    answers: tuple[AnswerRecord, ...] = items(1024, empty=True)
+    views: tuple[PastView, ...] = items(1 << 20, empty=True)
+    publications: np.ndarray | None = array("uint8", 1, optional=True)
+    reason: str = txt(256)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -30,9 +30,12 @@ from commcp_runtime.schema import (
     Message,
     ObjectInfo,
     Observation,
+    PastView,
     QuestionResult,
     QuestionSpec,
+    Rejoin,
     Request,
+    RobotEvent,
     RobotResult,
     RobotSpec,
     SeenObject,
@@ -102,9 +105,16 @@ def samples() -> dict[type[Message], Message]:
                                                 letter="A", answered_by="r1", correct=True,
                                                 time_answered=12.0),),
                       robots=(RobotResult(rid="r0", path_length=10, messages_sent=2, steps=5,
-                                          finish_time=30),),
+                                          finish_time=30, rejoins=1,
+                                          events=(RobotEvent(kind="vanished", sim_time=12.0, reason="gone"),
+                                                  RobotEvent(kind="rejoined", sim_time=12.0, reason="back"))),),
                       success_rate=1.0, completion_time=30.0, ntc=0.04, wall_time_s=3.0,
                       backend="oracle", note=""),
+        Rejoin(**ENV, robot="r0", state="rejoin", next_seq=4, comm_seq=9, pose=(1.0, 2.0, 0.5),
+               answers=(AnswerRecord(qid="q0", letter="B", answered_by="r1", confidence=0.8),),
+               views=(PastView(step=0, sim_time=0.0, pose=(1.0, 1.0, 0.0)),
+                      PastView(step=1, sim_time=3.5, pose=(1.0, 2.0, 0.5))),
+               publications=np.frombuffer(b"\x03\x00\x00\x00abc", dtype=np.uint8), reason="takes over"),
     ]
     return {type(m): m for m in out}
 
@@ -199,3 +209,15 @@ def test_choice_batch_bad_prompt_is_named() -> None:
     bad = payload[:4] + struct.pack("<I", len(raw)) + raw + payload[8 + length :]
     with pytest.raises(SchemaError, match=r"prompts\[1\]\.options"):
         ChoiceBatch.from_bytes(bad)
+
+
+def test_a_robot_result_written_before_rejoins_existed_still_decodes() -> None:
+    """New fields with defaults keep a message's version: older payloads still decode."""
+    payload = samples()[EpisodeResult].to_bytes()
+    (n,) = struct.unpack_from("<I", payload, 4)
+    header = json.loads(payload[8 : 8 + n])
+    for robot in header["fields"]["robots"]:
+        del robot["rejoins"], robot["events"]
+    raw = json.dumps(header).encode()
+    old = EpisodeResult.from_bytes(payload[:4] + struct.pack("<I", len(raw)) + raw + payload[8 + n :])
+    assert old.robots[0].rejoins == 0 and old.robots[0].events == ()

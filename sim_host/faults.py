@@ -1,0 +1,83 @@
+"""What the sim host keeps so that a crashed robot can be restarted and rejoin its episode.
+
+:class:`PublicationRecord` holds every publication of every robot of the run as it
+arrives (request, message, answer, status), by sender and seq, so a restarted agent gets
+its own back (``Rejoin.publications``) and goes on numbering after them, and its
+``history`` queryable can serve partners what they missed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+
+from commcp_runtime import keys
+from commcp_runtime.bus import Sample
+from commcp_runtime.errors import CommCPError, SchemaError
+from commcp_runtime.schema import Envelope
+from commcp_runtime.schema.publications import decode_any
+
+log = logging.getLogger("sim")
+
+
+class PublicationRecord:
+    """Every robot's publications, by seq (first arrival kept: a seq is never reused)."""
+
+    def __init__(self, run: str, robots: list[str]) -> None:
+        self.run = run
+        self._by_robot: dict[str, dict[int, bytes]] = {rid: {} for rid in robots}
+        self._changed = asyncio.Event()
+        self.rejected = 0
+
+    def on_sample(self, sample: Sample) -> None:
+        self.add(sample.key, sample.payload)
+
+    def add(self, key: str, payload: bytes) -> None:
+        try:
+            rid = keys.robot_of_key(key)
+        except CommCPError:
+            return
+        record = self._by_robot.get(rid)
+        if record is None:
+            return
+        try:
+            msg = decode_any(payload)
+        except SchemaError as exc:
+            self.rejected += 1
+            log.warning("dropped a malformed publication on %s: %s", key, exc)
+            return
+        if not isinstance(msg, Envelope) or msg.run != self.run or msg.sender != rid:
+            return
+        record.setdefault(msg.seq, payload)
+        self._changed.set()
+
+    def contiguous(self, rid: str) -> int:
+        """The highest seq up to which every publication of ``rid`` is here (-1: none)."""
+        record, seq = self._by_robot[rid], -1
+        while seq + 1 in record:
+            seq += 1
+        return seq
+
+    def payloads(self, rid: str) -> list[bytes]:
+        """``rid``'s publications 0.. up to the first gap."""
+        record = self._by_robot[rid]
+        return [record[s] for s in range(self.contiguous(rid) + 1)]
+
+    def beyond(self, rid: str) -> list[int]:
+        """Seqs of ``rid`` that arrived after a gap (not in :meth:`payloads`)."""
+        top = self.contiguous(rid)
+        return sorted(s for s in self._by_robot[rid] if s > top)
+
+    async def wait_contiguous(self, rid: str, seq: int, timeout: float) -> bool:
+        """Wait until ``rid``'s publications up to ``seq`` are all here; False after ``timeout``."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout
+        while self.contiguous(rid) < seq:
+            remaining = deadline - loop.time()
+            if remaining <= 0:
+                return False
+            self._changed.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._changed.wait(), remaining)
+        return True
