@@ -30,6 +30,7 @@ from commcp_runtime.config import AgentConfig
 from commcp_runtime.conformal import Thresholds
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.schema import (
+    AnswerRecord,
     CalibratedMessage,
     Envelope,
     EpisodeSpec,
@@ -106,6 +107,50 @@ class AgentBrain:
     def _request(self, q: QuestionSpec, withdrawn: bool) -> Request:
         return Request(run=self.spec.run, sender=self.rid, seq=0, sim_time=0.0, qid=q.qid,
                        question=q.text, target_categories=q.target_categories, withdrawn=withdrawn)
+
+    # --- rejoining after a restart -----------------------------------------------------------
+
+    def restore(self, answers: tuple[AnswerRecord, ...], own: list[Envelope], t: float) -> None:
+        """Take back what a crashed predecessor had done, from what the sim recorded.
+
+        ``answers``: the answers to own questions the sim committed (accepted, not to be
+        committed again); ``own``: this robot's own past publications, giving the
+        (object, request) pairs already sent (``new_objects_only``), the partner
+        questions already answered and the message count. Partners' publications come
+        back through the inbox; the maps, detections and answer trackers through
+        :meth:`replay`.
+        """
+        for a in answers:
+            self.book.accepted.setdefault(a.qid, Accepted(a.letter, a.answered_by, a.confidence, a.forced, t))
+        for pub in own:
+            if isinstance(pub, CalibratedMessage):
+                self.sent_pairs.update((o.instance_id, pub.qid) for o in (*pub.relevant, *pub.possible_targets))
+                self.messages_sent += 1
+            elif isinstance(pub, SharedAnswer):
+                self.book.shared.add(pub.qid)
+
+    async def replay(self, obs: Observation) -> None:
+        """Re-live a past observation (re-rendered by the sim at its pose) without acting.
+
+        As in :meth:`think`: the frame goes into the maps, its objects into the
+        detections; each still-open own question is asked again (answer and view
+        relevance, for its tracker: the best letter so far at T_max) and, with semantic
+        values, its value prompts are asked again and written into the value map. Open
+        questions were open at every past step (an accepted answer stays), so with a
+        model whose answers depend on the query alone (the oracle, any seeded model) this
+        rebuilds the same maps and trackers. Partner questions, relevance judgments and
+        the exploration state (turns in place, given-up frontiers) are not replayed.
+        """
+        t, step = obs.sim_time, obs.step
+        self.explorer.integrate(obs)
+        visible = list(obs.visible)
+        self.detections.add(visible)
+        own = self.book.own_open()
+        probes = await asyncio.gather(*(self._probe(q, visible, obs, t, step) for q in own))
+        for q, (answer, rel) in zip(own, probes, strict=True):
+            self.book.tracker(q.qid).update(answer, rel, t)
+        if self.method.semantic_values:
+            await self._own_values(visible, obs, t, step)
 
     # --- one step -----------------------------------------------------------------------------
 

@@ -1,19 +1,29 @@
-"""``commcp agent --robot rN``: one robot as its own process on the bus."""
+"""``commcp agent --robot rN``: one robot as its own process on the bus.
+
+A restarted agent (same argv) asks the sim what it knows of its robot (``rejoin``) and,
+if the robot has acted, takes over where it was: own publications (seq numbering and the
+``history`` it serves), committed answers, the latest observation, and its maps rebuilt
+from its past observations re-rendered by the sim. The agent watches ``alive/sim`` and
+stops with exit code 2 and one line when the sim host is gone. See docs/architecture.md,
+"Faults".
+"""
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import dataclasses
 import logging
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from agents.agent import AgentBrain, Outgoing
 from agents.communication import RelevanceJudge
 from agents.exploration import Decision
-from agents.inbox import Inbox, pack_history, unpack_history
+from agents.inbox import Inbox, decode_any, pack_history, unpack_history
 from agents.methods import Method, method
 from agents.seeds import derive_seed
 from agents.vision import VisionModel
@@ -25,12 +35,22 @@ from commcp_runtime.conformal import Thresholds
 from commcp_runtime.errors import BusError, CommCPError
 from commcp_runtime.inference import InferenceClient
 from commcp_runtime.process import run_async
-from commcp_runtime.schema import Action, EpisodeSpec, Observation, SharedAnswer, Status
+from commcp_runtime.schema import (
+    Action,
+    CalibratedMessage,
+    Envelope,
+    EpisodeSpec,
+    Observation,
+    Rejoin,
+    SharedAnswer,
+    Status,
+)
 from commcp_runtime.schema.codec import Message
 
 log = logging.getLogger("agent")
 THRESHOLDS_DIR = Path(__file__).resolve().parent / "thresholds"
 STEP_ATTEMPTS = 20
+RETRY_FIRST_S, RETRY_MAX_S = 0.5, 5.0  # pause before asking the sim again, doubling
 
 
 def thresholds_path(cfg: RunConfig) -> Path:
@@ -63,18 +83,26 @@ def load_thresholds(cfg: RunConfig, m: Method) -> Thresholds | None:
     return th
 
 
+class SimGone(CommCPError):
+    """The sim host's liveliness token vanished: the episode cannot go on."""
+
+
 class AgentProcess:
     def __init__(self, cfg: RunConfig, rid: str, bus: Bus) -> None:
         self.cfg, self.rid, self.bus = cfg, rid, bus
         self.seq = 0
-        self.sent: list[bytes] = []  # every publication, by seq, for partners that missed one
+        self.sent: dict[int, bytes] = {}  # every publication, by seq, for partners that missed one
         self.inbox = Inbox(rid, cfg.run, self.recover)
         self.viz = AgentViz(cfg, rid)
+        self._sim_gone = asyncio.Event()
+        self._sim_present = False
+        self._sim_watch: asyncio.Task[None] | None = None
+        self._carry: list[int] = []  # charged seqs a crashed predecessor sent but never reported
 
     def publish(self, topic: str, msg: Message) -> int:
         stamped = dataclasses.replace(msg, seq=self.seq)  # type: ignore[type-var]
         payload = stamped.to_bytes()
-        self.sent.append(payload)
+        self.sent[self.seq] = payload
         self.bus.publish(keys.robot_topic(self.cfg.run, self.rid, topic), payload, stamped.SCHEMA)
         self.seq += 1
         return self.seq - 1
@@ -84,23 +112,42 @@ class AgentProcess:
             first, last = (int(v) for v in payload.decode().split(","))
         except ValueError:
             raise CommCPError(f"history query wants 'first,last' seqs, got {payload[:40]!r}") from None
-        return pack_history(self.sent[max(first, 0) : last + 1])
+        top = min(last, self.seq - 1)
+        return pack_history([self.sent[s] for s in range(max(first, 0), top + 1) if s in self.sent])
 
     async def recover(self, sender: str, first: int, last: int) -> list[bytes]:
         key = keys.robot_history(self.cfg.run, sender)
         return unpack_history(await self.bus.query_one(key, f"{first},{last}".encode(), timeout=5.0))
 
-    async def setup(self) -> tuple[EpisodeSpec, AgentBrain]:
+    async def setup(self) -> tuple[EpisodeSpec, Rejoin, AgentBrain]:
         run = self.cfg.run
         self.bus.queryable(keys.robot_history(run, self.rid), self.serve_history)
         self.bus.declare_token(keys.alive_robot(run, self.rid))
         self.bus.subscribe_callback(f"{keys.run_prefix(run)}/robot/*/*", self.inbox.on_sample)
-        await self.bus.wait_for_member(keys.alive_sim(run), timeout=120)
+        sim = self.bus.watch_members(keys.alive_sim(run))
+        await sim.wait_until(bool, 120, what=f"the sim host of run {run} ({keys.alive_sim(run)})")
+        self._sim_present = True
+        self._sim_watch = asyncio.get_running_loop().create_task(self._watch_sim(sim))
         spec = EpisodeSpec.from_bytes(await self.bus.query_one(keys.sim_episode(run), timeout=30))
         if self.rid not in [r.rid for r in spec.robots]:
             raise CommCPError(f"robot {self.rid} is not in episode {run} (robots: {[r.rid for r in spec.robots]})")
+        rejoin = Rejoin.from_bytes(await self._ask_sim(keys.sim_rejoin(run, self.rid), b"", "the rejoin query"))
         m = method(self.cfg.agent.method)
-        return spec, await self._brain(spec, m)
+        return spec, rejoin, await self._brain(spec, m)
+
+    async def _watch_sim(self, watcher: Any) -> None:
+        """Set ``_sim_gone`` when the sim host's liveliness token vanishes."""
+        while True:
+            event = await watcher.events.get()
+            if not event.joined and not watcher.members:
+                self._sim_present = False
+                self._sim_gone.set()
+                return
+
+    def _gone(self) -> SimGone:
+        run = self.cfg.run
+        return SimGone(f"the sim host of run {run} is gone (its liveliness token {keys.alive_sim(run)} vanished): "
+                       f"robot {self.rid} stops, the episode cannot go on without it")
 
     async def _brain(self, spec: EpisodeSpec, m: Method) -> AgentBrain:
         models, seed = self.cfg.models, derive_seed(self.cfg.seed, self.rid)
@@ -115,22 +162,37 @@ class AgentProcess:
         return AgentBrain(self.rid, spec, self.cfg.agent, m, VisionModel(vlm, seed, models.vlm.send_image), judge,
                           load_thresholds(self.cfg, m), rng)
 
-    async def step(self, action: Action) -> Observation:
-        key = keys.sim_step(self.cfg.run, self.rid)
-        for attempt in range(STEP_ATTEMPTS):
+    async def _ask_sim(self, key: str, payload: bytes, what: str) -> bytes:
+        """A query to the sim host, asked again (pausing 0.5 s, doubling up to 5 s) while it
+        gets no reply; fails at once when the sim host is gone."""
+        loop, timeout, pause = asyncio.get_running_loop(), self.cfg.time.barrier_timeout_s, RETRY_FIRST_S
+        for attempt in range(1, STEP_ATTEMPTS + 1):
+            asked = loop.time()
             try:
-                return Observation.from_bytes(await self.bus.query_one(key, action.to_bytes(),
-                                                                       timeout=self.cfg.time.barrier_timeout_s))
+                return await self.bus.query_one(key, payload, timeout=timeout)
             except BusError as exc:
                 if "no reply" not in str(exc) and "completion" not in str(exc):
                     raise
-                log.info("step %d of %s waiting for the sim (attempt %d): %s", action.seq, self.rid, attempt + 1, exc)
-        raise CommCPError(f"the sim host did not answer step {action.seq} of {self.rid}")
+            if self._sim_gone.is_set() or not self._sim_present:
+                raise self._gone()
+            waited = loop.time() - asked
+            why = (f"no reply within {waited:.0f} s" if waited >= timeout else
+                   f"no sim host answered {key} (none serves it now)")
+            log.info("%s of %s: %s (attempt %d of %d); asking again in %.1f s", what, self.rid, why, attempt,
+                     STEP_ATTEMPTS, pause)
+            await asyncio.sleep(pause)
+            pause = min(pause * 2, RETRY_MAX_S)
+        raise CommCPError(f"the sim host did not answer {what} of {self.rid} in {STEP_ATTEMPTS} attempts")
+
+    async def step(self, action: Action) -> Observation:
+        key = keys.sim_step(self.cfg.run, self.rid)
+        return Observation.from_bytes(await self._ask_sim(key, action.to_bytes(), f"step {action.seq}"))
 
     def action(self, seq: int, kind: str, t: float, decision: Decision | None, brain: AgentBrain,
                charged: list[int], comm_seq: int) -> Action:
         goal = decision.goal if decision else (0.0, 0.0)
         yaw = decision.yaw if decision else 0.0
+        charged, self._carry = sorted({*self._carry, *charged}), []
         return Action(run=self.cfg.run, sender=self.rid, seq=seq, sim_time=t, kind=kind, goal=goal, goal_yaw=yaw,
                       answers=brain.book.commit(), message_seqs=tuple(charged), comm_seq=comm_seq)
 
@@ -141,11 +203,38 @@ class AgentProcess:
                 for msg in out.charged]
 
     async def run(self) -> int:
-        _spec, brain = await self.setup()
-        for req in brain.initial_requests():
-            self.publish("request", req)
-        obs = await self.step(self.action(0, "observe", 0.0, None, brain, [], self.seq - 1))
-        seq = 1
+        """The robot's episode; stops with :class:`SimGone` as soon as the sim host vanishes."""
+        main = asyncio.ensure_future(self._episode())
+        gone = asyncio.ensure_future(self._sim_gone.wait())
+        try:
+            await asyncio.wait({main, gone}, return_when=asyncio.FIRST_COMPLETED)
+            if not main.done():
+                main.cancel()
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await main
+                raise self._gone()
+            return main.result()
+        finally:
+            for task in (main, gone):
+                task.cancel()
+
+    async def _episode(self) -> int:
+        _spec, rejoin, brain = await self.setup()
+        own = self._restore_publications(rejoin)
+        if rejoin.state == "finished":
+            log.info("%s already stopped in run %s: nothing to do", self.rid, self.cfg.run)
+            return 0
+        if rejoin.state == "lost":
+            raise CommCPError(f"robot {self.rid} was retired as lost from run {self.cfg.run} ({rejoin.reason}); "
+                              "it cannot rejoin")
+        if rejoin.state == "rejoin":
+            obs = await self._take_over(rejoin, own, brain)
+            seq = rejoin.next_seq
+        else:
+            for req in brain.initial_requests():
+                self.publish("request", req)
+            obs = await self.step(self.action(0, "observe", 0.0, None, brain, [], self.seq - 1))
+            seq = 1
         while True:
             await self._receive(obs, brain)
             kind, decision, charged = await self._decide(obs, brain)
@@ -158,13 +247,56 @@ class AgentProcess:
                          brain.messages_sent)
                 return 0
 
+    # --- rejoining ------------------------------------------------------------------------
+
+    def _restore_publications(self, rejoin: Rejoin) -> list[tuple[int, Envelope]]:
+        """Own publications the sim recorded: served again as history, seq numbering goes on after them."""
+        blob = rejoin.publications.tobytes() if rejoin.publications is not None else b""
+        own: list[tuple[int, Envelope]] = []
+        for payload in unpack_history(blob):
+            msg = decode_any(payload)
+            if isinstance(msg, Envelope) and msg.sender == self.rid:
+                self.sent[msg.seq] = payload
+                own.append((msg.seq, msg))
+        self.seq = max([self.seq, rejoin.comm_seq + 1, *(s + 1 for s, _ in own)])
+        if own:
+            log.info("%s: %d own publications restored from the sim (seq goes on at %d)", self.rid, len(own),
+                     self.seq)
+        return own
+
+    async def _take_over(self, rejoin: Rejoin, own: list[tuple[int, Envelope]], brain: AgentBrain) -> Observation:
+        """Restore the brain, get the latest observation again and re-live the past ones."""
+        brain.restore(rejoin.answers, [m for _, m in own], rejoin.sim_time)
+        # Sent by the predecessor after its last action: charged with the next one.
+        self._carry = [s for s, m in own if s > rejoin.comm_seq and isinstance(m, CalibratedMessage | SharedAnswer)]
+        last = rejoin.next_seq - 1
+        latest = await self.step(Action(run=self.cfg.run, sender=self.rid, seq=last, sim_time=rejoin.sim_time,
+                                        kind="observe", goal=(0.0, 0.0), goal_yaw=0.0, answers=(), message_seqs=(),
+                                        comm_seq=-1))
+        view_key = keys.sim_view(self.cfg.run, self.rid)
+        for i in range(len(rejoin.views) - 1):
+            past = Observation.from_bytes(await self._ask_sim(view_key, str(i).encode(), f"view {i}"))
+            await brain.replay(past)
+        if self.cfg.time.mode == "realtime":  # no marks to recover by: ask partners for everything
+            for r in brain.spec.robots:
+                if r.rid != self.rid:
+                    with contextlib.suppress(CommCPError):
+                        for payload in await self.recover(r.rid, 0, 2**31):
+                            self.inbox.on_payload(payload, f"{r.rid}/history")
+        log.warning("%s rejoined run %s at %.1f s: action %d, %d committed answers, %d own publications, "
+                    "%d past views re-rendered into its maps", self.rid, self.cfg.run, latest.sim_time,
+                    rejoin.next_seq, len(rejoin.answers), len(own), len(rejoin.views) - 1)
+        return latest
+
     async def _receive(self, obs: Observation, brain: AgentBrain) -> None:
         sim_mode = self.cfg.time.mode == "sim"
         marks = {m.sender: m.seq for m in obs.marks}
-        missing = await self.inbox.wait_for(marks, timeout=30.0) if sim_mode else {}
-        if missing:
-            log.warning("%s: publications up to %s did not arrive within 30 s; going on without them", self.rid,
-                        missing)
+        if sim_mode:
+            limit = self.cfg.time.publication_timeout_s
+            if await self.inbox.wait_for(marks, timeout=limit):
+                raise CommCPError(f"{self.rid}: publications never arrived within {limit:g} s "
+                                  f"(time.publication_timeout_s): {self.inbox.describe(marks)}; step {obs.step} "
+                                  "cannot go on without them")
         publications = self.inbox.take(marks if sim_mode else None)
         self.viz.received(publications, obs)
         brain.receive(publications, obs.sim_time)
