@@ -1,0 +1,101 @@
+"""A restarted agent takes back what its predecessor did, and waits loudly for publications."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+
+import numpy as np
+import pytest
+
+from agents.agent import AgentBrain
+from agents.inbox import Inbox, seq_ranges
+from agents.methods import METHODS
+from agents.process import AgentProcess
+from commcp_runtime.config import AgentConfig, RunConfig
+from commcp_runtime.schema import (
+    AnswerRecord,
+    CalibratedMessage,
+    Rejoin,
+    Request,
+    SeenObject,
+    SharedAnswer,
+)
+from commcp_runtime.schema.publications import pack_history, unpack_history
+
+from .helpers import episode
+
+
+def brain() -> AgentBrain:
+    return AgentBrain("r0", episode(), AgentConfig(), METHODS["commcp"], vision=None,  # type: ignore[arg-type]
+                      judge=None, thresholds=None, rng=np.random.default_rng(0), use_tsdf=False)
+
+
+def message(seq: int) -> CalibratedMessage:
+    seen = SeenObject(category="tv", colour="black", position=(1.0, 2.0), probability=0.9, instance_id=7)
+    return CalibratedMessage(run="t", sender="r0", seq=seq, sim_time=3.0, recipient="r1", qid="q1", target="tv",
+                             relevant=(), possible_targets=(seen,), position=(1.0, 2.0), text="I see tv",
+                             filter="conformal")
+
+
+def answer(seq: int) -> SharedAnswer:
+    return SharedAnswer(run="t", sender="r0", seq=seq, sim_time=3.0, owner="r1", qid="q1", letter="B",
+                        confidence=0.95, probabilities=(), relevance=0.0)
+
+
+def test_restore_takes_back_committed_answers_and_what_was_sent() -> None:
+    b = brain()
+    b.restore((AnswerRecord(qid="q0", letter="C", answered_by="r1", confidence=0.93),), [message(1), answer(2)], 9.0)
+    assert b.book.accepted["q0"].letter == "C" and b.book.accepted["q0"].by == "r1"
+    assert b.book.commit() == ()  # committed already: not sent to the sim again
+    assert b.book.own_open() == []
+    assert (7, "q1") in b.sent_pairs and b.messages_sent == 1  # new_objects_only: not sent again
+    assert "q1" in b.book.shared  # the partner's question already answered
+
+
+class NoBus:
+    def publish(self, *_args: object, **_kw: object) -> None:
+        pass
+
+
+def test_a_restarted_process_serves_its_restored_publications_and_numbers_on() -> None:
+    req = Request(run="t", sender="r0", seq=0, sim_time=0.0, qid="q0", question="?", target_categories=("pillow",))
+    payloads = [req.to_bytes(), message(1).to_bytes(), answer(2).to_bytes()]
+    rejoin = Rejoin(run="t", sender="sim", seq=0, sim_time=3.0, robot="r0", state="rejoin", next_seq=3, comm_seq=1,
+                    pose=(1.0, 1.0, 0.0), publications=np.frombuffer(pack_history(payloads), dtype=np.uint8),
+                    reason="")
+
+    async def scenario() -> None:
+        proc = AgentProcess(RunConfig(run="t"), "r0", NoBus())  # type: ignore[arg-type]
+        own = proc._restore_publications(rejoin)
+        assert proc.seq == 3 and [s for s, _ in own] == [0, 1, 2]
+        assert unpack_history(await proc.serve_history("k", b"1,5")) == payloads[1:]
+        assert proc.publish("status", req) == 3
+        b = brain()
+        b.restore((), [m for _, m in own], 3.0)
+        proc._carry = [s for s, m in own if s > rejoin.comm_seq and isinstance(m, CalibratedMessage | SharedAnswer)]
+        assert proc.action(3, "move", 3.0, None, b, [4], 4).message_seqs == (2, 4)  # the orphan is charged
+
+    asyncio.run(scenario())
+
+
+def test_seq_ranges() -> None:
+    assert seq_ranges([9, 3, 4, 5]) == "3..5, 9" and seq_ranges([]) == ""
+
+
+def test_waiting_for_publications_says_what_it_waits_for_and_gives_up_at_the_limit(
+        caplog: pytest.LogCaptureFixture) -> None:
+    async def recover(_sender: str, _first: int, _last: int) -> list[bytes]:
+        return []
+
+    async def scenario() -> tuple[dict[str, int], str]:
+        inbox = Inbox("r0", "t", recover)
+        inbox.on_payload(Request(run="t", sender="r1", seq=0, sim_time=0.0, qid="q1", question="?",
+                                 target_categories=("tv",)).to_bytes(), "k")
+        missing = await inbox.wait_for({"r1": 3}, timeout=0.5, info_every=0.2)
+        return missing, inbox.describe({"r1": 3})
+
+    with caplog.at_level(logging.INFO, logger="agents.inbox"):
+        missing, described = asyncio.run(scenario())
+    assert missing == {"r1": 3} and described == "r1's seqs 1..3"
+    assert any("r0 waits for r1's seqs 1..3" in r.message for r in caplog.records)
