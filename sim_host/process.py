@@ -225,6 +225,7 @@ class SimHost:
 
     def _make_view_handler(self, rid: str):  # type: ignore[no-untyped-def]
         async def handler(_key: str, payload: bytes) -> bytes:
+            self._contact[rid] = asyncio.get_running_loop().time()
             views = self.episode.robots[rid].views
             try:
                 i = int(payload.decode())
