@@ -151,10 +151,12 @@ class AgentProcess:
 
     async def _brain(self, spec: EpisodeSpec, m: Method) -> AgentBrain:
         models, seed = self.cfg.models, derive_seed(self.cfg.seed, self.rid)
-        vlm = InferenceClient(self.bus, models.vlm.name, self.cfg.run, self.rid, models.vlm.timeout_s)
+        vlm = InferenceClient(self.bus, models.vlm.name, self.cfg.run, self.rid, models.vlm.timeout_s,
+                              replica_wait_s=models.vlm.replica_wait_s)
         judge = None
         if m.communicate:
-            llm = InferenceClient(self.bus, models.llm.name, self.cfg.run, self.rid, models.llm.timeout_s)
+            llm = InferenceClient(self.bus, models.llm.name, self.cfg.run, self.rid, models.llm.timeout_s,
+                                  replica_wait_s=models.llm.replica_wait_s)
             await llm.wait_ready()
             judge = RelevanceJudge(llm, seed, self.cfg.agent.skip_analysis, self.cfg.agent.judge_once)
         await vlm.wait_ready()

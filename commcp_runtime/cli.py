@@ -119,6 +119,11 @@ def _tool_parsers(sub: Any) -> None:
                     help="run: the bench once per level into RESULTS/<level>/; llm: the oracle stand-in's LLM "
                          f"profiles {', '.join(LLM_LEVELS)} (models.llm.name=<level>; each needs its thresholds "
                          "file; {level} in an override becomes the level). report detects a sweep directory")
+    ev.add_argument("--chaos-every", type=float, default=0.0, metavar="SECONDS",
+                    help="fault injection: SIGKILL a random inference worker or agent every SECONDS (0: off); "
+                         "pair with --models.replicas=2 --supervise.agents=on-failure")
+    ev.add_argument("--chaos-seed", type=int, default=0, help="seed of the chaos choices")
+    ev.add_argument("--chaos-targets", default="workers,agents", help="what chaos kills: workers, agents or both")
     ev.add_argument("--fresh-processes", action="store_true",
                     help="start each episode's sim and agents as fresh interpreters instead of forking them "
                          "from a pre-imported server (slower: about 1.8 s of imports per process)")

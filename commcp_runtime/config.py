@@ -218,7 +218,8 @@ class RerunConfig:
 @dataclass
 class SuperviseConfig:
     """Restart policies of ``commcp up`` and the bench: ``never`` or ``on-failure`` (with a
-    backoff doubling from ``backoff_s`` up to 8 s, at most ``max_restarts`` per process)."""
+    backoff doubling from ``backoff_s`` up to 8 s, at most ``max_restarts`` per process in
+    any 60 s; exit code 2 is never restarted)."""
 
     workers: str = "on-failure"
     agents: str = "never"

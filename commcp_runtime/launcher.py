@@ -9,7 +9,9 @@ Each :class:`ProcSpec` carries a :class:`RestartPolicy`, as dora and systemd hav
 ``never`` (the default), or ``on-failure``: a child that exits with a non-zero code (or is
 killed by a signal) that the supervisor did not ask for is started again with the same
 argv, after a backoff that doubles from ``backoff_s`` up to ``backoff_max_s``, at most
-``max_restarts`` times. Every loss and restart is kept in :attr:`Supervisor.events`.
+``max_restarts`` times within any ``window_s`` seconds; exit code 2 (a condition the process explained and a restart
+cannot change) is never restarted. Every loss and restart is kept in
+:attr:`Supervisor.events`.
 
 Local runs need no TCP port picked in advance: :func:`local_hub` is a Unix socket path in
 a directory the launcher made, which the listening process binds itself.
@@ -39,10 +41,16 @@ RESTART_MODES = (NEVER, ON_FAILURE)
 
 @dataclass(frozen=True)
 class RestartPolicy:
+    """``final_codes``: exit codes never restarted. A ``commcp`` process exits 2 after it
+    explained a condition a restart cannot change (bad input, its robot retired, the sim
+    host gone), as systemd's ``RestartPreventExitStatus``."""
+
     mode: str = NEVER
-    max_restarts: int = 5
+    max_restarts: int = 5  # within any window_s seconds (systemd's StartLimitBurst / IntervalSec)
+    window_s: float = 60.0
     backoff_s: float = 0.5
     backoff_max_s: float = 8.0
+    final_codes: tuple[int, ...] = (2,)
 
     def __post_init__(self) -> None:
         if self.mode not in RESTART_MODES:
@@ -50,9 +58,9 @@ class RestartPolicy:
         if self.max_restarts < 0 or self.backoff_s < 0 or self.backoff_max_s < self.backoff_s:
             raise CommCPError("restart policy: max_restarts >= 0 and 0 <= backoff_s <= backoff_max_s")
 
-    def delay(self, restarts: int) -> float:
-        """Seconds to wait before restart number ``restarts + 1``."""
-        return float(min(self.backoff_s * 2**restarts, self.backoff_max_s))
+    def delay(self, recent: int) -> float:
+        """Seconds to wait before the next restart, after ``recent`` restarts in the window."""
+        return float(min(self.backoff_s * 2**recent, self.backoff_max_s))
 
 
 @dataclass
@@ -102,6 +110,11 @@ class Child:
     restarts: int = 0
     stopped_by_us: bool = False
     final: bool = False  # exited and will not be restarted
+    restart_times: list[float] = field(default_factory=list)
+
+    def recent_restarts(self, now: float) -> int:
+        window = self.spec.restart.window_s
+        return sum(1 for t in self.restart_times if now - t < window)
 
     @property
     def failed(self) -> bool:
@@ -201,17 +214,19 @@ class Supervisor:
                 self._event(child, code, "stopped")
                 break
             policy = child.spec.restart
-            if code == 0 or policy.mode == NEVER:
+            if code == 0 or policy.mode == NEVER or code in policy.final_codes:
                 self._event(child, code, "exited")
                 break
-            if child.restarts >= policy.max_restarts:
+            recent = child.recent_restarts(time.monotonic())
+            if recent >= policy.max_restarts:
                 self._event(child, code, "gave-up")
-                self.notify(f"{child.spec.name} exited with code {code}; not restarted "
-                            f"(already restarted {child.restarts} times)")
+                self.notify(f"{child.spec.name} exited with code {code}; not restarted (already restarted "
+                            f"{recent} times in {policy.window_s:.0f} s)")
                 break
-            delay = policy.delay(child.restarts)
+            delay = policy.delay(recent)
             self.notify(f"{child.spec.name} exited with code {code}; restarting in {delay:.1f} s "
-                        f"(restart {child.restarts + 1} of at most {policy.max_restarts})")
+                        f"(restart {recent + 1} of at most {policy.max_restarts} in {policy.window_s:.0f} s)")
+            child.restart_times.append(time.monotonic())
             self._event(child, code, "restarted")
             await asyncio.sleep(delay)
             if self._stopping:

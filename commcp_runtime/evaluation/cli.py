@@ -9,8 +9,9 @@ import shlex
 import sys
 from pathlib import Path
 
-from commcp_runtime.config import METHOD_NAMES, load_config
+from commcp_runtime.config import METHOD_NAMES, RunConfig, load_config
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.evaluation.chaos import ChaosMonkey, parse_targets
 from commcp_runtime.evaluation.plan import DEFAULT_SEEDS, QUICK_SCENES, Episode, PlanSpec, build_plan, parse_methods
 from commcp_runtime.evaluation.prefork import Prefork
 from commcp_runtime.evaluation.runner import BenchOptions, run_bench
@@ -75,12 +76,31 @@ def new_prefork(args: argparse.Namespace) -> Prefork | None:
 def run_plan(plan: list[Episode], out: Path, args: argparse.Namespace, overrides: list[str],
              prefork: Prefork | None) -> int:
     """Run one plan into ``out`` (its records, logs and command line)."""
-    replicas = load_config(None, overrides).models.replicas
+    cfg = load_config(None, overrides)
+    chaos = chaos_monkey(args, out, cfg)
     print(f"[bench] {len(plan)} episodes into {out} ({args.jobs} at a time, timeout {args.timeout:.0f} s); "
           f"children's output under {out / 'logs'}", flush=True)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     log_command(out)
-    return asyncio.run(run_bench(plan, BenchOptions(out, args.jobs, args.timeout, prefork), replicas))
+    opts = BenchOptions(out, args.jobs, args.timeout, prefork, chaos=chaos)
+    return asyncio.run(run_bench(plan, opts, cfg.models.replicas))
+
+
+def chaos_monkey(args: argparse.Namespace, out: Path, cfg: RunConfig) -> ChaosMonkey | None:
+    """``--chaos-every``: the fault injector, with a warning where nothing will be restarted."""
+    every = getattr(args, "chaos_every", 0.0) or 0.0
+    if every == 0:
+        return None
+    targets = parse_targets(getattr(args, "chaos_targets", "workers,agents"))
+    if "agents" in targets and cfg.supervise.agents == "never":
+        print("[bench] warning: chaos kills agents and --supervise.agents is 'never': killed robots are lost, "
+              "not restarted", flush=True)
+    if "workers" in targets and (cfg.supervise.workers == "never" or cfg.models.replicas < 2):
+        print(f"[bench] note: chaos kills workers with {cfg.models.replicas} replica(s) and restarts "
+              f"'{cfg.supervise.workers}': queries wait for a replica (models.*.replica_wait_s)", flush=True)
+    print(f"[bench] chaos: a random {' or '.join(targets)} process is killed every {every:g} s "
+          f"(seed {args.chaos_seed})", flush=True)
+    return ChaosMonkey(every, args.chaos_seed, targets, out / "chaos.jsonl")
 
 
 def sweep_main(args: argparse.Namespace, overrides: list[str]) -> int:

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.evaluation.chaos import ChaosMonkey
 from commcp_runtime.evaluation.plan import Episode
 from commcp_runtime.evaluation.prefork import Prefork
 from commcp_runtime.evaluation.procs import ProcessGroup
@@ -42,6 +43,7 @@ class BenchOptions:
     timeout_s: float
     prefork: Prefork | None = None  # None: every episode process is a fresh interpreter
     sockets: Path = Path("/tmp")  # where episode hubs (Unix sockets) live; set by run_bench
+    chaos: ChaosMonkey | None = None  # fault injection (--chaos-every)
 
 
 async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoints: tuple[str, ...],
@@ -57,12 +59,17 @@ async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoints: tuple[s
     group = ProcessGroup(process_specs(cfg, hub, worker_endpoints), log, opts.prefork)
     try:
         await group.start()
+        if opts.chaos is not None:
+            opts.chaos.track(ep.run_id, group)
         error = await asyncio.wait_for(_until_result(group, out_json), opts.timeout_s)
     except TimeoutError:
         error = f"timed out after {opts.timeout_s:.0f} s (process groups killed)"
     except BaseException:
         await _stop_and_close(group, log)
         raise
+    finally:
+        if opts.chaos is not None:
+            opts.chaos.untrack(ep.run_id)
     result = _result(out_json)
     if not error and result is None:
         error = f"the sim wrote no result file {out_json.name}"
@@ -77,6 +84,8 @@ async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoints: tuple[s
     record = await asyncio.to_thread(make_record, cfg, result if not error else None, error,
                                      time.monotonic() - start, code)
     record["restarts"] = group.restarts()  # processes of this episode restarted by their policy
+    if opts.chaos is not None:
+        record["chaos_kills"] = opts.chaos.kills_of(ep.run_id)
     return record
 
 
@@ -175,11 +184,15 @@ async def run_bench(plan: list[Episode], opts: BenchOptions, replicas: int) -> i
             policy = restart_policy(first, first.supervise.workers)
             async with SharedWorkers(models, replicas, log_path, sockets, policy) as workers:
                 sched = Scheduler(todo, dataclasses.replace(opts, sockets=sockets), records, progress, workers)
+                if opts.chaos is not None:
+                    opts.chaos.workers = workers.group
                 interrupted = await _until_done_or_stopped(sched, min(opts.jobs, len(todo)), stop)
     finally:
         for signum in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(signum)
         progress.close()
+        if opts.chaos is not None:
+            progress.stream.write(opts.chaos.summary() + "\n")
     if interrupted:
         progress.stream.write("[bench] interrupted; every process stopped, unfinished episodes not recorded\n")
         return 130
@@ -188,7 +201,7 @@ async def run_bench(plan: list[Episode], opts: BenchOptions, replicas: int) -> i
 
 async def _until_done_or_stopped(sched: Scheduler, jobs: int, stop: asyncio.Event) -> bool:
     lanes = [asyncio.create_task(sched.lane()) for _ in range(jobs)]
-    ticker = asyncio.create_task(sched.ticker())
+    ticker = asyncio.create_task(sched.ticker() if sched.opts.chaos is None else _tick_and_strike(sched))
     stopper = asyncio.create_task(stop.wait())
     all_lanes: asyncio.Future[list[None]] = asyncio.gather(*lanes)
     try:
@@ -206,6 +219,11 @@ async def _until_done_or_stopped(sched: Scheduler, jobs: int, stop: asyncio.Even
         with contextlib.suppress(asyncio.CancelledError, Exception):
             await all_lanes  # retrieved, so asyncio does not log it as never retrieved
         await asyncio.gather(*list(sched.cleanup), return_exceptions=True)
+
+
+async def _tick_and_strike(sched: Scheduler) -> None:
+    assert sched.opts.chaos is not None
+    await asyncio.gather(sched.ticker(), sched.opts.chaos.run())
 
 
 def _one_per_method(todo: deque[Episode]) -> list[Episode]:

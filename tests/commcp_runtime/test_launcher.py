@@ -40,7 +40,7 @@ def test_on_failure_restarts_with_backoff_until_it_succeeds(tmp_path: Path) -> N
     assert [e.action for e in sup.events] == ["restarted", "restarted", "exited"]
     assert [e.code for e in sup.events] == [3, 3, 0]
     assert not sup.failed()
-    assert any("restarting in 0.1 s (restart 2 of at most 3)" in line for line in out), out
+    assert any("restarting in 0.1 s (restart 2 of at most 3 in 60 s)" in line for line in out), out
 
 
 def test_never_policy_and_exhausted_restarts_are_failures(tmp_path: Path) -> None:
@@ -52,7 +52,7 @@ def test_never_policy_and_exhausted_restarts_are_failures(tmp_path: Path) -> Non
     sup, out = asyncio.run(run_until_exit([stubborn]))
     assert sup.restarts() == {"stubborn": 3}
     assert sup.events[-1].action == "gave-up" and [c.spec.name for c in sup.failed()] == ["stubborn"]
-    assert any("not restarted (already restarted 3 times)" in line for line in out)
+    assert any("not restarted (already restarted 3 times in 60 s)" in line for line in out)
 
 
 def test_a_child_the_supervisor_stops_is_not_failed_whatever_its_code() -> None:
@@ -88,3 +88,9 @@ def test_local_hub_is_a_short_unix_socket(tmp_path: Path) -> None:
     assert local_hub(Path("/tmp/x")) == "unixsock-stream//tmp/x/hub.sock"
     with pytest.raises(CommCPError, match="too long"):
         local_hub(tmp_path / ("d" * 120))
+
+
+def test_exit_code_2_is_final_even_on_failure(tmp_path: Path) -> None:
+    spec = ProcSpec("bad-input", counting_child(tmp_path / "n", fail_times=5, code=2), restart=FAST)
+    sup, _ = asyncio.run(run_until_exit([spec]))
+    assert sup.restarts() == {} and [c.spec.name for c in sup.failed()] == ["bad-input"]

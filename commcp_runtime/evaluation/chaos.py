@@ -1,0 +1,97 @@
+"""``commcp bench run --chaos-every S``: kill a random inference worker or agent every S seconds.
+
+A fault-injection switch for checking that a bench survives the loss of any replaceable
+process (pair it with ``--models.replicas=2`` and ``--supervise.agents=on-failure``). Every
+S seconds one live process is chosen, with a generator seeded by ``--chaos-seed``, among
+the shared workers and the agents of the episodes still running, and killed with SIGKILL
+(its whole process group). Each kill is appended to ``<results>/chaos.jsonl`` and listed
+in its episode's record (``chaos_kills``); the supervisors restart what their policies say.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import os
+import random
+import signal
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from commcp_runtime.errors import CommCPError
+from commcp_runtime.launcher import Child, Supervisor
+
+TARGETS = ("workers", "agents")
+WORKERS = "workers"  # the "episode" of a kill among the shared workers
+
+
+def parse_targets(text: str) -> tuple[str, ...]:
+    targets = tuple(t.strip() for t in text.split(",") if t.strip())
+    bad = [t for t in targets if t not in TARGETS]
+    if bad or not targets:
+        raise CommCPError(f"--chaos-targets: a comma-separated subset of {', '.join(TARGETS)}, got {text!r}")
+    return targets
+
+
+@dataclass
+class ChaosMonkey:
+    every_s: float
+    seed: int
+    targets: tuple[str, ...]
+    log_path: Path
+    workers: Supervisor | None = None
+    episodes: dict[str, Supervisor] = field(default_factory=dict)
+    kills: list[dict[str, object]] = field(default_factory=list)
+    _t0: float = field(default_factory=time.monotonic)
+
+    def __post_init__(self) -> None:
+        if self.every_s <= 0:
+            raise CommCPError(f"--chaos-every must be > 0 seconds, got {self.every_s}")
+        self._rng = random.Random(self.seed)
+
+    def track(self, run_id: str, group: Supervisor) -> None:
+        self.episodes[run_id] = group
+
+    def untrack(self, run_id: str) -> None:
+        self.episodes.pop(run_id, None)
+
+    def kills_of(self, run_id: str) -> list[str]:
+        return [str(k["process"]) for k in self.kills if k["episode"] == run_id]
+
+    def candidates(self) -> list[tuple[str, Child]]:
+        out: list[tuple[str, Child]] = []
+        if WORKERS in self.targets and self.workers is not None:
+            out += [(WORKERS, c) for c in self.workers.children if c.proc.returncode is None]
+        if "agents" in self.targets:
+            for run_id in sorted(self.episodes):
+                out += [(run_id, c) for c in self.episodes[run_id].children
+                        if c.proc.returncode is None and not c.spec.primary and not c.spec.name.startswith("worker")]
+        return out
+
+    def strike(self) -> dict[str, object] | None:
+        """Kill one live candidate; the kill's record (None when there was nothing to kill)."""
+        candidates = self.candidates()
+        if not candidates:
+            return None
+        episode, child = candidates[self._rng.randrange(len(candidates))]
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(child.proc.pid, signal.SIGKILL)
+        kill: dict[str, object] = {"t_s": round(time.monotonic() - self._t0, 2), "episode": episode,
+                                   "process": child.spec.name, "pid": child.proc.pid}
+        self.kills.append(kill)
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        with self.log_path.open("a", encoding="utf-8") as fh:
+            fh.write(json.dumps(kill) + "\n")
+        return kill
+
+    async def run(self) -> None:
+        while True:
+            await asyncio.sleep(self.every_s)
+            self.strike()
+
+    def summary(self) -> str:
+        workers = sum(1 for k in self.kills if k["episode"] == WORKERS)
+        return (f"[bench] chaos: {len(self.kills)} kills ({workers} of workers, {len(self.kills) - workers} of "
+                f"agents) logged in {self.log_path}")
