@@ -1,0 +1,101 @@
+"""``commcp up`` under faults: an inference worker killed mid-episode is restarted by its
+restart policy and the episode ends exactly as an undisturbed one; a killed sim host ends
+the run within 15 s with a non-zero code."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from .conftest import Children
+from .test_end_to_end import SHORT, up, without_wall_time
+
+ORACLE_LLM = ["--models.llm.name=oracle", "--models.llm.backend=oracle", "--agent.log_decisions=true"]
+
+
+def pids_with(*words: str) -> list[int]:
+    """Processes whose command line holds every word (Linux /proc)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        text = [a.decode(errors="replace") for a in argv]
+        if all(w in text for w in words):
+            out.append(int(entry.name))
+    return out
+
+
+class Lines:
+    """Collects a child's stdout lines on a thread; waits for a line holding some text."""
+
+    def __init__(self, proc: subprocess.Popen[bytes]) -> None:
+        self.lines: list[str] = []
+        self._proc = proc
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        assert self._proc.stdout is not None
+        for raw in self._proc.stdout:
+            self.lines.append(raw.decode(errors="replace"))
+
+    def wait_for(self, text: str, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any(text in line for line in self.lines):
+                return
+            time.sleep(0.1)
+        raise AssertionError(f"{text!r} not in the output within {timeout} s:\n{''.join(self.lines[-40:])}")
+
+    def text(self) -> str:
+        self._thread.join(10)
+        return "".join(self.lines)
+
+
+def start_up(children: Children, run: str, out: Path, *args: str) -> tuple[subprocess.Popen[bytes], Lines]:
+    proc = children.start("-m", "commcp_runtime", "up", "--run", run, "--robots", "2", "--method", "commcp",
+                          *SHORT, *ORACLE_LLM, f"--output.results={out}", *args, env={"RERUN": "off"})
+    return proc, Lines(proc)
+
+
+@pytest.mark.slow
+def test_a_killed_worker_is_restarted_and_the_episode_is_unchanged(tmp_path: Path, children: Children) -> None:
+    calm, _ = up(tmp_path, "--run", "calm", "--robots", "2", "--method", "commcp", *SHORT, *ORACLE_LLM)
+    out = tmp_path / "killed.json"
+    proc, lines = start_up(children, "killed", out)
+    lines.wait_for("r0 step 3 ", 180)
+    [worker] = pids_with("worker", "--replica", "killed-0")
+    os.kill(worker, signal.SIGKILL)
+    assert proc.wait(timeout=300) == 0, lines.text()[-4000:]
+    text = lines.text()
+    assert "worker-oracle exited with code -9; restarting in" in text
+    assert "worker-oracle was restarted 1 time" in text
+    disturbed: dict[str, Any] = json.loads(out.read_text())
+    assert disturbed.pop("run") == "killed" and calm.pop("run") == "calm"
+    assert without_wall_time(disturbed) == without_wall_time(calm)
+
+
+@pytest.mark.slow
+def test_a_killed_sim_ends_the_run_within_15_s_with_a_non_zero_code(tmp_path: Path, children: Children) -> None:
+    proc, lines = start_up(children, "simdies", tmp_path / "never.json")
+    lines.wait_for("r1 step 2 ", 180)
+    [sim] = pids_with("sim", "--run=simdies")
+    os.kill(sim, signal.SIGKILL)
+    start = time.monotonic()
+    code = proc.wait(timeout=60)
+    assert time.monotonic() - start <= 15
+    assert code != 0, lines.text()[-3000:]
+    assert "sim failed with exit code -9" in lines.text()
+    assert not pids_with("--run=simdies"), "a child of the run outlived it"
