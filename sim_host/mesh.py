@@ -334,6 +334,7 @@ class MeshRenderer(render.SceneRenderer):
             np.uint8)
         self._miss_row = len(mesh.triangles)
         self.triangle_count = len(mesh.triangles)
+        self._plane_n, self._plane_c = render.triangle_planes(mesh.vertices, mesh.triangles)
 
 
 def _surfaces(mesh: MeshScene) -> NDArray[np.int8]:

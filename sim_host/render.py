@@ -140,20 +140,34 @@ class SceneRenderer:
         self._tri_rgb = np.clip(np.round(lit), 0, 255).astype(np.uint8)
         self._miss_row = len(triangles)
         self.triangle_count = len(triangles)
+        self._plane_n, self._plane_c = triangle_planes(vertices, triangles)
 
     def render(self, pose: Pose2D, camera: Camera) -> Frame:
         """RGB, depth, instance ids and surface kinds seen from ``pose``."""
         k = intrinsics(camera.width, camera.height, camera.hfov_deg)
         c2w = camera_to_world(pose, camera.height_m, camera.tilt_deg)
         cam_dirs = _camera_rays(camera.width, camera.height, camera.hfov_deg)
+        # World ray directions (z-depth = ray parameter) by element-wise float64 operations
+        # only: no BLAS product, whose rounding depends on the CPU's kernel.
+        origin, rot = c2w[:3, 3], c2w[:3, :3]
+        dirs = np.stack([rot[i, 0] * cam_dirs[0] + rot[i, 1] * cam_dirs[1] + rot[i, 2] for i in range(3)])
         rays = np.empty((cam_dirs.shape[1], 6), dtype=np.float32)
-        rays[:, :3] = c2w[:3, 3]
-        rays[:, 3:] = (c2w[:3, :3].astype(np.float32) @ cam_dirs).T
+        rays[:, :3] = origin
+        rays[:, 3:] = dirs.T
         # One thread per cast: the sim serves its robots from a thread pool and episodes run side by side.
         hits = self._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=1)
-        depth = hits["t_hit"].numpy()
-        tri = hits["primitive_ids"].numpy()
-        miss = ~(depth <= camera.max_depth_m)  # inf (no hit) compares False
+        tri = hits["primitive_ids"].numpy().astype(np.int64)
+        tri[~np.isfinite(hits["t_hit"].numpy())] = self._miss_row
+        # The ray caster only says which triangle a ray hits; its t_hit differs in the last
+        # bits between CPU instruction sets (Embree's SIMD kernels), and the agents' maps
+        # bin depth points into cells, so one bit can move a cell and change an episode.
+        # The depth is recomputed from the hit triangle's plane with IEEE-exact
+        # element-wise float64 operations, the same on every machine.
+        n = self._plane_n[:, tri]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            depth64 = (self._plane_c[tri] - _dot3(n, origin[:, None])) / _dot3(n, dirs)
+        miss = ~((depth64 > 0.0) & (depth64 <= camera.max_depth_m))  # NaN and inf compare False
+        depth = depth64.astype(np.float32)
         depth[miss] = 0.0
         tri[miss] = self._miss_row
         shape = (camera.height, camera.width)
@@ -165,6 +179,23 @@ class SceneRenderer:
             k=k,
             c2w=c2w,
         )
+
+
+def triangle_planes(vertices: NDArray[np.float32], triangles: NDArray[np.integer]
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each triangle's plane n . x = c in float64, as (n: 3 x (T + 1), c: T + 1); the last
+    column / entry (n = 0, c = inf) stands for "no hit". ``render`` takes its depth from
+    these, not from the ray caster's arithmetic."""
+    tri_v = vertices[triangles].astype(np.float64)
+    n = np.cross(tri_v[:, 1] - tri_v[:, 0], tri_v[:, 2] - tri_v[:, 0])
+    c = _dot3(n.T, tri_v[:, 0].T)
+    return np.vstack([n, np.zeros((1, 3))]).T.copy(), np.append(c, np.inf)
+
+
+def _dot3(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Row-wise a . b over the first axis of 3 x N arrays, by separate multiplies and adds
+    (no fused or blocked BLAS arithmetic, so the result is bit-identical everywhere)."""
+    return np.asarray((a[0] * b[0] + a[1] * b[1]) + a[2] * b[2])
 
 
 def pixel_counts(instance_ids: NDArray[np.int32]) -> dict[int, int]:

@@ -71,6 +71,7 @@ def start_up(children: Children, run: str, out: Path, *args: str) -> tuple[subpr
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_a_killed_worker_is_restarted_and_the_episode_is_unchanged(tmp_path: Path, children: Children) -> None:
     calm, _ = up(tmp_path, "--run", "calm", "--robots", "2", "--method", "commcp", *SHORT, *ORACLE_LLM)
     out = tmp_path / "killed.json"
@@ -88,6 +89,7 @@ def test_a_killed_worker_is_restarted_and_the_episode_is_unchanged(tmp_path: Pat
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)
 def test_a_killed_sim_ends_the_run_within_15_s_with_a_non_zero_code(tmp_path: Path, children: Children) -> None:
     proc, lines = start_up(children, "simdies", tmp_path / "never.json")
     lines.wait_for("r1 step 2 ", 180)

@@ -53,6 +53,32 @@ def _package_version() -> str:
 
 
 @functools.cache
+def platform_info() -> dict[str, str]:
+    """The machine and the numeric libraries an episode ran on: results are bit-identical
+    for the same code, config, CPU instruction set and library builds (docs: Determinism)."""
+    import platform
+
+    cpu, flags = platform.processor() or platform.machine(), ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name" and cpu in ("", platform.machine()):
+                cpu = value.strip()
+            elif key.strip() == "flags" and not flags:
+                flags = value.strip()
+    except OSError:
+        pass
+    out = {"cpu": cpu, "cpu_flags_sha256": hashlib.sha256(flags.encode()).hexdigest()[:16] if flags else "",
+           "python": platform.python_version()}
+    for lib in ("numpy", "scipy", "open3d", "eclipse-zenoh", "torch"):
+        try:
+            out[lib] = metadata.version(lib)
+        except metadata.PackageNotFoundError:
+            out[lib] = ""
+    return out
+
+
+@functools.cache
 def file_sha256(path: str) -> str:
     p = Path(path)
     return hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else ""
@@ -70,6 +96,7 @@ def provenance(cfg: RunConfig, code: dict[str, str] | None = None) -> dict[str, 
         "vlm": f"{cfg.models.vlm.backend}:{cfg.models.vlm.name}",
         "thresholds": str(th), "thresholds_sha256": file_sha256(str(th)),
         "scene_sha256": file_sha256(cfg.scene.path),
+        "platform": platform_info(),
     }
 
 

@@ -154,7 +154,7 @@ def header(all_recs: list[Record], ok: list[Record], results_dir: Path) -> list[
                  f"{len(failed)} failed (latest record per run id) in `{results_dir / RECORDS_FILE}`.",
                  f"Code: {code_versions(ok)}, commcp_runtime "
                  f"{prov.get('commcp_runtime', '?')}; thresholds `{Path(str(prov.get('thresholds', ''))).name}` "
-                 f"sha256 `{str(prov.get('thresholds_sha256', ''))[:16]}…`.", ""]
+                 f"sha256 `{str(prov.get('thresholds_sha256', ''))[:16]}…`.", *platform_line(ok), ""]
     wall = [float(r["wall_s"]) for r in ok]
     if wall:
         lines_out += [f"Per-episode wall time (processes started to result): mean {fmt(sum(wall) / len(wall), 1)} s, "
@@ -162,6 +162,19 @@ def header(all_recs: list[Record], ok: list[Record], results_dir: Path) -> list[
     for r in failed[:20]:
         lines_out.append(f"- failed: `{r['run_id']}`: {r.get('error', '')}")
     return lines_out
+
+
+def platform_line(ok: list[Record]) -> list[str]:
+    """The machines and library builds the episodes ran on (records before provenance had
+    ``platform`` say nothing)."""
+    seen = Counter(
+        ", ".join(f"{k} {v}" for k, v in sorted(plat.items()) if k != "cpu_flags_sha256" and v)
+        for r in ok if isinstance(plat := (r.get("provenance") or {}).get("platform"), dict)
+    )
+    if not seen:
+        return []
+    listed = "; ".join(f"{text} (× {n})" for text, n in seen.items())
+    return [f"Machine: {listed}."]
 
 
 def code_versions(ok: list[Record]) -> str:

@@ -86,6 +86,7 @@ def _outcome(record: dict[str, Any]) -> dict[str, Any]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(2400)
 def test_bench_survives_chaos_and_undisturbed_episodes_are_unchanged(tmp_path: Path, children: Children) -> None:
     data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
     calm, chaos = tmp_path / "calm", tmp_path / "chaos"

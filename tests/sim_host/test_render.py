@@ -114,3 +114,35 @@ def test_generated_scene_frame_types() -> None:
     assert frame.instance_ids.dtype == np.int32
     assert set(np.unique(frame.instance_ids)) <= {0} | {o.instance_id for o in scene.objects}
     assert (frame.rgb.reshape(-1, 3)[frame.depth.ravel() > 0].sum(axis=1) > 0).all()
+
+
+class _NudgedCaster:
+    """Wraps the ray caster so every ray it sees is one float32 ULP off: a stand-in for a
+    CPU whose ray-casting kernel rounds differently in the last bit."""
+
+    def __init__(self, inner: object) -> None:
+        self.inner = inner
+
+    def cast_rays(self, rays: object, nthreads: int = 0) -> object:
+        import open3d as o3d
+
+        raw = rays.numpy()  # type: ignore[attr-defined]
+        nudged = np.nextafter(raw, np.float32(np.inf)).astype(np.float32)
+        return self.inner.cast_rays(o3d.core.Tensor.from_numpy(nudged), nthreads=nthreads)  # type: ignore[attr-defined]
+
+
+def test_depth_does_not_inherit_the_ray_casters_last_bits() -> None:
+    """The agents bin depth into 0.1 m cells, so one bit of depth can move a cell and change
+    an episode on another machine. Depth comes from the hit triangle's plane, not from the
+    caster's arithmetic: a caster one ULP off leaves it bit-identical (bar a ray that now
+    hits a neighbouring triangle at an edge)."""
+    scene = generate_scene(3, "medium")
+    renderer = SceneRenderer(scene)
+    camera = Camera(160, 120, 120.0)
+    poses = [Pose2D(r.rect[0] + 1.0, r.rect[1] + 1.0, 0.7 * i) for i, r in enumerate(scene.rooms)]
+    exact = [renderer.render(p, camera).depth for p in poses]
+    renderer._raycaster = _NudgedCaster(renderer._raycaster)  # type: ignore[assignment]
+    nudged = [renderer.render(p, camera).depth for p in poses]
+    changed = sum(int((a != b).sum()) for a, b in zip(exact, nudged, strict=True))
+    total = sum(a.size for a in exact)
+    assert changed <= total * 1e-4, f"{changed} of {total} depth pixels changed"
