@@ -12,13 +12,15 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import fnmatch
 import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from commcp_runtime.errors import ConfigError
+from commcp_runtime.errors import CommCPError, ConfigError
+from commcp_runtime.inputs import read_text_file
 
 METHOD_NAMES = ("commcp", "no-cp", "com-control", "no-answer-sharing", "mmeuc", "mmfbe")
 
@@ -236,22 +238,49 @@ RETIRED_KEYS: dict[str, str] = {
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> RunConfig:
-    """Read a TOML file (optional), apply ``key.sub=value`` overrides, check everything."""
+    """Read a TOML file (optional), apply ``key.sub=value`` overrides, check everything.
+
+    Errors are ConfigErrors of one line; a problem in the file names it, as
+    ``"<path>: <key>: <problem>"`` (missing, unreadable, invalid TOML, unknown keys, wrong
+    types or values), a problem in an override names the key alone.
+    """
     data: dict[str, Any] = {}
     if path is not None:
-        try:
-            data = tomllib.loads(Path(path).read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"config file {path} does not exist") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"config file {path}: invalid TOML ({exc})") from None
-    for item in overrides:
-        _apply_override(data, item)
-    config: RunConfig = build(RunConfig, data)
+        data = read_config_file(path)
+    set_by_overrides = [_apply_override(data, item) for item in overrides]
+    try:
+        config: RunConfig = build(RunConfig, data)
+    except ConfigError as exc:
+        if path is None or _names_any(str(exc), set_by_overrides):
+            raise
+        raise ConfigError(f"{path}: {exc}") from None
     return config
 
 
-def _apply_override(data: dict[str, Any], item: str) -> None:
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """The TOML table of a configuration file; ConfigError "<path>: <problem>"."""
+    try:
+        text = read_text_file(path, "config")
+    except CommCPError as exc:
+        raise ConfigError(str(exc)) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not a config file (invalid TOML: {exc})") from None
+
+
+def _names_any(message: str, keys: list[str]) -> bool:
+    """Whether an error message is about one of ``keys``, a key inside one of them or a
+    section holding one ("camera.width/height" and "models.*.name" name several keys)."""
+    subject = message.partition(": ")[0]
+    section, _, names = subject.rpartition(".")
+    subjects = [f"{section}.{n}" if section else n for n in names.split("/")]
+    return any(fnmatch.fnmatchcase(key, s) or key.startswith(s + ".") or s.startswith(key + ".")
+               for key in keys for s in subjects)
+
+
+def _apply_override(data: dict[str, Any], item: str) -> str:
+    """Set ``item`` (``key.sub=value``) in ``data``; returns the dotted key."""
     text = item[2:] if item.startswith("--") else item
     key, sep, raw = text.partition("=")
     if not sep or not key:
@@ -264,6 +293,7 @@ def _apply_override(data: dict[str, Any], item: str) -> None:
             raise ConfigError(f"override {item!r}: {part} is not a section")
         target = nxt
     target[parts[-1]] = _RawOverride(raw)
+    return key
 
 
 @dataclass(frozen=True)

@@ -17,13 +17,14 @@ import hashlib
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import MISSING, asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.inputs import read_json_file
 
 FORMAT = "commcp.Thresholds/2"
 OLD_FORMATS = ("commcp.Thresholds/1",)  # one eps1 for both options
@@ -81,36 +82,51 @@ class Thresholds:
 
     @classmethod
     def load(cls, path: str | Path) -> Thresholds:
+        """A thresholds file of the current format; CommCPError "<path>: <problem>"
+        naming the problem (missing, not JSON, old format, missing or ill-typed fields)."""
         data = _read_format(path)
-        try:
-            out = cls(**data)
-        except TypeError as exc:
-            raise CommCPError(f"thresholds file {path}: {exc}") from None
+        missing = [f.name for f in fields(cls) if f.name not in data and f.default is MISSING]
+        unknown = sorted(set(data) - {f.name for f in fields(cls)})
+        if missing or unknown:
+            what = f"missing {', '.join(missing)}" if missing else f"unknown field(s) {', '.join(unknown)}"
+            raise CommCPError(f"{path}: {what}")
+        for name, kinds in _FIELD_TYPES.items():
+            value = data.get(name, "")
+            if not isinstance(value, kinds) or isinstance(value, bool) or (
+                    isinstance(value, float) and not math.isfinite(value)):
+                raise CommCPError(f"{path}: {name} must be {_FIELD_NAMES[kinds]}, got {value!r}")
+        out = cls(**data)
         if not (0.0 <= out.a <= 1.0 and 0.0 <= out.b <= 1.0):
-            raise CommCPError(f"thresholds file {path}: thresholds must lie in [0, 1]")
+            raise CommCPError(f"{path}: thresholds must lie in [0, 1]")
         if not (0.0 < out.eps1_a < 1.0 and 0.0 < out.eps1_b < 1.0):
-            raise CommCPError(f"thresholds file {path}: eps1_a and eps1_b must lie in (0, 1)")
+            raise CommCPError(f"{path}: eps1_a and eps1_b must lie in (0, 1)")
+        if out.n_a < 0 or out.n_b < 0:
+            raise CommCPError(f"{path}: n_a and n_b must be >= 0")
         return out
 
     def digest(self) -> str:
         return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
 
 
+_FIELD_TYPES: dict[str, type | tuple[type, ...]] = {
+    "a": (int, float), "b": (int, float), "eps1_a": (int, float), "eps1_b": (int, float),
+    "n_a": int, "n_b": int, "model": str, "backend": str, "command": str, "pairs_hash": str,
+}
+_FIELD_NAMES: dict[type | tuple[type, ...], str] = {(int, float): "a number", int: "an integer", str: "a string"}
+
+
 def _read_format(path: str | Path) -> dict[str, Any]:
     """The JSON object of a thresholds file of the current format, without its format field."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise CommCPError(f"thresholds file {path} does not exist") from None
-    except json.JSONDecodeError as exc:
-        raise CommCPError(f"thresholds file {path} is not JSON ({exc})") from None
-    found = data.pop("format", None) if isinstance(data, dict) else None
+    data = read_json_file(path, "thresholds")
+    if not isinstance(data, dict):
+        raise CommCPError(f"{path}: expected a JSON object, got a JSON {type(data).__name__}")
+    found = data.pop("format", None)
     if found in OLD_FORMATS:
         made = f" (it was made with `{data['command']}`)" if data.get("command") else ""
-        raise CommCPError(f"thresholds file {path} is an old {found} file, one eps1 for both options; "
+        raise CommCPError(f"{path}: an old {found} thresholds file, one eps1 for both options; "
                           f"re-run `commcp calibrate`{made} to write a {FORMAT} file")
     if found != FORMAT:
-        raise CommCPError(f"thresholds file {path} is not a {FORMAT} file")
+        raise CommCPError(f"{path}: not a {FORMAT} thresholds file (format {found!r})")
     return dict(data)
 
 

@@ -37,12 +37,14 @@ from numpy.typing import NDArray
 
 from commcp_runtime import household as hh
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.inputs import read_text_file
 from sim_host import render
 from sim_host.navigation import NavGrid
 from sim_host.world import grid
 from sim_host.world.model import Room, Scene, SceneObject
 
 HM3D_HEADER = "HM3D Semantic Annotations"
+MESH_SUFFIXES = (".glb", ".gltf", ".ply", ".obj")
 _FLOOR_CATEGORIES = frozenset({"floor", "rug", "carpet", "floor mat"})
 _WALL_CATEGORIES = frozenset({"wall", "ceiling", "door", "window", "doorway", "column"})
 _COLOUR_NAMES = tuple(hh.COLOURS)
@@ -73,10 +75,7 @@ class MeshScene:
 
 def read_annotations(path: str | Path) -> list[Annotation]:
     """Parse an HM3D ``semantic.txt``; CommCPError naming file and line on bad input."""
-    try:
-        lines = Path(path).read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CommCPError(f"{path}: cannot read annotations: {exc}") from None
+    lines = read_text_file(path, "annotation").splitlines()
     if not lines or lines[0].strip() != HM3D_HEADER:
         raise CommCPError(f"{path}: first line must be {HM3D_HEADER!r}")
     out = [_annotation(row, f"{path}:{i + 2}")
@@ -102,13 +101,15 @@ def _annotation(row: list[str], where: str) -> Annotation:
 
 
 def _read_mesh(path: Path) -> o3d.geometry.TriangleMesh:
-    if path.suffix.lower() not in (".glb", ".gltf", ".ply", ".obj"):
-        raise CommCPError(f"{path}: unsupported mesh format (glb, gltf, ply, obj)")
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise CommCPError(f"{path}: unsupported mesh format ({', '.join(MESH_SUFFIXES)})")
     if not path.is_file():
         raise CommCPError(f"{path}: no such mesh file")
-    mesh = o3d.io.read_triangle_mesh(path)
+    # Open3D prints its own warning for an unreadable file; the error below says it in one line.
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        mesh = o3d.io.read_triangle_mesh(path)
     if len(mesh.triangles) == 0:
-        raise CommCPError(f"{path}: no triangles could be read")
+        raise CommCPError(f"{path}: not a mesh file Open3D can read, or it has no triangles")
     return mesh
 
 

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.inputs import read_json_file
 from commcp_runtime.schema import QuestionSpec
 from sim_host.benchmark.calibration import balance, save_pairs, scene_pairs
 from sim_host.benchmark.questions import Question, generate_questions
@@ -98,14 +99,14 @@ def _question_from(item: Any, where: str) -> Question:
     return spec, str(letter)
 
 
-def load_questions(path: str | Path) -> list[Question]:
-    """(spec, correct letter) pairs of a questions file, validated."""
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise CommCPError(f"{path}: cannot read questions: {exc}") from None
+def load_questions(path: str | Path, scene_id: str | None = None) -> list[Question]:
+    """(spec, correct letter) pairs of a questions file, validated; with ``scene_id``, the
+    file must say it belongs to that scene. Errors are CommCPError "<path>: <problem>"."""
+    data = read_json_file(path, "questions")
     if not isinstance(data, dict) or data.get("format") != QUESTIONS_FORMAT:
         raise CommCPError(f"{path}: not a {QUESTIONS_FORMAT} file")
+    if scene_id is not None and data.get("scene_id") != scene_id:
+        raise CommCPError(f"{path}: the questions are for scene {data.get('scene_id')!r}, the scene is {scene_id!r}")
     items = data.get("questions")
     if not isinstance(items, list) or not items:
         raise CommCPError(f"{path}: 'questions' must be a non-empty list")

@@ -61,7 +61,7 @@ def test_bad_toml_types(tmp_path: Path) -> None:
     path.write_text("[agent\n")
     with pytest.raises(ConfigError, match="invalid TOML"):
         load_config(path)
-    with pytest.raises(ConfigError, match="does not exist"):
+    with pytest.raises(ConfigError, match=r"missing\.toml: no such config file"):
         load_config(tmp_path / "missing.toml")
 
 

@@ -65,7 +65,7 @@ def test_thresholds_file_round_trip_and_errors(tmp_path: Path) -> None:
     (tmp_path / "bad.json").write_text('{"format": "other"}')
     with pytest.raises(CommCPError, match="not a"):
         Thresholds.load(tmp_path / "bad.json")
-    with pytest.raises(CommCPError, match="does not exist"):
+    with pytest.raises(CommCPError, match="no such thresholds file"):
         Thresholds.load(tmp_path / "missing.json")
     (tmp_path / "eps.json").write_text(path.read_text().replace('"eps1_b": 0.18', '"eps1_b": 1.5'))
     with pytest.raises(CommCPError, match="eps1_a and eps1_b"):
