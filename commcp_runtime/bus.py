@@ -15,17 +15,29 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
+import os
+import socket
+import stat
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import zenoh
 
+from commcp_runtime.config import BusSection
 from commcp_runtime.errors import BusError, CommCPError
 
 log = logging.getLogger(__name__)
 
 QueryHandler = Callable[[str, bytes], Awaitable[bytes]]
+
+
+# Zenoh retries a connect endpoint it could not reach, or whose link broke, after 250 ms,
+# doubling up to 1 s: a restarted router or hub is found again within about a second.
+CONNECT_RETRY = "{period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2}"
+UNIXSOCK = "unixsock-stream/"
+UNIX_PATH_MAX = 107  # bytes of a unix socket path (sun_path holds 108 with the final NUL)
 
 
 @dataclass(frozen=True)
@@ -34,12 +46,19 @@ class BusConfig:
 
     Default: peer mode, listening on a free loopback port, multicast scouting off; peers
     find each other through the endpoints in ``connect`` (and Zenoh's gossip).
+
+    ``connect_timeout_s``: a peer or client with ``connect`` endpoints waits in
+    :meth:`Bus.open` until it reaches every one of them, and fails after this long with a
+    BusError naming them; 0 waits without limit (a peer then opens at once and goes on
+    trying in the background, a client waits for its router). A router never waits: routers
+    may start in any order. Once connected, a broken link is retried every second at most.
     """
 
     mode: str = "peer"
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
     connect: tuple[str, ...] = ()
     multicast: bool = False
+    connect_timeout_s: float = 10.0
 
     def __post_init__(self) -> None:
         if self.mode not in ("peer", "client", "router"):
@@ -47,8 +66,25 @@ class BusConfig:
         for endpoint in (*self.listen, *self.connect):
             if "/" not in endpoint:
                 raise CommCPError(f"endpoint {endpoint!r} must look like tcp/127.0.0.1:7447")
+            path = unix_socket_path(endpoint)
+            if path is not None and not 0 < len(os.fsencode(path)) <= UNIX_PATH_MAX:
+                raise CommCPError(f"endpoint {endpoint!r}: a unix socket path must have 1 to "
+                                  f"{UNIX_PATH_MAX} bytes, this one has {len(os.fsencode(path))}")
         if self.mode == "client" and not self.connect:
             raise CommCPError("client mode needs at least one --connect endpoint")
+        if not (math.isfinite(self.connect_timeout_s) and self.connect_timeout_s >= 0):
+            raise CommCPError(f"bus connect timeout must be >= 0 s, got {self.connect_timeout_s}")
+
+    @classmethod
+    def from_section(cls, section: BusSection) -> BusConfig:
+        """The bus of a run's configuration (``[bus]``)."""
+        return cls(mode=section.mode, listen=section.listen, connect=section.connect,
+                   connect_timeout_s=section.connect_timeout_s)
+
+    @property
+    def waits_for_connect(self) -> bool:
+        """Whether :meth:`Bus.open` fails when a connect endpoint stays unreachable."""
+        return bool(self.connect) and self.mode != "router" and self.connect_timeout_s > 0
 
     def to_zenoh(self) -> zenoh.Config:
         conf = zenoh.Config()
@@ -56,8 +92,44 @@ class BusConfig:
         if self.mode != "client":
             conf.insert_json5("listen/endpoints", _json_list(self.listen))
         conf.insert_json5("connect/endpoints", _json_list(self.connect))
+        if self.waits_for_connect:
+            conf.insert_json5("connect/timeout_ms", str(max(1, round(self.connect_timeout_s * 1000))))
+            conf.insert_json5("connect/exit_on_failure", "true")
+        else:  # keep trying in the background (peer, router) or wait for the router (client)
+            conf.insert_json5("connect/timeout_ms", "-1")
+            conf.insert_json5("connect/exit_on_failure", "false")
+        conf.insert_json5("connect/retry", CONNECT_RETRY)
         conf.insert_json5("scouting/multicast/enabled", "true" if self.multicast else "false")
         return conf
+
+
+def unix_socket_path(endpoint: str) -> str | None:
+    """The file of a ``unixsock-stream/<path>`` endpoint (None for other protocols)."""
+    if not endpoint.startswith(UNIXSOCK):
+        return None
+    return endpoint[len(UNIXSOCK):].split("#", 1)[0].split("?", 1)[0]
+
+
+def clear_stale_socket(endpoint: str) -> None:
+    """Before listening on a unix socket: remove its file if it is a socket nothing accepts
+    on (left by a process that was killed), refuse if something does or it is no socket."""
+    path = unix_socket_path(endpoint)
+    if path is None or not os.path.lexists(path):
+        return
+    if not stat.S_ISSOCK(os.lstat(path).st_mode):
+        raise BusError(f"cannot listen on {endpoint}: {path} exists and is not a socket")
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
+        probe.settimeout(1.0)
+        try:
+            probe.connect(path)
+        except (ConnectionRefusedError, FileNotFoundError):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(path)
+            log.info("removed the stale unix socket %s", path)
+            return
+        except OSError as exc:
+            raise BusError(f"cannot listen on {endpoint}: {path}: {exc.strerror or exc}") from None
+    raise BusError(f"cannot listen on {endpoint}: another process listens on {path}")
 
 
 def _json_list(values: tuple[str, ...]) -> str:
@@ -135,7 +207,12 @@ class Bus:
 
     @classmethod
     async def open(cls, config: BusConfig | None = None) -> Bus:
+        """Open the session; BusError (one line, naming the endpoints) when it cannot listen,
+        or cannot reach its connect endpoints within ``config.connect_timeout_s``."""
         config = config or BusConfig()
+        if config.mode != "client":
+            for endpoint in config.listen:
+                clear_stale_socket(endpoint)
         opening = asyncio.ensure_future(asyncio.to_thread(zenoh.open, config.to_zenoh()))
         try:
             session = await asyncio.shield(opening)
@@ -146,7 +223,7 @@ class Bus:
                 await asyncio.to_thread((await opening).close)
             raise
         except Exception as exc:  # zenoh raises its own ZError on bad endpoints / ports
-            raise BusError(f"cannot open Zenoh session ({config}): {exc}") from None
+            raise BusError(_open_error(config, exc)) from None
         return cls(session=session, loop=asyncio.get_running_loop())
 
     async def __aenter__(self) -> Bus:
@@ -342,6 +419,19 @@ class Bus:
         self._declared.clear()
         with contextlib.suppress(Exception):
             await asyncio.to_thread(self.session.close)
+
+
+def _open_error(config: BusConfig, exc: Exception) -> str:
+    """One line for a failed ``zenoh.open``, naming the endpoints."""
+    text = " ".join(str(exc).split())
+    text = text.split(" at /", 1)[0]  # Zenoh appends the Rust source location
+    if config.waits_for_connect and "Unable to connect" in text:
+        return (f"cannot connect to {', '.join(config.connect)}: nothing answered within "
+                f"{config.connect_timeout_s:g} s (bus.connect_timeout_s); is the process that "
+                f"listens there running?")
+    endpoints = (f"listen {', '.join(config.listen)}; " if config.mode != "client" else "") + \
+        f"connect {', '.join(config.connect) or '-'}"
+    return f"cannot open a Zenoh session ({config.mode}, {endpoints}): {text}"
 
 
 def _convert_reply(reply: Any) -> Reply:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import fnmatch
+import math
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -175,13 +176,20 @@ class ConformalConfig:
 
 @dataclass
 class BusSection:
+    """The process's Zenoh session (``commcp_runtime.bus.BusConfig``). ``connect_timeout_s``:
+    how long a peer or client waits at start for its ``connect`` endpoints before it fails
+    (0: no limit)."""
+
     mode: str = "peer"
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
     connect: tuple[str, ...] = ()
+    connect_timeout_s: float = 10.0
 
     def __post_init__(self) -> None:
         _need(self.mode in ("peer", "client", "router"), "bus.mode",
               f"peer, client or router, got {self.mode!r}")
+        _need(math.isfinite(self.connect_timeout_s) and self.connect_timeout_s >= 0, "bus.connect_timeout_s",
+              f">= 0 s (0: no limit), got {self.connect_timeout_s}")
 
 
 @dataclass
