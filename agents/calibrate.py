@@ -152,7 +152,11 @@ async def calibrate_main(cfg: RunConfig, args: argparse.Namespace) -> int:
         raise CommCPError(f"no calibration pairs under {args.data}; run `commcp benchmark generate --out {args.data}`")
     async with contextlib.AsyncExitStack() as stack:
         connect = cfg.bus.connect or (await stack.enter_async_context(worker_for(cfg)),)
-        bus = await stack.enter_async_context(await Bus.open(BusConfig(connect=tuple(connect))))
+        # A worker started here listens only once its model is loaded: no connect limit
+        # then (wait_ready below bounds the wait); an endpoint given with --connect has one.
+        timeout = cfg.bus.connect_timeout_s if cfg.bus.connect else 0.0
+        bus = await stack.enter_async_context(await Bus.open(BusConfig(connect=tuple(connect),
+                                                                       connect_timeout_s=timeout)))
         llm = InferenceClient(bus, cfg.models.llm.name, cfg.run, "calibrate", cfg.models.llm.timeout_s)
         await llm.wait_ready(timeout=180)
         judge = RelevanceJudge(llm, cfg.seed, cfg.agent.skip_analysis, judge_once=False)

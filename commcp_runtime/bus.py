@@ -19,6 +19,7 @@ import math
 import os
 import socket
 import stat
+import threading
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -213,14 +214,14 @@ class Bus:
         if config.mode != "client":
             for endpoint in config.listen:
                 clear_stale_socket(endpoint)
-        opening = asyncio.ensure_future(asyncio.to_thread(zenoh.open, config.to_zenoh()))
+        opening = _Opening(config.to_zenoh(), asyncio.get_running_loop())
         try:
-            session = await asyncio.shield(opening)
+            session = await opening.wait()
         except asyncio.CancelledError:
-            # Stopped while the session was opening (a signal during start-up): let the
-            # open finish and close the session, so the process exits cleanly.
-            with contextlib.suppress(Exception):
-                await asyncio.to_thread((await opening).close)
+            # Stopped while the session was opening (a signal during start-up, perhaps while
+            # it waits for its connect endpoints): leave the open to its daemon thread, which
+            # closes the session if it still opens, so the process exits at once.
+            opening.abandon()
             raise
         except Exception as exc:  # zenoh raises its own ZError on bad endpoints / ports
             raise BusError(_open_error(config, exc)) from None
@@ -419,6 +420,57 @@ class Bus:
         self._declared.clear()
         with contextlib.suppress(Exception):
             await asyncio.to_thread(self.session.close)
+
+
+class _Opening:
+    """``zenoh.open`` on a daemon thread (it may wait up to the connect timeout), so that a
+    process stopped meanwhile neither waits for it nor leaks the session."""
+
+    def __init__(self, conf: zenoh.Config, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+        self._done: asyncio.Future[None] = loop.create_future()
+        self._lock = threading.Lock()
+        self._session: Any = None
+        self._error: Exception | None = None
+        self._finished = self._abandoned = False
+        threading.Thread(target=self._run, args=(conf,), name="zenoh-open", daemon=True).start()
+
+    def _run(self, conf: zenoh.Config) -> None:
+        session, error = None, None
+        try:
+            session = zenoh.open(conf)
+        except Exception as exc:
+            error = exc
+        with self._lock:
+            self._session, self._error, self._finished = session, error, True
+            abandoned = self._abandoned
+        if abandoned:
+            _close_quietly(session)
+            return
+        with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
+            self._loop.call_soon_threadsafe(self._wake)
+
+    def _wake(self) -> None:
+        if not self._done.done():
+            self._done.set_result(None)
+
+    async def wait(self) -> Any:
+        await asyncio.shield(self._done)
+        if self._error is not None:
+            raise self._error
+        return self._session
+
+    def abandon(self) -> None:
+        with self._lock:
+            self._abandoned = True
+            session = self._session if self._finished else None
+        _close_quietly(session)
+
+
+def _close_quietly(session: Any) -> None:
+    if session is not None:
+        with contextlib.suppress(Exception):
+            session.close()
 
 
 def _open_error(config: BusConfig, exc: Exception) -> str:

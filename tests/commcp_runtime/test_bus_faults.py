@@ -144,6 +144,16 @@ def test_the_cli_fails_on_an_endpoint_where_nothing_listens() -> None:
     assert elapsed < 20.0, elapsed
 
 
+def test_a_process_stopped_while_it_waits_to_connect_exits_at_once(children: Children) -> None:
+    proc = children.start("-m", "commcp_runtime", "agent", "--robot", "r0", "--connect", dead_tcp_endpoint())
+    time.sleep(4.0)  # imports done: the agent waits in its connect (10 s by default)
+    assert proc.poll() is None
+    start = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=10) == 0
+    assert time.perf_counter() - start < 2.0
+
+
 # --- unix sockets -------------------------------------------------------------------------
 
 
