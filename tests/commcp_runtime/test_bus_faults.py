@@ -145,8 +145,9 @@ def test_the_cli_fails_on_an_endpoint_where_nothing_listens() -> None:
 
 
 def test_a_process_stopped_while_it_waits_to_connect_exits_at_once(children: Children) -> None:
-    proc = children.start("-m", "commcp_runtime", "agent", "--robot", "r0", "--connect", dead_tcp_endpoint())
-    time.sleep(4.0)  # imports done: the agent waits in its connect (10 s by default)
+    proc = children.start("-m", "tests.commcp_runtime.bus_connecting", dead_tcp_endpoint())
+    assert proc.stdout is not None and proc.stdout.readline().strip() == b"CONNECTING"
+    time.sleep(1.0)  # well inside its 10 s connect wait
     assert proc.poll() is None
     start = time.perf_counter()
     proc.send_signal(signal.SIGINT)
