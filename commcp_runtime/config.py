@@ -255,7 +255,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
     data: dict[str, Any] = {}
     if path is not None:
         data = read_config_file(path)
-    set_by_overrides = [_apply_override(data, item) for item in overrides]
+    set_by_overrides = [_apply_override(data, item, path) for item in overrides]
     try:
         config: RunConfig = build(RunConfig, data)
     except ConfigError as exc:
@@ -287,17 +287,22 @@ def _names_any(message: str, keys: list[str]) -> bool:
                for key in keys for s in subjects)
 
 
-def _apply_override(data: dict[str, Any], item: str) -> str:
-    """Set ``item`` (``key.sub=value``) in ``data``; returns the dotted key."""
+def _apply_override(data: dict[str, Any], item: str, path: str | Path | None = None) -> str:
+    """Set ``item`` (``key.sub=value``) in ``data`` (read from ``path``, if any); returns
+    the dotted key."""
     text = item[2:] if item.startswith("--") else item
     key, sep, raw = text.partition("=")
     if not sep or not key:
         raise ConfigError(f"override {item!r}: expected section.key=value")
     parts = key.split(".")
     target = data
-    for part in parts[:-1]:
+    for i, part in enumerate(parts[:-1]):
         nxt = target.setdefault(part, {})
         if not isinstance(nxt, dict):
+            where = ".".join(parts[: i + 1])
+            if path is not None and not isinstance(nxt, _RawOverride):
+                raise ConfigError(f"{path}: {where}: is a section; set its keys as {where}.<key>=... "
+                                  f"(override {item!r} sets one)")
             raise ConfigError(f"override {item!r}: {part} is not a section")
         target = nxt
     target[parts[-1]] = _RawOverride(raw)

@@ -25,7 +25,7 @@ CONFIG_TEXT = {
     "wrong-type": ('[agent]\ntau2 = "ten"\n', "agent.tau2: expected float"),
     "unknown-key": ('[scene]\npaht = "x.json"\n', "scene.paht: unknown key (did you mean scene.path?)"),
     "unknown-section": ("[scenes]\nsize = 'small'\n", "scenes: unknown key"),
-    "bad-value": ("[robots]\ncount = 100\n", "robots.count: between 1 and 64"),
+    "bad-value": ("[time]\nspeed = -1\n", "time.speed: > 0 m/s"),
     "section-as-value": ("scene = 3\n", "scene: is a section"),
     "list-of-numbers": ("[bus]\nconnect = [1, 2]\n", "bus.connect: expected a list of strings"),
 }
@@ -64,6 +64,10 @@ def test_an_override_error_names_the_key_not_the_file(tmp_path: Path) -> None:
         path.write_text("[camera]\nwidth = 3\n")
         load_config(path, ["robots.count=2"])
     assert str(info.value).startswith(f"{path}: camera.width/height: ")
+    path.write_text("scene = 3\n")  # a value in the file where an override sets a key inside
+    with pytest.raises(ConfigError) as info:
+        load_config(path, ["scene.size=small"])
+    assert str(info.value).startswith(f"{path}: scene: is a section")
 
 
 COMMANDS = {"sim": ("sim",), "agent": ("agent", "--robot", "r0"), "up": ("up",), "demo": ("demo", "--oracle-llm")}
