@@ -183,8 +183,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         overrides = _split_overrides(rest)
         return _entry(args.command)(args, overrides)
-    except CommCPError as exc:
-        sys.stderr.write(f"commcp {args.command}: error: {exc}\n")
+    except CommCPError as exc:  # bad input: one line (a message never spans lines), exit code 2
+        message = " ".join(str(exc).splitlines())
+        sys.stderr.write(f"commcp {args.command}: error: {message}\n")
         return 2
     except KeyboardInterrupt:
         return 130
