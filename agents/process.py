@@ -88,12 +88,13 @@ class SimGone(CommCPError):
 
 
 class AgentProcess:
-    def __init__(self, cfg: RunConfig, rid: str, bus: Bus) -> None:
+    def __init__(self, cfg: RunConfig, rid: str, bus: Bus, thresholds: Thresholds | None = None) -> None:
         self.cfg, self.rid, self.bus = cfg, rid, bus
         self.seq = 0
         self.sent: dict[int, bytes] = {}  # every publication, by seq, for partners that missed one
         self.inbox = Inbox(rid, cfg.run, self.recover)
         self.viz = AgentViz(cfg, rid)
+        self.thresholds = thresholds  # read before the bus opens: a bad file fails at once
         self._sim_gone = asyncio.Event()
         self._sim_present = False
         self._sim_watch: asyncio.Task[None] | None = None
@@ -136,13 +137,23 @@ class AgentProcess:
         return spec, rejoin, await self._brain(spec, m)
 
     async def _watch_sim(self, watcher: Any) -> None:
-        """Set ``_sim_gone`` when the sim host's liveliness token vanishes."""
+        """Set ``_sim_gone`` when the sim host's liveliness token vanishes and does not come
+        back within ``time.sim_grace_s`` (a router restart makes every token vanish and
+        come back within a few seconds; a dead sim host's never does)."""
+        grace = self.cfg.time.sim_grace_s
         while True:
             event = await watcher.events.get()
-            if not event.joined and not watcher.members:
+            if event.joined or watcher.members:
+                continue
+            log.warning("%s: the sim host's liveliness token vanished; waiting up to %.0f s for it to come back",
+                        self.rid, grace)
+            try:
+                await watcher.wait_until(bool, grace, what="the sim host's token")
+            except BusError:
                 self._sim_present = False
                 self._sim_gone.set()
                 return
+            log.info("%s: the sim host is back on the bus", self.rid)
 
     def _gone(self) -> SimGone:
         run = self.cfg.run
@@ -162,7 +173,7 @@ class AgentProcess:
         await vlm.wait_ready()
         rng = np.random.default_rng(seed)
         return AgentBrain(self.rid, spec, self.cfg.agent, m, VisionModel(vlm, seed, models.vlm.send_image), judge,
-                          load_thresholds(self.cfg, m), rng)
+                          self.thresholds if self.thresholds is not None else load_thresholds(self.cfg, m), rng)
 
     async def _ask_sim(self, key: str, payload: bytes, what: str) -> bytes:
         """A query to the sim host, asked again (pausing 0.5 s, doubling up to 5 s) while it
@@ -331,9 +342,10 @@ class AgentProcess:
 
 async def serve_agent(cfg: RunConfig, rid: str) -> int:
     keys.check_chunk(rid, "robot id")
-    bus_cfg = BusConfig(mode=cfg.bus.mode, listen=cfg.bus.listen, connect=cfg.bus.connect)
+    thresholds = load_thresholds(cfg, method(cfg.agent.method))
+    bus_cfg = BusConfig.from_section(cfg.bus)
     async with await Bus.open(bus_cfg) as bus:
-        code = await AgentProcess(cfg, rid, bus).run()
+        code = await AgentProcess(cfg, rid, bus, thresholds).run()
         await asyncio.sleep(0.2)  # let the last publications leave before the session closes
         return code
 

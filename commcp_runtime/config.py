@@ -102,6 +102,9 @@ class TimeConfig:
     # sim mode: how long an agent waits for the publications an observation's marks name
     # (asking their senders' histories meanwhile) before it fails (exit 2).
     publication_timeout_s: float = 600.0
+    # How long an agent waits for the sim host's vanished liveliness token to come back (a
+    # router restart, a brief partition) before it stops: within 15 s of a sim's death.
+    sim_grace_s: float = 8.0
 
     def __post_init__(self) -> None:
         _need(self.mode in ("sim", "realtime"), "time.mode", f"sim or realtime, got {self.mode!r}")
@@ -112,6 +115,7 @@ class TimeConfig:
         _need(0.1 <= self.step_length <= 50, "time.step_length", f"0.1..50 m, got {self.step_length}")
         _need(self.barrier_timeout_s > 0, "time.barrier_timeout_s", "must be > 0")
         _need(self.publication_timeout_s > 0, "time.publication_timeout_s", "must be > 0")
+        _need(0 <= self.sim_grace_s <= 60, "time.sim_grace_s", f"0..60, got {self.sim_grace_s}")
 
     def horizon(self, area_m2: float) -> float:
         return self.t_max if self.t_max > 0 else self.t_max_per_sqrt_m2 * area_m2**0.5

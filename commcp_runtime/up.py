@@ -85,8 +85,10 @@ def main(args: argparse.Namespace, overrides: list[str]) -> int:
 
 
 def run_up(cfg: RunConfig, worker_endpoint: str | None = None) -> int:
+    from commcp_runtime.preflight import check_run_inputs
     from commcp_runtime.viz import launch as viz_launch
 
+    check_run_inputs(cfg)  # a bad scene, questions or thresholds file: one line, exit 2, nothing started
     run_cfg, viewers = viz_launch.prepare(cfg)  # rerun: serve adds the viewer, save clears old parts
     with socket_dir() as sockets:
         hub = local_hub(sockets)

@@ -239,5 +239,5 @@ def main(args: argparse.Namespace, overrides: list[str]) -> int:
     from commcp_runtime.cli import config_from_args
 
     cfg = config_from_args(args, overrides)
-    bus_config = BusConfig(mode=cfg.bus.mode, listen=cfg.bus.listen, connect=cfg.bus.connect)
+    bus_config = BusConfig.from_section(cfg.bus)
     return run_async(lambda: serve_worker(args, bus_config))

@@ -332,7 +332,7 @@ def backend_label(cfg: RunConfig) -> str:
 
 
 def bus_config(cfg: RunConfig) -> BusConfig:
-    return BusConfig(mode=cfg.bus.mode, listen=cfg.bus.listen, connect=cfg.bus.connect)
+    return BusConfig.from_section(cfg.bus)
 
 
 async def serve_sim(cfg: RunConfig, linger_s: float = 1.0) -> int:

@@ -20,12 +20,13 @@ from .conftest import ROOT, Children
 SHORT = ["--scene.seed=4", "--time.t_max=120"]
 
 
-def up(tmp_path: Path, *args: str, timeout: float = 240) -> tuple[dict[str, Any], str]:
+def up(tmp_path: Path, *args: str, timeout: float = 240,
+       env: dict[str, str] | None = None) -> tuple[dict[str, Any], str]:
     out = tmp_path / "result.json"
     proc = subprocess.run(
         [sys.executable, "-m", "commcp_runtime", "up", *args, f"--output.results={out}"],
         cwd=ROOT, capture_output=True, text=True, timeout=timeout,
-        env={**os.environ, "RERUN": "off"},
+        env={**os.environ, "RERUN": "off", **(env or {})},
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return json.loads(out.read_text()), proc.stdout

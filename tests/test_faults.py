@@ -8,6 +8,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -15,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from .conftest import Children
+from .conftest import ROOT, Children
 from .test_end_to_end import SHORT, up, without_wall_time
 
 ORACLE_LLM = ["--models.llm.name=oracle", "--models.llm.backend=oracle", "--agent.log_decisions=true"]
@@ -101,3 +102,55 @@ def test_a_killed_sim_ends_the_run_within_15_s_with_a_non_zero_code(tmp_path: Pa
     assert code != 0, lines.text()[-3000:]
     assert "sim failed with exit code -9" in lines.text()
     assert not pids_with("--run=simdies"), "a child of the run outlived it"
+
+
+NUDGE = '''
+import numpy as np
+import open3d as o3d
+import sim_host.render as render
+
+_init = render.SceneRenderer.__init__
+
+
+class _Nudged:
+    def __init__(self, inner):
+        self.inner = inner
+
+    def cast_rays(self, rays, nthreads=0):
+        hits = dict(self.inner.cast_rays(rays, nthreads=nthreads))
+        t_hit = np.nextafter(hits["t_hit"].numpy(), np.float32(np.inf)).astype(np.float32)
+        hits["t_hit"] = o3d.core.Tensor.from_numpy(t_hit)
+        return hits
+
+
+def _nudged_init(self, *args, **kwargs):
+    _init(self, *args, **kwargs)
+    self._raycaster = _Nudged(self._raycaster)
+
+
+render.SceneRenderer.__init__ = _nudged_init
+'''
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_scene_003_does_not_depend_on_the_ray_casters_last_bit(tmp_path: Path) -> None:
+    """The two committed scene_003 records that no rerun reproduced came from a machine
+    whose ray caster returned hit distances one float32 ULP longer (nudging them so here
+    reproduced those records bit for bit). A sim host whose ray caster is made to do the
+    same (a sitecustomize in its environment) must now give the same episode."""
+    data = ROOT / "data" / "mmeqa"
+    if not (data / "test" / "scene_003.json").exists():
+        data = tmp_path / "mmeqa"
+        subprocess.run([sys.executable, "-m", "commcp_runtime", "benchmark", "generate", "--out", str(data)],
+                       cwd=ROOT, check=True, capture_output=True, timeout=300)
+    scene = ["--scene.source=file", f"--scene.path={data / 'test' / 'scene_003.json'}", "--seed", "0",
+             "--time.t_max=300", "--robots", "2", "--method", "commcp"]
+    here, _ = up(tmp_path, "--run", "here", *scene)
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(NUDGE)
+    path = os.pathsep.join(p for p in (str(site), str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+    there, _ = up(tmp_path, "--run", "there", *scene, env={"PYTHONPATH": path})
+    assert here.pop("run") == "here" and there.pop("run") == "there"
+    assert without_wall_time(here) == without_wall_time(there)

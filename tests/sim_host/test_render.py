@@ -131,6 +131,33 @@ class _NudgedCaster:
         return self.inner.cast_rays(o3d.core.Tensor.from_numpy(nudged), nthreads=nthreads)  # type: ignore[attr-defined]
 
 
+class _LongerHits:
+    """Wraps the ray caster so every hit distance it reports is one float32 ULP longer:
+    what another machine's ray caster did to two committed benchmark records."""
+
+    def __init__(self, inner: object) -> None:
+        self.inner = inner
+
+    def cast_rays(self, rays: object, nthreads: int = 0) -> object:
+        import open3d as o3d
+
+        hits = dict(self.inner.cast_rays(rays, nthreads=nthreads))  # type: ignore[attr-defined]
+        hits["t_hit"] = o3d.core.Tensor.from_numpy(np.nextafter(hits["t_hit"].numpy(), np.float32(np.inf)))
+        return hits
+
+
+def test_depth_does_not_depend_on_the_ray_casters_hit_distance() -> None:
+    scene = generate_scene(3, "medium")
+    renderer = SceneRenderer(scene)
+    camera = Camera(160, 120, 120.0)
+    poses = [Pose2D(r.rect[0] + 1.0, r.rect[1] + 1.0, 0.7 * i) for i, r in enumerate(scene.rooms)]
+    exact = [renderer.render(p, camera) for p in poses]
+    renderer._raycaster = _LongerHits(renderer._raycaster)  # type: ignore[assignment]
+    for frame, pose in zip(exact, poses, strict=True):
+        again = renderer.render(pose, camera)
+        assert np.array_equal(frame.depth, again.depth) and np.array_equal(frame.instance_ids, again.instance_ids)
+
+
 def test_depth_does_not_inherit_the_ray_casters_last_bits() -> None:
     """The agents bin depth into 0.1 m cells, so one bit of depth can move a cell and change
     an episode on another machine. Depth comes from the hit triangle's plane, not from the
