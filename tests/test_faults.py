@@ -41,15 +41,15 @@ def pids_with(*words: str) -> list[int]:
 class Lines:
     """Collects a child's stdout lines on a thread; waits for a line holding some text."""
 
-    def __init__(self, proc: subprocess.Popen[bytes]) -> None:
+    def __init__(self, proc: subprocess.Popen[bytes], stream: str = "stdout") -> None:
         self.lines: list[str] = []
-        self._proc = proc
+        self._stream = proc.stdout if stream == "stdout" else proc.stderr
         self._thread = threading.Thread(target=self._read, daemon=True)
         self._thread.start()
 
     def _read(self) -> None:
-        assert self._proc.stdout is not None
-        for raw in self._proc.stdout:
+        assert self._stream is not None
+        for raw in self._stream:
             self.lines.append(raw.decode(errors="replace"))
 
     def wait_for(self, text: str, timeout: float) -> None:
@@ -63,6 +63,11 @@ class Lines:
     def text(self) -> str:
         self._thread.join(10)
         return "".join(self.lines)
+
+
+def drain(proc: subprocess.Popen[bytes]) -> tuple[Lines, Lines]:
+    """Read both pipes of a child (a full pipe would block it)."""
+    return Lines(proc, "stdout"), Lines(proc, "stderr")
 
 
 def start_up(children: Children, run: str, out: Path, *args: str) -> tuple[subprocess.Popen[bytes], Lines]:
@@ -154,3 +159,35 @@ def test_scene_003_does_not_depend_on_the_ray_casters_last_bit(tmp_path: Path) -
     there, _ = up(tmp_path, "--run", "there", *scene, env={"PYTHONPATH": path})
     assert here.pop("run") == "here" and there.pop("run") == "there"
     assert without_wall_time(here) == without_wall_time(there)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_a_router_restart_does_not_end_the_episode(tmp_path: Path, children: Children, endpoint: str) -> None:
+    """Every process is a Zenoh client of one router (the multi-host deployment); the
+    router is killed mid-episode and started again: clients reconnect within seconds,
+    tokens come back within the graces, lost publications are recovered, and the episode
+    completes with no robot lost."""
+    out = tmp_path / "result.json"
+    common = ["--run", "routed", "--scene.seed=4", "--time.t_max=120", "--models.llm.name=oracle",
+              "--models.llm.backend=oracle", "--agent.log_decisions=true"]
+    client = ["--mode", "client", "--connect", endpoint]
+    router = children.start("-m", "commcp_runtime", "router", "--listen", endpoint)
+    sim = children.start("-m", "commcp_runtime", "sim", *common, *client, f"--output.results={out}",
+                         env={"RERUN": "off"})
+    drain(children.start("-m", "commcp_runtime", "worker", "--model", "oracle", "--backend", "oracle", *client))
+    agents = [children.start("-m", "commcp_runtime", "agent", "--robot", rid, *common, *client,
+                             env={"RERUN": "off"}) for rid in ("r0", "r1")]
+    logs = {name: drain(proc) for name, proc in (("router", router), ("sim", sim), ("r0", agents[0]),
+                                                 ("r1", agents[1]))}
+    logs["r0"][1].wait_for("r0 step 3 ", 180)
+    os.killpg(router.pid, signal.SIGKILL)
+    router.wait(10)
+    time.sleep(1.0)
+    drain(children.start("-m", "commcp_runtime", "router", "--listen", endpoint))
+    assert sim.wait(timeout=400) == 0, logs["sim"][1].text()[-3000:]
+    for agent in agents:
+        assert agent.wait(timeout=30) == 0
+    result = json.loads(out.read_text())
+    assert not any(r["lost"] for r in result["robots"]), result["robots"]
+    assert all(q["letter"] for q in result["questions"])
