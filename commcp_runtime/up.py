@@ -45,12 +45,18 @@ def restart_policy(cfg: RunConfig, mode: str) -> RestartPolicy:
     return RestartPolicy(mode=mode, max_restarts=sup.max_restarts, backoff_s=sup.backoff_s)
 
 
+# Children of one launcher start together and the hub's sim host loads its world before it
+# listens: they wait this long for it (a user's own --connect keeps bus.connect_timeout_s).
+LOCAL_CONNECT_TIMEOUT_S = 120.0
+
+
 def process_specs(cfg: RunConfig, hub: str, worker_endpoints: tuple[str, ...] = ()) -> list[ProcSpec]:
     """The run's processes: the sim listens on ``hub``; workers (unless ``worker_endpoints``
     lead to running ones) and agents connect to it."""
     base = [o for o in to_overrides(cfg) if not o.startswith("bus.")]
     endpoints = [*worker_endpoints, hub]
-    peer = [f"--{o}" for o in base] + [arg for e in endpoints for arg in ("--connect", e)]
+    wait = f"--bus.connect_timeout_s={max(cfg.bus.connect_timeout_s, LOCAL_CONNECT_TIMEOUT_S):g}"
+    peer = [f"--{o}" for o in base] + [arg for e in endpoints for arg in ("--connect", e)] + [wait]
     specs = [ProcSpec("sim", module_argv("commcp_runtime", "sim", *[f"--{o}" for o in base], "--listen", hub),
                       primary=True, env=SMALL_PROCESS_ENV)]
     if not worker_endpoints:
@@ -58,7 +64,7 @@ def process_specs(cfg: RunConfig, hub: str, worker_endpoints: tuple[str, ...] = 
             for i in range(cfg.models.replicas):
                 name = f"worker-{keys.model_chunk(model.name)}" + (f"-{i}" if cfg.models.replicas > 1 else "")
                 argv = module_argv("commcp_runtime", "worker", "--model", model.name, "--backend", model.backend,
-                                   "--replica", f"{cfg.run}-{i}", "--connect", hub,
+                                   "--replica", f"{cfg.run}-{i}", "--connect", hub, wait,
                                    *(["--path", model.path] if model.path else []))
                 specs.append(ProcSpec(name, argv, restart=restart_policy(cfg, cfg.supervise.workers)))
     for i in range(cfg.robots.count):

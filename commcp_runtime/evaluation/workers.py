@@ -39,7 +39,10 @@ def worker_specs(models: list[ModelConfig], replicas: int, sockets: Path, tag: s
     for model in models:
         for _i in range(replicas):
             endpoint = local_hub(sockets, f"w{len(specs)}")
-            bus = ["--listen", endpoint, *(arg for e in endpoints for arg in ("--connect", e))]
+            # Replicas start together and one may load its model before it listens: each waits
+            # for the earlier ones without limit (the bench's own ready check times out).
+            bus = ["--listen", endpoint, *(arg for e in endpoints for arg in ("--connect", e)),
+                   "--bus.connect_timeout_s=0"]
             argv = module_argv("commcp_runtime", "worker", "--model", model.name, "--backend", model.backend,
                                "--replica", f"{tag}-{len(specs)}", *bus,
                                *(["--path", model.path] if model.path else []))

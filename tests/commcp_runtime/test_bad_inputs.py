@@ -151,27 +151,28 @@ def test_the_pre_flight_passes_good_inputs_and_skips_thresholds_a_method_does_no
         check_run_inputs(load_config(None, [f"conformal.thresholds={tmp_path / 'none.json'}"]))
 
 
-# --- a child's bad input under `commcp up` ------------------------------------------------
+# --- bad input under `commcp up`: checked before any process starts --------------------
 
 
-def assert_child_error(done: subprocess.CompletedProcess[str], path: Path, child: str) -> str:
-    """``up`` exits non-zero and shows the child's one line naming ``path``, no traceback."""
+def assert_up_error(done: subprocess.CompletedProcess[str], path: Path, command: str) -> str:
+    """``up`` / ``demo`` exit 2 with one line naming ``path``, no traceback, no child started."""
     output = done.stdout + done.stderr
     assert "Traceback" not in output, output
-    assert done.returncode != 0, output
+    assert done.returncode == 2, output
     lines = [line for line in output.splitlines() if f"{path}: " in line]
-    assert len(lines) == 1 and lines[0].startswith(f"[{child}]"), output
+    assert len(lines) == 1 and lines[0].startswith(f"commcp {command}: error: "), output
+    assert "[sim]" not in output and "[r0]" not in output, output
     return lines[0]
 
 
 @pytest.mark.parametrize("command", ["up", pytest.param("demo", marks=pytest.mark.slow)])
-def test_up_shows_the_sims_one_line_for_a_bad_scene(tmp_path: Path, command: str) -> None:
+def test_up_refuses_a_bad_scene_before_it_starts_anything(tmp_path: Path, command: str) -> None:
     path = write_bad(tmp_path, "scene.json", "truncated", '{"format": "commcp-scene/1", "rooms": []}')
     done = run_commcp(*COMMANDS[command], "--scene.source=file", f"--scene.path={path}")
-    assert "invalid JSON" in assert_child_error(done, path, "sim")
+    assert "invalid JSON" in assert_up_error(done, path, command)
 
 
-def test_up_shows_the_agents_one_line_for_a_bad_thresholds_file(tmp_path: Path) -> None:
+def test_up_refuses_a_bad_thresholds_file_before_it_starts_anything(tmp_path: Path) -> None:
     path, reason = bad_thresholds(tmp_path, "wrong-type")
     done = run_commcp("up", "--robots", "1", f"--conformal.thresholds={path}")
-    assert reason in assert_child_error(done, path, "r0")
+    assert reason in assert_up_error(done, path, "up")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import selectors
 import shutil
@@ -34,11 +35,13 @@ def short_dir() -> Iterator[Path]:
         shutil.rmtree(path, ignore_errors=True)
 
 
-def dead_tcp_endpoint() -> str:
-    """A loopback port nothing listens on (bound, never listened, released)."""
+@contextlib.contextmanager
+def dead_tcp_endpoint() -> Iterator[str]:
+    """A loopback port nothing listens on: bound by the test and never listened on, so
+    connections are refused and no other process can take it meanwhile."""
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+        yield f"tcp/127.0.0.1:{sock.getsockname()[1]}"
 
 
 def read_until(proc: subprocess.Popen[bytes], needle: str, timeout: float) -> list[str]:
@@ -65,26 +68,28 @@ def read_until(proc: subprocess.Popen[bytes], needle: str, timeout: float) -> li
 
 @pytest.mark.parametrize("kind", ["tcp", "unixsock"])
 def test_connecting_to_nothing_fails_within_the_timeout_naming_the_endpoint(kind: str, short_dir: Path) -> None:
-    endpoint = dead_tcp_endpoint() if kind == "tcp" else f"unixsock-stream/{short_dir}/none.sock"
+    with contextlib.ExitStack() as stack:
+        endpoint = (stack.enter_context(dead_tcp_endpoint()) if kind == "tcp"
+                    else f"unixsock-stream/{short_dir}/none.sock")
 
-    async def scenario() -> None:
-        await Bus.open(BusConfig(connect=(endpoint,), connect_timeout_s=1.0))
+        async def scenario() -> None:
+            await Bus.open(BusConfig(connect=(endpoint,), connect_timeout_s=1.0))
 
-    start = time.perf_counter()
-    with pytest.raises(BusError) as info:
-        asyncio.run(scenario())
-    elapsed = time.perf_counter() - start
+        start = time.perf_counter()
+        with pytest.raises(BusError) as info:
+            asyncio.run(scenario())
+        elapsed = time.perf_counter() - start
     message = str(info.value)
     assert 0.9 < elapsed < 4.0, elapsed
     assert endpoint in message and "bus.connect_timeout_s" in message and "\n" not in message
 
 
 def test_a_client_fails_within_the_timeout_too() -> None:
-    endpoint = dead_tcp_endpoint()
-    start = time.perf_counter()
-    with pytest.raises(BusError, match="cannot connect to"):
-        asyncio.run(Bus.open(BusConfig(mode="client", connect=(endpoint,), connect_timeout_s=1.0)))
-    assert time.perf_counter() - start < 4.0
+    with dead_tcp_endpoint() as endpoint:
+        start = time.perf_counter()
+        with pytest.raises(BusError, match="cannot connect to"):
+            asyncio.run(Bus.open(BusConfig(mode="client", connect=(endpoint,), connect_timeout_s=1.0)))
+        assert time.perf_counter() - start < 4.0
 
 
 def test_a_peer_started_before_its_hub_waits_for_it(short_dir: Path) -> None:
@@ -107,8 +112,7 @@ def test_a_peer_started_before_its_hub_waits_for_it(short_dir: Path) -> None:
     assert 1.5 <= waited < 5.0, waited
 
 
-def test_no_limit_opens_a_peer_at_once_and_it_connects_later(port: int) -> None:
-    endpoint = f"tcp/127.0.0.1:{port}"
+def test_no_limit_opens_a_peer_at_once_and_it_connects_later(endpoint: str) -> None:
 
     async def scenario() -> None:
         start = time.perf_counter()
@@ -133,19 +137,19 @@ def test_connect_timeout_is_a_bus_config_key() -> None:
 def test_the_cli_fails_on_an_endpoint_where_nothing_listens() -> None:
     """``commcp agent --connect`` at nothing: one line naming the endpoint, exit code 2,
     within the default connect timeout (10 s) plus start-up."""
-    endpoint = dead_tcp_endpoint()
-    start = time.perf_counter()
-    done = subprocess.run([sys.executable, "-m", "commcp_runtime", "agent", "--robot", "r0", "--connect", endpoint],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
-    elapsed = time.perf_counter() - start
-    lines = done.stderr.strip().splitlines()
+    with dead_tcp_endpoint() as endpoint:
+        start = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "commcp_runtime", "agent", "--robot", "r0", "--connect",
+                               endpoint], cwd=ROOT, capture_output=True, text=True, timeout=60)
+        elapsed = time.perf_counter() - start
+    errors = [line for line in done.stderr.strip().splitlines() if " I " not in line]  # info lines aside
     assert done.returncode == 2, done.stderr
-    assert len(lines) == 1 and endpoint in lines[0] and "Traceback" not in done.stderr, lines
+    assert len(errors) == 1 and endpoint in errors[0] and "Traceback" not in done.stderr, errors
     assert elapsed < 20.0, elapsed
 
 
-def test_a_process_stopped_while_it_waits_to_connect_exits_at_once(children: Children) -> None:
-    proc = children.start("-m", "tests.commcp_runtime.bus_connecting", dead_tcp_endpoint())
+def test_a_process_stopped_while_it_waits_to_connect_exits_at_once(children: Children, short_dir: Path) -> None:
+    proc = children.start("-m", "tests.commcp_runtime.bus_connecting", f"unixsock-stream/{short_dir}/none.sock")
     assert proc.stdout is not None and proc.stdout.readline().strip() == b"CONNECTING"
     time.sleep(1.0)  # well inside its 10 s connect wait
     assert proc.poll() is None
