@@ -150,13 +150,13 @@ def test_scene_003_does_not_depend_on_the_ray_casters_last_bit(tmp_path: Path) -
         subprocess.run([sys.executable, "-m", "commcp_runtime", "benchmark", "generate", "--out", str(data)],
                        cwd=ROOT, check=True, capture_output=True, timeout=300)
     scene = ["--scene.source=file", f"--scene.path={data / 'test' / 'scene_003.json'}", "--seed", "0",
-             "--time.t_max=300", "--robots", "2", "--method", "commcp"]
-    here, _ = up(tmp_path, "--run", "here", *scene)
+             "--robots", "2", "--method", "commcp"]  # to T_max (905 s): without the fix r1 takes 288 steps, not 350
+    here, _ = up(tmp_path, "--run", "here", *scene, timeout=600)
     site = tmp_path / "site"
     site.mkdir()
     (site / "sitecustomize.py").write_text(NUDGE)
     path = os.pathsep.join(p for p in (str(site), str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
-    there, _ = up(tmp_path, "--run", "there", *scene, env={"PYTHONPATH": path})
+    there, _ = up(tmp_path, "--run", "there", *scene, env={"PYTHONPATH": path}, timeout=600)
     assert here.pop("run") == "here" and there.pop("run") == "there"
     assert without_wall_time(here) == without_wall_time(there)
 
