@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from commcp_runtime.bus import Bus, BusConfig, Sample, Subscription
-from commcp_runtime.launcher import free_port
+from commcp_runtime.launcher import local_hub, socket_dir
 from commcp_runtime.schema import Observation
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -199,7 +199,12 @@ def codec_rows(obs: Observation, n: int) -> tuple[bytes, list[list[str]], float]
 
 
 async def bench(args: argparse.Namespace) -> None:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with socket_dir() as sockets:  # the transport of local runs: a Unix socket this process binds
+        await _bench_on(local_hub(sockets, "bench"), args)
+
+
+async def _bench_on(endpoint: str, args: argparse.Namespace) -> None:
+    print(f"  transport: {endpoint.split('/')[0]}")
     async with await Bus.open(BusConfig(listen=(endpoint,))) as bus:
         pongs, acks = bus.subscribe(PONG), bus.subscribe(OBS_ACK)
         with peer_process(endpoint):

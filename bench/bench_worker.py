@@ -2,7 +2,7 @@
 
 Usage: python bench/bench_worker.py [--seconds S] [--rounds N] [--clients 1,4,16] [--backends transformers,oracle]
 
-For each backend the script starts two worker processes at once on free loopback ports
+For each backend the script starts two worker processes at once, each listening on a Unix socket of its own
 (``python -m commcp_runtime worker --backend B --max-batch 16 --batch-window-ms 5`` and
 the same with ``--max-batch 1``, i.e. batching off), under the model names
 ``smollm2-b16`` / ``smollm2-b1`` (both load the default SmolLM2-135M-Instruct; the name
@@ -40,7 +40,7 @@ from agents.prompts import ANSWER_SUFFIX, ONE_LETTER_SYSTEM
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.inference import InferenceClient, chat
-from commcp_runtime.launcher import free_port
+from commcp_runtime.launcher import local_hub, socket_dir
 from commcp_runtime.schema import ChatMessage
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -81,7 +81,8 @@ class Mode:
 
     @property
     def model(self) -> str:
-        return f"{'smollm2' if self.backend == 'transformers' else 'oracle'}-b{self.max_batch}"
+        # "oracle-<name>" would select a stand-in profile: the oracle's bench names are "stand-in-b16" etc.
+        return f"{'smollm2' if self.backend == 'transformers' else 'stand-in'}-b{self.max_batch}"
 
 
 @dataclass
@@ -106,8 +107,8 @@ def worker_argv(mode: Mode, endpoint: str, window_ms: float) -> list[str]:
 @contextlib.contextmanager
 def worker_process(mode: Mode, window_ms: float) -> Iterator[Worker]:
     """One worker replica as a child process (own session), always stopped on exit."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with tempfile.NamedTemporaryFile(prefix=f"bench-{mode.model}-", suffix=".log") as log:
+    with socket_dir() as sockets, tempfile.NamedTemporaryFile(prefix=f"bench-{mode.model}-", suffix=".log") as log:
+        endpoint = local_hub(sockets, "worker")  # the worker binds it itself
         argv = worker_argv(mode, endpoint, window_ms)
         print(f"  start: {' '.join(argv[1:])}")
         proc = subprocess.Popen(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
@@ -225,7 +226,7 @@ async def bench_backend(backend: str, args: argparse.Namespace, seconds: float) 
 
 async def with_clients(backend: str, workers: list[Worker], args: argparse.Namespace,
                        seconds: float) -> dict[Key, Cell]:
-    config = BusConfig(listen=(), connect=tuple(w.endpoint for w in workers))
+    config = BusConfig(listen=(), connect=tuple(w.endpoint for w in workers), connect_timeout_s=0)  # ready check below
     async with await Bus.open(config) as bus:
         pools = {w.mode: [BatchSizeClient(bus, w.mode.model, "bench", f"c{k}", timeout=300.0)
                           for k in range(max(args.clients))] for w in workers}  # fmt: skip
