@@ -6,12 +6,10 @@ import asyncio
 import contextlib
 import os
 import selectors
-import shutil
 import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -21,6 +19,7 @@ import pytest
 from commcp_runtime.bus import Bus, BusConfig, Subscription
 from commcp_runtime.config import load_config
 from commcp_runtime.errors import BusError, CommCPError
+from commcp_runtime.launcher import socket_dir
 
 from ..conftest import ROOT, Children
 
@@ -28,11 +27,8 @@ from ..conftest import ROOT, Children
 @pytest.fixture
 def short_dir() -> Iterator[Path]:
     """A temp dir with a short path: a unix socket path must stay under 108 bytes."""
-    path = Path(tempfile.mkdtemp(prefix="cc"))
-    try:
+    with socket_dir() as path:
         yield path
-    finally:
-        shutil.rmtree(path, ignore_errors=True)
 
 
 @contextlib.contextmanager
