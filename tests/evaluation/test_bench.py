@@ -26,6 +26,7 @@ def bench(children: Children, *args: str, timeout: float = 600) -> str:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # three benches and a report on 2 shared cores
 def test_quick_bench_runs_resumes_and_reports(tmp_path: Path, children: Children) -> None:
     data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
     results = tmp_path / "results"
