@@ -111,6 +111,7 @@ class Child:
     stopped_by_us: bool = False
     final: bool = False  # exited and will not be restarted
     restart_times: list[float] = field(default_factory=list)
+    started_at: float = field(default_factory=time.monotonic)  # of its current process
 
     def recent_restarts(self, now: float) -> int:
         window = self.spec.restart.window_s
@@ -233,7 +234,7 @@ class Supervisor:
                 break
             await asyncio.gather(child.pump, return_exceptions=True)
             proc, stdout = await self._spawn(child.spec)
-            child.proc, child.restarts = proc, child.restarts + 1
+            child.proc, child.restarts, child.started_at = proc, child.restarts + 1, time.monotonic()
             child.pump = asyncio.create_task(_pump(child.spec.name, stdout, self.sink))
         child.final = True
         self._exits.put_nowait(child)

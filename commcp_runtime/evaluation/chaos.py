@@ -3,8 +3,10 @@
 A fault-injection switch for checking that a bench survives the loss of any replaceable
 process (pair it with ``--models.replicas=2`` and ``--supervise.agents=on-failure``). Every
 S seconds one live process is chosen, with a generator seeded by ``--chaos-seed``, among
-the shared workers and the agents of the episodes still running, and killed with SIGKILL
-(its whole process group). Each kill is appended to ``<results>/chaos.jsonl`` and listed
+the shared workers and the agents of the episodes still running that have been up for
+at least ``min_uptime_s`` (2 S, at least 10 s: a process gets the time to come back
+before it can be hit again, as independent faults would), and killed with SIGKILL (its
+whole process group). Each kill is appended to ``<results>/chaos.jsonl`` and listed
 in its episode's record (``chaos_kills``); the supervisors restart what their policies say.
 """
 
@@ -44,11 +46,14 @@ class ChaosMonkey:
     workers: Supervisor | None = None
     episodes: dict[str, Supervisor] = field(default_factory=dict)
     kills: list[dict[str, object]] = field(default_factory=list)
+    min_uptime_s: float = -1.0  # default: max(2 every_s, 10 s)
     _t0: float = field(default_factory=time.monotonic)
 
     def __post_init__(self) -> None:
         if self.every_s <= 0:
             raise CommCPError(f"--chaos-every must be > 0 seconds, got {self.every_s}")
+        if self.min_uptime_s < 0:
+            self.min_uptime_s = max(2 * self.every_s, 10.0)
         self._rng = random.Random(self.seed)
 
     def track(self, run_id: str, group: Supervisor) -> None:
@@ -62,12 +67,17 @@ class ChaosMonkey:
 
     def candidates(self) -> list[tuple[str, Child]]:
         out: list[tuple[str, Child]] = []
+        now = time.monotonic()
+
+        def up(c: Child) -> bool:
+            return c.proc.returncode is None and now - c.started_at >= self.min_uptime_s
+
         if WORKERS in self.targets and self.workers is not None:
-            out += [(WORKERS, c) for c in self.workers.children if c.proc.returncode is None]
+            out += [(WORKERS, c) for c in self.workers.children if up(c)]
         if "agents" in self.targets:
             for run_id in sorted(self.episodes):
                 out += [(run_id, c) for c in self.episodes[run_id].children
-                        if c.proc.returncode is None and not c.spec.primary and not c.spec.name.startswith("worker")]
+                        if up(c) and not c.spec.primary and not c.spec.name.startswith("worker")]
         return out
 
     def strike(self) -> dict[str, object] | None:

@@ -40,12 +40,14 @@ def test_strike_kills_only_live_targets_and_logs_each_kill(tmp_path: Path) -> No
         workers = Supervisor([ProcSpec("worker-0", SLEEPER)], lambda n, line: None)
         episode = Supervisor([ProcSpec("sim", SLEEPER, primary=True), ProcSpec("r0", SLEEPER),
                               ProcSpec("r1", SLEEPER)], lambda n, line: None)
-        monkey = ChaosMonkey(1.0, seed=7, targets=("agents",), log_path=tmp_path / "chaos.jsonl")
+        monkey = ChaosMonkey(1.0, seed=7, targets=("agents",), log_path=tmp_path / "chaos.jsonl", min_uptime_s=0.5)
         monkey.workers = workers
         try:
             await workers.start()
             await episode.start()
             monkey.track("ep", episode)
+            assert monkey.candidates() == []  # nothing has been up for 0.5 s yet
+            await asyncio.sleep(0.6)
             names = sorted(c.spec.name for _, c in monkey.candidates())
             assert names == ["r0", "r1"]  # never the sim, never a worker when only agents are targets
             first = monkey.strike()
