@@ -34,12 +34,19 @@ class BusConfig:
 
     Default: peer mode, listening on a free loopback port, multicast scouting off; peers
     find each other through the endpoints in ``connect`` (and Zenoh's gossip).
+
+    ``shared_memory=False`` turns Zenoh's shared-memory transport off for this session, so
+    same-host peers send it their payloads over the socket. Long-lived processes that
+    receive large payloads from short-lived peers (inference workers) need this: Zenoh
+    1.10 keeps every sender's shared-memory segment mapped in the receiver for the
+    receiver's lifetime, about 17 MB and 2 descriptors per sending process.
     """
 
     mode: str = "peer"
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
     connect: tuple[str, ...] = ()
     multicast: bool = False
+    shared_memory: bool = True
 
     def __post_init__(self) -> None:
         if self.mode not in ("peer", "client", "router"):
@@ -57,6 +64,8 @@ class BusConfig:
             conf.insert_json5("listen/endpoints", _json_list(self.listen))
         conf.insert_json5("connect/endpoints", _json_list(self.connect))
         conf.insert_json5("scouting/multicast/enabled", "true" if self.multicast else "false")
+        if not self.shared_memory:
+            conf.insert_json5("transport/shared_memory/enabled", "false")
         return conf
 
 

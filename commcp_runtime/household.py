@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from functools import cache
+from functools import lru_cache
 
 RGB = tuple[int, int, int]
 # Width (object x), depth (object y), height (z) in metres. For furniture against a wall the
@@ -266,12 +266,17 @@ def canonical_category(name: str) -> str:
     return norm
 
 
+# Category names reach these caches from query contexts, so a long-lived inference worker
+# would otherwise keep every name a client ever sent; the taxonomy itself has about 120.
+CATEGORY_CACHE_SIZE = 1024
+
+
 def _kinds(name: str) -> frozenset[str]:
     """Specific categories a canonical name denotes (itself, or a generic's kinds)."""
     return GENERIC.get(name, frozenset({name}))
 
 
-@cache
+@lru_cache(maxsize=CATEGORY_CACHE_SIZE)
 def rooms_of_category(name: str) -> frozenset[str]:
     """Room types where the category typically occurs (empty for structural / unknown)."""
     rooms: set[str] = set()
@@ -291,7 +296,7 @@ def room_of_category(name: str) -> str | None:
     return next((r for r in ROOM_TYPES if r in rooms), None)
 
 
-@cache
+@lru_cache(maxsize=CATEGORY_CACHE_SIZE)
 def hosts_of_category(name: str) -> frozenset[str]:
     """Furniture a small object is placed on or beside (empty for furniture / unknown)."""
     hosts: set[str] = set()

@@ -239,5 +239,15 @@ def main(args: argparse.Namespace, overrides: list[str]) -> int:
     from commcp_runtime.cli import config_from_args
 
     cfg = config_from_args(args, overrides)
-    bus_config = BusConfig(mode=cfg.bus.mode, listen=cfg.bus.listen, connect=cfg.bus.connect)
-    return run_async(lambda: serve_worker(args, bus_config))
+    return run_async(lambda: serve_worker(args, worker_bus_config(cfg.bus.mode, cfg.bus.listen, cfg.bus.connect)))
+
+
+def worker_bus_config(mode: str, listen: tuple[str, ...], connect: tuple[str, ...]) -> BusConfig:
+    """The worker's session: shared memory off, so it maps no segment of its clients.
+
+    A worker outlives the episodes it serves; with Zenoh's shared-memory transport on, every
+    agent that sends it an image leaves its 16 MiB pool and its metadata segment mapped in
+    the worker for good (about 17 MB of RSS and 2 descriptors per agent). Over the socket an
+    image costs one copy, well under a millisecond.
+    """
+    return BusConfig(mode=mode, listen=listen, connect=connect, shared_memory=False)
