@@ -53,6 +53,12 @@ class BusConfig:
     BusError naming them; 0 waits without limit (a peer then opens at once and goes on
     trying in the background, a client waits for its router). A router never waits: routers
     may start in any order. Once connected, a broken link is retried every second at most.
+
+    ``shared_memory=False`` turns Zenoh's shared-memory transport off for this session, so
+    same-host peers send it their payloads over the socket. Long-lived processes that
+    receive large payloads from short-lived peers (inference workers) need this: Zenoh
+    1.10 keeps every sender's shared-memory segment mapped in the receiver for the
+    receiver's lifetime, about 17 MB and 2 descriptors per sending process.
     """
 
     mode: str = "peer"
@@ -60,6 +66,7 @@ class BusConfig:
     connect: tuple[str, ...] = ()
     multicast: bool = False
     connect_timeout_s: float = 10.0
+    shared_memory: bool = True
 
     def __post_init__(self) -> None:
         if self.mode not in ("peer", "client", "router"):
@@ -101,6 +108,8 @@ class BusConfig:
             conf.insert_json5("connect/exit_on_failure", "false")
         conf.insert_json5("connect/retry", CONNECT_RETRY)
         conf.insert_json5("scouting/multicast/enabled", "true" if self.multicast else "false")
+        if not self.shared_memory:
+            conf.insert_json5("transport/shared_memory/enabled", "false")
         return conf
 
 

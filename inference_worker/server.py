@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 import itertools
 import logging
 import os
@@ -27,6 +28,7 @@ import numpy as np
 
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig
+from commcp_runtime.config import BusSection
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.process import run_async
 from commcp_runtime.schema import (
@@ -239,5 +241,15 @@ def main(args: argparse.Namespace, overrides: list[str]) -> int:
     from commcp_runtime.cli import config_from_args
 
     cfg = config_from_args(args, overrides)
-    bus_config = BusConfig.from_section(cfg.bus)
-    return run_async(lambda: serve_worker(args, bus_config))
+    return run_async(lambda: serve_worker(args, worker_bus_config(cfg.bus)))
+
+
+def worker_bus_config(section: BusSection) -> BusConfig:
+    """The worker's session: shared memory off, so it maps no segment of its clients.
+
+    A worker outlives the episodes it serves; with Zenoh's shared-memory transport on, every
+    agent that sends it an image leaves its 16 MiB pool and its metadata segment mapped in
+    the worker for good (about 17 MB of RSS and 2 descriptors per agent). Over the socket an
+    image costs one copy, well under a millisecond.
+    """
+    return dataclasses.replace(BusConfig.from_section(section), shared_memory=False)
