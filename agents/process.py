@@ -117,8 +117,16 @@ class AgentProcess:
         return pack_history([self.sent[s] for s in range(max(first, 0), top + 1) if s in self.sent])
 
     async def recover(self, sender: str, first: int, last: int) -> list[bytes]:
-        key = keys.robot_history(self.cfg.run, sender)
-        return unpack_history(await self.bus.query_one(key, f"{first},{last}".encode(), timeout=5.0))
+        """A partner's publications ``first..last``: from its own ``history``, or, when it
+        is gone (finished, or being restarted), from the sim host's record of them."""
+        span = f"{first},{last}".encode()
+        try:
+            return unpack_history(await self.bus.query_one(keys.robot_history(self.cfg.run, sender), span,
+                                                           timeout=5.0))
+        except BusError as exc:
+            log.info("%s's history did not answer (%s); asking the sim host's record", sender, exc)
+            return unpack_history(await self.bus.query_one(keys.sim_history(self.cfg.run, sender), span,
+                                                           timeout=5.0))
 
     async def setup(self) -> tuple[EpisodeSpec, Rejoin, AgentBrain]:
         run = self.cfg.run

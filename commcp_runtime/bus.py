@@ -384,12 +384,15 @@ class Bus:
 
     async def query_one(self, key: str, payload: bytes = b"", timeout: float = 10.0) -> bytes:
         """A query expecting one successful reply; raises BusError otherwise."""
+        started = self.loop.time()
         replies = await self.query(key, payload, timeout)
         for reply in replies:
             if reply.ok:
                 return reply.payload
         if replies:
             raise BusError(f"query {key}: {replies[0].error}")
+        if self.loop.time() - started < 0.9 * timeout:  # the query ended early: nothing serves the key
+            raise BusError(f"query {key}: no reply (nothing serves it now; is its server running?)")
         raise BusError(f"query {key}: no reply within {timeout:.1f} s (is its server running?)")
 
     # --- liveliness -----------------------------------------------------------------------

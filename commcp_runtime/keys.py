@@ -49,6 +49,12 @@ def sim_rejoin(run: str, rid: str) -> str:
     return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/rejoin"
 
 
+def sim_history(run: str, rid: str) -> str:
+    """The sim host's record of a robot's publications, served like the robot's own
+    ``history`` (payload ``first,last``): for partners once the robot itself is gone."""
+    return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/history"
+
+
 def sim_view(run: str, rid: str) -> str:
     """A robot's past observation ``i`` re-rendered (payload ``i``), to rebuild its maps."""
     return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/view"

@@ -97,6 +97,7 @@ class SimHost:
             self.bus.queryable(keys.sim_step(run, rid), self._make_step_handler(rid))
             self.bus.queryable(keys.sim_rejoin(run, rid), self._make_rejoin_handler(rid))
             self.bus.queryable(keys.sim_view(run, rid), self._make_view_handler(rid))
+            self.bus.queryable(keys.sim_history(run, rid), self._make_history_handler(rid))
         watcher = self.bus.watch_members(keys.alive_robots(run))
         self._spawn(self._watch_robots(watcher))
         self._spawn(self._join_deadline())
@@ -234,6 +235,16 @@ class SimHost:
                 raise CommCPError(f"view query of {rid} wants an index 0..{len(views) - 1}, got "
                                   f"{payload[:20]!r}") from None
             return (await asyncio.to_thread(self._render, rid, view, {}, False, False, "re-rendered")).to_bytes()
+
+        return handler
+
+    def _make_history_handler(self, rid: str):  # type: ignore[no-untyped-def]
+        async def handler(_key: str, payload: bytes) -> bytes:
+            try:
+                first, last = (int(v) for v in payload.decode().split(","))
+            except ValueError:
+                raise CommCPError(f"history query wants 'first,last' seqs, got {payload[:40]!r}") from None
+            return pack_history(self.record.payloads(rid)[max(first, 0) : last + 1])
 
         return handler
 

@@ -4,7 +4,7 @@ A fault-injection switch for checking that a bench survives the loss of any repl
 process (pair it with ``--models.replicas=2`` and ``--supervise.agents=on-failure``). Every
 S seconds one live process is chosen, with a generator seeded by ``--chaos-seed``, among
 the shared workers and the agents of the episodes still running that have been up for
-at least ``min_uptime_s`` (2 S, at least 10 s: a process gets the time to come back
+at least ``min_uptime_s`` (3 S, at least 20 s: a process gets the time to come back
 before it can be hit again, as independent faults would), and killed with SIGKILL (its
 whole process group). Each kill is appended to ``<results>/chaos.jsonl`` and listed
 in its episode's record (``chaos_kills``); the supervisors restart what their policies say.
@@ -46,14 +46,14 @@ class ChaosMonkey:
     workers: Supervisor | None = None
     episodes: dict[str, Supervisor] = field(default_factory=dict)
     kills: list[dict[str, object]] = field(default_factory=list)
-    min_uptime_s: float = -1.0  # default: max(2 every_s, 10 s)
+    min_uptime_s: float = -1.0  # default: max(3 every_s, 20 s)
     _t0: float = field(default_factory=time.monotonic)
 
     def __post_init__(self) -> None:
         if self.every_s <= 0:
             raise CommCPError(f"--chaos-every must be > 0 seconds, got {self.every_s}")
         if self.min_uptime_s < 0:
-            self.min_uptime_s = max(2 * self.every_s, 10.0)
+            self.min_uptime_s = max(3 * self.every_s, 20.0)
         self._rng = random.Random(self.seed)
 
     def track(self, run_id: str, group: Supervisor) -> None:

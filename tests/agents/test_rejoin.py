@@ -99,3 +99,26 @@ def test_waiting_for_publications_says_what_it_waits_for_and_gives_up_at_the_lim
         missing, described = asyncio.run(scenario())
     assert missing == {"r1": 3} and described == "r1's seqs 1..3"
     assert any("r0 waits for r1's seqs 1..3" in r.message for r in caplog.records)
+
+
+def test_a_gone_partners_publications_come_from_the_sims_record(endpoint: str) -> None:
+    """r0 finished and exited (no ``history`` queryable): r1, rejoining, gets r0's
+    publications from the sim host's record instead."""
+    from commcp_runtime import keys
+    from commcp_runtime.bus import Bus, BusConfig
+
+    cfg = RunConfig(run="t")
+    payloads = [message(s).to_bytes() for s in range(3)]
+
+    async def main() -> list[bytes]:
+        async with await Bus.open(BusConfig(listen=(endpoint,))) as sim_bus:
+            async def record(_key: str, span: bytes) -> bytes:
+                first, last = (int(v) for v in span.decode().split(","))
+                return pack_history(payloads[first : last + 1])
+
+            sim_bus.queryable(keys.sim_history("t", "r0"), record)
+            async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
+                await asyncio.sleep(0.3)
+                return await AgentProcess(cfg, "r1", bus).recover("r0", 1, 2)
+
+    assert asyncio.run(main()) == payloads[1:]
