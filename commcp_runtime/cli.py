@@ -123,6 +123,8 @@ def _tool_parsers(sub: Any) -> None:
                     help="fault injection: SIGKILL a random inference worker or agent every SECONDS (0: off); "
                          "pair with --models.replicas=2 --supervise.agents=on-failure")
     ev.add_argument("--chaos-seed", type=int, default=0, help="seed of the chaos choices")
+    ev.add_argument("--chaos-min-uptime", type=float, default=-1.0, metavar="SECONDS",
+                    help="a process is a chaos target once it has been up this long (default max(3 x every, 20 s))")
     ev.add_argument("--chaos-targets", default="workers,agents", help="what chaos kills: workers, agents or both")
     ev.add_argument("--fresh-processes", action="store_true",
                     help="start each episode's sim and agents as fresh interpreters instead of forking them "

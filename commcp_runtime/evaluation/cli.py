@@ -98,9 +98,11 @@ def chaos_monkey(args: argparse.Namespace, out: Path, cfg: RunConfig) -> ChaosMo
     if "workers" in targets and (cfg.supervise.workers == "never" or cfg.models.replicas < 2):
         print(f"[bench] note: chaos kills workers with {cfg.models.replicas} replica(s) and restarts "
               f"'{cfg.supervise.workers}': queries wait for a replica (models.*.replica_wait_s)", flush=True)
-    print(f"[bench] chaos: a random {' or '.join(targets)} process is killed every {every:g} s "
-          f"(seed {args.chaos_seed})", flush=True)
-    return ChaosMonkey(every, args.chaos_seed, targets, out / "chaos.jsonl")
+    monkey = ChaosMonkey(every, args.chaos_seed, targets, out / "chaos.jsonl",
+                         min_uptime_s=getattr(args, "chaos_min_uptime", -1.0))
+    print(f"[bench] chaos: a random {' or '.join(targets)} process up for {monkey.min_uptime_s:g} s or more is "
+          f"killed every {every:g} s (seed {args.chaos_seed})", flush=True)
+    return monkey
 
 
 def sweep_main(args: argparse.Namespace, overrides: list[str]) -> int:
