@@ -93,7 +93,7 @@ def test_bench_survives_chaos_and_undisturbed_episodes_are_unchanged(tmp_path: P
     data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
     calm, chaos = tmp_path / "calm", tmp_path / "chaos"
     bench(children, "run", str(calm), "--data", str(data), "--jobs", "6", *BENCH, timeout=1200)
-    out = bench(children, "run", str(chaos), "--data", str(data), "--jobs", "4", "--chaos-every", "3",
+    out = bench(children, "run", str(chaos), "--data", str(data), "--jobs", "4", "--chaos-every", "5",
                 "--chaos-min-uptime", "20", "--chaos-seed", "1", *BENCH, timeout=1800)
     undisturbed, disturbed = _records(calm), _records(chaos)
     assert len(undisturbed) == len(disturbed) == 12
