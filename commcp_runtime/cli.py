@@ -125,6 +125,8 @@ def _tool_parsers(sub: Any) -> None:
     ev.add_argument("--chaos-seed", type=int, default=0, help="seed of the chaos choices")
     ev.add_argument("--chaos-min-uptime", type=float, default=-1.0, metavar="SECONDS",
                     help="a process is a chaos target once it has been up this long (default max(3 x every, 20 s))")
+    ev.add_argument("--chaos-max-per-process", type=int, default=3, metavar="N",
+                    help="kill one process (an episode's agent, a worker) at most N times")
     ev.add_argument("--chaos-targets", default="workers,agents", help="what chaos kills: workers, agents or both")
     ev.add_argument("--fresh-processes", action="store_true",
                     help="start each episode's sim and agents as fresh interpreters instead of forking them "

@@ -6,7 +6,9 @@ S seconds one live process is chosen, with a generator seeded by ``--chaos-seed`
 the shared workers and the agents of the episodes still running that have been up for
 at least ``min_uptime_s`` (3 S, at least 20 s: a process gets the time to come back
 before it can be hit again, as independent faults would), and killed with SIGKILL (its
-whole process group). Each kill is appended to ``<results>/chaos.jsonl`` and listed
+whole process group); one process is killed at most ``max_per_process`` times (3), so every
+episode can finish: a rejoin re-lives every past view, and an agent hit again and again late
+in a long episode would never catch up. Each kill is appended to ``<results>/chaos.jsonl`` and listed
 in its episode's record (``chaos_kills``); the supervisors restart what their policies say.
 """
 
@@ -47,6 +49,7 @@ class ChaosMonkey:
     episodes: dict[str, Supervisor] = field(default_factory=dict)
     kills: list[dict[str, object]] = field(default_factory=list)
     min_uptime_s: float = -1.0  # default: max(3 every_s, 20 s)
+    max_per_process: int = 3  # kills of one process (episode, name) at most: every episode can finish
     _t0: float = field(default_factory=time.monotonic)
 
     def __post_init__(self) -> None:
@@ -69,15 +72,21 @@ class ChaosMonkey:
         out: list[tuple[str, Child]] = []
         now = time.monotonic()
 
-        def up(c: Child) -> bool:
-            return c.proc.returncode is None and now - c.started_at >= self.min_uptime_s
+        hits: dict[tuple[str, str], int] = {}
+        for k in self.kills:
+            key = (str(k["episode"]), str(k["process"]))
+            hits[key] = hits.get(key, 0) + 1
+
+        def up(where: str, c: Child) -> bool:
+            return (c.proc.returncode is None and now - c.started_at >= self.min_uptime_s
+                    and hits.get((where, c.spec.name), 0) < self.max_per_process)
 
         if WORKERS in self.targets and self.workers is not None:
-            out += [(WORKERS, c) for c in self.workers.children if up(c)]
+            out += [(WORKERS, c) for c in self.workers.children if up(WORKERS, c)]
         if "agents" in self.targets:
             for run_id in sorted(self.episodes):
                 out += [(run_id, c) for c in self.episodes[run_id].children
-                        if up(c) and not c.spec.primary and not c.spec.name.startswith("worker")]
+                        if up(run_id, c) and not c.spec.primary and not c.spec.name.startswith("worker")]
         return out
 
     def strike(self) -> dict[str, object] | None:

@@ -99,7 +99,8 @@ def chaos_monkey(args: argparse.Namespace, out: Path, cfg: RunConfig) -> ChaosMo
         print(f"[bench] note: chaos kills workers with {cfg.models.replicas} replica(s) and restarts "
               f"'{cfg.supervise.workers}': queries wait for a replica (models.*.replica_wait_s)", flush=True)
     monkey = ChaosMonkey(every, args.chaos_seed, targets, out / "chaos.jsonl",
-                         min_uptime_s=getattr(args, "chaos_min_uptime", -1.0))
+                         min_uptime_s=getattr(args, "chaos_min_uptime", -1.0),
+                         max_per_process=getattr(args, "chaos_max_per_process", 3))
     print(f"[bench] chaos: a random {' or '.join(targets)} process up for {monkey.min_uptime_s:g} s or more is "
           f"killed every {every:g} s (seed {args.chaos_seed})", flush=True)
     return monkey

@@ -50,6 +50,11 @@ def test_strike_kills_only_live_targets_and_logs_each_kill(tmp_path: Path) -> No
             await asyncio.sleep(0.6)
             names = sorted(c.spec.name for _, c in monkey.candidates())
             assert names == ["r0", "r1"]  # never the sim, never a worker when only agents are targets
+            monkey.kills.append({"episode": "ep", "process": "r0"})  # as if r0 had been hit before
+            monkey.max_per_process = 1
+            assert [c.spec.name for _, c in monkey.candidates()] == ["r1"]
+            monkey.kills.clear()
+            monkey.max_per_process = 3
             first = monkey.strike()
             second = monkey.strike()
             assert first and second and {first["process"], second["process"]} == {"r0", "r1"}
