@@ -192,7 +192,8 @@ class AgentProcess:
             try:
                 return await self.bus.query_one(key, payload, timeout=timeout)
             except BusError as exc:
-                if "no reply" not in str(exc) and "completion" not in str(exc):
+                text = str(exc)  # Zenoh's own query timeout arrives as an error reply "Timeout"
+                if "no reply" not in text and "completion" not in text and not text.endswith(": Timeout"):
                     raise
             if self._sim_gone.is_set() or not self._sim_present:
                 raise self._gone()
