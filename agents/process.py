@@ -46,6 +46,7 @@ from commcp_runtime.schema import (
     Status,
 )
 from commcp_runtime.schema.codec import Message
+from commcp_runtime.schema.publications import parse_span
 
 log = logging.getLogger("agent")
 THRESHOLDS_DIR = Path(__file__).resolve().parent / "thresholds"
@@ -109,10 +110,7 @@ class AgentProcess:
         return self.seq - 1
 
     async def serve_history(self, _key: str, payload: bytes) -> bytes:
-        try:
-            first, last = (int(v) for v in payload.decode().split(","))
-        except ValueError:
-            raise CommCPError(f"history query wants 'first,last' seqs, got {payload[:40]!r}") from None
+        first, last = parse_span(payload)
         top = min(last, self.seq - 1)
         return pack_history([self.sent[s] for s in range(max(first, 0), top + 1) if s in self.sent])
 

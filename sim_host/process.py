@@ -40,7 +40,7 @@ from commcp_runtime.schema import (
     TimeModel,
 )
 from commcp_runtime.schema.codec import to_json
-from commcp_runtime.schema.publications import pack_history, unpack_history
+from commcp_runtime.schema.publications import pack_history, parse_span, unpack_history
 from sim_host.clock import Scheduler
 from sim_host.episode import Episode, action_duration, results_table
 from sim_host.faults import PublicationRecord
@@ -240,10 +240,7 @@ class SimHost:
 
     def _make_history_handler(self, rid: str):  # type: ignore[no-untyped-def]
         async def handler(_key: str, payload: bytes) -> bytes:
-            try:
-                first, last = (int(v) for v in payload.decode().split(","))
-            except ValueError:
-                raise CommCPError(f"history query wants 'first,last' seqs, got {payload[:40]!r}") from None
+            first, last = parse_span(payload)
             return pack_history(self.record.payloads(rid)[max(first, 0) : last + 1])
 
         return handler

@@ -19,6 +19,15 @@ def pack_history(payloads: list[bytes]) -> bytes:
     return b"".join(struct.pack("<I", len(p)) + p for p in payloads)
 
 
+def parse_span(payload: bytes) -> tuple[int, int]:
+    """A history query's ``first,last`` seqs (both ``history`` queryables take it)."""
+    try:
+        first, last = (int(v) for v in payload.decode().split(","))
+    except ValueError:
+        raise SchemaError(f"history query wants 'first,last' seqs, got {payload[:40]!r}") from None
+    return first, last
+
+
 def unpack_history(blob: bytes) -> list[bytes]:
     out, i = [], 0
     while i + 4 <= len(blob):
