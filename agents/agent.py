@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections import deque
+from collections.abc import AsyncIterator
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -42,6 +45,9 @@ from commcp_runtime.schema import (
 )
 
 log = logging.getLogger("agent")
+
+REPLAY_WINDOW = 8
+"""Past views whose prompts are in flight at once while a restarted agent re-lives them."""
 
 
 @dataclass
@@ -129,10 +135,10 @@ class AgentBrain:
             elif isinstance(pub, SharedAnswer):
                 self.book.shared.add(pub.qid)
 
-    async def replay(self, obs: Observation) -> None:
-        """Re-live a past observation (re-rendered by the sim at its pose) without acting.
+    async def replay(self, views: AsyncIterator[Observation], window: int = REPLAY_WINDOW) -> int:
+        """Re-live past observations (re-rendered by the sim at their poses) without acting.
 
-        As in :meth:`think`: the frame goes into the maps, its objects into the
+        As in :meth:`think`: each frame goes into the maps, its objects into the
         detections; each still-open own question is asked again (answer and view
         relevance, for its tracker: the best letter so far at T_max) and, with semantic
         values, its value prompts are asked again and written into the value map. Open
@@ -140,17 +146,48 @@ class AgentBrain:
         model whose answers depend on the query alone (the oracle, any seeded model) this
         rebuilds the same maps and trackers. Partner questions, relevance judgments and
         the exploration state (turns in place, given-up frontiers) are not replayed.
+
+        The views are re-lived in order, but the prompts of up to ``window`` views are in
+        flight at once: a view's prompts are built (from the detections as they stood at
+        that view) as soon as it arrives, and their replies are applied in view order, so
+        the result equals re-living one view at a time, at a fraction of the latency.
+        Returns the number of views re-lived.
         """
+        inflight: deque[tuple[float, list[QuestionSpec], asyncio.Future[Any], asyncio.Future[Any] | None]] = deque()
+        count = 0
+        async for obs in views:
+            inflight.append(self._replay_prompts(obs))
+            count += 1
+            if len(inflight) >= window:
+                await self._replay_apply(*inflight.popleft())
+        try:
+            while inflight:
+                await self._replay_apply(*inflight.popleft())
+        finally:
+            for _t, _own, probes, values in inflight:
+                probes.cancel()
+                if values is not None:
+                    values.cancel()
+        return count
+
+    def _replay_prompts(self, obs: Observation) -> tuple[float, list[QuestionSpec], asyncio.Future[Any],
+                                                           asyncio.Future[Any] | None]:
+        """A past view's local part (maps, detections) now; its prompts sent, not awaited."""
         t, step = obs.sim_time, obs.step
         self.explorer.integrate(obs)
         visible = list(obs.visible)
         self.detections.add(visible)
         own = self.book.own_open()
-        probes = await asyncio.gather(*(self._probe(q, visible, obs, t, step) for q in own))
-        for q, (answer, rel) in zip(own, probes, strict=True):
+        probes = asyncio.gather(*(self._probe(q, visible, obs, t, step) for q in own))
+        values = self._value_prompts(own, visible, obs, t) if self.method.semantic_values else None
+        return t, own, probes, values
+
+    async def _replay_apply(self, t: float, own: list[QuestionSpec], probes: asyncio.Future[Any],
+                            values: asyncio.Future[Any] | None) -> None:
+        for q, (answer, rel) in zip(own, await probes, strict=True):
             self.book.tracker(q.qid).update(answer, rel, t)
-        if self.method.semantic_values:
-            await self._own_values(visible, obs, t, step)
+        if values is not None:
+            self._write_values(*await values)
 
     # --- one step -----------------------------------------------------------------------------
 
@@ -186,12 +223,13 @@ class AgentBrain:
         decision = self.explorer.decide(Pose2D(*obs.pose), step, open_ids, self.method.semantic_values)
         return decision, Outgoing(charged, free)
 
-    async def _probe(self, q: QuestionSpec, visible: list[ObjectInfo], obs: Observation, t: float,
-                     step: int) -> tuple[dict[str, float], float]:
-        """The VLM's answer probabilities and view relevance for one question."""
+    def _probe(self, q: QuestionSpec, visible: list[ObjectInfo], obs: Observation, t: float,
+               step: int) -> asyncio.Future[tuple[dict[str, float], float]]:
+        """The VLM's answer probabilities and view relevance for one question, asked now
+        about the detections as they stand now."""
         view = View(visible, self.detections.for_question(q), int(obs.rgb.shape[0] * obs.rgb.shape[1]))
-        return await asyncio.gather(self.vision.answer(q, view, obs.rgb, t),
-                                    self.vision.relevance(q, view, obs.rgb, t))
+        return asyncio.gather(self.vision.answer(q, view, obs.rgb, t),  # type: ignore[return-value]
+                              self.vision.relevance(q, view, obs.rgb, t))
 
     def _confident(self, q: QuestionSpec, probe: tuple[dict[str, float], float], t: float) -> tuple[str | None, float]:
         answer, rel = probe
@@ -250,10 +288,22 @@ class AgentBrain:
             position=position, text=text, filter=self.method.message_filter)
 
     async def _own_values(self, visible: list[ObjectInfo], obs: Observation, t: float, step: int) -> None:
+        self._write_values(*await self._value_prompts(self.book.own_open(), visible, obs, t))
+
+    def _value_prompts(self, own: list[QuestionSpec], visible: list[ObjectInfo], obs: Observation,
+                       t: float) -> asyncio.Future[Any]:
+        """The value prompts of one view, sent now; resolves to (questions, points, values)."""
         points = self.explorer.prompt_points(obs, self.cfg.max_prompt_points)
-        own = self.book.own_open()
-        per_question = await asyncio.gather(
-            *(self.vision.semantic_values(q, visible, obs.rgb, points, t) for q in own))
+
+        async def ask() -> tuple[list[QuestionSpec], list[tuple[float, float]], list[list[float]]]:
+            per_question = await asyncio.gather(
+                *(self.vision.semantic_values(q, visible, obs.rgb, points, t) for q in own))
+            return own, points, list(per_question)
+
+        return asyncio.ensure_future(ask())
+
+    def _write_values(self, own: list[QuestionSpec], points: list[tuple[float, float]],
+                      per_question: list[list[float]]) -> None:
         for q, values in zip(own, per_question, strict=True):
             for xy, v in zip(points, values, strict=True):
                 self.explorer.values.write_own(q.qid, xy, v)

@@ -15,6 +15,8 @@ import asyncio
 import contextlib
 import dataclasses
 import logging
+from collections import deque
+from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +53,8 @@ from commcp_runtime.schema.publications import parse_span
 log = logging.getLogger("agent")
 THRESHOLDS_DIR = Path(__file__).resolve().parent / "thresholds"
 STEP_ATTEMPTS = 20
+VIEWS_AHEAD = 8  # past views asked of the sim at once while rejoining
+PROGRESS_EVERY = 100  # a progress line every this many re-lived views
 RETRY_FIRST_S, RETRY_MAX_S = 0.5, 5.0  # pause before asking the sim again, doubling
 
 
@@ -115,16 +119,21 @@ class AgentProcess:
         return pack_history([self.sent[s] for s in range(max(first, 0), top + 1) if s in self.sent])
 
     async def recover(self, sender: str, first: int, last: int) -> list[bytes]:
-        """A partner's publications ``first..last``: from its own ``history``, or, when it
-        is gone (finished, or being restarted), from the sim host's record of them."""
+        """A partner's publications ``first..last``: from its own ``history``, and what that
+        lacks from the sim host's record of them. The partner may be gone (finished, being
+        restarted), or restarted and still waiting for its rejoin reply: then its history
+        is empty, while its step in flight, which the rejoin waits for, may wait for us."""
         span = f"{first},{last}".encode()
+        payloads: list[bytes] = []
         try:
-            return unpack_history(await self.bus.query_one(keys.robot_history(self.cfg.run, sender), span,
-                                                           timeout=5.0))
+            payloads = unpack_history(await self.bus.query_one(keys.robot_history(self.cfg.run, sender), span,
+                                                               timeout=5.0))
         except BusError as exc:
             log.info("%s's history did not answer (%s); asking the sim host's record", sender, exc)
-            return unpack_history(await self.bus.query_one(keys.sim_history(self.cfg.run, sender), span,
-                                                           timeout=5.0))
+        if len(payloads) > last - first:
+            return payloads
+        record = unpack_history(await self.bus.query_one(keys.sim_history(self.cfg.run, sender), span, timeout=5.0))
+        return [*payloads, *record]
 
     async def setup(self) -> tuple[EpisodeSpec, Rejoin, AgentBrain]:
         run = self.cfg.run
@@ -293,10 +302,10 @@ class AgentProcess:
         latest = await self.step(Action(run=self.cfg.run, sender=self.rid, seq=last, sim_time=rejoin.sim_time,
                                         kind="observe", goal=(0.0, 0.0), goal_yaw=0.0, answers=(), message_seqs=(),
                                         comm_seq=-1))
-        view_key = keys.sim_view(self.cfg.run, self.rid)
-        for i in range(len(rejoin.views) - 1):
-            past = Observation.from_bytes(await self._ask_sim(view_key, str(i).encode(), f"view {i}"))
-            await brain.replay(past)
+        past = len(rejoin.views) - 1
+        if past:
+            log.info("%s: re-living %d past views into its maps", self.rid, past)
+        await brain.replay(self._past_views(past))
         if self.cfg.time.mode == "realtime":  # no marks to recover by: ask partners for everything
             for r in brain.spec.robots:
                 if r.rid != self.rid:
@@ -307,6 +316,30 @@ class AgentProcess:
                     "%d past views re-rendered into its maps", self.rid, self.cfg.run, latest.sim_time,
                     rejoin.next_seq, len(rejoin.answers), len(own), len(rejoin.views) - 1)
         return latest
+
+    async def _past_views(self, count: int, ahead: int = VIEWS_AHEAD) -> AsyncIterator[Observation]:
+        """This robot's first ``count`` views re-rendered by the sim, in order, with up to
+        ``ahead`` of them asked for at once."""
+        key = keys.sim_view(self.cfg.run, self.rid)
+
+        def ask(i: int) -> asyncio.Task[bytes]:
+            return asyncio.ensure_future(self._ask_sim(key, str(i).encode(), f"view {i}"))
+
+        pending = deque(ask(i) for i in range(min(ahead, count)))
+        asked, started = len(pending), asyncio.get_running_loop().time()
+        try:
+            for i in range(count):
+                payload = await pending.popleft()
+                if asked < count:
+                    pending.append(ask(asked))
+                    asked += 1
+                if (i + 1) % PROGRESS_EVERY == 0:
+                    log.info("%s: %d of %d past views re-lived (%.1f s)", self.rid, i + 1, count,
+                             asyncio.get_running_loop().time() - started)
+                yield Observation.from_bytes(payload)
+        finally:
+            for task in pending:
+                task.cancel()
 
     async def _receive(self, obs: Observation, brain: AgentBrain) -> None:
         sim_mode = self.cfg.time.mode == "sim"

@@ -122,3 +122,32 @@ def test_a_gone_partners_publications_come_from_the_sims_record(endpoint: str) -
                 return await AgentProcess(cfg, "r1", bus).recover("r0", 1, 2)
 
     assert asyncio.run(main()) == payloads[1:]
+
+
+def test_a_restarted_partner_not_yet_rejoined_is_completed_from_the_sims_record(endpoint: str) -> None:
+    """r0 was restarted and waits for its rejoin reply: its ``history`` answers, but empty
+    (nothing restored yet). r1 must not wait for it (r0's rejoin waits for r0's step in
+    flight, which may wait for r1): what the history lacks comes from the sim's record."""
+    from commcp_runtime import keys
+    from commcp_runtime.bus import Bus, BusConfig
+
+    cfg = RunConfig(run="t")
+    payloads = [message(s).to_bytes() for s in range(4)]
+
+    async def main() -> list[bytes]:
+        async with await Bus.open(BusConfig(listen=(endpoint,))) as sim_bus:
+            async def record(_key: str, span: bytes) -> bytes:
+                first, last = (int(v) for v in span.decode().split(","))
+                return pack_history(payloads[first : last + 1])
+
+            async def restarted_history(_key: str, _span: bytes) -> bytes:
+                return pack_history(payloads[1:2])  # only what it has already: seq 1
+
+            sim_bus.queryable(keys.sim_history("t", "r0"), record)
+            sim_bus.queryable(keys.robot_history("t", "r0"), restarted_history)
+            async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
+                await asyncio.sleep(0.3)
+                return await AgentProcess(cfg, "r1", bus).recover("r0", 1, 3)
+
+    got = asyncio.run(main())
+    assert sorted(set(got)) == sorted(payloads[1:])

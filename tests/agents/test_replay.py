@@ -1,0 +1,87 @@
+"""A restarted agent re-lives its past views with many prompts in flight, and ends in the
+same state as re-living them one at a time."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+from collections.abc import AsyncIterator
+
+import numpy as np
+
+from agents.agent import AgentBrain
+from agents.communication import RelevanceJudge
+from agents.methods import METHODS
+from agents.vision import VisionModel
+from commcp_runtime.bus import Bus, BusConfig
+from commcp_runtime.config import AgentConfig
+from commcp_runtime.inference import InferenceClient
+from commcp_runtime.schema import EpisodeSpec, ObjectInfo, Observation
+from inference_worker.backends.oracle import OracleBackend
+from inference_worker.server import WorkerServer
+
+from .helpers import episode
+
+H, W = 48, 64
+
+
+def counting_episode() -> EpisodeSpec:
+    """q0 counts pillows: its prompts are about every pillow detected so far."""
+    spec = episode()
+    q0 = dataclasses.replace(spec.questions[0], qtype="counting", text="How many pillows are there?",
+                             choices=("1", "2", "3", "4"), evidence_ids=(7, 8), attribute="count")
+    return dataclasses.replace(spec, questions=(q0, spec.questions[1]))
+
+
+def view(step: int) -> Observation:
+    """Views whose objects change from step to step, so the detections grow as they go."""
+    rng = np.random.default_rng(step)
+    depth = rng.uniform(1.0, 9.0, (H, W)).astype(np.float32)
+    instance = np.zeros((H, W), np.int32)
+    objs = []
+    for k, (cat, colour) in enumerate((("pillow", "red"), ("sofa", "blue"), ("tv", "black"))):
+        if (step + k) % 2 == 0:
+            iid = (7 if step < 6 else 8) if cat == "pillow" else 20 + k
+            instance[5 * k:5 * k + 10, 10:30] = iid
+            objs.append(ObjectInfo(instance_id=iid, category=cat, colour=colour, position=(2.0 + k, 1.5 + step, 0.5),
+                                   room="bedroom 1", state="", pixels=100 + 30 * step))
+    return Observation(run="t", sender="sim", seq=step, sim_time=3.0 * step, robot="r0", step=step,
+                       pose=(1.0 + 0.3 * step, 1.0 + 0.2 * step, 0.4 * step),
+                       rgb=rng.integers(0, 255, (H, W, 3), np.uint8),
+                       depth=depth, instance=instance, visible=tuple(objs), marks=(), path_length=0.0, reason="")
+
+
+async def views(count: int) -> AsyncIterator[Observation]:
+    for step in range(count):
+        await asyncio.sleep(0)
+        yield view(step)
+
+
+def relive(endpoint: str, window: int, count: int = 12) -> tuple[object, ...]:
+    async def main() -> tuple[object, ...]:
+        async with await Bus.open(BusConfig(listen=(endpoint,))) as worker_bus:
+            server = WorkerServer(worker_bus, OracleBackend(), "oracle", "w0")
+            server.serve()
+            async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
+                client = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=10)
+                await client.wait_ready(5)
+                brain = AgentBrain("r0", counting_episode(), AgentConfig(method="commcp"), METHODS["commcp"],
+                                   VisionModel(client, 1), RelevanceJudge(client, 1), None, np.random.default_rng(0),
+                                   use_tsdf=False)
+                assert await brain.replay(views(count), window=window) == count
+                values = brain.explorer.values.final(["q0"])
+                state = (brain.book.tracker("q0").history[:], sorted(brain.detections.best.items()),
+                         brain.explorer.grids.occupied.tobytes(), values.tobytes())
+            await server.close()
+        return state
+
+    return asyncio.run(main())
+
+
+def test_pipelined_replay_rebuilds_the_same_state_as_one_view_at_a_time(endpoint: str) -> None:
+    one_by_one = relive(endpoint, window=1)
+    pipelined = relive(endpoint, window=8)
+    history = one_by_one[0]
+    assert isinstance(history, list) and len(history) == 12  # every view asked q0 again, in order
+    assert [t for t, _, _ in history] == [3.0 * s for s in range(12)]
+    assert pipelined == one_by_one
