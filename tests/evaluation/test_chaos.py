@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -95,8 +94,6 @@ def _outcome(record: dict[str, Any]) -> dict[str, Any]:
 
 @pytest.mark.slow
 @pytest.mark.timeout(2400)
-@pytest.mark.skipif(not os.environ.get("COMMCP_CHAOS"), reason="the chaos bench (about 6 min) runs with "
-                    "COMMCP_CHAOS=1: under CI load one run in three still failed (a rejoin query timed out)")
 def test_bench_survives_chaos_and_undisturbed_episodes_are_unchanged(tmp_path: Path, children: Children) -> None:
     data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
     calm, chaos = tmp_path / "calm", tmp_path / "chaos"
