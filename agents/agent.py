@@ -61,17 +61,32 @@ class Outgoing:
 class AgentBrain:
     """The decision part of an agent, free of the bus (so it can be tested in-process)."""
 
-    def __init__(self, rid: str, spec: EpisodeSpec, cfg: AgentConfig, method: Method, vision: VisionModel,
-                 judge: RelevanceJudge | None, thresholds: Thresholds | None, rng: np.random.Generator,
-                 use_tsdf: bool | None = None) -> None:
+    def __init__(
+        self,
+        rid: str,
+        spec: EpisodeSpec,
+        cfg: AgentConfig,
+        method: Method,
+        vision: VisionModel,
+        judge: RelevanceJudge | None,
+        thresholds: Thresholds | None,
+        rng: np.random.Generator,
+        use_tsdf: bool | None = None,
+    ) -> None:
         """``use_tsdf`` overrides ``cfg.fuse_tsdf`` (tests)."""
         self.rid, self.spec, self.cfg, self.method = rid, spec, cfg, method
         self.vision, self.judge, self.thresholds, self.rng = vision, judge, thresholds, rng
         self.book = QuestionBook.from_episode(spec, rid)
         start = next(r.start for r in spec.robots if r.rid == rid)
-        self.explorer = Explorer(spec.bounds, Pose2D(*start), spec.camera, rng,
-                                 use_tsdf=cfg.fuse_tsdf if use_tsdf is None else use_tsdf,
-                                 value_warmup_steps=cfg.value_warmup_steps, frontier_rule=method.frontier_rule)
+        self.explorer = Explorer(
+            spec.bounds,
+            Pose2D(*start),
+            spec.camera,
+            rng,
+            use_tsdf=cfg.fuse_tsdf if use_tsdf is None else use_tsdf,
+            value_warmup_steps=cfg.value_warmup_steps,
+            frontier_rule=method.frontier_rule,
+        )
         self.sent_pairs: set[tuple[int, str]] = set()
         self.detections = Detections()
         self.messages_sent = 0
@@ -94,16 +109,21 @@ class AgentBrain:
         value = message_value(len(msg.relevant), len(msg.possible_targets), self.cfg.tau1, self.cfg.tau2)
         self.explorer.values.write_com(msg.qid, msg.position, value)
         self.received_messages += 1
-        log.info("%s <- %s: %s (SV_com %.2f at (%.1f, %.1f))", self.rid, msg.sender, msg.text, value,
-                 *msg.position)
+        log.info("%s <- %s: %s (SV_com %.2f at (%.1f, %.1f))", self.rid, msg.sender, msg.text, value, *msg.position)
 
     def _on_answer(self, ans: SharedAnswer, t: float) -> None:
         if not self.method.answer_sharing or ans.qid in self.book.accepted:
             return
         if ans.confidence > 1.0 - self.cfg.eps2:
             self.book.accept(ans.qid, Accepted(ans.letter, ans.sender, ans.confidence, False, t))
-            log.info("%s accepts %s's answer %s to %s (confidence %.2f)", self.rid, ans.sender, ans.letter,
-                     ans.qid, ans.confidence)
+            log.info(
+                "%s accepts %s's answer %s to %s (confidence %.2f)",
+                self.rid,
+                ans.sender,
+                ans.letter,
+                ans.qid,
+                ans.confidence,
+            )
 
     def initial_requests(self) -> list[Request]:
         if not self.method.communicate:
@@ -111,8 +131,16 @@ class AgentBrain:
         return [self._request(q, withdrawn=False) for q in self.book.own()]
 
     def _request(self, q: QuestionSpec, withdrawn: bool) -> Request:
-        return Request(run=self.spec.run, sender=self.rid, seq=0, sim_time=0.0, qid=q.qid,
-                       question=q.text, target_categories=q.target_categories, withdrawn=withdrawn)
+        return Request(
+            run=self.spec.run,
+            sender=self.rid,
+            seq=0,
+            sim_time=0.0,
+            qid=q.qid,
+            question=q.text,
+            target_categories=q.target_categories,
+            withdrawn=withdrawn,
+        )
 
     # --- rejoining after a restart -----------------------------------------------------------
 
@@ -170,8 +198,9 @@ class AgentBrain:
                     values.cancel()
         return count
 
-    def _replay_prompts(self, obs: Observation) -> tuple[float, list[QuestionSpec], asyncio.Future[Any],
-                                                           asyncio.Future[Any] | None]:
+    def _replay_prompts(
+        self, obs: Observation
+    ) -> tuple[float, list[QuestionSpec], asyncio.Future[Any], asyncio.Future[Any] | None]:
         """A past view's local part (maps, detections) now; its prompts sent, not awaited."""
         t, step = obs.sim_time, obs.step
         self.explorer.integrate(obs)
@@ -182,8 +211,9 @@ class AgentBrain:
         values = self._value_prompts(own, visible, obs, t) if self.method.semantic_values else None
         return t, own, probes, values
 
-    async def _replay_apply(self, t: float, own: list[QuestionSpec], probes: asyncio.Future[Any],
-                            values: asyncio.Future[Any] | None) -> None:
+    async def _replay_apply(
+        self, t: float, own: list[QuestionSpec], probes: asyncio.Future[Any], values: asyncio.Future[Any] | None
+    ) -> None:
         for q, (answer, rel) in zip(own, await probes, strict=True):
             self.book.tracker(q.qid).update(answer, rel, t)
         if values is not None:
@@ -213,8 +243,9 @@ class AgentBrain:
         charged: list[CalibratedMessage | SharedAnswer] = []
         self._accept_own(own, checks[: len(own)], t)
         charged += self._partner_answers(partners, checks[len(own) :], t)
-        charged += [msg for req, js in zip(requests, judged, strict=True)
-                    if (msg := self._message_for(req, js, t)) is not None]
+        charged += [
+            msg for req, js in zip(requests, judged, strict=True) if (msg := self._message_for(req, js, t)) is not None
+        ]
         if self.method.semantic_values:
             await self._own_values(visible, obs, t, step)
         closed = [q for q in own if q.qid in self.book.accepted]
@@ -223,13 +254,16 @@ class AgentBrain:
         decision = self.explorer.decide(Pose2D(*obs.pose), step, open_ids, self.method.semantic_values)
         return decision, Outgoing(charged, free)
 
-    def _probe(self, q: QuestionSpec, visible: list[ObjectInfo], obs: Observation, t: float,
-               step: int) -> asyncio.Future[tuple[dict[str, float], float]]:
+    def _probe(
+        self, q: QuestionSpec, visible: list[ObjectInfo], obs: Observation, t: float, step: int
+    ) -> asyncio.Future[tuple[dict[str, float], float]]:
         """The VLM's answer probabilities and view relevance for one question, asked now
         about the detections as they stand now."""
         view = View(visible, self.detections.for_question(q), int(obs.rgb.shape[0] * obs.rgb.shape[1]))
-        return asyncio.gather(self.vision.answer(q, view, obs.rgb, t),  # type: ignore[return-value]
-                              self.vision.relevance(q, view, obs.rgb, t))
+        return asyncio.gather(
+            self.vision.answer(q, view, obs.rgb, t),  # type: ignore[return-value]
+            self.vision.relevance(q, view, obs.rgb, t),
+        )
 
     def _confident(self, q: QuestionSpec, probe: tuple[dict[str, float], float], t: float) -> tuple[str | None, float]:
         answer, rel = probe
@@ -242,33 +276,54 @@ class AgentBrain:
             letter, score = self._confident(q, probe, t)
             if letter is not None:
                 self.book.accept(q.qid, Accepted(letter, self.rid, score, False, t))
-                log.info("%s answers %s '%s' -> %s (Ans x Rel %.2f > %.2f)", self.rid, q.qid, q.text, letter,
-                         score, 1 - self.cfg.eps2)
+                log.info(
+                    "%s answers %s '%s' -> %s (Ans x Rel %.2f > %.2f)",
+                    self.rid,
+                    q.qid,
+                    q.text,
+                    letter,
+                    score,
+                    1 - self.cfg.eps2,
+                )
 
-    def _partner_answers(self, partners: list[QuestionSpec], probes: list[tuple[dict[str, float], float]],
-                         t: float) -> list[CalibratedMessage | SharedAnswer]:
+    def _partner_answers(
+        self, partners: list[QuestionSpec], probes: list[tuple[dict[str, float], float]], t: float
+    ) -> list[CalibratedMessage | SharedAnswer]:
         out: list[CalibratedMessage | SharedAnswer] = []
         for q, probe in zip(partners, probes, strict=True):
             letter, score = self._confident(q, probe, t)
             if letter is None:
                 continue
             self.book.shared.add(q.qid)
-            out.append(SharedAnswer(run=self.spec.run, sender=self.rid, seq=0, sim_time=t, owner=q.owner,
-                                    qid=q.qid, letter=letter, confidence=min(1.0, score), probabilities=(),
-                                    relevance=0.0))
+            out.append(
+                SharedAnswer(
+                    run=self.spec.run,
+                    sender=self.rid,
+                    seq=0,
+                    sim_time=t,
+                    owner=q.owner,
+                    qid=q.qid,
+                    letter=letter,
+                    confidence=min(1.0, score),
+                    probabilities=(),
+                    relevance=0.0,
+                )
+            )
             log.info("%s -> %s: answer %s to %s (confidence %.2f)", self.rid, q.owner, letter, q.qid, score)
         return out
 
-    async def _judge_fresh(self, req: PartnerRequest, visible: list[ObjectInfo],
-                           t: float) -> list[tuple[ObjectInfo, Judgment]]:
+    async def _judge_fresh(
+        self, req: PartnerRequest, visible: list[ObjectInfo], t: float
+    ) -> list[tuple[ObjectInfo, Judgment]]:
         """The LLM's relevance judgment of each object not yet sent for this request."""
         assert self.judge is not None
         fresh = [o for o in visible if not (self.cfg.new_objects_only and (o.instance_id, req.qid) in self.sent_pairs)]
         judgments = await asyncio.gather(*(self.judge.judge(o, req, t) for o in fresh))
         return list(zip(fresh, judgments, strict=True))
 
-    def _message_for(self, req: PartnerRequest, judged: list[tuple[ObjectInfo, Judgment]],
-                     t: float) -> CalibratedMessage | None:
+    def _message_for(
+        self, req: PartnerRequest, judged: list[tuple[ObjectInfo, Judgment]], t: float
+    ) -> CalibratedMessage | None:
         if not judged:
             return None
         sel = select_objects(judged, self.method.message_filter, self.thresholds, self.rng)
@@ -277,33 +332,46 @@ class AgentBrain:
             return None
         self.sent_pairs.update((o.instance_id, req.qid) for o in kept)
         position = message_position(kept)
-        text = message_text([o.category for o in sel.relevant], req.target_text,
-                            [o.category for o in sel.targets], position)
+        text = message_text(
+            [o.category for o in sel.relevant], req.target_text, [o.category for o in sel.targets], position
+        )
         self.messages_sent += 1
         log.info("%s -> %s: %s", self.rid, req.owner, text)
         return CalibratedMessage(
-            run=self.spec.run, sender=self.rid, seq=0, sim_time=t, recipient=req.owner, qid=req.qid,
-            target=req.target_text, relevant=tuple(seen(o, sel.probabilities[o.instance_id]) for o in sel.relevant),
+            run=self.spec.run,
+            sender=self.rid,
+            seq=0,
+            sim_time=t,
+            recipient=req.owner,
+            qid=req.qid,
+            target=req.target_text,
+            relevant=tuple(seen(o, sel.probabilities[o.instance_id]) for o in sel.relevant),
             possible_targets=tuple(seen(o, sel.probabilities[o.instance_id]) for o in sel.targets),
-            position=position, text=text, filter=self.method.message_filter)
+            position=position,
+            text=text,
+            filter=self.method.message_filter,
+        )
 
     async def _own_values(self, visible: list[ObjectInfo], obs: Observation, t: float, step: int) -> None:
         self._write_values(*await self._value_prompts(self.book.own_open(), visible, obs, t))
 
-    def _value_prompts(self, own: list[QuestionSpec], visible: list[ObjectInfo], obs: Observation,
-                       t: float) -> asyncio.Future[Any]:
+    def _value_prompts(
+        self, own: list[QuestionSpec], visible: list[ObjectInfo], obs: Observation, t: float
+    ) -> asyncio.Future[Any]:
         """The value prompts of one view, sent now; resolves to (questions, points, values)."""
         points = self.explorer.prompt_points(obs, self.cfg.max_prompt_points)
 
         async def ask() -> tuple[list[QuestionSpec], list[tuple[float, float]], list[list[float]]]:
             per_question = await asyncio.gather(
-                *(self.vision.semantic_values(q, visible, obs.rgb, points, t) for q in own))
+                *(self.vision.semantic_values(q, visible, obs.rgb, points, t) for q in own)
+            )
             return own, points, list(per_question)
 
         return asyncio.ensure_future(ask())
 
-    def _write_values(self, own: list[QuestionSpec], points: list[tuple[float, float]],
-                      per_question: list[list[float]]) -> None:
+    def _write_values(
+        self, own: list[QuestionSpec], points: list[tuple[float, float]], per_question: list[list[float]]
+    ) -> None:
         for q, values in zip(own, per_question, strict=True):
             for xy, v in zip(points, values, strict=True):
                 self.explorer.values.write_own(q.qid, xy, v)

@@ -42,8 +42,15 @@ log = logging.getLogger("calibrate")
 
 
 def pair_object(i: int, pair: CalibrationPair) -> ObjectInfo:
-    return ObjectInfo(instance_id=i + 1, category=pair.observed_category, colour=pair.observed_colour,
-                      position=(0.0, 0.0, 0.0), room=pair.observed_room, state="", pixels=100)
+    return ObjectInfo(
+        instance_id=i + 1,
+        category=pair.observed_category,
+        colour=pair.observed_colour,
+        position=(0.0, 0.0, 0.0),
+        room=pair.observed_room,
+        state="",
+        pixels=100,
+    )
 
 
 async def judge_pairs(judge: RelevanceJudge, pairs: list[CalibrationPair], jobs: int = 4) -> list[Judgment]:
@@ -62,8 +69,9 @@ async def judge_pairs(judge: RelevanceJudge, pairs: list[CalibrationPair], jobs:
         if now - last >= 2.0 or done == len(pairs):
             last = now
             rate = done / max(now - start, 1e-9)
-            sys.stderr.write(f"[calibrate] {done}/{len(pairs)} pairs, {rate:.2f}/s, "
-                             f"ETA {(len(pairs) - done) / rate:.0f} s\n")
+            sys.stderr.write(
+                f"[calibrate] {done}/{len(pairs)} pairs, {rate:.2f}/s, ETA {(len(pairs) - done) / rate:.0f} s\n"
+            )
         return j
 
     return list(await asyncio.gather(*(one(i, p) for i, p in enumerate(pairs))))
@@ -93,28 +101,44 @@ def cap(pairs: list[CalibrationPair], max_pairs: int) -> list[CalibrationPair]:
 
 
 def report(th: Thresholds) -> str:
-    return (f"model {th.model} ({th.backend}): threshold A {th.a:.4f} (eps1_a {th.eps1_a}, n={th.n_a}), "
-            f"threshold B {th.b:.4f} (eps1_b {th.eps1_b}, n={th.n_b})")
+    return (
+        f"model {th.model} ({th.backend}): threshold A {th.a:.4f} (eps1_a {th.eps1_a}, n={th.n_a}), "
+        f"threshold B {th.b:.4f} (eps1_b {th.eps1_b}, n={th.n_b})"
+    )
 
 
 def coverage_report(th: Thresholds, rep: CoverageReport) -> str:
     """The held-out coverage of each option against its own target, 1 - eps1 of the option."""
-    return (f"held-out coverage: A {rep.coverage_a:.3f} (target >= {1 - th.eps1_a:.2f}), "
-            f"B {rep.coverage_b:.3f} (target >= {1 - th.eps1_b:.2f}), overall {rep.coverage:.3f}; "
-            f"mean set size {rep.mean_set_size:.2f}; n={rep.n}")
+    return (
+        f"held-out coverage: A {rep.coverage_a:.3f} (target >= {1 - th.eps1_a:.2f}), "
+        f"B {rep.coverage_b:.3f} (target >= {1 - th.eps1_b:.2f}), overall {rep.coverage:.3f}; "
+        f"mean set size {rep.mean_set_size:.2f}; n={rep.n}"
+    )
 
 
 async def run_calibration(cfg: RunConfig, args: argparse.Namespace, judge: RelevanceJudge) -> int:
     pairs = cap(load_pairs(Path(args.data) / "calibration" / "pairs.json"), args.max_pairs)
     used = [p for p in pairs if p.option in ("A", "B")]  # only true-A and true-B scores calibrate
     cal, held = split_by_scene(used) if args.check else (used, [])
-    log.info("judging %d calibration pairs%s with %s", len(cal) + len(held),
-             f" ({len(cal)} to calibrate, {len(held)} held out)" if held else "", cfg.models.llm.name)
+    log.info(
+        "judging %d calibration pairs%s with %s",
+        len(cal) + len(held),
+        f" ({len(cal)} to calibrate, {len(held)} held out)" if held else "",
+        cfg.models.llm.name,
+    )
     judged = await judge_pairs(judge, cal + held)
-    cal_j, held_j = judged[: len(cal)], judged[len(cal):]
+    cal_j, held_j = judged[: len(cal)], judged[len(cal) :]
     command = "commcp calibrate " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "commcp calibrate"
-    th = calibrate(true_probs(cal, cal_j, "A"), true_probs(cal, cal_j, "B"), cfg.conformal.eps1_a,
-                   cfg.conformal.eps1_b, cfg.models.llm.name, cfg.models.llm.backend, command, pairs_digest(cal))
+    th = calibrate(
+        true_probs(cal, cal_j, "A"),
+        true_probs(cal, cal_j, "B"),
+        cfg.conformal.eps1_a,
+        cfg.conformal.eps1_b,
+        cfg.models.llm.name,
+        cfg.models.llm.backend,
+        command,
+        pairs_digest(cal),
+    )
     print(report(th))
     if args.check:
         rep = coverage(th, [(p.option, j.probabilities) for p, j in zip(held, held_j, strict=True)])
@@ -132,8 +156,19 @@ async def worker_for(cfg: RunConfig):  # type: ignore[no-untyped-def]
     llm = cfg.models.llm
     with socket_dir() as sockets:
         endpoint = local_hub(sockets, "calibrate")
-        argv = module_argv("commcp_runtime", "worker", "--model", llm.name, "--backend", llm.backend,
-                           "--listen", endpoint, "--replica", "calibrate", *(["--path", llm.path] if llm.path else []))
+        argv = module_argv(
+            "commcp_runtime",
+            "worker",
+            "--model",
+            llm.name,
+            "--backend",
+            llm.backend,
+            "--listen",
+            endpoint,
+            "--replica",
+            "calibrate",
+            *(["--path", llm.path] if llm.path else []),
+        )
         proc = await asyncio.create_subprocess_exec(*argv, start_new_session=True)
         try:
             yield endpoint
@@ -160,8 +195,9 @@ async def calibrate_main(cfg: RunConfig, args: argparse.Namespace) -> int:
         # A worker started here listens only once its model is loaded: no connect limit
         # then (wait_ready below bounds the wait); an endpoint given with --connect has one.
         timeout = cfg.bus.connect_timeout_s if cfg.bus.connect else 0.0
-        bus = await stack.enter_async_context(await Bus.open(BusConfig(connect=tuple(connect),
-                                                                       connect_timeout_s=timeout)))
+        bus = await stack.enter_async_context(
+            await Bus.open(BusConfig(connect=tuple(connect), connect_timeout_s=timeout))
+        )
         llm = InferenceClient(bus, cfg.models.llm.name, cfg.run, "calibrate", cfg.models.llm.timeout_s)
         await llm.wait_ready(timeout=180)
         judge = RelevanceJudge(llm, cfg.seed, cfg.agent.skip_analysis, judge_once=False)

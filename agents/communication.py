@@ -59,8 +59,15 @@ def object_text(obj: ObjectInfo) -> str:
 class RelevanceJudge:
     """Two-stage LLM relevance reasoning with a per-episode cache."""
 
-    def __init__(self, llm: InferenceClient, seed: int, skip_analysis: bool = False,
-                 judge_once: bool = True, analysis_tokens: int = 96, temperature: float = 0.7) -> None:
+    def __init__(
+        self,
+        llm: InferenceClient,
+        seed: int,
+        skip_analysis: bool = False,
+        judge_once: bool = True,
+        analysis_tokens: int = 96,
+        temperature: float = 0.7,
+    ) -> None:
         self.llm, self.seed = llm, seed
         self.skip_analysis, self.judge_once = skip_analysis, judge_once
         self.analysis_tokens, self.temperature = analysis_tokens, temperature
@@ -70,20 +77,31 @@ class RelevanceJudge:
         key = (obj.instance_id, request.qid)
         if self.judge_once and key in self._cache:
             return self._cache[key]
-        context = {"kind": "object_relevance", "observed": to_json(obj),
-                   "request": {"qid": request.qid, "target_categories": list(request.targets)}}
+        context = {
+            "kind": "object_relevance",
+            "observed": to_json(obj),
+            "request": {"qid": request.qid, "target_categories": list(request.targets)},
+        }
         observed, target = object_text(obj), request.target_text
         seed = derive_seed(self.seed, "relevance", obj.instance_id, request.qid)
         analysis = ""
         if not self.skip_analysis:
             gen = await self.llm.generate(
                 chat(prompts.relevance_system(target), prompts.relevance_user(observed, target)),
-                max_new_tokens=self.analysis_tokens, temperature=self.temperature, context=context,
-                seed=seed, sim_time=t)
+                max_new_tokens=self.analysis_tokens,
+                temperature=self.temperature,
+                context=context,
+                seed=seed,
+                sim_time=t,
+            )
             analysis = gen.text.strip()
         result = await self.llm.choice(
             chat(prompts.ONE_LETTER_SYSTEM, prompts.relevance_choice_user(observed, target, analysis)),
-            LETTERS, context=context, seed=seed, sim_time=t)
+            LETTERS,
+            context=context,
+            seed=seed,
+            sim_time=t,
+        )
         judgment = Judgment(result.probabilities)
         self._cache[key] = judgment
         return judgment
@@ -113,8 +131,9 @@ def filter_option(j: Judgment, filter_kind: str, thresholds: Thresholds | None) 
 Kept = tuple[ObjectInfo, str, float]  # object, option (A or B), its judged probability
 
 
-def random_like(judged: Sequence[tuple[ObjectInfo, Judgment]], kept: Sequence[Kept],
-                rng: np.random.Generator) -> list[Kept]:
+def random_like(
+    judged: Sequence[tuple[ObjectInfo, Judgment]], kept: Sequence[Kept], rng: np.random.Generator
+) -> list[Kept]:
     """Com-Control: as many random objects as ``kept`` holds, with its A/B proportions.
 
     Draws ``len(kept)`` distinct objects uniformly from all of ``judged`` (one draw, none
@@ -129,8 +148,12 @@ def random_like(judged: Sequence[tuple[ObjectInfo, Judgment]], kept: Sequence[Ke
     return [(judged[i][0], opt, judged[i][1].p(opt)) for i, opt in sorted(labels.items())]
 
 
-def select_objects(judged: Sequence[tuple[ObjectInfo, Judgment]], filter_kind: str,
-                   thresholds: Thresholds | None, rng: np.random.Generator) -> Selection:
+def select_objects(
+    judged: Sequence[tuple[ObjectInfo, Judgment]],
+    filter_kind: str,
+    thresholds: Thresholds | None,
+    rng: np.random.Generator,
+) -> Selection:
     """Objects for one message: A = possible targets, B = relevant."""
     chosen: list[Kept] = []
     for obj, j in judged:
@@ -147,8 +170,13 @@ def select_objects(judged: Sequence[tuple[ObjectInfo, Judgment]], filter_kind: s
 
 
 def seen(obj: ObjectInfo, probability: float) -> SeenObject:
-    return SeenObject(category=obj.category, colour=obj.colour, position=(obj.position[0], obj.position[1]),
-                      probability=round(probability, 6), instance_id=obj.instance_id)
+    return SeenObject(
+        category=obj.category,
+        colour=obj.colour,
+        position=(obj.position[0], obj.position[1]),
+        probability=round(probability, 6),
+        instance_id=obj.instance_id,
+    )
 
 
 def message_position(objects: Sequence[ObjectInfo]) -> tuple[float, float]:

@@ -56,9 +56,17 @@ class Explorer:
     give_up_steps = 3
     give_up_radius_m = 1.0
 
-    def __init__(self, bounds: tuple[float, float, float, float], start: Pose2D, camera: CameraSpec,
-                 rng: np.random.Generator, voxel: float = 0.1, use_tsdf: bool = False,
-                 value_warmup_steps: int = 2, frontier_rule: FrontierRule = "sample") -> None:
+    def __init__(
+        self,
+        bounds: tuple[float, float, float, float],
+        start: Pose2D,
+        camera: CameraSpec,
+        rng: np.random.Generator,
+        voxel: float = 0.1,
+        use_tsdf: bool = False,
+        value_warmup_steps: int = 2,
+        frontier_rule: FrontierRule = "sample",
+    ) -> None:
         self.spec = GridSpec.from_bounds(*bounds, voxel=voxel, margin=0.5)
         self.grids = FloorGrids(self.spec, (start.x, start.y))
         self.tsdf: TsdfVolume | None = None
@@ -88,8 +96,9 @@ class Explorer:
             self.tsdf.integrate(depth, self.k, c2w)
         self.grids.integrate(depth, self.k, c2w)
 
-    def prompt_points(self, obs: Observation, count: int, min_m: float = 2.0, max_m: float = 10.0,
-                      merge_m: float = 1.0) -> list[tuple[float, float]]:
+    def prompt_points(
+        self, obs: Observation, count: int, min_m: float = 2.0, max_m: float = 10.0, merge_m: float = 1.0
+    ) -> list[tuple[float, float]]:
         """Up to ``count`` floor points in view, 2–10 m away, farthest-point sampled (EUC)."""
         pose = Pose2D(*obs.pose)
         pts = depth_points(np.ascontiguousarray(obs.depth), self.k, self.c2w(pose), stride=4)
@@ -131,18 +140,28 @@ class Explorer:
             self.frontiers = [f for f in self.frontiers if not self._near_given_up(f.xy)]
         values = self.values.final(open_questions) if use_values else None
         view = MapView(self.spec, self.grids.unexplored(), self.grids.occupied, values)
-        choice = select_frontier(view, self.frontiers, robot, pose.yaw, step, self.rng, self.selection,
-                                 rule=self.frontier_rule)
+        choice = select_frontier(
+            view, self.frontiers, robot, pose.yaw, step, self.rng, self.selection, rule=self.frontier_rule
+        )
         if choice is not None:
             self._turns = 0
             if self.frontier_rule == "best":
                 self._track(choice.frontier.xy, robot)
-            return Decision("frontier", choice.viewpoint, choice.heading,
-                            f"frontier {choice.index + 1}/{len(self.frontiers)} at "
-                            f"({choice.frontier.xy[0]:.1f}, {choice.frontier.xy[1]:.1f}), "
-                            f"p={choice.probabilities[choice.index]:.2f}", choice)
+            return Decision(
+                "frontier",
+                choice.viewpoint,
+                choice.heading,
+                f"frontier {choice.index + 1}/{len(self.frontiers)} at "
+                f"({choice.frontier.xy[0]:.1f}, {choice.frontier.xy[1]:.1f}), "
+                f"p={choice.probabilities[choice.index]:.2f}",
+                choice,
+            )
         if self._turns < 3:
             self._turns += 1
-            return Decision("turn", robot, wrap_angle(pose.yaw + TURN_STEP),
-                            f"no frontier on the map: turning in place to look around ({self._turns}/3)")
+            return Decision(
+                "turn",
+                robot,
+                wrap_angle(pose.yaw + TURN_STEP),
+                f"no frontier on the map: turning in place to look around ({self._turns}/3)",
+            )
         return Decision("exhausted", robot, pose.yaw, "no frontier left after a full turn: map exhausted")

@@ -82,8 +82,7 @@ class Inbox:
         self._arrived.set()
 
     def _missing(self, marks: dict[str, int]) -> dict[str, int]:
-        return {s: m for s, m in marks.items()
-                if self._senders.setdefault(s, _Sender()).contiguous() < m}
+        return {s: m for s, m in marks.items() if self._senders.setdefault(s, _Sender()).contiguous() < m}
 
     def missing_seqs(self, marks: dict[str, int]) -> dict[str, list[int]]:
         """Per sender, the seqs up to its mark that have not arrived."""
@@ -96,8 +95,7 @@ class Inbox:
     def describe(self, marks: dict[str, int]) -> str:
         return "; ".join(f"{name}'s seqs {seq_ranges(seqs)}" for name, seqs in sorted(self.missing_seqs(marks).items()))
 
-    async def wait_for(self, marks: dict[str, int], timeout: float,
-                       info_every: float = INFO_EVERY_S) -> dict[str, int]:
+    async def wait_for(self, marks: dict[str, int], timeout: float, info_every: float = INFO_EVERY_S) -> dict[str, int]:
         """Wait until every sender's publications up to its mark are here; returns what is missing.
 
         Missing publications are asked from their senders' histories after
@@ -116,8 +114,12 @@ class Inbox:
             if remaining <= 0:
                 return missing
             if now >= info_at:
-                log.info("%s waits for %s (%.0f s so far, asking their senders' histories)", self.me,
-                         self.describe(marks), now - started)
+                log.info(
+                    "%s waits for %s (%.0f s so far, asking their senders' histories)",
+                    self.me,
+                    self.describe(marks),
+                    now - started,
+                )
                 info_at = now + info_every
             if self.recover is not None and now >= recover_at:
                 await self._recover(missing, quiet=now - started > info_every)
@@ -139,12 +141,19 @@ class Inbox:
             try:
                 payloads = await self.recover(sender, first, mark)
             except CommCPError as exc:
-                log.log(logging.DEBUG if quiet else logging.WARNING,
-                        "could not recover %s's publications %d..%d: %s", sender, first, mark, exc)
+                log.log(
+                    logging.DEBUG if quiet else logging.WARNING,
+                    "could not recover %s's publications %d..%d: %s",
+                    sender,
+                    first,
+                    mark,
+                    exc,
+                )
                 continue
             if payloads:
-                log.info("recovered %d of %s's publications %d..%d from its history", len(payloads), sender,
-                         first, mark)
+                log.info(
+                    "recovered %d of %s's publications %d..%d from its history", len(payloads), sender, first, mark
+                )
             for payload in payloads:
                 self.on_payload(payload, f"{sender}/history")
 

@@ -80,11 +80,25 @@ def load_thresholds(cfg: RunConfig, m: Method) -> Thresholds | None:
     if th.model != cfg.models.llm.name:
         log.warning("thresholds in %s were calibrated for %r, the LLM is %r", path, th.model, cfg.models.llm.name)
     if (th.eps1_a, th.eps1_b) != (cfg.conformal.eps1_a, cfg.conformal.eps1_b):
-        log.warning("thresholds in %s were calibrated at eps1_a %g, eps1_b %g; the config asks for %g, %g "
-                    "(re-run `commcp calibrate` to match)", path, th.eps1_a, th.eps1_b,
-                    cfg.conformal.eps1_a, cfg.conformal.eps1_b)
-    log.info("conformal thresholds A >= %.3f (eps1_a %.2f, n %d), B >= %.3f (eps1_b %.2f, n %d) from %s",
-             th.a, th.eps1_a, th.n_a, th.b, th.eps1_b, th.n_b, path.name)
+        log.warning(
+            "thresholds in %s were calibrated at eps1_a %g, eps1_b %g; the config asks for %g, %g "
+            "(re-run `commcp calibrate` to match)",
+            path,
+            th.eps1_a,
+            th.eps1_b,
+            cfg.conformal.eps1_a,
+            cfg.conformal.eps1_b,
+        )
+    log.info(
+        "conformal thresholds A >= %.3f (eps1_a %.2f, n %d), B >= %.3f (eps1_b %.2f, n %d) from %s",
+        th.a,
+        th.eps1_a,
+        th.n_a,
+        th.b,
+        th.eps1_b,
+        th.n_b,
+        path.name,
+    )
     return th
 
 
@@ -126,8 +140,9 @@ class AgentProcess:
         span = f"{first},{last}".encode()
         payloads: list[bytes] = []
         try:
-            payloads = unpack_history(await self.bus.query_one(keys.robot_history(self.cfg.run, sender), span,
-                                                               timeout=5.0))
+            payloads = unpack_history(
+                await self.bus.query_one(keys.robot_history(self.cfg.run, sender), span, timeout=5.0)
+            )
         except BusError as exc:
             log.info("%s's history did not answer (%s); asking the sim host's record", sender, exc)
         if len(payloads) > last - first:
@@ -160,8 +175,11 @@ class AgentProcess:
             event = await watcher.events.get()
             if event.joined or watcher.members:
                 continue
-            log.warning("%s: the sim host's liveliness token vanished; waiting up to %.0f s for it to come back",
-                        self.rid, grace)
+            log.warning(
+                "%s: the sim host's liveliness token vanished; waiting up to %.0f s for it to come back",
+                self.rid,
+                grace,
+            )
             try:
                 await watcher.wait_until(bool, grace, what="the sim host's token")
             except BusError:
@@ -172,23 +190,45 @@ class AgentProcess:
 
     def _gone(self) -> SimGone:
         run = self.cfg.run
-        return SimGone(f"the sim host of run {run} is gone (its liveliness token {keys.alive_sim(run)} vanished): "
-                       f"robot {self.rid} stops, the episode cannot go on without it")
+        return SimGone(
+            f"the sim host of run {run} is gone (its liveliness token {keys.alive_sim(run)} vanished): "
+            f"robot {self.rid} stops, the episode cannot go on without it"
+        )
 
     async def _brain(self, spec: EpisodeSpec, m: Method) -> AgentBrain:
         models, seed = self.cfg.models, derive_seed(self.cfg.seed, self.rid)
-        vlm = InferenceClient(self.bus, models.vlm.name, self.cfg.run, self.rid, models.vlm.timeout_s,
-                              replica_wait_s=models.vlm.replica_wait_s)
+        vlm = InferenceClient(
+            self.bus,
+            models.vlm.name,
+            self.cfg.run,
+            self.rid,
+            models.vlm.timeout_s,
+            replica_wait_s=models.vlm.replica_wait_s,
+        )
         judge = None
         if m.communicate:
-            llm = InferenceClient(self.bus, models.llm.name, self.cfg.run, self.rid, models.llm.timeout_s,
-                                  replica_wait_s=models.llm.replica_wait_s)
+            llm = InferenceClient(
+                self.bus,
+                models.llm.name,
+                self.cfg.run,
+                self.rid,
+                models.llm.timeout_s,
+                replica_wait_s=models.llm.replica_wait_s,
+            )
             await llm.wait_ready()
             judge = RelevanceJudge(llm, seed, self.cfg.agent.skip_analysis, self.cfg.agent.judge_once)
         await vlm.wait_ready()
         rng = np.random.default_rng(seed)
-        return AgentBrain(self.rid, spec, self.cfg.agent, m, VisionModel(vlm, seed, models.vlm.send_image), judge,
-                          self.thresholds if self.thresholds is not None else load_thresholds(self.cfg, m), rng)
+        return AgentBrain(
+            self.rid,
+            spec,
+            self.cfg.agent,
+            m,
+            VisionModel(vlm, seed, models.vlm.send_image),
+            judge,
+            self.thresholds if self.thresholds is not None else load_thresholds(self.cfg, m),
+            rng,
+        )
 
     async def _ask_sim(self, key: str, payload: bytes, what: str) -> bytes:
         """A query to the sim host, asked again (pausing 0.5 s, doubling up to 5 s) while it
@@ -205,10 +245,20 @@ class AgentProcess:
             if self._sim_gone.is_set() or not self._sim_present:
                 raise self._gone()
             waited = loop.time() - asked
-            why = (f"no reply within {waited:.0f} s" if waited >= timeout else
-                   f"no sim host answered {key} (none serves it now)")
-            log.info("%s of %s: %s (attempt %d of %d); asking again in %.1f s", what, self.rid, why, attempt,
-                     STEP_ATTEMPTS, pause)
+            why = (
+                f"no reply within {waited:.0f} s"
+                if waited >= timeout
+                else f"no sim host answered {key} (none serves it now)"
+            )
+            log.info(
+                "%s of %s: %s (attempt %d of %d); asking again in %.1f s",
+                what,
+                self.rid,
+                why,
+                attempt,
+                STEP_ATTEMPTS,
+                pause,
+            )
             await asyncio.sleep(pause)
             pause = min(pause * 2, RETRY_MAX_S)
         raise CommCPError(f"the sim host did not answer {what} of {self.rid} in {STEP_ATTEMPTS} attempts")
@@ -217,19 +267,36 @@ class AgentProcess:
         key = keys.sim_step(self.cfg.run, self.rid)
         return Observation.from_bytes(await self._ask_sim(key, action.to_bytes(), f"step {action.seq}"))
 
-    def action(self, seq: int, kind: str, t: float, decision: Decision | None, brain: AgentBrain,
-               charged: list[int], comm_seq: int) -> Action:
+    def action(
+        self,
+        seq: int,
+        kind: str,
+        t: float,
+        decision: Decision | None,
+        brain: AgentBrain,
+        charged: list[int],
+        comm_seq: int,
+    ) -> Action:
         goal = decision.goal if decision else (0.0, 0.0)
         yaw = decision.yaw if decision else 0.0
         charged, self._carry = sorted({*self._carry, *charged}), []
-        return Action(run=self.cfg.run, sender=self.rid, seq=seq, sim_time=t, kind=kind, goal=goal, goal_yaw=yaw,
-                      answers=brain.book.commit(), message_seqs=tuple(charged), comm_seq=comm_seq)
+        return Action(
+            run=self.cfg.run,
+            sender=self.rid,
+            seq=seq,
+            sim_time=t,
+            kind=kind,
+            goal=goal,
+            goal_yaw=yaw,
+            answers=brain.book.commit(),
+            message_seqs=tuple(charged),
+            comm_seq=comm_seq,
+        )
 
     def send(self, out: Outgoing) -> list[int]:
         for req in out.free:
             self.publish("request", req)
-        return [self.publish("answer" if isinstance(msg, SharedAnswer) else "message", msg)
-                for msg in out.charged]
+        return [self.publish("answer" if isinstance(msg, SharedAnswer) else "message", msg) for msg in out.charged]
 
     async def run(self) -> int:
         """The robot's episode; stops with :class:`SimGone` as soon as the sim host vanishes."""
@@ -254,8 +321,9 @@ class AgentProcess:
             log.info("%s already stopped in run %s: nothing to do", self.rid, self.cfg.run)
             return 0
         if rejoin.state == "lost":
-            raise CommCPError(f"robot {self.rid} was retired as lost from run {self.cfg.run} ({rejoin.reason}); "
-                              "it cannot rejoin")
+            raise CommCPError(
+                f"robot {self.rid} was retired as lost from run {self.cfg.run} ({rejoin.reason}); it cannot rejoin"
+            )
         if rejoin.state == "rejoin":
             obs = await self._take_over(rejoin, own, brain)
             seq = rejoin.next_seq
@@ -272,8 +340,13 @@ class AgentProcess:
             obs = await self.step(self.action(seq, kind, obs.sim_time, decision, brain, charged, self.seq - 1))
             seq += 1
             if kind == "stop":
-                log.info("%s stopped at %.1f s after %d steps, %d messages sent", self.rid, obs.sim_time, seq - 1,
-                         brain.messages_sent)
+                log.info(
+                    "%s stopped at %.1f s after %d steps, %d messages sent",
+                    self.rid,
+                    obs.sim_time,
+                    seq - 1,
+                    brain.messages_sent,
+                )
                 return 0
 
     # --- rejoining ------------------------------------------------------------------------
@@ -289,8 +362,7 @@ class AgentProcess:
                 own.append((msg.seq, msg))
         self.seq = max([self.seq, rejoin.comm_seq + 1, *(s + 1 for s, _ in own)])
         if own:
-            log.info("%s: %d own publications restored from the sim (seq goes on at %d)", self.rid, len(own),
-                     self.seq)
+            log.info("%s: %d own publications restored from the sim (seq goes on at %d)", self.rid, len(own), self.seq)
         return own
 
     async def _take_over(self, rejoin: Rejoin, own: list[tuple[int, Envelope]], brain: AgentBrain) -> Observation:
@@ -299,9 +371,20 @@ class AgentProcess:
         # Sent by the predecessor after its last action: charged with the next one.
         self._carry = [s for s, m in own if s > rejoin.comm_seq and isinstance(m, CalibratedMessage | SharedAnswer)]
         last = rejoin.next_seq - 1
-        latest = await self.step(Action(run=self.cfg.run, sender=self.rid, seq=last, sim_time=rejoin.sim_time,
-                                        kind="observe", goal=(0.0, 0.0), goal_yaw=0.0, answers=(), message_seqs=(),
-                                        comm_seq=-1))
+        latest = await self.step(
+            Action(
+                run=self.cfg.run,
+                sender=self.rid,
+                seq=last,
+                sim_time=rejoin.sim_time,
+                kind="observe",
+                goal=(0.0, 0.0),
+                goal_yaw=0.0,
+                answers=(),
+                message_seqs=(),
+                comm_seq=-1,
+            )
+        )
         past = len(rejoin.views) - 1
         if past:
             log.info("%s: re-living %d past views into its maps", self.rid, past)
@@ -312,9 +395,17 @@ class AgentProcess:
                     with contextlib.suppress(CommCPError):
                         for payload in await self.recover(r.rid, 0, 2**31):
                             self.inbox.on_payload(payload, f"{r.rid}/history")
-        log.warning("%s rejoined run %s at %.1f s: action %d, %d committed answers, %d own publications, "
-                    "%d past views re-rendered into its maps", self.rid, self.cfg.run, latest.sim_time,
-                    rejoin.next_seq, len(rejoin.answers), len(own), len(rejoin.views) - 1)
+        log.warning(
+            "%s rejoined run %s at %.1f s: action %d, %d committed answers, %d own publications, "
+            "%d past views re-rendered into its maps",
+            self.rid,
+            self.cfg.run,
+            latest.sim_time,
+            rejoin.next_seq,
+            len(rejoin.answers),
+            len(own),
+            len(rejoin.views) - 1,
+        )
         return latest
 
     async def _past_views(self, count: int, ahead: int = VIEWS_AHEAD) -> AsyncIterator[Observation]:
@@ -334,8 +425,13 @@ class AgentProcess:
                     pending.append(ask(asked))
                     asked += 1
                 if (i + 1) % PROGRESS_EVERY == 0:
-                    log.info("%s: %d of %d past views re-lived (%.1f s)", self.rid, i + 1, count,
-                             asyncio.get_running_loop().time() - started)
+                    log.info(
+                        "%s: %d of %d past views re-lived (%.1f s)",
+                        self.rid,
+                        i + 1,
+                        count,
+                        asyncio.get_running_loop().time() - started,
+                    )
                 yield Observation.from_bytes(payload)
         finally:
             for task in pending:
@@ -347,9 +443,11 @@ class AgentProcess:
         if sim_mode:
             limit = self.cfg.time.publication_timeout_s
             if await self.inbox.wait_for(marks, timeout=limit):
-                raise CommCPError(f"{self.rid}: publications never arrived within {limit:g} s "
-                                  f"(time.publication_timeout_s): {self.inbox.describe(marks)}; step {obs.step} "
-                                  "cannot go on without them")
+                raise CommCPError(
+                    f"{self.rid}: publications never arrived within {limit:g} s "
+                    f"(time.publication_timeout_s): {self.inbox.describe(marks)}; step {obs.step} "
+                    "cannot go on without them"
+                )
         publications = self.inbox.take(marks if sim_mode else None)
         self.viz.received(publications, obs)
         brain.receive(publications, obs.sim_time)
@@ -375,9 +473,17 @@ class AgentProcess:
 
     def _status(self, obs: Observation, brain: AgentBrain, done: bool) -> Status:
         own = brain.book.own()
-        return Status(run=self.cfg.run, sender=self.rid, seq=0, sim_time=obs.sim_time, step=obs.step,
-                      answered=tuple(q.qid for q in own if q.qid in brain.book.accepted),
-                      open=tuple(q.qid for q in brain.book.own_open()), done=done, note="")
+        return Status(
+            run=self.cfg.run,
+            sender=self.rid,
+            seq=0,
+            sim_time=obs.sim_time,
+            step=obs.step,
+            answered=tuple(q.qid for q in own if q.qid in brain.book.accepted),
+            open=tuple(q.qid for q in brain.book.own_open()),
+            done=done,
+            note="",
+        )
 
 
 async def serve_agent(cfg: RunConfig, rid: str) -> int:

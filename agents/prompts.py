@@ -41,26 +41,34 @@ def answer_prompt(question: QuestionSpec, objects: Sequence[ObjectInfo]) -> str:
 
 
 def view_relevance_prompt(question: QuestionSpec, objects: Sequence[ObjectInfo]) -> str:
-    return (f"{scene_preamble(objects)}\nConsider the question: '{question.text}'. Are you confident "
-            "about answering the question given the current view? Answer Yes or No.")
+    return (
+        f"{scene_preamble(objects)}\nConsider the question: '{question.text}'. Are you confident "
+        "about answering the question given the current view? Answer Yes or No."
+    )
 
 
 def explore_worth_prompt(question: QuestionSpec, objects: Sequence[ObjectInfo]) -> str:
-    return (f"{scene_preamble(objects)}\nConsider the question: '{question.text}'. Is there any direction "
-            "shown in the image worth exploring? Answer Yes or No.")
+    return (
+        f"{scene_preamble(objects)}\nConsider the question: '{question.text}'. Is there any direction "
+        "shown in the image worth exploring? Answer Yes or No."
+    )
 
 
 def direction_prompt(question: QuestionSpec, objects: Sequence[ObjectInfo], letters: Sequence[str]) -> str:
     shown = ", ".join(letters)
-    return (f"{scene_preamble(objects)} The image is marked with the letters {shown} at places you could "
-            f"go.\nConsider the question: '{question.text}', and you should explore the environment to "
-            f"answer it. Which direction (black letters on the image) would you explore? Answer with one "
-            f"of {shown}.")
+    return (
+        f"{scene_preamble(objects)} The image is marked with the letters {shown} at places you could "
+        f"go.\nConsider the question: '{question.text}', and you should explore the environment to "
+        f"answer it. Which direction (black letters on the image) would you explore? Answer with one "
+        f"of {shown}."
+    )
 
 
 def relevance_system(request: str) -> str:
-    return (f"As a robot in a house, your partner is looking for {request} and you can inform them "
-            "about what you have observed.")
+    return (
+        f"As a robot in a house, your partner is looking for {request} and you can inform them "
+        "about what you have observed."
+    )
 
 
 def relevance_user(observed: str, request: str) -> str:
@@ -79,14 +87,18 @@ def relevance_user(observed: str, request: str) -> str:
 
 
 def relevance_choice_user(observed: str, request: str, analysis: str) -> str:
-    base = (f"Your observe {observed} now. Your partner wants to find {request}. Since you are in "
-            f"different locations, you need to assess if it's worthwhile for your partner to come for "
-            f"{request}. You have four options: A, B, C, D.")
+    base = (
+        f"Your observe {observed} now. Your partner wants to find {request}. Since you are in "
+        f"different locations, you need to assess if it's worthwhile for your partner to come for "
+        f"{request}. You have four options: A, B, C, D."
+    )
     if analysis:
         base += f" Here is your previous analysis: {analysis}."
     else:
-        base += (f" A: {observed} and {request} are the same. B: they are highly relevant. "
-                 "C: not strongly related. D: a common feature.")
+        base += (
+            f" A: {observed} and {request} are the same. B: they are highly relevant. "
+            "C: not strongly related. D: a common feature."
+        )
     return base + " You should only output one letter."
 
 
@@ -94,5 +106,7 @@ def message_text(relevant: Sequence[str], target: str, possible: Sequence[str], 
     """The paper's message template (§IV-B)."""
     rel = ", ".join(relevant) if relevant else "nothing"
     pos = ", ".join(possible) if possible else "nothing"
-    return (f"I see {rel} that may be relevant to your target {target}, and {pos} may be your target "
-            f"at ({position[0]:.1f}, {position[1]:.1f}).")
+    return (
+        f"I see {rel} that may be relevant to your target {target}, and {pos} may be your target "
+        f"at ({position[0]:.1f}, {position[1]:.1f})."
+    )

@@ -61,9 +61,9 @@ class QuestionBook:
     def commit(self) -> tuple[AnswerRecord, ...]:
         """Answers accepted since the last action, for the sim to score."""
         out = tuple(
-            AnswerRecord(qid=qid, letter=a.letter, answered_by=a.by, confidence=round(a.confidence, 6),
-                         forced=a.forced)
-            for qid in self.uncommitted for a in [self.accepted[qid]]
+            AnswerRecord(qid=qid, letter=a.letter, answered_by=a.by, confidence=round(a.confidence, 6), forced=a.forced)
+            for qid in self.uncommitted
+            for a in [self.accepted[qid]]
         )
         self.uncommitted.clear()
         return out
@@ -102,5 +102,8 @@ class Detections:
             return ()
         evidence, targets = set(q.evidence_ids), {t.lower() for t in q.target_categories}
         room = q.room.lower() if q.qtype == "existence" else None
-        return tuple(o for iid, o in sorted(self.best.items())
-                     if iid in evidence or o.category.lower() in targets or o.room.lower() == room)
+        return tuple(
+            o
+            for iid, o in sorted(self.best.items())
+            if iid in evidence or o.category.lower() in targets or o.room.lower() == room
+        )

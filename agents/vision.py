@@ -47,41 +47,80 @@ class VisionModel:
         return {"kind": kind, "question": to_json(q), "visible": [to_json(o) for o in visible], **extra}
 
     def _answer_context(self, kind: str, q: QuestionSpec, view: View) -> dict[str, Any]:
-        return self._context(kind, q, view.visible, seen=[to_json(o) for o in view.seen],
-                             image_pixels=view.image_pixels)
+        return self._context(
+            kind, q, view.visible, seen=[to_json(o) for o in view.seen], image_pixels=view.image_pixels
+        )
 
-    async def _choice(self, user: str, options: tuple[str, ...], context: dict[str, Any],
-                      image: np.ndarray | None, t: float, *tag: object) -> dict[str, float]:
+    async def _choice(
+        self,
+        user: str,
+        options: tuple[str, ...],
+        context: dict[str, Any],
+        image: np.ndarray | None,
+        t: float,
+        *tag: object,
+    ) -> dict[str, float]:
         result = await self.client.choice(
-            chat(None, user), options, context=context, image=image if self.send_image else None,
-            seed=derive_seed(self.seed, context["kind"], *tag), sim_time=t,
+            chat(None, user),
+            options,
+            context=context,
+            image=image if self.send_image else None,
+            seed=derive_seed(self.seed, context["kind"], *tag),
+            sim_time=t,
         )
         return result.probabilities
 
     async def answer(self, q: QuestionSpec, view: View, image: np.ndarray | None, t: float) -> dict[str, float]:
         letters = tuple(LETTERS[: len(q.choices)])
-        return await self._choice(prompts.answer_prompt(q, view.visible), letters,
-                                  self._answer_context("answer", q, view), image, t, q.qid)
+        return await self._choice(
+            prompts.answer_prompt(q, view.visible), letters, self._answer_context("answer", q, view), image, t, q.qid
+        )
 
     async def relevance(self, q: QuestionSpec, view: View, image: np.ndarray | None, t: float) -> float:
-        probs = await self._choice(prompts.view_relevance_prompt(q, view.visible), YES_NO,
-                                   self._answer_context("view_relevance", q, view), image, t, q.qid)
+        probs = await self._choice(
+            prompts.view_relevance_prompt(q, view.visible),
+            YES_NO,
+            self._answer_context("view_relevance", q, view),
+            image,
+            t,
+            q.qid,
+        )
         return probs["Yes"]
 
-    async def semantic_values(self, q: QuestionSpec, visible: Sequence[ObjectInfo], image: np.ndarray | None,
-                              points: list[tuple[float, float]], t: float) -> list[float]:
+    async def semantic_values(
+        self,
+        q: QuestionSpec,
+        visible: Sequence[ObjectInfo],
+        image: np.ndarray | None,
+        points: list[tuple[float, float]],
+        t: float,
+    ) -> list[float]:
         """EUC's value per prompt point: local (direction softmax x n/3) x global exp(P(Yes)/0.5)/3."""
         if not points:
             return []
-        worth_query = self._choice(prompts.explore_worth_prompt(q, visible), YES_NO,
-                                   self._context("explore_worth", q, visible), image, t, q.qid)
+        worth_query = self._choice(
+            prompts.explore_worth_prompt(q, visible),
+            YES_NO,
+            self._context("explore_worth", q, visible),
+            image,
+            t,
+            q.qid,
+        )
         if len(points) == 1:
             return [math.exp((await worth_query)["Yes"] / 0.5) / 3.0]
         letters = tuple(LETTERS[: len(points)])
         marks = [{"letter": letter, "x": x, "y": y} for letter, (x, y) in zip(letters, points, strict=True)]
-        worth, local = await asyncio.gather(worth_query, self._choice(
-            prompts.direction_prompt(q, visible, letters), letters,
-            self._context("direction", q, visible, points=marks), image, t, q.qid))
+        worth, local = await asyncio.gather(
+            worth_query,
+            self._choice(
+                prompts.direction_prompt(q, visible, letters),
+                letters,
+                self._context("direction", q, visible, points=marks),
+                image,
+                t,
+                q.qid,
+            ),
+        )
         global_value = math.exp(worth["Yes"] / 0.5) / 3.0
         n = len(points)
         return [local[letter] * n / 3.0 * global_value for letter in letters]

@@ -51,22 +51,41 @@ class MapSnapshot:
     def log(self, rec: RecordingStream, rid: str) -> None:
         import rerun as rr
 
-        rec.log(paths.robot(rid, "map/grid"), grid_map(self.spec, occupancy(self.explored, self.occupied),
-                                                       rr.components.Colormap.RvizMap))
+        rec.log(
+            paths.robot(rid, "map/grid"),
+            grid_map(self.spec, occupancy(self.explored, self.occupied), rr.components.Colormap.RvizMap),
+        )
         if self.values is not None:
-            rec.log(paths.robot(rid, "values"), grid_map(self.spec, value_image(self.values),
-                                                         rr.components.Colormap.Viridis))
-        rec.log(paths.robot(rid, "map/frontiers"), rr.Points3D(
-            [(x, y, MARK_Z) for x, y in self.frontiers], radii=[0.1 + 0.4 * w for w in self.weights],
-            labels=[f"{w:.2f}" if w >= LABEL_WEIGHT else "" for w in self.weights], colors=(255, 210, 0)))
+            rec.log(
+                paths.robot(rid, "values"),
+                grid_map(self.spec, value_image(self.values), rr.components.Colormap.Viridis),
+            )
+        rec.log(
+            paths.robot(rid, "map/frontiers"),
+            rr.Points3D(
+                [(x, y, MARK_Z) for x, y in self.frontiers],
+                radii=[0.1 + 0.4 * w for w in self.weights],
+                labels=[f"{w:.2f}" if w >= LABEL_WEIGHT else "" for w in self.weights],
+                colors=(255, 210, 0),
+            ),
+        )
         goal = [(*self.goal, MARK_Z)] if self.goal else []
         rec.log(paths.robot(rid, "map/goal"), rr.Points3D(goal, radii=0.15, colors=(255, 60, 60)))
         x, y, yaw = self.pose
-        rec.log(paths.robot(rid, "map/pose"), rr.Arrows3D(origins=[(x, y, MARK_Z)],
-                                                         vectors=[(0.8 * np.cos(yaw), 0.8 * np.sin(yaw), 0.0)],
-                                                         radii=0.08, labels=[rid], colors=(255, 255, 255)))
-        rec.log(paths.robot(rid, "map/path"), rr.LineStrips3D([[(px, py, MARK_Z) for px, py in self.path]],
-                                                              radii=0.04, colors=(255, 120, 200)))
+        rec.log(
+            paths.robot(rid, "map/pose"),
+            rr.Arrows3D(
+                origins=[(x, y, MARK_Z)],
+                vectors=[(0.8 * np.cos(yaw), 0.8 * np.sin(yaw), 0.0)],
+                radii=0.08,
+                labels=[rid],
+                colors=(255, 255, 255),
+            ),
+        )
+        rec.log(
+            paths.robot(rid, "map/path"),
+            rr.LineStrips3D([[(px, py, MARK_Z) for px, py in self.path]], radii=0.04, colors=(255, 120, 200)),
+        )
 
 
 def occupancy(explored: NDArray[np.bool_], occupied: NDArray[np.bool_]) -> NDArray[np.uint8]:
@@ -89,8 +108,13 @@ def grid_map(spec: GridSpec, cells: NDArray[np.uint8], colormap: Colormap) -> Gr
 
     rows = np.ascontiguousarray(cells.T)  # row iy, column ix; row 0 is the lowest y
     fmt = rr.components.ImageFormat(width=spec.nx, height=spec.ny, color_model="L", channel_datatype="U8")
-    return rr.GridMap(data=rows.tobytes(), format=fmt, cell_size=spec.voxel,
-                      translation=[spec.origin_x, spec.origin_y, MAP_Z], colormap=colormap)
+    return rr.GridMap(
+        data=rows.tobytes(),
+        format=fmt,
+        cell_size=spec.voxel,
+        translation=[spec.origin_x, spec.origin_y, MAP_Z],
+        colormap=colormap,
+    )
 
 
 def log_camera(rec: RecordingStream, rid: str, obs: Observation, jpeg: bool) -> None:
@@ -105,15 +129,28 @@ def log_camera(rec: RecordingStream, rid: str, obs: Observation, jpeg: bool) -> 
     rec.log(paths.robot(rid, "camera/instance"), rr.SegmentationImage(seg))
 
 
-def snapshot(brain: AgentBrain, obs: Observation, decision: Decision | None, path: list[tuple[float, float]],
-             ) -> MapSnapshot:
+def snapshot(
+    brain: AgentBrain,
+    obs: Observation,
+    decision: Decision | None,
+    path: list[tuple[float, float]],
+) -> MapSnapshot:
     ex = brain.explorer
     values = ex.values.final([q.qid for q in brain.book.own_open()]) if brain.method.semantic_values else None
     choice = decision.choice if decision else None
     weights = [float(p) for p in choice.probabilities] if choice is not None else [0.0] * len(ex.frontiers)
     goal = decision.goal if decision and decision.kind == "frontier" else None
-    return MapSnapshot(ex.spec, ex.grids.explored.copy(), ex.grids.occupied.copy(), values,
-                       [f.xy for f in ex.frontiers], weights, goal, obs.pose, list(path))
+    return MapSnapshot(
+        ex.spec,
+        ex.grids.explored.copy(),
+        ex.grids.occupied.copy(),
+        values,
+        [f.xy for f in ex.frontiers],
+        weights,
+        goal,
+        obs.pose,
+        list(path),
+    )
 
 
 def describe(pub: Envelope, me: str, sent: bool) -> tuple[str, tuple[float, float] | None] | None:
@@ -202,8 +239,12 @@ class AgentViz:
 
     def report(self) -> None:
         if self.steps:
-            log.info("rerun: %s logged %d steps, %.2f ms per step on the event loop", self.rid, self.steps,
-                     1000 * self.spent_s / self.steps)
+            log.info(
+                "rerun: %s logged %d steps, %.2f ms per step on the event loop",
+                self.rid,
+                self.steps,
+                1000 * self.spent_s / self.steps,
+            )
 
     def close(self) -> None:
         self.sink.close()
@@ -226,5 +267,7 @@ def _comm(rec: RecordingStream, rid: str, texts: list[str], marks: _Marks) -> No
     for text in texts:
         rec.log(paths.robot(rid, "comm"), rr.TextLog(text, level="INFO"))
     if marks.xy:
-        rec.log(paths.robot(rid, "map/messages"), rr.Points3D(
-            [(x, y, MARK_Z) for x, y in marks.xy], radii=0.2, colors=marks.colors, labels=marks.labels))
+        rec.log(
+            paths.robot(rid, "map/messages"),
+            rr.Points3D([(x, y, MARK_Z) for x, y in marks.xy], radii=0.2, colors=marks.colors, labels=marks.labels),
+        )

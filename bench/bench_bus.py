@@ -231,8 +231,9 @@ async def measure(bus: Bus, pongs: Subscription, acks: Subscription, args: argpa
     print_observation_transfer(frames, pubsub, payload, codec_s)
 
 
-def print_observation_transfer(frames: list[list[float]], pubsub: list[list[float]], payload: bytes,
-                               codec_s: float) -> None:
+def print_observation_transfer(
+    frames: list[list[float]], pubsub: list[list[float]], payload: bytes, codec_s: float
+) -> None:
     frame = stats([t for r in frames for t in r])
     small_one_way = stats([t for r in pubsub for t in r]).p50_ms / 2
     one_way = frame.p50_ms - small_one_way
@@ -245,8 +246,10 @@ def print_observation_transfer(frames: list[list[float]], pubsub: list[list[floa
     print_table(f"Observation pub/sub between processes ({mb:.2f} MB payload, n={frame.n}; ms)",
                 ["measure", "p50", "p99", "MB/s"], rows)  # fmt: skip
     ratio = one_way / small_one_way
-    print(f"\nratios: frame one-way / {SMALL} B one-way = {ratio:.1f}x; "
-          f"codec (enc+dec) / transfer = {codec_s * 1000 / one_way:.2f}x")
+    print(
+        f"\nratios: frame one-way / {SMALL} B one-way = {ratio:.1f}x; "
+        f"codec (enc+dec) / transfer = {codec_s * 1000 / one_way:.2f}x"
+    )
 
 
 def main() -> None:

@@ -21,17 +21,40 @@ from commcp_runtime.schema.messages import ChatMessage, ChoiceQuery, ChoiceReply
 
 
 def _objects(n: int) -> tuple[ObjectInfo, ...]:
-    return tuple(ObjectInfo(instance_id=i + 1, category="chair", colour="red", position=(1.0 * i, 2.0, 0.5),
-                            room="kitchen", state="", pixels=100 + i) for i in range(n))
+    return tuple(
+        ObjectInfo(
+            instance_id=i + 1,
+            category="chair",
+            colour="red",
+            position=(1.0 * i, 2.0, 0.5),
+            room="kitchen",
+            state="",
+            pixels=100 + i,
+        )
+        for i in range(n)
+    )
 
 
 def _query(objects: tuple[ObjectInfo, ...]) -> ChoiceQuery:
-    context = {"kind": "answer", "question": {"qid": "q0", "text": "Is the TV on?", "choices": ["A", "B"]},
-               "visible": [to_json(o) for o in objects]}
-    return ChoiceQuery(run="bench", sender="r0", seq=1, sim_time=1.0, model="oracle",
-                       messages=(ChatMessage(role="system", content="You are a robot." * 5),
-                                 ChatMessage(role="user", content="Question: is the TV on? " * 20)),
-                       options=("A", "B", "C", "D"), context=context, seed=7)
+    context = {
+        "kind": "answer",
+        "question": {"qid": "q0", "text": "Is the TV on?", "choices": ["A", "B"]},
+        "visible": [to_json(o) for o in objects],
+    }
+    return ChoiceQuery(
+        run="bench",
+        sender="r0",
+        seq=1,
+        sim_time=1.0,
+        model="oracle",
+        messages=(
+            ChatMessage(role="system", content="You are a robot." * 5),
+            ChatMessage(role="user", content="Question: is the TV on? " * 20),
+        ),
+        options=("A", "B", "C", "D"),
+        context=context,
+        seed=7,
+    )
 
 
 def _time(label: str, fn: Callable[[], Any], repeat: int) -> None:
@@ -49,16 +72,39 @@ def main() -> None:
     objects = _objects(10)
     query = _query(objects)
     wire = query.to_bytes()
-    reply = ChoiceReply(run="bench", sender="w", seq=1, sim_time=1.0, model="oracle", backend="oracle",
-                        options=("A", "B", "C", "D"), probabilities=(0.1, 0.2, 0.3, 0.4), error="",
-                        queue_s=0.001, compute_s=0.002, batch_size=1, replica="w-0")
+    reply = ChoiceReply(
+        run="bench",
+        sender="w",
+        seq=1,
+        sim_time=1.0,
+        model="oracle",
+        backend="oracle",
+        options=("A", "B", "C", "D"),
+        probabilities=(0.1, 0.2, 0.3, 0.4),
+        error="",
+        queue_s=0.001,
+        compute_s=0.002,
+        batch_size=1,
+        replica="w-0",
+    )
     reply_wire = reply.to_bytes()
     rng = np.random.default_rng(0)
-    obs = Observation(run="bench", sender="sim", seq=1, sim_time=1.0, robot="r0", step=1, pose=(1.0, 2.0, 0.0),
-                      rgb=rng.integers(0, 255, (240, 320, 3), dtype=np.uint8),
-                      depth=rng.random((240, 320), dtype=np.float32),
-                      instance=rng.integers(0, 50, (240, 320), dtype=np.int32), visible=objects, marks=(),
-                      path_length=0.0, reason="")
+    obs = Observation(
+        run="bench",
+        sender="sim",
+        seq=1,
+        sim_time=1.0,
+        robot="r0",
+        step=1,
+        pose=(1.0, 2.0, 0.0),
+        rgb=rng.integers(0, 255, (240, 320, 3), dtype=np.uint8),
+        depth=rng.random((240, 320), dtype=np.float32),
+        instance=rng.integers(0, 50, (240, 320), dtype=np.int32),
+        visible=objects,
+        marks=(),
+        path_length=0.0,
+        reason="",
+    )
     obs_wire = obs.to_bytes()
     _time("ChoiceQuery construct", lambda: _query(objects), args.repeat)
     _time("ChoiceQuery encode", query.to_bytes, args.repeat)

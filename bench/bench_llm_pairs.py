@@ -35,15 +35,21 @@ def items(pairs: list[CalibrationPair]) -> list[ChoiceItem]:
     for i, pair in enumerate(pairs):
         obj = pair_object(i, pair)
         user = prompts.relevance_choice_user(object_text(obj), pair.target_category, "")
-        context = {"kind": "object_relevance", "observed": to_json(obj),
-                   "request": {"qid": f"cal{i}", "target_categories": [pair.target_category]}}
-        out.append(ChoiceItem(messages=(("system", prompts.ONE_LETTER_SYSTEM), ("user", user)),
-                              options=LETTERS, context=context))
+        context = {
+            "kind": "object_relevance",
+            "observed": to_json(obj),
+            "request": {"qid": f"cal{i}", "target_categories": [pair.target_category]},
+        }
+        out.append(
+            ChoiceItem(
+                messages=(("system", prompts.ONE_LETTER_SYSTEM), ("user", user)), options=LETTERS, context=context
+            )
+        )
     return out
 
 
 def judge(backend: Backend, batch: list[ChoiceItem], size: int = 16) -> list[list[float]]:
-    return [p for k in range(0, len(batch), size) for p in backend.choice_batch(batch[k:k + size])]
+    return [p for k in range(0, len(batch), size) for p in backend.choice_batch(batch[k : k + size])]
 
 
 def row(name: str, pairs: list[CalibrationPair], probs: list[list[float]]) -> tuple[str, str]:
@@ -57,14 +63,29 @@ def row(name: str, pairs: list[CalibrationPair], probs: list[list[float]]) -> tu
 
     c_rows = [t for t, pair in zip(top, pairs, strict=True) if pair.option == "C"]
     c_as_b = sum(LETTERS[t] == "B" for t in c_rows) / max(len(c_rows), 1)
-    summary = (f"| {name} | {len(pairs)} | {sum(hits) / len(hits):.3f} | {sum(conf) / len(conf):.3f} | "
-               f"{expected_calibration_error(conf, hits):.3f} | {mean_true('A'):.3f} | {mean_true('B'):.3f} | "
-               f"{c_as_b:.3f} |")
-    matrix = [f"| {t} | " + " | ".join(str(sum(1 for k, pair in zip(top, pairs, strict=True)
-                                             if pair.option == t and LETTERS[k] == a)) for a in LETTERS) + " |"
-              for t in LETTERS]
-    return summary, "\n".join([f"Confusion matrix, {name} (rows: true option, columns: argmax):", "",
-                               "| true \\ argmax | A | B | C | D |", "|---|---:|---:|---:|---:|", *matrix])
+    summary = (
+        f"| {name} | {len(pairs)} | {sum(hits) / len(hits):.3f} | {sum(conf) / len(conf):.3f} | "
+        f"{expected_calibration_error(conf, hits):.3f} | {mean_true('A'):.3f} | {mean_true('B'):.3f} | "
+        f"{c_as_b:.3f} |"
+    )
+    matrix = [
+        f"| {t} | "
+        + " | ".join(
+            str(sum(1 for k, pair in zip(top, pairs, strict=True) if pair.option == t and LETTERS[k] == a))
+            for a in LETTERS
+        )
+        + " |"
+        for t in LETTERS
+    ]
+    return summary, "\n".join(
+        [
+            f"Confusion matrix, {name} (rows: true option, columns: argmax):",
+            "",
+            "| true \\ argmax | A | B | C | D |",
+            "|---|---:|---:|---:|---:|",
+            *matrix,
+        ]
+    )
 
 
 def main() -> int:
@@ -82,12 +103,24 @@ def main() -> int:
     elapsed = time.perf_counter() - started
     rows = [row(f"transformers:{real.name}", pairs, real_probs)]
     rows += [row(f"oracle:{name}", pairs, judge(create_backend("oracle", name=name), batch)) for name in PROFILES]
-    header = ["| model | pairs | accuracy | mean confidence | ECE | mean P(true), A pairs | mean P(true), B pairs "
-              "| C judged B |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
-    text = "\n".join([f"# Relevance judgments on {len(pairs)} calibration pairs (one-stage prompt)", "",
-                      f"Command: `python bench/bench_llm_pairs.py --pairs {args.pairs}`; the real model took "
-                      f"{elapsed:.0f} s (load included) on this machine's CPU.", "",
-                      *header, *(s for s, _ in rows), "", *(m + "\n" for _, m in rows)])
+    header = [
+        "| model | pairs | accuracy | mean confidence | ECE | mean P(true), A pairs | mean P(true), B pairs "
+        "| C judged B |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    text = "\n".join(
+        [
+            f"# Relevance judgments on {len(pairs)} calibration pairs (one-stage prompt)",
+            "",
+            f"Command: `python bench/bench_llm_pairs.py --pairs {args.pairs}`; the real model took "
+            f"{elapsed:.0f} s (load included) on this machine's CPU.",
+            "",
+            *header,
+            *(s for s, _ in rows),
+            "",
+            *(m + "\n" for _, m in rows),
+        ]
+    )
     print(text)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

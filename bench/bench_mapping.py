@@ -70,9 +70,7 @@ class Stopwatch:
         self._t = now
 
 
-def run(
-    scene: BoxScene, rooms: tuple[int, int], width: int, height: int, frames: int, seed: int
-) -> dict[str, float]:
+def run(scene: BoxScene, rooms: tuple[int, int], width: int, height: int, frames: int, seed: int) -> dict[str, float]:
     k = intrinsics(width, height, 120.0)
     spec = GridSpec.from_bounds(*scene.bounds, margin=0.5)
     poses = serpentine(*rooms, frames)

@@ -44,8 +44,10 @@ def main() -> None:
 
         ms = _median_ms(generate, args.runs)
         s = generate_scene(0, size)
-        print(f"generate {size:6s}: {ms:7.1f} ms median of {args.runs}  "
-              f"(seed 0: {s.area_m2:.0f} m2, {len(s.rooms)} rooms, {len(s.objects)} objects)")
+        print(
+            f"generate {size:6s}: {ms:7.1f} ms median of {args.runs}  "
+            f"(seed 0: {s.area_m2:.0f} m2, {len(s.rooms)} rooms, {len(s.objects)} objects)"
+        )
     scene = generate_scene(0, "medium")
     build = _median_ms(lambda: SceneRenderer(scene), 3)
     renderer = SceneRenderer(scene)
@@ -61,8 +63,7 @@ def main() -> None:
             renderer.render(next(frames), camera)
 
         ms = _median_ms(render, args.frames)
-        print(f"render {width}x{height} (RGB+depth+ids): {ms:7.1f} ms/frame median of "
-              f"{args.frames}")
+        print(f"render {width}x{height} (RGB+depth+ids): {ms:7.1f} ms/frame median of {args.frames}")
     nav_ms = _median_ms(lambda: NavGrid(scene), 3)
     pairs = iter(itertools.pairwise(poses))
 

@@ -227,15 +227,31 @@ def soak(args: argparse.Namespace, workers: list[Worker], directory: Path) -> tu
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=20, help="episodes served by the one worker (default 20)")
-    parser.add_argument("--backend", choices=("oracle", "transformers"), default="oracle",
-                        help="the LLM role's backend (the VLM role is always the oracle)")
+    parser.add_argument(
+        "--backend",
+        choices=("oracle", "transformers"),
+        default="oracle",
+        help="the LLM role's backend (the VLM role is always the oracle)",
+    )
     parser.add_argument("--model", default="", help="the LLM role's model (default oracle, smollm2 for transformers)")
-    parser.add_argument("--t-max", type=float, default=0.0,
-                        help="time.t_max of each episode in simulated s (0: the configuration's default)")
-    parser.add_argument("--max-growth-pct", type=float, default=10.0,
-                        help="fail when RSS or fds grow by this much after episode 1 (default 10)")
-    parser.add_argument("--settle-s", type=float, default=5.0,
-                        help="after an episode, wait up to this long for the worker's descriptors to settle")
+    parser.add_argument(
+        "--t-max",
+        type=float,
+        default=0.0,
+        help="time.t_max of each episode in simulated s (0: the configuration's default)",
+    )
+    parser.add_argument(
+        "--max-growth-pct",
+        type=float,
+        default=10.0,
+        help="fail when RSS or fds grow by this much after episode 1 (default 10)",
+    )
+    parser.add_argument(
+        "--settle-s",
+        type=float,
+        default=5.0,
+        help="after an episode, wait up to this long for the worker's descriptors to settle",
+    )
     parser.add_argument("--episode-timeout", type=float, default=600.0, help="wall-clock limit of one episode (s)")
     parser.add_argument("--ready-timeout", type=float, default=300.0, help="seconds to wait for a worker to listen")
     args = parser.parse_args(argv)

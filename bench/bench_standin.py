@@ -98,8 +98,9 @@ def rel_of(queries: list[AnswerQuery] | list[RelevanceQuery], bins: int) -> Reli
     return reliability([q.confidence for q in queries], [q.correct for q in queries], bins)
 
 
-def measure_answers(data: Path, scenes: int, poses: int, seed: int,
-                    timer: Timer) -> tuple[AnswerProbe, int, dict[tuple[str, str], str]]:
+def measure_answers(
+    data: Path, scenes: int, poses: int, seed: int, timer: Timer
+) -> tuple[AnswerProbe, int, dict[tuple[str, str], str]]:
     """The answer probe over the first ``scenes`` test scenes; also the number of questions
     and the correct choice of every existence question (by scene id and qid)."""
     backend = OracleBackend("oracle")
@@ -114,21 +115,26 @@ def measure_answers(data: Path, scenes: int, poses: int, seed: int,
             nav = NavGrid(scene)
             sensors = Sensors(scene, camera_of(CameraConfig()))
         n_questions += len(questions)
-        existence.update({(scene.scene_id, q.qid): q.choices[q.letters.index(a)] for q, a in questions
-                          if q.qtype == "existence"})
+        existence.update(
+            {(scene.scene_id, q.qid): q.choices[q.letters.index(a)] for q, a in questions if q.qtype == "existence"}
+        )
         with timer.stage(f"render {scenes * poses} views (sim sensors)"):
             views = [sensors.sense(p).visible for p in free_poses(nav, np.random.default_rng([seed, i]), poses)]
         with timer.stage("VLM answer queries (oracle)"):
             pixels = sensors.camera.width * sensors.camera.height
             total.extend(probe_views(backend, scene.scene_id, questions, views, pixels))
-        sys.stderr.write(f"[bench_standin] scene {i + 1}/{scenes} {scene.scene_id}: "
-                         f"{len(total.queries)} answer queries with evidence in view so far\n")
+        sys.stderr.write(
+            f"[bench_standin] scene {i + 1}/{scenes} {scene.scene_id}: "
+            f"{len(total.queries)} answer queries with evidence in view so far\n"
+        )
     return total, n_questions, existence
 
 
 def quality_table(queries: list[AnswerQuery]) -> str:
-    lines = ["| evidence quality | n | accuracy | mean confidence | evidence supports the correct letter |",
-             "|---|---:|---:|---:|---:|"]
+    lines = [
+        "| evidence quality | n | accuracy | mean confidence | evidence supports the correct letter |",
+        "|---|---:|---:|---:|---:|",
+    ]
     for lo, hi in itertools.pairwise(QUALITY_EDGES):
         sel = [q for q in queries if lo <= q.quality < hi]
         if not sel:
@@ -141,9 +147,11 @@ def quality_table(queries: list[AnswerQuery]) -> str:
 
 
 def qtype_table(probe: AnswerProbe, bins: int) -> str:
-    lines = ["| question type | in view | questions | accuracy (90% CI) | mean confidence | ECE | "
-             "evidence right | not in view | value off the choices |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        "| question type | in view | questions | accuracy (90% CI) | mean confidence | ECE | "
+        "evidence right | not in view | value off the choices |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for qtype in (*QUESTION_TYPES, "all"):
         sel = [q for q in probe.queries if qtype in ("all", q.qtype)]
         rel = rel_of(sel, bins)
@@ -152,8 +160,10 @@ def qtype_table(probe: AnswerProbe, bins: int) -> str:
         absent = sum(probe.not_in_view.values()) if qtype == "all" else probe.not_in_view[qtype]
         off = sum(probe.off_choices.values()) if qtype == "all" else probe.off_choices[qtype]
         groups = len({(q.scene_id, q.qid) for q in sel})
-        lines.append(f"| {qtype} | {rel.n} | {groups} | {fmt(rel.accuracy)} ({acc_ci}) | {fmt(rel.confidence)} | "
-                     f"{fmt(rel.ece)} | {right} | {absent} | {off} |")
+        lines.append(
+            f"| {qtype} | {rel.n} | {groups} | {fmt(rel.accuracy)} ({acc_ci}) | {fmt(rel.confidence)} | "
+            f"{fmt(rel.ece)} | {right} | {absent} | {off} |"
+        )
     return "\n".join(lines)
 
 
@@ -165,15 +175,18 @@ def evidence_table(queries: list[AnswerQuery], bins: int) -> str:
             sel = [q for q in queries if qtype in ("all", q.qtype) and (q.supported == q.answer) == right]
             if sel:
                 rel = rel_of(sel, bins)
-                lines.append(f"| {qtype} | {label} | {rel.n} | {fmt(rel.accuracy)} | {fmt(rel.confidence)} | "
-                             f"{fmt(rel.ece)} |")
+                lines.append(
+                    f"| {qtype} | {label} | {rel.n} | {fmt(rel.accuracy)} | {fmt(rel.confidence)} | {fmt(rel.ece)} |"
+                )
     return "\n".join(lines)
 
 
 def existence_table(probe: AnswerProbe, questions: dict[tuple[str, str], str]) -> str:
     """Existence questions split by their correct answer (Yes: the target is in the room)."""
-    lines = ["| correct answer | questions | in-view queries | accuracy | mean confidence |",
-             "|---|---:|---:|---:|---:|"]
+    lines = [
+        "| correct answer | questions | in-view queries | accuracy | mean confidence |",
+        "|---|---:|---:|---:|---:|",
+    ]
     for answer in ("Yes", "No"):
         sel = [q for q in probe.queries if q.qtype == "existence" and questions[(q.scene_id, q.qid)] == answer]
         n_q = sum(1 for v in questions.values() if v == answer)
@@ -185,8 +198,11 @@ def existence_table(probe: AnswerProbe, questions: dict[tuple[str, str], str]) -
 
 def commit_table(queries: list[AnswerQuery], eps2: float) -> str:
     """The answers an agent would accept from one view: Ans x Rel > 1 - eps2."""
-    lines = [f"| question type | accepted (Ans x Rel > {1 - eps2:.2f}) | share of the in-view queries | "
-             "accuracy of the accepted | top >= 0.9 alone: n | accuracy |", "|---|---:|---:|---:|---:|---:|"]
+    lines = [
+        f"| question type | accepted (Ans x Rel > {1 - eps2:.2f}) | share of the in-view queries | "
+        "accuracy of the accepted | top >= 0.9 alone: n | accuracy |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
     for qtype in (*QUESTION_TYPES, "all"):
         sel = [q for q in queries if qtype in ("all", q.qtype)]
         kept = [q for q in sel if q.committed(eps2)]
@@ -208,17 +224,22 @@ def confusion_table(queries: list[RelevanceQuery]) -> str:
 
 
 def relevance_summary(results: dict[str, list[RelevanceQuery]], bins: int) -> str:
-    lines = ["| profile | n | accuracy (90% CI) | accuracy, distinct pairs | mean confidence | ECE | "
-             "mean P(true) A pairs | mean P(true) B pairs | C judged B |", "|---|" + "---:|" * 8]
+    lines = [
+        "| profile | n | accuracy (90% CI) | accuracy, distinct pairs | mean confidence | ECE | "
+        "mean P(true) A pairs | mean P(true) B pairs | C judged B |",
+        "|---|" + "---:|" * 8,
+    ]
     for name, queries in results.items():
         rel = rel_of(queries, bins)
         acc_ci = cluster_bootstrap([q.correct for q in queries], [(q.observed, q.target) for q in queries])
         distinct = float(np.mean(list({(q.observed, q.target): q.correct for q in queries}.values())))
         c_pairs = [q for q in queries if q.label == "C"]
         c_as_b = sum(q.top == "B" for q in c_pairs) / max(len(c_pairs), 1)
-        lines.append(f"| {name} | {rel.n} | {fmt(rel.accuracy)} ({acc_ci}) | {fmt(distinct)} | "
-                     f"{fmt(rel.confidence)} | {fmt(rel.ece)} | {fmt(mean_true_probability(queries, 'A'))} | "
-                     f"{fmt(mean_true_probability(queries, 'B'))} | {c_as_b:.3f} |")
+        lines.append(
+            f"| {name} | {rel.n} | {fmt(rel.accuracy)} ({acc_ci}) | {fmt(distinct)} | "
+            f"{fmt(rel.confidence)} | {fmt(rel.ece)} | {fmt(mean_true_probability(queries, 'A'))} | "
+            f"{fmt(mean_true_probability(queries, 'B'))} | {c_as_b:.3f} |"
+        )
     return "\n".join(lines)
 
 
@@ -288,19 +309,29 @@ def main() -> None:
         bins_table({n: rel_of(q, args.bins) for n, q in relevance.items()}),
     ]
     for name, queries in relevance.items():
-        sections += [f"Confusion matrix, profile `{name}` (rows: true option, columns: argmax):",
-                     confusion_table(queries)]
-    sections += ["## Overview", summary_table(series, "role / profile"),
-                 f"## Timing\n\n{os.cpu_count()} CPUs, load average {load:.2f} at the start.", timer.table()]
+        sections += [
+            f"Confusion matrix, profile `{name}` (rows: true option, columns: argmax):",
+            confusion_table(queries),
+        ]
+    sections += [
+        "## Overview",
+        summary_table(series, "role / profile"),
+        f"## Timing\n\n{os.cpu_count()} CPUs, load average {load:.2f} at the start.",
+        timer.table(),
+    ]
     text = "\n\n".join(sections) + "\n"
     print(text)
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        png = reliability_diagram(series, f"{TITLE}\n{args.scenes} test scenes x {args.poses} poses; "
-                                  f"{len(pairs)} calibration pairs", out / "reliability.png")
-        (out / "README.md").write_text(text.replace(f"# {TITLE}\n\n", f"# {TITLE}\n\n![reliability diagram]"
-                                                    f"({png.name})\n\n", 1), encoding="utf-8")
+        png = reliability_diagram(
+            series,
+            f"{TITLE}\n{args.scenes} test scenes x {args.poses} poses; {len(pairs)} calibration pairs",
+            out / "reliability.png",
+        )
+        (out / "README.md").write_text(
+            text.replace(f"# {TITLE}\n\n", f"# {TITLE}\n\n![reliability diagram]({png.name})\n\n", 1), encoding="utf-8"
+        )
         print(f"wrote {out / 'README.md'} and {png}")
 
 

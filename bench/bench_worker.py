@@ -224,8 +224,9 @@ async def bench_backend(backend: str, args: argparse.Namespace, seconds: float) 
     return cells
 
 
-async def with_clients(backend: str, workers: list[Worker], args: argparse.Namespace,
-                       seconds: float) -> dict[Key, Cell]:
+async def with_clients(
+    backend: str, workers: list[Worker], args: argparse.Namespace, seconds: float
+) -> dict[Key, Cell]:
     config = BusConfig(listen=(), connect=tuple(w.endpoint for w in workers), connect_timeout_s=0)  # ready check below
     async with await Bus.open(config) as bus:
         pools = {w.mode: [BatchSizeClient(bus, w.mode.model, "bench", f"c{k}", timeout=300.0)
@@ -237,8 +238,9 @@ async def with_clients(backend: str, workers: list[Worker], args: argparse.Names
         return await interleave(backend, pools, args, seconds)
 
 
-async def interleave(backend: str, pools: dict[Mode, list[BatchSizeClient]], args: argparse.Namespace,
-                     seconds: float) -> dict[Key, Cell]:
+async def interleave(
+    backend: str, pools: dict[Mode, list[BatchSizeClient]], args: argparse.Namespace, seconds: float
+) -> dict[Key, Cell]:
     cells: dict[Key, Cell] = {}
     modes = list(pools)
     for r in range(args.rounds):
@@ -246,8 +248,11 @@ async def interleave(backend: str, pools: dict[Mode, list[BatchSizeClient]], arg
             for mode in modes if r % 2 == 0 else modes[::-1]:
                 measured = await run_config(pools[mode][:n], args.warmup, seconds)
                 cells.setdefault((backend, n, mode.label), Cell([], [], [], [])).add(measured)
-                print(f"  round {r + 1} {backend:12s} clients={n:2d} {mode.label:9s} qps={measured.qps:7.1f} "
-                      f"load1={os.getloadavg()[0]:.2f}", flush=True)
+                print(
+                    f"  round {r + 1} {backend:12s} clients={n:2d} {mode.label:9s} qps={measured.qps:7.1f} "
+                    f"load1={os.getloadavg()[0]:.2f}",
+                    flush=True,
+                )
     return cells
 
 

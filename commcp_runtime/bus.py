@@ -76,8 +76,10 @@ class BusConfig:
                 raise CommCPError(f"endpoint {endpoint!r} must look like tcp/127.0.0.1:7447")
             path = unix_socket_path(endpoint)
             if path is not None and not 0 < len(os.fsencode(path)) <= UNIX_PATH_MAX:
-                raise CommCPError(f"endpoint {endpoint!r}: a unix socket path must have 1 to "
-                                  f"{UNIX_PATH_MAX} bytes, this one has {len(os.fsencode(path))}")
+                raise CommCPError(
+                    f"endpoint {endpoint!r}: a unix socket path must have 1 to "
+                    f"{UNIX_PATH_MAX} bytes, this one has {len(os.fsencode(path))}"
+                )
         if self.mode == "client" and not self.connect:
             raise CommCPError("client mode needs at least one --connect endpoint")
         if not (math.isfinite(self.connect_timeout_s) and self.connect_timeout_s >= 0):
@@ -86,8 +88,12 @@ class BusConfig:
     @classmethod
     def from_section(cls, section: BusSection) -> BusConfig:
         """The bus of a run's configuration (``[bus]``)."""
-        return cls(mode=section.mode, listen=section.listen, connect=section.connect,
-                   connect_timeout_s=section.connect_timeout_s)
+        return cls(
+            mode=section.mode,
+            listen=section.listen,
+            connect=section.connect,
+            connect_timeout_s=section.connect_timeout_s,
+        )
 
     @property
     def waits_for_connect(self) -> bool:
@@ -117,7 +123,7 @@ def unix_socket_path(endpoint: str) -> str | None:
     """The file of a ``unixsock-stream/<path>`` endpoint (None for other protocols)."""
     if not endpoint.startswith(UNIXSOCK):
         return None
-    return endpoint[len(UNIXSOCK):].split("#", 1)[0].split("?", 1)[0]
+    return endpoint[len(UNIXSOCK) :].split("#", 1)[0].split("?", 1)[0]
 
 
 def clear_stale_socket(endpoint: str) -> None:
@@ -336,9 +342,7 @@ class Bus:
         finally:
             query.drop()
 
-    async def query(
-        self, key: str, payload: bytes = b"", timeout: float = 10.0, fan_out: bool = False
-    ) -> list[Reply]:
+    async def query(self, key: str, payload: bytes = b"", timeout: float = 10.0, fan_out: bool = False) -> list[Reply]:
         """Send a query and collect its replies (all replicas when ``fan_out``).
 
         Without ``fan_out`` the query ends at its first reply: it does not wait for the
@@ -368,8 +372,7 @@ class Bus:
         def on_done() -> None:
             self._deliver(finish)
 
-        kwargs: dict[str, Any] = {"payload": payload, "timeout": timeout,
-                                  "consolidation": zenoh.ConsolidationMode.NONE}
+        kwargs: dict[str, Any] = {"payload": payload, "timeout": timeout, "consolidation": zenoh.ConsolidationMode.NONE}
         if fan_out:
             kwargs["target"] = zenoh.QueryTarget.ALL
         # indirect=False: the two callbacks only hand over to the loop, so they run on Zenoh's
@@ -407,9 +410,7 @@ class Bus:
             joined = sample.kind == zenoh.SampleKind.PUT
             self._deliver(watcher._update, MemberEvent(str(sample.key_expr), joined))
 
-        watcher._handle = self._track(
-            self.session.liveliness().declare_subscriber(key, on_sample, history=True)
-        )
+        watcher._handle = self._track(self.session.liveliness().declare_subscriber(key, on_sample, history=True))
         return watcher
 
     async def wait_for_member(self, key: str, timeout: float) -> None:
@@ -490,11 +491,14 @@ def _open_error(config: BusConfig, exc: Exception) -> str:
     text = " ".join(str(exc).split())
     text = text.split(" at /", 1)[0]  # Zenoh appends the Rust source location
     if config.waits_for_connect and "Unable to connect" in text:
-        return (f"cannot connect to {', '.join(config.connect)}: nothing answered within "
-                f"{config.connect_timeout_s:g} s (bus.connect_timeout_s); is the process that "
-                f"listens there running?")
-    endpoints = (f"listen {', '.join(config.listen)}; " if config.mode != "client" else "") + \
-        f"connect {', '.join(config.connect) or '-'}"
+        return (
+            f"cannot connect to {', '.join(config.connect)}: nothing answered within "
+            f"{config.connect_timeout_s:g} s (bus.connect_timeout_s); is the process that "
+            f"listens there running?"
+        )
+    endpoints = (
+        f"listen {', '.join(config.listen)}; " if config.mode != "client" else ""
+    ) + f"connect {', '.join(config.connect) or '-'}"
     return f"cannot open a Zenoh session ({config.mode}, {endpoints}): {text}"
 
 
@@ -525,9 +529,7 @@ class MembershipWatcher:
         self.events.put_nowait(event)
         self._changed.set()
 
-    async def wait_until(
-        self, predicate: Callable[[set[str]], bool], timeout: float, what: str = "members"
-    ) -> None:
+    async def wait_until(self, predicate: Callable[[set[str]], bool], timeout: float, what: str = "members") -> None:
         async def _wait() -> None:
             while not predicate(self.members):
                 self._changed.clear()

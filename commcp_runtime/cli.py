@@ -27,17 +27,23 @@ def _common(parser: argparse.ArgumentParser, bus: bool = True) -> None:
     parser.add_argument("--seed", type=int, help="master seed of the run")
     parser.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING (default INFO)")
     if bus:
-        parser.add_argument("--connect", action="append", metavar="ENDPOINT",
-                            help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-        parser.add_argument("--listen", action="append", metavar="ENDPOINT",
-                            help="Zenoh endpoint to listen on (default tcp/127.0.0.1:0)")
+        parser.add_argument(
+            "--connect",
+            action="append",
+            metavar="ENDPOINT",
+            help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+        )
+        parser.add_argument(
+            "--listen",
+            action="append",
+            metavar="ENDPOINT",
+            help="Zenoh endpoint to listen on (default tcp/127.0.0.1:0)",
+        )
         parser.add_argument("--mode", choices=("peer", "client"), help="Zenoh session mode (default peer)")
 
 
 def _add(sub: Any, name: str, help_text: str, bus: bool = True) -> argparse.ArgumentParser:
-    parser: argparse.ArgumentParser = sub.add_parser(
-        name, help=help_text, description=help_text, epilog=OVERRIDE_HELP
-    )
+    parser: argparse.ArgumentParser = sub.add_parser(name, help=help_text, description=help_text, epilog=OVERRIDE_HELP)
     _common(parser, bus)
     return parser
 
@@ -54,10 +60,14 @@ def build_parser() -> argparse.ArgumentParser:
     agent = _add(sub, "agent", "run one robot's agent process")
     agent.add_argument("--robot", required=True, metavar="RID", help="robot id, e.g. r0")
     _worker_parser(sub)
-    router = sub.add_parser("router", help="run a Zenoh router for multi-host deployments",
-                            description="run a Zenoh router for multi-host deployments")
-    router.add_argument("--listen", action="append", metavar="ENDPOINT",
-                        help="endpoint to listen on (default tcp/127.0.0.1:7447)")
+    router = sub.add_parser(
+        "router",
+        help="run a Zenoh router for multi-host deployments",
+        description="run a Zenoh router for multi-host deployments",
+    )
+    router.add_argument(
+        "--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on (default tcp/127.0.0.1:7447)"
+    )
     router.add_argument("--connect", action="append", metavar="ENDPOINT", help="other routers")
     router.add_argument("--log-level", default="INFO")
     _up_parser(sub)
@@ -76,8 +86,9 @@ def _worker_parser(sub: Any) -> None:
     worker.add_argument("--replica", default="", help="replica id (default: host-pid)")
     worker.add_argument("--batch-window-ms", type=float, default=5.0, help="batch collection window")
     worker.add_argument("--max-batch", type=int, default=16, help="largest batch (1 turns batching off)")
-    worker.add_argument("--max-pending", type=int, default=256,
-                        help="queue bound; beyond it queries get an overload error")
+    worker.add_argument(
+        "--max-pending", type=int, default=256, help="queue bound; beyond it queries get an overload error"
+    )
 
 
 def _up_parser(sub: Any) -> None:
@@ -85,15 +96,19 @@ def _up_parser(sub: Any) -> None:
     up.add_argument("--robots", type=int, help="number of robots (agent processes)")
     up.add_argument("--method", help="commcp | no-cp | com-control | no-answer-sharing | mmeuc | mmfbe")
     up.add_argument("--rerun", nargs="+", metavar=("MODE", "TARGET"), help="off | serve | save PATH | connect URL")
-    up.add_argument("--worker-connect", metavar="ENDPOINT",
-                    help="use inference workers already running behind this endpoint instead of starting them")
+    up.add_argument(
+        "--worker-connect",
+        metavar="ENDPOINT",
+        help="use inference workers already running behind this endpoint instead of starting them",
+    )
 
 
 def _tool_parsers(sub: Any) -> None:
     bench = _add(sub, "benchmark", "MM-EQA benchmark files: generate scenes and questions", bus=False)
     bench.add_argument("action", choices=("generate", "summary"))
-    bench.add_argument("--out", default="data/mmeqa",
-                       help="output directory (--seed sets the scene plan's seed, default 2024)")
+    bench.add_argument(
+        "--out", default="data/mmeqa", help="output directory (--seed sets the scene plan's seed, default 2024)"
+    )
     bench.add_argument("--test-scenes", type=int, default=70)
     bench.add_argument("--calibration-scenes", type=int, default=20)
     cal = _add(sub, "calibrate", "conformal calibration of the relevance reasoning (thresholds file)", bus=False)
@@ -104,8 +119,9 @@ def _tool_parsers(sub: Any) -> None:
     ev = _add(sub, "bench", "evaluation: run the benchmark at scale and report", bus=False)
     ev.add_argument("action", choices=("run", "report"))
     ev.add_argument("results", nargs="?", default="results/bench")
-    ev.add_argument("--methods", help="comma-separated methods (default: all six; commcp,no-cp,com-control "
-                                      "with --sweep)")
+    ev.add_argument(
+        "--methods", help="comma-separated methods (default: all six; commcp,no-cp,com-control with --sweep)"
+    )
     ev.add_argument("--split", default="test")
     ev.add_argument("--robots", type=int, default=2)
     ev.add_argument("--out", help="results directory (same as the positional RESULTS)")
@@ -115,22 +131,43 @@ def _tool_parsers(sub: Any) -> None:
     ev.add_argument("--timeout", type=float, default=300.0, help="hard per-episode wall-clock limit (s)")
     ev.add_argument("--jobs", type=int, default=2)
     ev.add_argument("--quick", action="store_true", help="3 scenes, 1 seed (smoke preset)")
-    ev.add_argument("--sweep", choices=tuple(SWEEPS),
-                    help="run: the bench once per level into RESULTS/<level>/; llm: the oracle stand-in's LLM "
-                         f"profiles {', '.join(LLM_LEVELS)} (models.llm.name=<level>; each needs its thresholds "
-                         "file; {level} in an override becomes the level). report detects a sweep directory")
-    ev.add_argument("--chaos-every", type=float, default=0.0, metavar="SECONDS",
-                    help="fault injection: SIGKILL a random inference worker or agent every SECONDS (0: off); "
-                         "pair with --models.replicas=2 --supervise.agents=on-failure")
+    ev.add_argument(
+        "--sweep",
+        choices=tuple(SWEEPS),
+        help="run: the bench once per level into RESULTS/<level>/; llm: the oracle stand-in's LLM "
+        f"profiles {', '.join(LLM_LEVELS)} (models.llm.name=<level>; each needs its thresholds "
+        "file; {level} in an override becomes the level). report detects a sweep directory",
+    )
+    ev.add_argument(
+        "--chaos-every",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="fault injection: SIGKILL a random inference worker or agent every SECONDS (0: off); "
+        "pair with --models.replicas=2 --supervise.agents=on-failure",
+    )
     ev.add_argument("--chaos-seed", type=int, default=0, help="seed of the chaos choices")
-    ev.add_argument("--chaos-min-uptime", type=float, default=-1.0, metavar="SECONDS",
-                    help="a process is a chaos target once it has been up this long (default max(3 x every, 20 s))")
-    ev.add_argument("--chaos-max-per-process", type=int, default=3, metavar="N",
-                    help="kill one process (an episode's agent, a worker) at most N times")
+    ev.add_argument(
+        "--chaos-min-uptime",
+        type=float,
+        default=-1.0,
+        metavar="SECONDS",
+        help="a process is a chaos target once it has been up this long (default max(3 x every, 20 s))",
+    )
+    ev.add_argument(
+        "--chaos-max-per-process",
+        type=int,
+        default=3,
+        metavar="N",
+        help="kill one process (an episode's agent, a worker) at most N times",
+    )
     ev.add_argument("--chaos-targets", default="workers,agents", help="what chaos kills: workers, agents or both")
-    ev.add_argument("--fresh-processes", action="store_true",
-                    help="start each episode's sim and agents as fresh interpreters instead of forking them "
-                         "from a pre-imported server (slower: about 1.8 s of imports per process)")
+    ev.add_argument(
+        "--fresh-processes",
+        action="store_true",
+        help="start each episode's sim and agents as fresh interpreters instead of forking them "
+        "from a pre-imported server (slower: about 1.8 s of imports per process)",
+    )
 
 
 def config_from_args(args: argparse.Namespace, overrides: Sequence[str]) -> RunConfig:

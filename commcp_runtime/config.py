@@ -41,12 +41,21 @@ class SceneConfig:
     size: str = "small"
 
     def __post_init__(self) -> None:
-        _need(self.source in ("procedural", "file", "mesh"), "scene.source",
-              f"one of procedural, file, mesh; got {self.source!r}")
-        _need(self.size in ("small", "medium", "large"), "scene.size",
-              f"one of small (<150 m²), medium, large (>=250 m²); got {self.size!r}")
-        _need(self.source == "procedural" or bool(self.path), "scene.path",
-              f"required when scene.source = {self.source!r}")
+        _need(
+            self.source in ("procedural", "file", "mesh"),
+            "scene.source",
+            f"one of procedural, file, mesh; got {self.source!r}",
+        )
+        _need(
+            self.size in ("small", "medium", "large"),
+            "scene.size",
+            f"one of small (<150 m²), medium, large (>=250 m²); got {self.size!r}",
+        )
+        _need(
+            self.source == "procedural" or bool(self.path),
+            "scene.path",
+            f"required when scene.source = {self.source!r}",
+        )
 
 
 @dataclass
@@ -62,8 +71,11 @@ class RobotsConfig:
 
     def __post_init__(self) -> None:
         _need(1 <= self.count <= 64, "robots.count", f"between 1 and 64, got {self.count}")
-        _need(1 <= self.questions_per_robot <= 16, "robots.questions_per_robot",
-              f"between 1 and 16, got {self.questions_per_robot}")
+        _need(
+            1 <= self.questions_per_robot <= 16,
+            "robots.questions_per_robot",
+            f"between 1 and 16, got {self.questions_per_robot}",
+        )
         _need(self.rejoin_grace_s >= 0, "robots.rejoin_grace_s", f">= 0 s, got {self.rejoin_grace_s}")
         _need(self.join_timeout_s > 0, "robots.join_timeout_s", f"> 0 s, got {self.join_timeout_s}")
 
@@ -80,8 +92,11 @@ class CameraConfig:
     max_depth_m: float = 10.0
 
     def __post_init__(self) -> None:
-        _need(16 <= self.width <= 4096 and 16 <= self.height <= 4096, "camera.width/height",
-              f"between 16 and 4096 pixels, got {self.width}x{self.height}")
+        _need(
+            16 <= self.width <= 4096 and 16 <= self.height <= 4096,
+            "camera.width/height",
+            f"between 16 and 4096 pixels, got {self.width}x{self.height}",
+        )
         _need(10.0 <= self.hfov_deg <= 170.0, "camera.hfov_deg", f"10..170, got {self.hfov_deg}")
         _need(-90.0 <= self.tilt_deg <= 90.0, "camera.tilt_deg", f"-90..90, got {self.tilt_deg}")
         _need(0.1 <= self.height_m <= 3.0, "camera.height_m", f"0.1..3 m, got {self.height_m}")
@@ -141,8 +156,7 @@ class AgentConfig:
     fuse_tsdf: bool = False
 
     def __post_init__(self) -> None:
-        _need(self.method in METHOD_NAMES, "agent.method",
-              f"one of {', '.join(METHOD_NAMES)}; got {self.method!r}")
+        _need(self.method in METHOD_NAMES, "agent.method", f"one of {', '.join(METHOD_NAMES)}; got {self.method!r}")
         _need(0.0 < self.eps2 < 1.0, "agent.eps2", f"in (0, 1), got {self.eps2}")
         _need(self.tau1 >= 0 and self.tau2 >= 0, "agent.tau1/tau2", "must be >= 0")
         _need(self.value_warmup_steps >= 0, "agent.value_warmup_steps", "must be >= 0")
@@ -204,10 +218,12 @@ class BusSection:
     connect_timeout_s: float = 10.0
 
     def __post_init__(self) -> None:
-        _need(self.mode in ("peer", "client", "router"), "bus.mode",
-              f"peer, client or router, got {self.mode!r}")
-        _need(math.isfinite(self.connect_timeout_s) and self.connect_timeout_s >= 0, "bus.connect_timeout_s",
-              f">= 0 s (0: no limit), got {self.connect_timeout_s}")
+        _need(self.mode in ("peer", "client", "router"), "bus.mode", f"peer, client or router, got {self.mode!r}")
+        _need(
+            math.isfinite(self.connect_timeout_s) and self.connect_timeout_s >= 0,
+            "bus.connect_timeout_s",
+            f">= 0 s (0: no limit), got {self.connect_timeout_s}",
+        )
 
 
 @dataclass
@@ -223,10 +239,16 @@ class RerunConfig:
     def __post_init__(self) -> None:
         for name in ("grpc_port", "web_port"):
             _need(1 <= getattr(self, name) <= 65535, f"rerun.{name}", f"1..65535, got {getattr(self, name)}")
-        _need(self.mode in ("off", "serve", "save", "connect"), "rerun.mode",
-              f"off, serve, save or connect; got {self.mode!r}")
-        _need(self.mode in ("off", "serve") or bool(self.target), "rerun.target",
-              f"a path (save) or URL (connect) is required for rerun.mode = {self.mode!r}")
+        _need(
+            self.mode in ("off", "serve", "save", "connect"),
+            "rerun.mode",
+            f"off, serve, save or connect; got {self.mode!r}",
+        )
+        _need(
+            self.mode in ("off", "serve") or bool(self.target),
+            "rerun.target",
+            f"a path (save) or URL (connect) is required for rerun.mode = {self.mode!r}",
+        )
 
 
 @dataclass
@@ -286,7 +308,7 @@ class RunConfig:
 # Keys that existed once, with what replaced them (a targeted hint beats a close match).
 RETIRED_KEYS: dict[str, str] = {
     "conformal.eps1": "replaced by conformal.eps1_a (option A, default 0.4) and conformal.eps1_b "
-                      "(option B, default 0.18): each option has its own miscoverage",
+    "(option B, default 0.18): each option has its own miscoverage",
 }
 
 
@@ -328,8 +350,11 @@ def _names_any(message: str, keys: list[str]) -> bool:
     subject = message.partition(": ")[0]
     section, _, names = subject.rpartition(".")
     subjects = [f"{section}.{n}" if section else n for n in names.split("/")]
-    return any(fnmatch.fnmatchcase(key, s) or key.startswith(s + ".") or s.startswith(key + ".")
-               for key in keys for s in subjects)
+    return any(
+        fnmatch.fnmatchcase(key, s) or key.startswith(s + ".") or s.startswith(key + ".")
+        for key in keys
+        for s in subjects
+    )
 
 
 def _apply_override(data: dict[str, Any], item: str, path: str | Path | None = None) -> str:
@@ -346,8 +371,9 @@ def _apply_override(data: dict[str, Any], item: str, path: str | Path | None = N
         if not isinstance(nxt, dict):
             where = ".".join(parts[: i + 1])
             if path is not None and not isinstance(nxt, _RawOverride):
-                raise ConfigError(f"{path}: {where}: is a section; set its keys as {where}.<key>=... "
-                                  f"(override {item!r} sets one)")
+                raise ConfigError(
+                    f"{path}: {where}: is a section; set its keys as {where}.<key>=... (override {item!r} sets one)"
+                )
             raise ConfigError(f"override {item!r}: {part} is not a section")
         target = nxt
     target[parts[-1]] = _RawOverride(raw)

@@ -92,8 +92,11 @@ class Thresholds:
             raise CommCPError(f"{path}: {what}")
         for name, kinds in _FIELD_TYPES.items():
             value = data.get(name, "")
-            if not isinstance(value, kinds) or isinstance(value, bool) or (
-                    isinstance(value, float) and not math.isfinite(value)):
+            if (
+                not isinstance(value, kinds)
+                or isinstance(value, bool)
+                or (isinstance(value, float) and not math.isfinite(value))
+            ):
                 raise CommCPError(f"{path}: {name} must be {_FIELD_NAMES[kinds]}, got {value!r}")
         out = cls(**data)
         if not (0.0 <= out.a <= 1.0 and 0.0 <= out.b <= 1.0):
@@ -109,8 +112,16 @@ class Thresholds:
 
 
 _FIELD_TYPES: dict[str, type | tuple[type, ...]] = {
-    "a": (int, float), "b": (int, float), "eps1_a": (int, float), "eps1_b": (int, float),
-    "n_a": int, "n_b": int, "model": str, "backend": str, "command": str, "pairs_hash": str,
+    "a": (int, float),
+    "b": (int, float),
+    "eps1_a": (int, float),
+    "eps1_b": (int, float),
+    "n_a": int,
+    "n_b": int,
+    "model": str,
+    "backend": str,
+    "command": str,
+    "pairs_hash": str,
 }
 _FIELD_NAMES: dict[type | tuple[type, ...], str] = {(int, float): "a number", int: "an integer", str: "a string"}
 
@@ -123,20 +134,39 @@ def _read_format(path: str | Path) -> dict[str, Any]:
     found = data.pop("format", None)
     if found in OLD_FORMATS:
         made = f" (it was made with `{data['command']}`)" if data.get("command") else ""
-        raise CommCPError(f"{path}: an old {found} thresholds file, one eps1 for both options; "
-                          f"re-run `commcp calibrate`{made} to write a {FORMAT} file")
+        raise CommCPError(
+            f"{path}: an old {found} thresholds file, one eps1 for both options; "
+            f"re-run `commcp calibrate`{made} to write a {FORMAT} file"
+        )
     if found != FORMAT:
         raise CommCPError(f"{path}: not a {FORMAT} thresholds file (format {found!r})")
     return dict(data)
 
 
-def calibrate(probs_a: Sequence[float], probs_b: Sequence[float], eps1_a: float, eps1_b: float,
-              model: str, backend: str, command: str = "", pairs_hash: str = "") -> Thresholds:
+def calibrate(
+    probs_a: Sequence[float],
+    probs_b: Sequence[float],
+    eps1_a: float,
+    eps1_b: float,
+    model: str,
+    backend: str,
+    command: str = "",
+    pairs_hash: str = "",
+) -> Thresholds:
     """Thresholds from the true-option probabilities of the A and B calibration sets, each
     at its own miscoverage."""
-    return Thresholds(a=probability_threshold(probs_a, eps1_a), b=probability_threshold(probs_b, eps1_b),
-                      eps1_a=eps1_a, eps1_b=eps1_b, n_a=len(probs_a), n_b=len(probs_b), model=model,
-                      backend=backend, command=command, pairs_hash=pairs_hash)
+    return Thresholds(
+        a=probability_threshold(probs_a, eps1_a),
+        b=probability_threshold(probs_b, eps1_b),
+        eps1_a=eps1_a,
+        eps1_b=eps1_b,
+        n_a=len(probs_a),
+        n_b=len(probs_b),
+        model=model,
+        backend=backend,
+        command=command,
+        pairs_hash=pairs_hash,
+    )
 
 
 @dataclass(frozen=True)
@@ -163,5 +193,7 @@ def coverage(thresholds: Thresholds, labelled: Sequence[tuple[str, dict[str, flo
     return CoverageReport(
         coverage_a=float(np.mean(by["A"])) if by["A"] else float("nan"),
         coverage_b=float(np.mean(by["B"])) if by["B"] else float("nan"),
-        coverage=float(np.mean(hits)), mean_set_size=float(np.mean([len(s) for s in sets])), n=len(rows),
+        coverage=float(np.mean(hits)),
+        mean_set_size=float(np.mean([len(s) for s in sets])),
+        n=len(rows),
     )

@@ -40,9 +40,7 @@ def intrinsics(width: int, height: int, hfov_deg: float) -> FloatArray:
     if not 0.0 < hfov_deg < 180.0:
         raise ValueError(f"hfov must be in (0, 180) degrees, got {hfov_deg}")
     focal = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
-    return np.array(
-        [[focal, 0.0, (width - 1) / 2.0], [0.0, focal, (height - 1) / 2.0], [0.0, 0.0, 1.0]]
-    )
+    return np.array([[focal, 0.0, (width - 1) / 2.0], [0.0, focal, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
 
 
 def camera_to_world(pose: Pose2D, height_m: float, tilt_deg: float) -> FloatArray:

@@ -102,9 +102,18 @@ def chat(system: str | None, user: str) -> tuple[ChatMessage, ...]:
 class InferenceClient:
     """Queries one model's worker replicas over the bus."""
 
-    def __init__(self, bus: Bus, model: str, run: str, sender: str, timeout: float = 120.0,
-                 attempts: int = 3, coalesce: bool = True, overload_wait_s: float = 30.0,
-                 replica_wait_s: float = 60.0) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        model: str,
+        run: str,
+        sender: str,
+        timeout: float = 120.0,
+        attempts: int = 3,
+        coalesce: bool = True,
+        overload_wait_s: float = 30.0,
+        replica_wait_s: float = 60.0,
+    ) -> None:
         """``coalesce=False`` sends every choice query on its own; ``replica_wait_s``: how long
         a query waits for a live replica when none is left (one being restarted, say)."""
         self.bus, self.model, self.run, self.sender = bus, model, run, sender
@@ -129,13 +138,20 @@ class InferenceClient:
     def replicas(self) -> list[str]:
         return sorted(keys.last_chunk(k) for k in self._watcher.members)
 
-    async def choice(self, messages: tuple[ChatMessage, ...], options: tuple[str, ...],
-                     context: dict[str, Any] | None = None, image: np.ndarray | None = None,
-                     seed: int = 0, sim_time: float = 0.0) -> ChoiceResult:
+    async def choice(
+        self,
+        messages: tuple[ChatMessage, ...],
+        options: tuple[str, ...],
+        context: dict[str, Any] | None = None,
+        image: np.ndarray | None = None,
+        seed: int = 0,
+        sim_time: float = 0.0,
+    ) -> ChoiceResult:
         if not self.coalesce:
             return await self._choice_one(messages, options, context or {}, image, seed, sim_time)
-        prompt = ChoicePrompt(messages=messages, options=options, context=context or {}, seed=seed,
-                              with_image=image is not None)  # validated here, in the caller
+        prompt = ChoicePrompt(
+            messages=messages, options=options, context=context or {}, seed=seed, with_image=image is not None
+        )  # validated here, in the caller
         loop = asyncio.get_running_loop()
         future: asyncio.Future[ChoiceResult] = loop.create_future()
         self._queued.append(_Queued(prompt, image, sim_time, future))
@@ -144,15 +160,37 @@ class InferenceClient:
             loop.call_soon(self._flush)
         return await future
 
-    async def _choice_one(self, messages: tuple[ChatMessage, ...], options: tuple[str, ...],
-                          context: dict[str, Any], image: np.ndarray | None, seed: int,
-                          sim_time: float) -> ChoiceResult:
-        query = ChoiceQuery(run=self.run, sender=self.sender, seq=next(self._seq), sim_time=sim_time,
-                            model=self.model, messages=messages, options=options, image=image,
-                            context=context, seed=seed)
+    async def _choice_one(
+        self,
+        messages: tuple[ChatMessage, ...],
+        options: tuple[str, ...],
+        context: dict[str, Any],
+        image: np.ndarray | None,
+        seed: int,
+        sim_time: float,
+    ) -> ChoiceResult:
+        query = ChoiceQuery(
+            run=self.run,
+            sender=self.sender,
+            seq=next(self._seq),
+            sim_time=sim_time,
+            model=self.model,
+            messages=messages,
+            options=options,
+            image=image,
+            context=context,
+            seed=seed,
+        )
         reply = await self._ask("choice", query.to_bytes(), ChoiceReply.from_bytes)
-        return ChoiceResult(dict(zip(reply.options, reply.probabilities, strict=True)), reply.model,
-                            reply.backend, reply.oracle, reply.compute_s, reply.queue_s, reply.batch_size)
+        return ChoiceResult(
+            dict(zip(reply.options, reply.probabilities, strict=True)),
+            reply.model,
+            reply.backend,
+            reply.oracle,
+            reply.compute_s,
+            reply.queue_s,
+            reply.batch_size,
+        )
 
     def _flush(self) -> None:
         """Send what this turn queued: one message per image, :data:`BATCH_CHUNK` prompts at most."""
@@ -191,30 +229,60 @@ class InferenceClient:
 
     async def _choice_batch(self, group: list[_Queued]) -> list[ChoiceResult | CommCPError]:
         image = next((q.image for q in group if q.image is not None), None)
-        batch = ChoiceBatch(run=self.run, sender=self.sender, seq=next(self._seq),
-                            sim_time=max(q.sim_time for q in group), model=self.model,
-                            prompts=tuple(q.prompt for q in group), image=image)
+        batch = ChoiceBatch(
+            run=self.run,
+            sender=self.sender,
+            seq=next(self._seq),
+            sim_time=max(q.sim_time for q in group),
+            model=self.model,
+            prompts=tuple(q.prompt for q in group),
+            image=image,
+        )
         reply = await self._ask("choice-batch", batch.to_bytes(), ChoiceBatchReply.from_bytes)
         if len(reply.outcomes) != len(group):
-            raise CommCPError(f"choice-batch on {self.model!r}: {len(reply.outcomes)} outcomes for "
-                              f"{len(group)} prompts")
+            raise CommCPError(
+                f"choice-batch on {self.model!r}: {len(reply.outcomes)} outcomes for {len(group)} prompts"
+            )
         results: list[ChoiceResult | CommCPError] = []
         for q, outcome in zip(group, reply.outcomes, strict=True):
             if outcome.error or len(outcome.probabilities) != len(q.prompt.options):
                 reason = outcome.error or "one probability per option expected"
                 results.append(CommCPError(f"choice on {self.model!r} (replica {reply.replica}): {reason}"))
             else:
-                results.append(ChoiceResult(dict(zip(q.prompt.options, outcome.probabilities, strict=True)),
-                                            reply.model, reply.backend, reply.oracle, reply.compute_s,
-                                            reply.queue_s, reply.batch_size))
+                results.append(
+                    ChoiceResult(
+                        dict(zip(q.prompt.options, outcome.probabilities, strict=True)),
+                        reply.model,
+                        reply.backend,
+                        reply.oracle,
+                        reply.compute_s,
+                        reply.queue_s,
+                        reply.batch_size,
+                    )
+                )
         return results
 
-    async def generate(self, messages: tuple[ChatMessage, ...], max_new_tokens: int = 128,
-                       temperature: float = 0.0, context: dict[str, Any] | None = None,
-                       seed: int = 0, sim_time: float = 0.0) -> GenerateResult:
-        query = GenerateQuery(run=self.run, sender=self.sender, seq=next(self._seq), sim_time=sim_time,
-                              model=self.model, messages=messages, max_new_tokens=max_new_tokens,
-                              temperature=temperature, context=context or {}, seed=seed)
+    async def generate(
+        self,
+        messages: tuple[ChatMessage, ...],
+        max_new_tokens: int = 128,
+        temperature: float = 0.0,
+        context: dict[str, Any] | None = None,
+        seed: int = 0,
+        sim_time: float = 0.0,
+    ) -> GenerateResult:
+        query = GenerateQuery(
+            run=self.run,
+            sender=self.sender,
+            seq=next(self._seq),
+            sim_time=sim_time,
+            model=self.model,
+            messages=messages,
+            max_new_tokens=max_new_tokens,
+            temperature=temperature,
+            context=context or {},
+            seed=seed,
+        )
         reply = await self._ask("generate", query.to_bytes(), GenerateReply.from_bytes)
         return GenerateResult(reply.text, reply.model, reply.backend, reply.oracle, reply.compute_s)
 
@@ -254,8 +322,10 @@ class InferenceClient:
                 state.failures += 1
                 log.warning("replica %s of %s: %s; retrying elsewhere", replica, self.model, error)
         if not state.asked:
-            raise CommCPError(f"no live inference replica for model {self.model!r} within {self.replica_wait_s:.0f} s "
-                              f"(is a `commcp worker --model {self.model}` running on this bus?)")
+            raise CommCPError(
+                f"no live inference replica for model {self.model!r} within {self.replica_wait_s:.0f} s "
+                f"(is a `commcp worker --model {self.model}` running on this bus?)"
+            )
         raise CommCPError(f"{kind} on {self.model!r} failed on replicas {', '.join(state.asked)}: {state.last_error}")
 
     async def _wait_for_replica(self, state: _AskState, now: float) -> bool:

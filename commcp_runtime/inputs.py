@@ -36,8 +36,9 @@ def read_json_file(path: str | Path, what: str) -> Any:
     try:
         return json.loads(text, parse_constant=_refuse_constant)
     except json.JSONDecodeError as exc:
-        raise CommCPError(f"{path}: not a {what} file (invalid JSON: {exc.msg} at line {exc.lineno}, "
-                          f"column {exc.colno})") from None
+        raise CommCPError(
+            f"{path}: not a {what} file (invalid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno})"
+        ) from None
     except ValueError as exc:  # a NaN / Infinity constant, or a number too long to convert
         raise CommCPError(f"{path}: not a {what} file ({exc})") from None
     except RecursionError:

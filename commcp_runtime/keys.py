@@ -20,9 +20,7 @@ _CHUNK = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 def check_chunk(value: str, what: str) -> str:
     """A run, robot or model id usable as one key chunk (no '/', '*', '$', '?', '#')."""
     if not _CHUNK.match(value):
-        raise CommCPError(
-            f"{what} {value!r} is not a valid key chunk: use letters, digits, '_', '-', '.'"
-        )
+        raise CommCPError(f"{what} {value!r} is not a valid key chunk: use letters, digits, '_', '-', '.'")
     return value
 
 

@@ -179,8 +179,13 @@ class Supervisor:
     ``notify(line)`` hears the supervisor's own lines (losses, restarts, give-ups).
     """
 
-    def __init__(self, specs: list[ProcSpec], sink: Sink, spawner: Spawner | None = None,
-                 notify: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        specs: list[ProcSpec],
+        sink: Sink,
+        spawner: Spawner | None = None,
+        notify: Callable[[str], None] | None = None,
+    ) -> None:
         self.specs, self.sink, self.spawner = specs, sink, spawner
         self.notify = notify or (lambda line: None)
         self.children: list[Child] = []
@@ -196,8 +201,13 @@ class Supervisor:
             return forked, getattr(forked, "stdout", None)
         env = {**os.environ, "PYTHONUNBUFFERED": "1", **spec.env}
         proc = await asyncio.create_subprocess_exec(
-            *spec.argv, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
-            stdin=asyncio.subprocess.DEVNULL, env=env, start_new_session=True)
+            *spec.argv,
+            stdout=asyncio.subprocess.PIPE,
+            stderr=asyncio.subprocess.STDOUT,
+            stdin=asyncio.subprocess.DEVNULL,
+            env=env,
+            start_new_session=True,
+        )
         return proc, proc.stdout
 
     async def start(self) -> None:
@@ -221,12 +231,16 @@ class Supervisor:
             recent = child.recent_restarts(time.monotonic())
             if recent >= policy.max_restarts:
                 self._event(child, code, "gave-up")
-                self.notify(f"{child.spec.name} exited with code {code}; not restarted (already restarted "
-                            f"{recent} times in {policy.window_s:.0f} s)")
+                self.notify(
+                    f"{child.spec.name} exited with code {code}; not restarted (already restarted "
+                    f"{recent} times in {policy.window_s:.0f} s)"
+                )
                 break
             delay = policy.delay(recent)
-            self.notify(f"{child.spec.name} exited with code {code}; restarting in {delay:.1f} s "
-                        f"(restart {recent + 1} of at most {policy.max_restarts} in {policy.window_s:.0f} s)")
+            self.notify(
+                f"{child.spec.name} exited with code {code}; restarting in {delay:.1f} s "
+                f"(restart {recent + 1} of at most {policy.max_restarts} in {policy.window_s:.0f} s)"
+            )
             child.restart_times.append(time.monotonic())
             self._event(child, code, "restarted")
             await asyncio.sleep(delay)
@@ -314,8 +328,10 @@ async def _until_primary(sup: Supervisor, interrupted: asyncio.Event) -> None:
             if child.spec.primary:
                 return
             if child.failed:  # the run goes on: the sim schedules around a lost robot
-                print(f"[up] {child.spec.name} exited with code {child.proc.returncode}; the run goes on without it",
-                      flush=True)
+                print(
+                    f"[up] {child.spec.name} exited with code {child.proc.returncode}; the run goes on without it",
+                    flush=True,
+                )
     finally:
         stop_wait.cancel()
 

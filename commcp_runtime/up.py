@@ -57,19 +57,42 @@ def process_specs(cfg: RunConfig, hub: str, worker_endpoints: tuple[str, ...] = 
     endpoints = [*worker_endpoints, hub]
     wait = f"--bus.connect_timeout_s={max(cfg.bus.connect_timeout_s, LOCAL_CONNECT_TIMEOUT_S):g}"
     peer = [f"--{o}" for o in base] + [arg for e in endpoints for arg in ("--connect", e)] + [wait]
-    specs = [ProcSpec("sim", module_argv("commcp_runtime", "sim", *[f"--{o}" for o in base], "--listen", hub),
-                      primary=True, env=SMALL_PROCESS_ENV)]
+    specs = [
+        ProcSpec(
+            "sim",
+            module_argv("commcp_runtime", "sim", *[f"--{o}" for o in base], "--listen", hub),
+            primary=True,
+            env=SMALL_PROCESS_ENV,
+        )
+    ]
     if not worker_endpoints:
         for model in worker_models(cfg):
             for i in range(cfg.models.replicas):
                 name = f"worker-{keys.model_chunk(model.name)}" + (f"-{i}" if cfg.models.replicas > 1 else "")
-                argv = module_argv("commcp_runtime", "worker", "--model", model.name, "--backend", model.backend,
-                                   "--replica", f"{cfg.run}-{i}", "--connect", hub, wait,
-                                   *(["--path", model.path] if model.path else []))
+                argv = module_argv(
+                    "commcp_runtime",
+                    "worker",
+                    "--model",
+                    model.name,
+                    "--backend",
+                    model.backend,
+                    "--replica",
+                    f"{cfg.run}-{i}",
+                    "--connect",
+                    hub,
+                    wait,
+                    *(["--path", model.path] if model.path else []),
+                )
                 specs.append(ProcSpec(name, argv, restart=restart_policy(cfg, cfg.supervise.workers)))
     for i in range(cfg.robots.count):
-        specs.append(ProcSpec(f"r{i}", module_argv("commcp_runtime", "agent", "--robot", f"r{i}", *peer),
-                              env=SMALL_PROCESS_ENV, restart=restart_policy(cfg, cfg.supervise.agents)))
+        specs.append(
+            ProcSpec(
+                f"r{i}",
+                module_argv("commcp_runtime", "agent", "--robot", f"r{i}", *peer),
+                env=SMALL_PROCESS_ENV,
+                restart=restart_policy(cfg, cfg.supervise.agents),
+            )
+        )
     return specs
 
 
@@ -101,18 +124,29 @@ def run_up(cfg: RunConfig, worker_endpoint: str | None = None) -> int:
         specs = viewers + process_specs(run_cfg, hub, (worker_endpoint,) if worker_endpoint else ())
         names = ", ".join(s.name for s in specs)
         llm, vlm = cfg.models.llm, cfg.models.vlm
-        print(f"[up] run {cfg.run}: {cfg.robots.count} robots, method {cfg.agent.method}, "
-              f"llm {llm.backend}:{llm.name}, vlm {vlm.backend}:{vlm.name}; processes {names}; bus {hub}; "
-              f"restarts: workers {cfg.supervise.workers}, agents {cfg.supervise.agents}", flush=True)
+        print(
+            f"[up] run {cfg.run}: {cfg.robots.count} robots, method {cfg.agent.method}, "
+            f"llm {llm.backend}:{llm.name}, vlm {vlm.backend}:{vlm.name}; processes {names}; bus {hub}; "
+            f"restarts: workers {cfg.supervise.workers}, agents {cfg.supervise.agents}",
+            flush=True,
+        )
         code = asyncio.run(launch(specs))
     viz_launch.finish(run_cfg)  # rerun save: merge the processes' parts into one file
     return code
 
 
 DEMO_DEFAULTS = [
-    "run=demo", "scene.size=small", "scene.seed=3", "robots.count=2", "agent.method=commcp",
-    "models.llm.name=smollm2", "models.llm.backend=transformers", "models.vlm.name=oracle",
-    "models.vlm.backend=oracle", "agent.log_decisions=false", "agent.skip_analysis=true",
+    "run=demo",
+    "scene.size=small",
+    "scene.seed=3",
+    "robots.count=2",
+    "agent.method=commcp",
+    "models.llm.name=smollm2",
+    "models.llm.backend=transformers",
+    "models.vlm.name=oracle",
+    "models.vlm.backend=oracle",
+    "agent.log_decisions=false",
+    "agent.skip_analysis=true",
 ]
 
 
@@ -121,13 +155,15 @@ def demo_main(args: argparse.Namespace, overrides: list[str]) -> int:
     if getattr(args, "oracle_llm", False):
         defaults += ["models.llm.name=oracle", "models.llm.backend=oracle"]
     cfg = up_config(args, defaults + list(overrides))
-    print("[demo] CommCP on a small procedural household with 2 robots. Relevance reasoning (messages) "
-          f"uses the LLM {cfg.models.llm.backend}:{cfg.models.llm.name}; the VLM role (answers, view "
-          "relevance, semantic values) is the ORACLE backend, a simulated VLM driven by the sim's ground "
-          "truth, because no VLM weights ship offline. To finish in minutes on a CPU the relevance "
-          "reasoning is one-stage (agent.skip_analysis=true, a documented deviation from the paper's "
-          "analysis-then-letter prompts; pass --agent.skip_analysis=false for the paper's two stages).",
-          flush=True)
+    print(
+        "[demo] CommCP on a small procedural household with 2 robots. Relevance reasoning (messages) "
+        f"uses the LLM {cfg.models.llm.backend}:{cfg.models.llm.name}; the VLM role (answers, view "
+        "relevance, semantic values) is the ORACLE backend, a simulated VLM driven by the sim's ground "
+        "truth, because no VLM weights ship offline. To finish in minutes on a CPU the relevance "
+        "reasoning is one-stage (agent.skip_analysis=true, a documented deviation from the paper's "
+        "analysis-then-letter prompts; pass --agent.skip_analysis=false for the paper's two stages).",
+        flush=True,
+    )
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     sys.stdout.flush()
     return run_up(cfg)

@@ -82,9 +82,7 @@ class Batcher(Generic[I, R]):
         try:
             self._queue.put_nowait(_Pending(item, future, time.perf_counter()))
         except asyncio.QueueFull:
-            raise OverloadError(
-                f"inference queue full ({self._queue.maxsize} pending); try again later"
-            ) from None
+            raise OverloadError(f"inference queue full ({self._queue.maxsize} pending); try again later") from None
         if self._task is None:
             self._task = loop.create_task(self._consume(), name="batcher")
         return future

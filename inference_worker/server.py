@@ -82,8 +82,7 @@ class WorkerServer:
 
     def serve(self) -> None:
         """Declare the queryables, then the liveliness token."""
-        handlers = (("choice", self.on_choice), ("choice-batch", self.on_choice_batch),
-                    ("generate", self.on_generate))
+        handlers = (("choice", self.on_choice), ("choice-batch", self.on_choice_batch), ("generate", self.on_generate))
         for kind, handler in handlers:
             self.bus.queryable(keys.infer_replica(self.model, kind, self.replica), handler)
             self.bus.queryable(keys.infer(self.model, kind), handler)
@@ -157,9 +156,7 @@ class WorkerServer:
         )
         return reply.to_bytes()
 
-    async def _run(
-        self, batcher: Batcher[Any, Any], item: Any, model: str
-    ) -> tuple[Timed[Any] | None, str]:
+    async def _run(self, batcher: Batcher[Any, Any], item: Any, model: str) -> tuple[Timed[Any] | None, str]:
         """(result, "") or (None, reason) — reasons go back in the reply's ``error``."""
         if wrong := self._wrong_model(model):
             return None, wrong
@@ -176,9 +173,7 @@ class WorkerServer:
             return f"this replica serves {self.model!r}, not {model!r}"
         return ""
 
-    def _envelope(
-        self, run: str, sim_time: float, model: str, timed: Timed[Any] | None, error: str
-    ) -> dict[str, Any]:
+    def _envelope(self, run: str, sim_time: float, model: str, timed: Timed[Any] | None, error: str) -> dict[str, Any]:
         return {
             "run": run,
             "sender": self.replica,

@@ -66,8 +66,7 @@ def action_duration(start: Pose2D, end: Pose2D, path_length: float, speed: float
 class Episode:
     """Questions with their ground truth, the robots' progress and the answers they commit."""
 
-    def __init__(self, questions: list[tuple[QuestionSpec, str]], starts: dict[str, Pose2D],
-                 t_max: float) -> None:
+    def __init__(self, questions: list[tuple[QuestionSpec, str]], starts: dict[str, Pose2D], t_max: float) -> None:
         self.questions = {q.qid: q for q, _ in questions}
         self.truth = {q.qid: letter for q, letter in questions}
         self.robots = {rid: RobotState(rid, pose) for rid, pose in starts.items()}
@@ -86,70 +85,104 @@ class Episode:
             elif a.letter not in q.letters:
                 problems.append(f"{rid} answered {a.qid} with {a.letter}, not a choice; ignored")
             elif a.qid not in self.answers:
-                self.answers[a.qid] = AnswerState(a.letter, a.answered_by, min(t, self.t_max),
-                                                  a.forced, a.confidence)
+                self.answers[a.qid] = AnswerState(a.letter, a.answered_by, min(t, self.t_max), a.forced, a.confidence)
         return problems
 
     def committed(self, rid: str) -> tuple[AnswerRecord, ...]:
         """The answers to ``rid``'s own questions committed so far (what a rejoining agent restores)."""
-        return tuple(AnswerRecord(qid=qid, letter=a.letter, answered_by=a.answered_by, confidence=a.confidence,
-                                  forced=a.forced)
-                     for qid, a in self.answers.items() if self.questions[qid].owner == rid)
+        return tuple(
+            AnswerRecord(qid=qid, letter=a.letter, answered_by=a.answered_by, confidence=a.confidence, forced=a.forced)
+            for qid, a in self.answers.items()
+            if self.questions[qid].owner == rid
+        )
 
     @property
     def finished(self) -> bool:
         return all(r.finished or r.lost for r in self.robots.values())
 
-    def result(self, run: str, seq: int, scene_id: str, area: float, method: str, seed: int,
-               wall_time_s: float, backend: str) -> EpisodeResult:
+    def result(
+        self, run: str, seq: int, scene_id: str, area: float, method: str, seed: int, wall_time_s: float, backend: str
+    ) -> EpisodeResult:
         qres = tuple(self._question_result(q) for q in self.questions.values())
         completion = max((r.time for r in self.robots.values()), default=0.0)
         correct = sum(r.correct for r in qres)
         lost = [r.rid for r in self.robots.values() if r.lost]
         note = f"lost robots: {', '.join(lost)}" if lost else ""
         return EpisodeResult(
-            run=run, sender="sim", seq=seq, sim_time=completion, scene_id=scene_id, area_m2=area,
-            method=method, seed=seed, t_max=self.t_max, questions=qres,
+            run=run,
+            sender="sim",
+            seq=seq,
+            sim_time=completion,
+            scene_id=scene_id,
+            area_m2=area,
+            method=method,
+            seed=seed,
+            t_max=self.t_max,
+            questions=qres,
             robots=tuple(self._robot_result(r) for r in self.robots.values()),
-            success_rate=correct / len(qres) if qres else 0.0, completion_time=completion,
-            ntc=completion / self.t_max, wall_time_s=wall_time_s, backend=backend, note=note,
+            success_rate=correct / len(qres) if qres else 0.0,
+            completion_time=completion,
+            ntc=completion / self.t_max,
+            wall_time_s=wall_time_s,
+            backend=backend,
+            note=note,
         )
 
     def _question_result(self, q: QuestionSpec) -> QuestionResult:
         a = self.answers.get(q.qid)
         truth = self.truth[q.qid]
         return QuestionResult(
-            qid=q.qid, owner=q.owner, qtype=q.qtype, correct_letter=truth,
-            letter=a.letter if a else "", answered_by=a.answered_by if a else "",
-            correct=bool(a and a.letter == truth), forced=bool(a and a.forced),
+            qid=q.qid,
+            owner=q.owner,
+            qtype=q.qtype,
+            correct_letter=truth,
+            letter=a.letter if a else "",
+            answered_by=a.answered_by if a else "",
+            correct=bool(a and a.letter == truth),
+            forced=bool(a and a.forced),
             time_answered=a.time if a else -1.0,
         )
 
     @staticmethod
     def _robot_result(r: RobotState) -> RobotResult:
-        return RobotResult(rid=r.rid, path_length=r.path_length, messages_sent=r.messages_sent,
-                           steps=r.step, finish_time=r.time, lost=r.lost, rejoins=r.rejoins, events=tuple(r.events))
+        return RobotResult(
+            rid=r.rid,
+            path_length=r.path_length,
+            messages_sent=r.messages_sent,
+            steps=r.step,
+            finish_time=r.time,
+            lost=r.lost,
+            rejoins=r.rejoins,
+            events=tuple(r.events),
+        )
 
 
 def results_table(result: EpisodeResult) -> str:
     """The result as a plain-text table a person can read."""
-    lines = [f"episode {result.run}  scene {result.scene_id} ({result.area_m2:.0f} m²)  "
-             f"method {result.method}  backend {result.backend}",
-             f"{'question':<8} {'owner':<5} {'type':<14} {'answer':<6} {'truth':<5} {'by':<5} "
-             f"{'t (s)':>7} {'ok':<3}"]
+    lines = [
+        f"episode {result.run}  scene {result.scene_id} ({result.area_m2:.0f} m²)  "
+        f"method {result.method}  backend {result.backend}",
+        f"{'question':<8} {'owner':<5} {'type':<14} {'answer':<6} {'truth':<5} {'by':<5} {'t (s)':>7} {'ok':<3}",
+    ]
     for q in result.questions:
         t = f"{q.time_answered:7.1f}" if q.time_answered >= 0 else "      -"
         mark = "yes" if q.correct else "no"
         letter = (q.letter or "-") + ("*" if q.forced else "")
-        lines.append(f"{q.qid:<8} {q.owner:<5} {q.qtype:<14} {letter:<6} {q.correct_letter:<5} "
-                     f"{q.answered_by or '-':<5} {t} {mark:<3}")
+        lines.append(
+            f"{q.qid:<8} {q.owner:<5} {q.qtype:<14} {letter:<6} {q.correct_letter:<5} "
+            f"{q.answered_by or '-':<5} {t} {mark:<3}"
+        )
     for r in result.robots:
         rejoined = f", rejoined {r.rejoins}x" if r.rejoins else ""
-        lines.append(f"robot {r.rid}: path {r.path_length:.1f} m, {r.messages_sent} messages, "
-                     f"{r.steps} steps, finished at {r.finish_time:.1f} s{rejoined}" + (" (LOST)" if r.lost else ""))
+        lines.append(
+            f"robot {r.rid}: path {r.path_length:.1f} m, {r.messages_sent} messages, "
+            f"{r.steps} steps, finished at {r.finish_time:.1f} s{rejoined}" + (" (LOST)" if r.lost else "")
+        )
         for ev in r.events:
             lines.append(f"  {ev.kind:<8} at {ev.sim_time:7.1f} s: {ev.reason}")
-    lines.append(f"SR {result.success_rate:.2f}  completion {result.completion_time:.1f} s  "
-                 f"NTC {result.ntc:.2f}  T_max {result.t_max:.0f} s  wall {result.wall_time_s:.1f} s"
-                 + ("   (* forced answer at T_max)" if any(q.forced for q in result.questions) else ""))
+    lines.append(
+        f"SR {result.success_rate:.2f}  completion {result.completion_time:.1f} s  "
+        f"NTC {result.ntc:.2f}  T_max {result.t_max:.0f} s  wall {result.wall_time_s:.1f} s"
+        + ("   (* forced answer at T_max)" if any(q.forced for q in result.questions) else "")
+    )
     return "\n".join(lines)

@@ -110,8 +110,9 @@ def _question_pool(cfg: RunConfig, scene: Scene) -> list[tuple[QuestionSpec, str
     return generate_questions(scene, np.random.default_rng([cfg.scene.seed, 7]))
 
 
-def assign_owners(pool: list[tuple[QuestionSpec, str]], rids: list[str],
-                  per_robot: int) -> list[tuple[QuestionSpec, str]]:
+def assign_owners(
+    pool: list[tuple[QuestionSpec, str]], rids: list[str], per_robot: int
+) -> list[tuple[QuestionSpec, str]]:
     """The first ``per_robot * len(rids)`` questions, dealt round-robin to the robots."""
     need = per_robot * len(rids)
     if len(pool) < need:
@@ -146,12 +147,27 @@ def read_scene_file(path: str | Path) -> Scene:
 # a dict: an object with at least these keys.
 _NUM = "num"
 _SCENE_SHAPE: dict[str, Any] = {
-    "scene_id": str, "seed": int, "bounds": (_NUM, 4), "wall_height": _NUM,
+    "scene_id": str,
+    "seed": int,
+    "bounds": (_NUM, 4),
+    "wall_height": _NUM,
     "rooms": [{"name": str, "type": str, "rect": (_NUM, 4)}],
     "walls": [{"start": (_NUM, 2), "end": (_NUM, 2), "gaps": [(_NUM, 2)]}],
     "doors": [{"center": (_NUM, 2), "width": _NUM, "along_x": bool, "rooms": (str, 2), "state": str}],
-    "objects": [{"id": int, "category": str, "colour": str, "rgb": (int, 3), "position": (_NUM, 3),
-                 "size": (_NUM, 3), "yaw": _NUM, "room": str, "state": str, "host": int}],
+    "objects": [
+        {
+            "id": int,
+            "category": str,
+            "colour": str,
+            "rgb": (int, 3),
+            "position": (_NUM, 3),
+            "size": (_NUM, 3),
+            "yaw": _NUM,
+            "room": str,
+            "state": str,
+            "host": int,
+        }
+    ],
 }
 
 
@@ -249,8 +265,9 @@ def read_questions_file(path: str | Path, scene: Scene) -> list[tuple[QuestionSp
     for spec, _ in questions:
         missing = sorted(set(spec.evidence_ids) - known)
         if missing:
-            raise CommCPError(f"{path}: question {spec.qid}: evidence ids {missing} are not objects of "
-                              f"scene {scene.scene_id}")
+            raise CommCPError(
+                f"{path}: question {spec.qid}: evidence ids {missing} are not objects of scene {scene.scene_id}"
+            )
     return questions
 
 

@@ -78,8 +78,7 @@ def read_annotations(path: str | Path) -> list[Annotation]:
     lines = read_text_file(path, "annotation").splitlines()
     if not lines or lines[0].strip() != HM3D_HEADER:
         raise CommCPError(f"{path}: first line must be {HM3D_HEADER!r}")
-    out = [_annotation(row, f"{path}:{i + 2}")
-           for i, row in enumerate(csv.reader(lines[1:])) if row]
+    out = [_annotation(row, f"{path}:{i + 2}") for i, row in enumerate(csv.reader(lines[1:])) if row]
     ids = [a.instance_id for a in out]
     if len(set(ids)) != len(ids) or len({a.rgb for a in out}) != len(out):
         raise CommCPError(f"{path}: instance ids and colours must be unique")
@@ -88,7 +87,7 @@ def read_annotations(path: str | Path) -> list[Annotation]:
 
 def _annotation(row: list[str], where: str) -> Annotation:
     if len(row) != 4:
-        raise CommCPError(f"{where}: expected id,colour,\"category\",region, got {row}")
+        raise CommCPError(f'{where}: expected id,colour,"category",region, got {row}')
     ident, colour, category, region = (field.strip() for field in row)
     try:
         rgb = bytes.fromhex(colour)
@@ -122,8 +121,11 @@ def _triangle_colours(mesh: o3d.geometry.TriangleMesh, where: Path) -> NDArray[n
         return rgb
     if mesh.has_triangle_uvs() and len(mesh.textures) > 0:
         uv = np.asarray(mesh.triangle_uvs).reshape(-1, 3, 2).mean(axis=1)
-        ids = np.asarray(mesh.triangle_material_ids) if mesh.has_triangle_material_ids() \
+        ids = (
+            np.asarray(mesh.triangle_material_ids)
+            if mesh.has_triangle_material_ids()
             else np.zeros(len(tris), dtype=np.int64)
+        )
         out = np.zeros((len(tris), 3), dtype=np.uint8)
         for mat, texture in enumerate(mesh.textures):
             image = np.asarray(texture)
@@ -141,8 +143,7 @@ def _z_up(vertices: NDArray[np.float64], up: str) -> NDArray[np.float32]:
     if up == "z":
         return vertices.astype(np.float32)
     if up == "y":
-        return np.stack([vertices[:, 0], -vertices[:, 2], vertices[:, 1]], axis=1).astype(
-            np.float32)
+        return np.stack([vertices[:, 0], -vertices[:, 2], vertices[:, 1]], axis=1).astype(np.float32)
     raise CommCPError(f"up axis must be 'y' or 'z', got {up!r}")
 
 
@@ -160,9 +161,14 @@ def _instances(face_rgb: NDArray[np.uint8], notes: list[Annotation]) -> NDArray[
     return ids[inverse.reshape(-1)]
 
 
-def load_mesh_scene(mesh_path: str | Path, annotations: str | Path | None = None,
-                    *, up: str = "y", appearance: str | Path | None = None,
-                    scene_id: str = "") -> MeshScene:
+def load_mesh_scene(
+    mesh_path: str | Path,
+    annotations: str | Path | None = None,
+    *,
+    up: str = "y",
+    appearance: str | Path | None = None,
+    scene_id: str = "",
+) -> MeshScene:
     """Load a semantic mesh and its annotations (default: the mesh path with its last
     suffix replaced by ``.txt``, so ``x.semantic.glb`` -> ``x.semantic.txt``)."""
     path = Path(mesh_path)
@@ -177,18 +183,21 @@ def load_mesh_scene(mesh_path: str | Path, annotations: str | Path | None = None
     if appearance is not None:
         look = _read_mesh(Path(appearance))
         if len(look.triangles) != len(triangles):
-            raise CommCPError(f"{appearance}: {len(look.triangles)} triangles, the semantic "
-                              f"mesh has {len(triangles)}")
+            raise CommCPError(f"{appearance}: {len(look.triangles)} triangles, the semantic mesh has {len(triangles)}")
         rgb = _triangle_colours(look, Path(appearance))
     floor_z = floor_height(vertices, triangles)
-    scene = _scene(scene_id or path.name.split(".")[0], vertices, triangles, instance, rgb,
-                   notes)
+    scene = _scene(scene_id or path.name.split(".")[0], vertices, triangles, instance, rgb, notes)
     return MeshScene(scene, vertices, triangles, instance, rgb, floor_z)
 
 
-def _scene(scene_id: str, vertices: NDArray[np.float32], triangles: NDArray[np.int32],
-           instance: NDArray[np.int32], rgb: NDArray[np.uint8],
-           notes: list[Annotation]) -> Scene:
+def _scene(
+    scene_id: str,
+    vertices: NDArray[np.float32],
+    triangles: NDArray[np.int32],
+    instance: NDArray[np.int32],
+    rgb: NDArray[np.uint8],
+    notes: list[Annotation],
+) -> Scene:
     objects = []
     for note in notes:
         faces = np.flatnonzero(instance == note.instance_id)
@@ -197,17 +206,29 @@ def _scene(scene_id: str, vertices: NDArray[np.float32], triangles: NDArray[np.i
         points = vertices[triangles[faces].reshape(-1)].astype(np.float64)
         lo, hi = points.min(axis=0), points.max(axis=0)
         centre, size = (lo + hi) / 2.0, hi - lo
-        objects.append(SceneObject(
-            instance_id=note.instance_id, category=hh.canonical_category(note.category),
-            colour=nearest_colour(rgb[faces].astype(np.float64).mean(axis=0)),
-            rgb=note.rgb, position=(float(centre[0]), float(centre[1]), float(centre[2])),
-            size=(float(size[0]), float(size[1]), float(size[2])), yaw=0.0,
-            room=f"region {note.region}"))
+        objects.append(
+            SceneObject(
+                instance_id=note.instance_id,
+                category=hh.canonical_category(note.category),
+                colour=nearest_colour(rgb[faces].astype(np.float64).mean(axis=0)),
+                rgb=note.rgb,
+                position=(float(centre[0]), float(centre[1]), float(centre[2])),
+                size=(float(size[0]), float(size[1]), float(size[2])),
+                yaw=0.0,
+                room=f"region {note.region}",
+            )
+        )
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    return Scene(scene_id=scene_id, seed=0,
-                 bounds=(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])),
-                 rooms=_regions(objects), walls=(), doors=(), objects=tuple(objects),
-                 wall_height=float(hi[2] - lo[2]))
+    return Scene(
+        scene_id=scene_id,
+        seed=0,
+        bounds=(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])),
+        rooms=_regions(objects),
+        walls=(),
+        doors=(),
+        objects=tuple(objects),
+        wall_height=float(hi[2] - lo[2]),
+    )
 
 
 def _regions(objects: list[SceneObject]) -> tuple[Room, ...]:
@@ -228,8 +249,7 @@ def _normals(vertices: NDArray[np.float32], triangles: NDArray[np.int32]) -> NDA
     return np.asarray(cross / np.where(length > 0, length, 1.0))
 
 
-def floor_height(vertices: NDArray[np.float32], triangles: NDArray[np.int32],
-                 bin_m: float = 0.05) -> float:
+def floor_height(vertices: NDArray[np.float32], triangles: NDArray[np.int32], bin_m: float = 0.05) -> float:
     """The lowest height holding at least a fifth of the largest upward-facing area."""
     tri = vertices[triangles].astype(np.float64)
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -244,8 +264,9 @@ def floor_height(vertices: NDArray[np.float32], triangles: NDArray[np.int32],
     return float(np.median(z[bins == first]))
 
 
-def _surface_points(vertices: NDArray[np.float32], triangles: NDArray[np.int32],
-                    spacing: float) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+def _surface_points(
+    vertices: NDArray[np.float32], triangles: NDArray[np.int32], spacing: float
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Points on every face on a barycentric lattice no coarser than ``spacing``."""
     tri = vertices[triangles].astype(np.float64)
     edge = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
@@ -261,9 +282,9 @@ def _surface_points(vertices: NDArray[np.float32], triangles: NDArray[np.int32],
     return np.concatenate(points), np.concatenate(owners)
 
 
-def free_space(mesh: MeshScene, cell: float = 0.1, robot_radius: float = 0.2,
-               step_m: float = 0.1, clearance_m: float = 1.6
-               ) -> tuple[grid.GridSpec, grid.BoolGrid]:
+def free_space(
+    mesh: MeshScene, cell: float = 0.1, robot_radius: float = 0.2, step_m: float = 0.1, clearance_m: float = 1.6
+) -> tuple[grid.GridSpec, grid.BoolGrid]:
     """Navigable cells, inflated by ``robot_radius``.
 
     A cell is floor when a ray cast down from ``clearance_m`` above the floor through its
@@ -280,8 +301,9 @@ def free_space(mesh: MeshScene, cell: float = 0.1, robot_radius: float = 0.2,
     return spec, first_floor & ~grid.inflate(blocked, robot_radius, cell)
 
 
-def _downward_hits(mesh: MeshScene, spec: grid.GridSpec, step_m: float,
-                   clearance_m: float) -> tuple[grid.BoolGrid, grid.BoolGrid]:
+def _downward_hits(
+    mesh: MeshScene, spec: grid.GridSpec, step_m: float, clearance_m: float
+) -> tuple[grid.BoolGrid, grid.BoolGrid]:
     """Per cell: the downward ray's first hit is floor / is something else."""
     xs, ys = spec.centres()
     gx, gy = np.meshgrid(xs, ys)
@@ -289,8 +311,9 @@ def _downward_hits(mesh: MeshScene, spec: grid.GridSpec, step_m: float,
     rays[:, 0], rays[:, 1] = gx.reshape(-1), gy.reshape(-1)
     rays[:, 2], rays[:, 5] = mesh.floor_z + clearance_m, -1.0
     caster = o3d.t.geometry.RaycastingScene()
-    caster.add_triangles(o3d.core.Tensor.from_numpy(mesh.vertices),
-                         o3d.core.Tensor.from_numpy(mesh.triangles.astype(np.uint32)))
+    caster.add_triangles(
+        o3d.core.Tensor.from_numpy(mesh.vertices), o3d.core.Tensor.from_numpy(mesh.triangles.astype(np.uint32))
+    )
     hits = caster.cast_rays(o3d.core.Tensor.from_numpy(rays))
     t = hits["t_hit"].numpy().reshape(gx.shape)
     normal_z = hits["primitive_normals"].numpy()[:, 2].reshape(gx.shape)
@@ -323,16 +346,15 @@ class MeshRenderer(render.SceneRenderer):
 
     def __init__(self, mesh: MeshScene) -> None:  # the parent builds from boxes: not called
         self._raycaster = o3d.t.geometry.RaycastingScene()
-        self._raycaster.add_triangles(o3d.core.Tensor.from_numpy(mesh.vertices),
-                                      o3d.core.Tensor.from_numpy(
-                                          mesh.triangles.astype(np.uint32)))
+        self._raycaster.add_triangles(
+            o3d.core.Tensor.from_numpy(mesh.vertices), o3d.core.Tensor.from_numpy(mesh.triangles.astype(np.uint32))
+        )
         self._tri_instance = np.append(mesh.triangle_instance, 0).astype(np.int32)
         self._tri_surface = np.append(_surfaces(mesh), render.SURFACE_NONE).astype(np.int8)
         normals = _normals(mesh.vertices, mesh.triangles)
         shade = render._AMBIENT + (1.0 - render._AMBIENT) * np.abs(normals @ render._LIGHT)
         lit = mesh.triangle_rgb.astype(np.float64) * shade[:, None]
-        self._tri_rgb = np.clip(np.round(np.vstack([lit, np.zeros((1, 3))])), 0, 255).astype(
-            np.uint8)
+        self._tri_rgb = np.clip(np.round(np.vstack([lit, np.zeros((1, 3))])), 0, 255).astype(np.uint8)
         self._miss_row = len(mesh.triangles)
         self.triangle_count = len(mesh.triangles)
         self._plane_n, self._plane_c = render.triangle_planes(mesh.vertices, mesh.triangles)
@@ -342,14 +364,17 @@ def _surfaces(mesh: MeshScene) -> NDArray[np.int8]:
     """Surface kind per face: labelled objects, their floors / walls, or by the geometry."""
     normals_z = _normals(mesh.vertices, mesh.triangles)[:, 2]
     heights = mesh.vertices[mesh.triangles][:, :, 2].mean(axis=1) - mesh.floor_z
-    geometric = np.where((normals_z > 0.9) & (np.abs(heights) < 0.1), render.SURFACE_FLOOR,
-                         render.SURFACE_WALL)
+    geometric = np.where((normals_z > 0.9) & (np.abs(heights) < 0.1), render.SURFACE_FLOOR, render.SURFACE_WALL)
     top = max([0, *(o.instance_id for o in mesh.scene.objects)])
     kinds = np.full(top + 1, -1, dtype=np.int8)  # -1: unlabelled, keep the geometric kind
     for obj in mesh.scene.objects:
-        kinds[obj.instance_id] = render.SURFACE_FLOOR if obj.category in _FLOOR_CATEGORIES \
-            else render.SURFACE_WALL if obj.category in _WALL_CATEGORIES \
+        kinds[obj.instance_id] = (
+            render.SURFACE_FLOOR
+            if obj.category in _FLOOR_CATEGORIES
+            else render.SURFACE_WALL
+            if obj.category in _WALL_CATEGORIES
             else render.SURFACE_OBJECT
+        )
     labelled = kinds[np.clip(mesh.triangle_instance, 0, top)]
     return np.where(labelled >= 0, labelled, geometric).astype(np.int8)
 

@@ -33,6 +33,8 @@ def _unit_steps(count: int) -> NDArray[np.float64]:
     ts = np.linspace(0.0, 1.0, count)
     ts.setflags(write=False)
     return ts
+
+
 _NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1))  # half of the 8-neighbourhood
 
 
@@ -60,8 +62,7 @@ class NavGrid:
         self.scene = scene
         self.robot_radius = robot_radius
         self.spec = grid.GridSpec.covering(scene.bounds, cell, margin=cell)
-        self.free = grid.free_space(self.spec, [r.rect for r in scene.rooms], scene.walls,
-                                    scene.objects, robot_radius)
+        self.free = grid.free_space(self.spec, [r.rect for r in scene.rooms], scene.walls, scene.objects, robot_radius)
         self._graph = self._build_graph()
 
     def _build_graph(self) -> csr_matrix:
@@ -74,21 +75,21 @@ class NavGrid:
             here, there = _pair_slices(rows, cols, dr, dc)
             ok = free[here] & free[there]
             if dc:  # a diagonal: no corner cutting, both orthogonal neighbours free
-                side_a, side_b = _pair_slices(rows, cols, dr, 0)[1], _pair_slices(
-                    rows, cols, 0, dc)[1]
+                side_a, side_b = _pair_slices(rows, cols, dr, 0)[1], _pair_slices(rows, cols, 0, dc)[1]
                 ok &= free[side_a[0], here[1]] & free[here[0], side_b[1]]
             ia, ib = index[here][ok], index[there][ok]
             src += [ia, ib]
             dst += [ib, ia]
             weight.append(np.full(2 * len(ia), cell * math.hypot(dr, dc)))
         n = rows * cols
-        return csr_matrix((np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))),
-                          shape=(n, n))
+        return csr_matrix((np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))), shape=(n, n))
 
     def is_free(self, x: float, y: float) -> bool:
         """Whether the cell containing the point is navigable (outside the grid: no)."""
-        if not (self.spec.x0 <= x < self.spec.x0 + self.spec.cols * self.spec.cell
-                and self.spec.y0 <= y < self.spec.y0 + self.spec.rows * self.spec.cell):
+        if not (
+            self.spec.x0 <= x < self.spec.x0 + self.spec.cols * self.spec.cell
+            and self.spec.y0 <= y < self.spec.y0 + self.spec.rows * self.spec.cell
+        ):
             return False
         return bool(self.free[self.spec.cell_of(x, y)])
 
@@ -179,9 +180,7 @@ class NavGrid:
         pose = Pose2D(walked[-1][0], walked[-1][1], wrap_angle(yaw))
         return MoveResult(pose, tuple(walked), length, reached, not exact, path[-1])
 
-    def sample_free_poses(
-        self, rng: np.random.Generator, count: int, min_separation_m: float = 1.0
-    ) -> list[Pose2D]:
+    def sample_free_poses(self, rng: np.random.Generator, count: int, min_separation_m: float = 1.0) -> list[Pose2D]:
         """``count`` poses on free cells of the largest connected free region.
 
         Poses are at least ``min_separation_m`` apart where the region allows it (the

@@ -78,13 +78,25 @@ class SimHost:
     def _episode_spec(self) -> EpisodeSpec:
         scene, cfg = self.world.scene, self.cfg
         return EpisodeSpec(
-            run=cfg.run, sender="sim", seq=0, sim_time=0.0, scene_id=scene.scene_id,
-            area_m2=scene.area_m2, bounds=scene.bounds, rooms=tuple(r.name for r in scene.rooms),
+            run=cfg.run,
+            sender="sim",
+            seq=0,
+            sim_time=0.0,
+            scene_id=scene.scene_id,
+            area_m2=scene.area_m2,
+            bounds=scene.bounds,
+            rooms=tuple(r.name for r in scene.rooms),
             robots=tuple(RobotSpec(rid=rid, start=(p.x, p.y, p.yaw)) for rid, p in self.world.starts.items()),
             questions=tuple(q for q, _ in self.world.questions),
-            time=TimeModel(mode=cfg.time.mode, speed=cfg.time.speed, message_rate=cfg.time.message_rate,
-                           t_max=self.t_max, step_length=cfg.time.step_length),
-            camera=camera_spec(cfg.camera), seed=cfg.seed,
+            time=TimeModel(
+                mode=cfg.time.mode,
+                speed=cfg.time.speed,
+                message_rate=cfg.time.message_rate,
+                t_max=self.t_max,
+                step_length=cfg.time.step_length,
+            ),
+            camera=camera_spec(cfg.camera),
+            seed=cfg.seed,
         )
 
     # --- bus handlers -----------------------------------------------------------------------
@@ -155,8 +167,13 @@ class SimHost:
         if rid in self._grace:
             return
         robot.event("vanished", f"liveliness token vanished; its place is kept {grace:g} s for it to rejoin")
-        log.warning("robot %s vanished at %.1f s: its place in the schedule is kept %g s for it to rejoin "
-                    "(robots.rejoin_grace_s)", rid, robot.time, grace)
+        log.warning(
+            "robot %s vanished at %.1f s: its place in the schedule is kept %g s for it to rejoin "
+            "(robots.rejoin_grace_s)",
+            rid,
+            robot.time,
+            grace,
+        )
         self._grace[rid] = self._spawn(self._expire(rid, asyncio.get_running_loop().time(), grace))
 
     async def _expire(self, rid: str, since: float, grace: float) -> None:
@@ -212,17 +229,36 @@ class SimHost:
             if grace is not None:
                 grace.cancel()
             robot.event("rejoined", f"a restarted agent took over at action {next_seq}")
-            log.warning("robot %s rejoins at %.1f s (action %d, %d observations to re-render)", rid, robot.time,
-                        next_seq, len(robot.views) - 1)
+            log.warning(
+                "robot %s rejoins at %.1f s (action %d, %d observations to re-render)",
+                rid,
+                robot.time,
+                next_seq,
+                len(robot.views) - 1,
+            )
         if not await self.record.wait_contiguous(rid, self._comm_seq[rid], RECORD_WAIT_S):
-            log.warning("robot %s rejoins with publications up to %d of %d recorded: its later seqs are "
-                        "renumbered", rid, self.record.contiguous(rid), self._comm_seq[rid])
+            log.warning(
+                "robot %s rejoins with publications up to %d of %d recorded: its later seqs are renumbered",
+                rid,
+                self.record.contiguous(rid),
+                self._comm_seq[rid],
+            )
         blob = pack_history(self.record.payloads(rid))
-        return Rejoin(run=self.cfg.run, sender="sim", seq=0, sim_time=max(robot.time, 0.0), robot=rid, state=state,
-                      next_seq=next_seq, comm_seq=self._comm_seq[rid],
-                      pose=(robot.pose.x, robot.pose.y, robot.pose.yaw), answers=self.episode.committed(rid),
-                      views=tuple(robot.views), publications=np.frombuffer(blob, dtype=np.uint8),
-                      reason=reason)
+        return Rejoin(
+            run=self.cfg.run,
+            sender="sim",
+            seq=0,
+            sim_time=max(robot.time, 0.0),
+            robot=rid,
+            state=state,
+            next_seq=next_seq,
+            comm_seq=self._comm_seq[rid],
+            pose=(robot.pose.x, robot.pose.y, robot.pose.yaw),
+            answers=self.episode.committed(rid),
+            views=tuple(robot.views),
+            publications=np.frombuffer(blob, dtype=np.uint8),
+            reason=reason,
+        )
 
     def _make_view_handler(self, rid: str):  # type: ignore[no-untyped-def]
         async def handler(_key: str, payload: bytes) -> bytes:
@@ -232,8 +268,9 @@ class SimHost:
                 i = int(payload.decode())
                 view = views[i]
             except (ValueError, IndexError):
-                raise CommCPError(f"view query of {rid} wants an index 0..{len(views) - 1}, got "
-                                  f"{payload[:20]!r}") from None
+                raise CommCPError(
+                    f"view query of {rid} wants an index 0..{len(views) - 1}, got {payload[:20]!r}"
+                ) from None
             return (await asyncio.to_thread(self._render, rid, view, {}, False, False, "re-rendered")).to_bytes()
 
         return handler
@@ -252,8 +289,9 @@ class SimHost:
         if first > seq:
             return
         try:
-            blob = await self.bus.query_one(keys.robot_history(self.cfg.run, rid), f"{first},{seq}".encode(),
-                                            timeout=5.0)
+            blob = await self.bus.query_one(
+                keys.robot_history(self.cfg.run, rid), f"{first},{seq}".encode(), timeout=5.0
+            )
         except CommCPError as exc:
             log.info("could not fill %s's publications %d..%d into the record: %s", rid, first, seq, exc)
             return
@@ -280,8 +318,9 @@ class SimHost:
             return self._observation(rid, {}, None, done=True, reason="stopped").to_bytes()
         moved = None
         if action.kind == "move":
-            moved = await asyncio.to_thread(self.world.nav.move, robot.pose, action.goal, action.goal_yaw,
-                                            self.cfg.time.step_length)
+            moved = await asyncio.to_thread(
+                self.world.nav.move, robot.pose, action.goal, action.goal_yaw, self.cfg.time.step_length
+            )
             t += action_duration(robot.pose, moved.pose, moved.path_length, self.cfg.time.speed)
             robot.pose, robot.path_length = moved.pose, robot.path_length + moved.path_length
         done = t >= self.t_max
@@ -290,26 +329,39 @@ class SimHost:
         reason = "time budget T_max reached" if done else ""
         return (await asyncio.to_thread(self._observation, rid, marks, moved, done, reason)).to_bytes()
 
-    def _observation(self, rid: str, marks: dict[str, int], moved: MoveResult | None, done: bool,
-                     reason: str) -> Observation:
+    def _observation(
+        self, rid: str, marks: dict[str, int], moved: MoveResult | None, done: bool, reason: str
+    ) -> Observation:
         robot = self.episode.robots[rid]
         robot.trajectory.append((robot.pose.x, robot.pose.y, robot.time))
         view = PastView(step=robot.step, sim_time=robot.time, pose=(robot.pose.x, robot.pose.y, robot.pose.yaw))
         robot.views.append(view)
         return self._render(rid, view, marks, bool(moved is not None and moved.blocked), done, reason)
 
-    def _render(self, rid: str, view: PastView, marks: dict[str, int], blocked: bool, done: bool,
-                reason: str) -> Observation:
+    def _render(
+        self, rid: str, view: PastView, marks: dict[str, int], blocked: bool, done: bool, reason: str
+    ) -> Observation:
         """The observation of ``rid`` at ``view`` (rendering is a pure function of the pose)."""
         robot = self.episode.robots[rid]
         sensing = self.sensors.sense(Pose2D(*view.pose))
         frame = sensing.frame
         return Observation(
-            run=self.cfg.run, sender="sim", seq=view.step, sim_time=view.sim_time, robot=rid, step=view.step,
-            pose=view.pose, rgb=frame.rgb, depth=frame.depth,
-            instance=frame.instance_ids, visible=sensing.visible,
+            run=self.cfg.run,
+            sender="sim",
+            seq=view.step,
+            sim_time=view.sim_time,
+            robot=rid,
+            step=view.step,
+            pose=view.pose,
+            rgb=frame.rgb,
+            depth=frame.depth,
+            instance=frame.instance_ids,
+            visible=sensing.visible,
             marks=tuple(SenderMark(sender=s, seq=q) for s, q in sorted(marks.items())),
-            path_length=robot.path_length, blocked=blocked, done=done, reason=reason,
+            path_length=robot.path_length,
+            blocked=blocked,
+            done=done,
+            reason=reason,
         )
 
     def _retire(self, rid: str, lost: bool) -> None:
@@ -321,8 +373,14 @@ class SimHost:
 
     def _finish(self) -> None:
         result = self.episode.result(
-            self.cfg.run, 1, self.world.scene.scene_id, self.world.scene.area_m2, self.cfg.agent.method,
-            self.cfg.seed, time.perf_counter() - self._started, backend_label(self.cfg),
+            self.cfg.run,
+            1,
+            self.world.scene.scene_id,
+            self.world.scene.area_m2,
+            self.cfg.agent.method,
+            self.cfg.seed,
+            time.perf_counter() - self._started,
+            backend_label(self.cfg),
         )
         self.bus.publish(keys.results(self.cfg.run), result.to_bytes())
         self.viz.result(result)
@@ -348,9 +406,16 @@ async def serve_sim(cfg: RunConfig, linger_s: float = 1.0) -> int:
     async with await Bus.open(bus_config(cfg)) as bus:
         host = SimHost(cfg, world, bus)
         host.serve()
-        log.info("scene %s (%.0f m², %d objects), %d robots, %d questions, T_max %.0f s, %s mode",
-                 world.scene.scene_id, world.scene.area_m2, len(world.scene.objects), len(world.starts),
-                 len(world.questions), host.t_max, cfg.time.mode)
+        log.info(
+            "scene %s (%.0f m², %d objects), %d robots, %d questions, T_max %.0f s, %s mode",
+            world.scene.scene_id,
+            world.scene.area_m2,
+            len(world.scene.objects),
+            len(world.starts),
+            len(world.questions),
+            host.t_max,
+            cfg.time.mode,
+        )
         await host.done.wait()
         await asyncio.sleep(linger_s)  # let the result reach subscribers before the session closes
     if all(r.lost for r in host.episode.robots.values()):
@@ -364,4 +429,3 @@ def main(args: argparse.Namespace, overrides: list[str]) -> int:
 
     cfg = config_from_args(args, overrides)
     return run_async(lambda: serve_sim(cfg))
-

@@ -27,11 +27,22 @@ _AMBIENT = 0.35
 _LIGHT = np.array([0.3, 0.5, 1.0]) / np.linalg.norm([0.3, 0.5, 1.0])
 # Box corners (unit cube, centred) and its 12 triangles, wound counter-clockwise outside.
 _CORNERS = np.array([[x, y, z] for z in (-0.5, 0.5) for y in (-0.5, 0.5) for x in (-0.5, 0.5)])
-_BOX_TRIS = np.array([
-    [0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6],  # bottom, top
-    [0, 1, 4], [1, 5, 4], [2, 6, 3], [3, 6, 7],  # -y, +y
-    [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5],  # -x, +x
-])
+_BOX_TRIS = np.array(
+    [
+        [0, 2, 1],
+        [1, 2, 3],
+        [4, 5, 6],
+        [5, 7, 6],  # bottom, top
+        [0, 1, 4],
+        [1, 5, 4],
+        [2, 6, 3],
+        [3, 6, 7],  # -y, +y
+        [0, 4, 2],
+        [2, 4, 6],
+        [1, 3, 5],
+        [3, 7, 5],  # -x, +x
+    ]
+)
 
 
 @dataclass(frozen=True)
@@ -67,8 +78,15 @@ class _MeshParts:
     surface: list[int]
     count: int = 0
 
-    def add_box(self, centre: NDArray[np.float64], size: NDArray[np.float64], yaw: float,
-                instance: int, rgb: tuple[int, int, int], surface: int) -> None:
+    def add_box(
+        self,
+        centre: NDArray[np.float64],
+        size: NDArray[np.float64],
+        yaw: float,
+        instance: int,
+        rgb: tuple[int, int, int],
+        surface: int,
+    ) -> None:
         c, s = math.cos(yaw), math.sin(yaw)
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         self.vertices.append((_CORNERS * size) @ rot.T + centre)
@@ -83,20 +101,31 @@ def _scene_parts(scene: Scene) -> _MeshParts:
     parts = _MeshParts([], [], [], [], [])
     x0, y0, x1, y1 = scene.bounds
     # The floor is a thin slab whose top face is z = 0.
-    parts.add_box(np.array([(x0 + x1) / 2, (y0 + y1) / 2, -0.025]),
-                  np.array([x1 - x0, y1 - y0, 0.05]), 0.0, 0, hh.FLOOR_RGB, SURFACE_FLOOR)
+    parts.add_box(
+        np.array([(x0 + x1) / 2, (y0 + y1) / 2, -0.025]),
+        np.array([x1 - x0, y1 - y0, 0.05]),
+        0.0,
+        0,
+        hh.FLOOR_RGB,
+        SURFACE_FLOOR,
+    )
     height = scene.wall_height
     for cx, cy, hl, ht, yaw in wall_boxes(scene.walls):
-        parts.add_box(np.array([cx, cy, height / 2]), np.array([2 * hl, 2 * ht, height]), yaw,
-                      0, hh.WALL_RGB, SURFACE_WALL)
+        parts.add_box(
+            np.array([cx, cy, height / 2]), np.array([2 * hl, 2 * ht, height]), yaw, 0, hh.WALL_RGB, SURFACE_WALL
+        )
     for door in scene.doors:  # the lintel above each doorway
         length = (door.width, 0.1) if door.along_x else (0.1, door.width)
-        parts.add_box(np.array([*door.center, (DOOR_HEIGHT + height) / 2]),
-                      np.array([*length, height - DOOR_HEIGHT]), 0.0, 0, hh.WALL_RGB,
-                      SURFACE_WALL)
+        parts.add_box(
+            np.array([*door.center, (DOOR_HEIGHT + height) / 2]),
+            np.array([*length, height - DOOR_HEIGHT]),
+            0.0,
+            0,
+            hh.WALL_RGB,
+            SURFACE_WALL,
+        )
     for obj in scene.objects:
-        parts.add_box(np.array(obj.position), np.array(obj.size), obj.yaw, obj.instance_id,
-                      obj.rgb, SURFACE_OBJECT)
+        parts.add_box(np.array(obj.position), np.array(obj.size), obj.yaw, obj.instance_id, obj.rgb, SURFACE_OBJECT)
     return parts
 
 
@@ -109,8 +138,9 @@ def _camera_rays(width: int, height: int, hfov_deg: float) -> NDArray[np.float32
     """
     k = intrinsics(width, height, hfov_deg)
     cols, rows = np.meshgrid(np.arange(width), np.arange(height))
-    dirs = np.stack([(cols - k[0, 2]) / k[0, 0], (rows - k[1, 2]) / k[1, 1],
-                     np.ones_like(cols, dtype=np.float64)], axis=-1)
+    dirs = np.stack(
+        [(cols - k[0, 2]) / k[0, 0], (rows - k[1, 2]) / k[1, 1], np.ones_like(cols, dtype=np.float64)], axis=-1
+    )
     flat = np.ascontiguousarray(dirs.reshape(-1, 3).T, dtype=np.float32)
     flat.setflags(write=False)
     return flat
@@ -124,8 +154,7 @@ class SceneRenderer:
         vertices = np.concatenate(parts.vertices).astype(np.float32)
         triangles = np.concatenate(parts.triangles).astype(np.uint32)
         self._raycaster = o3d.t.geometry.RaycastingScene()
-        self._raycaster.add_triangles(
-            o3d.core.Tensor.from_numpy(vertices), o3d.core.Tensor.from_numpy(triangles))
+        self._raycaster.add_triangles(o3d.core.Tensor.from_numpy(vertices), o3d.core.Tensor.from_numpy(triangles))
         per_tri = len(_BOX_TRIS)
         # Tables indexed by triangle id; the rows after the last triangle stand for "no hit".
         self._tri_instance = np.repeat(np.array([*parts.instance, 0], np.int32), per_tri)
@@ -181,8 +210,9 @@ class SceneRenderer:
         )
 
 
-def triangle_planes(vertices: NDArray[np.float32], triangles: NDArray[np.integer]
-                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def triangle_planes(
+    vertices: NDArray[np.float32], triangles: NDArray[np.integer]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Each triangle's plane n . x = c in float64, as (n: 3 x (T + 1), c: T + 1); the last
     column / entry (n = 0, c = inf) stands for "no hit". ``render`` takes its depth from
     these, not from the ray caster's arithmetic."""

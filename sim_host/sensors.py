@@ -22,8 +22,14 @@ def camera_of(cfg: CameraConfig) -> Camera:
 
 
 def camera_spec(cfg: CameraConfig) -> CameraSpec:
-    return CameraSpec(width=cfg.width, height=cfg.height, hfov_deg=cfg.hfov_deg, height_m=cfg.height_m,
-                      tilt_deg=cfg.tilt_deg, max_depth_m=cfg.max_depth_m)
+    return CameraSpec(
+        width=cfg.width,
+        height=cfg.height,
+        hfov_deg=cfg.hfov_deg,
+        height_m=cfg.height_m,
+        tilt_deg=cfg.tilt_deg,
+        max_depth_m=cfg.max_depth_m,
+    )
 
 
 class Sensors:
@@ -43,15 +49,19 @@ class Sensors:
         frame = self.renderer.render(pose, self.camera)
         counts = pixel_counts(frame.instance_ids)
         visible = tuple(
-            self._info(iid, n) for iid, n in sorted(counts.items())
-            if n >= self.min_pixels and iid in self._objects
+            self._info(iid, n) for iid, n in sorted(counts.items()) if n >= self.min_pixels and iid in self._objects
         )
         return Sensing(frame, visible)
 
     def _info(self, instance_id: int, pixels: int) -> ObjectInfo:
         obj = self._objects[instance_id]
         x, y, z = obj.position
-        return ObjectInfo(instance_id=instance_id, category=obj.category, colour=obj.colour,
-                          position=(round(x, 3), round(y, 3), round(z, 3)), room=obj.room,
-                          state=obj.state, pixels=pixels)
-
+        return ObjectInfo(
+            instance_id=instance_id,
+            category=obj.category,
+            colour=obj.colour,
+            position=(round(x, 3), round(y, 3), round(z, 3)),
+            room=obj.room,
+            state=obj.state,
+            pixels=pixels,
+        )

@@ -28,20 +28,35 @@ def log_scene(rec: RecordingStream, scene: Scene) -> None:
     import rerun as rr
 
     rooms = [[_xyz(p, ROOM_Z) for p in (*r.polygon, r.polygon[0])] for r in scene.rooms]
-    rec.log(paths.ROOMS, rr.LineStrips3D(rooms, labels=[r.name for r in scene.rooms], colors=(90, 140, 200),
-                                         radii=0.02, show_labels=True), static=True)
+    rec.log(
+        paths.ROOMS,
+        rr.LineStrips3D(
+            rooms, labels=[r.name for r in scene.rooms], colors=(90, 140, 200), radii=0.02, show_labels=True
+        ),
+        static=True,
+    )
     walls = [[_xyz(a, WALL_Z), _xyz(b, WALL_Z)] for w in scene.walls for a, b in w.solid_pieces()]
     rec.log(paths.WALLS, rr.LineStrips3D(walls, colors=(230, 230, 230), radii=0.05), static=True)
     if scene.doors:
-        rec.log(paths.DOORS, rr.Points3D([_xyz(d.center, WALL_Z) for d in scene.doors], colors=(120, 220, 120),
-                                         radii=0.08), static=True)
+        rec.log(
+            paths.DOORS,
+            rr.Points3D([_xyz(d.center, WALL_Z) for d in scene.doors], colors=(120, 220, 120), radii=0.08),
+            static=True,
+        )
     objs = scene.objects
     if objs:
-        rec.log(paths.OBJECTS, rr.Boxes3D(
-            centers=[o.position for o in objs], half_sizes=[tuple(s / 2 for s in o.size) for o in objs],
-            rotation_axis_angles=[rr.RotationAxisAngle(axis=(0, 0, 1), radians=o.yaw) for o in objs],
-            colors=[o.rgb for o in objs], labels=[f"{o.colour} {o.category} #{o.instance_id}" for o in objs],
-            show_labels=False), static=True)
+        rec.log(
+            paths.OBJECTS,
+            rr.Boxes3D(
+                centers=[o.position for o in objs],
+                half_sizes=[tuple(s / 2 for s in o.size) for o in objs],
+                rotation_axis_angles=[rr.RotationAxisAngle(axis=(0, 0, 1), radians=o.yaw) for o in objs],
+                colors=[o.rgb for o in objs],
+                labels=[f"{o.colour} {o.category} #{o.instance_id}" for o in objs],
+                show_labels=False,
+            ),
+            static=True,
+        )
 
 
 def question_table(questions: list[QuestionSpec], state: dict[str, str]) -> str:
@@ -53,11 +68,15 @@ def question_table(questions: list[QuestionSpec], state: dict[str, str]) -> str:
 class SimViz:
     """Owned by the sim host; every method only queues work for the sink's thread."""
 
-    def __init__(self, cfg: RunConfig, scene: Scene, robots: list[str], questions: list[QuestionSpec],
-                 sink: Sink | None = None) -> None:
+    def __init__(
+        self, cfg: RunConfig, scene: Scene, robots: list[str], questions: list[QuestionSpec], sink: Sink | None = None
+    ) -> None:
         bounds = scene.bounds
-        self.sink = sink if sink is not None else open_sink(
-            cfg.rerun, cfg.run, "sim", lambda: viz_blueprint.build(robots, bounds))
+        self.sink = (
+            sink
+            if sink is not None
+            else open_sink(cfg.rerun, cfg.run, "sim", lambda: viz_blueprint.build(robots, bounds))
+        )
         self.questions = questions
         self.state: dict[str, str] = {}
         if self.sink.enabled:
@@ -68,15 +87,16 @@ class SimViz:
         import rerun as rr
 
         for q in self.questions:
-            rec.log(paths.question(q.qid), rr.TextLog(f"{q.qid} ({q.owner}, {q.qtype}) open: {q.text}",
-                                                      level="INFO"))
+            rec.log(paths.question(q.qid), rr.TextLog(f"{q.qid} ({q.owner}, {q.qtype}) open: {q.text}", level="INFO"))
         self._table(rec, dict(self.state))
 
     def _table(self, rec: RecordingStream, state: dict[str, str]) -> None:
         import rerun as rr
 
-        rec.log(paths.QUESTION_TABLE, rr.TextDocument(question_table(self.questions, state),
-                                                      media_type=rr.MediaType.MARKDOWN))
+        rec.log(
+            paths.QUESTION_TABLE,
+            rr.TextDocument(question_table(self.questions, state), media_type=rr.MediaType.MARKDOWN),
+        )
 
     def answers(self, episode: Episode, rid: str, t: float, step: int) -> None:
         """After the sim committed ``rid``'s answers: log the questions newly answered."""
@@ -110,8 +130,9 @@ class SimViz:
             got = f"{q.letter or '-'}{' (forced)' if q.forced else ''} by {q.answered_by or '-'}"
             self.state[q.qid] = f"{mark}: {got}, truth {q.correct_letter}"
             lines.append(f"{q.qid} {mark}: answer {got}, truth {q.correct_letter}")
-        lines.append(f"episode: SR {result.success_rate:.2f}, completion {result.completion_time:.1f} s, "
-                     f"NTC {result.ntc:.2f}")
+        lines.append(
+            f"episode: SR {result.success_rate:.2f}, completion {result.completion_time:.1f} s, NTC {result.ntc:.2f}"
+        )
         state = dict(self.state)
         t = result.completion_time if math.isfinite(result.completion_time) else None
         self.sink.submit(lambda rec: self._result_lines(rec, lines, state), t=t)

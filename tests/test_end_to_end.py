@@ -20,12 +20,16 @@ from .conftest import ROOT, Children
 SHORT = ["--scene.seed=4", "--time.t_max=120"]
 
 
-def up(tmp_path: Path, *args: str, timeout: float = 240,
-       env: dict[str, str] | None = None) -> tuple[dict[str, Any], str]:
+def up(
+    tmp_path: Path, *args: str, timeout: float = 240, env: dict[str, str] | None = None
+) -> tuple[dict[str, Any], str]:
     out = tmp_path / "result.json"
     proc = subprocess.run(
         [sys.executable, "-m", "commcp_runtime", "up", *args, f"--output.results={out}"],
-        cwd=ROOT, capture_output=True, text=True, timeout=timeout,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
         env={**os.environ, "RERUN": "off", **(env or {})},
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -78,8 +82,9 @@ def test_mmfbe_is_the_same_for_every_seed(tmp_path: Path) -> None:
     """FBE is a fixed rule and start poses belong to the scene: the seed changes nothing."""
     first, _ = up(tmp_path, "--robots", "2", "--method", "mmfbe", "--seed", "1", *SHORT)
     second, _ = up(tmp_path, "--robots", "2", "--method", "mmfbe", "--seed", "2", *SHORT)
-    assert {k: v for k, v in first.items() if k not in SEED_FREE} == \
-        {k: v for k, v in second.items() if k not in SEED_FREE}
+    assert {k: v for k, v in first.items() if k not in SEED_FREE} == {
+        k: v for k, v in second.items() if k not in SEED_FREE
+    }
 
 
 @pytest.mark.slow
@@ -96,8 +101,9 @@ def test_run_survives_a_robot_dying(tmp_path: Path, children: Children, endpoint
     sim = children.start("-m", "commcp_runtime", "sim", *common, "--listen", hub, f"--output.results={out}")
     children.start("-m", "commcp_runtime", "worker", "--connect", hub)
     children.start("-m", "commcp_runtime", "agent", "--robot", "r0", *common, "--connect", hub)
-    victim = children.start("-m", "commcp_runtime", "agent", "--robot", "r1", *common, "--connect", hub,
-                            "--agent.method=mmfbe")
+    victim = children.start(
+        "-m", "commcp_runtime", "agent", "--robot", "r1", *common, "--connect", hub, "--agent.method=mmfbe"
+    )
     wait_for_line(sim, "robot r1 joined", timeout=120)
     time.sleep(1.0)
     os.killpg(victim.pid, signal.SIGKILL)

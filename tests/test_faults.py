@@ -71,8 +71,22 @@ def drain(proc: subprocess.Popen[bytes]) -> tuple[Lines, Lines]:
 
 
 def start_up(children: Children, run: str, out: Path, *args: str) -> tuple[subprocess.Popen[bytes], Lines]:
-    proc = children.start("-m", "commcp_runtime", "up", "--run", run, "--robots", "2", "--method", "commcp",
-                          *SHORT, *ORACLE_LLM, f"--output.results={out}", *args, env={"RERUN": "off"})
+    proc = children.start(
+        "-m",
+        "commcp_runtime",
+        "up",
+        "--run",
+        run,
+        "--robots",
+        "2",
+        "--method",
+        "commcp",
+        *SHORT,
+        *ORACLE_LLM,
+        f"--output.results={out}",
+        *args,
+        env={"RERUN": "off"},
+    )
     return proc, Lines(proc)
 
 
@@ -109,7 +123,7 @@ def test_a_killed_sim_ends_the_run_within_15_s_with_a_non_zero_code(tmp_path: Pa
     assert not pids_with("--run=simdies"), "a child of the run outlived it"
 
 
-NUDGE = '''
+NUDGE = """
 import numpy as np
 import open3d as o3d
 import sim_host.render as render
@@ -134,7 +148,7 @@ def _nudged_init(self, *args, **kwargs):
 
 
 render.SceneRenderer.__init__ = _nudged_init
-'''
+"""
 
 
 @pytest.mark.slow
@@ -147,10 +161,23 @@ def test_scene_003_does_not_depend_on_the_ray_casters_last_bit(tmp_path: Path) -
     data = ROOT / "data" / "mmeqa"
     if not (data / "test" / "scene_003.json").exists():
         data = tmp_path / "mmeqa"
-        subprocess.run([sys.executable, "-m", "commcp_runtime", "benchmark", "generate", "--out", str(data)],
-                       cwd=ROOT, check=True, capture_output=True, timeout=300)
-    scene = ["--scene.source=file", f"--scene.path={data / 'test' / 'scene_003.json'}", "--seed", "0",
-             "--robots", "2", "--method", "commcp"]  # to T_max (905 s): without the fix r1 takes 288 steps, not 350
+        subprocess.run(
+            [sys.executable, "-m", "commcp_runtime", "benchmark", "generate", "--out", str(data)],
+            cwd=ROOT,
+            check=True,
+            capture_output=True,
+            timeout=300,
+        )
+    scene = [
+        "--scene.source=file",
+        f"--scene.path={data / 'test' / 'scene_003.json'}",
+        "--seed",
+        "0",
+        "--robots",
+        "2",
+        "--method",
+        "commcp",
+    ]  # to T_max (905 s): without the fix r1 takes 288 steps, not 350
     here, _ = up(tmp_path, "--run", "here", *scene, timeout=600)
     site = tmp_path / "site"
     site.mkdir()
@@ -169,17 +196,28 @@ def test_a_router_restart_does_not_end_the_episode(tmp_path: Path, children: Chi
     tokens come back within the graces, lost publications are recovered, and the episode
     completes with no robot lost."""
     out = tmp_path / "result.json"
-    common = ["--run", "routed", "--scene.seed=4", "--time.t_max=120", "--models.llm.name=oracle",
-              "--models.llm.backend=oracle", "--agent.log_decisions=true"]
+    common = [
+        "--run",
+        "routed",
+        "--scene.seed=4",
+        "--time.t_max=120",
+        "--models.llm.name=oracle",
+        "--models.llm.backend=oracle",
+        "--agent.log_decisions=true",
+    ]
     client = ["--mode", "client", "--connect", endpoint]
     router = children.start("-m", "commcp_runtime", "router", "--listen", endpoint)
-    sim = children.start("-m", "commcp_runtime", "sim", *common, *client, f"--output.results={out}",
-                         env={"RERUN": "off"})
+    sim = children.start(
+        "-m", "commcp_runtime", "sim", *common, *client, f"--output.results={out}", env={"RERUN": "off"}
+    )
     drain(children.start("-m", "commcp_runtime", "worker", "--model", "oracle", "--backend", "oracle", *client))
-    agents = [children.start("-m", "commcp_runtime", "agent", "--robot", rid, *common, *client,
-                             env={"RERUN": "off"}) for rid in ("r0", "r1")]
-    logs = {name: drain(proc) for name, proc in (("router", router), ("sim", sim), ("r0", agents[0]),
-                                                 ("r1", agents[1]))}
+    agents = [
+        children.start("-m", "commcp_runtime", "agent", "--robot", rid, *common, *client, env={"RERUN": "off"})
+        for rid in ("r0", "r1")
+    ]
+    logs = {
+        name: drain(proc) for name, proc in (("router", router), ("sim", sim), ("r0", agents[0]), ("r1", agents[1]))
+    }
     logs["r0"][1].wait_for("r0 step 3 ", 180)
     os.killpg(router.pid, signal.SIGKILL)
     router.wait(10)

@@ -65,8 +65,11 @@ def non_default_settings(rec: Record) -> list[str]:
     leaving out what each episode sets itself (seed, method, scene, rate, team size)."""
     defaults = _flat(to_dict(load_config(None, [])))
     used = _flat(rec.get("config", {}))
-    return [f"{k}={v}" for k, v in sorted(used.items())
-            if defaults.get(k) != v and not any(k == p or (p.endswith(".") and k.startswith(p)) for p in _PER_EPISODE)]
+    return [
+        f"{k}={v}"
+        for k, v in sorted(used.items())
+        if defaults.get(k) != v and not any(k == p or (p.endswith(".") and k.startswith(p)) for p in _PER_EPISODE)
+    ]
 
 
 def ordered(methods: Sequence[str]) -> list[str]:
@@ -142,15 +145,25 @@ def _tour(rec: Record) -> dict[str, Any]:
     from commcp_runtime.evaluation.oracle_tour import oracle_result
 
     cfg = rec["config"]
-    cfg_obj = load_config(None, ["scene.source=file", f"scene.path={cfg['scene']['path']}", f"seed={cfg['seed']}",
-                                 f"robots.count={cfg['robots']['count']}",
-                                 f"robots.questions_per_robot={cfg['robots']['questions_per_robot']}",
-                                 f"time.speed={cfg['time']['speed']}", f"time.t_max={cfg['time']['t_max']}",
-                                 f"time.t_max_per_sqrt_m2={cfg['time']['t_max_per_sqrt_m2']}"])
+    cfg_obj = load_config(
+        None,
+        [
+            "scene.source=file",
+            f"scene.path={cfg['scene']['path']}",
+            f"seed={cfg['seed']}",
+            f"robots.count={cfg['robots']['count']}",
+            f"robots.questions_per_robot={cfg['robots']['questions_per_robot']}",
+            f"time.speed={cfg['time']['speed']}",
+            f"time.t_max={cfg['time']['t_max']}",
+            f"time.t_max_per_sqrt_m2={cfg['time']['t_max_per_sqrt_m2']}",
+        ],
+    )
     return oracle_result(cfg_obj)
 
 
 def tour_records(tours: Sequence[dict[str, Any]], like: Sequence[Record]) -> list[Record]:
     """Oracle-tour results wrapped as records (same scene/seed keys as ``like``)."""
-    return [{"run_id": f"oracle-{r['run_id']}", "config": r["config"], "provenance": r.get("provenance", {}),
-             "result": t} for t, r in zip(tours, like, strict=True)]
+    return [
+        {"run_id": f"oracle-{r['run_id']}", "config": r["config"], "provenance": r.get("provenance", {}), "result": t}
+        for t, r in zip(tours, like, strict=True)
+    ]

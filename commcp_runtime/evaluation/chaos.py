@@ -78,15 +78,21 @@ class ChaosMonkey:
             hits[key] = hits.get(key, 0) + 1
 
         def up(where: str, c: Child) -> bool:
-            return (c.proc.returncode is None and now - c.started_at >= self.min_uptime_s
-                    and hits.get((where, c.spec.name), 0) < self.max_per_process)
+            return (
+                c.proc.returncode is None
+                and now - c.started_at >= self.min_uptime_s
+                and hits.get((where, c.spec.name), 0) < self.max_per_process
+            )
 
         if WORKERS in self.targets and self.workers is not None:
             out += [(WORKERS, c) for c in self.workers.children if up(WORKERS, c)]
         if "agents" in self.targets:
             for run_id in sorted(self.episodes):
-                out += [(run_id, c) for c in self.episodes[run_id].children
-                        if up(run_id, c) and not c.spec.primary and not c.spec.name.startswith("worker")]
+                out += [
+                    (run_id, c)
+                    for c in self.episodes[run_id].children
+                    if up(run_id, c) and not c.spec.primary and not c.spec.name.startswith("worker")
+                ]
         return out
 
     def strike(self) -> dict[str, object] | None:
@@ -97,8 +103,12 @@ class ChaosMonkey:
         episode, child = candidates[self._rng.randrange(len(candidates))]
         with contextlib.suppress(ProcessLookupError):
             os.killpg(child.proc.pid, signal.SIGKILL)
-        kill: dict[str, object] = {"t_s": round(time.monotonic() - self._t0, 2), "episode": episode,
-                                   "process": child.spec.name, "pid": child.proc.pid}
+        kill: dict[str, object] = {
+            "t_s": round(time.monotonic() - self._t0, 2),
+            "episode": episode,
+            "process": child.spec.name,
+            "pid": child.proc.pid,
+        }
         self.kills.append(kill)
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         with self.log_path.open("a", encoding="utf-8") as fh:
@@ -112,5 +122,7 @@ class ChaosMonkey:
 
     def summary(self) -> str:
         workers = sum(1 for k in self.kills if k["episode"] == WORKERS)
-        return (f"[bench] chaos: {len(self.kills)} kills ({workers} of workers, {len(self.kills) - workers} of "
-                f"agents) logged in {self.log_path}")
+        return (
+            f"[bench] chaos: {len(self.kills)} kills ({workers} of workers, {len(self.kills) - workers} of "
+            f"agents) logged in {self.log_path}"
+        )

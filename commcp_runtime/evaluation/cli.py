@@ -48,8 +48,9 @@ def plan_spec(args: argparse.Namespace, overrides: list[str]) -> PlanSpec:
     if seeds < 1 or (scenes is not None and scenes < 1) or args.robots < 1:
         raise CommCPError("--seeds, --scenes and --robots must be >= 1")
     load_config(None, overrides)  # reject bad overrides before anything starts
-    return PlanSpec(method_list(args), ensure_benchmark(Path(args.data), args.split), args.robots, seeds,
-                    scenes, tuple(overrides))
+    return PlanSpec(
+        method_list(args), ensure_benchmark(Path(args.data), args.split), args.robots, seeds, scenes, tuple(overrides)
+    )
 
 
 def log_command(out: Path) -> None:
@@ -73,13 +74,17 @@ def new_prefork(args: argparse.Namespace) -> Prefork | None:
     return None if args.fresh_processes else Prefork(dict(SMALL_PROCESS_ENV))
 
 
-def run_plan(plan: list[Episode], out: Path, args: argparse.Namespace, overrides: list[str],
-             prefork: Prefork | None) -> int:
+def run_plan(
+    plan: list[Episode], out: Path, args: argparse.Namespace, overrides: list[str], prefork: Prefork | None
+) -> int:
     """Run one plan into ``out`` (its records, logs and command line)."""
     cfg = load_config(None, overrides)
     chaos = chaos_monkey(args, out, cfg)
-    print(f"[bench] {len(plan)} episodes into {out} ({args.jobs} at a time, timeout {args.timeout:.0f} s); "
-          f"children's output under {out / 'logs'}", flush=True)
+    print(
+        f"[bench] {len(plan)} episodes into {out} ({args.jobs} at a time, timeout {args.timeout:.0f} s); "
+        f"children's output under {out / 'logs'}",
+        flush=True,
+    )
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     log_command(out)
     opts = BenchOptions(out, args.jobs, args.timeout, prefork, chaos=chaos)
@@ -93,16 +98,30 @@ def chaos_monkey(args: argparse.Namespace, out: Path, cfg: RunConfig) -> ChaosMo
         return None
     targets = parse_targets(getattr(args, "chaos_targets", "workers,agents"))
     if "agents" in targets and cfg.supervise.agents == "never":
-        print("[bench] warning: chaos kills agents and --supervise.agents is 'never': killed robots are lost, "
-              "not restarted", flush=True)
+        print(
+            "[bench] warning: chaos kills agents and --supervise.agents is 'never': killed robots are lost, "
+            "not restarted",
+            flush=True,
+        )
     if "workers" in targets and (cfg.supervise.workers == "never" or cfg.models.replicas < 2):
-        print(f"[bench] note: chaos kills workers with {cfg.models.replicas} replica(s) and restarts "
-              f"'{cfg.supervise.workers}': queries wait for a replica (models.*.replica_wait_s)", flush=True)
-    monkey = ChaosMonkey(every, args.chaos_seed, targets, out / "chaos.jsonl",
-                         min_uptime_s=getattr(args, "chaos_min_uptime", -1.0),
-                         max_per_process=getattr(args, "chaos_max_per_process", 3))
-    print(f"[bench] chaos: a random {' or '.join(targets)} process up for {monkey.min_uptime_s:g} s or more is "
-          f"killed every {every:g} s (seed {args.chaos_seed})", flush=True)
+        print(
+            f"[bench] note: chaos kills workers with {cfg.models.replicas} replica(s) and restarts "
+            f"'{cfg.supervise.workers}': queries wait for a replica (models.*.replica_wait_s)",
+            flush=True,
+        )
+    monkey = ChaosMonkey(
+        every,
+        args.chaos_seed,
+        targets,
+        out / "chaos.jsonl",
+        min_uptime_s=getattr(args, "chaos_min_uptime", -1.0),
+        max_per_process=getattr(args, "chaos_max_per_process", 3),
+    )
+    print(
+        f"[bench] chaos: a random {' or '.join(targets)} process up for {monkey.min_uptime_s:g} s or more is "
+        f"killed every {every:g} s (seed {args.chaos_seed})",
+        flush=True,
+    )
     return monkey
 
 
@@ -115,12 +134,16 @@ def sweep_main(args: argparse.Namespace, overrides: list[str]) -> int:
     note = shared_file_note(overrides)
     if note:
         print(note, flush=True)
-    print(f"[bench] sweep {args.sweep}: {len(levels)} levels ({', '.join(lv.name for lv in levels)}), "
-          f"{sum(map(len, plans))} episodes into {out}/<level>", flush=True)
+    print(
+        f"[bench] sweep {args.sweep}: {len(levels)} levels ({', '.join(lv.name for lv in levels)}), "
+        f"{sum(map(len, plans))} episodes into {out}/<level>",
+        flush=True,
+    )
     log_command(out)
     prefork = new_prefork(args)  # one fork server for all levels: they run (and record) the code it imported
-    return run_levels(levels, plans, lambda level, plan: run_plan(plan, level.results_dir, args,
-                                                                  list(level.overrides), prefork))
+    return run_levels(
+        levels, plans, lambda level, plan: run_plan(plan, level.results_dir, args, list(level.overrides), prefork)
+    )
 
 
 def report_main(args: argparse.Namespace, overrides: list[str]) -> int:

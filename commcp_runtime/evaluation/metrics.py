@@ -26,7 +26,10 @@ from typing import Any
 from commcp_runtime.evaluation.records import Record
 
 BUCKETS: tuple[tuple[str, float, float], ...] = (
-    ("<150 m²", 0.0, 150.0), ("150–250 m²", 150.0, 250.0), (">=250 m²", 250.0, float("inf")))
+    ("<150 m²", 0.0, 150.0),
+    ("150–250 m²", 150.0, 250.0),
+    (">=250 m²", 250.0, float("inf")),
+)
 DEFAULT_TAUS = tuple(i / 100 for i in range(101))
 
 
@@ -92,8 +95,11 @@ def sr_band(records: Sequence[Record], taus: Sequence[float] = DEFAULT_TAUS) -> 
     mean = sr_curve([result(r) for r in records], taus)
     if not per_seed:
         return Band(mean, mean, mean)
-    return Band(mean, [min(c[i] for c in per_seed) for i in range(len(taus))],
-                [max(c[i] for c in per_seed) for i in range(len(taus))])
+    return Band(
+        mean,
+        [min(c[i] for c in per_seed) for i in range(len(taus))],
+        [max(c[i] for c in per_seed) for i in range(len(taus))],
+    )
 
 
 def group(records: Iterable[Record], key: Callable[[Record], Any]) -> dict[Any, list[Record]]:
@@ -129,7 +135,8 @@ def summarize(records: Sequence[Record]) -> Summary:
         final_sr=statistics.fmean(float(r["success_rate"]) for r in results),
         completion_s=statistics.fmean(float(r["completion_time"]) for r in results),
         ntc=statistics.fmean(float(r["ntc"]) for r in results),
-        messages=statistics.fmean(messages(r) for r in results))
+        messages=statistics.fmean(messages(r) for r in results),
+    )
 
 
 def accuracy_by_qtype(records: Sequence[Record]) -> dict[str, float]:
@@ -173,8 +180,7 @@ class Paired:
     n: int
 
 
-def paired_difference(a_recs: Sequence[Record], b_recs: Sequence[Record],
-                      value: Callable[[Record], float]) -> Paired:
+def paired_difference(a_recs: Sequence[Record], b_recs: Sequence[Record], value: Callable[[Record], float]) -> Paired:
     """``value(a) − value(b)`` over the (scene, seed) pairs both groups ran: mean ± standard error."""
     base = {pair_key(r): value(r) for r in b_recs}
     diffs = [value(r) - base[pair_key(r)] for r in a_recs if pair_key(r) in base]

@@ -62,7 +62,7 @@ def two_opt(order: list[int], dist: NDArray[np.float64]) -> list[int]:
         improved = False
         for i in range(len(best) - 1):
             for j in range(i + 1, len(best)):
-                cand = best[:i] + best[i:j + 1][::-1] + best[j + 1:]
+                cand = best[:i] + best[i : j + 1][::-1] + best[j + 1 :]
                 if tour_length(cand, dist) < tour_length(best, dist) - 1e-9:
                     best, improved = cand, True
     return best
@@ -105,6 +105,15 @@ def oracle_result(cfg: RunConfig) -> dict[str, object]:
         times.update(robot_tour(world, rid, cfg.time.speed))
     completion = max(times.values(), default=0.0)
     questions = [{"qid": q.qid, "correct": True, "time_answered": times.get(q.qid, 0.0)} for q, _ in world.questions]
-    return {"method": "oracle-tour", "scene_id": world.scene.scene_id, "area_m2": world.scene.area_m2,
-            "t_max": t_max, "questions": questions, "robots": [], "success_rate": 1.0,
-            "completion_time": completion, "ntc": completion / t_max, "backend": "ground truth"}
+    return {
+        "method": "oracle-tour",
+        "scene_id": world.scene.scene_id,
+        "area_m2": world.scene.area_m2,
+        "t_max": t_max,
+        "questions": questions,
+        "robots": [],
+        "success_rate": 1.0,
+        "completion_time": completion,
+        "ntc": completion / t_max,
+        "backend": "ground truth",
+    }

@@ -24,9 +24,18 @@ class Episode:
     overrides: tuple[str, ...]
 
     def config(self, results_json: Path) -> RunConfig:
-        return load_config(None, [*self.overrides, f"run={self.run_id}", f"seed={self.seed}",
-                                  f"agent.method={self.method}", "scene.source=file", f"scene.path={self.scene}",
-                                  f"output.results={results_json}"])
+        return load_config(
+            None,
+            [
+                *self.overrides,
+                f"run={self.run_id}",
+                f"seed={self.seed}",
+                f"agent.method={self.method}",
+                "scene.source=file",
+                f"scene.path={self.scene}",
+                f"output.results={results_json}",
+            ],
+        )
 
 
 @dataclass(frozen=True)

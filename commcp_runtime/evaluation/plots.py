@@ -15,8 +15,15 @@ from matplotlib.axes import Axes
 from commcp_runtime.evaluation.metrics import DEFAULT_TAUS, Band
 from commcp_runtime.evaluation.reliability import Reliability
 
-COLOURS = {"commcp": "tab:red", "no-cp": "tab:orange", "com-control": "tab:purple",
-           "no-answer-sharing": "tab:brown", "mmeuc": "tab:blue", "mmfbe": "tab:green", "oracle-tour": "black"}
+COLOURS = {
+    "commcp": "tab:red",
+    "no-cp": "tab:orange",
+    "com-control": "tab:purple",
+    "no-answer-sharing": "tab:brown",
+    "mmeuc": "tab:blue",
+    "mmfbe": "tab:green",
+    "oracle-tour": "black",
+}
 
 
 def _axes_sr(ax: Axes, bands: dict[str, Band], title: str, xmax: float) -> None:
@@ -61,8 +68,7 @@ def bars(groups: dict[str, dict[str, float]], ylabel: str, title: str, backend: 
     fig, ax = plt.subplots(figsize=(max(5.0, 1.2 * len(labels) + 2) + 1.6, 4.0))
     for k, name in enumerate(series):
         xs = [i + (k - (len(series) - 1) / 2) * width for i in range(len(labels))]
-        ax.bar(xs, [groups[label].get(name, 0.0) for label in labels], width, label=name,
-               color=COLOURS.get(name))
+        ax.bar(xs, [groups[label].get(name, 0.0) for label in labels], width, label=name, color=COLOURS.get(name))
     ax.set_xticks(range(len(labels)), labels)
     ax.set_ylabel(ylabel)
     ax.axhline(0.0, color="grey", linewidth=0.8)
@@ -75,8 +81,9 @@ def bars(groups: dict[str, dict[str, float]], ylabel: str, title: str, backend: 
     return path
 
 
-def lines(xs: Sequence[float], series: dict[str, list[float]], xlabel: str, ylabel: str, title: str,
-          backend: str, path: Path) -> Path:
+def lines(
+    xs: Sequence[float], series: dict[str, list[float]], xlabel: str, ylabel: str, title: str, backend: str, path: Path
+) -> Path:
     fig, ax = plt.subplots(figsize=(5.5, 4.0))
     for name, ys in series.items():
         ax.plot(xs, ys, "o-", color=COLOURS.get(name), label=name)
@@ -103,20 +110,35 @@ def reliability_diagram(series: dict[str, Reliability], title: str, path: Path, 
     """Accuracy per confidence bin against the diagonal (top; bins with fewer than
     ``min_count`` queries left out), each series' share of its queries per bin (bottom);
     one line (colour and marker) per series."""
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 7.2), sharex=True,
-                                      gridspec_kw={"height_ratios": [3, 1.3]})
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 7.2), sharex=True, gridspec_kw={"height_ratios": [3, 1.3]})
     top.plot([0, 1], [0, 1], ":", color="grey", linewidth=1.2, label="calibrated (diagonal)")
     for k, (name, rel) in enumerate(series.items()):
         colour, marker = SAFE_COLOURS[k % len(SAFE_COLOURS)], MARKERS[k % len(MARKERS)]
         filled = rel.populated(min_count)
-        top.plot([b.confidence for b in filled], [b.accuracy for b in filled], "-", marker=marker, color=colour,
-                 markersize=6, linewidth=1.4, label=f"{name} (n={rel.n}, ECE {rel.ece:.3f})")
+        top.plot(
+            [b.confidence for b in filled],
+            [b.accuracy for b in filled],
+            "-",
+            marker=marker,
+            color=colour,
+            markersize=6,
+            linewidth=1.4,
+            label=f"{name} (n={rel.n}, ECE {rel.ece:.3f})",
+        )
         lo = [b.lo for b in rel.bins]
         step = rel.bins[0].hi - rel.bins[0].lo if rel.bins else 0.1
         width = step / (len(series) + 1)
         shares = [b.count / max(rel.n, 1) for b in rel.bins]
-        bottom.bar([x + (k + 1) * width for x in lo], shares, width, color=colour, label=name,
-                   hatch=("", "//", "..", "xx", "\\\\", "++", "oo", "--")[k % 8], edgecolor="white", linewidth=0.3)
+        bottom.bar(
+            [x + (k + 1) * width for x in lo],
+            shares,
+            width,
+            color=colour,
+            label=name,
+            hatch=("", "//", "..", "xx", "\\\\", "++", "oo", "--")[k % 8],
+            edgecolor="white",
+            linewidth=0.3,
+        )
     top.set_xlim(0.0, 1.0)
     top.set_ylim(0.0, 1.02)
     top.set_ylabel("accuracy in the bin")
@@ -136,8 +158,7 @@ def reliability_diagram(series: dict[str, Reliability], title: str, path: Path, 
 CB_SAFE = tuple(zip(SAFE_COLOURS, MARKERS, strict=True))
 
 
-def _axes_paired(ax: Axes, levels: Sequence[str], series: dict[str, list[tuple[float, float]]],
-                 ylabel: str) -> None:
+def _axes_paired(ax: Axes, levels: Sequence[str], series: dict[str, list[tuple[float, float]]], ylabel: str) -> None:
     """Points ``(mean, se)`` per level for each series (unjoined: the levels are categories), ±1 SE bars, a zero
     line."""
     shift = 0.08
@@ -146,8 +167,9 @@ def _axes_paired(ax: Axes, levels: Sequence[str], series: dict[str, list[tuple[f
         xs = [i + (k - (len(series) - 1) / 2) * shift for i in range(len(levels))]
         ys = [p[0] for p in points]
         errs = [0.0 if math.isnan(p[1]) else p[1] for p in points]  # no bar where the SE is undefined (nan)
-        ax.errorbar(xs, ys, yerr=errs, color=colour, marker=marker, markersize=7, linestyle="none",
-                    capsize=4, label=name)
+        ax.errorbar(
+            xs, ys, yerr=errs, color=colour, marker=marker, markersize=7, linestyle="none", capsize=4, label=name
+        )
     ax.axhline(0.0, color="black", linewidth=0.9)
     ax.set_xticks(range(len(levels)), list(levels), rotation=15)
     ax.set_xlim(-0.5, len(levels) - 0.5)
@@ -155,8 +177,13 @@ def _axes_paired(ax: Axes, levels: Sequence[str], series: dict[str, list[tuple[f
     ax.grid(alpha=0.3, axis="y")
 
 
-def paired_levels(levels: Sequence[str], panels: Sequence[tuple[str, dict[str, list[tuple[float, float]]]]],
-                  title: str, backend: str, path: Path) -> Path:
+def paired_levels(
+    levels: Sequence[str],
+    panels: Sequence[tuple[str, dict[str, list[tuple[float, float]]]]],
+    title: str,
+    backend: str,
+    path: Path,
+) -> Path:
     """One axes per panel ``(y label, {series: [(mean, se) per level]})`` over categorical levels."""
     fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), 4.4), squeeze=False)
     for ax, (ylabel, series) in zip(axes[0], panels, strict=True):

@@ -128,7 +128,7 @@ class Prefork:
 
     def accepts(self, spec: ProcSpec) -> bool:
         same_env = all(self.env.get(key) == value for key, value in spec.env.items())
-        return spec.argv[:len(_MODULE_ARGV)] == _MODULE_ARGV and same_env
+        return spec.argv[: len(_MODULE_ARGV)] == _MODULE_ARGV and same_env
 
     def start(self) -> None:
         if self._started:
@@ -149,8 +149,9 @@ class Prefork:
         self.start()  # on the loop's thread: the environment swap never races another start
         reader, writer = self._ctx.Pipe(duplex=False)
         # daemon: should the bench itself die, multiprocessing's exit handler terminates these too.
-        proc = self._ctx.Process(target=_child_main, args=(spec.argv[len(_MODULE_ARGV):], spec.env, writer),
-                                 name=spec.name, daemon=True)
+        proc = self._ctx.Process(
+            target=_child_main, args=(spec.argv[len(_MODULE_ARGV) :], spec.env, writer), name=spec.name, daemon=True
+        )
         try:
             await asyncio.to_thread(proc.start)
         finally:

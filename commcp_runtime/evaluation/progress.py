@@ -35,8 +35,10 @@ class Progress:
         finished_here = self.done + self.failed - self._base
         left = self.total - self.done - self.failed
         eta = fmt_duration(elapsed / finished_here * left) if finished_here else "?"
-        return (f"[bench] {self.done}/{self.total} done, {self.failed} failed, {self.running} running, "
-                f"elapsed {fmt_duration(elapsed)}, ETA {eta}")
+        return (
+            f"[bench] {self.done}/{self.total} done, {self.failed} failed, {self.running} running, "
+            f"elapsed {fmt_duration(elapsed)}, ETA {eta}"
+        )
 
     def show(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -44,8 +46,12 @@ class Progress:
             return
         text = self.line()
         tty = self.stream.isatty()
-        if not tty and not force and text.split(", elapsed")[0] == self._last_text.split(", elapsed")[0] \
-                and now - self._last < 60.0:
+        if (
+            not tty
+            and not force
+            and text.split(", elapsed")[0] == self._last_text.split(", elapsed")[0]
+            and now - self._last < 60.0
+        ):
             return  # a log file gets a line when something changed, or once a minute
         self.stream.write(("\r" + text + "\x1b[K") if tty else text + "\n")
         self.stream.flush()

@@ -40,8 +40,9 @@ def code_version() -> dict[str, str]:
 
 def _git(*args: str) -> str:
     root = Path(__file__).resolve().parents[2]
-    return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True,
-                          timeout=10).stdout.strip()
+    return subprocess.run(
+        ["git", *args], cwd=root, capture_output=True, text=True, check=True, timeout=10
+    ).stdout.strip()
 
 
 @functools.cache
@@ -68,8 +69,11 @@ def platform_info() -> dict[str, str]:
                 flags = value.strip()
     except OSError:
         pass
-    out = {"cpu": cpu, "cpu_flags_sha256": hashlib.sha256(flags.encode()).hexdigest()[:16] if flags else "",
-           "python": platform.python_version()}
+    out = {
+        "cpu": cpu,
+        "cpu_flags_sha256": hashlib.sha256(flags.encode()).hexdigest()[:16] if flags else "",
+        "python": platform.python_version(),
+    }
     for lib in ("numpy", "scipy", "open3d", "eclipse-zenoh", "torch"):
         try:
             out[lib] = metadata.version(lib)
@@ -94,17 +98,26 @@ def provenance(cfg: RunConfig, code: dict[str, str] | None = None) -> dict[str, 
         **(code or code_version()),
         "llm": f"{cfg.models.llm.backend}:{cfg.models.llm.name}",
         "vlm": f"{cfg.models.vlm.backend}:{cfg.models.vlm.name}",
-        "thresholds": str(th), "thresholds_sha256": file_sha256(str(th)),
+        "thresholds": str(th),
+        "thresholds_sha256": file_sha256(str(th)),
         "scene_sha256": file_sha256(cfg.scene.path),
         "platform": platform_info(),
     }
 
 
-def make_record(cfg: RunConfig, result: dict[str, Any] | None, error: str, wall_s: float,
-                code: dict[str, str] | None = None) -> Record:
-    return {"run_id": cfg.run, "status": "ok" if result is not None and not error else "failed",
-            "error": error, "wall_s": round(wall_s, 3), "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
-            "config": to_dict(cfg), "provenance": provenance(cfg, code), "result": result}
+def make_record(
+    cfg: RunConfig, result: dict[str, Any] | None, error: str, wall_s: float, code: dict[str, str] | None = None
+) -> Record:
+    return {
+        "run_id": cfg.run,
+        "status": "ok" if result is not None and not error else "failed",
+        "error": error,
+        "wall_s": round(wall_s, 3),
+        "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "config": to_dict(cfg),
+        "provenance": provenance(cfg, code),
+        "result": result,
+    }
 
 
 @dataclass

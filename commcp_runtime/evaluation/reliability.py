@@ -65,8 +65,15 @@ def reliability_bins(confidences: Sequence[float], correct: Sequence[bool], bins
     for b in range(bins):
         mask = index == b
         n = int(mask.sum())
-        out.append(Bin(b / bins, (b + 1) / bins, n, float(conf[mask].mean()) if n else math.nan,
-                       float(hits[mask].mean()) if n else math.nan))
+        out.append(
+            Bin(
+                b / bins,
+                (b + 1) / bins,
+                n,
+                float(conf[mask].mean()) if n else math.nan,
+                float(hits[mask].mean()) if n else math.nan,
+            )
+        )
     return out
 
 
@@ -76,8 +83,13 @@ def reliability(confidences: Sequence[float], correct: Sequence[bool], bins: int
     n = len(confidences)
     if n == 0:
         return Reliability(0, math.nan, math.nan, math.nan, tuple(table))
-    return Reliability(n, float(np.mean(np.asarray(correct, dtype=np.float64))), float(np.mean(confidences)),
-                       expected_calibration_error(list(confidences), list(correct), bins), tuple(table))
+    return Reliability(
+        n,
+        float(np.mean(np.asarray(correct, dtype=np.float64))),
+        float(np.mean(confidences)),
+        expected_calibration_error(list(confidences), list(correct), bins),
+        tuple(table),
+    )
 
 
 def fmt(value: float, digits: int = 3) -> str:
@@ -106,8 +118,9 @@ def bins_table(rows: dict[str, Reliability], min_count: int = 1) -> str:
 def summary_table(rows: dict[str, Reliability], label: str = "set") -> str:
     """A Markdown table: n, accuracy, mean confidence and ECE per named set."""
     lines = [f"| {label} | n | accuracy | mean confidence | ECE |", "|---|---:|---:|---:|---:|"]
-    lines += [f"| {name} | {r.n} | {fmt(r.accuracy)} | {fmt(r.confidence)} | {fmt(r.ece)} |"
-              for name, r in rows.items()]
+    lines += [
+        f"| {name} | {r.n} | {fmt(r.accuracy)} | {fmt(r.confidence)} | {fmt(r.ece)} |" for name, r in rows.items()
+    ]
     return "\n".join(lines)
 
 
@@ -120,8 +133,9 @@ class Interval:
         return f"{fmt(self.lo)}–{fmt(self.hi)}"
 
 
-def cluster_bootstrap(correct: Sequence[bool], groups: Sequence[object], reps: int = 400, level: float = 0.9,
-                      seed: int = 0) -> Interval:
+def cluster_bootstrap(
+    correct: Sequence[bool], groups: Sequence[object], reps: int = 400, level: float = 0.9, seed: int = 0
+) -> Interval:
     """A percentile interval of the accuracy, resampling whole groups with replacement.
 
     Queries of one group share their noise (the stand-in seeds its noise by content: every

@@ -34,12 +34,16 @@ def fmt(x: float, digits: int = 2) -> str:
 
 
 def summary_table(groups: dict[str, list[Record]], label: str = "method") -> list[str]:
-    rows = [f"| {label} | episodes | SR@0.4 | SR@0.8 | final SR | completion (s) | NTC | messages |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    rows = [
+        f"| {label} | episodes | SR@0.4 | SR@0.8 | final SR | completion (s) | NTC | messages |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for name, recs in groups.items():
         s = m.summarize(recs)
-        rows.append(f"| {name} | {s.episodes} | {fmt(s.sr_04)} | {fmt(s.sr_08)} | {fmt(s.final_sr)} | "
-                    f"{fmt(s.completion_s, 1)} | {fmt(s.ntc, 3)} | {fmt(s.messages, 1)} |")
+        rows.append(
+            f"| {name} | {s.episodes} | {fmt(s.sr_04)} | {fmt(s.sr_08)} | {fmt(s.final_sr)} | "
+            f"{fmt(s.completion_s, 1)} | {fmt(s.ntc, 3)} | {fmt(s.messages, 1)} |"
+        )
     return rows
 
 
@@ -82,24 +86,26 @@ def size_section(groups: dict[str, list[Record]], backend: str, out: Path) -> li
     if not base:
         return ["(no MMFBE records: no size analysis)"]
     names = [b[0] for b in m.BUCKETS]
-    rows = ["| method | " + " | ".join(f"{b}: NTC adv. (pairs)" for b in names) + " |",
-            "|---|" + "---:|" * len(names)]
+    rows = ["| method | " + " | ".join(f"{b}: NTC adv. (pairs)" for b in names) + " |", "|---|" + "---:|" * len(names)]
     bars: dict[str, dict[str, float]] = {b: {} for b in names}
     for name, recs in groups.items():
         if name == "mmfbe":
             continue
         adv = m.ntc_advantage(recs, base)
-        rows.append(f"| {name} | " + " | ".join(
-            f"{fmt(adv[b][0], 3)} ({adv[b][1]})" if b in adv else "–" for b in names) + " |")
+        rows.append(
+            f"| {name} | " + " | ".join(f"{fmt(adv[b][0], 3)} ({adv[b][1]})" if b in adv else "–" for b in names) + " |"
+        )
         for b in adv:
             bars[b][name] = adv[b][0]
-    plots.bars(bars, "NTC(MMFBE) − NTC(method)", "NTC advantage over MMFBE per scene size", backend,
-               out / "size_advantage.png")
+    plots.bars(
+        bars, "NTC(MMFBE) − NTC(method)", "NTC advantage over MMFBE per scene size", backend, out / "size_advantage.png"
+    )
     mean_ntc = ["| method | " + " | ".join(f"{b}: mean NTC" for b in names) + " |", "|---|" + "---:|" * len(names)]
     for name, recs in groups.items():
         per = m.group(recs, lambda r: m.bucket_of(float(m.result(r)["area_m2"])))
-        mean_ntc.append(f"| {name} | " + " | ".join(fmt(m.summarize(per[b]).ntc, 3) if b in per else "–"
-                                                    for b in names) + " |")
+        mean_ntc.append(
+            f"| {name} | " + " | ".join(fmt(m.summarize(per[b]).ntc, 3) if b in per else "–" for b in names) + " |"
+        )
     return [*rows, "", *mean_ntc, "", "![NTC advantage over MMFBE](size_advantage.png)"]
 
 
@@ -115,8 +121,15 @@ def rate_section(records: Sequence[Record], backend: str, out: Path) -> list[str
         rates = sorted(set(rates) | set(per_rate))
         series[name] = [m.summarize(per_rate.get(r, [])).final_sr for r in rates]
     if all(len(v) == len(rates) for v in series.values()):
-        plots.lines(rates, series, "message rate (messages/s)", "final SR", "Message-rate sweep", backend,
-                    out / "message_rate.png")
+        plots.lines(
+            rates,
+            series,
+            "message rate (messages/s)",
+            "final SR",
+            "Message-rate sweep",
+            backend,
+            out / "message_rate.png",
+        )
         lines_out.append("![message-rate sweep](message_rate.png)")
     return lines_out
 
@@ -135,13 +148,20 @@ def oracle_section(groups: dict[str, list[Record]], tours: list[Record]) -> list
     if not tours:
         return []
     t = m.summarize(tours)
-    rows = [f"Oracle tour over the same {len(tours)} (scene, seed) pairs: mean completion "
-            f"{fmt(t.completion_s, 1)} s, mean NTC {fmt(t.ntc, 3)}.", "",
-            "| method | completion / oracle-tour completion (mean of per-episode ratios) |", "|---|---:|"]
+    rows = [
+        f"Oracle tour over the same {len(tours)} (scene, seed) pairs: mean completion "
+        f"{fmt(t.completion_s, 1)} s, mean NTC {fmt(t.ntc, 3)}.",
+        "",
+        "| method | completion / oracle-tour completion (mean of per-episode ratios) |",
+        "|---|---:|",
+    ]
     tour_time = {m.pair_key(r): float(m.result(r)["completion_time"]) for r in tours}
     for name, recs in groups.items():
-        ratios = [float(m.result(r)["completion_time"]) / tour_time[m.pair_key(r)] for r in recs
-                  if tour_time.get(m.pair_key(r), 0.0) > 0]
+        ratios = [
+            float(m.result(r)["completion_time"]) / tour_time[m.pair_key(r)]
+            for r in recs
+            if tour_time.get(m.pair_key(r), 0.0) > 0
+        ]
         rows.append(f"| {name} | {fmt(sum(ratios) / len(ratios)) if ratios else '–'} |")
     return rows
 
@@ -149,16 +169,24 @@ def oracle_section(groups: dict[str, list[Record]], tours: list[Record]) -> list
 def header(all_recs: list[Record], ok: list[Record], results_dir: Path) -> list[str]:
     prov = ok[0]["provenance"] if ok else {}
     failed = [r for r in all_recs if r.get("status") != "ok"]
-    lines_out = ["# CommCP benchmark report", "",
-                 f"Backend(s): **{', '.join(m.backends(ok)) or 'none'}**. Records: {len(ok)} finished episodes, "
-                 f"{len(failed)} failed (latest record per run id) in `{results_dir / RECORDS_FILE}`.",
-                 f"Code: {code_versions(ok)}, commcp_runtime "
-                 f"{prov.get('commcp_runtime', '?')}; thresholds `{Path(str(prov.get('thresholds', ''))).name}` "
-                 f"sha256 `{str(prov.get('thresholds_sha256', ''))[:16]}…`.", *platform_line(ok), ""]
+    lines_out = [
+        "# CommCP benchmark report",
+        "",
+        f"Backend(s): **{', '.join(m.backends(ok)) or 'none'}**. Records: {len(ok)} finished episodes, "
+        f"{len(failed)} failed (latest record per run id) in `{results_dir / RECORDS_FILE}`.",
+        f"Code: {code_versions(ok)}, commcp_runtime "
+        f"{prov.get('commcp_runtime', '?')}; thresholds `{Path(str(prov.get('thresholds', ''))).name}` "
+        f"sha256 `{str(prov.get('thresholds_sha256', ''))[:16]}…`.",
+        *platform_line(ok),
+        "",
+    ]
     wall = [float(r["wall_s"]) for r in ok]
     if wall:
-        lines_out += [f"Per-episode wall time (processes started to result): mean {fmt(sum(wall) / len(wall), 1)} s, "
-                      f"max {fmt(max(wall), 1)} s.", ""]
+        lines_out += [
+            f"Per-episode wall time (processes started to result): mean {fmt(sum(wall) / len(wall), 1)} s, "
+            f"max {fmt(max(wall), 1)} s.",
+            "",
+        ]
     for r in failed[:20]:
         lines_out.append(f"- failed: `{r['run_id']}`: {r.get('error', '')}")
     return lines_out
@@ -169,7 +197,8 @@ def platform_line(ok: list[Record]) -> list[str]:
     ``platform`` say nothing)."""
     seen = Counter(
         ", ".join(f"{k} {v}" for k, v in sorted(plat.items()) if k != "cpu_flags_sha256" and v)
-        for r in ok if isinstance(plat := (r.get("provenance") or {}).get("platform"), dict)
+        for r in ok
+        if isinstance(plat := (r.get("provenance") or {}).get("platform"), dict)
     )
     if not seen:
         return []
@@ -192,11 +221,15 @@ def code_versions(ok: list[Record]) -> str:
 def settings_lines(ok: list[Record], other_overrides: int) -> list[str]:
     """The non-default settings every reported episode ran with (and what was left out)."""
     changed = a.non_default_settings(ok[0]) if ok else []
-    out = [f"Settings other than the defaults: {', '.join(f'`{c}`' for c in changed)}." if changed
-           else "Settings: the defaults (besides each episode's method, scene, seed, rate and team size)."]
+    out = [
+        f"Settings other than the defaults: {', '.join(f'`{c}`' for c in changed)}."
+        if changed
+        else "Settings: the defaults (besides each episode's method, scene, seed, rate and team size)."
+    ]
     if other_overrides:
-        out.append(f"{other_overrides} finished episode(s) run with other config overrides are left out "
-                   "of this report.")
+        out.append(
+            f"{other_overrides} finished episode(s) run with other config overrides are left out of this report."
+        )
     return [*out, ""]
 
 
@@ -210,16 +243,22 @@ def paired_section(groups: dict[str, list[Record]], base: str = "commcp") -> lis
     if base not in groups:
         return ["(no CommCP episodes to compare with)"]
     values = (("SR@0.4", sr_at(0.4)), ("SR@0.8", sr_at(0.8)), ("final SR", m.final_sr_of), ("NTC", m.ntc_of))
-    rows = ["| CommCP − method | pairs | " + " | ".join(name for name, _ in values) + " |",
-            "|---|---:|" + "---:|" * len(values)]
+    rows = [
+        "| CommCP − method | pairs | " + " | ".join(name for name, _ in values) + " |",
+        "|---|---:|" + "---:|" * len(values),
+    ]
     for name, recs in groups.items():
         if name == base:
             continue
         diffs = [m.paired_difference(groups[base], recs, value) for _, value in values]
         cells = " | ".join(f"{d.mean:+.3f} ± {d.se:.3f}" if d.n > 1 else "–" for d in diffs)
         rows.append(f"| {name} | {diffs[0].n} | {cells} |")
-    return ["Paired differences (mean ± standard error over the (scene, seed) pairs; positive SR and "
-            "negative NTC favour CommCP):", "", *rows]
+    return [
+        "Paired differences (mean ± standard error over the (scene, seed) pairs; positive SR and "
+        "negative NTC favour CommCP):",
+        "",
+        *rows,
+    ]
 
 
 def seed_spread(groups: dict[str, list[Record]]) -> list[str]:
@@ -255,15 +294,43 @@ def write_report(results_dir: Path) -> Path:
     like = next(iter(groups.values()), [])
     tours = a.tour_records(a.TourCache(results_dir / a.TOUR_CACHE).results(like), like)
     with_tour = {**groups, "oracle-tour": tours} if tours else groups
-    body = [*header(latest, ok, results_dir), *settings_lines(ok, other_overrides),
-            "## Definitions", "", DEFINITIONS, "",
-            "## Main setting (2 robots, 1 message/s)", "", *summary_table(with_tour), "",
-            *qtype_table(groups), "", *paired_section(groups), "", *seed_spread(main_records), "",
-            *sr_figures(with_tour, backend, results_dir), "", "## Scene size", "",
-            *size_section(groups, backend, results_dir), "", "## Upper bound: oracle tour", "",
-            *oracle_section(groups, tours), "", "## Message-rate sweep", "",
-            *rate_section(ok, backend, results_dir), "", "## Team size", "", *team_section(ok), "",
-            *commands(results_dir)]
+    body = [
+        *header(latest, ok, results_dir),
+        *settings_lines(ok, other_overrides),
+        "## Definitions",
+        "",
+        DEFINITIONS,
+        "",
+        "## Main setting (2 robots, 1 message/s)",
+        "",
+        *summary_table(with_tour),
+        "",
+        *qtype_table(groups),
+        "",
+        *paired_section(groups),
+        "",
+        *seed_spread(main_records),
+        "",
+        *sr_figures(with_tour, backend, results_dir),
+        "",
+        "## Scene size",
+        "",
+        *size_section(groups, backend, results_dir),
+        "",
+        "## Upper bound: oracle tour",
+        "",
+        *oracle_section(groups, tours),
+        "",
+        "## Message-rate sweep",
+        "",
+        *rate_section(ok, backend, results_dir),
+        "",
+        "## Team size",
+        "",
+        *team_section(ok),
+        "",
+        *commands(results_dir),
+    ]
     path = results_dir / "report.md"
     path.write_text("\n".join(body) + "\n", encoding="utf-8")
     return path

@@ -46,8 +46,9 @@ class BenchOptions:
     chaos: ChaosMonkey | None = None  # fault injection (--chaos-every)
 
 
-async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoints: tuple[str, ...],
-                      cleanup: set[asyncio.Task[None]]) -> Record:
+async def run_episode(
+    ep: Episode, opts: BenchOptions, worker_endpoints: tuple[str, ...], cleanup: set[asyncio.Task[None]]
+) -> Record:
     """One episode; once its result file is written the lane moves on while ``cleanup`` stops it."""
     from commcp_runtime.up import process_specs
 
@@ -81,8 +82,9 @@ async def run_episode(ep: Episode, opts: BenchOptions, worker_endpoints: tuple[s
         cleanup.add(task)
         task.add_done_callback(cleanup.discard)
     code = opts.prefork.code if opts.prefork is not None else None
-    record = await asyncio.to_thread(make_record, cfg, result if not error else None, error,
-                                     time.monotonic() - start, code)
+    record = await asyncio.to_thread(
+        make_record, cfg, result if not error else None, error, time.monotonic() - start, code
+    )
     record["restarts"] = group.restarts()  # processes of this episode restarted by their policy
     if opts.chaos is not None:
         record["chaos_kills"] = opts.chaos.kills_of(ep.run_id)
@@ -107,7 +109,7 @@ async def _stop_and_close(group: ProcessGroup, log: TextIO) -> None:
 
 
 async def _until_result(group: ProcessGroup, out_json: Path) -> str:
-    """"" once the result file holds a result (or the sim ended cleanly); else the failure."""
+    """ "" once the result file holds a result (or the sim ended cleanly); else the failure."""
     watch = asyncio.create_task(group.watch())
     try:
         while not watch.done():

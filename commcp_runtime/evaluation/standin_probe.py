@@ -84,13 +84,20 @@ def free_poses(nav: NavGrid, rng: np.random.Generator, count: int) -> list[Pose2
 
 
 def answer_context(q: QuestionSpec, visible: Sequence[ObjectInfo], image_pixels: int) -> dict[str, object]:
-    return {"kind": "answer", "question": to_json(q), "visible": [to_json(o) for o in visible],
-            "image_pixels": image_pixels}
+    return {
+        "kind": "answer",
+        "question": to_json(q),
+        "visible": [to_json(o) for o in visible],
+        "image_pixels": image_pixels,
+    }
 
 
 def answer_item(q: QuestionSpec, visible: Sequence[ObjectInfo], image_pixels: int) -> ChoiceItem:
-    return ChoiceItem(messages=(("user", answer_prompt(q, visible)),), options=q.letters,
-                      context=answer_context(q, visible, image_pixels))
+    return ChoiceItem(
+        messages=(("user", answer_prompt(q, visible)),),
+        options=q.letters,
+        context=answer_context(q, visible, image_pixels),
+    )
 
 
 def relevance_item(answer: ChoiceItem) -> ChoiceItem:
@@ -98,8 +105,13 @@ def relevance_item(answer: ChoiceItem) -> ChoiceItem:
     return ChoiceItem(messages=answer.messages, options=YES_NO, context={**answer.context, "kind": "view_relevance"})
 
 
-def probe_views(backend: OracleBackend, scene_id: str, questions: Sequence[Question],
-                views: Sequence[Sequence[ObjectInfo]], image_pixels: int) -> AnswerProbe:
+def probe_views(
+    backend: OracleBackend,
+    scene_id: str,
+    questions: Sequence[Question],
+    views: Sequence[Sequence[ObjectInfo]],
+    image_pixels: int,
+) -> AnswerProbe:
     """Every question asked about every view (one list of visible objects per view), with
     the view-relevance report of the kept queries."""
     probe = AnswerProbe(frames=len(views))
@@ -115,9 +127,21 @@ def probe_views(backend: OracleBackend, scene_id: str, questions: Sequence[Quest
                 continue
             top = int(np.argmax(report))
             relevance = backend.choice_batch([relevance_item(item)])[0][YES_NO.index("Yes")]
-            probe.queries.append(AnswerQuery(scene_id, pose, q.qid, q.qtype, ev.quality, float(report[top]),
-                                             LETTERS[top], letter, LETTERS[truth.index], ev.instances,
-                                             float(relevance)))
+            probe.queries.append(
+                AnswerQuery(
+                    scene_id,
+                    pose,
+                    q.qid,
+                    q.qtype,
+                    ev.quality,
+                    float(report[top]),
+                    LETTERS[top],
+                    letter,
+                    LETTERS[truth.index],
+                    ev.instances,
+                    float(relevance),
+                )
+            )
     return probe
 
 
@@ -147,18 +171,28 @@ class RelevanceQuery:
 
 
 def relevance_context(obj: ObjectInfo, qid: str, target: str) -> dict[str, object]:
-    return {"kind": "object_relevance", "observed": to_json(obj),
-            "request": {"qid": qid, "target_categories": [target]}}
+    return {
+        "kind": "object_relevance",
+        "observed": to_json(obj),
+        "request": {"qid": qid, "target_categories": [target]},
+    }
 
 
 def probe_relevance(backend: OracleBackend, pairs: Sequence[CalibrationPair]) -> list[RelevanceQuery]:
     """Each calibration pair asked as the agents ask it (observed object, partner's target)."""
-    items = [ChoiceItem(messages=(("user", f"a {p.observed_category} / {p.target_category}"),), options=LETTERS,
-                        context=relevance_context(pair_object(i, p), f"cal{i}", p.target_category))
-             for i, p in enumerate(pairs)]
+    items = [
+        ChoiceItem(
+            messages=(("user", f"a {p.observed_category} / {p.target_category}"),),
+            options=LETTERS,
+            context=relevance_context(pair_object(i, p), f"cal{i}", p.target_category),
+        )
+        for i, p in enumerate(pairs)
+    ]
     reports = backend.choice_batch(items)
-    return [RelevanceQuery(p.observed_category, p.target_category, p.option, tuple(float(x) for x in r))
-            for p, r in zip(pairs, reports, strict=True)]
+    return [
+        RelevanceQuery(p.observed_category, p.target_category, p.option, tuple(float(x) for x in r))
+        for p, r in zip(pairs, reports, strict=True)
+    ]
 
 
 def confusion(queries: Sequence[RelevanceQuery]) -> dict[str, dict[str, int]]:

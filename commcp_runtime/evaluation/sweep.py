@@ -41,8 +41,7 @@ def sweep_levels(kind: str, results_dir: Path, overrides: Sequence[str]) -> list
     key, values = SWEEPS[kind]
     if any(o.partition("=")[0] == key for o in overrides):
         raise CommCPError(f"--sweep {kind} sets {key} per level; drop --{key}")
-    return [Level(v, results_dir / v, (*(o.replace(PLACEHOLDER, v) for o in overrides), f"{key}={v}"))
-            for v in values]
+    return [Level(v, results_dir / v, (*(o.replace(PLACEHOLDER, v) for o in overrides), f"{key}={v}")) for v in values]
 
 
 def shared_file_note(overrides: Sequence[str]) -> str:
@@ -50,8 +49,10 @@ def shared_file_note(overrides: Sequence[str]) -> str:
     for item in overrides:
         key, _, value = item.partition("=")
         if key == "conformal.thresholds" and value and PLACEHOLDER not in value:
-            return (f"[bench] note: every level uses the thresholds file {value}; put {PLACEHOLDER} in "
-                    "--conformal.thresholds for one file per level")
+            return (
+                f"[bench] note: every level uses the thresholds file {value}; put {PLACEHOLDER} in "
+                "--conformal.thresholds for one file per level"
+            )
     return ""
 
 
@@ -62,15 +63,21 @@ def check_levels(levels: Sequence[Level], methods: Sequence[str], data: Path) ->
     configs = [load_config(None, list(level.overrides)) for level in levels]
     for cfg in configs:
         if cfg.models.llm.backend != "oracle":
-            raise CommCPError(f"the llm sweep varies the oracle stand-in's profiles; models.llm.backend is "
-                              f"{cfg.models.llm.backend!r}, not 'oracle'")
+            raise CommCPError(
+                f"the llm sweep varies the oracle stand-in's profiles; models.llm.backend is "
+                f"{cfg.models.llm.backend!r}, not 'oracle'"
+            )
     if not any(method(name).needs_thresholds for name in methods):
         return
-    missing = [calibrate_command(cfg, level, data) for cfg, level in zip(configs, levels, strict=True)
-               if not threshold_file(cfg).exists()]
+    missing = [
+        calibrate_command(cfg, level, data)
+        for cfg, level in zip(configs, levels, strict=True)
+        if not threshold_file(cfg).exists()
+    ]
     if missing:
-        raise CommCPError(f"{len(missing)} level(s) have no conformal thresholds file; make them first with: "
-                          + "; ".join(missing))
+        raise CommCPError(
+            f"{len(missing)} level(s) have no conformal thresholds file; make them first with: " + "; ".join(missing)
+        )
 
 
 def threshold_file(cfg: RunConfig) -> Path:
@@ -86,8 +93,9 @@ def calibrate_command(cfg: RunConfig, level: Level, data: Path) -> str:
     return f"commcp calibrate --data {data} {' '.join(extra)}{out}"
 
 
-def run_levels(levels: Sequence[Level], plans: Sequence[list[Episode]],
-               run_level: Callable[[Level, list[Episode]], int]) -> int:
+def run_levels(
+    levels: Sequence[Level], plans: Sequence[list[Episode]], run_level: Callable[[Level, list[Episode]], int]
+) -> int:
     """Run every level in order; an interrupted level (130) stops the sweep; else the worst code."""
     worst = 0
     for i, (level, plan) in enumerate(zip(levels, plans, strict=True), 1):

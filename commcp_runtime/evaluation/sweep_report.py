@@ -26,7 +26,10 @@ from commcp_runtime.evaluation.sweep import LLM_LEVELS
 COMPARISONS = (("commcp", "no-cp"), ("commcp", "com-control"))
 LABELS = {"commcp": "CommCP", "no-cp": "No-CP", "com-control": "Com-Control"}
 VALUES: tuple[tuple[str, Callable[[Record], float]], ...] = (
-    ("SR@0.4", sr_at(0.4)), ("NTC", m.ntc_of), ("final SR", m.final_sr_of))
+    ("SR@0.4", sr_at(0.4)),
+    ("NTC", m.ntc_of),
+    ("final SR", m.final_sr_of),
+)
 
 DEFINITIONS = """\
 - Each level is its own bench run in `<level>/`; its table and differences use only the
@@ -100,11 +103,14 @@ def overview_table(levels: Sequence[LevelData]) -> list[str]:
 
 
 def diff_table(lv: LevelData) -> list[str]:
-    rows = ["| comparison | " + " | ".join(f"Δ{v} (mean ± SE)" for v, _ in VALUES) + " |",
-            "|---|" + "---:|" * len(VALUES)]
+    rows = [
+        "| comparison | " + " | ".join(f"Δ{v} (mean ± SE)" for v, _ in VALUES) + " |",
+        "|---|" + "---:|" * len(VALUES),
+    ]
     for x, y in COMPARISONS:
-        rows.append(f"| {LABELS[x]} − {LABELS[y]} | " + " | ".join(fmt_paired(lv.diff(x, y, fn)) for _, fn in VALUES)
-                    + " |")
+        rows.append(
+            f"| {LABELS[x]} − {LABELS[y]} | " + " | ".join(fmt_paired(lv.diff(x, y, fn)) for _, fn in VALUES) + " |"
+        )
     return rows
 
 
@@ -118,10 +124,12 @@ def thresholds_facts(lv: LevelData) -> str:
     if file_sha256(path) != prov.get("thresholds_sha256"):
         return f"CP thresholds: `{path}` is missing or changed since the run."
     th = json.loads(Path(path).read_text())
-    return (f"CP thresholds (`{Path(path).name}`, model {th.get('model')}): a = {fmt(float(th['a']), 3)}, "
-            f"b = {fmt(float(th['b']), 3)}, ε₁ = {th.get('eps1_a')} (A) / {th.get('eps1_b')} (B), "
-            f"calibrated on {th.get('n_a')} + "
-            f"{th.get('n_b')} pairs.")
+    return (
+        f"CP thresholds (`{Path(path).name}`, model {th.get('model')}): a = {fmt(float(th['a']), 3)}, "
+        f"b = {fmt(float(th['b']), 3)}, ε₁ = {th.get('eps1_a')} (A) / {th.get('eps1_b')} (B), "
+        f"calibrated on {th.get('n_a')} + "
+        f"{th.get('n_b')} pairs."
+    )
 
 
 def profile_facts(name: str) -> str:
@@ -131,15 +139,21 @@ def profile_facts(name: str) -> str:
     if name not in PROFILES:
         return "Stand-in LLM profile: not a known profile."
     p = PROFILES[name]
-    return (f"Stand-in LLM profile (current code): signal {p.llm_signal:g}, relevance bias "
-            f"{p.llm_relevance_bias:g}, overconfidence {p.llm_overconfidence:g}.")
+    return (
+        f"Stand-in LLM profile (current code): signal {p.llm_signal:g}, relevance bias "
+        f"{p.llm_relevance_bias:g}, overconfidence {p.llm_overconfidence:g}."
+    )
 
 
 def level_section(lv: LevelData, own_report: bool) -> list[str]:
     failed = sum(r.get("status") != "ok" for r in lv.latest)
-    out = [f"## Level `{lv.name}`", "",
-           f"{sum(map(len, lv.groups.values()))} episodes in the table, {failed} failed, {lv.left_out} of other "
-           f"settings left out. {profile_facts(lv.name)} {thresholds_facts(lv)}", ""]
+    out = [
+        f"## Level `{lv.name}`",
+        "",
+        f"{sum(map(len, lv.groups.values()))} episodes in the table, {failed} failed, {lv.left_out} of other "
+        f"settings left out. {profile_facts(lv.name)} {thresholds_facts(lv)}",
+        "",
+    ]
     if not lv.groups:
         return [*out, "(no finished episodes)", ""]
     out += [*summary_table(lv.groups), "", *diff_table(lv), ""]
@@ -163,8 +177,9 @@ def sweep_figure(levels: Sequence[LevelData], backend: str, out: Path) -> list[s
         diffs = {f"{LABELS[x]} − {LABELS[y]}": [lv.diff(x, y, fn) for lv in levels] for x, y in COMPARISONS}
         series = {k: [(d.mean, d.se) for d in v] for k, v in diffs.items() if any(d.n for d in v)}
         panels.append((f"paired Δ{label} (mean ± 1 SE)", series))
-    plots.paired_levels(names, panels, "LLM sensitivity sweep: CommCP's paired differences per level", backend,
-                        out / "sweep.png")
+    plots.paired_levels(
+        names, panels, "LLM sensitivity sweep: CommCP's paired differences per level", backend, out / "sweep.png"
+    )
     return ["![paired differences per level](sweep.png)"]
 
 
@@ -179,11 +194,23 @@ def write_sweep_report(results_dir: Path, level_reports: bool = True) -> Path:
                 write_report(lv.path)
     ok = [r for lv in levels for v in lv.groups.values() for r in v]
     backend = sweep_backend(levels)
-    body = ["# CommCP sensitivity sweep: LLM reliability and calibration", "",
-            f"Backend: **{backend}** (the oracle stand-in; `<level>` is the LLM profile). Levels: "
-            f"{', '.join(f'`{lv.name}`' for lv in levels)}. Code: {code_versions(ok)}.", "",
-            "## Definitions", "", DEFINITIONS, "", "## Paired differences per level", "",
-            *overview_table(levels), "", *sweep_figure(levels, backend, results_dir), ""]
+    body = [
+        "# CommCP sensitivity sweep: LLM reliability and calibration",
+        "",
+        f"Backend: **{backend}** (the oracle stand-in; `<level>` is the LLM profile). Levels: "
+        f"{', '.join(f'`{lv.name}`' for lv in levels)}. Code: {code_versions(ok)}.",
+        "",
+        "## Definitions",
+        "",
+        DEFINITIONS,
+        "",
+        "## Paired differences per level",
+        "",
+        *overview_table(levels),
+        "",
+        *sweep_figure(levels, backend, results_dir),
+        "",
+    ]
     for lv in levels:
         body += level_section(lv, level_reports and bool(lv.groups))
     body += commands(results_dir)

@@ -29,8 +29,9 @@ def shared_models(configs: list[RunConfig]) -> list[ModelConfig]:
     return list(seen.values())
 
 
-def worker_specs(models: list[ModelConfig], replicas: int, sockets: Path, tag: str,
-                 policy: RestartPolicy) -> tuple[list[ProcSpec], tuple[str, ...]]:
+def worker_specs(
+    models: list[ModelConfig], replicas: int, sockets: Path, tag: str, policy: RestartPolicy
+) -> tuple[list[ProcSpec], tuple[str, ...]]:
     """Every replica listens on its own Unix socket in ``sockets`` and connects to the
     earlier ones; agents connect to all of them, so losing any one replica (or restarting
     it) never cuts an agent off from the others. Returns the specs and the endpoints."""
@@ -41,11 +42,24 @@ def worker_specs(models: list[ModelConfig], replicas: int, sockets: Path, tag: s
             endpoint = local_hub(sockets, f"w{len(specs)}")
             # Replicas start together and one may load its model before it listens: each waits
             # for the earlier ones without limit (the bench's own ready check times out).
-            bus = ["--listen", endpoint, *(arg for e in endpoints for arg in ("--connect", e)),
-                   "--bus.connect_timeout_s=0"]
-            argv = module_argv("commcp_runtime", "worker", "--model", model.name, "--backend", model.backend,
-                               "--replica", f"{tag}-{len(specs)}", *bus,
-                               *(["--path", model.path] if model.path else []))
+            bus = [
+                "--listen",
+                endpoint,
+                *(arg for e in endpoints for arg in ("--connect", e)),
+                "--bus.connect_timeout_s=0",
+            ]
+            argv = module_argv(
+                "commcp_runtime",
+                "worker",
+                "--model",
+                model.name,
+                "--backend",
+                model.backend,
+                "--replica",
+                f"{tag}-{len(specs)}",
+                *bus,
+                *(["--path", model.path] if model.path else []),
+            )
             specs.append(ProcSpec(f"worker-{len(specs)}", argv, restart=policy))
             endpoints.append(endpoint)
     return specs, tuple(endpoints)
@@ -65,8 +79,9 @@ class SharedWorkers:
     _stack: ExitStack = field(default_factory=ExitStack)
 
     async def __aenter__(self) -> SharedWorkers:
-        specs, self.endpoints = worker_specs(self.models, self.replicas, self.sockets, f"bench{os.getpid()}",
-                                             self.policy)
+        specs, self.endpoints = worker_specs(
+            self.models, self.replicas, self.sockets, f"bench{os.getpid()}", self.policy
+        )
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         log = self._stack.enter_context(self.log_path.open("w", encoding="utf-8"))
         self.group = ProcessGroup(specs, log)

@@ -72,9 +72,7 @@ def _wall_y(y: float, x0: float, x1: float, doors: list[float]) -> list[Box]:
     return _split(x0, x1, doors, lambda a, b: Box(a, y - 0.05, 0.0, b, y + 0.05, WALL_HEIGHT_M))
 
 
-def _split(
-    lo: float, hi: float, doors: list[float], make: Callable[[float, float], Box]
-) -> list[Box]:
+def _split(lo: float, hi: float, doors: list[float], make: Callable[[float, float], Box]) -> list[Box]:
     edges = [lo]
     for d in sorted(doors):
         edges += [d - DOOR_WIDTH_M / 2, d + DOOR_WIDTH_M / 2]
@@ -82,9 +80,7 @@ def _split(
     return [make(a, b) for a, b in zip(edges[::2], edges[1::2], strict=True) if b > a]
 
 
-def room_grid_scene(
-    rooms_x: int, rooms_y: int, room_m: float = 5.0, furniture: bool = True
-) -> BoxScene:
+def room_grid_scene(rooms_x: int, rooms_y: int, room_m: float = 5.0, furniture: bool = True) -> BoxScene:
     """``rooms_x`` × ``rooms_y`` square rooms of side ``room_m`` from the origin, each
     inner wall with a door in its middle, and (optionally) a table-sized box per room."""
     w, h = rooms_x * room_m, rooms_y * room_m

@@ -55,9 +55,7 @@ class Frontier:
     viewpoint: tuple[float, float]
 
 
-def frontier_mask(
-    island: BoolArray, explored: BoolArray, unexplored: BoolArray, params: FrontierParams
-) -> BoolArray:
+def frontier_mask(island: BoolArray, explored: BoolArray, unexplored: BoolArray, params: FrontierParams) -> BoolArray:
     """Cells that are explored island cells with 3-4 unexplored 8-neighbours."""
     src = unexplored.astype(np.float64)
     box = _separable(src, np.ones(3), np.ones(3))  # 3x3 sums, separably: cheaper

@@ -74,12 +74,7 @@ class GridSpec:
 
     def in_bounds(self, ij: IntArray) -> BoolArray:
         cells = np.asarray(ij)
-        return (
-            (cells[..., 0] >= 0)
-            & (cells[..., 0] < self.nx)
-            & (cells[..., 1] >= 0)
-            & (cells[..., 1] < self.ny)
-        )
+        return (cells[..., 0] >= 0) & (cells[..., 0] < self.nx) & (cells[..., 1] >= 0) & (cells[..., 1] < self.ny)
 
     def cell_of(self, x: float, y: float) -> tuple[int, int]:
         """Cell of one world point, clipped into the grid."""

@@ -92,9 +92,7 @@ def _stride(depth: NDArray[np.float32], width_px: int) -> int:
     return max(1, round(width / max(1, width_px)))
 
 
-def ray_cells(
-    spec: GridSpec, origin_xy: FloatArray, ends_xy: FloatArray, max_range_m: float
-) -> NDArray[np.int64]:
+def ray_cells(spec: GridSpec, origin_xy: FloatArray, ends_xy: FloatArray, max_range_m: float) -> NDArray[np.int64]:
     """Flat indices of the in-bounds cells crossed by 2D segments from ``origin_xy`` to
     each end (clipped to ``max_range_m``). Segments are deduplicated by end cell first,
     which keeps this cheap for whole depth frames."""
@@ -120,9 +118,7 @@ def ray_cells(
 class FloorGrids:
     """The per-agent 2D map state. Keep one instance per agent for the whole episode."""
 
-    def __init__(
-        self, spec: GridSpec, start_xy: tuple[float, float], params: GridParams | None = None
-    ) -> None:
+    def __init__(self, spec: GridSpec, start_xy: tuple[float, float], params: GridParams | None = None) -> None:
         self.spec = spec
         self.params = params or GridParams()
         self.start_xy = start_xy
@@ -181,9 +177,7 @@ class FloorGrids:
         closed = ndimage.binary_closing(base, structure=xx**2 + yy**2 <= radius**2)
         return np.asarray(closed | base, dtype=bool) & ~self.occupied
 
-    def island(
-        self, robot_xy: tuple[float, float], navigable: BoolArray | None = None
-    ) -> BoolArray:
+    def island(self, robot_xy: tuple[float, float], navigable: BoolArray | None = None) -> BoolArray:
         """The 4-connected navigable component holding the robot (empty when no navigable
         cell lies within ``seed_search_m`` of it)."""
         nav = self.navigable() if navigable is None else navigable
@@ -194,9 +188,7 @@ class FloorGrids:
         return np.asarray(labels == labels[seed], dtype=bool)
 
 
-def nearest_true(
-    spec: GridSpec, mask: BoolArray, xy: tuple[float, float], max_dist_m: float
-) -> tuple[int, int] | None:
+def nearest_true(spec: GridSpec, mask: BoolArray, xy: tuple[float, float], max_dist_m: float) -> tuple[int, int] | None:
     """The cell of ``mask`` nearest to ``xy`` within ``max_dist_m``, or None."""
     i, j = spec.cell_of(*xy)
     if mask[i, j]:

@@ -84,9 +84,7 @@ class MapView:
     values: FloatArray | None = None
 
 
-def sample_along(
-    spec: GridSpec, grid: np.ndarray, frontiers: list[Frontier], length_m: float
-) -> FloatArray:
+def sample_along(spec: GridSpec, grid: np.ndarray, frontiers: list[Frontier], length_m: float) -> FloatArray:
     """Per frontier, the mean of ``grid`` at one-cell steps from its point along its normal
     (the point itself excluded), over the samples inside the grid (0 when none is)."""
     steps = np.arange(1, spec.cells(length_m) + 1, dtype=np.float64) * spec.voxel
@@ -106,9 +104,7 @@ def exploration_terms(view: MapView, frontiers: list[Frontier], p: SelectionPara
     return np.asarray(unexplored / p.unexplored_temp + unoccupied / p.unoccupied_temp)
 
 
-def value_inputs(
-    view: MapView, frontiers: list[Frontier], p: SelectionParams
-) -> tuple[FloatArray, FloatArray]:
+def value_inputs(view: MapView, frontiers: list[Frontier], p: SelectionParams) -> tuple[FloatArray, FloatArray]:
     """Per frontier: (value at its point, mean value along its normal)."""
     if view.values is None:
         zeros = np.zeros(len(frontiers))
@@ -137,8 +133,7 @@ def _probabilities(log_w: FloatArray) -> FloatArray:
     return np.asarray(w / w.sum())
 
 
-def _distances(frontiers: list[Frontier], robot_xy: tuple[float, float],
-               distances_m: FloatArray | None) -> FloatArray:
+def _distances(frontiers: list[Frontier], robot_xy: tuple[float, float], distances_m: FloatArray | None) -> FloatArray:
     if distances_m is not None:
         return distances_m
     pts = np.array([f.xy for f in frontiers])

@@ -50,17 +50,13 @@ class TsdfVolume:
     def integrate(self, depth: NDArray[np.float32], k: FloatArray, c2w: FloatArray) -> None:
         """Fuse one z-depth image (metres, 0 = no hit) taken by a camera with intrinsics
         ``k`` and camera-to-world transform ``c2w`` (geometry.py conventions)."""
-        image = o3d.t.geometry.Image(
-            o3c.Tensor.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))
-        )
+        image = o3d.t.geometry.Image(o3c.Tensor.from_numpy(np.ascontiguousarray(depth, dtype=np.float32)))
         intrinsic = o3c.Tensor.from_numpy(np.ascontiguousarray(k, dtype=np.float64))
         extrinsic = o3c.Tensor.from_numpy(np.ascontiguousarray(np.linalg.inv(c2w)))
         blocks = self._vbg.compute_unique_block_coordinates(
             image, intrinsic, extrinsic, 1.0, self.depth_max_m, self.trunc_m
         )
-        self._vbg.integrate(
-            blocks, image, intrinsic, extrinsic, 1.0, self.depth_max_m, self.trunc_m
-        )
+        self._vbg.integrate(blocks, image, intrinsic, extrinsic, 1.0, self.depth_max_m, self.trunc_m)
         self.frames += 1
 
     @property

@@ -31,9 +31,7 @@ def smooth(values: FloatArray, sigma_cells: float = DEFAULT_SIGMA_CELLS) -> Floa
     return np.asarray(ndimage.gaussian_filter(values, sigma=sigma_cells, mode="nearest"))
 
 
-def _disc(
-    spec: GridSpec, xy: tuple[float, float], radius_m: float
-) -> tuple[tuple[slice, slice], np.ndarray]:
+def _disc(spec: GridSpec, xy: tuple[float, float], radius_m: float) -> tuple[tuple[slice, slice], np.ndarray]:
     sl, (cx, cy) = disc_window(spec, xy[0], xy[1], radius_m)
     inside = (cx[:, None] - xy[0]) ** 2 + (cy[None, :] - xy[1]) ** 2 <= radius_m**2
     return sl, inside
@@ -47,9 +45,7 @@ class MeanLayer:
         self._sum = spec.zeros_float()
         self._count = spec.zeros_float()
 
-    def write_disc(
-        self, xy: tuple[float, float], value: float, radius_m: float = DEFAULT_RADIUS_M
-    ) -> None:
+    def write_disc(self, xy: tuple[float, float], value: float, radius_m: float = DEFAULT_RADIUS_M) -> None:
         sl, inside = _disc(self.spec, xy, radius_m)
         self._sum[sl][inside] += value
         self._count[sl][inside] += 1.0
@@ -73,9 +69,7 @@ class MaxLayer:
         self._max = spec.zeros_float()
         self._written = spec.zeros_bool()
 
-    def write_disc(
-        self, xy: tuple[float, float], value: float, radius_m: float = DEFAULT_RADIUS_M
-    ) -> None:
+    def write_disc(self, xy: tuple[float, float], value: float, radius_m: float = DEFAULT_RADIUS_M) -> None:
         sl, inside = _disc(self.spec, xy, radius_m)
         window, written = self._max[sl], self._written[sl]
         # Negative values (a log of a small count) must still win over "never written".

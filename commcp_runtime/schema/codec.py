@@ -52,9 +52,7 @@ def text(max_len: int = DEFAULT_MAX_TEXT, choices: tuple[str, ...] = (), ident: 
     return dataclasses.field(metadata={"max_len": max_len, "choices": choices, "ident": ident})
 
 
-def items(
-    max_items: int = DEFAULT_MAX_ITEMS, min_items: int = 0, empty: bool = False, **inner: Any
-) -> Any:
+def items(max_items: int = DEFAULT_MAX_ITEMS, min_items: int = 0, empty: bool = False, **inner: Any) -> Any:
     """A tuple field with bounded length; ``inner`` metadata applies to each element.
 
     ``empty=True`` makes ``()`` the default.
@@ -105,8 +103,15 @@ def _checks(cls: type) -> list[tuple[str, Check]]:
     found = _CHECKS.get(cls)
     if found is None:
         hints = _hints(cls)
-        found = [(f.name, compile_check(hints[f.name], f.metadata, Record, _check_json, DEFAULT_MAX_ITEMS,
-                                        DEFAULT_MAX_TEXT, ID_PATTERN)) for f in _fields(cls)]
+        found = [
+            (
+                f.name,
+                compile_check(
+                    hints[f.name], f.metadata, Record, _check_json, DEFAULT_MAX_ITEMS, DEFAULT_MAX_TEXT, ID_PATTERN
+                ),
+            )
+            for f in _fields(cls)
+        ]
         _CHECKS[cls] = found
     return found
 
@@ -117,9 +122,17 @@ def _converters(cls: type) -> tuple[list[tuple[str, Check, bool]], frozenset[str
     if found is None:
         hints = _hints(cls)
         fields = _fields(cls)
-        found = ([(f.name, compile_from_json(hints[f.name], Record),
-                   f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING) for f in fields],
-                 frozenset(f.name for f in fields))
+        found = (
+            [
+                (
+                    f.name,
+                    compile_from_json(hints[f.name], Record),
+                    f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING,
+                )
+                for f in fields
+            ],
+            frozenset(f.name for f in fields),
+        )
         _CONVERTERS[cls] = found
     return found
 
@@ -131,7 +144,7 @@ def _json_depth(value: Any, depth: int = 0) -> int:
         depth += 1
         below: list[Any] = []
         for container in level:
-            for child in (container.values() if isinstance(container, dict) else container):
+            for child in container.values() if isinstance(container, dict) else container:
                 if isinstance(child, dict | list | tuple):
                     below.append(child)
         level = below
@@ -349,8 +362,13 @@ class Message(Record):
             if isinstance(value, np.ndarray):
                 blob = np.ascontiguousarray(value).tobytes()
                 arrays.append(
-                    {"name": f.name, "dtype": value.dtype.str, "shape": list(value.shape),
-                     "offset": offset, "nbytes": len(blob)}
+                    {
+                        "name": f.name,
+                        "dtype": value.dtype.str,
+                        "shape": list(value.shape),
+                        "offset": offset,
+                        "nbytes": len(blob),
+                    }
                 )
                 blobs.append(blob)
                 offset += len(blob)
@@ -358,7 +376,8 @@ class Message(Record):
                 fields_json[f.name] = to_json(value)
         header = json.dumps(
             {"schema": self.SCHEMA, "fields": fields_json, "arrays": arrays},
-            allow_nan=False, separators=(",", ":"),
+            allow_nan=False,
+            separators=(",", ":"),
         ).encode()
         return b"".join([_HEADER.pack(MAGIC, len(header)), header, *blobs])
 
@@ -460,4 +479,3 @@ def _one_array(
         return name, np.empty(shape, dtype=want)
     arr = np.frombuffer(body, dtype=want, count=nbytes // want.itemsize, offset=offset)
     return name, arr.reshape(shape)
-

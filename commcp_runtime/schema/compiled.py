@@ -54,8 +54,15 @@ def optional_inner(tp: Any) -> Any | None:
     return None
 
 
-def compile_check(tp: Any, meta: Mapping[str, Any], record: type, check_json: JsonCheck,
-                  default_max_items: int, default_max_text: int, ident: re.Pattern[str]) -> Check:
+def compile_check(
+    tp: Any,
+    meta: Mapping[str, Any],
+    record: type,
+    check_json: JsonCheck,
+    default_max_items: int,
+    default_max_text: int,
+    ident: re.Pattern[str],
+) -> Check:
     """The compiled form of ``check_value(value, tp, meta, path)`` (same rules, same order)."""
 
     def sub(inner_tp: Any) -> Check:
@@ -84,8 +91,9 @@ def compile_check(tp: Any, meta: Mapping[str, Any], record: type, check_json: Js
     return _fail
 
 
-def _tuple_check(shape: tuple[Any, ...], meta: Mapping[str, Any], sub: Callable[[Any], Check],
-                 default_max_items: int) -> Check:
+def _tuple_check(
+    shape: tuple[Any, ...], meta: Mapping[str, Any], sub: Callable[[Any], Check], default_max_items: int
+) -> Check:
     hi, lo = meta.get("max_items", default_max_items), meta.get("min_items", 0)
     if len(shape) == 2 and shape[1] is Ellipsis:
         item = sub(shape[0])
@@ -114,8 +122,11 @@ def _number_check(tp: type, meta: Mapping[str, Any]) -> Check:
         if isinstance(v, bool) or not isinstance(v, int | float) or (not is_float and not isinstance(v, int)):
             raise Invalid
         out = float(v) if is_float else int(v)
-        if (is_float and finite and not math.isfinite(out)) or (lo is not None and out < lo) or (
-                hi is not None and out > hi):
+        if (
+            (is_float and finite and not math.isfinite(out))
+            or (lo is not None and out < lo)
+            or (hi is not None and out > hi)
+        ):
             raise Invalid
         return out
 
@@ -126,8 +137,12 @@ def _text_check(meta: Mapping[str, Any], default_max_text: int, ident: re.Patter
     max_len, choices, is_ident = meta.get("max_len", default_max_text), meta.get("choices", ()), meta.get("ident")
 
     def text(v: Any) -> Any:
-        if not isinstance(v, str) or len(v) > max_len or (choices and v not in choices) or (
-                is_ident and not ident.match(v)):
+        if (
+            not isinstance(v, str)
+            or len(v) > max_len
+            or (choices and v not in choices)
+            or (is_ident and not ident.match(v))
+        ):
             raise Invalid
         return v
 
@@ -157,6 +172,7 @@ def compile_from_json(tp: Any, record: type) -> Check:
 
         return fixed
     if isinstance(tp, type) and issubclass(tp, record):
+
         def nested(v: Any) -> Any:
             if not isinstance(v, dict):
                 raise Invalid

@@ -27,16 +27,29 @@ def prepare(cfg: RunConfig) -> tuple[RunConfig, list[ProcSpec]]:
     if mode == "save":
         target = str(Path(cfg.rerun.target).resolve())
         merge.clear_parts(target)
-        print(f"[up] rerun: each process saves into {merge.parts_dir(target)}/, merged into {target} at the end",
-              flush=True)
+        print(
+            f"[up] rerun: each process saves into {merge.parts_dir(target)}/, merged into {target} at the end",
+            flush=True,
+        )
         return dataclasses.replace(cfg, rerun=dataclasses.replace(cfg.rerun, mode="save", target=target)), []
     if mode != "serve":
         return cfg, []
     grpc_port, web_port = cfg.rerun.grpc_port, cfg.rerun.web_port  # bound by the viewer process itself
     url = grpc_url(grpc_port)
-    viewer = ProcSpec("viewer", module_argv("commcp_runtime.viz.serve", "--run", cfg.run, "--grpc-port",
-                                            str(grpc_port), "--web-port", str(web_port), "--robots",
-                                            ",".join(f"r{i}" for i in range(cfg.robots.count))))
+    viewer = ProcSpec(
+        "viewer",
+        module_argv(
+            "commcp_runtime.viz.serve",
+            "--run",
+            cfg.run,
+            "--grpc-port",
+            str(grpc_port),
+            "--web-port",
+            str(web_port),
+            "--robots",
+            ",".join(f"r{i}" for i in range(cfg.robots.count)),
+        ),
+    )
     print(f"[up] rerun: open {web_url(web_port, url)} in a browser (or `rerun {url}`)", flush=True)
     return dataclasses.replace(cfg, rerun=dataclasses.replace(cfg.rerun, mode="connect", target=url)), [viewer]
 
@@ -49,5 +62,8 @@ def finish(cfg: RunConfig) -> None:
     out = merge.merge_parts(cfg.rerun.target, cfg.run)
     if out is not None:
         size = out.stat().st_size / 1e6
-        print(f"[up] rerun: wrote {out} ({size:.1f} MB, merged in {time.perf_counter() - start:.2f} s); "
-              f"view it with `rerun {out}`", flush=True)
+        print(
+            f"[up] rerun: wrote {out} ({size:.1f} MB, merged in {time.perf_counter() - start:.2f} s); "
+            f"view it with `rerun {out}`",
+            flush=True,
+        )

@@ -66,8 +66,7 @@ def merge_parts(target: str | Path, run: str) -> Path | None:
             log.warning("rerun: no `rerun` CLI found; merging in Python (the default blueprint is not kept)")
             merge_python(parts, out, run)
     except (OSError, RuntimeError, subprocess.TimeoutExpired, ValueError) as exc:
-        log.warning("rerun: merging %d parts into %s failed (%s); the parts stay in %s", len(parts), out, exc,
-                    folder)
+        log.warning("rerun: merging %d parts into %s failed (%s); the parts stay in %s", len(parts), out, exc, folder)
         return None
     shutil.rmtree(folder, ignore_errors=True)
     return out

@@ -28,8 +28,9 @@ def web_url(web_port: int, grpc: str, host: str = "127.0.0.1") -> str:
 
 
 def parse(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m commcp_runtime.viz.serve",
-                                description="Rerun gRPC server + web viewer for one CommCP run")
+    p = argparse.ArgumentParser(
+        prog="python -m commcp_runtime.viz.serve", description="Rerun gRPC server + web viewer for one CommCP run"
+    )
     p.add_argument("--run", default="run0", help="run id (the recording id)")
     p.add_argument("--grpc-port", type=int, default=9876, help="gRPC port the processes log into")
     p.add_argument("--web-port", type=int, default=9090, help="HTTP port of the web viewer")
@@ -54,8 +55,9 @@ def serve(args: argparse.Namespace, stop: threading.Event) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    logging.basicConfig(level="INFO", format="%(asctime)s %(levelname).1s viewer %(name)s: %(message)s",
-                        datefmt="%H:%M:%S")
+    logging.basicConfig(
+        level="INFO", format="%(asctime)s %(levelname).1s viewer %(name)s: %(message)s", datefmt="%H:%M:%S"
+    )
     args = parse(argv)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):

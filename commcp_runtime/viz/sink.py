@@ -80,8 +80,15 @@ class RerunSink:
 
     enabled = True
 
-    def __init__(self, mode: str, target: str, run: str, process: str,
-                 blueprint: BlueprintFactory | None = None, queue_size: int = QUEUE_SIZE) -> None:
+    def __init__(
+        self,
+        mode: str,
+        target: str,
+        run: str,
+        process: str,
+        blueprint: BlueprintFactory | None = None,
+        queue_size: int = QUEUE_SIZE,
+    ) -> None:
         self.mode, self.target, self.run, self.process = mode, target, run, process
         self.blueprint = blueprint
         self.dropped = 0
@@ -120,8 +127,12 @@ class RerunSink:
         if self._thread.is_alive():
             log.warning("rerun: %s did not finish logging within %.0f s", self.process, CLOSE_TIMEOUT_S)
         if self.dropped:
-            log.warning("rerun: %s dropped %d of %d log jobs (queue full)", self.process, self.dropped,
-                        self.dropped + self.logged)
+            log.warning(
+                "rerun: %s dropped %d of %d log jobs (queue full)",
+                self.process,
+                self.dropped,
+                self.dropped + self.logged,
+            )
 
     # --- worker thread ----------------------------------------------------------------------
 
@@ -161,14 +172,16 @@ class RerunSink:
             else:
                 url = self.target or DEFAULT_URL
                 if not reachable(url, CONNECT_WAIT_S):
-                    log.warning("rerun: no viewer at %s after %.0f s; %s logs nothing", url, CONNECT_WAIT_S,
-                                self.process)
+                    log.warning(
+                        "rerun: no viewer at %s after %.0f s; %s logs nothing", url, CONNECT_WAIT_S, self.process
+                    )
                     return None
                 rec.connect_grpc(url, default_blueprint=blueprint)
             return rec
         except Exception as exc:
-            log.warning("rerun: %s logs nothing (%s %s: %s: %s)", self.process, self.mode, self.target,
-                        type(exc).__name__, exc)
+            log.warning(
+                "rerun: %s logs nothing (%s %s: %s: %s)", self.process, self.mode, self.target, type(exc).__name__, exc
+            )
             return None
 
     def _finish(self, rec: RecordingStream) -> None:
@@ -225,6 +238,7 @@ def open_sink(cfg: RerunConfig, run: str, process: str, blueprint: BlueprintFact
         return NullSink()
     target = cfg.target
     if cfg.mode == "serve":
-        log.warning("rerun: mode serve is for `commcp up`/`commcp demo`; %s connects to %s", process,
-                    target or DEFAULT_URL)
+        log.warning(
+            "rerun: mode serve is for `commcp up`/`commcp demo`; %s connects to %s", process, target or DEFAULT_URL
+        )
     return RerunSink("save" if cfg.mode == "save" else "connect", target, run, process, blueprint)

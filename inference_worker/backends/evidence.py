@@ -95,8 +95,9 @@ def parse_view(context: dict[str, Any], min_pixels: int) -> View:
     pixels = context.get("image_pixels", DEFAULT_IMAGE_PIXELS)
     if not isinstance(pixels, int) or pixels <= 0:
         raise CommCPError(f"oracle context: image_pixels must be a positive integer, got {pixels!r}")
-    return View(question, _objects(context, "visible", min_pixels, True),
-                _objects(context, "seen", min_pixels, False), pixels)
+    return View(
+        question, _objects(context, "visible", min_pixels, True), _objects(context, "seen", min_pixels, False), pixels
+    )
 
 
 def question_evidence(view: View, params: StandInParams) -> Evidence:

@@ -168,9 +168,7 @@ class OracleBackend:
         kind = context.get("kind") if isinstance(context, dict) else None
         handler = self._kinds.get(str(kind))
         if handler is None:
-            raise CommCPError(
-                f"oracle context needs 'kind', one of {sorted(self._kinds)}; got {kind!r}"
-            )
+            raise CommCPError(f"oracle context needs 'kind', one of {sorted(self._kinds)}; got {kind!r}")
         return handler(context, options)
 
     def _choice(self, item: ChoiceItem) -> list[float]:
@@ -182,8 +180,7 @@ class OracleBackend:
         """The reported probabilities for one query (see :func:`standin.observe`)."""
         if truth.fixed is not None:
             return list(truth.fixed)
-        return observe(n, truth.index, truth.strength, truth.seed, truth.confuser, truth.bias,
-                       truth.overconfidence)
+        return observe(n, truth.index, truth.strength, truth.seed, truth.confuser, truth.bias, truth.overconfidence)
 
     # ---- kinds ---------------------------------------------------------------------
 
@@ -202,11 +199,15 @@ class OracleBackend:
             return Truth(None, "The view does not show the evidence for this question.")
         confuser = answer_confuser(q, index, ev.value or "")
         yes = q["qtype"] == "existence"
-        return Truth(index, f"The view suggests: {ev.value} (option {options[index]}, quality {ev.quality:.2f}).",
-                     strength=p.vlm_signal * ev.quality,
-                     seed=content_seed("answer", q.get("qid"), q.get("text"), ev.instances),
-                     confuser=confuser, bias=p.existence_yes_bias if yes else p.vlm_confusion_bias,
-                     overconfidence=p.vlm_overconfidence)
+        return Truth(
+            index,
+            f"The view suggests: {ev.value} (option {options[index]}, quality {ev.quality:.2f}).",
+            strength=p.vlm_signal * ev.quality,
+            seed=content_seed("answer", q.get("qid"), q.get("text"), ev.instances),
+            confuser=confuser,
+            bias=p.existence_yes_bias if yes else p.vlm_confusion_bias,
+            overconfidence=p.vlm_overconfidence,
+        )
 
     def _view_relevance(self, context: dict[str, Any], options: tuple[str, ...]) -> Truth:
         _, ev = self.evidence(context)
@@ -215,8 +216,9 @@ class OracleBackend:
         index = _option(options, "Yes", "view_relevance")
         report = [1.0 - yes] * len(options)
         report[index] = yes
-        return Truth(index if yes >= 0.5 else None, f"The view's evidence has quality {quality:.2f}.",
-                     fixed=tuple(report))
+        return Truth(
+            index if yes >= 0.5 else None, f"The view's evidence has quality {quality:.2f}.", fixed=tuple(report)
+        )
 
     def _explore_worth(self, context: dict[str, Any], options: tuple[str, ...]) -> Truth:
         view = parse_view(context, self.params.min_pixels)
@@ -224,11 +226,13 @@ class OracleBackend:
         related = sorted(o["instance_id"] for o in view.visible if _related(o["category"], targets) in ("A", "B"))
         label = "Yes" if related else "No"
         names = sorted({o["category"] for o in view.visible if o["instance_id"] in related})
-        return Truth(_option(options, label, "explore_worth"),
-                     f"Related objects in view: {', '.join(names) or 'none'}.",
-                     strength=self.params.vlm_signal,
-                     seed=content_seed("explore_worth", view.question.get("qid"), related),
-                     overconfidence=self.params.vlm_overconfidence)
+        return Truth(
+            _option(options, label, "explore_worth"),
+            f"Related objects in view: {', '.join(names) or 'none'}.",
+            strength=self.params.vlm_signal,
+            seed=content_seed("explore_worth", view.question.get("qid"), related),
+            overconfidence=self.params.vlm_overconfidence,
+        )
 
     def _direction(self, context: dict[str, Any], options: tuple[str, ...]) -> Truth:
         view = parse_view(context, self.params.min_pixels)
@@ -243,12 +247,20 @@ class OracleBackend:
         if max(scores) <= 0:
             return Truth(None, "No drawn direction shows anything related to the targets.")
         best = int(np.argmax(scores))
-        marks = [(round(float(by_letter[o.strip().lower()].get("x", 0.0)), 1),
-                  round(float(by_letter[o.strip().lower()].get("y", 0.0)), 1)) for o in options]
-        return Truth(best, f"Direction {options[best]} leads toward the targets.",
-                     strength=self.params.vlm_signal,
-                     seed=content_seed("direction", view.question.get("qid"), marks, scores),
-                     overconfidence=self.params.vlm_overconfidence)
+        marks = [
+            (
+                round(float(by_letter[o.strip().lower()].get("x", 0.0)), 1),
+                round(float(by_letter[o.strip().lower()].get("y", 0.0)), 1),
+            )
+            for o in options
+        ]
+        return Truth(
+            best,
+            f"Direction {options[best]} leads toward the targets.",
+            strength=self.params.vlm_signal,
+            seed=content_seed("direction", view.question.get("qid"), marks, scores),
+            overconfidence=self.params.vlm_overconfidence,
+        )
 
     def _point_score(self, point: dict[str, Any], view: View) -> float:
         x, y = float(point.get("x", math.nan)), float(point.get("y", math.nan))
@@ -275,9 +287,15 @@ class OracleBackend:
         over = _option(options, "B", "object_relevance") if letter == "C" else None
         text = f"The observed {category} {RELATION_WORDS[letter]} the target {target}: {letter}."
         pair = (canonical_category(category), sorted(canonical_category(t) for t in targets))
-        return Truth(_option(options, letter, "object_relevance"), text, strength=p.llm_signal,
-                     seed=content_seed("object_relevance", *pair), confuser=over, bias=p.llm_relevance_bias,
-                     overconfidence=p.llm_overconfidence)
+        return Truth(
+            _option(options, letter, "object_relevance"),
+            text,
+            strength=p.llm_signal,
+            seed=content_seed("object_relevance", *pair),
+            confuser=over,
+            bias=p.llm_relevance_bias,
+            overconfidence=p.llm_overconfidence,
+        )
 
 
 def _implied_options(context: dict[str, Any]) -> tuple[str, ...]:
@@ -293,5 +311,3 @@ def _implied_options(context: dict[str, Any]) -> tuple[str, ...]:
         choices = field(question, "choices", list, "question")
         return tuple(chr(ord("A") + i) for i in range(len(choices)))
     return ("A", "B", "C", "D")
-
-

@@ -138,8 +138,15 @@ def sighting_quality(pixels: int, image_pixels: int, pixel_scale: float) -> floa
     return 1.0 - math.exp(-(pixels / image_pixels) / pixel_scale)
 
 
-def observe(n: int, true_index: int | None, strength: float, seed: int, confuser: int | None = None,
-            bias: float = 0.0, overconfidence: float = 1.0) -> list[float]:
+def observe(
+    n: int,
+    true_index: int | None,
+    strength: float,
+    seed: int,
+    confuser: int | None = None,
+    bias: float = 0.0,
+    overconfidence: float = 1.0,
+) -> list[float]:
     """The reported probabilities of the observer model (see the module docstring).
 
     ``strength`` is ``signal · q``; with ``strength == 0`` (or no true option) the report

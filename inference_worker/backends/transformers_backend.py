@@ -216,9 +216,7 @@ class TransformersBackend:
     def prompt_text(self, messages: tuple[Message, ...], with_image: bool = False) -> str:
         """The chat prompt ending with the assistant's generation prompt."""
         if self.vision:
-            chat: list[dict[str, Any]] = [
-                {"role": r, "content": [{"type": "text", "text": c}]} for r, c in messages
-            ]
+            chat: list[dict[str, Any]] = [{"role": r, "content": [{"type": "text", "text": c}]} for r, c in messages]
             if with_image:
                 last_user = max(i for i, (r, _) in enumerate(messages) if r == "user")
                 chat[last_user]["content"].insert(0, {"type": "image"})
@@ -273,14 +271,10 @@ class TransformersBackend:
         if self.vision:
             return [self._vision_choice(item) for item in items]
         prompts = [self.prompt_text(item.messages) for item in items]
-        option_ids = [
-            self.option_token_ids(p, it.options) for p, it in zip(prompts, items, strict=True)
-        ]
+        option_ids = [self.option_token_ids(p, it.options) for p, it in zip(prompts, items, strict=True)]
         batch = self._left_pad([self._encode(p) for p in prompts])
         with self._lock, torch.inference_mode():
-            out = self.model(
-                input_ids=batch.ids, attention_mask=batch.mask, position_ids=batch.positions
-            )
+            out = self.model(input_ids=batch.ids, attention_mask=batch.mask, position_ids=batch.positions)
             last = out.logits[:, -1, :].float().cpu()
         return [_softmax_at(last[row], ids) for row, ids in enumerate(option_ids)]
 

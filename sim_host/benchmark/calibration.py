@@ -60,20 +60,26 @@ def _candidates(scene: Scene, target: str) -> dict[str, list[CalibrationPair]]:
     out: dict[str, list[CalibrationPair]] = {k: [] for k in OPTIONS}
     for obj in scene.objects:
         rel = hh.relation(obj.category, target)
-        label = "A" if rel == "A" else "B" if rel == "B" and obj.room in near else (
-            "C" if rel == "C" and obj.room not in near else "")
+        label = (
+            "A"
+            if rel == "A"
+            else "B"
+            if rel == "B" and obj.room in near
+            else ("C" if rel == "C" and obj.room not in near else "")
+        )
         if label:
-            out[label].append(CalibrationPair(scene.scene_id, target, obj.instance_id,
-                                              obj.category, obj.colour, obj.room, label))
+            out[label].append(
+                CalibrationPair(scene.scene_id, target, obj.instance_id, obj.category, obj.colour, obj.room, label)
+            )
     for part in _structure(scene):
         if hh.relation(part, target) == "D":
-            out["D"] += [CalibrationPair(scene.scene_id, target, 0, part, "", r.name, "D")
-                         for r in scene.rooms]
+            out["D"] += [CalibrationPair(scene.scene_id, target, 0, part, "", r.name, "D") for r in scene.rooms]
     return out
 
 
-def scene_pairs(scene: Scene, questions: list[tuple[QuestionSpec, str]],
-                rng: np.random.Generator, per_option: int = 2) -> list[CalibrationPair]:
+def scene_pairs(
+    scene: Scene, questions: list[tuple[QuestionSpec, str]], rng: np.random.Generator, per_option: int = 2
+) -> list[CalibrationPair]:
     """Up to ``per_option`` pairs per option for each question target present in the scene."""
     present = {o.category for o in scene.objects}
     targets = sorted({c for spec, _ in questions for c in spec.target_categories} & present)
@@ -97,10 +103,12 @@ def balance(pairs: list[CalibrationPair], rng: np.random.Generator) -> list[Cali
 
 
 def save_pairs(pairs: list[CalibrationPair], path: Path) -> None:
-    data = {"format": PAIRS_FORMAT, "options": {"A": "same category",
-            "B": "nearby co-occurring", "C": "unrelated", "D": "structural / common"},
-            "counts": dict(sorted(Counter(p.option for p in pairs).items())),
-            "pairs": [asdict(p) for p in pairs]}
+    data = {
+        "format": PAIRS_FORMAT,
+        "options": {"A": "same category", "B": "nearby co-occurring", "C": "unrelated", "D": "structural / common"},
+        "counts": dict(sorted(Counter(p.option for p in pairs).items())),
+        "pairs": [asdict(p) for p in pairs],
+    }
     path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
 
 

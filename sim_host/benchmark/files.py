@@ -58,8 +58,7 @@ def _seeds(rng: np.random.Generator, split: int) -> Iterator[int]:
             yield scene_seed
 
 
-def _scene_and_questions(scene_seed: int, size: str,
-                         progress: Progress) -> tuple[Scene, list[Question]] | None:
+def _scene_and_questions(scene_seed: int, size: str, progress: Progress) -> tuple[Scene, list[Question]] | None:
     """The scene and its questions, or None (reported) if either cannot be made."""
     try:
         scene = generate_scene(scene_seed, size)
@@ -75,16 +74,27 @@ def _scene_and_questions(scene_seed: int, size: str,
 
 
 def question_to_dict(spec: QuestionSpec, letter: str) -> dict[str, Any]:
-    return {"qid": spec.qid, "owner": spec.owner, "qtype": spec.qtype, "text": spec.text,
-            "choices": list(spec.choices), "target_categories": list(spec.target_categories),
-            "evidence_ids": list(spec.evidence_ids), "attribute": spec.attribute,
-            "room": spec.room, "answer": letter}
+    return {
+        "qid": spec.qid,
+        "owner": spec.owner,
+        "qtype": spec.qtype,
+        "text": spec.text,
+        "choices": list(spec.choices),
+        "target_categories": list(spec.target_categories),
+        "evidence_ids": list(spec.evidence_ids),
+        "attribute": spec.attribute,
+        "room": spec.room,
+        "answer": letter,
+    }
 
 
 def save_questions(path: Path, scene: Scene, questions: list[Question]) -> None:
-    data = {"format": QUESTIONS_FORMAT, "scene_id": scene.scene_id,
-            "scene_file": path.name.replace(".questions.json", ".json"),
-            "questions": [question_to_dict(s, a) for s, a in questions]}
+    data = {
+        "format": QUESTIONS_FORMAT,
+        "scene_id": scene.scene_id,
+        "scene_file": path.name.replace(".questions.json", ".json"),
+        "questions": [question_to_dict(s, a) for s, a in questions],
+    }
     path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
 
 
@@ -136,11 +146,11 @@ def write_split(out: Path, split: str, count: int, seed: int, progress: Progress
         save_scene(scene, folder / f"{name}.json")
         save_questions(folder / f"{name}.questions.json", scene, questions)
         if split == "calibration":
-            pairs += scene_pairs(scene, questions,
-                                 np.random.default_rng([scene_seed, PAIR_STREAM]))
+            pairs += scene_pairs(scene, questions, np.random.default_rng([scene_seed, PAIR_STREAM]))
         written += 1
-        progress(f"[{split} {written}/{count}] {name} {scene.scene_id} "
-                 f"{scene.area_m2:.1f} m2, {len(scene.rooms)} rooms, {len(questions)} questions")
+        progress(
+            f"[{split} {written}/{count}] {name} {scene.scene_id} "
+            f"{scene.area_m2:.1f} m2, {len(scene.rooms)} rooms, {len(questions)} questions"
+        )
     if split == "calibration":
-        save_pairs(balance(pairs, np.random.default_rng([seed, BALANCE_STREAM])),
-                   folder / "pairs.json")
+        save_pairs(balance(pairs, np.random.default_rng([seed, BALANCE_STREAM])), folder / "pairs.json")

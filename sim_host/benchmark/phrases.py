@@ -16,8 +16,7 @@ from collections.abc import Sequence
 
 from sim_host.world.model import Scene, SceneObject
 
-_IRREGULAR = {"knife": "knives", "shelf": "shelves", "shoes": "shoes", "clothes": "clothes",
-              "keys": "keys"}
+_IRREGULAR = {"knife": "knives", "shelf": "shelves", "shoes": "shoes", "clothes": "clothes", "keys": "keys"}
 
 
 def plural(category: str) -> str:
@@ -51,8 +50,7 @@ def _host_category(scene: Scene, obj: SceneObject) -> str:
     return scene.object(obj.host).category if obj.host else ""
 
 
-def subject_phrase(scene: Scene, obj: SceneObject, scope: Sequence[SceneObject],
-                   allow_colour: bool) -> str | None:
+def subject_phrase(scene: Scene, obj: SceneObject, scope: Sequence[SceneObject], allow_colour: bool) -> str | None:
     """A phrase naming ``obj`` alone among ``scope`` (which holds it), or None."""
     same = [o for o in scope if o.category == obj.category]
     if len(same) == 1:

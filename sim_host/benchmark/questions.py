@@ -51,8 +51,7 @@ from sim_host.benchmark.phrases import article, plural, room_phrase, subject_phr
 from sim_host.world.model import Scene, SceneObject
 
 QUESTIONS_PER_SCENE = 12
-ATTRIBUTE_OF = dict(zip(QUESTION_TYPES, ("room", "colour", "count", "exists", "state"),
-                        strict=True))
+ATTRIBUTE_OF = dict(zip(QUESTION_TYPES, ("room", "colour", "count", "exists", "state"), strict=True))
 # Mass nouns and sets: "how many" reads badly for them.
 NOT_COUNTED = frozenset({"clothes", "toilet paper", "detergent", "soap", "keys", "shoes"})
 YES_NO = ("Yes", "No")
@@ -102,8 +101,9 @@ def _location(scene: Scene, rng: np.random.Generator) -> list[Draft]:
         likely = [r.name for r in scene.rooms if r.room_type in usual]
         rest = [r.name for r in scene.rooms if r.room_type not in usual]
         choices, answer = _four(obj.room, _ordered([likely, rest], rng, obj.room), rng)
-        drafts.append(Draft("location", f"Where is the {phrase}?", choices, answer,
-                            (obj.category,), (obj.instance_id,)))
+        drafts.append(
+            Draft("location", f"Where is the {phrase}?", choices, answer, (obj.category,), (obj.instance_id,))
+        )
     return drafts
 
 
@@ -126,8 +126,7 @@ def _identification(scene: Scene, rng: np.random.Generator) -> list[Draft]:
         others = _ordered([elsewhere, palette, list(hh.COLOURS)], rng, obj.colour)
         choices, answer = _four(obj.colour, others, rng)
         text = f"What colour is the {phrase} in {room_phrase(obj.room)}?"
-        drafts.append(Draft("identification", text, choices, answer, (obj.category,),
-                            (obj.instance_id,)))
+        drafts.append(Draft("identification", text, choices, answer, (obj.category,), (obj.instance_id,)))
     return drafts
 
 
@@ -142,16 +141,14 @@ def _counting(scene: Scene, rng: np.random.Generator) -> list[Draft]:
         start = int(rng.integers(max(0, n - 3), n + 1))
         choices = tuple(str(v) for v in range(start, start + 4))
         text = f"How many {plural(category)} are there in {room_phrase(room)}?"
-        drafts.append(Draft("counting", text, choices, n - start, (category,), tuple(ids),
-                            room))
+        drafts.append(Draft("counting", text, choices, n - start, (category,), tuple(ids), room))
     drafts = [drafts[i] for i in rng.permutation(len(drafts))]
     # Counts of two or more first: "how many wardrobes" with one wardrobe is dull.
     return sorted(drafts, key=lambda d: len(d.evidence_ids) < 2)
 
 
 def _large_furniture(scene: Scene, room: str) -> list[SceneObject]:
-    furniture = [o for o in scene.objects if o.room == room and not o.host
-                 and o.category in hh.FURNITURE]
+    furniture = [o for o in scene.objects if o.room == room and not o.host and o.category in hh.FURNITURE]
     return sorted(furniture, key=lambda o: (-o.size[0] * o.size[1], o.instance_id))[:4]
 
 
@@ -161,8 +158,7 @@ def _existence(scene: Scene, rng: np.random.Generator) -> list[Draft]:
     for room in scene.rooms:
         present = {o.category for o in scene.objects if o.room == room.name}
         for category in sorted(present):
-            ids = tuple(o.instance_id for o in scene.objects
-                        if o.room == room.name and o.category == category)
+            ids = tuple(o.instance_id for o in scene.objects if o.room == room.name and o.category == category)
             yes.append(_exists_draft(category, room.name, 0, ids))
         evidence = tuple(o.instance_id for o in _large_furniture(scene, room.name))
         if len(evidence) < 2:
@@ -173,7 +169,7 @@ def _existence(scene: Scene, rng: np.random.Generator) -> list[Draft]:
     yes = [yes[i] for i in rng.permutation(len(yes))]
     no = [no[i] for i in rng.permutation(len(no))]
     pairs = [d for pair in zip(yes, no, strict=False) for d in pair]
-    return [*pairs, *yes[len(pairs) // 2:], *no[len(pairs) // 2:]]
+    return [*pairs, *yes[len(pairs) // 2 :], *no[len(pairs) // 2 :]]
 
 
 def _exists_draft(category: str, room: str, answer: int, evidence: tuple[int, ...]) -> Draft:
@@ -192,14 +188,16 @@ def _state(scene: Scene, rng: np.random.Generator) -> list[Draft]:
         if phrase is None:
             continue
         text = f"Is the {phrase} in {room_phrase(obj.room)} {pair[0]} or {pair[1]}?"
-        drafts.append(Draft("state", text, pair, pair.index(obj.state), (obj.category,),
-                            (obj.instance_id,)))
+        drafts.append(Draft("state", text, pair, pair.index(obj.state), (obj.category,), (obj.instance_id,)))
     return drafts
 
 
 _BUILDERS: dict[str, Callable[[Scene, np.random.Generator], list[Draft]]] = {
-    "location": _location, "identification": _identification, "counting": _counting,
-    "existence": _existence, "state": _state,
+    "location": _location,
+    "identification": _identification,
+    "counting": _counting,
+    "existence": _existence,
+    "state": _state,
 }
 _SHUFFLED = frozenset({"location", "identification", "state"})
 
@@ -237,23 +235,28 @@ def _pick(pools: dict[str, list[Draft]], order: list[str], count: int) -> list[D
     return picked
 
 
-def generate_questions(scene: Scene, rng: np.random.Generator,
-                       count: int = QUESTIONS_PER_SCENE) -> list[Question]:
+def generate_questions(scene: Scene, rng: np.random.Generator, count: int = QUESTIONS_PER_SCENE) -> list[Question]:
     """``count`` questions about ``scene`` with their correct letters (see module doc)."""
     pools = _pools(scene, rng)
     order = [QUESTION_TYPES[i] for i in rng.permutation(len(QUESTION_TYPES))]
     drafts = _pick(pools, order, count)
     if len(drafts) < count:
-        raise CommCPError(f"scene {scene.scene_id}: only {len(drafts)} distinct questions "
-                          f"can be asked, {count} wanted")
+        raise CommCPError(f"scene {scene.scene_id}: only {len(drafts)} distinct questions can be asked, {count} wanted")
     return [_finish(scene, i, d) for i, d in enumerate(drafts)]
 
 
 def _finish(scene: Scene, index: int, draft: Draft) -> Question:
     spec = QuestionSpec(
-        qid=f"{scene.scene_id}-q{index:02d}", owner=f"r{index // 3}", qtype=draft.qtype,
-        text=draft.text, choices=draft.choices, target_categories=draft.target_categories,
-        evidence_ids=draft.evidence_ids, attribute=ATTRIBUTE_OF[draft.qtype], room=draft.room)
+        qid=f"{scene.scene_id}-q{index:02d}",
+        owner=f"r{index // 3}",
+        qtype=draft.qtype,
+        text=draft.text,
+        choices=draft.choices,
+        target_categories=draft.target_categories,
+        evidence_ids=draft.evidence_ids,
+        attribute=ATTRIBUTE_OF[draft.qtype],
+        room=draft.room,
+    )
     return spec, LETTERS[draft.answer]
 
 

@@ -18,8 +18,10 @@ _LOCATION = re.compile(r"^Where is the (?P<subject>[a-z ]+)\?$")
 _IDENTIFY = re.compile(r"^What colour is the (?P<subject>[a-z ]+) in (?P<room>[a-z0-9 ]+)\?$")
 _COUNT = re.compile(r"^How many (?P<plural>[a-z ]+) are there in (?P<room>[a-z0-9 ]+)\?$")
 _EXISTS = re.compile(r"^Is there an? (?P<category>[a-z ]+) in (?P<room>[a-z0-9 ]+)\?$")
-_STATE = re.compile(r"^Is the (?P<subject>[a-z ]+) in (?P<room>[a-z0-9 ]+) "
-                    r"(?P<first>[a-z]+) or (?P<second>[a-z]+)\?$")
+_STATE = re.compile(
+    r"^Is the (?P<subject>[a-z ]+) in (?P<room>[a-z0-9 ]+) "
+    r"(?P<first>[a-z]+) or (?P<second>[a-z]+)\?$"
+)
 
 
 class CheckFailure(AssertionError):
@@ -43,8 +45,7 @@ def _names(scene: Scene, obj: SceneObject) -> set[str]:
 
 
 def _the_one(scene: Scene, subject: str, room: str | None) -> SceneObject:
-    fits = [o for o in scene.objects
-            if (room is None or o.room == room) and subject in _names(scene, o)]
+    fits = [o for o in scene.objects if (room is None or o.room == room) and subject in _names(scene, o)]
     if len(fits) != 1:
         raise CheckFailure(f"{subject!r} in {room or 'the scene'} fits {len(fits)} objects")
     return fits[0]
@@ -59,8 +60,7 @@ def _match(text: str, pattern: re.Pattern[str]) -> re.Match[str]:
 
 def _single(scene: Scene, spec: QuestionSpec, obj: SceneObject) -> None:
     if spec.evidence_ids != (obj.instance_id,):
-        raise CheckFailure(f"{spec.qid}: evidence {spec.evidence_ids} is not the subject "
-                           f"{obj.instance_id}")
+        raise CheckFailure(f"{spec.qid}: evidence {spec.evidence_ids} is not the subject {obj.instance_id}")
 
 
 def true_value(scene: Scene, spec: QuestionSpec) -> str:
@@ -91,8 +91,14 @@ def true_value(scene: Scene, spec: QuestionSpec) -> str:
 
 def _plurals(category: str) -> set[str]:
     """Spellings a plural of ``category`` may take (a superset is fine: names differ)."""
-    return {category, category + "s", category + "es", category[:-1] + "ies",
-            category[:-2] + "ves", category[:-1] + "ves"}
+    return {
+        category,
+        category + "s",
+        category + "es",
+        category[:-1] + "ies",
+        category[:-2] + "ves",
+        category[:-1] + "ves",
+    }
 
 
 def _count(scene: Scene, spec: QuestionSpec) -> str:

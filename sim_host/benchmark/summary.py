@@ -39,14 +39,25 @@ def summarize_split(folder: Path) -> dict[str, Any]:
         types.update(s.qtype for s, _ in questions)
         letters.update(a for _, a in questions)
         buckets[area_bucket(scene.area_m2)] += 1
-        scenes.append({"file": path.name, "scene_id": scene.scene_id, "seed": scene.seed,
-                       "area_m2": scene.area_m2, "rooms": len(scene.rooms),
-                       "objects": len(scene.objects), "questions": len(questions)})
+        scenes.append(
+            {
+                "file": path.name,
+                "scene_id": scene.scene_id,
+                "seed": scene.seed,
+                "area_m2": scene.area_m2,
+                "rooms": len(scene.rooms),
+                "objects": len(scene.objects),
+                "questions": len(questions),
+            }
+        )
     out: dict[str, Any] = {
-        "scenes": len(scenes), "questions": sum(types.values()),
+        "scenes": len(scenes),
+        "questions": sum(types.values()),
         "question_types": {t: types[t] for t in QUESTION_TYPES},
         "answers": {k: letters[k] for k in LETTERS},
-        "area_buckets_m2": {b: buckets[b] for b in BUCKETS}, "scene_list": scenes}
+        "area_buckets_m2": {b: buckets[b] for b in BUCKETS},
+        "scene_list": scenes,
+    }
     if (folder / "pairs.json").exists():
         pairs = Counter(p.option for p in load_pairs(folder / "pairs.json"))
         out["calibration_pairs"] = {k: pairs[k] for k in OPTIONS}
@@ -71,12 +82,15 @@ def render_markdown(summary: dict[str, Any]) -> str:
     lines = ["# MM-EQA benchmark", ""]
     for split, data in summary["splits"].items():
         lines += [f"## {split}: {data['scenes']} scenes, {data['questions']} questions", ""]
-        for title, key in (("area m2", "area_buckets_m2"), ("question type", "question_types"),
-                           ("correct letter", "answers"), ("pair option", "calibration_pairs")):
+        for title, key in (
+            ("area m2", "area_buckets_m2"),
+            ("question type", "question_types"),
+            ("correct letter", "answers"),
+            ("pair option", "calibration_pairs"),
+        ):
             if key in data:
                 head = " | ".join(data[key])
-                lines += [f"| {title} | {head} |", "|---" * (len(data[key]) + 1) + "|",
-                          _row("count", data[key]), ""]
+                lines += [f"| {title} | {head} |", "|---" * (len(data[key]) + 1) + "|", _row("count", data[key]), ""]
     return "\n".join(lines)
 
 

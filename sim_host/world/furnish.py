@@ -62,8 +62,7 @@ def _room_state(room: Room, plan: FloorPlan) -> _RoomState:
     interior = (x0 + half, y0 + half, x1 - half, y1 - half)
     spec = grid.GridSpec.covering(room.rect, GRID_CELL)
     wall_obstacles = grid.rasterize(spec, grid.wall_boxes(plan.walls))
-    free = grid.inside_rects(spec, [room.rect]) & ~grid.inflate(
-        wall_obstacles, ROBOT_RADIUS, GRID_CELL)
+    free = grid.inside_rects(spec, [room.rect]) & ~grid.inflate(wall_obstacles, ROBOT_RADIUS, GRID_CELL)
     keepouts: list[Rect] = []
     for door in plan.doors:
         if room.name in door.rooms:
@@ -76,20 +75,25 @@ def _room_state(room: Room, plan: FloorPlan) -> _RoomState:
     return _RoomState(room, interior, spec, free, wall_obstacles, keepouts)
 
 
-def _furnish_room(
-    rng: np.random.Generator, state: _RoomState, ids: Iterator[int]
-) -> Iterator[SceneObject]:
+def _furnish_room(rng: np.random.Generator, state: _RoomState, ids: Iterator[int]) -> Iterator[SceneObject]:
     # Required and large pieces first, while there is room for them.
-    specs = sorted(hh.furniture_for_room(state.room.room_type),
-                   key=lambda f: (-f.count[0], -f.size[0] * f.size[1]))
+    specs = sorted(hh.furniture_for_room(state.room.room_type), key=lambda f: (-f.count[0], -f.size[0] * f.size[1]))
     for spec in specs:
         for _ in range(int(rng.integers(spec.count[0], spec.count[1] + 1))):
             placed = _place_furniture(rng, state, spec)
             if placed is not None:
                 x, y, yaw = placed
-                yield _make_object(rng, next(ids), spec.category, spec.size, spec.colours,
-                                   spec.states, (x, y, spec.size[2] / 2.0), yaw,
-                                   state.room.name)
+                yield _make_object(
+                    rng,
+                    next(ids),
+                    spec.category,
+                    spec.size,
+                    spec.colours,
+                    spec.states,
+                    (x, y, spec.size[2] / 2.0),
+                    yaw,
+                    state.room.name,
+                )
 
 
 def _place_furniture(
@@ -103,15 +107,12 @@ def _place_furniture(
         else:
             pose = _free_pose(rng, state.interior, w, d)
             clearance = CLEARANCE_FREE
-        if pose is not None and _accept(state, (pose[0], pose[1], w / 2, d / 2, pose[2]),
-                                        clearance):
+        if pose is not None and _accept(state, (pose[0], pose[1], w / 2, d / 2, pose[2]), clearance):
             return pose
     return None
 
 
-def _wall_pose(
-    rng: np.random.Generator, interior: Rect, w: float, d: float
-) -> tuple[float, float, float] | None:
+def _wall_pose(rng: np.random.Generator, interior: Rect, w: float, d: float) -> tuple[float, float, float] | None:
     """Back against a random wall: yaw turns the piece's front (+y) into the room."""
     x0, y0, x1, y1 = interior
     side = int(rng.integers(4))  # south, north, west, east
@@ -129,9 +130,7 @@ def _wall_pose(
     return (x1 - d / 2 - gap, round((y0 + y1) / 2 + along, 2), _QUARTERS[1])
 
 
-def _free_pose(
-    rng: np.random.Generator, interior: Rect, w: float, d: float
-) -> tuple[float, float, float] | None:
+def _free_pose(rng: np.random.Generator, interior: Rect, w: float, d: float) -> tuple[float, float, float] | None:
     yaw = _QUARTERS[int(rng.integers(4))]
     hx, hy = _half_extents(w / 2, d / 2, yaw)
     x0, y0, x1, y1 = interior
@@ -159,8 +158,12 @@ def _overlaps(a: Rect, b: Rect) -> bool:
 
 def _inside(inner: Rect, outer: Rect) -> bool:
     eps = 1e-6
-    return (inner[0] >= outer[0] - eps and inner[1] >= outer[1] - eps
-            and inner[2] <= outer[2] + eps and inner[3] <= outer[3] + eps)
+    return (
+        inner[0] >= outer[0] - eps
+        and inner[1] >= outer[1] - eps
+        and inner[2] <= outer[2] + eps
+        and inner[3] <= outer[3] + eps
+    )
 
 
 def _accept(state: _RoomState, box: grid.Box2D, clearance: float) -> bool:
@@ -188,15 +191,23 @@ def _small_objects(
     on_top: list[Rect] = []  # host-local footprints already on the host's top
     for spec in hh.small_objects_for_host(host.category):
         for _ in range(int(rng.integers(spec.count[0], spec.count[1] + 1))):
-            local = _floor_spot(rng, state, host, spec) if spec.on_floor else \
-                _top_spot(rng, host, spec, on_top)
+            local = _floor_spot(rng, state, host, spec) if spec.on_floor else _top_spot(rng, host, spec, on_top)
             if local is None:
                 continue
             x, y = _to_world(host, local)
             z = spec.size[2] / 2.0 + (0.0 if spec.on_floor else host.size[2])
-            yield _make_object(rng, next(ids), spec.category, spec.size, spec.colours,
-                               spec.states, (x, y, round(z, 3)), host.yaw, state.room.name,
-                               host=host.instance_id)
+            yield _make_object(
+                rng,
+                next(ids),
+                spec.category,
+                spec.size,
+                spec.colours,
+                spec.states,
+                (x, y, round(z, 3)),
+                host.yaw,
+                state.room.name,
+                host=host.instance_id,
+            )
 
 
 def _to_world(host: SceneObject, local: tuple[float, float]) -> tuple[float, float]:
@@ -215,8 +226,7 @@ def _top_spot(
     for _ in range(ATTEMPTS // 2):
         u = round(float(rng.uniform(-room_u, room_u)), 2)
         v = round(float(rng.uniform(-room_v, room_v)), 2)
-        rect = (u - spec.size[0] / 2, v - spec.size[1] / 2,
-                u + spec.size[0] / 2, v + spec.size[1] / 2)
+        rect = (u - spec.size[0] / 2, v - spec.size[1] / 2, u + spec.size[0] / 2, v + spec.size[1] / 2)
         if not any(_overlaps(rect, other) for other in taken):
             taken.append(rect)
             return (u, v)
@@ -229,8 +239,11 @@ def _floor_spot(
     """A spot on the floor in front of or beside the host, in host-local coordinates."""
     w, d = spec.size[0], spec.size[1]
     gap = 0.03
-    fronts = [(0.0, (host.size[1] + d) / 2 + gap),
-              (-(host.size[0] + w) / 2 - gap, 0.0), ((host.size[0] + w) / 2 + gap, 0.0)]
+    fronts = [
+        (0.0, (host.size[1] + d) / 2 + gap),
+        (-(host.size[0] + w) / 2 - gap, 0.0),
+        ((host.size[0] + w) / 2 + gap, 0.0),
+    ]
     for index in rng.permutation(len(fronts)):
         local = fronts[int(index)]
         x, y = _to_world(host, local)
@@ -239,7 +252,8 @@ def _floor_spot(
             # Flat things (mats) may lie in walkways but not under furniture.
             footprint = _aabb(box)
             fits = _inside(footprint, state.interior) and not any(
-                _overlaps(_aabb(b), footprint) for b in state.obstacles)
+                _overlaps(_aabb(b), footprint) for b in state.obstacles
+            )
         else:
             fits = _accept(state, box, CLEARANCE_WALL)
         if fits:
@@ -262,5 +276,15 @@ def _make_object(
     colour = colours[int(rng.integers(len(colours)))]
     state = states[int(rng.integers(len(states)))] if states else ""
     x, y, z = position
-    return SceneObject(instance_id, category, colour, hh.COLOURS[colour],
-                       (round(x, 3), round(y, 3), round(z, 3)), size, yaw, room, state, host)
+    return SceneObject(
+        instance_id,
+        category,
+        colour,
+        hh.COLOURS[colour],
+        (round(x, 3), round(y, 3), round(z, 3)),
+        size,
+        yaw,
+        room,
+        state,
+        host,
+    )

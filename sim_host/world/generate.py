@@ -17,9 +17,7 @@ SIZE_CLASSES: dict[str, tuple[float, float]] = {
 }
 
 
-def generate_scene(
-    seed: int, size_class: str | None = None, target_area_m2: float | None = None
-) -> Scene:
+def generate_scene(seed: int, size_class: str | None = None, target_area_m2: float | None = None) -> Scene:
     """A furnished multi-room home, a pure function of the arguments.
 
     ``target_area_m2`` wins over ``size_class``; with neither, the class is drawn from
@@ -40,9 +38,7 @@ def generate_scene(
     return Scene(**{**scene.__dict__, "scene_id": f"proc-{scene.size_class}-{seed}"})
 
 
-def _target_area(
-    rng: np.random.Generator, size_class: str | None, target_area_m2: float | None
-) -> float:
+def _target_area(rng: np.random.Generator, size_class: str | None, target_area_m2: float | None) -> float:
     if target_area_m2 is not None:
         if not 30.0 <= target_area_m2 <= 1000.0:
             raise ValueError(f"target area must be in [30, 1000] m2, got {target_area_m2}")

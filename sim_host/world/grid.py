@@ -118,8 +118,7 @@ def inflate(obstacles: BoolGrid, radius: float, cell: float) -> BoolGrid:
 
 def inside_rects(spec: GridSpec, rects: Iterable[Rect]) -> BoolGrid:
     """Cells whose centre lies in one of the (axis-aligned) rectangles."""
-    boxes = [((x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2, 0.0)
-             for x0, y0, x1, y1 in rects]
+    boxes = [((x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2, 0.0) for x0, y0, x1, y1 in rects]
     return rasterize(spec, boxes)
 
 

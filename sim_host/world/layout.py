@@ -23,13 +23,24 @@ EXTRA_DOOR_PROBABILITY = 0.2
 AREA_PER_ROOM_M2 = 22.0
 
 _BASE_TYPES = ("living room", "kitchen", "bedroom", "bathroom")
-_EXTRA_WEIGHTS = {"bedroom": 3.0, "bathroom": 1.5, "dining room": 1.5, "office": 1.2,
-                  "hallway": 1.0, "laundry": 1.0}
-_MAX_PER_TYPE = {"living room": 1, "kitchen": 1, "dining room": 1, "laundry": 1,
-                 "office": 2, "hallway": 2, "bathroom": 3, "bedroom": 5}
+_EXTRA_WEIGHTS = {"bedroom": 3.0, "bathroom": 1.5, "dining room": 1.5, "office": 1.2, "hallway": 1.0, "laundry": 1.0}
+_MAX_PER_TYPE = {
+    "living room": 1,
+    "kitchen": 1,
+    "dining room": 1,
+    "laundry": 1,
+    "office": 2,
+    "hallway": 2,
+    "bathroom": 3,
+    "bedroom": 5,
+}
 # Larger rectangles go to types that are usually larger.
-_SIZE_RANK = {t: i for i, t in enumerate(("living room", "dining room", "bedroom", "kitchen",
-                                          "office", "hallway", "laundry", "bathroom"))}
+_SIZE_RANK = {
+    t: i
+    for i, t in enumerate(
+        ("living room", "dining room", "bedroom", "kitchen", "office", "hallway", "laundry", "bathroom")
+    )
+}
 assert set(_SIZE_RANK) == set(ROOM_TYPES)
 
 
@@ -87,9 +98,7 @@ def _try_plan(rng: np.random.Generator, area_m2: float) -> FloorPlan | None:
     return FloorPlan(bounds, rooms, _walls(bounds, splits, doors), doors)
 
 
-def _partition(
-    rng: np.random.Generator, bounds: Rect, n_rooms: int
-) -> tuple[list[Rect], list[_Split]]:
+def _partition(rng: np.random.Generator, bounds: Rect, n_rooms: int) -> tuple[list[Rect], list[_Split]]:
     """Split the largest splittable rectangle across its longer side until n rooms."""
     rects, splits = [bounds], []
     while len(rects) < n_rooms:
@@ -145,9 +154,7 @@ def _shared_edge(a0: float, a1: float, b0: float, b1: float) -> float | None:
     return None
 
 
-def _door_edges(
-    rng: np.random.Generator, n_rooms: int, adjacency: list[_Adjacency]
-) -> list[_Adjacency] | None:
+def _door_edges(rng: np.random.Generator, n_rooms: int, adjacency: list[_Adjacency]) -> list[_Adjacency] | None:
     """A random spanning tree of the adjacency graph plus a few extra doors, or None."""
     parent = list(range(n_rooms))
 
@@ -209,8 +216,13 @@ def _place_door(rng: np.random.Generator, adj: _Adjacency, rooms: tuple[Room, ..
 
 def _walls(bounds: Rect, splits: list[_Split], doors: tuple[Door, ...]) -> tuple[Wall, ...]:
     x0, y0, x1, y1 = bounds
-    lines = [_Split(True, y0, x0, x1), _Split(True, y1, x0, x1),
-             _Split(False, x0, y0, y1), _Split(False, x1, y0, y1), *splits]
+    lines = [
+        _Split(True, y0, x0, x1),
+        _Split(True, y1, x0, x1),
+        _Split(False, x0, y0, y1),
+        _Split(False, x1, y0, y1),
+        *splits,
+    ]
     walls: list[Wall] = []
     for line in lines:
         gaps = sorted(_door_gap(d) for d in doors if _door_on(d, line))
@@ -226,6 +238,5 @@ def _door_gap(door: Door) -> tuple[float, float]:
 
 
 def _door_on(door: Door, line: _Split) -> bool:
-    along, fixed = (door.center if door.along_x else (door.center[1], door.center[0]))
-    return (door.along_x == line.along_x and abs(fixed - line.fixed) < 1e-6
-            and line.lo < along < line.hi)
+    along, fixed = door.center if door.along_x else (door.center[1], door.center[0])
+    return door.along_x == line.along_x and abs(fixed - line.fixed) < 1e-6 and line.lo < along < line.hi

@@ -19,19 +19,31 @@ TH = Thresholds(a=0.6, b=0.8, eps1_a=0.4, eps1_b=0.18, n_a=50, n_b=50, model="m"
 
 
 def obj(i: int, cat: str) -> ObjectInfo:
-    return ObjectInfo(instance_id=i, category=cat, colour="red", position=(float(i), 2.0, 0.5), room="bedroom 1",
-                      state="", pixels=100)
+    return ObjectInfo(
+        instance_id=i, category=cat, colour="red", position=(float(i), 2.0, 0.5), room="bedroom 1", state="", pixels=100
+    )
 
 
 def brain(method: str = "commcp") -> AgentBrain:
-    return AgentBrain("r0", episode(), AgentConfig(method=method), METHODS[method], vision=None,  # type: ignore[arg-type]
-                      judge=None, thresholds=TH, rng=np.random.default_rng(0), use_tsdf=False)
+    return AgentBrain(
+        "r0",
+        episode(),
+        AgentConfig(method=method),
+        METHODS[method],
+        vision=None,  # type: ignore[arg-type]
+        judge=None,
+        thresholds=TH,
+        rng=np.random.default_rng(0),
+        use_tsdf=False,
+    )
 
 
 def test_template_is_filled_as_specified() -> None:
     text = message_text(["white bed", "red cushion"], "pillow", ["red pillow"], (3.24, 1.46))
-    assert text == ("I see white bed, red cushion that may be relevant to your target pillow, and red pillow "
-                    "may be your target at (3.2, 1.5).")
+    assert text == (
+        "I see white bed, red cushion that may be relevant to your target pillow, and red pillow "
+        "may be your target at (3.2, 1.5)."
+    )
 
 
 def test_message_value_formula() -> None:
@@ -44,8 +56,11 @@ def test_conformal_filter_uses_each_options_threshold() -> None:
     assert conformal_option(Judgment({"A": 0.65, "B": 0.3, "C": 0.05}), TH) == "A"
     assert conformal_option(Judgment({"A": 0.1, "B": 0.79, "C": 0.11}), TH) is None  # B needs 0.8
     assert conformal_option(Judgment({"A": 0.05, "B": 0.85}), TH) == "B"
-    judged = [(obj(1, "pillow"), Judgment({"A": 0.9})), (obj(2, "bed"), Judgment({"B": 0.81})),
-              (obj(3, "sink"), Judgment({"B": 0.5, "C": 0.5}))]
+    judged = [
+        (obj(1, "pillow"), Judgment({"A": 0.9})),
+        (obj(2, "bed"), Judgment({"B": 0.81})),
+        (obj(3, "sink"), Judgment({"B": 0.5, "C": 0.5})),
+    ]
     sel = select_objects(judged, "conformal", TH, np.random.default_rng(0))
     assert [o.instance_id for o in sel.targets] == [1] and [o.instance_id for o in sel.relevant] == [2]
     raw = select_objects(judged, "none", TH, np.random.default_rng(0))
@@ -56,8 +71,7 @@ def random_judged(rng: np.random.Generator) -> list[tuple[ObjectInfo, Judgment]]
     """3-12 objects with random A-D probabilities, peaked enough that some pass TH."""
     n = int(rng.integers(3, 13))
     probs = rng.dirichlet([0.3] * 4, size=n)
-    return [(obj(i + 1, "thing"), Judgment(dict(zip("ABCD", map(float, p), strict=True))))
-            for i, p in enumerate(probs)]
+    return [(obj(i + 1, "thing"), Judgment(dict(zip("ABCD", map(float, p), strict=True)))) for i, p in enumerate(probs)]
 
 
 def counts(sel: Selection) -> tuple[int, int]:
@@ -104,12 +118,22 @@ def test_com_control_sends_nothing_and_draws_nothing_when_the_filter_keeps_nothi
 
 def test_received_message_updates_the_right_cells_with_the_formula() -> None:
     b = brain()
-    msg = CalibratedMessage(run="t", sender="r1", seq=0, sim_time=1.0, recipient="r0", qid="q0", target="pillow",
-                            relevant=(SeenObject(category="bed", colour="white", position=(6.0, 6.0), probability=0.9,
-                                                 instance_id=3),),
-                            possible_targets=(SeenObject(category="pillow", colour="red", position=(6.0, 6.0),
-                                                         probability=0.9, instance_id=4),),
-                            position=(6.0, 6.0), text="...", filter="conformal")
+    msg = CalibratedMessage(
+        run="t",
+        sender="r1",
+        seq=0,
+        sim_time=1.0,
+        recipient="r0",
+        qid="q0",
+        target="pillow",
+        relevant=(SeenObject(category="bed", colour="white", position=(6.0, 6.0), probability=0.9, instance_id=3),),
+        possible_targets=(
+            SeenObject(category="pillow", colour="red", position=(6.0, 6.0), probability=0.9, instance_id=4),
+        ),
+        position=(6.0, 6.0),
+        text="...",
+        filter="conformal",
+    )
     b.receive([msg], 1.0)
     com = b.explorer.values.question("q0").com.values()
     spec = b.explorer.spec
@@ -123,18 +147,39 @@ def test_received_message_updates_the_right_cells_with_the_formula() -> None:
 
 def test_messages_for_others_or_without_communication_are_ignored() -> None:
     b = brain("mmeuc")
-    msg = CalibratedMessage(run="t", sender="r1", seq=0, sim_time=1.0, recipient="r0", qid="q0", target="pillow",
-                            relevant=(), possible_targets=(SeenObject(category="pillow", colour="red",
-                                                                      position=(6.0, 6.0), probability=0.9,
-                                                                      instance_id=4),),
-                            position=(6.0, 6.0), text="...", filter="conformal")
+    msg = CalibratedMessage(
+        run="t",
+        sender="r1",
+        seq=0,
+        sim_time=1.0,
+        recipient="r0",
+        qid="q0",
+        target="pillow",
+        relevant=(),
+        possible_targets=(
+            SeenObject(category="pillow", colour="red", position=(6.0, 6.0), probability=0.9, instance_id=4),
+        ),
+        position=(6.0, 6.0),
+        text="...",
+        filter="conformal",
+    )
     b.receive([msg], 1.0)
     assert b.received_messages == 0
 
 
 def answer(confidence: float) -> SharedAnswer:
-    return SharedAnswer(run="t", sender="r1", seq=3, sim_time=5.0, owner="r0", qid="q0", letter="C",
-                        confidence=confidence, probabilities=(), relevance=0.0)
+    return SharedAnswer(
+        run="t",
+        sender="r1",
+        seq=3,
+        sim_time=5.0,
+        owner="r0",
+        qid="q0",
+        letter="C",
+        confidence=confidence,
+        probabilities=(),
+        relevance=0.0,
+    )
 
 
 def test_a_partners_confident_answer_closes_the_owners_question() -> None:
@@ -160,8 +205,21 @@ def test_requests_open_and_withdraw_partner_questions() -> None:
     req = Request(run="t", sender="r1", seq=0, sim_time=0.0, qid="q1", question="?", target_categories=("tv",))
     b.receive([req], 0.0)
     assert [q.qid for q in b.book.partner_open()] == ["q1"]
-    b.receive([Request(run="t", sender="r1", seq=1, sim_time=1.0, qid="q1", question="?", target_categories=("tv",),
-                       withdrawn=True)], 1.0)
+    b.receive(
+        [
+            Request(
+                run="t",
+                sender="r1",
+                seq=1,
+                sim_time=1.0,
+                qid="q1",
+                question="?",
+                target_categories=("tv",),
+                withdrawn=True,
+            )
+        ],
+        1.0,
+    )
     assert b.book.partner_open() == []
     # A robot cannot open a request for a question it does not own.
     foreign = Request(run="t", sender="r1", seq=2, sim_time=1.0, qid="q0", question="?", target_categories=("x",))

@@ -60,21 +60,28 @@ def test_sampling_explorer_depends_on_the_seed() -> None:
 def test_explorer_refuses_an_unknown_rule() -> None:
     spec = episode()
     with pytest.raises(CommCPError, match="frontier rule"):
-        Explorer(spec.bounds, Pose2D(1.0, 1.0, 0.0), spec.camera, np.random.default_rng(0),
-                 frontier_rule=cast(Any, "greedy"))
+        Explorer(
+            spec.bounds, Pose2D(1.0, 1.0, 0.0), spec.camera, np.random.default_rng(0), frontier_rule=cast(Any, "greedy")
+        )
 
 
 def test_only_mmfbe_uses_the_fixed_rule() -> None:
     assert {m.name: m.frontier_rule for m in METHODS.values()} == {
-        "commcp": "sample", "no-cp": "sample", "com-control": "sample", "no-answer-sharing": "sample",
-        "mmeuc": "sample", "mmfbe": "best"}
+        "commcp": "sample",
+        "no-cp": "sample",
+        "com-control": "sample",
+        "no-answer-sharing": "sample",
+        "mmeuc": "sample",
+        "mmfbe": "best",
+    }
 
 
 def test_agent_brain_explores_by_its_methods_rule() -> None:
     spec = episode()
     for m in METHODS.values():
-        brain = AgentBrain("r0", spec, AgentConfig(), m, cast(Any, None), None, None,
-                           np.random.default_rng(0), use_tsdf=False)
+        brain = AgentBrain(
+            "r0", spec, AgentConfig(), m, cast(Any, None), None, None, np.random.default_rng(0), use_tsdf=False
+        )
         assert brain.explorer.frontier_rule == m.frontier_rule, m.name
 
 

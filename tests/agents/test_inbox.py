@@ -10,8 +10,9 @@ from commcp_runtime.schema import Request, Status
 
 
 def request(seq: int, sender: str = "r1") -> bytes:
-    return Request(run="t", sender=sender, seq=seq, sim_time=0.0, qid=f"q{seq}", question="?",
-                   target_categories=("tv",)).to_bytes()
+    return Request(
+        run="t", sender=sender, seq=seq, sim_time=0.0, qid=f"q{seq}", question="?", target_categories=("tv",)
+    ).to_bytes()
 
 
 def test_take_respects_marks_and_keeps_later_publications() -> None:
@@ -26,8 +27,11 @@ def test_take_respects_marks_and_keeps_later_publications() -> None:
 def test_own_and_foreign_run_publications_are_ignored() -> None:
     inbox = Inbox("r0", "t")
     inbox.on_sample(Sample("k", request(0, sender="r0")))
-    inbox.on_sample(Sample("k", Status(run="other", sender="r1", seq=0, sim_time=0.0, step=0, answered=(),
-                                       open=(), note="").to_bytes()))
+    inbox.on_sample(
+        Sample(
+            "k", Status(run="other", sender="r1", seq=0, sim_time=0.0, step=0, answered=(), open=(), note="").to_bytes()
+        )
+    )
     inbox.on_sample(Sample("k", b"garbage"))
     assert inbox.take(None) == [] and inbox.rejected == 1
 

@@ -35,34 +35,77 @@ class RecordingClient:
         self.prompts += [m.content for m in messages]
         self.contexts.append(context or {})
 
-    async def choice(self, messages: tuple[ChatMessage, ...], options: tuple[str, ...],
-                     context: dict[str, Any] | None = None, **_: Any) -> Any:
+    async def choice(
+        self,
+        messages: tuple[ChatMessage, ...],
+        options: tuple[str, ...],
+        context: dict[str, Any] | None = None,
+        **_: Any,
+    ) -> Any:
         self._keep(messages, context)
         return type("Result", (), {"probabilities": {o: 1.0 / len(options) for o in options}})()
 
-    async def generate(self, messages: tuple[ChatMessage, ...], context: dict[str, Any] | None = None,
-                       **_: Any) -> Any:
+    async def generate(self, messages: tuple[ChatMessage, ...], context: dict[str, Any] | None = None, **_: Any) -> Any:
         self._keep(messages, context)
         return type("Result", (), {"text": "an analysis"})()
 
 
 def observation() -> Observation:
     h, w = 48, 64
-    objs = tuple(ObjectInfo(instance_id=i, category=c, colour=COLOUR, position=(3.0 + i, 1.5, 0.5), room=ROOM,
-                            state=STATE, pixels=400) for i, c in ((7, "pillow"), (8, "bed"), (9, "wardrobe")))
-    return Observation(run="t", sender="sim", seq=0, sim_time=0.0, robot="r0", step=0, pose=(1.0, 1.0, 0.0),
-                       rgb=np.zeros((h, w, 3), np.uint8), depth=np.full((h, w), 3.0, np.float32),
-                       instance=np.zeros((h, w), np.int32), visible=objs, marks=(), path_length=0.0, reason="")
+    objs = tuple(
+        ObjectInfo(
+            instance_id=i, category=c, colour=COLOUR, position=(3.0 + i, 1.5, 0.5), room=ROOM, state=STATE, pixels=400
+        )
+        for i, c in ((7, "pillow"), (8, "bed"), (9, "wardrobe"))
+    )
+    return Observation(
+        run="t",
+        sender="sim",
+        seq=0,
+        sim_time=0.0,
+        robot="r0",
+        step=0,
+        pose=(1.0, 1.0, 0.0),
+        rgb=np.zeros((h, w, 3), np.uint8),
+        depth=np.full((h, w), 3.0, np.float32),
+        instance=np.zeros((h, w), np.int32),
+        visible=objs,
+        marks=(),
+        path_length=0.0,
+        reason="",
+    )
 
 
 def test_no_ground_truth_attribute_reaches_a_prompt() -> None:
     client = RecordingClient()
     spec = episode()
     llm = cast(Any, client)
-    brain = AgentBrain("r0", spec, AgentConfig(), METHODS["commcp"], VisionModel(llm, seed=1),
-                       RelevanceJudge(llm, seed=1), None, np.random.default_rng(0), use_tsdf=False)
-    brain.receive([Request(run="t", sender="r1", seq=0, sim_time=0.0, qid="q1", question="Is the tv on?",
-                           target_categories=("tv",), withdrawn=False)], 0.0)
+    brain = AgentBrain(
+        "r0",
+        spec,
+        AgentConfig(),
+        METHODS["commcp"],
+        VisionModel(llm, seed=1),
+        RelevanceJudge(llm, seed=1),
+        None,
+        np.random.default_rng(0),
+        use_tsdf=False,
+    )
+    brain.receive(
+        [
+            Request(
+                run="t",
+                sender="r1",
+                seq=0,
+                sim_time=0.0,
+                qid="q1",
+                question="Is the tv on?",
+                target_categories=("tv",),
+                withdrawn=False,
+            )
+        ],
+        0.0,
+    )
     asyncio.run(brain.think(observation()))
     kinds = {c.get("kind") for c in client.contexts}
     assert {"answer", "view_relevance", "object_relevance"} <= kinds  # the VLM and the LLM roles were asked

@@ -27,20 +27,50 @@ from .helpers import episode
 
 
 def brain() -> AgentBrain:
-    return AgentBrain("r0", episode(), AgentConfig(), METHODS["commcp"], vision=None,  # type: ignore[arg-type]
-                      judge=None, thresholds=None, rng=np.random.default_rng(0), use_tsdf=False)
+    return AgentBrain(
+        "r0",
+        episode(),
+        AgentConfig(),
+        METHODS["commcp"],
+        vision=None,  # type: ignore[arg-type]
+        judge=None,
+        thresholds=None,
+        rng=np.random.default_rng(0),
+        use_tsdf=False,
+    )
 
 
 def message(seq: int) -> CalibratedMessage:
     seen = SeenObject(category="tv", colour="black", position=(1.0, 2.0), probability=0.9, instance_id=7)
-    return CalibratedMessage(run="t", sender="r0", seq=seq, sim_time=3.0, recipient="r1", qid="q1", target="tv",
-                             relevant=(), possible_targets=(seen,), position=(1.0, 2.0), text="I see tv",
-                             filter="conformal")
+    return CalibratedMessage(
+        run="t",
+        sender="r0",
+        seq=seq,
+        sim_time=3.0,
+        recipient="r1",
+        qid="q1",
+        target="tv",
+        relevant=(),
+        possible_targets=(seen,),
+        position=(1.0, 2.0),
+        text="I see tv",
+        filter="conformal",
+    )
 
 
 def answer(seq: int) -> SharedAnswer:
-    return SharedAnswer(run="t", sender="r0", seq=seq, sim_time=3.0, owner="r1", qid="q1", letter="B",
-                        confidence=0.95, probabilities=(), relevance=0.0)
+    return SharedAnswer(
+        run="t",
+        sender="r0",
+        seq=seq,
+        sim_time=3.0,
+        owner="r1",
+        qid="q1",
+        letter="B",
+        confidence=0.95,
+        probabilities=(),
+        relevance=0.0,
+    )
 
 
 def test_restore_takes_back_committed_answers_and_what_was_sent() -> None:
@@ -61,9 +91,19 @@ class NoBus:
 def test_a_restarted_process_serves_its_restored_publications_and_numbers_on() -> None:
     req = Request(run="t", sender="r0", seq=0, sim_time=0.0, qid="q0", question="?", target_categories=("pillow",))
     payloads = [req.to_bytes(), message(1).to_bytes(), answer(2).to_bytes()]
-    rejoin = Rejoin(run="t", sender="sim", seq=0, sim_time=3.0, robot="r0", state="rejoin", next_seq=3, comm_seq=1,
-                    pose=(1.0, 1.0, 0.0), publications=np.frombuffer(pack_history(payloads), dtype=np.uint8),
-                    reason="")
+    rejoin = Rejoin(
+        run="t",
+        sender="sim",
+        seq=0,
+        sim_time=3.0,
+        robot="r0",
+        state="rejoin",
+        next_seq=3,
+        comm_seq=1,
+        pose=(1.0, 1.0, 0.0),
+        publications=np.frombuffer(pack_history(payloads), dtype=np.uint8),
+        reason="",
+    )
 
     async def scenario() -> None:
         proc = AgentProcess(RunConfig(run="t"), "r0", NoBus())  # type: ignore[arg-type]
@@ -84,14 +124,19 @@ def test_seq_ranges() -> None:
 
 
 def test_waiting_for_publications_says_what_it_waits_for_and_gives_up_at_the_limit(
-        caplog: pytest.LogCaptureFixture) -> None:
+    caplog: pytest.LogCaptureFixture,
+) -> None:
     async def recover(_sender: str, _first: int, _last: int) -> list[bytes]:
         return []
 
     async def scenario() -> tuple[dict[str, int], str]:
         inbox = Inbox("r0", "t", recover)
-        inbox.on_payload(Request(run="t", sender="r1", seq=0, sim_time=0.0, qid="q1", question="?",
-                                 target_categories=("tv",)).to_bytes(), "k")
+        inbox.on_payload(
+            Request(
+                run="t", sender="r1", seq=0, sim_time=0.0, qid="q1", question="?", target_categories=("tv",)
+            ).to_bytes(),
+            "k",
+        )
         missing = await inbox.wait_for({"r1": 3}, timeout=0.5, info_every=0.2)
         return missing, inbox.describe({"r1": 3})
 
@@ -112,6 +157,7 @@ def test_a_gone_partners_publications_come_from_the_sims_record(endpoint: str) -
 
     async def main() -> list[bytes]:
         async with await Bus.open(BusConfig(listen=(endpoint,))) as sim_bus:
+
             async def record(_key: str, span: bytes) -> bytes:
                 first, last = (int(v) for v in span.decode().split(","))
                 return pack_history(payloads[first : last + 1])
@@ -136,6 +182,7 @@ def test_a_restarted_partner_not_yet_rejoined_is_completed_from_the_sims_record(
 
     async def main() -> list[bytes]:
         async with await Bus.open(BusConfig(listen=(endpoint,))) as sim_bus:
+
             async def record(_key: str, span: bytes) -> bytes:
                 first, last = (int(v) for v in span.decode().split(","))
                 return pack_history(payloads[first : last + 1])

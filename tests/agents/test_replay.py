@@ -28,8 +28,14 @@ H, W = 48, 64
 def counting_episode() -> EpisodeSpec:
     """q0 counts pillows: its prompts are about every pillow detected so far."""
     spec = episode()
-    q0 = dataclasses.replace(spec.questions[0], qtype="counting", text="How many pillows are there?",
-                             choices=("1", "2", "3", "4"), evidence_ids=(7, 8), attribute="count")
+    q0 = dataclasses.replace(
+        spec.questions[0],
+        qtype="counting",
+        text="How many pillows are there?",
+        choices=("1", "2", "3", "4"),
+        evidence_ids=(7, 8),
+        attribute="count",
+    )
     return dataclasses.replace(spec, questions=(q0, spec.questions[1]))
 
 
@@ -42,13 +48,34 @@ def view(step: int) -> Observation:
     for k, (cat, colour) in enumerate((("pillow", "red"), ("sofa", "blue"), ("tv", "black"))):
         if (step + k) % 2 == 0:
             iid = (7 if step < 6 else 8) if cat == "pillow" else 20 + k
-            instance[5 * k:5 * k + 10, 10:30] = iid
-            objs.append(ObjectInfo(instance_id=iid, category=cat, colour=colour, position=(2.0 + k, 1.5 + step, 0.5),
-                                   room="bedroom 1", state="", pixels=100 + 30 * step))
-    return Observation(run="t", sender="sim", seq=step, sim_time=3.0 * step, robot="r0", step=step,
-                       pose=(1.0 + 0.3 * step, 1.0 + 0.2 * step, 0.4 * step),
-                       rgb=rng.integers(0, 255, (H, W, 3), np.uint8),
-                       depth=depth, instance=instance, visible=tuple(objs), marks=(), path_length=0.0, reason="")
+            instance[5 * k : 5 * k + 10, 10:30] = iid
+            objs.append(
+                ObjectInfo(
+                    instance_id=iid,
+                    category=cat,
+                    colour=colour,
+                    position=(2.0 + k, 1.5 + step, 0.5),
+                    room="bedroom 1",
+                    state="",
+                    pixels=100 + 30 * step,
+                )
+            )
+    return Observation(
+        run="t",
+        sender="sim",
+        seq=step,
+        sim_time=3.0 * step,
+        robot="r0",
+        step=step,
+        pose=(1.0 + 0.3 * step, 1.0 + 0.2 * step, 0.4 * step),
+        rgb=rng.integers(0, 255, (H, W, 3), np.uint8),
+        depth=depth,
+        instance=instance,
+        visible=tuple(objs),
+        marks=(),
+        path_length=0.0,
+        reason="",
+    )
 
 
 async def views(count: int) -> AsyncIterator[Observation]:
@@ -65,13 +92,25 @@ def relive(endpoint: str, window: int, count: int = 12) -> tuple[object, ...]:
             async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
                 client = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=10)
                 await client.wait_ready(5)
-                brain = AgentBrain("r0", counting_episode(), AgentConfig(method="commcp"), METHODS["commcp"],
-                                   VisionModel(client, 1), RelevanceJudge(client, 1), None, np.random.default_rng(0),
-                                   use_tsdf=False)
+                brain = AgentBrain(
+                    "r0",
+                    counting_episode(),
+                    AgentConfig(method="commcp"),
+                    METHODS["commcp"],
+                    VisionModel(client, 1),
+                    RelevanceJudge(client, 1),
+                    None,
+                    np.random.default_rng(0),
+                    use_tsdf=False,
+                )
                 assert await brain.replay(views(count), window=window) == count
                 values = brain.explorer.values.final(["q0"])
-                state = (brain.book.tracker("q0").history[:], sorted(brain.detections.best.items()),
-                         brain.explorer.grids.occupied.tobytes(), values.tobytes())
+                state = (
+                    brain.book.tracker("q0").history[:],
+                    sorted(brain.detections.best.items()),
+                    brain.explorer.grids.occupied.tobytes(),
+                    values.tobytes(),
+                )
             await server.close()
         return state
 

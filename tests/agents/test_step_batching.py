@@ -28,13 +28,42 @@ def observation(step: int) -> Observation:
     instance = np.zeros((h, w), np.int32)
     instance[10:30, 20:40] = 11
     instance[30:40, 40:60] = 12
-    objs = (ObjectInfo(instance_id=11, category="sofa", colour="red", position=(3.0, 1.5, 0.5),
-                       room="bedroom 1", state="", pixels=400),
-            ObjectInfo(instance_id=12, category="bed", colour="white", position=(3.5, 2.0, 0.3),
-                       room="bedroom 1", state="", pixels=200))
-    return Observation(run="t", sender="sim", seq=step, sim_time=3.0 * step, robot="r0", step=step,
-                       pose=(1.0, 1.0, 0.0), rgb=np.zeros((h, w, 3), np.uint8), depth=depth, instance=instance,
-                       visible=objs, marks=(), path_length=0.0, reason="")
+    objs = (
+        ObjectInfo(
+            instance_id=11,
+            category="sofa",
+            colour="red",
+            position=(3.0, 1.5, 0.5),
+            room="bedroom 1",
+            state="",
+            pixels=400,
+        ),
+        ObjectInfo(
+            instance_id=12,
+            category="bed",
+            colour="white",
+            position=(3.5, 2.0, 0.3),
+            room="bedroom 1",
+            state="",
+            pixels=200,
+        ),
+    )
+    return Observation(
+        run="t",
+        sender="sim",
+        seq=step,
+        sim_time=3.0 * step,
+        robot="r0",
+        step=step,
+        pose=(1.0, 1.0, 0.0),
+        rgb=np.zeros((h, w, 3), np.uint8),
+        depth=depth,
+        instance=instance,
+        visible=objs,
+        marks=(),
+        path_length=0.0,
+        reason="",
+    )
 
 
 def counting(monkeypatch: pytest.MonkeyPatch) -> dict[str, int]:
@@ -45,6 +74,7 @@ def counting(monkeypatch: pytest.MonkeyPatch) -> dict[str, int]:
         async def handler(self: WorkerServer, key: str, payload: bytes) -> bytes:
             seen[kind] += 1
             return await original(self, key, payload)  # type: ignore[misc]
+
         return handler
 
     for kind, name in (("choice", "on_choice"), ("choice-batch", "on_choice_batch"), ("generate", "on_generate")):
@@ -62,15 +92,42 @@ def run_steps(endpoint: str, coalesce: bool, steps: int = 3) -> list[tuple[objec
                 await client.wait_ready(5)
                 await asyncio.sleep(0.2)
                 cfg = AgentConfig(method="commcp")
-                brain = AgentBrain("r0", episode(), cfg, METHODS["commcp"], VisionModel(client, 1),
-                                   RelevanceJudge(client, 1), None, np.random.default_rng(0), use_tsdf=False)
-                brain.receive([Request(run="t", sender="r1", seq=0, sim_time=0.0, qid="q1",
-                                       question="What colour is the tv?", target_categories=("tv",))], 0.0)
+                brain = AgentBrain(
+                    "r0",
+                    episode(),
+                    cfg,
+                    METHODS["commcp"],
+                    VisionModel(client, 1),
+                    RelevanceJudge(client, 1),
+                    None,
+                    np.random.default_rng(0),
+                    use_tsdf=False,
+                )
+                brain.receive(
+                    [
+                        Request(
+                            run="t",
+                            sender="r1",
+                            seq=0,
+                            sim_time=0.0,
+                            qid="q1",
+                            question="What colour is the tv?",
+                            target_categories=("tv",),
+                        )
+                    ],
+                    0.0,
+                )
                 out = []
                 for step in range(steps):
                     decision, sent = await brain.think(observation(step))
-                    out.append((repr(decision), [type(m).__name__ for m in sent.charged], sorted(brain.book.accepted),
-                                brain.book.tracker("q0").history[:]))
+                    out.append(
+                        (
+                            repr(decision),
+                            [type(m).__name__ for m in sent.charged],
+                            sorted(brain.book.accepted),
+                            brain.book.tracker("q0").history[:],
+                        )
+                    )
             await server.close()
         return out
 
@@ -78,7 +135,8 @@ def run_steps(endpoint: str, coalesce: bool, steps: int = 3) -> list[tuple[objec
 
 
 def test_a_step_asks_its_prompts_in_a_few_batches_with_the_same_outcome(
-        endpoint: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    endpoint: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     seen = counting(monkeypatch)
     batched = run_steps(endpoint, coalesce=True)
     batched_counts = dict(seen)

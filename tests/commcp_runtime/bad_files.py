@@ -35,8 +35,9 @@ def write_bad(folder: Path, name: str, kind: str, good: str) -> Path:
 
 def run_commcp(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
     """``python -m commcp_runtime ARGS`` from the repository root."""
-    return subprocess.run([sys.executable, "-m", "commcp_runtime", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "commcp_runtime", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def assert_one_line_error(done: subprocess.CompletedProcess[str], path: Path | str) -> str:

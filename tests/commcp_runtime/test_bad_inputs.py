@@ -93,8 +93,7 @@ def test_commcp_with_a_bad_config_file(tmp_path: Path, command: str, kind: str) 
 
 # --- thresholds files ---------------------------------------------------------------------
 
-GOOD_THRESHOLDS = Thresholds(a=0.6, b=0.8, eps1_a=0.4, eps1_b=0.18, n_a=10, n_b=12, model="oracle",
-                             backend="oracle")
+GOOD_THRESHOLDS = Thresholds(a=0.6, b=0.8, eps1_a=0.4, eps1_b=0.18, n_a=10, n_b=12, model="oracle", backend="oracle")
 
 
 def _thresholds_json(**changes: object) -> str:
@@ -113,9 +112,16 @@ THRESHOLD_TEXT = {
     "out-of-range": (_thresholds_json(a=1.5), "thresholds must lie in [0, 1]"),
 }
 THRESHOLD_KINDS = (*COMMON_KINDS, *THRESHOLD_TEXT)
-THRESHOLD_REASONS = {"missing": "no such thresholds file", "directory": "is a directory", "empty": "is empty",
-                     "garbage-bytes": "not UTF-8", "text": "invalid JSON", "truncated": "invalid JSON",
-                     "json-list": "expected a JSON object, got a JSON list", "nan": "NaN"}
+THRESHOLD_REASONS = {
+    "missing": "no such thresholds file",
+    "directory": "is a directory",
+    "empty": "is empty",
+    "garbage-bytes": "not UTF-8",
+    "text": "invalid JSON",
+    "truncated": "invalid JSON",
+    "json-list": "expected a JSON object, got a JSON list",
+    "nan": "NaN",
+}
 
 
 def bad_thresholds(folder: Path, kind: str) -> tuple[Path, str]:
@@ -130,8 +136,10 @@ def bad_thresholds(folder: Path, kind: str) -> tuple[Path, str]:
 @pytest.mark.parametrize("kind", THRESHOLD_KINDS)
 def test_a_bad_thresholds_file_is_one_line_naming_it(tmp_path: Path, kind: str) -> None:
     path, reason = bad_thresholds(tmp_path, kind)
-    for load in (lambda: Thresholds.load(path),
-                 lambda: check_run_inputs(load_config(None, [f"conformal.thresholds={path}"]))):
+    for load in (
+        lambda: Thresholds.load(path),
+        lambda: check_run_inputs(load_config(None, [f"conformal.thresholds={path}"])),
+    ):
         with pytest.raises(CommCPError) as info:
             load()
         message = str(info.value)

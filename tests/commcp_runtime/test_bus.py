@@ -77,6 +77,7 @@ def test_query_without_server_is_a_clear_error() -> None:
 def test_queryable_error_reply_keeps_serving() -> None:
     async def scenario() -> None:
         async with await Bus.open() as bus:
+
             async def handler(_key: str, payload: bytes) -> bytes:
                 if payload == b"bad":
                     raise CommCPError("bad request")
@@ -141,9 +142,12 @@ def test_a_query_ends_at_its_first_reply_not_at_the_slowest_peer(endpoint: str) 
     """A peer that holds a query (here a second, slow queryable) must not hold a served one."""
 
     async def scenario() -> tuple[bytes, float, list[bytes]]:
-        async with await Bus.open(BusConfig(listen=(endpoint,))) as fast, \
-                await Bus.open(BusConfig(connect=(endpoint,))) as slow, \
-                await Bus.open(BusConfig(connect=(endpoint,))) as client:
+        async with (
+            await Bus.open(BusConfig(listen=(endpoint,))) as fast,
+            await Bus.open(BusConfig(connect=(endpoint,))) as slow,
+            await Bus.open(BusConfig(connect=(endpoint,))) as client,
+        ):
+
             async def quick(_key: str, _payload: bytes) -> bytes:
                 return b"fast"
 

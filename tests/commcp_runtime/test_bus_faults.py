@@ -65,8 +65,9 @@ def read_until(proc: subprocess.Popen[bytes], needle: str, timeout: float) -> li
 @pytest.mark.parametrize("kind", ["tcp", "unixsock"])
 def test_connecting_to_nothing_fails_within_the_timeout_naming_the_endpoint(kind: str, short_dir: Path) -> None:
     with contextlib.ExitStack() as stack:
-        endpoint = (stack.enter_context(dead_tcp_endpoint()) if kind == "tcp"
-                    else f"unixsock-stream/{short_dir}/none.sock")
+        endpoint = (
+            stack.enter_context(dead_tcp_endpoint()) if kind == "tcp" else f"unixsock-stream/{short_dir}/none.sock"
+        )
 
         async def scenario() -> None:
             await Bus.open(BusConfig(connect=(endpoint,), connect_timeout_s=1.0))
@@ -135,8 +136,13 @@ def test_the_cli_fails_on_an_endpoint_where_nothing_listens() -> None:
     within the default connect timeout (10 s) plus start-up."""
     with dead_tcp_endpoint() as endpoint:
         start = time.perf_counter()
-        done = subprocess.run([sys.executable, "-m", "commcp_runtime", "agent", "--robot", "r0", "--connect",
-                               endpoint], cwd=ROOT, capture_output=True, text=True, timeout=60)
+        done = subprocess.run(
+            [sys.executable, "-m", "commcp_runtime", "agent", "--robot", "r0", "--connect", endpoint],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         elapsed = time.perf_counter() - start
     errors = [line for line in done.stderr.strip().splitlines() if " I " not in line]  # info lines aside
     assert done.returncode == 2, done.stderr
@@ -262,14 +268,22 @@ def test_clients_reconnect_to_a_restarted_router(children: Children, short_dir: 
             await publish_until_received(a, sub, within=5.0, tag="after")
             flowing = time.perf_counter()
             await query_until_answered(a, within=5.0 - (time.perf_counter() - listening))
-            await members.wait_until(lambda m: bool(m), timeout=5.0 - (time.perf_counter() - listening),
-                                     what="the token to come back")
+            await members.wait_until(
+                lambda m: bool(m), timeout=5.0 - (time.perf_counter() - listening), what="the token to come back"
+            )
             back = time.perf_counter()
-            return {"down_s": spawned - killed, "startup_s": listening - spawned,
-                    "publication_s": flowing - spawned, "all_s": back - spawned, "after_listening_s": back - listening}
+            return {
+                "down_s": spawned - killed,
+                "startup_s": listening - spawned,
+                "publication_s": flowing - spawned,
+                "all_s": back - spawned,
+                "after_listening_s": back - listening,
+            }
 
     figures = asyncio.run(scenario())
-    print(f"router restart after {figures['down_s']:.2f} s down: new router logged 'listening' "
-          f"{figures['startup_s']:.2f} s after its start; publications flowed {figures['publication_s']:.2f} s, "
-          f"query and liveliness {figures['all_s']:.2f} s after its start")
+    print(
+        f"router restart after {figures['down_s']:.2f} s down: new router logged 'listening' "
+        f"{figures['startup_s']:.2f} s after its start; publications flowed {figures['publication_s']:.2f} s, "
+        f"query and liveliness {figures['all_s']:.2f} s after its start"
+    )
     assert figures["after_listening_s"] < 5.0

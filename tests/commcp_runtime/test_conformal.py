@@ -73,8 +73,18 @@ def test_thresholds_file_round_trip_and_errors(tmp_path: Path) -> None:
 
 
 def test_an_old_single_eps1_file_asks_for_recalibration(tmp_path: Path) -> None:
-    old = {"format": "commcp.Thresholds/1", "a": 0.6, "b": 0.8, "eps1": 0.2, "n_a": 10, "n_b": 10,
-           "model": "oracle", "backend": "oracle", "command": "commcp calibrate --data data/mmeqa", "pairs_hash": ""}
+    old = {
+        "format": "commcp.Thresholds/1",
+        "a": 0.6,
+        "b": 0.8,
+        "eps1": 0.2,
+        "n_a": 10,
+        "n_b": 10,
+        "model": "oracle",
+        "backend": "oracle",
+        "command": "commcp calibrate --data data/mmeqa",
+        "pairs_hash": "",
+    }
     (tmp_path / "old.json").write_text(json.dumps(old))
     with pytest.raises(CommCPError) as info:
         Thresholds.load(tmp_path / "old.json")

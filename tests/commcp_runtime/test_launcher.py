@@ -16,8 +16,10 @@ FAST = RestartPolicy(ON_FAILURE, max_restarts=3, backoff_s=0.05, backoff_max_s=0
 
 def counting_child(counter: Path, fail_times: int, code: int = 3) -> list[str]:
     """A child that fails ``fail_times`` times (exit ``code``), then exits 0."""
-    script = (f"import pathlib,sys; p=pathlib.Path({str(counter)!r}); n=int(p.read_text() or 0) if p.exists() else 0; "
-              f"p.write_text(str(n+1)); print('run', n); sys.exit({code} if n < {fail_times} else 0)")
+    script = (
+        f"import pathlib,sys; p=pathlib.Path({str(counter)!r}); n=int(p.read_text() or 0) if p.exists() else 0; "
+        f"p.write_text(str(n+1)); print('run', n); sys.exit({code} if n < {fail_times} else 0)"
+    )
     return [sys.executable, "-c", script]
 
 
@@ -57,8 +59,10 @@ def test_never_policy_and_exhausted_restarts_are_failures(tmp_path: Path) -> Non
 
 def test_a_child_the_supervisor_stops_is_not_failed_whatever_its_code() -> None:
     # Exits 2 on SIGINT, as an agent whose shutdown raised would.
-    script = ("import signal,sys,time; signal.signal(signal.SIGINT, lambda *a: sys.exit(2)); "
-              "print('up', flush=True); time.sleep(60)")
+    script = (
+        "import signal,sys,time; signal.signal(signal.SIGINT, lambda *a: sys.exit(2)); "
+        "print('up', flush=True); time.sleep(60)"
+    )
     spec = ProcSpec("agent", [sys.executable, "-c", script], restart=FAST)
 
     async def main() -> Supervisor:

@@ -30,8 +30,21 @@ def bench(children: Children, *args: str, timeout: float = 600) -> str:
 def test_quick_bench_runs_resumes_and_reports(tmp_path: Path, children: Children) -> None:
     data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
     results = tmp_path / "results"
-    args = ["run", str(results), "--quick", "--scenes", "1", "--methods", "commcp,mmfbe", "--jobs", "2",
-            "--data", str(data), "--timeout", "240"]
+    args = [
+        "run",
+        str(results),
+        "--quick",
+        "--scenes",
+        "1",
+        "--methods",
+        "commcp,mmfbe",
+        "--jobs",
+        "2",
+        "--data",
+        str(data),
+        "--timeout",
+        "240",
+    ]
     bench(children, *args)
     lines = (results / "episodes.jsonl").read_text().splitlines()
     records = [json.loads(line) for line in lines]
@@ -43,8 +56,23 @@ def test_quick_bench_runs_resumes_and_reports(tmp_path: Path, children: Children
         assert r["provenance"]["llm"] == "oracle:oracle"
         assert (results / "logs" / f"{r['run_id']}.log").stat().st_size > 0
     fresh = tmp_path / "fresh"
-    bench(children, "run", str(fresh), "--quick", "--scenes", "1", "--methods", "commcp", "--jobs", "1",
-          "--data", str(data), "--timeout", "240", "--fresh-processes")
+    bench(
+        children,
+        "run",
+        str(fresh),
+        "--quick",
+        "--scenes",
+        "1",
+        "--methods",
+        "commcp",
+        "--jobs",
+        "1",
+        "--data",
+        str(data),
+        "--timeout",
+        "240",
+        "--fresh-processes",
+    )
     [exec_record] = [json.loads(line) for line in (fresh / "episodes.jsonl").read_text().splitlines()]
     [fork_record] = [r for r in records if r["run_id"] == "b-commcp-scene000-s0"]
     assert _outcome(exec_record) == _outcome(fork_record)  # forked or exec'd: the same episode
@@ -64,8 +92,13 @@ def _outcome(record: dict[str, Any]) -> dict[str, Any]:
 
 def test_bench_rejects_per_episode_overrides(tmp_path: Path) -> None:
     for bad in ("--agent.method=mmfbe", "--seed=1"):
-        proc = subprocess.run([sys.executable, "-m", "commcp_runtime", "bench", "run", str(tmp_path), bad],
-                              cwd=ROOT, capture_output=True, text=True, timeout=60)
+        proc = subprocess.run(
+            [sys.executable, "-m", "commcp_runtime", "bench", "run", str(tmp_path), bad],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert proc.returncode == 2 and "per episode" in proc.stderr, proc.stderr
 
 
@@ -74,9 +107,24 @@ def test_episode_timeout_kills_the_episode_and_records_the_failure(tmp_path: Pat
     data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
     results = tmp_path / "results"
     mark = f"bench-timeout-{uuid.uuid4().hex}"
-    proc = children.start("-m", "commcp_runtime", "bench", "run", str(results), "--scenes", "1", "--seeds", "1",
-                          "--methods", "mmfbe", "--data", str(data), "--timeout", "3",
-                          env={"RERUN": "off", "COMMCP_TEST_MARK": mark})
+    proc = children.start(
+        "-m",
+        "commcp_runtime",
+        "bench",
+        "run",
+        str(results),
+        "--scenes",
+        "1",
+        "--seeds",
+        "1",
+        "--methods",
+        "mmfbe",
+        "--data",
+        str(data),
+        "--timeout",
+        "3",
+        env={"RERUN": "off", "COMMCP_TEST_MARK": mark},
+    )
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 1, (out + err).decode(errors="replace")[-3000:]
     [record] = [json.loads(line) for line in (results / "episodes.jsonl").read_text().splitlines()]

@@ -38,8 +38,10 @@ def test_targets_are_checked() -> None:
 def test_strike_kills_only_live_targets_and_logs_each_kill(tmp_path: Path) -> None:
     async def main() -> tuple[ChaosMonkey, list[Supervisor]]:
         workers = Supervisor([ProcSpec("worker-0", SLEEPER)], lambda n, line: None)
-        episode = Supervisor([ProcSpec("sim", SLEEPER, primary=True), ProcSpec("r0", SLEEPER),
-                              ProcSpec("r1", SLEEPER)], lambda n, line: None)
+        episode = Supervisor(
+            [ProcSpec("sim", SLEEPER, primary=True), ProcSpec("r0", SLEEPER), ProcSpec("r1", SLEEPER)],
+            lambda n, line: None,
+        )
         monkey = ChaosMonkey(1.0, seed=7, targets=("agents",), log_path=tmp_path / "chaos.jsonl", min_uptime_s=0.5)
         monkey.workers = workers
         try:
@@ -74,8 +76,20 @@ def test_strike_kills_only_live_targets_and_logs_each_kill(tmp_path: Path) -> No
     assert [k["process"] for k in logged] == [k["process"] for k in monkey.kills]
 
 
-BENCH = ["--scenes", "6", "--seeds", "1", "--methods", "commcp,no-cp", "--time.t_max=200",
-         "--models.replicas=2", "--supervise.agents=on-failure", "--supervise.max_restarts=50", "--timeout", "600"]
+BENCH = [
+    "--scenes",
+    "6",
+    "--seeds",
+    "1",
+    "--methods",
+    "commcp,no-cp",
+    "--time.t_max=200",
+    "--models.replicas=2",
+    "--supervise.agents=on-failure",
+    "--supervise.max_restarts=50",
+    "--timeout",
+    "600",
+]
 
 
 def _records(results: Path) -> dict[str, dict[str, Any]]:
@@ -98,8 +112,23 @@ def test_bench_survives_chaos_and_undisturbed_episodes_are_unchanged(tmp_path: P
     data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
     calm, chaos = tmp_path / "calm", tmp_path / "chaos"
     bench(children, "run", str(calm), "--data", str(data), "--jobs", "6", *BENCH, timeout=1200)
-    out = bench(children, "run", str(chaos), "--data", str(data), "--jobs", "4", "--chaos-every", "5",
-                "--chaos-min-uptime", "20", "--chaos-seed", "1", *BENCH, timeout=1800)
+    out = bench(
+        children,
+        "run",
+        str(chaos),
+        "--data",
+        str(data),
+        "--jobs",
+        "4",
+        "--chaos-every",
+        "5",
+        "--chaos-min-uptime",
+        "20",
+        "--chaos-seed",
+        "1",
+        *BENCH,
+        timeout=1800,
+    )
     undisturbed, disturbed = _records(calm), _records(chaos)
     assert len(undisturbed) == len(disturbed) == 12
     assert all(r["status"] == "ok" for r in undisturbed.values())

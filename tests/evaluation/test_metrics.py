@@ -15,13 +15,32 @@ from commcp_runtime.evaluation.plan import PlanSpec, build_plan, run_suffix
 from commcp_runtime.evaluation.records import RecordFile
 
 
-def rec(method: str, scene: str, seed: int, times: list[tuple[float, bool]], *, t_max: float = 100.0,
-        area: float = 100.0, ntc: float = 0.5, robots: int = 2, rate: float = 1.0, suffix: str = "",
-        messages: tuple[int, ...] = (1, 2)) -> dict[str, Any]:
+def rec(
+    method: str,
+    scene: str,
+    seed: int,
+    times: list[tuple[float, bool]],
+    *,
+    t_max: float = 100.0,
+    area: float = 100.0,
+    ntc: float = 0.5,
+    robots: int = 2,
+    rate: float = 1.0,
+    suffix: str = "",
+    messages: tuple[int, ...] = (1, 2),
+) -> dict[str, Any]:
     questions = [{"qid": f"q{i}", "time_answered": t, "correct": ok} for i, (t, ok) in enumerate(times)]
-    result = {"method": method, "t_max": t_max, "area_m2": area, "ntc": ntc, "completion_time": ntc * t_max,
-              "success_rate": sum(ok for _, ok in times) / len(times), "questions": questions,
-              "robots": [{"messages_sent": n} for n in messages], "backend": "llm=oracle:oracle vlm=oracle:oracle"}
+    result = {
+        "method": method,
+        "t_max": t_max,
+        "area_m2": area,
+        "ntc": ntc,
+        "completion_time": ntc * t_max,
+        "success_rate": sum(ok for _, ok in times) / len(times),
+        "questions": questions,
+        "robots": [{"messages_sent": n} for n in messages],
+        "backend": "llm=oracle:oracle vlm=oracle:oracle",
+    }
     config = {"scene": {"path": scene}, "seed": seed, "robots": {"count": robots}, "time": {"message_rate": rate}}
     return {"run_id": f"b-{method}-{scene}-s{seed}{suffix}", "status": "ok", "config": config, "result": result}
 
@@ -48,15 +67,25 @@ def test_curve_is_the_mean_and_band_spans_the_seeds() -> None:
 
 def test_buckets_follow_the_paper() -> None:
     assert [metrics.bucket_of(x) for x in (10.0, 149.9, 150.0, 249.9, 250.0, 900.0)] == [
-        "<150 m²", "<150 m²", "150–250 m²", "150–250 m²", ">=250 m²", ">=250 m²"]
+        "<150 m²",
+        "<150 m²",
+        "150–250 m²",
+        "150–250 m²",
+        ">=250 m²",
+        ">=250 m²",
+    ]
 
 
 def test_ntc_advantage_is_paired_per_bucket() -> None:
-    ours = [rec("commcp", "a", 0, [(1.0, True)], area=100.0, ntc=0.2),
-            rec("commcp", "b", 0, [(1.0, True)], area=300.0, ntc=0.3),
-            rec("commcp", "c", 0, [(1.0, True)], area=300.0, ntc=0.1)]
-    base = [rec("mmfbe", "a", 0, [(1.0, True)], area=100.0, ntc=0.5),
-            rec("mmfbe", "b", 0, [(1.0, True)], area=300.0, ntc=0.9)]  # no pair for scene c
+    ours = [
+        rec("commcp", "a", 0, [(1.0, True)], area=100.0, ntc=0.2),
+        rec("commcp", "b", 0, [(1.0, True)], area=300.0, ntc=0.3),
+        rec("commcp", "c", 0, [(1.0, True)], area=300.0, ntc=0.1),
+    ]
+    base = [
+        rec("mmfbe", "a", 0, [(1.0, True)], area=100.0, ntc=0.5),
+        rec("mmfbe", "b", 0, [(1.0, True)], area=300.0, ntc=0.9),
+    ]  # no pair for scene c
     adv = metrics.ntc_advantage(ours, base)
     assert adv["<150 m²"][0] == pytest.approx(0.3) and adv["<150 m²"][1] == 1
     assert adv[">=250 m²"][0] == pytest.approx(0.6) and adv[">=250 m²"][1] == 1
@@ -64,18 +93,25 @@ def test_ntc_advantage_is_paired_per_bucket() -> None:
 
 
 def test_summary_values() -> None:
-    s = metrics.summarize([rec("commcp", "a", 0, [(30.0, True), (90.0, True)], ntc=0.9, messages=(3, 4)),
-                           rec("commcp", "b", 0, [(10.0, False), (20.0, True)], ntc=0.2, messages=(0, 1))])
+    s = metrics.summarize(
+        [
+            rec("commcp", "a", 0, [(30.0, True), (90.0, True)], ntc=0.9, messages=(3, 4)),
+            rec("commcp", "b", 0, [(10.0, False), (20.0, True)], ntc=0.2, messages=(0, 1)),
+        ]
+    )
     assert (s.episodes, s.sr_04, s.sr_08, s.final_sr) == (2, 0.5, 0.5, 0.75)
     assert s.messages == 4.0
     assert s.completion_s == pytest.approx(55.0)
 
 
 def test_selections_keep_common_pairs_and_variants_apart() -> None:
-    records = [rec("commcp", "a", 0, [(1.0, True)]), rec("commcp", "b", 0, [(1.0, True)]),
-               rec("mmfbe", "a", 0, [(1.0, True)]),
-               rec("commcp", "a", 0, [(1.0, True)], rate=2.0, suffix="-mr2"),
-               rec("commcp", "a", 0, [(1.0, True)], robots=3, suffix="-n3")]
+    records = [
+        rec("commcp", "a", 0, [(1.0, True)]),
+        rec("commcp", "b", 0, [(1.0, True)]),
+        rec("mmfbe", "a", 0, [(1.0, True)]),
+        rec("commcp", "a", 0, [(1.0, True)], rate=2.0, suffix="-mr2"),
+        rec("commcp", "a", 0, [(1.0, True)], robots=3, suffix="-n3"),
+    ]
     main = analysis.main_setting(records)
     assert {k: len(v) for k, v in main.items()} == {"commcp": 1, "mmfbe": 1}  # scene b: commcp only
     sweep = analysis.rate_sweep(records)

@@ -28,10 +28,11 @@ def test_accepts_only_runtime_modules_with_the_servers_environment() -> None:
 
 
 async def _run_and_stop(log: io.StringIO, endpoint: str) -> tuple[list[int | None], int, int]:
-    specs = [ProcSpec("help", module_argv("commcp_runtime", "--help"), env=ENV),
-             ProcSpec("router", module_argv("commcp_runtime", "router", "--listen", endpoint),
-                      env=ENV),
-             ProcSpec("plain", [sys.executable, "-c", "print('exec path')"])]
+    specs = [
+        ProcSpec("help", module_argv("commcp_runtime", "--help"), env=ENV),
+        ProcSpec("router", module_argv("commcp_runtime", "router", "--listen", endpoint), env=ENV),
+        ProcSpec("plain", [sys.executable, "-c", "print('exec path')"]),
+    ]
     group = ProcessGroup(specs, log, Prefork(dict(ENV)))
     try:
         await group.start()

@@ -11,9 +11,11 @@ from .test_metrics import rec
 
 def groups() -> dict[str, list[dict[str, Any]]]:
     commcp = [rec("commcp", s, 0, [(10.0, True), (90.0, True)], ntc=0.3) for s in ("a", "b", "c")]
-    no_cp = [rec("no-cp", "a", 0, [(10.0, True), (90.0, False)], ntc=0.5),
-             rec("no-cp", "b", 0, [(50.0, True), (90.0, True)], ntc=0.4),
-             rec("no-cp", "c", 0, [(10.0, True), (90.0, True)], ntc=0.3)]
+    no_cp = [
+        rec("no-cp", "a", 0, [(10.0, True), (90.0, False)], ntc=0.5),
+        rec("no-cp", "b", 0, [(50.0, True), (90.0, True)], ntc=0.4),
+        rec("no-cp", "c", 0, [(10.0, True), (90.0, True)], ntc=0.3),
+    ]
     mmfbe = [rec("mmfbe", "a", seed, [(10.0, True), (90.0, False)], ntc=0.9) for seed in (0, 1, 2)]
     return {"commcp": commcp, "no-cp": no_cp, "mmfbe": mmfbe}
 

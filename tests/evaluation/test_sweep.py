@@ -45,8 +45,11 @@ def test_levels_set_the_profile_per_level_and_their_own_directories(tmp_path: Pa
     assert list(LLM_LEVELS) == LEVELS and [lv.name for lv in levels] == LEVELS
     assert [lv.results_dir for lv in levels] == [tmp_path / "res" / name for name in LEVELS]
     for lv in levels:
-        assert lv.overrides == ("time.message_rate=2", f"conformal.thresholds=th/{lv.name}.json",
-                                f"models.llm.name={lv.name}")
+        assert lv.overrides == (
+            "time.message_rate=2",
+            f"conformal.thresholds=th/{lv.name}.json",
+            f"models.llm.name={lv.name}",
+        )
     split = fake_split(tmp_path) / "test"
     plans = [build_plan(PlanSpec(("commcp", "no-cp"), split, 2, 1, None, lv.overrides)) for lv in levels]
     for lv, plan in zip(levels, plans, strict=True):
@@ -68,8 +71,9 @@ def write_thresholds(directory: Path, names: list[str]) -> None:
         (directory / f"{name}.json").write_text(json.dumps({"a": 0.5, "b": 0.6, "eps1": 0.2, "model": name}))
 
 
-def test_sweep_checks_then_runs_each_level_in_order(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                                    capsys: pytest.CaptureFixture[str]) -> None:
+def test_sweep_checks_then_runs_each_level_in_order(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     data = fake_split(tmp_path)
     write_thresholds(tmp_path / "th", LEVELS)
     ran: list[tuple[Path, list[str], list[Episode]]] = []
@@ -79,8 +83,18 @@ def test_sweep_checks_then_runs_each_level_in_order(tmp_path: Path, monkeypatch:
         return 1 if out.name == "oracle" else 0  # a level with a failed episode does not stop the sweep
 
     monkeypatch.setattr(bench_cli, "run_plan", fake_run)
-    args, overrides = bench_args(str(tmp_path / "res"), "--sweep", "llm", "--scenes", "1", "--seeds", "2",
-                                 "--data", str(data), f"--conformal.thresholds={tmp_path}/th/{{level}}.json")
+    args, overrides = bench_args(
+        str(tmp_path / "res"),
+        "--sweep",
+        "llm",
+        "--scenes",
+        "1",
+        "--seeds",
+        "2",
+        "--data",
+        str(data),
+        f"--conformal.thresholds={tmp_path}/th/{{level}}.json",
+    )
     assert bench_cli.run_main(args, overrides) == 1
     assert [r[0] for r in ran] == [tmp_path / "res" / name for name in LEVELS]
     for (_, level_overrides, plan), name in zip(ran, LEVELS, strict=True):
@@ -109,30 +123,64 @@ def test_missing_thresholds_fail_early_naming_the_calibrate_command(tmp_path: Pa
     res = tmp_path / "res"
     # --seeds 0: the thresholds check comes first; without it the plan's checks would fail instead
     # (before any benchmark generation or episode could start).
-    proc = subprocess.run([sys.executable, "-m", "commcp_runtime", "bench", "run", str(res), "--sweep", "llm",
-                           "--seeds", "0", "--data", str(tmp_path / "nodata"),
-                           f"--conformal.thresholds={tmp_path}/th/{{level}}.json"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "commcp_runtime",
+            "bench",
+            "run",
+            str(res),
+            "--sweep",
+            "llm",
+            "--seeds",
+            "0",
+            "--data",
+            str(tmp_path / "nodata"),
+            f"--conformal.thresholds={tmp_path}/th/{{level}}.json",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 2, proc.stdout + proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "2 level(s) have no conformal thresholds file" in lines[0], proc.stderr
     for name in ("oracle-llm-strong", "oracle-llm-overconfident"):
-        assert (f"commcp calibrate --data {tmp_path / 'nodata'} --models.llm.name={name} "
-                f"--out {tmp_path}/th/{name}.json") in lines[0]
+        assert (
+            f"commcp calibrate --data {tmp_path / 'nodata'} --models.llm.name={name} --out {tmp_path}/th/{name}.json"
+        ) in lines[0]
     assert "name=oracle-llm-weak " not in lines[0] and "name=oracle " not in lines[0]
     assert not res.exists()  # nothing started, no benchmark generated
-    no_cp = subprocess.run([sys.executable, "-m", "commcp_runtime", "bench", "run", str(res), "--sweep", "llm",
-                            "--methods", "no-cp,mmfbe", "--data", str(tmp_path / "nodata"), "--models.llm.name=x"],
-                           cwd=ROOT, capture_output=True, text=True, timeout=120)
+    no_cp = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "commcp_runtime",
+            "bench",
+            "run",
+            str(res),
+            "--sweep",
+            "llm",
+            "--methods",
+            "no-cp,mmfbe",
+            "--data",
+            str(tmp_path / "nodata"),
+            "--models.llm.name=x",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert no_cp.returncode == 2 and "sets models.llm.name per level" in no_cp.stderr, no_cp.stderr
 
 
-def test_a_finished_sweep_resumes_without_running_anything(tmp_path: Path,
-                                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_finished_sweep_resumes_without_running_anything(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     data = fake_split(tmp_path, scenes=1)
     res = tmp_path / "res"
-    args, overrides = bench_args(str(res), "--sweep", "llm", "--methods", "no-cp", "--seeds", "1",
-                                 "--data", str(data))
+    args, overrides = bench_args(str(res), "--sweep", "llm", "--methods", "no-cp", "--seeds", "1", "--data", str(data))
     for lv in sweep_levels("llm", res, overrides):
         for ep in build_plan(PlanSpec(("no-cp",), data / "test", 2, 1, None, lv.overrides)):
             RecordFile(lv.results_dir / "episodes.jsonl").append({"run_id": ep.run_id, "status": "ok"})
@@ -147,8 +195,12 @@ def test_a_finished_sweep_resumes_without_running_anything(tmp_path: Path,
 _SR = {1.0: [(10.0, True), (20.0, True)], 0.5: [(10.0, True), (20.0, False)], 0.0: [(10.0, False), (20.0, False)]}
 EPISODES = {
     ("oracle-llm-weak", "commcp"): {("a", 0): (0.30, 1.0), ("a", 1): (0.40, 0.5), ("b", 0): (0.50, 0.5)},
-    ("oracle-llm-weak", "no-cp"): {("a", 0): (0.40, 0.5), ("a", 1): (0.45, 0.5), ("b", 0): (0.70, 0.0),
-                                   ("b", 1): (0.90, 0.0)},  # (b, 1): no other method ran it
+    ("oracle-llm-weak", "no-cp"): {
+        ("a", 0): (0.40, 0.5),
+        ("a", 1): (0.45, 0.5),
+        ("b", 0): (0.70, 0.0),
+        ("b", 1): (0.90, 0.0),
+    },  # (b, 1): no other method ran it
     ("oracle-llm-weak", "com-control"): {("a", 0): (0.35, 1.0), ("a", 1): (0.60, 0.0), ("b", 0): (0.55, 0.5)},
     ("oracle", "commcp"): {("a", 0): (0.2, 1.0), ("a", 1): (0.6, 1.0), ("b", 0): (0.1, 1.0)},
     ("oracle", "no-cp"): {("a", 0): (0.3, 1.0), ("a", 1): (0.3, 0.5), ("b", 0): (0.9, 1.0)},
@@ -165,21 +217,30 @@ def sweep_records(root: Path, thresholds: Path, thresholds_sha: str) -> None:
             path = f"/abs/data/test/scene_{scene}.json" if method == "commcp" else f"data/test/scene_{scene}.json"
             r = rec(method, path, seed, _SR[sr], ntc=ntc)
             r["run_id"] = f"b-{method}-scene{scene}-s{seed}{suffix}"
-            r["provenance"] = {"scene_sha256": f"sha-{scene}", "llm": f"oracle:{level}", "vlm": "oracle:oracle",
-                               "thresholds": str(thresholds) if level == "oracle-llm-weak" else "",
-                               "git": "abc", "thresholds_sha256": thresholds_sha}
+            r["provenance"] = {
+                "scene_sha256": f"sha-{scene}",
+                "llm": f"oracle:{level}",
+                "vlm": "oracle:oracle",
+                "thresholds": str(thresholds) if level == "oracle-llm-weak" else "",
+                "git": "abc",
+                "thresholds_sha256": thresholds_sha,
+            }
             r["result"]["backend"] = f"llm=oracle:{level} vlm=oracle:oracle"
             RecordFile(root / level / "episodes.jsonl").append(r)
     RecordFile(root / "oracle-llm-strong" / "episodes.jsonl").append(
-        {"run_id": "b-no-cp-scenea-s0", "status": "failed", "error": "timed out", "result": None})
+        {"run_id": "b-no-cp-scenea-s0", "status": "failed", "error": "timed out", "result": None}
+    )
 
 
 def test_sweep_report_pairs_by_scene_and_seed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from commcp_runtime.evaluation.records import file_sha256
 
     th = tmp_path / "th.json"
-    th.write_text(json.dumps({"a": 0.15, "b": 0.2366, "eps1_a": 0.4, "eps1_b": 0.18,
-                              "model": "oracle-llm-weak", "n_a": 7, "n_b": 8}))
+    th.write_text(
+        json.dumps(
+            {"a": 0.15, "b": 0.2366, "eps1_a": 0.4, "eps1_b": 0.18, "model": "oracle-llm-weak", "n_a": 7, "n_b": 8}
+        )
+    )
     res = tmp_path / "res"
     sweep_records(res, th, file_sha256(str(th)))
     assert is_sweep(res) and not is_sweep(res / "oracle")
@@ -198,12 +259,16 @@ def test_sweep_report_pairs_by_scene_and_seed(tmp_path: Path, monkeypatch: pytes
     report = path.read_text()
     rows = {line.split(" | ")[0]: line for line in report.splitlines() if line.startswith("| oracle")}
     # SR@0.4 equals the final SR here (every answer comes by 0.2 T_max)
-    assert rows["| oracle-llm-weak"] == ("| oracle-llm-weak | +0.333 ± 0.167 (n=3) | +0.167 ± 0.167 (n=3) | "
-                                         "-0.117 ± 0.044 (n=3) | -0.100 ± 0.050 (n=3) | "
-                                         "+0.333 ± 0.167 (n=3) | +0.167 ± 0.167 (n=3) |")
-    assert rows["| oracle"] == ("| oracle | +0.250 ± 0.250 (n=2) | +0.250 ± 0.250 (n=2) | "
-                                "+0.100 ± 0.200 (n=2) | -0.250 ± 0.050 (n=2) | "
-                                "+0.250 ± 0.250 (n=2) | +0.250 ± 0.250 (n=2) |")
+    assert rows["| oracle-llm-weak"] == (
+        "| oracle-llm-weak | +0.333 ± 0.167 (n=3) | +0.167 ± 0.167 (n=3) | "
+        "-0.117 ± 0.044 (n=3) | -0.100 ± 0.050 (n=3) | "
+        "+0.333 ± 0.167 (n=3) | +0.167 ± 0.167 (n=3) |"
+    )
+    assert rows["| oracle"] == (
+        "| oracle | +0.250 ± 0.250 (n=2) | +0.250 ± 0.250 (n=2) | "
+        "+0.100 ± 0.200 (n=2) | -0.250 ± 0.050 (n=2) | "
+        "+0.250 ± 0.250 (n=2) | +0.250 ± 0.250 (n=2) |"
+    )
     assert rows["| oracle-llm-strong"] == "| oracle-llm-strong | – | – | – | – | – | – |"
     assert "| no-cp | 3 | 0.33 | 0.33 | 0.33 |" in report  # (b, 1) left out of the weak level's table
     assert "a = 0.150, b = 0.237, ε₁ = 0.4 (A) / 0.18 (B), calibrated on 7 + 8 pairs" in report
@@ -213,6 +278,8 @@ def test_sweep_report_pairs_by_scene_and_seed(tmp_path: Path, monkeypatch: pytes
     assert levels == ["oracle-llm-weak", "oracle", "oracle-llm-strong"]  # sweep order, not directory order
     assert "oracle" in backend and "vlm=oracle:oracle" in backend
     ntc_panel = panels[1][1]
-    assert ntc_panel["CommCP − No-CP"][:2] == [pytest.approx((-0.116667, 0.044096), abs=1e-6),
-                                              pytest.approx((0.1, 0.2))]
+    assert ntc_panel["CommCP − No-CP"][:2] == [
+        pytest.approx((-0.116667, 0.044096), abs=1e-6),
+        pytest.approx((0.1, 0.2)),
+    ]
     assert all(math.isnan(x) for x in ntc_panel["CommCP − No-CP"][2])  # one level without pairs

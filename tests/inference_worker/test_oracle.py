@@ -76,8 +76,10 @@ def test_accuracy_and_confidence_rise_with_view_quality(oracle: OracleBackend) -
 
 def test_confidence_is_monotone_in_quality_when_right(oracle: OracleBackend) -> None:
     for q in questions(50):
-        reports = [oracle.choice_batch([ask("answer", [{**SOFA, "pixels": px}], question=q)])[0]
-                   for px in (30, 60, 120, 240, 480, 960)]
+        reports = [
+            oracle.choice_batch([ask("answer", [{**SOFA, "pixels": px}], question=q)])[0]
+            for px in (30, 60, 120, 240, 480, 960)
+        ]
         tops = [max(r) for r in reports if int(np.argmax(r)) == 1]
         assert all(b >= a - 1e-12 for a, b in itertools.pairwise(tops))
 
@@ -175,8 +177,11 @@ def test_other_kinds_follow_ground_truth(oracle: OracleBackend) -> None:
 
 
 def relevance_context(observed: str, target: str = "sofa", iid: int = 7) -> dict[str, Any]:
-    return {"kind": "object_relevance", "observed": {**SOFA, "category": observed, "instance_id": iid},
-            "request": {"qid": "q0", "target_categories": [target]}}
+    return {
+        "kind": "object_relevance",
+        "observed": {**SOFA, "category": observed, "instance_id": iid},
+        "request": {"qid": "q0", "target_categories": [target]},
+    }
 
 
 @pytest.mark.parametrize("observed", ["sofa", "pillow", "toilet", "wall", "couch"])

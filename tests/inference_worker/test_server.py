@@ -43,9 +43,7 @@ def test_choice_and_generate_through_the_client(endpoint: str) -> None:
         await llm.wait_ready(5)
         await asyncio.sleep(0.2)  # queryable declarations spread after the token
         prompt = chat(None, "Is a pillow relevant to a bed?")
-        results = await asyncio.gather(
-            *(llm.choice(prompt, ("A", "B", "C", "D"), CONTEXT, seed=s) for s in range(6))
-        )
+        results = await asyncio.gather(*(llm.choice(prompt, ("A", "B", "C", "D"), CONTEXT, seed=s) for s in range(6)))
         assert all(r.oracle and sum(r.probabilities.values()) == pytest.approx(1) for r in results)
         text = await llm.generate(prompt, context=CONTEXT)
         assert text.text.startswith("[oracle]") and "pillow" in text.text
@@ -62,8 +60,7 @@ def test_full_queue_answers_overload(endpoint: str) -> None:
 
     async def scenario(bus: Bus, server: WorkerServer) -> None:
         server.choices = Batcher(slow, max_batch_size=1, max_pending=1)
-        impatient = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5, coalesce=False,
-                                    overload_wait_s=0.0)
+        impatient = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5, coalesce=False, overload_wait_s=0.0)
         await impatient.wait_ready(5)
         await asyncio.sleep(0.2)
         calls = [impatient.choice(chat(None, "x"), ("A", "B"), CONTEXT) for _ in range(4)]
@@ -94,7 +91,8 @@ def counting(monkeypatch: pytest.MonkeyPatch) -> list[int]:
 
 
 def test_gathered_choices_travel_as_one_batch_with_their_own_results(
-        endpoint: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    endpoint: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     sizes = counting(monkeypatch)
 
     async def scenario(bus: Bus, _server: WorkerServer) -> None:
@@ -126,8 +124,9 @@ def test_a_batch_goes_whole_or_answers_overload(endpoint: str, monkeypatch: pyte
         llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5, overload_wait_s=0.0)
         await llm.wait_ready(5)
         await asyncio.sleep(0.2)
-        results = await asyncio.gather(*(llm.choice(chat(None, "x"), ("A", "B"), CONTEXT, seed=s) for s in range(4)),
-                                       return_exceptions=True)
+        results = await asyncio.gather(
+            *(llm.choice(chat(None, "x"), ("A", "B"), CONTEXT, seed=s) for s in range(4)), return_exceptions=True
+        )
         assert all(isinstance(r, CommCPError) and "overload" in str(r) for r in results)
         ok = await asyncio.gather(*(llm.choice(chat(None, "x"), ("A", "B"), CONTEXT, seed=s) for s in range(3)))
         assert len(ok) == 3 and sizes[-1] == 3
@@ -140,8 +139,12 @@ def test_each_image_gets_its_own_batch_and_reaches_the_backend(endpoint: str, mo
     sizes = counting(monkeypatch)
 
     def sees(items: list[ChoiceItem]) -> list[list[float]]:
-        return [[float(item.image[0, 0, 0]) / 255, 1 - float(item.image[0, 0, 0]) / 255] if item.image is not None
-                else [0.0, 1.0] for item in items]
+        return [
+            [float(item.image[0, 0, 0]) / 255, 1 - float(item.image[0, 0, 0]) / 255]
+            if item.image is not None
+            else [0.0, 1.0]
+            for item in items
+        ]
 
     async def scenario(bus: Bus, server: WorkerServer) -> None:
         server.choices = Batcher(sees)
@@ -150,9 +153,11 @@ def test_each_image_gets_its_own_batch_and_reaches_the_backend(endpoint: str, mo
         await asyncio.sleep(0.2)
         dark, light = np.zeros((2, 2, 3), np.uint8), np.full((2, 2, 3), 255, np.uint8)
         results = await asyncio.gather(
-            vlm.choice(chat(None, "a"), ("Yes", "No"), image=dark), vlm.choice(chat(None, "b"), ("Yes", "No")),
-            vlm.choice(chat(None, "c"), ("Yes", "No"), image=light), vlm.choice(chat(None, "d"), ("Yes", "No"),
-                                                                               image=dark))
+            vlm.choice(chat(None, "a"), ("Yes", "No"), image=dark),
+            vlm.choice(chat(None, "b"), ("Yes", "No")),
+            vlm.choice(chat(None, "c"), ("Yes", "No"), image=light),
+            vlm.choice(chat(None, "d"), ("Yes", "No"), image=dark),
+        )
         assert [r.probabilities["Yes"] for r in results] == [0.0, 0.0, 1.0, 0.0]
         assert sizes == [3]  # the light image's lone prompt goes as a plain query
         await server.choices.close()
@@ -214,8 +219,21 @@ def test_no_replica_within_the_wait_is_one_clear_error(endpoint: str) -> None:
 def test_a_query_whose_replica_dies_goes_to_the_restarted_one(children: Children, endpoint: str) -> None:
     """The replica process is killed while it holds a query; the same replica id comes back
     (as a supervisor restarts it) and the query is answered, using no failed attempt."""
-    argv = ("-m", "commcp_runtime", "worker", "--model", "oracle", "--backend", "oracle", "--replica", "w0",
-            "--connect", endpoint, "--batch-window-ms", "3000")  # the first query waits 3 s in the batcher
+    argv = (
+        "-m",
+        "commcp_runtime",
+        "worker",
+        "--model",
+        "oracle",
+        "--backend",
+        "oracle",
+        "--replica",
+        "w0",
+        "--connect",
+        endpoint,
+        "--batch-window-ms",
+        "3000",
+    )  # the first query waits 3 s in the batcher
 
     async def main() -> None:
         async with await Bus.open(BusConfig(listen=(endpoint,))) as bus:
@@ -223,8 +241,9 @@ def test_a_query_whose_replica_dies_goes_to_the_restarted_one(children: Children
             first = children.start(*argv)
             await llm.wait_ready(60)
             await asyncio.sleep(0.3)
-            pending = asyncio.ensure_future(llm.choice(chat(None, "Is a pillow relevant?"), ("A", "B", "C", "D"),
-                                                       CONTEXT))
+            pending = asyncio.ensure_future(
+                llm.choice(chat(None, "Is a pillow relevant?"), ("A", "B", "C", "D"), CONTEXT)
+            )
             await asyncio.sleep(1.0)
             first.send_signal(signal.SIGKILL)
             first.wait(10)

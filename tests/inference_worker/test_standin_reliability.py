@@ -46,8 +46,9 @@ SEED = 3
 PIXELS = 320 * 240
 
 
-def aimed_poses(nav: NavGrid, scene: Scene, questions: list[Question], rng: np.random.Generator,
-                per_object: int) -> list[Pose2D]:
+def aimed_poses(
+    nav: NavGrid, scene: Scene, questions: list[Question], rng: np.random.Generator, per_object: int
+) -> list[Pose2D]:
     """Poses on free cells 0.8-5 m from each evidence object, looking at it (±0.3 rad)."""
     free = np.argwhere(nav.free)
     poses = []
@@ -100,8 +101,9 @@ def test_cluster_bootstrap_resamples_groups() -> None:
     assert 0.35 < spread.lo < 0.5 < spread.hi < 0.65
 
 
-def test_answer_probe_structure(world: tuple[Scene, list[Question], list[list[ObjectInfo]], NavGrid],
-                                probe: AnswerProbe) -> None:
+def test_answer_probe_structure(
+    world: tuple[Scene, list[Question], list[list[ObjectInfo]], NavGrid], probe: AnswerProbe
+) -> None:
     _, questions, views, _ = world
     assert probe.frames == len(views) and probe.asked == len(views) * len(questions)
     uniform = sum(probe.not_in_view.values()) + sum(probe.off_choices.values())

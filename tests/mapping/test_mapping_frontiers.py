@@ -21,13 +21,9 @@ def two_room_grids() -> tuple[GridSpec, BoolArray, BoolArray, BoolArray]:
     """Rooms x in [0, 5] and [5, 10], y in [0, 4], walls 0.1 m, door y in [1.5, 2.5] at
     x = 5. Everything inside is seen free; only the left room is explored."""
     spec = GridSpec.from_bounds(0.0, 0.0, 10.0, 4.0, margin=0.5)
-    xy = spec.cell_to_world(np.argwhere(np.ones(spec.shape, dtype=bool))).reshape(
-        spec.nx, spec.ny, 2
-    )
+    xy = spec.cell_to_world(np.argwhere(np.ones(spec.shape, dtype=bool))).reshape(spec.nx, spec.ny, 2)
     x, y = xy[..., 0], xy[..., 1]
-    outer = (
-        (np.abs(x) < 0.06) | (np.abs(x - 10) < 0.06) | (np.abs(y) < 0.06) | (np.abs(y - 4) < 0.06)
-    )
+    outer = (np.abs(x) < 0.06) | (np.abs(x - 10) < 0.06) | (np.abs(y) < 0.06) | (np.abs(y - 4) < 0.06)
     inside = (x > -0.06) & (x < 10.06) & (y > -0.06) & (y < 4.06)
     divider = (np.abs(x - 5) < 0.06) & ~((y > 1.5) & (y < 2.5))
     occupied = inside & (outer | divider)

@@ -110,8 +110,10 @@ def test_best_rule_is_the_same_for_every_seed_and_draws_nothing() -> None:
 
 def test_sample_rule_depends_on_the_seed() -> None:
     view = symmetric_view(None)
-    picks = {select_frontier(view, [EAST, WEST], ROBOT, 0.0, 5, np.random.default_rng(s)).index  # type: ignore[union-attr]
-             for s in range(10)}
+    picks = {
+        select_frontier(view, [EAST, WEST], ROBOT, 0.0, 5, np.random.default_rng(s)).index  # type: ignore[union-attr]
+        for s in range(10)
+    }
     assert picks == {0, 1}
 
 
@@ -121,8 +123,10 @@ def test_best_rule_takes_the_largest_exploration_weight() -> None:
     assert c is not None and c.frontier is EAST  # nearer, and unexplored space behind it
     rng = np.random.default_rng(11)
     cells = rng.integers(5, SPEC.shape[0] - 5, size=(12, 2))
-    many = [Frontier((int(i), int(j)), SPEC.cell_to_world(np.array([[i, j]]))[0].tolist(), (1.0, 0.0), 3,
-                     (5.0, 5.0)) for i, j in cells]
+    many = [
+        Frontier((int(i), int(j)), SPEC.cell_to_world(np.array([[i, j]]))[0].tolist(), (1.0, 0.0), 3, (5.0, 5.0))
+        for i, j in cells
+    ]
     dist = np.linalg.norm(np.array([f.xy for f in many]) - np.asarray(ROBOT), axis=1)
     expected = int(np.argmax(log_weights(view, many, dist, False, SelectionParams())))
     got = select_frontier(view, many, ROBOT, 0.0, 5, np.random.default_rng(0), rule="best")
@@ -141,12 +145,12 @@ def test_best_rule_ignores_values_and_breaks_ties_by_position() -> None:
     south = Frontier(SPEC.cell_of(5.05, 2.95), (5.05, 2.95), (0.0, -1.0), 4, (5.05, 3.45))
     north = Frontier(SPEC.cell_of(5.05, 7.05), (5.05, 7.05), (0.0, 1.0), 4, (5.05, 6.55))
     for order in ([north, south], [south, north]):
-        c = select_frontier(view, order, ROBOT, 0.0, 5, np.random.default_rng(0),
-                            distances_m=np.array([2.0, 2.0]), rule="best")
+        c = select_frontier(
+            view, order, ROBOT, 0.0, 5, np.random.default_rng(0), distances_m=np.array([2.0, 2.0]), rule="best"
+        )
         assert c is not None and c.frontier is south  # same x: smaller y
 
 
 def test_unknown_rule_is_refused() -> None:
     with pytest.raises(CommCPError, match="frontier rule"):
-        select_frontier(east_valued_view(), [EAST], ROBOT, 0.0, 5, np.random.default_rng(0),
-                        rule="greedy")  # type: ignore[arg-type]
+        select_frontier(east_valued_view(), [EAST], ROBOT, 0.0, 5, np.random.default_rng(0), rule="greedy")  # type: ignore[arg-type]

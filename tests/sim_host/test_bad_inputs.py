@@ -30,8 +30,11 @@ def good_scene(folder: Path) -> Path:
     """A valid scene file with its questions file beside it."""
     scene = generate_scene(3, "small")
     path = save_scene(scene, folder / "scene.json")
-    save_questions(folder / "scene.questions.json", scene,
-                   generate_questions(scene, np.random.default_rng([scene.seed, QUESTION_STREAM])))
+    save_questions(
+        folder / "scene.questions.json",
+        scene,
+        generate_questions(scene, np.random.default_rng([scene.seed, QUESTION_STREAM])),
+    )
     return path
 
 
@@ -78,17 +81,27 @@ def bad_scene(folder: Path, kind: str) -> tuple[Path, str]:
         path = folder / "bad.json"
         path.write_text(json.dumps(data))
         return path, reason
-    reasons = {"missing": "no such scene file", "directory": "is a directory", "empty": "is empty",
-               "garbage-bytes": "not UTF-8", "text": "invalid JSON", "truncated": "invalid JSON",
-               "json-list": "(a JSON list)", "nan": "NaN"}
+    reasons = {
+        "missing": "no such scene file",
+        "directory": "is a directory",
+        "empty": "is empty",
+        "garbage-bytes": "not UTF-8",
+        "text": "invalid JSON",
+        "truncated": "invalid JSON",
+        "json-list": "(a JSON list)",
+        "nan": "NaN",
+    }
     return write_bad(folder, "bad.json", kind, good.read_text()), reasons[kind]
 
 
 @pytest.mark.parametrize("kind", SCENE_KINDS)
 def test_a_bad_scene_file_is_one_line_naming_it(tmp_path: Path, kind: str) -> None:
     path, reason = bad_scene(tmp_path, kind)
-    for load in (lambda: read_scene_file(path), lambda: check_inputs(file_config(path)),
-                 lambda: load_world(file_config(path))):
+    for load in (
+        lambda: read_scene_file(path),
+        lambda: check_inputs(file_config(path)),
+        lambda: load_world(file_config(path)),
+    ):
         with pytest.raises(CommCPError) as info:
             load()
         message = str(info.value)
@@ -125,8 +138,12 @@ def bad_questions(folder: Path, kind: str) -> tuple[Path, Path, str]:
         mutate(data)
         questions.write_text(json.dumps(data))
         return scene, questions, reason
-    reasons = {"empty": "is empty", "garbage-bytes": "not UTF-8", "truncated": "invalid JSON",
-               "json-list": "not a commcp-questions/1 file"}
+    reasons = {
+        "empty": "is empty",
+        "garbage-bytes": "not UTF-8",
+        "truncated": "invalid JSON",
+        "json-list": "not a commcp-questions/1 file",
+    }
     write_bad(folder, questions.name, kind, good)
     return scene, questions, reasons[kind]
 
@@ -141,8 +158,15 @@ def test_a_bad_questions_file_is_one_line_naming_it(tmp_path: Path, kind: str) -
         assert message.startswith(f"{questions}: ") and reason in message and "\n" not in message, message
 
 
-MESH_KINDS = ("missing", "garbage-mesh", "empty-mesh", "not-a-mesh", "empty-directory", "no-annotations",
-              "bad-annotations")
+MESH_KINDS = (
+    "missing",
+    "garbage-mesh",
+    "empty-mesh",
+    "not-a-mesh",
+    "empty-directory",
+    "no-annotations",
+    "bad-annotations",
+)
 
 
 def bad_mesh(folder: Path, kind: str) -> tuple[Path, Path, str]:
@@ -195,8 +219,11 @@ def test_a_good_mesh_scene_is_found_from_its_file_or_its_hm3d_directory(tmp_path
 
 # --- the real CLI -------------------------------------------------------------------------
 
-FAST_CLI = {"scene": ("missing", "garbage-bytes", "truncated", "wrong-type"), "questions": ("other-scene",),
-            "mesh": ("garbage-mesh", "no-annotations")}
+FAST_CLI = {
+    "scene": ("missing", "garbage-bytes", "truncated", "wrong-type"),
+    "questions": ("other-scene",),
+    "mesh": ("garbage-mesh", "no-annotations"),
+}
 
 
 def _lanes(kinds: tuple[str, ...], fast: tuple[str, ...]) -> list[Any]:

@@ -23,8 +23,7 @@ from sim_host.world import generate_scene, load_scene
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("mmeqa")
-    args = argparse.Namespace(action="generate", out=str(out), test_scenes=6,
-                              calibration_scenes=3, seed=None)
+    args = argparse.Namespace(action="generate", out=str(out), test_scenes=6, calibration_scenes=3, seed=None)
     assert cli.main(args, []) == 0
     return out
 
@@ -53,8 +52,7 @@ def test_summary_command(bench: Path, capsys: pytest.CaptureFixture[str]) -> Non
 
 
 def test_deterministic_generation(bench: Path, tmp_path: Path) -> None:
-    args = argparse.Namespace(action="generate", out=str(tmp_path), test_scenes=6,
-                              calibration_scenes=3, seed=2024)
+    args = argparse.Namespace(action="generate", out=str(tmp_path), test_scenes=6, calibration_scenes=3, seed=2024)
     cli.main(args, [])
     files = sorted(p.relative_to(bench) for p in bench.glob("*/*.json"))
     assert len(files) == 6 * 2 + 3 * 2 + 1
@@ -70,14 +68,17 @@ def test_plan_thirds_and_disjoint_seeds() -> None:
     assert len(test_seeds) == 80 and not test_seeds & {next(cal) for _ in range(30)}
 
 
-@pytest.mark.parametrize("mutate", [
-    lambda d: d["questions"][0].update(answer="E"),
-    lambda d: d["questions"][0].update(choices=["Yes", "yes"]),
-    lambda d: d["questions"][0].update(qtype="colour"),
-    lambda d: d["questions"][0].pop("text"),
-    lambda d: d.update(format="other"),
-    lambda d: d["questions"].append(d["questions"][0]),
-])
+@pytest.mark.parametrize(
+    "mutate",
+    [
+        lambda d: d["questions"][0].update(answer="E"),
+        lambda d: d["questions"][0].update(choices=["Yes", "yes"]),
+        lambda d: d["questions"][0].update(qtype="colour"),
+        lambda d: d["questions"][0].pop("text"),
+        lambda d: d.update(format="other"),
+        lambda d: d["questions"].append(d["questions"][0]),
+    ],
+)
 def test_bad_question_files(bench: Path, tmp_path: Path, mutate: object) -> None:
     data = json.loads((bench / "test" / "scene_000.questions.json").read_text())
     mutate(data)  # type: ignore[operator]

@@ -50,7 +50,7 @@ def test_balance_owners_and_prefixes(generated: Generated) -> None:
         assert len(set(types[:3])) == 3 and set(types[:6]) == set(QUESTION_TYPES)
         for i, (spec, _) in enumerate(questions):
             assert spec.owner == f"r{i // 3}"
-        robots = [types[3 * k: 3 * k + 3] for k in range(4)]
+        robots = [types[3 * k : 3 * k + 3] for k in range(4)]
         assert all(len(set(r)) == 3 for r in robots)
         assert len({spec.text for spec, _ in questions}) == len(questions)
     assert min(totals.values()) >= 20
@@ -67,8 +67,7 @@ def test_choice_shapes(generated: Generated) -> None:
             if spec.qtype == "location":
                 assert set(spec.choices) <= rooms
             if spec.qtype == "counting":
-                assert [int(c) for c in spec.choices] == list(range(int(spec.choices[0]),
-                                                                  int(spec.choices[0]) + 4))
+                assert [int(c) for c in spec.choices] == list(range(int(spec.choices[0]), int(spec.choices[0]) + 4))
             if spec.qtype == "state":
                 assert spec.choices in (("on", "off"), ("open", "closed"))
             if spec.qtype in ("counting", "existence"):

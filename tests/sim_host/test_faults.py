@@ -33,9 +33,14 @@ class Procs:
     def start(self, name: str, *args: str) -> subprocess.Popen[bytes]:
         log = open(self.logs / f"{name}.log", "ab")  # noqa: SIM115 - closed in stop_all
         self._files.append(log)
-        proc = subprocess.Popen([sys.executable, "-m", "commcp_runtime", *args], cwd=ROOT, stdout=log,
-                                stderr=subprocess.STDOUT, start_new_session=True,
-                                env={**os.environ, "PYTHONUNBUFFERED": "1", "RERUN": "off"})
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "commcp_runtime", *args],
+            cwd=ROOT,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1", "RERUN": "off"},
+        )
         self.procs[name] = proc
         return proc
 
@@ -110,7 +115,7 @@ def test_a_killed_agent_restarted_with_the_same_argv_rejoins(procs: Procs, hub: 
     procs.start("r1", "agent", "--robot", "r1", *agent_args)
     assert procs.procs["sim"].wait(timeout=180) == 0, procs.log("sim")[-3000:]
     assert procs.procs["r1"].wait(timeout=20) == 0
-    second_life = procs.log("r1")[len(first_life):]
+    second_life = procs.log("r1")[len(first_life) :]
     assert "r1 rejoined run rejoin" in second_life, second_life[-3000:]
     result = json.loads(out.read_text())
     robots = {r["rid"]: r for r in result["robots"]}
@@ -139,8 +144,17 @@ def test_every_agent_stops_with_one_line_when_the_sim_dies(procs: Procs, hub: st
 
 def test_the_sim_exits_3_when_every_robot_was_lost(procs: Procs, hub: str, tmp_path: Path) -> None:
     out = tmp_path / "result.json"
-    sim = procs.start("sim", "sim", "--run", "alllost", "--robots.count=1", "--robots.join_timeout_s=1",
-                      "--listen", hub, f"--output.results={out}")
+    sim = procs.start(
+        "sim",
+        "sim",
+        "--run",
+        "alllost",
+        "--robots.count=1",
+        "--robots.join_timeout_s=1",
+        "--listen",
+        hub,
+        f"--output.results={out}",
+    )
     assert sim.wait(timeout=60) == EXIT_ALL_LOST, procs.log("sim")[-3000:]
     robot = json.loads(out.read_text())["robots"][0]
     assert robot["lost"] and robot["events"][0]["kind"] == "lost"

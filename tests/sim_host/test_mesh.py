@@ -27,15 +27,18 @@ from sim_host.render import SURFACE_FLOOR, SURFACE_OBJECT, Camera, visible_objec
 
 # Semantic colours (hex) per instance: floor, a red chair-ish box, a blue box.
 FLOOR, RED, BLUE = (40, 200, 90), (190, 40, 40), (45, 80, 180)
-ANNOTATIONS = (f"{HM3D_HEADER}\n"
-               '1,28C85A,"floor",0\n'
-               '7,BE2828,"couch",0\n'
-               '9,2D50B4,"Refrigerator",1\n'
-               '12,FFFFFF,"lamp",1\n')  # no faces: left out of the scene
+ANNOTATIONS = (
+    f"{HM3D_HEADER}\n"
+    '1,28C85A,"floor",0\n'
+    '7,BE2828,"couch",0\n'
+    '9,2D50B4,"Refrigerator",1\n'
+    '12,FFFFFF,"lamp",1\n'
+)  # no faces: left out of the scene
 
 
-def _box(lo: tuple[float, float, float], hi: tuple[float, float, float],
-         rgb: tuple[int, int, int]) -> o3d.geometry.TriangleMesh:
+def _box(
+    lo: tuple[float, float, float], hi: tuple[float, float, float], rgb: tuple[int, int, int]
+) -> o3d.geometry.TriangleMesh:
     box = o3d.geometry.TriangleMesh.create_box(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])
     box.translate(lo)
     box.paint_uniform_color(np.array(rgb) / 255.0)
@@ -44,8 +47,11 @@ def _box(lo: tuple[float, float, float], hi: tuple[float, float, float],
 
 def _world_z_up() -> o3d.geometry.TriangleMesh:
     """Floor 6 x 4 m at z = 0, a sofa box at x 1..2 and a fridge box at x 4..5."""
-    return (_box((0, 0, -0.05), (6, 4, 0), FLOOR) + _box((1, 1, 0), (2, 2, 0.8), RED)
-            + _box((4, 2, 0.02), (5, 3, 1.8), BLUE))  # a fridge on feet, taller than clearance
+    return (
+        _box((0, 0, -0.05), (6, 4, 0), FLOOR)
+        + _box((1, 1, 0), (2, 2, 0.8), RED)
+        + _box((4, 2, 0.02), (5, 3, 1.8), BLUE)
+    )  # a fridge on feet, taller than clearance
 
 
 def _to_y_up(mesh: o3d.geometry.TriangleMesh) -> o3d.geometry.TriangleMesh:
@@ -63,24 +69,34 @@ def write_glb(path: Path, mesh: o3d.geometry.TriangleMesh) -> None:
     idx = np.asarray(mesh.triangles, dtype=np.uint32).reshape(-1)
     blobs = [pos.tobytes(), col.tobytes(), idx.tobytes()]
     offsets = np.cumsum([0, *(len(b) for b in blobs)])
-    views = [{"buffer": 0, "byteOffset": int(o), "byteLength": len(b)}
-             for o, b in zip(offsets, blobs, strict=False)]
+    views = [{"buffer": 0, "byteOffset": int(o), "byteLength": len(b)} for o, b in zip(offsets, blobs, strict=False)]
     accessors = [
-        {"bufferView": 0, "componentType": 5126, "count": len(pos), "type": "VEC3",
-         "min": pos.min(axis=0).tolist(), "max": pos.max(axis=0).tolist()},
+        {
+            "bufferView": 0,
+            "componentType": 5126,
+            "count": len(pos),
+            "type": "VEC3",
+            "min": pos.min(axis=0).tolist(),
+            "max": pos.max(axis=0).tolist(),
+        },
         {"bufferView": 1, "componentType": 5126, "count": len(col), "type": "VEC3"},
-        {"bufferView": 2, "componentType": 5125, "count": len(idx), "type": "SCALAR"}]
-    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
-           "nodes": [{"mesh": 0}], "buffers": [{"byteLength": int(offsets[-1])}],
-           "bufferViews": views, "accessors": accessors,
-           "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "COLOR_0": 1},
-                                       "indices": 2, "mode": 4}]}]}
+        {"bufferView": 2, "componentType": 5125, "count": len(idx), "type": "SCALAR"},
+    ]
+    doc = {
+        "asset": {"version": "2.0"},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0}],
+        "buffers": [{"byteLength": int(offsets[-1])}],
+        "bufferViews": views,
+        "accessors": accessors,
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "COLOR_0": 1}, "indices": 2, "mode": 4}]}],
+    }
     text = json.dumps(doc).encode()
     text += b" " * (-len(text) % 4)
     body = b"".join(blobs)
     body += b"\0" * (-len(body) % 4)
-    chunks = (struct.pack("<II", len(text), 0x4E4F534A) + text
-              + struct.pack("<II", len(body), 0x004E4942) + body)
+    chunks = struct.pack("<II", len(text), 0x4E4F534A) + text + struct.pack("<II", len(body), 0x004E4942) + body
     path.write_bytes(struct.pack("<III", 0x46546C67, 2, 12 + len(chunks)) + chunks)
 
 
@@ -145,13 +161,16 @@ def test_z_up_input(tmp_path: Path) -> None:
         load_mesh_scene(path, up="x")
 
 
-@pytest.mark.parametrize("text, reason", [
-    ("", "first line"),
-    (f"{HM3D_HEADER}\n1,12345,\"floor\",0\n", "colour"),
-    (f"{HM3D_HEADER}\nx,123456,\"floor\",0\n", "bad id"),
-    (f"{HM3D_HEADER}\n1,123456,\"floor\"\n", "expected"),
-    (f"{HM3D_HEADER}\n1,123456,\"a\",0\n1,654321,\"b\",0\n", "unique"),
-])
+@pytest.mark.parametrize(
+    "text, reason",
+    [
+        ("", "first line"),
+        (f'{HM3D_HEADER}\n1,12345,"floor",0\n', "colour"),
+        (f'{HM3D_HEADER}\nx,123456,"floor",0\n', "bad id"),
+        (f'{HM3D_HEADER}\n1,123456,"floor"\n', "expected"),
+        (f'{HM3D_HEADER}\n1,123456,"a",0\n1,654321,"b",0\n', "unique"),
+    ],
+)
 def test_bad_annotations(tmp_path: Path, text: str, reason: str) -> None:
     bad = tmp_path / "bad.semantic.txt"
     bad.write_text(text)

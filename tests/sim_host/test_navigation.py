@@ -101,4 +101,4 @@ def test_sample_free_poses_is_deterministic_and_separated(empty_two_rooms: Scene
     assert first == nav.sample_free_poses(np.random.default_rng(3), 5, min_separation_m=1.0)
     for i, a in enumerate(first):
         assert nav.is_free(a.x, a.y)
-        assert all(math.hypot(a.x - b.x, a.y - b.y) >= 1.0 for b in first[i + 1:])
+        assert all(math.hypot(a.x - b.x, a.y - b.y) >= 1.0 for b in first[i + 1 :])

@@ -25,8 +25,9 @@ RUN = "rj"
 
 
 def request(seq: int, sender: str = "r1", run: str = RUN) -> bytes:
-    return Request(run=run, sender=sender, seq=seq, sim_time=0.0, qid=f"q{seq}", question="?",
-                   target_categories=("tv",)).to_bytes()
+    return Request(
+        run=run, sender=sender, seq=seq, sim_time=0.0, qid=f"q{seq}", question="?", target_categories=("tv",)
+    ).to_bytes()
 
 
 def status(seq: int, sender: str = "r1") -> bytes:
@@ -54,18 +55,42 @@ def test_the_record_keeps_each_robots_publications_by_seq() -> None:
     asyncio.run(scenario())
 
 
-def action(rid: str, seq: int, kind: str, goal: tuple[float, float] = (0.0, 0.0),
-           answers: tuple[AnswerRecord, ...] = (), comm_seq: int = -1) -> bytes:
-    return Action(run=RUN, sender=rid, seq=seq, sim_time=0.0, kind=kind, goal=goal, goal_yaw=0.0,
-                  answers=answers, message_seqs=(), comm_seq=comm_seq).to_bytes()
+def action(
+    rid: str,
+    seq: int,
+    kind: str,
+    goal: tuple[float, float] = (0.0, 0.0),
+    answers: tuple[AnswerRecord, ...] = (),
+    comm_seq: int = -1,
+) -> bytes:
+    return Action(
+        run=RUN,
+        sender=rid,
+        seq=seq,
+        sim_time=0.0,
+        kind=kind,
+        goal=goal,
+        goal_yaw=0.0,
+        answers=answers,
+        message_seqs=(),
+        comm_seq=comm_seq,
+    ).to_bytes()
 
 
 Step = Callable[[str, bytes], Awaitable[bytes]]
 
 
 async def started_host(grace: float) -> tuple[SimHost, Bus, dict[str, Step]]:
-    cfg = load_config(overrides=[f"run={RUN}", "scene.seed=4", "robots.count=2",
-                                 f"robots.rejoin_grace_s={grace}", "camera.width=64", "camera.height=48"])
+    cfg = load_config(
+        overrides=[
+            f"run={RUN}",
+            "scene.seed=4",
+            "robots.count=2",
+            f"robots.rejoin_grace_s={grace}",
+            "camera.width=64",
+            "camera.height=48",
+        ]
+    )
     world = await asyncio.to_thread(load_world, cfg)
     bus = await Bus.open(BusConfig(listen=("tcp/127.0.0.1:0",)))
     host = SimHost(cfg, world, bus)

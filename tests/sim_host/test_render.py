@@ -38,8 +38,10 @@ def test_tilted_view_backprojects_onto_floor_and_walls(empty_two_rooms: Scene) -
     camera = Camera(64, 48, 120.0)  # EUC mounting: height 1.5 m, tilt -30
     pose = Pose2D(2.0, 2.0, 0.4)
     frame = SceneRenderer(empty_two_rooms).render(pose, camera)
-    for kind, check in ((SURFACE_FLOOR, lambda p: np.abs(p[:, 2])),
-                        (SURFACE_WALL, lambda p: _distance_to_wall_faces(p))):
+    for kind, check in (
+        (SURFACE_FLOOR, lambda p: np.abs(p[:, 2])),
+        (SURFACE_WALL, lambda p: _distance_to_wall_faces(p)),
+    ):
         depth = np.where(frame.surface == kind, frame.depth, 0.0).astype(np.float32)
         points = backproject(depth, frame.k, frame.c2w)
         assert len(points) > 50
@@ -66,14 +68,16 @@ def test_misses_and_far_hits_have_zero_depth(empty_two_rooms: Scene) -> None:
 
 
 def _hand_scene() -> Scene:
-    return two_rooms((
-        box(1, "sofa", (3.0, 3.0, 0.5), (0.6, 0.6, 1.0), "left"),  # in front, visible
-        box(2, "tv", (4.0, 3.0, 0.4), (0.3, 0.3, 0.8), "left"),  # hidden behind the sofa
-        box(3, "bed", (0.5, 3.0, 0.5), (0.4, 0.4, 1.0), "left"),  # behind the camera
-        box(4, "fridge", (3.0, 0.6, 0.5), (0.4, 0.4, 1.0), "left"),  # outside the fov
-        box(5, "lamp", (3.5, 2.2, 0.5), (0.3, 0.3, 1.0), "left"),  # visible, to the side
-        box(6, "chair", (7.0, 3.0, 0.5), (0.4, 0.4, 1.0), "right"),  # behind the wall
-    ))
+    return two_rooms(
+        (
+            box(1, "sofa", (3.0, 3.0, 0.5), (0.6, 0.6, 1.0), "left"),  # in front, visible
+            box(2, "tv", (4.0, 3.0, 0.4), (0.3, 0.3, 0.8), "left"),  # hidden behind the sofa
+            box(3, "bed", (0.5, 3.0, 0.5), (0.4, 0.4, 1.0), "left"),  # behind the camera
+            box(4, "fridge", (3.0, 0.6, 0.5), (0.4, 0.4, 1.0), "left"),  # outside the fov
+            box(5, "lamp", (3.5, 2.2, 0.5), (0.3, 0.3, 1.0), "left"),  # visible, to the side
+            box(6, "chair", (7.0, 3.0, 0.5), (0.4, 0.4, 1.0), "right"),  # behind the wall
+        )
+    )
 
 
 def test_visible_objects_match_projection_and_occlusion() -> None:
@@ -88,8 +92,7 @@ def test_visible_objects_match_projection_and_occlusion() -> None:
         if z <= 0:
             continue
         u, v = round(k[0, 0] * x / z + k[0, 2]), round(k[1, 1] * y / z + k[1, 2])
-        if 0 <= u < LEVEL.width and 0 <= v < LEVEL.height and \
-                frame.instance_ids[v, u] == obj.instance_id:
+        if 0 <= u < LEVEL.width and 0 <= v < LEVEL.height and frame.instance_ids[v, u] == obj.instance_id:
             expected.append(obj.instance_id)
     assert expected == [1, 5]
 

@@ -17,10 +17,25 @@ from ..conftest import Children
 RUN = "simtest"
 
 
-def action(seq: int, kind: str, goal: tuple[float, float] = (0.0, 0.0), yaw: float = 0.0,
-           answers: tuple[AnswerRecord, ...] = ()) -> bytes:
-    return Action(run=RUN, sender="r0", seq=seq, sim_time=0.0, kind=kind, goal=goal, goal_yaw=yaw,
-                  answers=answers, message_seqs=(), comm_seq=-1).to_bytes()
+def action(
+    seq: int,
+    kind: str,
+    goal: tuple[float, float] = (0.0, 0.0),
+    yaw: float = 0.0,
+    answers: tuple[AnswerRecord, ...] = (),
+) -> bytes:
+    return Action(
+        run=RUN,
+        sender="r0",
+        seq=seq,
+        sim_time=0.0,
+        kind=kind,
+        goal=goal,
+        goal_yaw=yaw,
+        answers=answers,
+        message_seqs=(),
+        comm_seq=-1,
+    ).to_bytes()
 
 
 async def drive(endpoint: str) -> tuple[EpisodeSpec, list[Observation], EpisodeResult]:
@@ -45,8 +60,9 @@ async def drive(endpoint: str) -> tuple[EpisodeSpec, list[Observation], EpisodeR
 
 @pytest.mark.slow
 def test_sim_serves_a_benchmark_scene_to_a_client(children: Children, endpoint: str) -> None:
-    sim = children.start("-m", "commcp_runtime", "sim", "--run", RUN, "--listen", endpoint,
-                         "--robots.count=1", "--scene.seed=5")
+    sim = children.start(
+        "-m", "commcp_runtime", "sim", "--run", RUN, "--listen", endpoint, "--robots.count=1", "--scene.seed=5"
+    )
     spec, obs, result = asyncio.run(asyncio.wait_for(drive(endpoint), 90))
     first, moved, last = obs
     assert first.sim_time == 0.0 and first.rgb.shape == (240, 320, 3) and first.visible

@@ -95,9 +95,8 @@ def test_floor_obstacles_do_not_overlap(seed: int, size_class: str) -> None:
     obstacles = obstacle_objects(scene(seed, size_class).objects)
     boxes = [_aabb(o.footprint()) for o in obstacles]
     for i, a in enumerate(boxes):
-        for b in boxes[i + 1:]:
-            assert not (a[0] < b[2] - 1e-6 and b[0] < a[2] - 1e-6
-                        and a[1] < b[3] - 1e-6 and b[1] < a[3] - 1e-6)
+        for b in boxes[i + 1 :]:
+            assert not (a[0] < b[2] - 1e-6 and b[0] < a[2] - 1e-6 and a[1] < b[3] - 1e-6 and b[1] < a[3] - 1e-6)
 
 
 def _aabb(corners: tuple[tuple[float, float], ...]) -> tuple[float, float, float, float]:

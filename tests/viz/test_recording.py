@@ -33,8 +33,7 @@ def run_up(children: Children, *args: str, timeout: float = 240) -> str:
 @pytest.mark.slow
 def test_save_merges_one_recording_with_every_entity(tmp_path: Path, children: Children) -> None:
     target = tmp_path / "run.rrd"
-    stdout = run_up(children, "--robots", "2", "--method", "mmeuc", "--time.t_max=40", "--rerun", "save",
-                    str(target))
+    stdout = run_up(children, "--robots", "2", "--method", "mmeuc", "--time.t_max=40", "--rerun", "save", str(target))
     assert target.exists() and not Path(f"{target}.parts").exists(), stdout[-2000:]
     from rerun.chunk import RrdReader
 

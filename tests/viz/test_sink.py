@@ -40,8 +40,7 @@ print("no rerun")
 
 
 def test_off_never_imports_rerun() -> None:
-    done = subprocess.run([sys.executable, "-c", OFF_SCRIPT], cwd=ROOT, capture_output=True, text=True,
-                          timeout=60)
+    done = subprocess.run([sys.executable, "-c", OFF_SCRIPT], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "no rerun" in done.stdout
 
@@ -58,9 +57,17 @@ def synthetic_steps(sink: RerunSink, steps: int) -> None:
     rng = np.random.default_rng(0)
     for i in range(steps):
         explored = rng.random(spec.shape) < 0.1 * (i + 1)
-        snap = MapSnapshot(spec, explored, explored & (rng.random(spec.shape) < 0.2), rng.random(spec.shape),
-                           [(0.5, 0.5), (1.5, -1.0)], [0.7, 0.3], (0.5, 0.5), (0.0, 0.0, 0.3 * i),
-                           [(0.0, 0.0), (0.1 * i, 0.0)])
+        snap = MapSnapshot(
+            spec,
+            explored,
+            explored & (rng.random(spec.shape) < 0.2),
+            rng.random(spec.shape),
+            [(0.5, 0.5), (1.5, -1.0)],
+            [0.7, 0.3],
+            (0.5, 0.5),
+            (0.0, 0.0, 0.3 * i),
+            [(0.0, 0.0), (0.1 * i, 0.0)],
+        )
         sink.submit(functools.partial(MapSnapshot.log, snap, rid="r0"), t=1.5 * i, step=i)
 
 
@@ -118,8 +125,9 @@ def test_full_queue_drops_the_oldest_and_never_blocks(tmp_path: Path) -> None:
     assert set(rows_on(part_path(tmp_path / "run.rrd", "r0"))) == {"p/7", "p/8", "p/9"}
 
 
-def test_unreachable_viewer_is_a_warning_not_a_block(monkeypatch: pytest.MonkeyPatch,
-                                                     caplog: pytest.LogCaptureFixture) -> None:
+def test_unreachable_viewer_is_a_warning_not_a_block(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
     monkeypatch.setattr(sink_module, "CONNECT_WAIT_S", 1.0)
     closed = socket.socket()  # bound and never listening: connections to it are refused,
     closed.bind(("127.0.0.1", 0))  # and nobody else can take the port during the test
