@@ -1,5 +1,9 @@
+"""``python -m agents ...`` is ``commcp agent ...``."""
+
 import sys
 
-from commcp_runtime.cli import main
+from agents.cli import COMMAND
+from commcp_runtime.command import run
 
-sys.exit(main(["agent", *sys.argv[1:]]))
+if __name__ == "__main__":
+    sys.exit(run([COMMAND], [COMMAND.name, *sys.argv[1:]]))

@@ -24,13 +24,13 @@ from agents.communication import (
     select_objects,
 )
 from agents.confidence import confident_letter
+from agents.conformal import Thresholds
 from agents.exploration import Decision, Explorer
 from agents.methods import Method
 from agents.prompts import message_text
 from agents.state import Accepted, Detections, QuestionBook
 from agents.vision import View, VisionModel
 from commcp_runtime.config import AgentConfig
-from commcp_runtime.conformal import Thresholds
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.schema import (
     AnswerRecord,

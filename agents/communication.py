@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents import prompts
+from agents.conformal import Thresholds
 from agents.seeds import derive_seed
-from commcp_runtime.conformal import Thresholds
 from commcp_runtime.inference import InferenceClient, chat
 from commcp_runtime.schema import LETTERS, ObjectInfo, SeenObject
 from commcp_runtime.schema.codec import to_json

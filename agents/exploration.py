@@ -8,11 +8,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics, wrap_angle
-from commcp_runtime.mapping.frontiers import Frontier, detect_frontiers
-from commcp_runtime.mapping.grid import GridSpec
-from commcp_runtime.mapping.grids import FloorGrids, depth_points
-from commcp_runtime.mapping.selection import (
+from agents.mapping.frontiers import Frontier, detect_frontiers
+from agents.mapping.grid import GridSpec
+from agents.mapping.grids import FloorGrids, depth_points
+from agents.mapping.selection import (
     Choice,
     FrontierRule,
     MapView,
@@ -20,11 +19,12 @@ from commcp_runtime.mapping.selection import (
     check_rule,
     select_frontier,
 )
-from commcp_runtime.mapping.values import ValueMaps
+from agents.mapping.values import ValueMaps
+from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics, wrap_angle
 from commcp_runtime.schema import CameraSpec, Observation
 
 if TYPE_CHECKING:
-    from commcp_runtime.mapping.tsdf import TsdfVolume
+    from agents.mapping.tsdf import TsdfVolume
 
 TURN_STEP = math.pi / 2
 
@@ -41,7 +41,7 @@ class Decision:
 
 
 class Explorer:
-    """One robot's map state for a whole episode (see commcp_runtime.mapping).
+    """One robot's map state for a whole episode (see agents.mapping).
 
     ``frontier_rule``: ``"sample"`` (EUC's weighted sampling, drawing from ``rng``) or
     ``"best"`` (plain FBE's fixed rule: the best-scored frontier, no random draws).
@@ -71,7 +71,7 @@ class Explorer:
         self.grids = FloorGrids(self.spec, (start.x, start.y))
         self.tsdf: TsdfVolume | None = None
         if use_tsdf:  # open3d is imported only when a volume is wanted
-            from commcp_runtime.mapping.tsdf import TsdfVolume
+            from agents.mapping.tsdf import TsdfVolume
 
             self.tsdf = TsdfVolume(voxel_size=voxel, depth_max_m=camera.max_depth_m)
         self.values = ValueMaps(self.spec)

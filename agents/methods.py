@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from agents.mapping.selection import FrontierRule
 from commcp_runtime.errors import CommCPError
-from commcp_runtime.mapping.selection import FrontierRule
 
 
 @dataclass(frozen=True)

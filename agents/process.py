@@ -24,6 +24,7 @@ import numpy as np
 
 from agents.agent import AgentBrain, Outgoing
 from agents.communication import RelevanceJudge
+from agents.conformal import Thresholds
 from agents.exploration import Decision
 from agents.inbox import Inbox, decode_any, pack_history, unpack_history
 from agents.methods import Method, method
@@ -33,7 +34,6 @@ from agents.viz import AgentViz
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.config import RunConfig
-from commcp_runtime.conformal import Thresholds
 from commcp_runtime.errors import BusError, CommCPError
 from commcp_runtime.inference import InferenceClient
 from commcp_runtime.process import run_async
@@ -497,7 +497,7 @@ async def serve_agent(cfg: RunConfig, rid: str) -> int:
 
 
 def main(args: argparse.Namespace, overrides: list[str]) -> int:
-    from commcp_runtime.cli import config_from_args
+    from commcp_runtime.command import config_from_args
 
     cfg = config_from_args(args, overrides)
     return run_async(lambda: serve_agent(cfg, args.robot))

@@ -18,8 +18,8 @@ from numpy.typing import NDArray
 
 from agents.agent import AgentBrain, Outgoing
 from agents.exploration import Decision
+from agents.mapping.grid import GridSpec
 from commcp_runtime.config import RunConfig
-from commcp_runtime.mapping.grid import GridSpec
 from commcp_runtime.schema import CalibratedMessage, Envelope, Observation, Request, SharedAnswer
 from commcp_runtime.viz import Sink, open_sink, paths
 

@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from commcp_apps.launcher import local_hub, socket_dir
 from commcp_runtime.bus import Bus, BusConfig, Sample, Subscription
-from commcp_runtime.launcher import local_hub, socket_dir
 from commcp_runtime.schema import Observation
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -20,8 +20,8 @@ from pathlib import Path
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from agents import prompts
-from agents.calibrate import cap, pair_object
 from agents.communication import object_text
+from commcp_apps.calibrate import cap, pair_object
 from commcp_runtime.schema import LETTERS
 from commcp_runtime.schema.codec import to_json
 from inference_worker.backends.base import Backend, ChoiceItem, create_backend

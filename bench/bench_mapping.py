@@ -19,14 +19,14 @@ from statistics import median
 
 import numpy as np
 
+from agents.mapping.frontiers import detect_frontiers
+from agents.mapping.grid import GridSpec
+from agents.mapping.grids import FloorGrids
+from agents.mapping.selection import MapView, select_frontier
+from agents.mapping.tsdf import TsdfVolume
+from agents.mapping.values import ValueMaps
 from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics
-from commcp_runtime.mapping.boxworld import BoxScene, room_grid_scene
-from commcp_runtime.mapping.frontiers import detect_frontiers
-from commcp_runtime.mapping.grid import GridSpec
-from commcp_runtime.mapping.grids import FloorGrids
-from commcp_runtime.mapping.selection import MapView, select_frontier
-from commcp_runtime.mapping.tsdf import TsdfVolume
-from commcp_runtime.mapping.values import ValueMaps
+from tests.agents.mapping.boxworld import BoxScene, room_grid_scene
 
 ROOM_M = 5.0
 QUESTIONS = ("q0", "q1")

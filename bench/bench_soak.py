@@ -2,10 +2,10 @@
 
 Usage: python bench/bench_soak.py [--episodes 20] [--backend oracle|transformers] [--model M] [--t-max S]
 
-Starts ONE worker process (``python -m commcp_runtime worker --model oracle --backend
+Starts ONE worker process (``python -m commcp_apps worker --model oracle --backend
 oracle``), listening on a unix socket in a fresh temporary directory (the worker binds its
 own address, no port is handed over), then runs ``--episodes`` episodes one after the
-other against it with ``python -m commcp_runtime up --worker-connect <endpoint>``: small
+other against it with ``python -m commcp_apps up --worker-connect <endpoint>``: small
 procedural scenes (``--scene.seed=i``), 2 robots, CommCP, oracle VLM and LLM, run ids
 ``soak-1``, ``soak-2``, ... After each episode (and once the worker's descriptor count has
 settled) it samples the worker's resident memory (``VmRSS``, and the shared-memory part
@@ -111,7 +111,7 @@ def stop(proc: subprocess.Popen[bytes]) -> None:
 
 
 def worker_argv(model: str, backend: str, endpoint: str, connect: str | None) -> list[str]:
-    argv = [sys.executable, "-m", "commcp_runtime", "worker", "--model", model, "--backend", backend,
+    argv = [sys.executable, "-m", "commcp_apps", "worker", "--model", model, "--backend", backend,
             "--replica", f"soak-{model}", "--listen", endpoint, "--log-level", "WARNING"]  # fmt: skip
     return argv + (["--connect", connect] if connect else [])
 
@@ -153,7 +153,7 @@ def fail(message: str) -> NoReturn:
 
 
 def up_argv(args: argparse.Namespace, endpoint: str, episode: int) -> list[str]:
-    argv = [sys.executable, "-m", "commcp_runtime", "up", "--worker-connect", endpoint, "--run", f"soak-{episode}",
+    argv = [sys.executable, "-m", "commcp_apps", "up", "--worker-connect", endpoint, "--run", f"soak-{episode}",
             "--robots", "2", "--method", "commcp", "--log-level", "WARNING",
             "--scene.source=procedural", "--scene.size=small", f"--scene.seed={episode}",
             f"--models.llm.name={args.model}", f"--models.llm.backend={args.backend}",

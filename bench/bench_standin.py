@@ -36,9 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from commcp_runtime.config import AgentConfig, CameraConfig
-from commcp_runtime.evaluation.plots import reliability_diagram
-from commcp_runtime.evaluation.reliability import (
+from commcp_apps.evaluation.plots import reliability_diagram
+from commcp_apps.evaluation.reliability import (
     Reliability,
     bins_table,
     cluster_bootstrap,
@@ -46,7 +45,7 @@ from commcp_runtime.evaluation.reliability import (
     reliability,
     summary_table,
 )
-from commcp_runtime.evaluation.standin_probe import (
+from commcp_apps.evaluation.standin_probe import (
     AnswerProbe,
     AnswerQuery,
     RelevanceQuery,
@@ -56,6 +55,7 @@ from commcp_runtime.evaluation.standin_probe import (
     probe_relevance,
     probe_views,
 )
+from commcp_runtime.config import AgentConfig, CameraConfig
 from commcp_runtime.schema import LETTERS
 from commcp_runtime.schema.messages import QUESTION_TYPES
 from inference_worker.backends.oracle import OracleBackend

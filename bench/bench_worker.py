@@ -3,7 +3,7 @@
 Usage: python bench/bench_worker.py [--seconds S] [--rounds N] [--clients 1,4,16] [--backends transformers,oracle]
 
 For each backend the script starts two worker processes at once, each listening on a Unix socket of its own
-(``python -m commcp_runtime worker --backend B --max-batch 16 --batch-window-ms 5`` and
+(``python -m commcp_apps worker --backend B --max-batch 16 --batch-window-ms 5`` and
 the same with ``--max-batch 1``, i.e. batching off), under the model names
 ``smollm2-b16`` / ``smollm2-b1`` (both load the default SmolLM2-135M-Instruct; the name
 only routes the queries), and stops them on every path. Clients are asyncio tasks in
@@ -37,10 +37,10 @@ from typing import IO, TypeVar
 import numpy as np
 
 from agents.prompts import ANSWER_SUFFIX, ONE_LETTER_SYSTEM
+from commcp_apps.launcher import local_hub, socket_dir
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.inference import InferenceClient, chat
-from commcp_runtime.launcher import local_hub, socket_dir
 from commcp_runtime.schema import ChatMessage
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -99,7 +99,7 @@ class Worker:
 
 
 def worker_argv(mode: Mode, endpoint: str, window_ms: float) -> list[str]:
-    return [sys.executable, "-m", "commcp_runtime", "worker", "--model", mode.model, "--backend", mode.backend,
+    return [sys.executable, "-m", "commcp_apps", "worker", "--model", mode.model, "--backend", mode.backend,
             "--max-batch", str(mode.max_batch), "--batch-window-ms", str(window_ms), "--replica", mode.model,
             "--listen", endpoint, "--log-level", "WARNING"]  # fmt: skip
 

@@ -23,8 +23,6 @@ from typing import Any
 from commcp_runtime.errors import CommCPError, ConfigError
 from commcp_runtime.inputs import read_text_file
 
-METHOD_NAMES = ("commcp", "no-cp", "com-control", "no-answer-sharing", "mmeuc", "mmfbe")
-
 
 def _need(ok: bool, key: str, reason: str) -> None:
     if not ok:
@@ -138,7 +136,8 @@ class TimeConfig:
 
 @dataclass
 class AgentConfig:
-    """The method and its switches (DESIGN §5); ``method`` sets the defaults of the switches."""
+    """The method and its switches; ``method`` names an entry of the agents' method table
+    (checked by the agent process and by the launchers before anything starts)."""
 
     method: str = "commcp"
     eps2: float = 0.1
@@ -156,7 +155,6 @@ class AgentConfig:
     fuse_tsdf: bool = False
 
     def __post_init__(self) -> None:
-        _need(self.method in METHOD_NAMES, "agent.method", f"one of {', '.join(METHOD_NAMES)}; got {self.method!r}")
         _need(0.0 < self.eps2 < 1.0, "agent.eps2", f"in (0, 1), got {self.eps2}")
         _need(self.tau1 >= 0 and self.tau2 >= 0, "agent.tau1/tau2", "must be >= 0")
         _need(self.value_warmup_steps >= 0, "agent.value_warmup_steps", "must be >= 0")

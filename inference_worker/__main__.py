@@ -2,7 +2,8 @@
 
 import sys
 
-from commcp_runtime.cli import main
+from commcp_runtime.command import run
+from inference_worker.cli import COMMAND
 
 if __name__ == "__main__":
-    sys.exit(main(["worker", *sys.argv[1:]]))
+    sys.exit(run([COMMAND], [COMMAND.name, *sys.argv[1:]]))

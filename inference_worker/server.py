@@ -233,7 +233,7 @@ async def serve_worker(args: argparse.Namespace, bus_config: BusConfig) -> int:
 
 def main(args: argparse.Namespace, overrides: list[str]) -> int:
     """``commcp worker`` entry point."""
-    from commcp_runtime.cli import config_from_args
+    from commcp_runtime.command import config_from_args
 
     cfg = config_from_args(args, overrides)
     return run_async(lambda: serve_worker(args, worker_bus_config(cfg.bus)))

@@ -1,8 +1,12 @@
 #!/usr/bin/env bash
-# The test command: lint, types, then the whole test suite (slow end-to-end lane included).
-# Locally, skip the slow lane with: bash scripts/test.sh -m "not slow"
+# The test command: lint (ruff), format (ruff format --check), types (mypy, strict), then the
+# whole test suite (slow end-to-end lane included). Arguments go to pytest; locally, skip the
+# slow lane with: bash scripts/test.sh -m "not slow"
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1
+echo "[test] ruff check" && .venv/bin/ruff check .
+echo "[test] ruff format --check" && .venv/bin/ruff format --check .
+echo "[test] mypy (strict)" && .venv/bin/mypy
 # pytest exits 5 when it collects no tests; set -e makes that a failure, never a pass.
 exec .venv/bin/python -m pytest "$@"

@@ -425,7 +425,7 @@ async def serve_sim(cfg: RunConfig, linger_s: float = 1.0) -> int:
 
 
 def main(args: argparse.Namespace, overrides: list[str]) -> int:
-    from commcp_runtime.cli import config_from_args
+    from commcp_runtime.command import config_from_args
 
     cfg = config_from_args(args, overrides)
     return run_async(lambda: serve_sim(cfg))

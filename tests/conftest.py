@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from commcp_runtime.launcher import local_hub, socket_dir
+from commcp_apps.launcher import local_hub, socket_dir
 
 ROOT = Path(__file__).resolve().parent.parent
 

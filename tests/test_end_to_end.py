@@ -25,7 +25,7 @@ def up(
 ) -> tuple[dict[str, Any], str]:
     out = tmp_path / "result.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "commcp_runtime", "up", *args, f"--output.results={out}"],
+        [sys.executable, "-m", "commcp_apps", "up", *args, f"--output.results={out}"],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -98,11 +98,11 @@ def test_run_survives_a_robot_dying(tmp_path: Path, children: Children, endpoint
     hub = endpoint  # bound by the sim host below
     out = tmp_path / "result.json"
     common = ["--run", "lost", "--time.t_max=300", "--scene.seed=4", "--agent.log_decisions=false"]
-    sim = children.start("-m", "commcp_runtime", "sim", *common, "--listen", hub, f"--output.results={out}")
-    children.start("-m", "commcp_runtime", "worker", "--connect", hub)
-    children.start("-m", "commcp_runtime", "agent", "--robot", "r0", *common, "--connect", hub)
+    sim = children.start("-m", "commcp_apps", "sim", *common, "--listen", hub, f"--output.results={out}")
+    children.start("-m", "commcp_apps", "worker", "--connect", hub)
+    children.start("-m", "commcp_apps", "agent", "--robot", "r0", *common, "--connect", hub)
     victim = children.start(
-        "-m", "commcp_runtime", "agent", "--robot", "r1", *common, "--connect", hub, "--agent.method=mmfbe"
+        "-m", "commcp_apps", "agent", "--robot", "r1", *common, "--connect", hub, "--agent.method=mmfbe"
     )
     wait_for_line(sim, "robot r1 joined", timeout=120)
     time.sleep(1.0)

@@ -73,7 +73,7 @@ def drain(proc: subprocess.Popen[bytes]) -> tuple[Lines, Lines]:
 def start_up(children: Children, run: str, out: Path, *args: str) -> tuple[subprocess.Popen[bytes], Lines]:
     proc = children.start(
         "-m",
-        "commcp_runtime",
+        "commcp_apps",
         "up",
         "--run",
         run,
@@ -162,7 +162,7 @@ def test_scene_003_does_not_depend_on_the_ray_casters_last_bit(tmp_path: Path) -
     if not (data / "test" / "scene_003.json").exists():
         data = tmp_path / "mmeqa"
         subprocess.run(
-            [sys.executable, "-m", "commcp_runtime", "benchmark", "generate", "--out", str(data)],
+            [sys.executable, "-m", "commcp_apps", "dataset", "generate", "--out", str(data)],
             cwd=ROOT,
             check=True,
             capture_output=True,
@@ -206,13 +206,11 @@ def test_a_router_restart_does_not_end_the_episode(tmp_path: Path, children: Chi
         "--agent.log_decisions=true",
     ]
     client = ["--mode", "client", "--connect", endpoint]
-    router = children.start("-m", "commcp_runtime", "router", "--listen", endpoint)
-    sim = children.start(
-        "-m", "commcp_runtime", "sim", *common, *client, f"--output.results={out}", env={"RERUN": "off"}
-    )
-    drain(children.start("-m", "commcp_runtime", "worker", "--model", "oracle", "--backend", "oracle", *client))
+    router = children.start("-m", "commcp_apps", "router", "--listen", endpoint)
+    sim = children.start("-m", "commcp_apps", "sim", *common, *client, f"--output.results={out}", env={"RERUN": "off"})
+    drain(children.start("-m", "commcp_apps", "worker", "--model", "oracle", "--backend", "oracle", *client))
     agents = [
-        children.start("-m", "commcp_runtime", "agent", "--robot", rid, *common, *client, env={"RERUN": "off"})
+        children.start("-m", "commcp_apps", "agent", "--robot", rid, *common, *client, env={"RERUN": "off"})
         for rid in ("r0", "r1")
     ]
     logs = {
@@ -222,7 +220,7 @@ def test_a_router_restart_does_not_end_the_episode(tmp_path: Path, children: Chi
     os.killpg(router.pid, signal.SIGKILL)
     router.wait(10)
     time.sleep(1.0)
-    drain(children.start("-m", "commcp_runtime", "router", "--listen", endpoint))
+    drain(children.start("-m", "commcp_apps", "router", "--listen", endpoint))
     assert sim.wait(timeout=400) == 0, logs["sim"][1].text()[-3000:]
     for agent in agents:
         assert agent.wait(timeout=30) == 0

@@ -7,10 +7,10 @@ import pytest
 
 from agents.agent import AgentBrain
 from agents.communication import Judgment, Selection, conformal_option, message_value, select_objects
+from agents.conformal import Thresholds
 from agents.methods import METHODS
 from agents.prompts import message_text
 from commcp_runtime.config import AgentConfig
-from commcp_runtime.conformal import Thresholds
 from commcp_runtime.schema import CalibratedMessage, ObjectInfo, Request, SeenObject, SharedAnswer
 
 from .helpers import episode

@@ -7,12 +7,12 @@ import pytest
 
 from agents.agent import AgentBrain
 from agents.exploration import Explorer
+from agents.mapping.grid import disc_mask
+from agents.mapping.selection import FrontierRule
 from agents.methods import METHODS
 from commcp_runtime.config import AgentConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.geometry import Pose2D
-from commcp_runtime.mapping.grid import disc_mask
-from commcp_runtime.mapping.selection import FrontierRule
 
 from .helpers import episode
 

@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ..conftest import ROOT
+from tests.conftest import ROOT
 
 # Kinds of bad file common to every JSON input; each test adds its own wrong shapes.
 COMMON_KINDS = ("missing", "directory", "empty", "garbage-bytes", "text", "truncated", "json-list", "nan")
@@ -34,9 +34,9 @@ def write_bad(folder: Path, name: str, kind: str, good: str) -> Path:
 
 
 def run_commcp(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
-    """``python -m commcp_runtime ARGS`` from the repository root."""
+    """``python -m commcp_apps ARGS`` from the repository root."""
     return subprocess.run(
-        [sys.executable, "-m", "commcp_runtime", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
+        [sys.executable, "-m", "commcp_apps", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
     )
 
 

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pytest
 
+from agents.conformal import Thresholds
+from commcp_apps.preflight import check_run_inputs
 from commcp_runtime.config import load_config
-from commcp_runtime.conformal import Thresholds
 from commcp_runtime.errors import CommCPError, ConfigError
-from commcp_runtime.preflight import check_run_inputs
 
 from .bad_files import COMMON_KINDS, assert_one_line_error, run_commcp, write_bad
 

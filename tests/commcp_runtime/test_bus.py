@@ -9,8 +9,7 @@ import pytest
 
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.errors import BusError, CommCPError
-
-from ..conftest import Children
+from tests.conftest import Children
 
 
 def start_server(children: Children, endpoint: str):  # type: ignore[no-untyped-def]

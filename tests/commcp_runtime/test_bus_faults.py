@@ -16,12 +16,11 @@ from pathlib import Path
 
 import pytest
 
+from commcp_apps.launcher import socket_dir
 from commcp_runtime.bus import Bus, BusConfig, Subscription
 from commcp_runtime.config import load_config
 from commcp_runtime.errors import BusError, CommCPError
-from commcp_runtime.launcher import socket_dir
-
-from ..conftest import ROOT, Children
+from tests.conftest import ROOT, Children
 
 
 @pytest.fixture
@@ -137,7 +136,7 @@ def test_the_cli_fails_on_an_endpoint_where_nothing_listens() -> None:
     with dead_tcp_endpoint() as endpoint:
         start = time.perf_counter()
         done = subprocess.run(
-            [sys.executable, "-m", "commcp_runtime", "agent", "--robot", "r0", "--connect", endpoint],
+            [sys.executable, "-m", "commcp_apps", "agent", "--robot", "r0", "--connect", endpoint],
             cwd=ROOT,
             capture_output=True,
             text=True,
@@ -226,7 +225,7 @@ async def query_until_answered(bus: Bus, within: float) -> float:
 
 
 def start_router(children: Children, endpoint: str) -> tuple[subprocess.Popen[bytes], list[str]]:
-    proc = children.start("-m", "commcp_runtime", "router", "--listen", endpoint)
+    proc = children.start("-m", "commcp_apps", "router", "--listen", endpoint)
     return proc, read_until(proc, "listening on", timeout=30)
 
 

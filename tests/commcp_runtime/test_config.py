@@ -34,7 +34,6 @@ def test_overrides_round_trip() -> None:
     ("override", "message"),
     [
         ("agent.tua2=1", r"agent.tua2: unknown key .*did you mean agent\.tau2"),
-        ("agent.method=best", "agent.method: one of"),
         ("robots.count=0", "robots.count"),
         ("robots.count=two", "robots.count: cannot read 'two' as int"),
         ("agent.eps2=1.5", "agent.eps2"),

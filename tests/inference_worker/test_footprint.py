@@ -12,16 +12,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from commcp_apps.launcher import socket_dir
 from commcp_runtime import household
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.config import load_config
 from commcp_runtime.inference import InferenceClient, chat
-from commcp_runtime.launcher import socket_dir
 from inference_worker.backends.base import ChoiceItem
 from inference_worker.backends.oracle import OracleBackend
 from inference_worker.server import worker_bus_config
-
-from ..conftest import Children
+from tests.conftest import Children
 
 CONTEXT = {"kind": "object_relevance", "observed": {"category": "pillow"},
            "request": {"qid": "q0", "target_categories": ["bed"]}}  # fmt: skip

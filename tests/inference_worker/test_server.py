@@ -18,8 +18,7 @@ from inference_worker.backends.base import ChoiceItem
 from inference_worker.backends.oracle import OracleBackend
 from inference_worker.batching import Batcher
 from inference_worker.server import WorkerServer
-
-from ..conftest import Children
+from tests.conftest import Children
 
 CONTEXT = {"kind": "object_relevance", "observed": {"category": "pillow"},
            "request": {"qid": "q0", "target_categories": ["bed"]}}  # fmt: skip
@@ -221,7 +220,7 @@ def test_a_query_whose_replica_dies_goes_to_the_restarted_one(children: Children
     (as a supervisor restarts it) and the query is answered, using no failed attempt."""
     argv = (
         "-m",
-        "commcp_runtime",
+        "commcp_apps",
         "worker",
         "--model",
         "oracle",

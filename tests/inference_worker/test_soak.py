@@ -7,7 +7,7 @@ import subprocess
 
 import pytest
 
-from ..conftest import ROOT, Children
+from tests.conftest import ROOT, Children
 
 EPISODES = 20  # the soak: a leak of the old kind (+40 % RSS an episode) shows after 2
 VERDICT = re.compile(r"soak: episodes=(\d+) rss_growth_pct=(-?[\d.]+) fds_growth_pct=(-?[\d.]+) (PASS|FAIL)")

@@ -13,16 +13,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from commcp_runtime.config import CameraConfig
-from commcp_runtime.evaluation.plots import reliability_diagram
-from commcp_runtime.evaluation.reliability import (
+from commcp_apps.evaluation.plots import reliability_diagram
+from commcp_apps.evaluation.reliability import (
     bins_table,
     cluster_bootstrap,
     reliability,
     reliability_bins,
     summary_table,
 )
-from commcp_runtime.evaluation.standin_probe import (
+from commcp_apps.evaluation.standin_probe import (
     AnswerProbe,
     RelevanceQuery,
     confusion,
@@ -31,6 +30,7 @@ from commcp_runtime.evaluation.standin_probe import (
     probe_relevance,
     probe_views,
 )
+from commcp_runtime.config import CameraConfig
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.schema import LETTERS, ObjectInfo
 from commcp_runtime.schema.messages import QUESTION_TYPES

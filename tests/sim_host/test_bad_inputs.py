@@ -1,7 +1,7 @@
 """Bad scene, questions and mesh files: one line "<path>: <problem>" and exit code 2.
 
 Each kind of bad file is checked in-process (the loaders, ``check_inputs`` and
-``load_world``) and through the real CLI (``python -m commcp_runtime sim ...``); the CLI
+``load_world``) and through the real CLI (``python -m commcp_apps sim ...``); the CLI
 runs over every kind are in the slow lane, a few of them in the fast lane.
 """
 

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from commcp_apps import dataset as cli
 from commcp_runtime import household as hh
 from commcp_runtime.errors import CommCPError
-from sim_host.benchmark import cli
 from sim_host.benchmark.calibration import balance, load_pairs, scene_pairs
 from sim_host.benchmark.files import load_questions, plan_split
 from sim_host.benchmark.questions import generate_questions

@@ -18,8 +18,7 @@ from pathlib import Path
 import pytest
 
 from sim_host.process import EXIT_ALL_LOST
-
-from ..conftest import ROOT
+from tests.conftest import ROOT
 
 
 class Procs:
@@ -34,7 +33,7 @@ class Procs:
         log = open(self.logs / f"{name}.log", "ab")  # noqa: SIM115 - closed in stop_all
         self._files.append(log)
         proc = subprocess.Popen(
-            [sys.executable, "-m", "commcp_runtime", *args],
+            [sys.executable, "-m", "commcp_apps", *args],
             cwd=ROOT,
             stdout=log,
             stderr=subprocess.STDOUT,

@@ -11,8 +11,7 @@ from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.schema import Action, AnswerRecord, EpisodeResult, EpisodeSpec, Observation
 from sim_host.episode import action_duration
-
-from ..conftest import Children
+from tests.conftest import Children
 
 RUN = "simtest"
 
@@ -61,7 +60,7 @@ async def drive(endpoint: str) -> tuple[EpisodeSpec, list[Observation], EpisodeR
 @pytest.mark.slow
 def test_sim_serves_a_benchmark_scene_to_a_client(children: Children, endpoint: str) -> None:
     sim = children.start(
-        "-m", "commcp_runtime", "sim", "--run", RUN, "--listen", endpoint, "--robots.count=1", "--scene.seed=5"
+        "-m", "commcp_apps", "sim", "--run", RUN, "--listen", endpoint, "--robots.count=1", "--scene.seed=5"
     )
     spec, obs, result = asyncio.run(asyncio.wait_for(drive(endpoint), 90))
     first, moved, last = obs

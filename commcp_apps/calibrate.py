@@ -1,0 +1,212 @@
+"""``commcp calibrate``: conformal thresholds for the relevance reasoning (paper §IV-B).
+
+Runs the agents' own two-stage relevance reasoning (:class:`RelevanceJudge`, through an
+inference worker) over the calibration pairs of the calibration scenes, then takes the
+split-conformal thresholds of the true-option probabilities: one set for pairs whose
+true option is A (same object), one for B (highly relevant), each at its own miscoverage
+(``conformal.eps1_a``, ``conformal.eps1_b``). True options come from the household
+taxonomy and the scene geometry (sim_host.benchmark.calibration). ``--check`` calibrates
+on half of the calibration scenes and reports, on the other half, each option's coverage
+against its target (1 - eps1 of that option) and the mean prediction-set size.
+
+Without ``--connect`` a worker for the configured LLM is started as a child process and
+stopped at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import hashlib
+import logging
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+from agents.communication import Judgment, PartnerRequest, RelevanceJudge
+from agents.conformal import CoverageReport, Thresholds, calibrate, coverage
+from agents.process import thresholds_path
+from commcp_apps.launcher import local_hub, module_argv, socket_dir
+from commcp_runtime.bus import Bus, BusConfig
+from commcp_runtime.config import RunConfig
+from commcp_runtime.errors import CommCPError
+from commcp_runtime.inference import InferenceClient
+from commcp_runtime.process import run_async
+from commcp_runtime.schema import ObjectInfo
+from sim_host.benchmark.calibration import CalibrationPair, load_pairs
+
+log = logging.getLogger("calibrate")
+
+
+def pair_object(i: int, pair: CalibrationPair) -> ObjectInfo:
+    return ObjectInfo(
+        instance_id=i + 1,
+        category=pair.observed_category,
+        colour=pair.observed_colour,
+        position=(0.0, 0.0, 0.0),
+        room=pair.observed_room,
+        state="",
+        pixels=100,
+    )
+
+
+async def judge_pairs(judge: RelevanceJudge, pairs: list[CalibrationPair], jobs: int = 4) -> list[Judgment]:
+    """Judge every pair (several in flight, so a batching worker can batch), with progress."""
+    sem = asyncio.Semaphore(jobs)
+    done = 0
+    start = last = time.perf_counter()
+
+    async def one(i: int, pair: CalibrationPair) -> Judgment:
+        nonlocal done, last
+        async with sem:
+            req = PartnerRequest("partner", f"cal{i}", "", (pair.target_category,))
+            j = await judge.judge(pair_object(i, pair), req, 0.0)
+        done += 1
+        now = time.perf_counter()
+        if now - last >= 2.0 or done == len(pairs):
+            last = now
+            rate = done / max(now - start, 1e-9)
+            sys.stderr.write(
+                f"[calibrate] {done}/{len(pairs)} pairs, {rate:.2f}/s, ETA {(len(pairs) - done) / rate:.0f} s\n"
+            )
+        return j
+
+    return list(await asyncio.gather(*(one(i, p) for i, p in enumerate(pairs))))
+
+
+def true_probs(pairs: list[CalibrationPair], judged: list[Judgment], option: str) -> list[float]:
+    return [j.p(option) for p, j in zip(pairs, judged, strict=True) if p.option == option]
+
+
+def pairs_digest(pairs: list[CalibrationPair]) -> str:
+    text = "\n".join(f"{p.scene_id}|{p.observed_category}|{p.target_category}|{p.option}" for p in pairs)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def split_by_scene(pairs: list[CalibrationPair]) -> tuple[list[CalibrationPair], list[CalibrationPair]]:
+    scenes = sorted({p.scene_id for p in pairs})
+    held = set(scenes[1::2])
+    return [p for p in pairs if p.scene_id not in held], [p for p in pairs if p.scene_id in held]
+
+
+def cap(pairs: list[CalibrationPair], max_pairs: int) -> list[CalibrationPair]:
+    """An even subsample across the file (pairs are grouped by scene)."""
+    if max_pairs <= 0 or len(pairs) <= max_pairs:
+        return pairs
+    step = len(pairs) / max_pairs
+    return [pairs[int(i * step)] for i in range(max_pairs)]
+
+
+def report(th: Thresholds) -> str:
+    return (
+        f"model {th.model} ({th.backend}): threshold A {th.a:.4f} (eps1_a {th.eps1_a}, n={th.n_a}), "
+        f"threshold B {th.b:.4f} (eps1_b {th.eps1_b}, n={th.n_b})"
+    )
+
+
+def coverage_report(th: Thresholds, rep: CoverageReport) -> str:
+    """The held-out coverage of each option against its own target, 1 - eps1 of the option."""
+    return (
+        f"held-out coverage: A {rep.coverage_a:.3f} (target >= {1 - th.eps1_a:.2f}), "
+        f"B {rep.coverage_b:.3f} (target >= {1 - th.eps1_b:.2f}), overall {rep.coverage:.3f}; "
+        f"mean set size {rep.mean_set_size:.2f}; n={rep.n}"
+    )
+
+
+async def run_calibration(cfg: RunConfig, args: argparse.Namespace, judge: RelevanceJudge) -> int:
+    pairs = cap(load_pairs(Path(args.data) / "calibration" / "pairs.json"), args.max_pairs)
+    used = [p for p in pairs if p.option in ("A", "B")]  # only true-A and true-B scores calibrate
+    cal, held = split_by_scene(used) if args.check else (used, [])
+    log.info(
+        "judging %d calibration pairs%s with %s",
+        len(cal) + len(held),
+        f" ({len(cal)} to calibrate, {len(held)} held out)" if held else "",
+        cfg.models.llm.name,
+    )
+    judged = await judge_pairs(judge, cal + held)
+    cal_j, held_j = judged[: len(cal)], judged[len(cal) :]
+    command = "commcp calibrate " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "commcp calibrate"
+    th = calibrate(
+        true_probs(cal, cal_j, "A"),
+        true_probs(cal, cal_j, "B"),
+        cfg.conformal.eps1_a,
+        cfg.conformal.eps1_b,
+        cfg.models.llm.name,
+        cfg.models.llm.backend,
+        command,
+        pairs_digest(cal),
+    )
+    print(report(th))
+    if args.check:
+        rep = coverage(th, [(p.option, j.probabilities) for p, j in zip(held, held_j, strict=True)])
+        print(coverage_report(th, rep))
+        return 0
+    out = Path(args.out) if args.out else thresholds_path(cfg)
+    th.save(out)
+    print(f"wrote {out}")
+    return 0
+
+
+@contextlib.asynccontextmanager
+async def worker_for(cfg: RunConfig):  # type: ignore[no-untyped-def]
+    """Start a worker for the LLM listening on a Unix socket of its own; yield the endpoint; stop it."""
+    llm = cfg.models.llm
+    with socket_dir() as sockets:
+        endpoint = local_hub(sockets, "calibrate")
+        argv = module_argv(
+            "commcp_apps",
+            "worker",
+            "--model",
+            llm.name,
+            "--backend",
+            llm.backend,
+            "--listen",
+            endpoint,
+            "--replica",
+            "calibrate",
+            *(["--path", llm.path] if llm.path else []),
+        )
+        proc = await asyncio.create_subprocess_exec(*argv, start_new_session=True)
+        try:
+            yield endpoint
+        finally:
+            await _stop_worker(proc)
+
+
+async def _stop_worker(proc: asyncio.subprocess.Process) -> None:
+    if proc.returncode is not None:
+        return
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGINT)
+    try:
+        await asyncio.wait_for(proc.wait(), 10)
+    except TimeoutError:
+        os.killpg(proc.pid, signal.SIGKILL)
+
+
+async def calibrate_main(cfg: RunConfig, args: argparse.Namespace) -> int:
+    if not (Path(args.data) / "calibration" / "pairs.json").exists():
+        raise CommCPError(f"no calibration pairs under {args.data}; run `commcp dataset generate --out {args.data}`")
+    async with contextlib.AsyncExitStack() as stack:
+        connect = cfg.bus.connect or (await stack.enter_async_context(worker_for(cfg)),)
+        # A worker started here listens only once its model is loaded: no connect limit
+        # then (wait_ready below bounds the wait); an endpoint given with --connect has one.
+        timeout = cfg.bus.connect_timeout_s if cfg.bus.connect else 0.0
+        bus = await stack.enter_async_context(
+            await Bus.open(BusConfig(connect=tuple(connect), connect_timeout_s=timeout))
+        )
+        llm = InferenceClient(bus, cfg.models.llm.name, cfg.run, "calibrate", cfg.models.llm.timeout_s)
+        await llm.wait_ready(timeout=180)
+        judge = RelevanceJudge(llm, cfg.seed, cfg.agent.skip_analysis, judge_once=False)
+        return await run_calibration(cfg, args, judge)
+    return 1
+
+
+def main(args: argparse.Namespace, overrides: list[str]) -> int:
+    from commcp_runtime.command import config_from_args
+
+    cfg = config_from_args(args, overrides)
+    return run_async(lambda: calibrate_main(cfg, args))

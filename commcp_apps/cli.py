@@ -1,0 +1,181 @@
+"""The ``commcp`` command: every process's command, plus the applications' own.
+
+The process packages declare their commands and flags (``sim_host.cli``, ``agents.cli``,
+``inference_worker.cli``); the applications' commands (the router, the ``up`` launcher,
+the demo, the dataset, calibration and evaluation commands) are declared here. Every
+command takes ``--config FILE.toml`` and dotted overrides such as ``--agent.tau2=10``.
+``commcp benchmark`` and ``commcp bench`` are the deprecated names of ``commcp dataset``
+and ``commcp eval``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from agents.cli import COMMAND as AGENT
+from commcp_apps.evaluation.sweep import LLM_LEVELS, SWEEPS
+from commcp_runtime.command import Command, run
+from commcp_runtime.command import build_parser as _build
+from inference_worker.cli import COMMAND as WORKER
+from sim_host.cli import COMMAND as SIM
+
+PROG = "commcp"
+DESCRIPTION = (
+    "CommCP runtime: multi-robot embodied question answering with conformally "
+    "calibrated communication, as separate processes over Zenoh."
+)
+
+
+def _router_flags(router: argparse.ArgumentParser) -> None:
+    router.add_argument(
+        "--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on (default tcp/127.0.0.1:7447)"
+    )
+    router.add_argument("--connect", action="append", metavar="ENDPOINT", help="other routers")
+    router.add_argument("--log-level", default="INFO")
+
+
+def _up_flags(up: argparse.ArgumentParser) -> None:
+    up.add_argument("--robots", type=int, help="number of robots (agent processes)")
+    up.add_argument("--method", help="commcp | no-cp | com-control | no-answer-sharing | mmeuc | mmfbe")
+    up.add_argument("--rerun", nargs="+", metavar=("MODE", "TARGET"), help="off | serve | save PATH | connect URL")
+    up.add_argument(
+        "--worker-connect",
+        metavar="ENDPOINT",
+        help="use inference workers already running behind this endpoint instead of starting them",
+    )
+
+
+def _demo_flags(demo: argparse.ArgumentParser) -> None:
+    demo.add_argument("--rerun", nargs="+", metavar=("MODE", "TARGET"), help="off | serve | save PATH | connect URL")
+    demo.add_argument("--oracle-llm", action="store_true", help="use the oracle LLM instead of SmolLM2 (fast)")
+
+
+def _dataset_flags(dataset: argparse.ArgumentParser) -> None:
+    dataset.add_argument("action", choices=("generate", "summary"))
+    dataset.add_argument(
+        "--out", default="data/mmeqa", help="output directory (--seed sets the scene plan's seed, default 2024)"
+    )
+    dataset.add_argument("--test-scenes", type=int, default=70)
+    dataset.add_argument("--calibration-scenes", type=int, default=20)
+
+
+def _calibrate_flags(cal: argparse.ArgumentParser) -> None:
+    cal.add_argument("--data", default="data/mmeqa", help="benchmark directory (calibration split)")
+    cal.add_argument("--out", default="", help="thresholds file to write")
+    cal.add_argument("--check", action="store_true", help="report coverage and set size on held-out scenes")
+    cal.add_argument("--max-pairs", type=int, default=0, help="cap the number of calibration pairs (0: all)")
+
+
+def _eval_flags(ev: argparse.ArgumentParser) -> None:
+    ev.add_argument("action", choices=("run", "report"))
+    ev.add_argument("results", nargs="?", default="results/bench")
+    ev.add_argument(
+        "--methods", help="comma-separated methods (default: all six; commcp,no-cp,com-control with --sweep)"
+    )
+    ev.add_argument("--split", default="test")
+    ev.add_argument("--robots", type=int, default=2)
+    ev.add_argument("--out", help="results directory (same as the positional RESULTS)")
+    ev.add_argument("--seeds", type=int, help="seeds per (method, scene) (default 3; 1 with --quick)")
+    ev.add_argument("--scenes", type=int, help="first N scenes of the split (default all; 3 with --quick)")
+    ev.add_argument("--data", default="data/mmeqa", help="benchmark directory (generated when missing)")
+    ev.add_argument("--timeout", type=float, default=300.0, help="hard per-episode wall-clock limit (s)")
+    ev.add_argument("--jobs", type=int, default=2)
+    ev.add_argument("--quick", action="store_true", help="3 scenes, 1 seed (smoke preset)")
+    ev.add_argument(
+        "--sweep",
+        choices=tuple(SWEEPS),
+        help="run: the bench once per level into RESULTS/<level>/; llm: the oracle stand-in's LLM "
+        f"profiles {', '.join(LLM_LEVELS)} (models.llm.name=<level>; each needs its thresholds "
+        "file; {level} in an override becomes the level). report detects a sweep directory",
+    )
+    ev.add_argument(
+        "--chaos-every",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="fault injection: SIGKILL a random inference worker or agent every SECONDS (0: off); "
+        "pair with --models.replicas=2 --supervise.agents=on-failure",
+    )
+    ev.add_argument("--chaos-seed", type=int, default=0, help="seed of the chaos choices")
+    ev.add_argument(
+        "--chaos-min-uptime",
+        type=float,
+        default=-1.0,
+        metavar="SECONDS",
+        help="a process is a chaos target once it has been up this long (default max(3 x every, 20 s))",
+    )
+    ev.add_argument(
+        "--chaos-max-per-process",
+        type=int,
+        default=3,
+        metavar="N",
+        help="kill one process (an episode's agent, a worker) at most N times",
+    )
+    ev.add_argument("--chaos-targets", default="workers,agents", help="what chaos kills: workers, agents or both")
+    ev.add_argument(
+        "--fresh-processes",
+        action="store_true",
+        help="start each episode's sim and agents as fresh interpreters instead of forking them "
+        "from a pre-imported server (slower: about 1.8 s of imports per process)",
+    )
+
+
+COMMANDS: tuple[Command, ...] = (
+    SIM,
+    AGENT,
+    WORKER,
+    Command(
+        "router",
+        "run a Zenoh router for multi-host deployments",
+        "commcp_apps.router:main",
+        _router_flags,
+        common=False,
+    ),
+    Command(
+        "up", "start every process of one run locally and supervise them", "commcp_apps.up:main", _up_flags, bus=False
+    ),
+    Command(
+        "demo",
+        "the demo episode: small procedural scene, 2 robots, CommCP with SmolLM2",
+        "commcp_apps.up:demo_main",
+        _demo_flags,
+        bus=False,
+    ),
+    Command(
+        "dataset",
+        "MM-EQA benchmark files: generate scenes and questions",
+        "commcp_apps.dataset:main",
+        _dataset_flags,
+        bus=False,
+        aliases=("benchmark",),
+    ),
+    Command(
+        "calibrate",
+        "conformal calibration of the relevance reasoning (thresholds file)",
+        "commcp_apps.calibrate:main",
+        _calibrate_flags,
+        bus=False,
+    ),
+    Command(
+        "eval",
+        "evaluation: run the benchmark at scale and report",
+        "commcp_apps.evaluation.cli:main",
+        _eval_flags,
+        bus=False,
+        aliases=("bench",),
+    ),
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    return _build(COMMANDS, PROG, DESCRIPTION)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run(COMMANDS, argv, PROG, DESCRIPTION)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

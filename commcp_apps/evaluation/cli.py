@@ -1,0 +1,168 @@
+"""``commcp eval run | report RESULTS``: the benchmark at scale, then its report."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import shlex
+import sys
+from pathlib import Path
+
+from agents.methods import METHODS
+from commcp_apps.evaluation.chaos import ChaosMonkey, parse_targets
+from commcp_apps.evaluation.plan import DEFAULT_SEEDS, QUICK_SCENES, Episode, PlanSpec, build_plan, parse_methods
+from commcp_apps.evaluation.prefork import Prefork
+from commcp_apps.evaluation.runner import BenchOptions, run_bench
+from commcp_apps.evaluation.sweep import SWEEP_METHODS, check_levels, run_levels, shared_file_note, sweep_levels
+from commcp_apps.up import SMALL_PROCESS_ENV
+from commcp_runtime.config import RunConfig, load_config
+from commcp_runtime.errors import CommCPError
+
+
+def results_dir(args: argparse.Namespace) -> Path:
+    return Path(args.out or args.results)
+
+
+def ensure_benchmark(data: Path, split: str) -> Path:
+    """The split's directory, generating the benchmark files first when they are missing."""
+    split_dir = data / split
+    if not any(split_dir.glob("scene_*.json")):
+        from commcp_apps.dataset import generate
+        from sim_host.benchmark.files import DEFAULT_SEED
+
+        print(f"[bench] {split_dir} has no scenes: generating the benchmark into {data}", flush=True)
+        generate(data, 70, 20, DEFAULT_SEED)
+    if not split_dir.is_dir():
+        raise CommCPError(f"no split {split!r} in {data}")
+    return split_dir
+
+
+def method_list(args: argparse.Namespace) -> tuple[str, ...]:
+    """``--methods``, or the default set: the sweep's three, else every method."""
+    return parse_methods(args.methods or (SWEEP_METHODS if args.sweep else ",".join(METHODS)))
+
+
+def plan_spec(args: argparse.Namespace, overrides: list[str]) -> PlanSpec:
+    scenes = args.scenes if args.scenes is not None else (QUICK_SCENES if args.quick else None)
+    seeds = args.seeds if args.seeds is not None else (1 if args.quick else DEFAULT_SEEDS)
+    if seeds < 1 or (scenes is not None and scenes < 1) or args.robots < 1:
+        raise CommCPError("--seeds, --scenes and --robots must be >= 1")
+    load_config(None, overrides)  # reject bad overrides before anything starts
+    return PlanSpec(
+        method_list(args), ensure_benchmark(Path(args.data), args.split), args.robots, seeds, scenes, tuple(overrides)
+    )
+
+
+def log_command(out: Path) -> None:
+    """Append this invocation's command line to ``<results>/commands.txt`` (the report quotes it)."""
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "commands.txt").open("a", encoding="utf-8") as fh:
+        fh.write("commcp " + shlex.join(sys.argv[1:]) + "\n")
+
+
+def run_main(args: argparse.Namespace, overrides: list[str]) -> int:
+    if args.seed is not None or args.run is not None or args.config:
+        raise CommCPError("bench sets the run id and seed per episode and takes overrides, not --seed/--run/--config")
+    if args.jobs < 1 or args.timeout <= 0:
+        raise CommCPError("--jobs must be >= 1 and --timeout > 0")
+    if args.sweep:
+        return sweep_main(args, overrides)
+    return run_plan(build_plan(plan_spec(args, overrides)), results_dir(args), args, overrides, new_prefork(args))
+
+
+def new_prefork(args: argparse.Namespace) -> Prefork | None:
+    return None if args.fresh_processes else Prefork(dict(SMALL_PROCESS_ENV))
+
+
+def run_plan(
+    plan: list[Episode], out: Path, args: argparse.Namespace, overrides: list[str], prefork: Prefork | None
+) -> int:
+    """Run one plan into ``out`` (its records, logs and command line)."""
+    cfg = load_config(None, overrides)
+    chaos = chaos_monkey(args, out, cfg)
+    print(
+        f"[bench] {len(plan)} episodes into {out} ({args.jobs} at a time, timeout {args.timeout:.0f} s); "
+        f"children's output under {out / 'logs'}",
+        flush=True,
+    )
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    log_command(out)
+    opts = BenchOptions(out, args.jobs, args.timeout, prefork, chaos=chaos)
+    return asyncio.run(run_bench(plan, opts, cfg.models.replicas))
+
+
+def chaos_monkey(args: argparse.Namespace, out: Path, cfg: RunConfig) -> ChaosMonkey | None:
+    """``--chaos-every``: the fault injector, with a warning where nothing will be restarted."""
+    every = getattr(args, "chaos_every", 0.0) or 0.0
+    if every == 0:
+        return None
+    targets = parse_targets(getattr(args, "chaos_targets", "workers,agents"))
+    if "agents" in targets and cfg.supervise.agents == "never":
+        print(
+            "[bench] warning: chaos kills agents and --supervise.agents is 'never': killed robots are lost, "
+            "not restarted",
+            flush=True,
+        )
+    if "workers" in targets and (cfg.supervise.workers == "never" or cfg.models.replicas < 2):
+        print(
+            f"[bench] note: chaos kills workers with {cfg.models.replicas} replica(s) and restarts "
+            f"'{cfg.supervise.workers}': queries wait for a replica (models.*.replica_wait_s)",
+            flush=True,
+        )
+    monkey = ChaosMonkey(
+        every,
+        args.chaos_seed,
+        targets,
+        out / "chaos.jsonl",
+        min_uptime_s=getattr(args, "chaos_min_uptime", -1.0),
+        max_per_process=getattr(args, "chaos_max_per_process", 3),
+    )
+    print(
+        f"[bench] chaos: a random {' or '.join(targets)} process up for {monkey.min_uptime_s:g} s or more is "
+        f"killed every {every:g} s (seed {args.chaos_seed})",
+        flush=True,
+    )
+    return monkey
+
+
+def sweep_main(args: argparse.Namespace, overrides: list[str]) -> int:
+    """``--sweep KIND``: one bench per level into ``RESULTS/<level>/``, checked before any starts."""
+    out = results_dir(args)
+    levels = sweep_levels(args.sweep, out, overrides)
+    check_levels(levels, method_list(args), Path(args.data))
+    plans = [build_plan(plan_spec(args, list(level.overrides))) for level in levels]
+    note = shared_file_note(overrides)
+    if note:
+        print(note, flush=True)
+    print(
+        f"[bench] sweep {args.sweep}: {len(levels)} levels ({', '.join(lv.name for lv in levels)}), "
+        f"{sum(map(len, plans))} episodes into {out}/<level>",
+        flush=True,
+    )
+    log_command(out)
+    prefork = new_prefork(args)  # one fork server for all levels: they run (and record) the code it imported
+    return run_levels(
+        levels, plans, lambda level, plan: run_plan(plan, level.results_dir, args, list(level.overrides), prefork)
+    )
+
+
+def report_main(args: argparse.Namespace, overrides: list[str]) -> int:
+    from commcp_apps.evaluation.report import write_report
+    from commcp_apps.evaluation.sweep_report import is_sweep, write_sweep_report
+
+    if overrides:
+        raise CommCPError(f"bench report takes no config overrides, got {overrides}")
+    out = results_dir(args)
+    path = write_sweep_report(out) if is_sweep(out) else write_report(out)
+    print(f"[bench] report written to {path}")
+    return 0
+
+
+def main(args: argparse.Namespace, overrides: list[str]) -> int:
+    if args.action == "run":
+        return run_main(args, overrides)
+    if args.action == "report":
+        return report_main(args, overrides)
+    sys.stderr.write(f"unknown bench action {args.action!r}\n")
+    return 2

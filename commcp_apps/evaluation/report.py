@@ -1,0 +1,336 @@
+"""``commcp eval report RESULTS``: Markdown + PNG plots from the JSONL records."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from commcp_apps.evaluation import analysis as a
+from commcp_apps.evaluation import metrics as m
+from commcp_apps.evaluation import plots
+from commcp_apps.evaluation.records import RECORDS_FILE, Record, RecordFile
+
+DEFINITIONS = """\
+- **SR(τ)**: per episode, the fraction of its questions answered *correctly* at a time ≤ τ·T_max
+  (`time_answered / t_max` of correct answers; forced end-of-episode answers count at their time);
+  averaged over episodes. Curves: mean over all episodes; band: min..max over seeds of the
+  per-seed mean curves. **SR@0.4 / SR@0.8** are SR(0.4), SR(0.8).
+- **final SR**: the episode's `success_rate` (all answers, forced included); **completion**: the
+  episode's `completion_time` (s, the time the last question was answered); **NTC**:
+  completion / T_max with T_max = 75·√area s; **messages**: robots' `messages_sent` summed, per episode.
+- **NTC advantage over MMFBE** in a size bucket: mean over the (scene, seed) pairs both ran of
+  NTC(MMFBE) − NTC(method); positive = the method completes earlier than MMFBE.
+- **oracle tour** (upper bound): each robot, from its start pose, walks a greedy + 2-opt tour to the
+  nearest reachable cell of every evidence object of its own questions (NavGrid 8-connected
+  shortest paths, 1 m/s); a question counts as correctly answered when its last evidence object is
+  reached; team time = max over robots. No viewing, turning, messages or reasoning time.
+- Comparisons use only the (scene, seed) pairs every compared group ran."""
+
+
+def fmt(x: float, digits: int = 2) -> str:
+    return f"{x:.{digits}f}"
+
+
+def summary_table(groups: dict[str, list[Record]], label: str = "method") -> list[str]:
+    rows = [
+        f"| {label} | episodes | SR@0.4 | SR@0.8 | final SR | completion (s) | NTC | messages |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, recs in groups.items():
+        s = m.summarize(recs)
+        rows.append(
+            f"| {name} | {s.episodes} | {fmt(s.sr_04)} | {fmt(s.sr_08)} | {fmt(s.final_sr)} | "
+            f"{fmt(s.completion_s, 1)} | {fmt(s.ntc, 3)} | {fmt(s.messages, 1)} |"
+        )
+    return rows
+
+
+def qtype_table(groups: dict[str, list[Record]]) -> list[str]:
+    per = {name: m.accuracy_by_qtype(recs) for name, recs in groups.items()}
+    kinds = sorted({k for v in per.values() for k in v})
+    rows = ["| method | " + " | ".join(kinds) + " |", "|---|" + "---:|" * len(kinds)]
+    rows += [f"| {name} | " + " | ".join(fmt(v[k]) if k in v else "–" for k in kinds) + " |" for name, v in per.items()]
+    return ["Final accuracy per question type:", "", *rows]
+
+
+def zoom_limit(groups: dict[str, list[Record]]) -> float:
+    """An NTC axis limit that shows where the curves rise (95th percentile, >= 0.1)."""
+    ntcs = sorted(float(m.result(r)["ntc"]) for recs in groups.values() for r in recs)
+    if not ntcs:
+        return 1.0
+    p95 = ntcs[min(len(ntcs) - 1, int(0.95 * len(ntcs)))]
+    return min(1.0, max(0.1, math.ceil(p95 * 20) / 20))
+
+
+def sr_figures(groups: dict[str, list[Record]], backend: str, out: Path) -> list[str]:
+    bands = {name: m.sr_band(recs) for name, recs in groups.items()}
+    xmax = zoom_limit(groups)
+    panels_all = [("all scenes, NTC 0..1", bands, 1.0)]
+    if xmax < 1.0:  # a zoomed panel only where the curves rise early
+        panels_all.append((f"all scenes, NTC 0..{xmax:g}", bands, xmax))
+    plots.sr_panels(panels_all, backend, out / "sr_vs_ntc.png")
+    panels = []
+    for name, lo, hi in m.BUCKETS:
+        cut = {k: [r for r in v if lo <= float(m.result(r)["area_m2"]) < hi] for k, v in groups.items()}
+        if any(cut.values()):
+            n = len({m.scene_of(r) for v in cut.values() for r in v})
+            panels.append((f"{name} ({n} scenes)", {k: m.sr_band(v) for k, v in cut.items() if v}, xmax))
+    plots.sr_panels(panels, backend, out / "sr_vs_ntc_by_size.png")
+    return ["![SR vs NTC](sr_vs_ntc.png)", "", "![SR vs NTC per scene size](sr_vs_ntc_by_size.png)"]
+
+
+def size_section(groups: dict[str, list[Record]], backend: str, out: Path) -> list[str]:
+    base = groups.get("mmfbe")
+    if not base:
+        return ["(no MMFBE records: no size analysis)"]
+    names = [b[0] for b in m.BUCKETS]
+    rows = ["| method | " + " | ".join(f"{b}: NTC adv. (pairs)" for b in names) + " |", "|---|" + "---:|" * len(names)]
+    bars: dict[str, dict[str, float]] = {b: {} for b in names}
+    for name, recs in groups.items():
+        if name == "mmfbe":
+            continue
+        adv = m.ntc_advantage(recs, base)
+        rows.append(
+            f"| {name} | " + " | ".join(f"{fmt(adv[b][0], 3)} ({adv[b][1]})" if b in adv else "–" for b in names) + " |"
+        )
+        for b in adv:
+            bars[b][name] = adv[b][0]
+    plots.bars(
+        bars, "NTC(MMFBE) − NTC(method)", "NTC advantage over MMFBE per scene size", backend, out / "size_advantage.png"
+    )
+    mean_ntc = ["| method | " + " | ".join(f"{b}: mean NTC" for b in names) + " |", "|---|" + "---:|" * len(names)]
+    for name, recs in groups.items():
+        per = m.group(recs, lambda r: m.bucket_of(float(m.result(r)["area_m2"])))
+        mean_ntc.append(
+            f"| {name} | " + " | ".join(fmt(m.summarize(per[b]).ntc, 3) if b in per else "–" for b in names) + " |"
+        )
+    return [*rows, "", *mean_ntc, "", "![NTC advantage over MMFBE](size_advantage.png)"]
+
+
+def rate_section(records: Sequence[Record], backend: str, out: Path) -> list[str]:
+    sweep = a.rate_sweep(records)
+    if not sweep:
+        return ["(no message-rate sweep in these results)"]
+    lines_out: list[str] = []
+    series: dict[str, list[float]] = {}
+    rates: list[float] = []
+    for name, per_rate in sweep.items():
+        lines_out += [f"**{name}**", "", *summary_table({f"{k:g}/s": v for k, v in per_rate.items()}, "rate"), ""]
+        rates = sorted(set(rates) | set(per_rate))
+        series[name] = [m.summarize(per_rate.get(r, [])).final_sr for r in rates]
+    if all(len(v) == len(rates) for v in series.values()):
+        plots.lines(
+            rates,
+            series,
+            "message rate (messages/s)",
+            "final SR",
+            "Message-rate sweep",
+            backend,
+            out / "message_rate.png",
+        )
+        lines_out.append("![message-rate sweep](message_rate.png)")
+    return lines_out
+
+
+def team_section(records: Sequence[Record]) -> list[str]:
+    sizes = a.team_sizes(records)
+    if not sizes:
+        return ["(no run with another team size in these results)"]
+    out: list[str] = []
+    for name, per in sizes.items():
+        out += [f"**{name}**", "", *summary_table({f"{k} robots": v for k, v in per.items()}, "team"), ""]
+    return out
+
+
+def oracle_section(groups: dict[str, list[Record]], tours: list[Record]) -> list[str]:
+    if not tours:
+        return []
+    t = m.summarize(tours)
+    rows = [
+        f"Oracle tour over the same {len(tours)} (scene, seed) pairs: mean completion "
+        f"{fmt(t.completion_s, 1)} s, mean NTC {fmt(t.ntc, 3)}.",
+        "",
+        "| method | completion / oracle-tour completion (mean of per-episode ratios) |",
+        "|---|---:|",
+    ]
+    tour_time = {m.pair_key(r): float(m.result(r)["completion_time"]) for r in tours}
+    for name, recs in groups.items():
+        ratios = [
+            float(m.result(r)["completion_time"]) / tour_time[m.pair_key(r)]
+            for r in recs
+            if tour_time.get(m.pair_key(r), 0.0) > 0
+        ]
+        rows.append(f"| {name} | {fmt(sum(ratios) / len(ratios)) if ratios else '–'} |")
+    return rows
+
+
+def header(all_recs: list[Record], ok: list[Record], results_dir: Path) -> list[str]:
+    prov = ok[0]["provenance"] if ok else {}
+    failed = [r for r in all_recs if r.get("status") != "ok"]
+    lines_out = [
+        "# CommCP benchmark report",
+        "",
+        f"Backend(s): **{', '.join(m.backends(ok)) or 'none'}**. Records: {len(ok)} finished episodes, "
+        f"{len(failed)} failed (latest record per run id) in `{results_dir / RECORDS_FILE}`.",
+        f"Code: {code_versions(ok)}, commcp_runtime "
+        f"{prov.get('commcp_runtime', '?')}; thresholds `{Path(str(prov.get('thresholds', ''))).name}` "
+        f"sha256 `{str(prov.get('thresholds_sha256', ''))[:16]}…`.",
+        *platform_line(ok),
+        "",
+    ]
+    wall = [float(r["wall_s"]) for r in ok]
+    if wall:
+        lines_out += [
+            f"Per-episode wall time (processes started to result): mean {fmt(sum(wall) / len(wall), 1)} s, "
+            f"max {fmt(max(wall), 1)} s.",
+            "",
+        ]
+    for r in failed[:20]:
+        lines_out.append(f"- failed: `{r['run_id']}`: {r.get('error', '')}")
+    return lines_out
+
+
+def platform_line(ok: list[Record]) -> list[str]:
+    """The machines and library builds the episodes ran on (records before provenance had
+    ``platform`` say nothing)."""
+    seen = Counter(
+        ", ".join(f"{k} {v}" for k, v in sorted(plat.items()) if k != "cpu_flags_sha256" and v)
+        for r in ok
+        if isinstance(plat := (r.get("provenance") or {}).get("platform"), dict)
+    )
+    if not seen:
+        return []
+    listed = "; ".join(f"{text} (× {n})" for text, n in seen.items())
+    return [f"Machine: {listed}."]
+
+
+def code_versions(ok: list[Record]) -> str:
+    """Every git commit the episodes ran, with its episode count (a resumed run may span several)."""
+    provs = [r.get("provenance") or {} for r in ok]
+    counts = Counter(str(p.get("git") or "?")[:12] for p in provs)
+    dirty = sum(p.get("git_dirty") == "yes" for p in provs)
+    if len(counts) == 1:
+        listed = f"git `{next(iter(counts))}`"
+    else:
+        listed = f"{len(counts)} git commits (" + ", ".join(f"`{c}` × {n}" for c, n in counts.items()) + ")"
+    return f"{listed}, {dirty} episode(s) from a dirty tree"
+
+
+def settings_lines(ok: list[Record], other_overrides: int) -> list[str]:
+    """The non-default settings every reported episode ran with (and what was left out)."""
+    changed = a.non_default_settings(ok[0]) if ok else []
+    out = [
+        f"Settings other than the defaults: {', '.join(f'`{c}`' for c in changed)}."
+        if changed
+        else "Settings: the defaults (besides each episode's method, scene, seed, rate and team size)."
+    ]
+    if other_overrides:
+        out.append(
+            f"{other_overrides} finished episode(s) run with other config overrides are left out of this report."
+        )
+    return [*out, ""]
+
+
+def sr_at(tau: float) -> Callable[[Record], float]:
+    """SR(τ) of one episode record."""
+    return lambda rec: m.sr_at(m.result(rec), tau)
+
+
+def paired_section(groups: dict[str, list[Record]], base: str = "commcp") -> list[str]:
+    """CommCP minus every other method on the (scene, seed) pairs both ran: mean ± SE."""
+    if base not in groups:
+        return ["(no CommCP episodes to compare with)"]
+    values = (("SR@0.4", sr_at(0.4)), ("SR@0.8", sr_at(0.8)), ("final SR", m.final_sr_of), ("NTC", m.ntc_of))
+    rows = [
+        "| CommCP − method | pairs | " + " | ".join(name for name, _ in values) + " |",
+        "|---|---:|" + "---:|" * len(values),
+    ]
+    for name, recs in groups.items():
+        if name == base:
+            continue
+        diffs = [m.paired_difference(groups[base], recs, value) for _, value in values]
+        cells = " | ".join(f"{d.mean:+.3f} ± {d.se:.3f}" if d.n > 1 else "–" for d in diffs)
+        rows.append(f"| {name} | {diffs[0].n} | {cells} |")
+    return [
+        "Paired differences (mean ± standard error over the (scene, seed) pairs; positive SR and "
+        "negative NTC favour CommCP):",
+        "",
+        *rows,
+    ]
+
+
+def seed_spread(groups: dict[str, list[Record]]) -> list[str]:
+    """Per method, how much a scene's NTC and final SR vary over its seeds (0 for a deterministic method)."""
+    rows = ["| method | scenes with ≥ 2 seeds | max NTC spread | max final-SR spread |", "|---|---:|---:|---:|"]
+    for name, recs in groups.items():
+        by_scene: dict[str, list[Record]] = {}
+        for rec in recs:
+            by_scene.setdefault(m.pair_key(rec)[0], []).append(rec)
+        multi = [rs for rs in by_scene.values() if len(rs) > 1]
+        if not multi:
+            continue
+        ntc = max(max(map(m.ntc_of, rs)) - min(map(m.ntc_of, rs)) for rs in multi)
+        sr = max(max(map(m.final_sr_of, rs)) - min(map(m.final_sr_of, rs)) for rs in multi)
+        rows.append(f"| {name} | {len(multi)} | {ntc:.3f} | {sr:.3f} |")
+    return ["Spread over seeds (max − min per scene):", "", *rows] if len(rows) > 2 else []
+
+
+def commands(results_dir: Path) -> list[str]:
+    path = results_dir / "commands.txt"
+    if not path.exists():
+        return []
+    seen = list(dict.fromkeys(path.read_text().splitlines()))
+    return ["## Commands", "", "```", *seen, f"commcp eval report {results_dir}", "```", ""]
+
+
+def write_report(results_dir: Path) -> Path:
+    latest = list(RecordFile(results_dir / RECORDS_FILE).latest().values())
+    ok, other_overrides = a.one_override_set([r for r in latest if r.get("status") == "ok" and r.get("result")])
+    groups = a.main_setting(ok)
+    main_records = a.by_method([r for r in ok if a.variant(r) == ""])  # every seed, not only common pairs
+    backend = ", ".join(m.backends(ok)) or "none"
+    like = next(iter(groups.values()), [])
+    tours = a.tour_records(a.TourCache(results_dir / a.TOUR_CACHE).results(like), like)
+    with_tour = {**groups, "oracle-tour": tours} if tours else groups
+    body = [
+        *header(latest, ok, results_dir),
+        *settings_lines(ok, other_overrides),
+        "## Definitions",
+        "",
+        DEFINITIONS,
+        "",
+        "## Main setting (2 robots, 1 message/s)",
+        "",
+        *summary_table(with_tour),
+        "",
+        *qtype_table(groups),
+        "",
+        *paired_section(groups),
+        "",
+        *seed_spread(main_records),
+        "",
+        *sr_figures(with_tour, backend, results_dir),
+        "",
+        "## Scene size",
+        "",
+        *size_section(groups, backend, results_dir),
+        "",
+        "## Upper bound: oracle tour",
+        "",
+        *oracle_section(groups, tours),
+        "",
+        "## Message-rate sweep",
+        "",
+        *rate_section(ok, backend, results_dir),
+        "",
+        "## Team size",
+        "",
+        *team_section(ok),
+        "",
+        *commands(results_dir),
+    ]
+    path = results_dir / "report.md"
+    path.write_text("\n".join(body) + "\n", encoding="utf-8")
+    return path

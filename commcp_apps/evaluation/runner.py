@@ -1,0 +1,235 @@
+"""``commcp eval run``: every planned episode as its own run against shared workers.
+
+Episodes run ``jobs`` at a time; each starts only its sim host and agents (their argv
+connect to the shared worker endpoint; they are forked from a pre-imported server, see
+:mod:`commcp_apps.evaluation.prefork`, unless ``--fresh-processes``), writes its children's output to
+``logs/<run>.log`` and its result JSON to ``episodes/<run>.json``, and appends one record
+to ``episodes.jsonl``. Finished episodes are skipped on the next invocation; failed ones
+are recorded and retried. A hard per-episode timeout kills the episode's process groups.
+Ctrl-C (or SIGTERM) stops every child and records nothing for the interrupted episodes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import itertools
+import json
+import signal
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from commcp_apps.evaluation.chaos import ChaosMonkey
+from commcp_apps.evaluation.plan import Episode
+from commcp_apps.evaluation.prefork import Prefork
+from commcp_apps.evaluation.procs import ProcessGroup
+from commcp_apps.evaluation.progress import Progress
+from commcp_apps.evaluation.records import RECORDS_FILE, Record, RecordFile, make_record
+from commcp_apps.evaluation.workers import SharedWorkers, shared_models
+from commcp_apps.launcher import local_hub, socket_dir
+from commcp_runtime.errors import CommCPError
+
+_HUBS = itertools.count()
+
+
+@dataclass(frozen=True)
+class BenchOptions:
+    results_dir: Path
+    jobs: int
+    timeout_s: float
+    prefork: Prefork | None = None  # None: every episode process is a fresh interpreter
+    sockets: Path = Path("/tmp")  # where episode hubs (Unix sockets) live; set by run_bench
+    chaos: ChaosMonkey | None = None  # fault injection (--chaos-every)
+
+
+async def run_episode(
+    ep: Episode, opts: BenchOptions, worker_endpoints: tuple[str, ...], cleanup: set[asyncio.Task[None]]
+) -> Record:
+    """One episode; once its result file is written the lane moves on while ``cleanup`` stops it."""
+    from commcp_apps.up import process_specs
+
+    out_json, log_path = _episode_paths(ep, opts.results_dir)
+    cfg = ep.config(out_json)
+    start = time.monotonic()
+    log = log_path.open("w", encoding="utf-8")
+    hub = local_hub(opts.sockets, f"e{next(_HUBS)}")  # bound by the episode's sim host itself
+    group = ProcessGroup(process_specs(cfg, hub, worker_endpoints), log, opts.prefork)
+    try:
+        await group.start()
+        if opts.chaos is not None:
+            opts.chaos.track(ep.run_id, group)
+        error = await asyncio.wait_for(_until_result(group, out_json), opts.timeout_s)
+    except TimeoutError:
+        error = f"timed out after {opts.timeout_s:.0f} s (process groups killed)"
+    except BaseException:
+        await _stop_and_close(group, log)
+        raise
+    finally:
+        if opts.chaos is not None:
+            opts.chaos.untrack(ep.run_id)
+    result = _result(out_json)
+    if not error and result is None:
+        error = f"the sim wrote no result file {out_json.name}"
+    if error:
+        await group.dump_state()  # where the survivors waited, for the log
+        await _stop_and_close(group, log)
+    else:
+        task = asyncio.create_task(_stop_and_close(group, log))
+        cleanup.add(task)
+        task.add_done_callback(cleanup.discard)
+    code = opts.prefork.code if opts.prefork is not None else None
+    record = await asyncio.to_thread(
+        make_record, cfg, result if not error else None, error, time.monotonic() - start, code
+    )
+    record["restarts"] = group.restarts()  # processes of this episode restarted by their policy
+    if opts.chaos is not None:
+        record["chaos_kills"] = opts.chaos.kills_of(ep.run_id)
+    return record
+
+
+def _episode_paths(ep: Episode, results_dir: Path) -> tuple[Path, Path]:
+    """The episode's result file (removed: a stale one must not count) and its log file."""
+    out_json = results_dir / "episodes" / f"{ep.run_id}.json"
+    log_path = results_dir / "logs" / f"{ep.run_id}.log"
+    for path in (out_json, log_path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+    out_json.unlink(missing_ok=True)
+    return out_json, log_path
+
+
+async def _stop_and_close(group: ProcessGroup, log: TextIO) -> None:
+    try:
+        await group.stop()
+    finally:
+        log.close()
+
+
+async def _until_result(group: ProcessGroup, out_json: Path) -> str:
+    """ "" once the result file holds a result (or the sim ended cleanly); else the failure."""
+    watch = asyncio.create_task(group.watch())
+    try:
+        while not watch.done():
+            if _result(out_json) is not None:
+                return ""
+            await asyncio.wait([watch], timeout=0.25)
+        return watch.result()
+    finally:
+        watch.cancel()
+
+
+def _result(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+@dataclass
+class Scheduler:
+    todo: deque[Episode]
+    opts: BenchOptions
+    records: RecordFile
+    progress: Progress
+    workers: SharedWorkers
+    cleanup: set[asyncio.Task[None]] = field(default_factory=set)
+
+    async def lane(self) -> None:
+        while self.todo:
+            if self.workers.failed():
+                raise CommCPError(f"shared inference worker died: {self.workers.failed()}")
+            ep = self.todo.popleft()
+            self.progress.running += 1
+            try:
+                record = await run_episode(ep, self.opts, self.workers.endpoints, self.cleanup)
+            finally:
+                self.progress.running -= 1
+            self.records.append(record)
+            if record["status"] == "ok":
+                self.progress.done += 1
+            else:
+                self.progress.failed += 1
+                self.progress.stream.write(f"\n[bench] {ep.run_id} failed: {record['error']}\n")
+            self.progress.show()
+
+    async def ticker(self) -> None:
+        while True:
+            self.progress.show()
+            await asyncio.sleep(1.0)
+
+
+async def run_bench(plan: list[Episode], opts: BenchOptions, replicas: int) -> int:
+    records = RecordFile(opts.results_dir / RECORDS_FILE)
+    finished = records.done()
+    todo = deque(ep for ep in plan if ep.run_id not in finished)
+    progress = Progress(total=len(plan), done=len(plan) - len(todo))
+    if not todo:
+        progress.close()
+        return 0
+    from commcp_apps.up import restart_policy
+
+    configs = [ep.config(Path("unused.json")) for ep in _one_per_method(todo)]
+    models, first = shared_models(configs), configs[0]
+    if opts.prefork is not None:
+        opts.prefork.start()  # before the workers: nothing else starts while it sets its environment
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(signum, stop.set)
+    try:
+        with socket_dir() as sockets:
+            log_path = opts.results_dir / "logs" / "workers.log"
+            policy = restart_policy(first, first.supervise.workers)
+            async with SharedWorkers(models, replicas, log_path, sockets, policy) as workers:
+                sched = Scheduler(todo, dataclasses.replace(opts, sockets=sockets), records, progress, workers)
+                if opts.chaos is not None:
+                    opts.chaos.workers = workers.group
+                interrupted = await _until_done_or_stopped(sched, min(opts.jobs, len(todo)), stop)
+    finally:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(signum)
+        progress.close()
+        if opts.chaos is not None:
+            progress.stream.write(opts.chaos.summary() + "\n")
+    if interrupted:
+        progress.stream.write("[bench] interrupted; every process stopped, unfinished episodes not recorded\n")
+        return 130
+    return 1 if progress.failed else 0
+
+
+async def _until_done_or_stopped(sched: Scheduler, jobs: int, stop: asyncio.Event) -> bool:
+    lanes = [asyncio.create_task(sched.lane()) for _ in range(jobs)]
+    ticker = asyncio.create_task(sched.ticker() if sched.opts.chaos is None else _tick_and_strike(sched))
+    stopper = asyncio.create_task(stop.wait())
+    all_lanes: asyncio.Future[list[None]] = asyncio.gather(*lanes)
+    try:
+        waits: list[asyncio.Future[Any]] = [all_lanes, stopper]
+        done, _ = await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+        if all_lanes in done:
+            all_lanes.result()  # re-raise a lane's error
+        return stop.is_set()
+    finally:
+        for task in (*lanes, ticker, stopper):
+            task.cancel()
+        for task in (*lanes, ticker, stopper):
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await all_lanes  # retrieved, so asyncio does not log it as never retrieved
+        await asyncio.gather(*list(sched.cleanup), return_exceptions=True)
+
+
+async def _tick_and_strike(sched: Scheduler) -> None:
+    assert sched.opts.chaos is not None
+    await asyncio.gather(sched.ticker(), sched.opts.chaos.run())
+
+
+def _one_per_method(todo: deque[Episode]) -> list[Episode]:
+    seen: dict[str, Episode] = {}
+    for ep in todo:
+        seen.setdefault(ep.method, ep)
+    return list(seen.values())

@@ -1,0 +1,111 @@
+"""The inference worker replicas shared by every episode of a bench invocation."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import time
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from commcp_apps.evaluation.procs import ProcessGroup
+from commcp_apps.launcher import ProcSpec, RestartPolicy, local_hub, module_argv
+from commcp_runtime.config import ModelConfig, RunConfig
+from commcp_runtime.errors import CommCPError
+
+READY_TEXT = "serving "
+READY_TIMEOUT_S = 300.0
+
+
+def shared_models(configs: list[RunConfig]) -> list[ModelConfig]:
+    """Every distinct (name, backend) model any episode's method needs."""
+    from commcp_apps.up import worker_models
+
+    seen: dict[tuple[str, str], ModelConfig] = {}
+    for cfg in configs:
+        for model in worker_models(cfg):
+            seen.setdefault((model.name, model.backend), model)
+    return list(seen.values())
+
+
+def worker_specs(
+    models: list[ModelConfig], replicas: int, sockets: Path, tag: str, policy: RestartPolicy
+) -> tuple[list[ProcSpec], tuple[str, ...]]:
+    """Every replica listens on its own Unix socket in ``sockets`` and connects to the
+    earlier ones; agents connect to all of them, so losing any one replica (or restarting
+    it) never cuts an agent off from the others. Returns the specs and the endpoints."""
+    specs: list[ProcSpec] = []
+    endpoints: list[str] = []
+    for model in models:
+        for _i in range(replicas):
+            endpoint = local_hub(sockets, f"w{len(specs)}")
+            # Replicas start together and one may load its model before it listens: each waits
+            # for the earlier ones without limit (the bench's own ready check times out).
+            bus = [
+                "--listen",
+                endpoint,
+                *(arg for e in endpoints for arg in ("--connect", e)),
+                "--bus.connect_timeout_s=0",
+            ]
+            argv = module_argv(
+                "commcp_apps",
+                "worker",
+                "--model",
+                model.name,
+                "--backend",
+                model.backend,
+                "--replica",
+                f"{tag}-{len(specs)}",
+                *bus,
+                *(["--path", model.path] if model.path else []),
+            )
+            specs.append(ProcSpec(f"worker-{len(specs)}", argv, restart=policy))
+            endpoints.append(endpoint)
+    return specs, tuple(endpoints)
+
+
+@dataclass
+class SharedWorkers:
+    """Start the workers, wait until each serves, stop them on exit."""
+
+    models: list[ModelConfig]
+    replicas: int
+    log_path: Path
+    sockets: Path
+    policy: RestartPolicy = field(default_factory=RestartPolicy)
+    endpoints: tuple[str, ...] = ()
+    group: ProcessGroup | None = None
+    _stack: ExitStack = field(default_factory=ExitStack)
+
+    async def __aenter__(self) -> SharedWorkers:
+        specs, self.endpoints = worker_specs(
+            self.models, self.replicas, self.sockets, f"bench{os.getpid()}", self.policy
+        )
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        log = self._stack.enter_context(self.log_path.open("w", encoding="utf-8"))
+        self.group = ProcessGroup(specs, log)
+        try:
+            await self.group.start()
+            await self._ready(len(self.group.specs))
+        except BaseException:
+            await self.__aexit__()
+            raise
+        return self
+
+    async def _ready(self, count: int) -> None:
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while self.log_path.read_text(encoding="utf-8", errors="replace").count(READY_TEXT) < count:
+            if self.failed():
+                raise CommCPError(f"inference worker failed at start: {self.failed()} (see {self.log_path})")
+            if time.monotonic() > deadline:
+                raise CommCPError(f"inference workers not ready after {READY_TIMEOUT_S:.0f} s (see {self.log_path})")
+            await asyncio.sleep(0.2)
+
+    def failed(self) -> str:
+        return self.group.failed_early() if self.group else ""
+
+    async def __aexit__(self, *exc: object) -> None:
+        if self.group is not None:
+            await self.group.stop()
+        self._stack.close()

@@ -1,0 +1,169 @@
+"""``commcp up`` and ``commcp demo``: one run's processes, started and supervised locally."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import sys
+
+from commcp_apps.launcher import ProcSpec, RestartPolicy, launch, local_hub, module_argv, socket_dir
+from commcp_runtime import keys
+from commcp_runtime.config import ModelConfig, RunConfig, to_overrides
+from commcp_runtime.errors import CommCPError
+
+# Agents and the sim are many small numpy processes on few cores: one BLAS thread each.
+SMALL_PROCESS_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def rerun_overrides(values: list[str] | None) -> list[str]:
+    if not values:
+        return []
+    mode, *rest = values
+    out = [f"rerun.mode={mode}"]
+    if rest:
+        out.append(f"rerun.target={rest[0]}")
+    return out
+
+
+def worker_models(cfg: RunConfig) -> list[ModelConfig]:
+    """One worker per distinct (name, backend) among the model roles the method needs."""
+    from agents.methods import method
+
+    roles = [cfg.models.vlm] + ([cfg.models.llm] if method(cfg.agent.method).communicate else [])
+    seen: dict[tuple[str, str], ModelConfig] = {}
+    for model in roles:
+        key = (model.name, model.backend)
+        if key in seen and seen[key].path != model.path:
+            raise CommCPError(f"model {model.name!r} is configured with two paths")
+        seen.setdefault(key, model)
+    return list(seen.values())
+
+
+def restart_policy(cfg: RunConfig, mode: str) -> RestartPolicy:
+    sup = cfg.supervise
+    return RestartPolicy(mode=mode, max_restarts=sup.max_restarts, backoff_s=sup.backoff_s)
+
+
+# Children of one launcher start together and the hub's sim host loads its world before it
+# listens: they wait this long for it (a user's own --connect keeps bus.connect_timeout_s).
+LOCAL_CONNECT_TIMEOUT_S = 120.0
+
+
+def process_specs(cfg: RunConfig, hub: str, worker_endpoints: tuple[str, ...] = ()) -> list[ProcSpec]:
+    """The run's processes: the sim listens on ``hub``; workers (unless ``worker_endpoints``
+    lead to running ones) and agents connect to it."""
+    base = [o for o in to_overrides(cfg) if not o.startswith("bus.")]
+    endpoints = [*worker_endpoints, hub]
+    wait = f"--bus.connect_timeout_s={max(cfg.bus.connect_timeout_s, LOCAL_CONNECT_TIMEOUT_S):g}"
+    peer = [f"--{o}" for o in base] + [arg for e in endpoints for arg in ("--connect", e)] + [wait]
+    specs = [
+        ProcSpec(
+            "sim",
+            module_argv("commcp_apps", "sim", *[f"--{o}" for o in base], "--listen", hub),
+            primary=True,
+            env=SMALL_PROCESS_ENV,
+        )
+    ]
+    if not worker_endpoints:
+        for model in worker_models(cfg):
+            for i in range(cfg.models.replicas):
+                name = f"worker-{keys.model_chunk(model.name)}" + (f"-{i}" if cfg.models.replicas > 1 else "")
+                argv = module_argv(
+                    "commcp_apps",
+                    "worker",
+                    "--model",
+                    model.name,
+                    "--backend",
+                    model.backend,
+                    "--replica",
+                    f"{cfg.run}-{i}",
+                    "--connect",
+                    hub,
+                    wait,
+                    *(["--path", model.path] if model.path else []),
+                )
+                specs.append(ProcSpec(name, argv, restart=restart_policy(cfg, cfg.supervise.workers)))
+    for i in range(cfg.robots.count):
+        specs.append(
+            ProcSpec(
+                f"r{i}",
+                module_argv("commcp_apps", "agent", "--robot", f"r{i}", *peer),
+                env=SMALL_PROCESS_ENV,
+                restart=restart_policy(cfg, cfg.supervise.agents),
+            )
+        )
+    return specs
+
+
+def up_config(args: argparse.Namespace, overrides: list[str]) -> RunConfig:
+    from commcp_runtime.command import config_from_args
+
+    extra = list(overrides)
+    if getattr(args, "robots", None) is not None:
+        extra.append(f"robots.count={args.robots}")
+    if getattr(args, "method", None):
+        extra.append(f"agent.method={args.method}")
+    extra += rerun_overrides(getattr(args, "rerun", None))
+    return config_from_args(args, extra)
+
+
+def main(args: argparse.Namespace, overrides: list[str]) -> int:
+    cfg = up_config(args, overrides)
+    return run_up(cfg, getattr(args, "worker_connect", None))
+
+
+def run_up(cfg: RunConfig, worker_endpoint: str | None = None) -> int:
+    from commcp_apps.preflight import check_run_inputs
+    from commcp_apps.viz import launch as viz_launch
+
+    check_run_inputs(cfg)  # a bad scene, questions or thresholds file: one line, exit 2, nothing started
+    run_cfg, viewers = viz_launch.prepare(cfg)  # rerun: serve adds the viewer, save clears old parts
+    with socket_dir() as sockets:
+        hub = local_hub(sockets)
+        specs = viewers + process_specs(run_cfg, hub, (worker_endpoint,) if worker_endpoint else ())
+        names = ", ".join(s.name for s in specs)
+        llm, vlm = cfg.models.llm, cfg.models.vlm
+        print(
+            f"[up] run {cfg.run}: {cfg.robots.count} robots, method {cfg.agent.method}, "
+            f"llm {llm.backend}:{llm.name}, vlm {vlm.backend}:{vlm.name}; processes {names}; bus {hub}; "
+            f"restarts: workers {cfg.supervise.workers}, agents {cfg.supervise.agents}",
+            flush=True,
+        )
+        code = asyncio.run(launch(specs))
+    viz_launch.finish(run_cfg)  # rerun save: merge the processes' parts into one file
+    return code
+
+
+DEMO_DEFAULTS = [
+    "run=demo",
+    "scene.size=small",
+    "scene.seed=3",
+    "robots.count=2",
+    "agent.method=commcp",
+    "models.llm.name=smollm2",
+    "models.llm.backend=transformers",
+    "models.vlm.name=oracle",
+    "models.vlm.backend=oracle",
+    "agent.log_decisions=false",
+    "agent.skip_analysis=true",
+]
+
+
+def demo_main(args: argparse.Namespace, overrides: list[str]) -> int:
+    defaults = list(DEMO_DEFAULTS)
+    if getattr(args, "oracle_llm", False):
+        defaults += ["models.llm.name=oracle", "models.llm.backend=oracle"]
+    cfg = up_config(args, defaults + list(overrides))
+    print(
+        "[demo] CommCP on a small procedural household with 2 robots. Relevance reasoning (messages) "
+        f"uses the LLM {cfg.models.llm.backend}:{cfg.models.llm.name}; the VLM role (answers, view "
+        "relevance, semantic values) is the ORACLE backend, a simulated VLM driven by the sim's ground "
+        "truth, because no VLM weights ship offline. To finish in minutes on a CPU the relevance "
+        "reasoning is one-stage (agent.skip_analysis=true, a documented deviation from the paper's "
+        "analysis-then-letter prompts; pass --agent.skip_analysis=false for the paper's two stages).",
+        flush=True,
+    )
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    sys.stdout.flush()
+    return run_up(cfg)

@@ -1,0 +1,176 @@
+"""Metrics, plan and record helpers on hand-made records (no processes)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from commcp_apps.evaluation import analysis, metrics
+from commcp_apps.evaluation.oracle_tour import arrival_times, greedy_order, tour_length, two_opt
+from commcp_apps.evaluation.plan import PlanSpec, build_plan, run_suffix
+from commcp_apps.evaluation.records import RecordFile
+from commcp_runtime.errors import CommCPError
+
+
+def rec(
+    method: str,
+    scene: str,
+    seed: int,
+    times: list[tuple[float, bool]],
+    *,
+    t_max: float = 100.0,
+    area: float = 100.0,
+    ntc: float = 0.5,
+    robots: int = 2,
+    rate: float = 1.0,
+    suffix: str = "",
+    messages: tuple[int, ...] = (1, 2),
+) -> dict[str, Any]:
+    questions = [{"qid": f"q{i}", "time_answered": t, "correct": ok} for i, (t, ok) in enumerate(times)]
+    result = {
+        "method": method,
+        "t_max": t_max,
+        "area_m2": area,
+        "ntc": ntc,
+        "completion_time": ntc * t_max,
+        "success_rate": sum(ok for _, ok in times) / len(times),
+        "questions": questions,
+        "robots": [{"messages_sent": n} for n in messages],
+        "backend": "llm=oracle:oracle vlm=oracle:oracle",
+    }
+    config = {"scene": {"path": scene}, "seed": seed, "robots": {"count": robots}, "time": {"message_rate": rate}}
+    return {"run_id": f"b-{method}-{scene}-s{seed}{suffix}", "status": "ok", "config": config, "result": result}
+
+
+def test_sr_at_counts_correct_answers_by_tau() -> None:
+    r = metrics.result(rec("commcp", "a", 0, [(10.0, True), (50.0, True), (30.0, False), (-1.0, False)]))
+    assert metrics.sr_at(r, 0.0) == 0.0
+    assert metrics.sr_at(r, 0.1) == 0.25  # t = 10 s <= 0.1 * 100 s
+    assert metrics.sr_at(r, 0.4) == 0.25  # the wrong answer at 30 s does not count
+    assert metrics.sr_at(r, 0.5) == 0.5
+    assert metrics.sr_at(r, 1.0) == 0.5
+
+
+def test_curve_is_the_mean_and_band_spans_the_seeds() -> None:
+    a = rec("commcp", "a", 0, [(10.0, True), (90.0, False)])
+    b = rec("commcp", "a", 1, [(10.0, True), (20.0, True)])
+    taus = (0.05, 0.15, 0.25)
+    assert metrics.sr_curve([metrics.result(a), metrics.result(b)], taus) == [0.0, 0.5, 0.75]
+    band = metrics.sr_band([a, b], taus)
+    assert band.mean == [0.0, 0.5, 0.75]
+    assert band.low == [0.0, 0.5, 0.5]
+    assert band.high == [0.0, 0.5, 1.0]
+
+
+def test_buckets_follow_the_paper() -> None:
+    assert [metrics.bucket_of(x) for x in (10.0, 149.9, 150.0, 249.9, 250.0, 900.0)] == [
+        "<150 m²",
+        "<150 m²",
+        "150–250 m²",
+        "150–250 m²",
+        ">=250 m²",
+        ">=250 m²",
+    ]
+
+
+def test_ntc_advantage_is_paired_per_bucket() -> None:
+    ours = [
+        rec("commcp", "a", 0, [(1.0, True)], area=100.0, ntc=0.2),
+        rec("commcp", "b", 0, [(1.0, True)], area=300.0, ntc=0.3),
+        rec("commcp", "c", 0, [(1.0, True)], area=300.0, ntc=0.1),
+    ]
+    base = [
+        rec("mmfbe", "a", 0, [(1.0, True)], area=100.0, ntc=0.5),
+        rec("mmfbe", "b", 0, [(1.0, True)], area=300.0, ntc=0.9),
+    ]  # no pair for scene c
+    adv = metrics.ntc_advantage(ours, base)
+    assert adv["<150 m²"][0] == pytest.approx(0.3) and adv["<150 m²"][1] == 1
+    assert adv[">=250 m²"][0] == pytest.approx(0.6) and adv[">=250 m²"][1] == 1
+    assert "150–250 m²" not in adv
+
+
+def test_summary_values() -> None:
+    s = metrics.summarize(
+        [
+            rec("commcp", "a", 0, [(30.0, True), (90.0, True)], ntc=0.9, messages=(3, 4)),
+            rec("commcp", "b", 0, [(10.0, False), (20.0, True)], ntc=0.2, messages=(0, 1)),
+        ]
+    )
+    assert (s.episodes, s.sr_04, s.sr_08, s.final_sr) == (2, 0.5, 0.5, 0.75)
+    assert s.messages == 4.0
+    assert s.completion_s == pytest.approx(55.0)
+
+
+def test_selections_keep_common_pairs_and_variants_apart() -> None:
+    records = [
+        rec("commcp", "a", 0, [(1.0, True)]),
+        rec("commcp", "b", 0, [(1.0, True)]),
+        rec("mmfbe", "a", 0, [(1.0, True)]),
+        rec("commcp", "a", 0, [(1.0, True)], rate=2.0, suffix="-mr2"),
+        rec("commcp", "a", 0, [(1.0, True)], robots=3, suffix="-n3"),
+    ]
+    main = analysis.main_setting(records)
+    assert {k: len(v) for k, v in main.items()} == {"commcp": 1, "mmfbe": 1}  # scene b: commcp only
+    sweep = analysis.rate_sweep(records)
+    assert list(sweep) == ["commcp"] and sorted(sweep["commcp"]) == [1.0, 2.0]
+    assert all(len(v) == 1 for v in sweep["commcp"].values())
+    teams = analysis.team_sizes(records)
+    assert sorted(teams["commcp"]) == [2, 3]
+
+
+def test_run_ids_distinguish_settings_and_are_key_chunks(tmp_path: Path) -> None:
+    for i in range(2):
+        (tmp_path / f"scene_00{i}.json").write_text("{}")
+        (tmp_path / f"scene_00{i}.questions.json").write_text("{}")
+    plan = build_plan(PlanSpec(("commcp", "mmfbe"), tmp_path, 3, 2, None, ("time.message_rate=0.25",)))
+    assert len(plan) == 8 and len({e.run_id for e in plan}) == 8
+    assert plan[0].run_id == "b-commcp-scene000-s0-n3-mr0.25"
+    assert [e.seed for e in plan[:4]] == [0, 0, 0, 0]  # seed outermost
+    assert run_suffix(2, ()) == "" and run_suffix(2, ("agent.eps2=0.2",)).startswith("-x")
+    with pytest.raises(CommCPError):
+        build_plan(PlanSpec(("commcp",), tmp_path, 2, 1, None, ("seed=3",)))
+
+
+def test_record_file_latest_wins_and_skips_torn_lines(tmp_path: Path) -> None:
+    f = RecordFile(tmp_path / "episodes.jsonl")
+    f.append({"run_id": "x", "status": "failed"})
+    f.append({"run_id": "y", "status": "ok"})
+    with f.path.open("a") as fh:
+        fh.write('{"run_id": "z", "sta')
+    assert f.done() == {"y"}
+    f.append({"run_id": "x", "status": "ok"})
+    assert f.done() == {"x", "y"}
+
+
+def test_tour_ordering_helpers() -> None:
+    # start 0 at x=0; points at x = 5, 1, 3 on a line
+    xs = np.array([0.0, 5.0, 1.0, 3.0])
+    dist = np.abs(xs[:, None] - xs[None, :])
+    order = two_opt(greedy_order(dist), dist)
+    assert order == [2, 3, 1] and tour_length(order, dist) == 5.0
+    assert arrival_times(order, dist, 0.5) == {2: 2.0, 3: 6.0, 1: 10.0}
+    bad = [1, 2, 3]
+    assert tour_length(two_opt(bad, dist), dist) <= tour_length(bad, dist)
+
+
+def test_accuracy_by_qtype() -> None:
+    r = rec("commcp", "a", 0, [(1.0, True), (2.0, False), (3.0, True)])
+    for q, kind in zip(r["result"]["questions"], ("counting", "counting", "state"), strict=True):
+        q["qtype"] = kind
+    assert metrics.accuracy_by_qtype([r]) == {"counting": 0.5, "state": 1.0}
+
+
+def test_the_same_scene_under_two_paths_is_one_pair() -> None:
+    """A resumed run may name the data directory differently: the scene file's hash pairs them."""
+    a = rec("commcp", "/abs/data/test/scene_001.json", 0, [(10.0, True)])
+    b = rec("mmfbe", "data/test/scene_001.json", 0, [(20.0, True)])
+    other = rec("mmfbe", "data/test/scene_002.json", 0, [(20.0, True)])
+    for r, sha in ((a, "abc"), (b, "abc"), (other, "def")):
+        r["provenance"] = {"scene_sha256": sha}
+    assert metrics.pair_key(a) == metrics.pair_key(b) != metrics.pair_key(other)
+    assert len(metrics.common_pairs([[a], [b, other]])) == 1
+    del a["provenance"]
+    assert metrics.pair_key(a) != metrics.pair_key(b)  # without a hash, the path is all there is
