@@ -1,4 +1,4 @@
-"""One robot's loop (DESIGN §5): observe, map, perceive, check, communicate, value, move.
+"""One robot's loop (docs/architecture.md, "The agent's step"): observe, map, perceive, check, communicate, value, move.
 
 Every method of the paper is this loop with parts switched off (agents.methods).
 """

@@ -1,4 +1,4 @@
-"""Partners' publications, used in a deterministic order (DESIGN §4).
+"""Partners' publications, used in a deterministic order (docs/architecture.md, "Time").
 
 Every robot numbers all its publications (requests, messages, answers, status) with one
 ``seq``. An observation lists, per sender, the highest seq that must be visible at its

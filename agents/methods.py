@@ -1,4 +1,4 @@
-"""The methods of the paper's evaluation as switches of one agent loop (DESIGN §5)."""
+"""The methods of the paper's evaluation as switches of one agent loop (docs/architecture.md, "Baselines")."""
 
 from __future__ import annotations
 

@@ -103,7 +103,7 @@ class CameraConfig:
 
 @dataclass
 class TimeConfig:
-    """DESIGN §4. ``t_max`` = 0 means ``t_max_per_sqrt_m2 * sqrt(area)``."""
+    """The time model (docs/architecture.md, "Time"). ``t_max`` = 0 means ``t_max_per_sqrt_m2 * sqrt(area)``."""
 
     mode: str = "sim"
     speed: float = 1.0

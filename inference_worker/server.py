@@ -1,6 +1,6 @@
 """The inference worker process: one model replica served over the bus.
 
-Queryables (DESIGN §2): ``commcp/infer/<model>/{choice,choice-batch,generate}/<replica>``
+Queryables (docs/architecture.md, "Key expressions"): ``commcp/infer/<model>/{choice,choice-batch,generate}/<replica>``
 (the per-replica keys the agents' client uses) and the same keys without ``/<replica>``;
 liveliness token ``commcp/alive/infer/<model>/<replica>``, declared once the model is
 loaded. Each query is decoded (schema-validated), turned into a backend item and sent

@@ -1,4 +1,4 @@
-"""The simulated clock and conservative, time-ordered release of observations (DESIGN §4).
+"""The simulated clock and conservative, time-ordered release of observations (docs/architecture.md, "Time").
 
 Each robot is in one of three states:
 

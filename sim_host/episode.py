@@ -1,6 +1,6 @@
 """One episode's bookkeeping on the sim host: robot states, answers, scoring (pure, no bus).
 
-Time charged per action (DESIGN §4): messages first (1 / message_rate each), then the
+Time charged per action (docs/architecture.md, "Time"): messages first (1 / message_rate each), then the
 move (path length / speed), then turning in place at ``TURN_RATE`` rad/s; every action
 costs at least ``MIN_ACTION_S`` so a robot that only turns still advances the clock.
 """

@@ -1,4 +1,4 @@
-"""Every payload of DESIGN §2–3 as a frozen, validated dataclass (**contract**).
+"""Every payload (docs/architecture.md, "Messages") as a frozen, validated dataclass (**contract**).
 
 Envelope: every :class:`Message` carries ``run``, ``sender``, ``seq`` (per sender, from 0)
 and ``sim_time``. Nested records (objects, questions, chat turns...) are :class:`Record`.
@@ -88,7 +88,7 @@ class RobotSpec(Record):
 
 @dataclass(frozen=True, kw_only=True)
 class TimeModel(Record):
-    """DESIGN §4: movement at ``speed``; each message costs its sender 1/message_rate s."""
+    """The time model (docs/architecture.md): movement at ``speed``; each message costs its sender 1/message_rate s."""
 
     mode: str = txt(16, choices=("sim", "realtime"))
     speed: float = num(1e-3, 100.0)

@@ -2,7 +2,7 @@
 
 Every question is a :class:`~commcp_runtime.schema.QuestionSpec` plus its correct letter,
 kept apart (agents never see it). Choices are exactly the value strings the oracle VLM
-derives from the visible evidence objects (DESIGN §7; compared case-insensitively):
+derives from the visible evidence objects (docs/architecture.md, "The world"; compared case-insensitively):
 
 =============== ====================================== ==================================
 qtype           choices                                oracle value from evidence
