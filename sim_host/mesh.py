@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 
 from commcp_runtime import household as hh
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.grid import GridSpec
 from commcp_runtime.inputs import read_text_file
 from sim_host import render
 from sim_host.navigation import NavGrid
@@ -284,7 +285,7 @@ def _surface_points(
 
 def free_space(
     mesh: MeshScene, cell: float = 0.1, robot_radius: float = 0.2, step_m: float = 0.1, clearance_m: float = 1.6
-) -> tuple[grid.GridSpec, grid.BoolGrid]:
+) -> tuple[GridSpec, grid.BoolGrid]:
     """Navigable cells, inflated by ``robot_radius``.
 
     A cell is floor when a ray cast down from ``clearance_m`` above the floor through its
@@ -293,7 +294,7 @@ def free_space(
     object) and cells holding any surface point from ``step_m`` to ``clearance_m`` above
     the floor (walls and other thin vertical surfaces the ray would slip past).
     """
-    spec = grid.GridSpec.covering(mesh.scene.bounds, cell, margin=cell)
+    spec = GridSpec.covering(mesh.scene.bounds, cell, margin=cell)
     first_floor, first_other = _downward_hits(mesh, spec, step_m, clearance_m)
     points, _ = _surface_points(mesh.vertices, mesh.triangles, cell / 2.0)
     height = points[:, 2] - mesh.floor_z
@@ -302,7 +303,7 @@ def free_space(
 
 
 def _downward_hits(
-    mesh: MeshScene, spec: grid.GridSpec, step_m: float, clearance_m: float
+    mesh: MeshScene, spec: GridSpec, step_m: float, clearance_m: float
 ) -> tuple[grid.BoolGrid, grid.BoolGrid]:
     """Per cell: the downward ray's first hit is floor / is something else."""
     xs, ys = spec.centres()
@@ -322,12 +323,12 @@ def _downward_hits(
     return floor, hit & ~floor
 
 
-def _cells(spec: grid.GridSpec, points: NDArray[np.float64]) -> grid.BoolGrid:
-    out = np.zeros((spec.rows, spec.cols), dtype=bool)
-    col = np.floor((points[:, 0] - spec.x0) / spec.cell).astype(int)
-    row = np.floor((points[:, 1] - spec.y0) / spec.cell).astype(int)
-    ok = (col >= 0) & (col < spec.cols) & (row >= 0) & (row < spec.rows)
-    out[row[ok], col[ok]] = True
+def _cells(spec: GridSpec, points: NDArray[np.float64]) -> grid.BoolGrid:
+    """The image-order cells holding at least one of the points."""
+    out = spec.zeros_rc(np.bool_)
+    cells = spec.cells_rc(points)
+    ok = spec.in_bounds_rc(cells)
+    out[cells[ok, 0], cells[ok, 1]] = True
     return out
 
 

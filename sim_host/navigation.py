@@ -21,6 +21,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from commcp_runtime.geometry import Pose2D, wrap_angle
+from commcp_runtime.grid import GridSpec
 from sim_host.world import grid
 from sim_host.world.model import Scene
 
@@ -61,7 +62,7 @@ class NavGrid:
     def __init__(self, scene: Scene, cell: float = 0.1, robot_radius: float = 0.2) -> None:
         self.scene = scene
         self.robot_radius = robot_radius
-        self.spec = grid.GridSpec.covering(scene.bounds, cell, margin=cell)
+        self.spec = GridSpec.covering(scene.bounds, cell, margin=cell)
         self.free = grid.free_space(self.spec, [r.rect for r in scene.rooms], scene.walls, scene.objects, robot_radius)
         self._graph = self._build_graph()
 
@@ -86,12 +87,9 @@ class NavGrid:
 
     def is_free(self, x: float, y: float) -> bool:
         """Whether the cell containing the point is navigable (outside the grid: no)."""
-        if not (
-            self.spec.x0 <= x < self.spec.x0 + self.spec.cols * self.spec.cell
-            and self.spec.y0 <= y < self.spec.y0 + self.spec.rows * self.spec.cell
-        ):
+        if not self.spec.contains(x, y):
             return False
-        return bool(self.free[self.spec.cell_of(x, y)])
+        return bool(self.free[self.spec.index_rc(x, y)])
 
     def _nearest_cell(self, x: float, y: float, mask: NDArray[np.bool_]) -> tuple[int, int]:
         """The cell of ``mask`` whose centre is nearest to the point."""
@@ -104,7 +102,7 @@ class NavGrid:
         return int(row), int(col)
 
     def _start_cell(self, x: float, y: float) -> tuple[int, int]:
-        row, col = self.spec.cell_of(x, y)
+        row, col = self.spec.index_rc(x, y)
         return (row, col) if self.is_free(x, y) else self._nearest_cell(x, y, self.free)
 
     def shortest_path(self, start: XY, goal: XY) -> tuple[list[XY], bool] | None:
@@ -120,14 +118,14 @@ class NavGrid:
         cols = self.spec.cols
         dist, pred = dijkstra(self._graph, indices=srow * cols + scol, return_predecessors=True)
         reachable = np.isfinite(dist).reshape(self.free.shape)
-        grow, gcol = self.spec.cell_of(*goal)
+        grow, gcol = self.spec.index_rc(*goal)
         exact = self.is_free(*goal) and bool(reachable[grow, gcol])
         if not exact:
             grow, gcol = self._nearest_cell(*goal, reachable)
         chain = [grow * cols + gcol]
         while chain[-1] != srow * cols + scol:
             chain.append(int(pred[chain[-1]]))
-        cells = [self.spec.centre_of(i // cols, i % cols) for i in reversed(chain)]
+        cells = [self.spec.centre_rc(i // cols, i % cols) for i in reversed(chain)]
         end = (float(goal[0]), float(goal[1])) if exact else cells[-1]
         # A start off the free cells (e.g. nudged into the inflation) first steps onto
         # the nearest free cell's centre; otherwise the start lies in the first cell.
@@ -139,12 +137,11 @@ class NavGrid:
         """Whether every cell the straight segment passes through is free."""
         steps = max(1, math.ceil(math.dist(a, b) / (self.spec.cell / 4.0)))
         ts = _unit_steps(steps + 1)
-        cols = np.floor((a[0] + ts * (b[0] - a[0]) - self.spec.x0) / self.spec.cell)
-        rows = np.floor((a[1] + ts * (b[1] - a[1]) - self.spec.y0) / self.spec.cell)
-        inside = (cols >= 0) & (cols < self.spec.cols) & (rows >= 0) & (rows < self.spec.rows)
-        if not inside.all():
+        samples = np.stack([a[0] + ts * (b[0] - a[0]), a[1] + ts * (b[1] - a[1])], axis=1)
+        cells = self.spec.cells_rc(samples)
+        if not self.spec.in_bounds_rc(cells).all():
             return False
-        return bool(self.free[rows.astype(np.intp), cols.astype(np.intp)].all())
+        return bool(self.free[cells[:, 0], cells[:, 1]].all())
 
     def _shorten(self, points: list[XY]) -> list[XY]:
         """Greedy string pulling: from each kept waypoint, skip ahead while in sight.
@@ -195,7 +192,7 @@ class NavGrid:
         separation, failures = min_separation_m, 0
         while len(poses) < count:
             row, col = cells[int(rng.integers(len(cells)))]
-            x, y = self.spec.centre_of(int(row), int(col))
+            x, y = self.spec.centre_rc(int(row), int(col))
             if all(math.hypot(x - p.x, y - p.y) >= separation for p in poses):
                 poses.append(Pose2D(x, y, float(rng.uniform(-math.pi, math.pi))))
                 continue

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from commcp_runtime import household as hh
+from commcp_runtime.grid import GridSpec
 from sim_host.world import grid
 from sim_host.world.layout import FloorPlan
 from sim_host.world.model import WALL_THICKNESS, Rect, Room, SceneObject
@@ -36,7 +37,7 @@ class _RoomState:
 
     room: Room
     interior: Rect
-    spec: grid.GridSpec
+    spec: GridSpec
     walls_free: grid.BoolGrid
     wall_obstacles: grid.BoolGrid
     keepouts: list[Rect]
@@ -60,7 +61,7 @@ def _room_state(room: Room, plan: FloorPlan) -> _RoomState:
     half = WALL_THICKNESS / 2.0
     x0, y0, x1, y1 = room.rect
     interior = (x0 + half, y0 + half, x1 - half, y1 - half)
-    spec = grid.GridSpec.covering(room.rect, GRID_CELL)
+    spec = GridSpec.covering(room.rect, GRID_CELL)
     wall_obstacles = grid.rasterize(spec, grid.wall_boxes(plan.walls))
     free = grid.inside_rects(spec, [room.rect]) & ~grid.inflate(wall_obstacles, ROBOT_RADIUS, GRID_CELL)
     keepouts: list[Rect] = []

@@ -1,21 +1,22 @@
 """Occupancy rasterization shared by the generator (reachability checks) and navigation.
 
-Cell ``(row, col)`` of a :class:`GridSpec` has its centre at
-``(x0 + (col + 0.5) * cell, y0 + (row + 0.5) * cell)``; rows grow with y. A cell is an
-obstacle when its centre lies inside (or on the edge of) a wall or footprint box;
-inflation then blocks every cell whose centre is within the robot radius of one.
+Grids here are in image order on a :class:`~commcp_runtime.grid.GridSpec`: cell
+``(row, col)`` has its centre at ``(x0 + (col + 0.5) * cell, y0 + (row + 0.5) * cell)``;
+rows grow with y. A cell is an obstacle when its centre lies inside (or on the edge of) a
+wall or footprint box; inflation then blocks every cell whose centre is within the robot
+radius of one.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from commcp_runtime.grid import GridSpec
 from sim_host.world.model import WALL_THICKNESS, Rect, SceneObject, Wall
 
 BoolGrid = NDArray[np.bool_]
@@ -25,39 +26,6 @@ Box2D = tuple[float, float, float, float, float]
 # Objects flatter than this (mats, napkins on the floor) do not stop a robot.
 MIN_OBSTACLE_HEIGHT = 0.05
 _EPS = 1e-6
-
-
-@dataclass(frozen=True)
-class GridSpec:
-    """A regular grid over the floor plan."""
-
-    x0: float
-    y0: float
-    cell: float
-    rows: int
-    cols: int
-
-    @classmethod
-    def covering(cls, rect: Rect, cell: float, margin: float = 0.0) -> GridSpec:
-        x0, y0 = rect[0] - margin, rect[1] - margin
-        cols = math.ceil((rect[2] + margin - x0) / cell - _EPS)
-        rows = math.ceil((rect[3] + margin - y0) / cell - _EPS)
-        return cls(x0, y0, cell, rows, cols)
-
-    def centres(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Cell-centre x (per column) and y (per row)."""
-        xs = self.x0 + (np.arange(self.cols, dtype=np.float64) + 0.5) * self.cell
-        ys = self.y0 + (np.arange(self.rows, dtype=np.float64) + 0.5) * self.cell
-        return xs, ys
-
-    def cell_of(self, x: float, y: float) -> tuple[int, int]:
-        """(row, col) of the cell containing the point, clipped to the grid."""
-        col = min(max(math.floor((x - self.x0) / self.cell), 0), self.cols - 1)
-        row = min(max(math.floor((y - self.y0) / self.cell), 0), self.rows - 1)
-        return row, col
-
-    def centre_of(self, row: int, col: int) -> tuple[float, float]:
-        return (self.x0 + (col + 0.5) * self.cell, self.y0 + (row + 0.5) * self.cell)
 
 
 def wall_boxes(walls: Iterable[Wall]) -> list[Box2D]:
@@ -91,7 +59,7 @@ def obstacle_objects(objects: Iterable[SceneObject]) -> list[SceneObject]:
 
 def rasterize(spec: GridSpec, boxes: Iterable[Box2D], grid: BoolGrid | None = None) -> BoolGrid:
     """Mark every cell whose centre lies in one of the boxes."""
-    out = np.zeros((spec.rows, spec.cols), dtype=bool) if grid is None else grid
+    out = spec.zeros_rc(np.bool_) if grid is None else grid
     xs, ys = spec.centres()
     for cx, cy, hw, hd, yaw in boxes:
         reach = math.hypot(hw, hd)
