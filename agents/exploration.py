@@ -9,7 +9,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from agents.mapping.frontiers import Frontier, detect_frontiers
-from agents.mapping.grid import GridSpec
 from agents.mapping.grids import FloorGrids, depth_points
 from agents.mapping.selection import (
     Choice,
@@ -21,6 +20,7 @@ from agents.mapping.selection import (
 )
 from agents.mapping.values import ValueMaps
 from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics, wrap_angle
+from commcp_runtime.grid import GridSpec
 from commcp_runtime.schema import CameraSpec, Observation
 
 if TYPE_CHECKING:
@@ -67,7 +67,7 @@ class Explorer:
         value_warmup_steps: int = 2,
         frontier_rule: FrontierRule = "sample",
     ) -> None:
-        self.spec = GridSpec.from_bounds(*bounds, voxel=voxel, margin=0.5)
+        self.spec = GridSpec.from_bounds(*bounds, cell=voxel, margin=0.5)
         self.grids = FloorGrids(self.spec, (start.x, start.y))
         self.tsdf: TsdfVolume | None = None
         if use_tsdf:  # open3d is imported only when a volume is wanted

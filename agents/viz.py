@@ -18,8 +18,8 @@ from numpy.typing import NDArray
 
 from agents.agent import AgentBrain, Outgoing
 from agents.exploration import Decision
-from agents.mapping.grid import GridSpec
 from commcp_runtime.config import RunConfig
+from commcp_runtime.grid import GridSpec
 from commcp_runtime.schema import CalibratedMessage, Envelope, Observation, Request, SharedAnswer
 from commcp_runtime.viz import Sink, open_sink, paths
 
@@ -111,8 +111,8 @@ def grid_map(spec: GridSpec, cells: NDArray[np.uint8], colormap: Colormap) -> Gr
     return rr.GridMap(
         data=rows.tobytes(),
         format=fmt,
-        cell_size=spec.voxel,
-        translation=[spec.origin_x, spec.origin_y, MAP_Z],
+        cell_size=spec.cell,
+        translation=[spec.x0, spec.y0, MAP_Z],
         colormap=colormap,
     )
 

@@ -20,12 +20,12 @@ from statistics import median
 import numpy as np
 
 from agents.mapping.frontiers import detect_frontiers
-from agents.mapping.grid import GridSpec
 from agents.mapping.grids import FloorGrids
 from agents.mapping.selection import MapView, select_frontier
 from agents.mapping.tsdf import TsdfVolume
 from agents.mapping.values import ValueMaps
 from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics
+from commcp_runtime.grid import GridSpec
 from tests.agents.mapping.boxworld import BoxScene, room_grid_scene
 
 ROOM_M = 5.0

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from agents.mapping.grid import BoolArray, FloatArray, GridSpec
+from commcp_runtime.grid import BoolArray, FloatArray, GridSpec
 
 _EIGHT_CONNECTED = np.ones((3, 3), dtype=bool)
 
@@ -99,18 +99,18 @@ def backoff_viewpoints(
     """For each point (F x 2), walk one cell at a time against its normal while on the
     island, up to ``max_m``; the last island cell centre reached (the point itself when
     the first step already leaves the island)."""
-    n = spec.cells(max_m)
-    steps = np.arange(1, n + 1, dtype=np.float64) * spec.voxel
+    n = spec.whole_cells(max_m)
+    steps = np.arange(1, n + 1, dtype=np.float64) * spec.cell
     walk = points[:, None, :] - normals[:, None, :] * steps[None, :, None]  # F x n x 2
-    cells = spec.world_to_cell(walk)
-    inside = spec.in_bounds(cells)
+    cells = spec.cells_xy(walk)
+    inside = spec.in_bounds_xy(cells)
     safe = np.where(inside[..., None], cells, 0)
     ok = inside & island[safe[..., 0], safe[..., 1]]
     reached = np.cumprod(ok, axis=1).sum(axis=1)  # steps before the first failure
     out = points.copy()
     moved = reached > 0
     last = cells[np.nonzero(moved)[0], reached[moved] - 1]
-    out[moved] = spec.cell_to_world(last)
+    out[moved] = spec.centres_xy(last)
     return out
 
 
@@ -138,7 +138,7 @@ def detect_frontiers(
     gx, gy = normal_field(unexplored, p.normal_radius_cells)
     robot = np.asarray(robot_xy, dtype=np.float64)
     reps = np.array([_representative(c) for c in clusters])
-    points = spec.cell_to_world(reps)
+    points = spec.centres_xy(reps)
     normals = np.array(
         [
             _unit(np.array([gx[c[:, 0], c[:, 1]].sum(), gy[c[:, 0], c[:, 1]].sum()]), pt - robot)

@@ -29,7 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from agents.mapping.grid import BoolArray, FloatArray, GridSpec, disc_mask
+from agents.mapping.grid import disc_mask
+from commcp_runtime.grid import BoolArray, FloatArray, GridSpec
 
 _FOUR_CONNECTED = ndimage.generate_binary_structure(2, 1)
 
@@ -100,19 +101,19 @@ def ray_cells(spec: GridSpec, origin_xy: FloatArray, ends_xy: FloatArray, max_ra
     dist = np.linalg.norm(d, axis=1)
     scale = np.minimum(1.0, max_range_m / np.maximum(dist, 1e-9))
     ends = origin_xy + d * scale[:, None]
-    end_cells = spec.world_to_cell(ends)
-    end_cells = end_cells[spec.in_bounds(end_cells)]
+    end_cells = spec.cells_xy(ends)
+    end_cells = end_cells[spec.in_bounds_xy(end_cells)]
     if len(end_cells) == 0:
         return np.zeros(0, dtype=np.int64)
-    uniq = np.unique(spec.flat_index(end_cells))
-    centres = spec.cell_to_world(np.stack([uniq // spec.ny, uniq % spec.ny], axis=1))
+    uniq = np.unique(spec.flat_xy(end_cells))
+    centres = spec.centres_xy(spec.unflat_xy(uniq))
     longest = float(np.max(np.linalg.norm(centres - origin_xy, axis=1)))
     # Half-cell steps: a segment cannot skip a cell it crosses by more than a corner.
-    steps = max(2, math.ceil(longest / (0.5 * spec.voxel)) + 1)
+    steps = max(2, math.ceil(longest / (0.5 * spec.cell)) + 1)
     t = np.linspace(0.0, 1.0, steps)
     samples = origin_xy + (centres - origin_xy)[:, None, :] * t[None, :, None]
-    cells = spec.world_to_cell(samples.reshape(-1, 2))
-    return spec.flat_index(cells[spec.in_bounds(cells)])
+    cells = spec.cells_xy(samples.reshape(-1, 2))
+    return spec.flat_xy(cells[spec.in_bounds_xy(cells)])
 
 
 class FloorGrids:
@@ -122,9 +123,9 @@ class FloorGrids:
         self.spec = spec
         self.params = params or GridParams()
         self.start_xy = start_xy
-        self.explored: BoolArray = spec.zeros_bool()
-        self.floor_seen: BoolArray = spec.zeros_bool()
-        self.occupied: BoolArray = spec.zeros_bool()
+        self.explored: BoolArray = spec.zeros_xy(np.bool_)
+        self.floor_seen: BoolArray = spec.zeros_xy(np.bool_)
+        self.occupied: BoolArray = spec.zeros_xy(np.bool_)
         self._start_disc = disc_mask(spec, *start_xy, self.params.start_free_radius_m)
 
     def integrate(self, depth: NDArray[np.float32], k: FloatArray, c2w: FloatArray) -> None:
@@ -154,11 +155,8 @@ class FloorGrids:
 
     def _cells(self, pts: FloatArray) -> tuple[NDArray[np.int64], BoolArray]:
         """Each point's flat cell index and whether it lies on the grid (computed once per frame)."""
-        s = self.spec
-        i = np.floor((pts[:, 0] - s.origin_x) / s.voxel).astype(np.int64)
-        j = np.floor((pts[:, 1] - s.origin_y) / s.voxel).astype(np.int64)
-        inside = (i >= 0) & (i < s.nx) & (j >= 0) & (j < s.ny)
-        return i * s.ny + j, inside
+        cells = self.spec.cells_xy(pts)
+        return self.spec.flat_xy(cells), self.spec.in_bounds_xy(cells)
 
     def free(self) -> BoolArray:
         """Observed floor that is not occupied."""
@@ -172,7 +170,7 @@ class FloorGrids:
     def navigable(self) -> BoolArray:
         """Free plus the start disc, closed with a 0.4 m disc, minus occupied cells."""
         base = self.free() | (self._start_disc & ~self.occupied)
-        radius = max(1, round(self.params.closing_diameter_m / (2 * self.spec.voxel)))
+        radius = max(1, round(self.params.closing_diameter_m / (2 * self.spec.cell)))
         yy, xx = np.mgrid[-radius : radius + 1, -radius : radius + 1]
         closed = ndimage.binary_closing(base, structure=xx**2 + yy**2 <= radius**2)
         return np.asarray(closed | base, dtype=bool) & ~self.occupied
@@ -183,17 +181,17 @@ class FloorGrids:
         nav = self.navigable() if navigable is None else navigable
         seed = nearest_true(self.spec, nav, robot_xy, self.params.seed_search_m)
         if seed is None:
-            return self.spec.zeros_bool()
+            return self.spec.zeros_xy(np.bool_)
         labels, _ = ndimage.label(nav, structure=_FOUR_CONNECTED)
         return np.asarray(labels == labels[seed], dtype=bool)
 
 
 def nearest_true(spec: GridSpec, mask: BoolArray, xy: tuple[float, float], max_dist_m: float) -> tuple[int, int] | None:
     """The cell of ``mask`` nearest to ``xy`` within ``max_dist_m``, or None."""
-    i, j = spec.cell_of(*xy)
+    i, j = spec.index_xy(*xy)
     if mask[i, j]:
         return (i, j)
-    r = spec.cells(max_dist_m)
+    r = spec.whole_cells(max_dist_m)
     i0, j0 = max(0, i - r), max(0, j - r)
     window = mask[i0 : i + r + 1, j0 : j + r + 1]
     ii, jj = np.nonzero(window)

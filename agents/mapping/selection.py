@@ -34,8 +34,8 @@ from typing import Literal, get_args
 import numpy as np
 
 from agents.mapping.frontiers import Frontier, heading_to
-from agents.mapping.grid import BoolArray, FloatArray, GridSpec
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.grid import BoolArray, FloatArray, GridSpec
 
 FrontierRule = Literal["sample", "best"]
 FRONTIER_RULES: tuple[FrontierRule, ...] = get_args(FrontierRule)
@@ -87,11 +87,11 @@ class MapView:
 def sample_along(spec: GridSpec, grid: np.ndarray, frontiers: list[Frontier], length_m: float) -> FloatArray:
     """Per frontier, the mean of ``grid`` at one-cell steps from its point along its normal
     (the point itself excluded), over the samples inside the grid (0 when none is)."""
-    steps = np.arange(1, spec.cells(length_m) + 1, dtype=np.float64) * spec.voxel
+    steps = np.arange(1, spec.whole_cells(length_m) + 1, dtype=np.float64) * spec.cell
     pts = np.array([f.xy for f in frontiers])[:, None, :]
     normals = np.array([f.normal for f in frontiers])[:, None, :]
-    cells = spec.world_to_cell(pts + normals * steps[None, :, None])  # F x n x 2
-    inside = spec.in_bounds(cells)
+    cells = spec.cells_xy(pts + normals * steps[None, :, None])  # F x n x 2
+    inside = spec.in_bounds_xy(cells)
     safe = np.where(inside[..., None], cells, 0)
     vals = np.where(inside, grid[safe[..., 0], safe[..., 1]], 0.0).astype(np.float64)
     return np.asarray(vals.sum(axis=1) / np.maximum(inside.sum(axis=1), 1))

@@ -17,7 +17,8 @@ from collections.abc import Iterable
 import numpy as np
 from scipy import ndimage
 
-from agents.mapping.grid import FloatArray, GridSpec, disc_window
+from agents.mapping.grid import disc_window
+from commcp_runtime.grid import FloatArray, GridSpec
 
 DEFAULT_RADIUS_M = 1.0
 DEFAULT_SIGMA_CELLS = 5.0
@@ -42,8 +43,8 @@ class MeanLayer:
 
     def __init__(self, spec: GridSpec) -> None:
         self.spec = spec
-        self._sum = spec.zeros_float()
-        self._count = spec.zeros_float()
+        self._sum = spec.zeros_xy(np.float64)
+        self._count = spec.zeros_xy(np.float64)
 
     def write_disc(self, xy: tuple[float, float], value: float, radius_m: float = DEFAULT_RADIUS_M) -> None:
         sl, inside = _disc(self.spec, xy, radius_m)
@@ -52,7 +53,7 @@ class MeanLayer:
 
     def values(self) -> FloatArray:
         """Mean value per cell; 0 where nothing was written."""
-        out = self.spec.zeros_float()
+        out = self.spec.zeros_xy(np.float64)
         seen = self._count > 0
         out[seen] = self._sum[seen] / self._count[seen]
         return out
@@ -66,8 +67,8 @@ class MaxLayer:
 
     def __init__(self, spec: GridSpec) -> None:
         self.spec = spec
-        self._max = spec.zeros_float()
-        self._written = spec.zeros_bool()
+        self._max = spec.zeros_xy(np.float64)
+        self._written = spec.zeros_xy(np.bool_)
 
     def write_disc(self, xy: tuple[float, float], value: float, radius_m: float = DEFAULT_RADIUS_M) -> None:
         sl, inside = _disc(self.spec, xy, radius_m)
@@ -131,8 +132,8 @@ class ValueMaps:
         zeros when no question is open."""
         ids = list(open_questions)
         if not ids:
-            return self.spec.zeros_float()
-        total = self.spec.zeros_float()
+            return self.spec.zeros_xy(np.float64)
+        total = self.spec.zeros_xy(np.float64)
         for qid in ids:
             total += self.question(qid).combined()
         return smooth(total / len(ids), self.sigma_cells)

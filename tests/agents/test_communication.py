@@ -137,9 +137,9 @@ def test_received_message_updates_the_right_cells_with_the_formula() -> None:
     b.receive([msg], 1.0)
     com = b.explorer.values.question("q0").com.values()
     spec = b.explorer.spec
-    i, j = spec.cell_of(6.0, 6.0)
+    i, j = spec.index_xy(6.0, 6.0)
     assert com[i, j] == pytest.approx(math.log(1.0 + 10.0))
-    fi, fj = spec.cell_of(2.0, 2.0)
+    fi, fj = spec.index_xy(2.0, 2.0)
     assert com[fi, fj] <= 0.0  # far away: untouched
     final = b.explorer.values.final(["q0"])
     assert np.unravel_index(np.argmax(final), final.shape) == pytest.approx((i, j), abs=1)

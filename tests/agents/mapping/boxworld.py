@@ -14,7 +14,7 @@ import open3d as o3d
 import open3d.core as o3c
 from numpy.typing import NDArray
 
-from agents.mapping.grid import FloatArray
+from commcp_runtime.grid import FloatArray
 
 WALL_HEIGHT_M = 2.5
 WALL_THICKNESS_M = 0.1

@@ -11,9 +11,9 @@ from agents.mapping.frontiers import (
     detect_frontiers,
     frontier_mask,
 )
-from agents.mapping.grid import BoolArray, GridSpec
 from agents.mapping.grids import FloorGrids
 from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics
+from commcp_runtime.grid import BoolArray, GridSpec
 from tests.agents.mapping.boxworld import two_room_scene
 
 
@@ -21,7 +21,7 @@ def two_room_grids() -> tuple[GridSpec, BoolArray, BoolArray, BoolArray]:
     """Rooms x in [0, 5] and [5, 10], y in [0, 4], walls 0.1 m, door y in [1.5, 2.5] at
     x = 5. Everything inside is seen free; only the left room is explored."""
     spec = GridSpec.from_bounds(0.0, 0.0, 10.0, 4.0, margin=0.5)
-    xy = spec.cell_to_world(np.argwhere(np.ones(spec.shape, dtype=bool))).reshape(spec.nx, spec.ny, 2)
+    xy = spec.centres_xy(np.argwhere(np.ones(spec.shape_xy, dtype=bool))).reshape(spec.nx, spec.ny, 2)
     x, y = xy[..., 0], xy[..., 1]
     outer = (np.abs(x) < 0.06) | (np.abs(x - 10) < 0.06) | (np.abs(y) < 0.06) | (np.abs(y - 4) < 0.06)
     inside = (x > -0.06) & (x < 10.06) & (y > -0.06) & (y < 4.06)
@@ -52,7 +52,7 @@ def test_frontier_is_the_door_to_the_unexplored_room() -> None:
 def test_walls_next_to_explored_cells_are_not_frontiers() -> None:
     spec, island, explored, unexplored = two_room_grids()
     mask = frontier_mask(island, explored, unexplored, FrontierParams())
-    cells = spec.cell_to_world(np.argwhere(mask))
+    cells = spec.centres_xy(np.argwhere(mask))
     assert ((cells[:, 1] > 1.5) & (cells[:, 1] < 2.5)).all()
 
 
@@ -95,11 +95,11 @@ def test_raycast_exploration_of_left_room_leaves_frontier_at_door() -> None:
 
 def test_viewpoint_stays_on_the_island() -> None:
     spec = GridSpec.from_bounds(0.0, 0.0, 5.0, 5.0)
-    island = spec.zeros_bool()
+    island = spec.zeros_xy(np.bool_)
     island[10:30, 20] = True  # a 2 m corridor along x at y = 2.05
-    points = spec.cell_to_world(np.array([[12, 20], [12, 20], [12, 20]]))
+    points = spec.centres_xy(np.array([[12, 20], [12, 20], [12, 20]]))
     normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0]])
     views = backoff_viewpoints(spec, island, points, normals, 1.5)
-    np.testing.assert_allclose(views[0], spec.cell_to_world(np.array([10, 20])))  # corridor end
-    np.testing.assert_allclose(views[1], spec.cell_to_world(np.array([27, 20])))  # full 1.5 m
+    np.testing.assert_allclose(views[0], spec.centres_xy(np.array([10, 20])))  # corridor end
+    np.testing.assert_allclose(views[1], spec.centres_xy(np.array([27, 20])))  # full 1.5 m
     np.testing.assert_allclose(views[2], points[2])  # off the corridor at once: stays put

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.mapping.grid import GridSpec
 from agents.mapping.grids import FloorGrids, GridParams, depth_points
 from agents.mapping.tsdf import TsdfVolume
 from commcp_runtime.geometry import Pose2D, backproject, camera_to_world, intrinsics
+from commcp_runtime.grid import GridSpec
 from tests.agents.mapping.boxworld import Box, BoxScene, two_room_scene
 
 W, H, HFOV, CAM_H, TILT = 320, 240, 120.0, 1.5, -30.0
@@ -37,13 +37,13 @@ def test_wall_frame_marks_wall_occupied_and_floor_free() -> None:
     grids = FloorGrids(spec, start_xy=(1.0, 2.0))
     grids.integrate(*frame(scene, Pose2D(1.0, 2.0, 0.0)))
     for y in (1.5, 2.0, 2.5):
-        assert grids.occupied[spec.cell_of(3.05, y)], y
+        assert grids.occupied[spec.index_xy(3.05, y)], y
         for x in (1.6, 2.0, 2.4):  # floor just ahead, inside the narrowed view
-            assert grids.free()[spec.cell_of(x, y)] and grids.explored[spec.cell_of(x, y)]
-    behind = spec.cell_of(3.6, 2.0)
+            assert grids.free()[spec.index_xy(x, y)] and grids.explored[spec.index_xy(x, y)]
+    behind = spec.index_xy(3.6, 2.0)
     assert not grids.free()[behind] and not grids.explored[behind]
     # Only the narrowed view counts as explored: the floor by the wall is seen, not explored.
-    assert grids.free()[spec.cell_of(2.85, 2.0)] and not grids.explored[spec.cell_of(2.85, 2.0)]
+    assert grids.free()[spec.index_xy(2.85, 2.0)] and not grids.explored[spec.index_xy(2.85, 2.0)]
 
 
 def test_island_stops_at_walls_and_includes_start_disc() -> None:
@@ -53,11 +53,11 @@ def test_island_stops_at_walls_and_includes_start_disc() -> None:
     for yaw in np.linspace(0.0, 2 * np.pi, 8, endpoint=False):
         grids.integrate(*frame(scene, Pose2D(2.5, 2.0, float(yaw))))
     island = grids.island((2.5, 2.0))
-    assert island[spec.cell_of(2.5, 2.0)]  # under the robot: the forced-free start disc
-    assert island[spec.cell_of(6.5, 2.0)]  # the other room, seen through the door
-    assert not island[spec.cell_of(5.0, 1.0)]  # the dividing wall beside the door
-    assert not island[spec.cell_of(5.0, 3.0)]
-    assert not island[spec.cell_of(-0.3, 2.0)]  # outside the outer wall
+    assert island[spec.index_xy(2.5, 2.0)]  # under the robot: the forced-free start disc
+    assert island[spec.index_xy(6.5, 2.0)]  # the other room, seen through the door
+    assert not island[spec.index_xy(5.0, 1.0)]  # the dividing wall beside the door
+    assert not island[spec.index_xy(5.0, 3.0)]
+    assert not island[spec.index_xy(-0.3, 2.0)]  # outside the outer wall
 
 
 def test_island_is_empty_far_from_anything_navigable() -> None:

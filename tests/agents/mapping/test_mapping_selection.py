@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from agents.mapping.frontiers import Frontier
-from agents.mapping.grid import GridSpec
 from agents.mapping.selection import (
     MapView,
     SelectionParams,
@@ -18,19 +17,20 @@ from agents.mapping.selection import (
 )
 from agents.mapping.values import ValueMaps
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.grid import GridSpec
 
 SPEC = GridSpec.from_bounds(0.0, 0.0, 10.0, 10.0)
 ROBOT = (5.0, 5.0)
 # Two frontiers at the same distance from the robot, facing away from it, east and west.
-EAST = Frontier(SPEC.cell_of(7.05, 5.05), (7.05, 5.05), (1.0, 0.0), 6, (5.55, 5.05))
-WEST = Frontier(SPEC.cell_of(2.95, 5.05), (2.95, 5.05), (-1.0, 0.0), 6, (4.45, 5.05))
+EAST = Frontier(SPEC.index_xy(7.05, 5.05), (7.05, 5.05), (1.0, 0.0), 6, (5.55, 5.05))
+WEST = Frontier(SPEC.index_xy(2.95, 5.05), (2.95, 5.05), (-1.0, 0.0), 6, (4.45, 5.05))
 
 
 def symmetric_view(values: np.ndarray | None) -> MapView:
     """Everything beyond x = 7 and below x = 3 is unexplored; nothing is occupied."""
-    xs = SPEC.cell_to_world(np.argwhere(np.ones(SPEC.shape, dtype=bool)))[:, 0]
-    unexplored = ((xs > 7.0) | (xs < 3.0)).reshape(SPEC.shape)
-    return MapView(SPEC, unexplored, SPEC.zeros_bool(), values)
+    xs = SPEC.centres_xy(np.argwhere(np.ones(SPEC.shape_xy, dtype=bool)))[:, 0]
+    unexplored = ((xs > 7.0) | (xs < 3.0)).reshape(SPEC.shape_xy)
+    return MapView(SPEC, unexplored, SPEC.zeros_xy(np.bool_), values)
 
 
 def east_valued_view() -> MapView:
@@ -60,8 +60,8 @@ def test_value_terms_are_skipped_in_the_first_steps() -> None:
 
 
 def test_all_zero_values_give_a_uniform_choice() -> None:
-    view = symmetric_view(SPEC.zeros_float())
-    near = Frontier(SPEC.cell_of(5.55, 5.05), (5.55, 5.05), (1.0, 0.0), 2, (5.05, 5.05))
+    view = symmetric_view(SPEC.zeros_xy(np.float64))
+    near = Frontier(SPEC.index_xy(5.55, 5.05), (5.55, 5.05), (1.0, 0.0), 2, (5.05, 5.05))
     probs = frontier_probabilities(view, [EAST, near], ROBOT, step=5)
     np.testing.assert_allclose(probs, [0.5, 0.5])
     assert 0.4 < share_of_east(symmetric_view(None), step=5) < 0.6
@@ -69,7 +69,7 @@ def test_all_zero_values_give_a_uniform_choice() -> None:
 
 def test_distance_and_unexplored_rate_count_without_values() -> None:
     view = symmetric_view(None)
-    far = Frontier(SPEC.cell_of(9.05, 9.05), (9.05, 9.05), (0.0, 1.0), 2, (9.05, 8.05))
+    far = Frontier(SPEC.index_xy(9.05, 9.05), (9.05, 9.05), (0.0, 1.0), 2, (9.05, 8.05))
     probs = frontier_probabilities(view, [EAST, far], ROBOT, step=0)
     assert probs[0] > probs[1]
 
@@ -92,7 +92,7 @@ def test_choice_is_seeded_and_faces_the_frontier() -> None:
 
 # --- the "best" rule (plain FBE: deterministic) ---------------------------------------------
 
-FAR = Frontier(SPEC.cell_of(9.05, 9.05), (9.05, 9.05), (0.0, 1.0), 2, (9.05, 8.05))
+FAR = Frontier(SPEC.index_xy(9.05, 9.05), (9.05, 9.05), (0.0, 1.0), 2, (9.05, 8.05))
 
 
 def test_best_rule_is_the_same_for_every_seed_and_draws_nothing() -> None:
@@ -122,9 +122,9 @@ def test_best_rule_takes_the_largest_exploration_weight() -> None:
     c = select_frontier(view, [FAR, EAST], ROBOT, 0.0, 0, np.random.default_rng(0), rule="best")
     assert c is not None and c.frontier is EAST  # nearer, and unexplored space behind it
     rng = np.random.default_rng(11)
-    cells = rng.integers(5, SPEC.shape[0] - 5, size=(12, 2))
+    cells = rng.integers(5, SPEC.shape_xy[0] - 5, size=(12, 2))
     many = [
-        Frontier((int(i), int(j)), SPEC.cell_to_world(np.array([[i, j]]))[0].tolist(), (1.0, 0.0), 3, (5.0, 5.0))
+        Frontier((int(i), int(j)), SPEC.centres_xy(np.array([[i, j]]))[0].tolist(), (1.0, 0.0), 3, (5.0, 5.0))
         for i, j in cells
     ]
     dist = np.linalg.norm(np.array([f.xy for f in many]) - np.asarray(ROBOT), axis=1)
@@ -142,8 +142,8 @@ def test_best_rule_ignores_values_and_breaks_ties_by_position() -> None:
     for order in ([EAST, WEST], [WEST, EAST]):
         c = select_frontier(view, order, ROBOT, 0.0, 5, np.random.default_rng(0), rule="best")
         assert c is not None and c.frontier is WEST  # smaller x
-    south = Frontier(SPEC.cell_of(5.05, 2.95), (5.05, 2.95), (0.0, -1.0), 4, (5.05, 3.45))
-    north = Frontier(SPEC.cell_of(5.05, 7.05), (5.05, 7.05), (0.0, 1.0), 4, (5.05, 6.55))
+    south = Frontier(SPEC.index_xy(5.05, 2.95), (5.05, 2.95), (0.0, -1.0), 4, (5.05, 3.45))
+    north = Frontier(SPEC.index_xy(5.05, 7.05), (5.05, 7.05), (0.0, 1.0), 4, (5.05, 6.55))
     for order in ([north, south], [south, north]):
         c = select_frontier(
             view, order, ROBOT, 0.0, 5, np.random.default_rng(0), distances_m=np.array([2.0, 2.0]), rule="best"

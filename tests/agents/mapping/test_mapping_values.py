@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.mapping.grid import GridSpec
 from agents.mapping.values import MaxLayer, MeanLayer, ValueMaps
+from commcp_runtime.grid import GridSpec
 
 SPEC = GridSpec.from_bounds(0.0, 0.0, 10.0, 8.0)
 
@@ -18,9 +18,9 @@ def test_value_map_peaks_where_the_high_value_was_written() -> None:
     maps.write_own("q1", (4.0, 6.0), 0.4)
     final = maps.final(["q1"])
     peak = np.unravel_index(int(np.argmax(final)), final.shape)
-    np.testing.assert_allclose(SPEC.cell_to_world(np.array(peak)), (7.0, 5.0), atol=0.11)
-    assert final[SPEC.cell_of(7.0, 5.0)] < 0.9  # smoothed (σ = 5 voxels) ...
-    assert final[SPEC.cell_of(7.0, 5.0)] > final[SPEC.cell_of(2.0, 2.0)]  # ... order kept
+    np.testing.assert_allclose(SPEC.centres_xy(np.array(peak)), (7.0, 5.0), atol=0.11)
+    assert final[SPEC.index_xy(7.0, 5.0)] < 0.9  # smoothed (σ = 5 voxels) ...
+    assert final[SPEC.index_xy(7.0, 5.0)] > final[SPEC.index_xy(2.0, 2.0)]  # ... order kept
 
 
 def test_own_values_are_running_means_in_a_1m_disc() -> None:
@@ -28,18 +28,18 @@ def test_own_values_are_running_means_in_a_1m_disc() -> None:
     layer.write_disc((5.0, 4.0), 1.0)
     layer.write_disc((5.0, 4.0), 0.5)
     values = layer.values()
-    assert values[SPEC.cell_of(5.0, 4.0)] == pytest.approx(0.75)
-    assert values[SPEC.cell_of(5.9, 4.0)] == pytest.approx(0.75)
-    assert values[SPEC.cell_of(6.2, 4.0)] == 0.0
+    assert values[SPEC.index_xy(5.0, 4.0)] == pytest.approx(0.75)
+    assert values[SPEC.index_xy(5.9, 4.0)] == pytest.approx(0.75)
+    assert values[SPEC.index_xy(6.2, 4.0)] == 0.0
 
 
 def test_communicated_values_keep_the_max_even_when_negative() -> None:
     layer = MaxLayer(SPEC)
     layer.write_disc((5.0, 4.0), -0.5)
-    assert layer.values()[SPEC.cell_of(5.0, 4.0)] == pytest.approx(-0.5)
+    assert layer.values()[SPEC.index_xy(5.0, 4.0)] == pytest.approx(-0.5)
     layer.write_disc((5.0, 4.0), 1.2)
     layer.write_disc((5.0, 4.0), 0.3)
-    assert layer.values()[SPEC.cell_of(5.0, 4.0)] == pytest.approx(1.2)
+    assert layer.values()[SPEC.index_xy(5.0, 4.0)] == pytest.approx(1.2)
 
 
 def test_sv_is_max_of_own_and_com_then_mean_over_open_questions() -> None:
@@ -48,7 +48,7 @@ def test_sv_is_max_of_own_and_com_then_mean_over_open_questions() -> None:
     maps.write_com("a", (5.0, 4.0), 0.6)
     maps.write_own("b", (5.0, 4.0), 0.8)
     maps.write_com("b", (5.0, 4.0), 0.1)
-    cell = SPEC.cell_of(5.0, 4.0)
+    cell = SPEC.index_xy(5.0, 4.0)
     assert maps.question("a").combined()[cell] == pytest.approx(0.6)
     assert maps.final(["a", "b"])[cell] == pytest.approx(0.7)
     assert maps.final(["b"])[cell] == pytest.approx(0.8)
@@ -61,4 +61,4 @@ def test_smoothed_layer_spreads_but_keeps_mass_inside() -> None:
     layer.write_disc((5.0, 4.0), 1.0)
     raw, smooth = layer.values(), layer.smoothed()
     assert smooth.sum() == pytest.approx(raw.sum(), rel=1e-6)
-    assert smooth[SPEC.cell_of(6.5, 4.0)] > 0.0 == raw[SPEC.cell_of(6.5, 4.0)]
+    assert smooth[SPEC.index_xy(6.5, 4.0)] > 0.0 == raw[SPEC.index_xy(6.5, 4.0)]

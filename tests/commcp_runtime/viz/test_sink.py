@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.mapping.grid import GridSpec
 from commcp_apps.viz.merge import merge_parts
 from commcp_runtime.config import RerunConfig
+from commcp_runtime.grid import GridSpec
 from commcp_runtime.viz import NullSink, RerunSink, open_sink, part_path
 from commcp_runtime.viz import blueprint as viz_blueprint
 from commcp_runtime.viz import sink as sink_module
@@ -56,12 +56,12 @@ def synthetic_steps(sink: RerunSink, steps: int) -> None:
     spec = GridSpec(-1.0, -2.0, 0.1, 40, 30)
     rng = np.random.default_rng(0)
     for i in range(steps):
-        explored = rng.random(spec.shape) < 0.1 * (i + 1)
+        explored = rng.random(spec.shape_xy) < 0.1 * (i + 1)
         snap = MapSnapshot(
             spec,
             explored,
-            explored & (rng.random(spec.shape) < 0.2),
-            rng.random(spec.shape),
+            explored & (rng.random(spec.shape_xy) < 0.2),
+            rng.random(spec.shape_xy),
             [(0.5, 0.5), (1.5, -1.0)],
             [0.7, 0.3],
             (0.5, 0.5),
