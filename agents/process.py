@@ -15,10 +15,7 @@ import asyncio
 import contextlib
 import dataclasses
 import logging
-from collections import deque
-from collections.abc import AsyncIterator
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -26,9 +23,11 @@ from agents.agent import AgentBrain, Outgoing
 from agents.communication import RelevanceJudge
 from agents.conformal import Thresholds
 from agents.exploration import Decision
-from agents.inbox import Inbox, decode_any, pack_history, unpack_history
+from agents.inbox import Inbox, pack_history, unpack_history
 from agents.methods import Method, method
+from agents.rejoin import log_rejoined, orphans, recover_everything, restore_publications, resume_action
 from agents.seeds import derive_seed
+from agents.sim_link import SimLink
 from agents.vision import VisionModel
 from agents.viz import AgentViz
 from commcp_runtime import keys
@@ -39,7 +38,6 @@ from commcp_runtime.inference import InferenceClient
 from commcp_runtime.process import run_async
 from commcp_runtime.schema import (
     Action,
-    CalibratedMessage,
     Envelope,
     EpisodeSpec,
     Observation,
@@ -52,10 +50,6 @@ from commcp_runtime.schema.publications import parse_span
 
 log = logging.getLogger("agent")
 THRESHOLDS_DIR = Path(__file__).resolve().parent / "thresholds"
-STEP_ATTEMPTS = 20
-VIEWS_AHEAD = 8  # past views asked of the sim at once while rejoining
-PROGRESS_EVERY = 100  # a progress line every this many re-lived views
-RETRY_FIRST_S, RETRY_MAX_S = 0.5, 5.0  # pause before asking the sim again, doubling
 
 
 def thresholds_path(cfg: RunConfig) -> Path:
@@ -102,10 +96,6 @@ def load_thresholds(cfg: RunConfig, m: Method) -> Thresholds | None:
     return th
 
 
-class SimGone(CommCPError):
-    """The sim host's liveliness token vanished: the episode cannot go on."""
-
-
 class AgentProcess:
     def __init__(self, cfg: RunConfig, rid: str, bus: Bus, thresholds: Thresholds | None = None) -> None:
         self.cfg, self.rid, self.bus = cfg, rid, bus
@@ -114,9 +104,7 @@ class AgentProcess:
         self.inbox = Inbox(rid, cfg.run, self.recover)
         self.viz = AgentViz(cfg, rid)
         self.thresholds = thresholds  # read before the bus opens: a bad file fails at once
-        self._sim_gone = asyncio.Event()
-        self._sim_present = False
-        self._sim_watch: asyncio.Task[None] | None = None
+        self.sim = SimLink(cfg, rid, bus)
         self._carry: list[int] = []  # charged seqs a crashed predecessor sent but never reported
 
     def publish(self, topic: str, msg: Message) -> int:
@@ -155,45 +143,13 @@ class AgentProcess:
         self.bus.queryable(keys.robot_history(run, self.rid), self.serve_history)
         self.bus.declare_token(keys.alive_robot(run, self.rid))
         self.bus.subscribe_callback(f"{keys.run_prefix(run)}/robot/*/*", self.inbox.on_sample)
-        sim = self.bus.watch_members(keys.alive_sim(run))
-        await sim.wait_until(bool, 120, what=f"the sim host of run {run} ({keys.alive_sim(run)})")
-        self._sim_present = True
-        self._sim_watch = asyncio.get_running_loop().create_task(self._watch_sim(sim))
+        await self.sim.connect()
         spec = EpisodeSpec.from_bytes(await self.bus.query_one(keys.sim_episode(run), timeout=30))
         if self.rid not in [r.rid for r in spec.robots]:
             raise CommCPError(f"robot {self.rid} is not in episode {run} (robots: {[r.rid for r in spec.robots]})")
-        rejoin = Rejoin.from_bytes(await self._ask_sim(keys.sim_rejoin(run, self.rid), b"", "the rejoin query"))
+        rejoin = Rejoin.from_bytes(await self.sim.ask(keys.sim_rejoin(run, self.rid), b"", "the rejoin query"))
         m = method(self.cfg.agent.method)
         return spec, rejoin, await self._brain(spec, m)
-
-    async def _watch_sim(self, watcher: Any) -> None:
-        """Set ``_sim_gone`` when the sim host's liveliness token vanishes and does not come
-        back within ``time.sim_grace_s`` (a router restart makes every token vanish and
-        come back within a few seconds; a dead sim host's never does)."""
-        grace = self.cfg.time.sim_grace_s
-        while True:
-            event = await watcher.events.get()
-            if event.joined or watcher.members:
-                continue
-            log.warning(
-                "%s: the sim host's liveliness token vanished; waiting up to %.0f s for it to come back",
-                self.rid,
-                grace,
-            )
-            try:
-                await watcher.wait_until(bool, grace, what="the sim host's token")
-            except BusError:
-                self._sim_present = False
-                self._sim_gone.set()
-                return
-            log.info("%s: the sim host is back on the bus", self.rid)
-
-    def _gone(self) -> SimGone:
-        run = self.cfg.run
-        return SimGone(
-            f"the sim host of run {run} is gone (its liveliness token {keys.alive_sim(run)} vanished): "
-            f"robot {self.rid} stops, the episode cannot go on without it"
-        )
 
     async def _brain(self, spec: EpisodeSpec, m: Method) -> AgentBrain:
         models, seed = self.cfg.models, derive_seed(self.cfg.seed, self.rid)
@@ -230,43 +186,6 @@ class AgentProcess:
             rng,
         )
 
-    async def _ask_sim(self, key: str, payload: bytes, what: str) -> bytes:
-        """A query to the sim host, asked again (pausing 0.5 s, doubling up to 5 s) while it
-        gets no reply; fails at once when the sim host is gone."""
-        loop, timeout, pause = asyncio.get_running_loop(), self.cfg.time.barrier_timeout_s, RETRY_FIRST_S
-        for attempt in range(1, STEP_ATTEMPTS + 1):
-            asked = loop.time()
-            try:
-                return await self.bus.query_one(key, payload, timeout=timeout)
-            except BusError as exc:
-                text = str(exc)  # Zenoh's own query timeout arrives as an error reply "Timeout"
-                if "no reply" not in text and "completion" not in text and not text.endswith(": Timeout"):
-                    raise
-            if self._sim_gone.is_set() or not self._sim_present:
-                raise self._gone()
-            waited = loop.time() - asked
-            why = (
-                f"no reply within {waited:.0f} s"
-                if waited >= timeout
-                else f"no sim host answered {key} (none serves it now)"
-            )
-            log.info(
-                "%s of %s: %s (attempt %d of %d); asking again in %.1f s",
-                what,
-                self.rid,
-                why,
-                attempt,
-                STEP_ATTEMPTS,
-                pause,
-            )
-            await asyncio.sleep(pause)
-            pause = min(pause * 2, RETRY_MAX_S)
-        raise CommCPError(f"the sim host did not answer {what} of {self.rid} in {STEP_ATTEMPTS} attempts")
-
-    async def step(self, action: Action) -> Observation:
-        key = keys.sim_step(self.cfg.run, self.rid)
-        return Observation.from_bytes(await self._ask_sim(key, action.to_bytes(), f"step {action.seq}"))
-
     def action(
         self,
         seq: int,
@@ -299,16 +218,16 @@ class AgentProcess:
         return [self.publish("answer" if isinstance(msg, SharedAnswer) else "message", msg) for msg in out.charged]
 
     async def run(self) -> int:
-        """The robot's episode; stops with :class:`SimGone` as soon as the sim host vanishes."""
+        """The robot's episode; stops with ``agents.sim_link.SimGone`` as soon as the sim host vanishes."""
         main = asyncio.ensure_future(self._episode())
-        gone = asyncio.ensure_future(self._sim_gone.wait())
+        gone = asyncio.ensure_future(self.sim.gone.wait())
         try:
             await asyncio.wait({main, gone}, return_when=asyncio.FIRST_COMPLETED)
             if not main.done():
                 main.cancel()
                 with contextlib.suppress(asyncio.CancelledError, Exception):
                     await main
-                raise self._gone()
+                raise self.sim.error()
             return main.result()
         finally:
             for task in (main, gone):
@@ -330,14 +249,14 @@ class AgentProcess:
         else:
             for req in brain.initial_requests():
                 self.publish("request", req)
-            obs = await self.step(self.action(0, "observe", 0.0, None, brain, [], self.seq - 1))
+            obs = await self.sim.step(self.action(0, "observe", 0.0, None, brain, [], self.seq - 1))
             seq = 1
         while True:
             await self._receive(obs, brain)
             kind, decision, charged = await self._decide(obs, brain)
             self.viz.step(obs, brain, decision)
             self.publish("status", self._status(obs, brain, kind == "stop"))
-            obs = await self.step(self.action(seq, kind, obs.sim_time, decision, brain, charged, self.seq - 1))
+            obs = await self.sim.step(self.action(seq, kind, obs.sim_time, decision, brain, charged, self.seq - 1))
             seq += 1
             if kind == "stop":
                 log.info(
@@ -353,13 +272,7 @@ class AgentProcess:
 
     def _restore_publications(self, rejoin: Rejoin) -> list[tuple[int, Envelope]]:
         """Own publications the sim recorded: served again as history, seq numbering goes on after them."""
-        blob = rejoin.publications.tobytes() if rejoin.publications is not None else b""
-        own: list[tuple[int, Envelope]] = []
-        for payload in unpack_history(blob):
-            msg = decode_any(payload)
-            if isinstance(msg, Envelope) and msg.sender == self.rid:
-                self.sent[msg.seq] = payload
-                own.append((msg.seq, msg))
+        own = restore_publications(rejoin, self.rid, self.sent)
         self.seq = max([self.seq, rejoin.comm_seq + 1, *(s + 1 for s, _ in own)])
         if own:
             log.info("%s: %d own publications restored from the sim (seq goes on at %d)", self.rid, len(own), self.seq)
@@ -368,74 +281,16 @@ class AgentProcess:
     async def _take_over(self, rejoin: Rejoin, own: list[tuple[int, Envelope]], brain: AgentBrain) -> Observation:
         """Restore the brain, get the latest observation again and re-live the past ones."""
         brain.restore(rejoin.answers, [m for _, m in own], rejoin.sim_time)
-        # Sent by the predecessor after its last action: charged with the next one.
-        self._carry = [s for s, m in own if s > rejoin.comm_seq and isinstance(m, CalibratedMessage | SharedAnswer)]
-        last = rejoin.next_seq - 1
-        latest = await self.step(
-            Action(
-                run=self.cfg.run,
-                sender=self.rid,
-                seq=last,
-                sim_time=rejoin.sim_time,
-                kind="observe",
-                goal=(0.0, 0.0),
-                goal_yaw=0.0,
-                answers=(),
-                message_seqs=(),
-                comm_seq=-1,
-            )
-        )
+        self._carry = orphans(rejoin, own)
+        latest = await self.sim.step(resume_action(self.cfg.run, self.rid, rejoin))
         past = len(rejoin.views) - 1
         if past:
             log.info("%s: re-living %d past views into its maps", self.rid, past)
-        await brain.replay(self._past_views(past))
+        await brain.replay(self.sim.past_views(past))
         if self.cfg.time.mode == "realtime":  # no marks to recover by: ask partners for everything
-            for r in brain.spec.robots:
-                if r.rid != self.rid:
-                    with contextlib.suppress(CommCPError):
-                        for payload in await self.recover(r.rid, 0, 2**31):
-                            self.inbox.on_payload(payload, f"{r.rid}/history")
-        log.warning(
-            "%s rejoined run %s at %.1f s: action %d, %d committed answers, %d own publications, "
-            "%d past views re-rendered into its maps",
-            self.rid,
-            self.cfg.run,
-            latest.sim_time,
-            rejoin.next_seq,
-            len(rejoin.answers),
-            len(own),
-            len(rejoin.views) - 1,
-        )
+            await recover_everything(self.rid, brain.spec, self.recover, self.inbox)
+        log_rejoined(self.rid, self.cfg.run, rejoin, latest, len(own))
         return latest
-
-    async def _past_views(self, count: int, ahead: int = VIEWS_AHEAD) -> AsyncIterator[Observation]:
-        """This robot's first ``count`` views re-rendered by the sim, in order, with up to
-        ``ahead`` of them asked for at once."""
-        key = keys.sim_view(self.cfg.run, self.rid)
-
-        def ask(i: int) -> asyncio.Task[bytes]:
-            return asyncio.ensure_future(self._ask_sim(key, str(i).encode(), f"view {i}"))
-
-        pending = deque(ask(i) for i in range(min(ahead, count)))
-        asked, started = len(pending), asyncio.get_running_loop().time()
-        try:
-            for i in range(count):
-                payload = await pending.popleft()
-                if asked < count:
-                    pending.append(ask(asked))
-                    asked += 1
-                if (i + 1) % PROGRESS_EVERY == 0:
-                    log.info(
-                        "%s: %d of %d past views re-lived (%.1f s)",
-                        self.rid,
-                        i + 1,
-                        count,
-                        asyncio.get_running_loop().time() - started,
-                    )
-                yield Observation.from_bytes(payload)
-        finally:
-            for task in pending:
-                task.cancel()
 
     async def _receive(self, obs: Observation, brain: AgentBrain) -> None:
         sim_mode = self.cfg.time.mode == "sim"
