@@ -21,24 +21,13 @@ import logging
 import time
 from pathlib import Path
 
-import numpy as np
-
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.process import run_async
-from commcp_runtime.schema import (
-    Action,
-    EpisodeSpec,
-    Observation,
-    PastView,
-    Rejoin,
-    RobotSpec,
-    SenderMark,
-    TimeModel,
-)
+from commcp_runtime.schema import Action, Observation, PastView, Rejoin, SenderMark
 from commcp_runtime.schema.codec import to_json
 from commcp_runtime.schema.publications import pack_history, parse_span, unpack_history
 from sim_host.clock import Scheduler
@@ -46,7 +35,9 @@ from sim_host.episode import Episode, action_duration, results_table
 from sim_host.faults import PublicationRecord
 from sim_host.loading import World, load_world
 from sim_host.navigation import MoveResult
-from sim_host.sensors import Sensors, camera_of, camera_spec
+from sim_host.rejoin import rejoin_reply, rejoin_state
+from sim_host.sensors import Sensors, camera_of
+from sim_host.spec import episode_spec
 from sim_host.viz import SimViz
 
 log = logging.getLogger("sim")
@@ -62,7 +53,7 @@ class SimHost:
         self.episode = Episode(world.questions, world.starts, self.t_max)
         self.sensors = Sensors(world.scene, camera_of(cfg.camera))
         self.scheduler = Scheduler(list(world.starts), cfg.time.message_rate, cfg.time.mode == "realtime")
-        self.spec = self._episode_spec()
+        self.spec = episode_spec(cfg, world, self.t_max)
         self._steps: dict[tuple[str, int], asyncio.Task[bytes]] = {}
         self._next_seq = {rid: 0 for rid in world.starts}
         self._comm_seq = {rid: -1 for rid in world.starts}  # highest publication seq its actions reported
@@ -74,30 +65,6 @@ class SimHost:
         self.done = asyncio.Event()
         self._started = time.perf_counter()
         self.viz = SimViz(cfg, world.scene, list(world.starts), [q for q, _ in world.questions])
-
-    def _episode_spec(self) -> EpisodeSpec:
-        scene, cfg = self.world.scene, self.cfg
-        return EpisodeSpec(
-            run=cfg.run,
-            sender="sim",
-            seq=0,
-            sim_time=0.0,
-            scene_id=scene.scene_id,
-            area_m2=scene.area_m2,
-            bounds=scene.bounds,
-            rooms=tuple(r.name for r in scene.rooms),
-            robots=tuple(RobotSpec(rid=rid, start=(p.x, p.y, p.yaw)) for rid, p in self.world.starts.items()),
-            questions=tuple(q for q, _ in self.world.questions),
-            time=TimeModel(
-                mode=cfg.time.mode,
-                speed=cfg.time.speed,
-                message_rate=cfg.time.message_rate,
-                t_max=self.t_max,
-                step_length=cfg.time.step_length,
-            ),
-            camera=camera_spec(cfg.camera),
-            seed=cfg.seed,
-        )
 
     # --- bus handlers -----------------------------------------------------------------------
 
@@ -218,24 +185,9 @@ class SimHost:
         in_flight = self._steps.get((rid, next_seq - 1))
         if in_flight is not None:
             await asyncio.shield(in_flight)
-        if robot.lost or robot.finished:
-            state = "lost" if robot.lost else "finished"
-            reason = robot.events[-1].reason if robot.lost and robot.events else state
-        elif next_seq == 0:
-            state, reason = "fresh", "no action yet"
-        else:
-            state, reason = "rejoin", f"takes over at action {next_seq}"
-            grace = self._grace.pop(rid, None)
-            if grace is not None:
-                grace.cancel()
-            robot.event("rejoined", f"a restarted agent took over at action {next_seq}")
-            log.warning(
-                "robot %s rejoins at %.1f s (action %d, %d observations to re-render)",
-                rid,
-                robot.time,
-                next_seq,
-                len(robot.views) - 1,
-            )
+        state = rejoin_state(robot, next_seq)
+        if state[0] == "rejoin":
+            self._taken_over(rid, next_seq)
         if not await self.record.wait_contiguous(rid, self._comm_seq[rid], RECORD_WAIT_S):
             log.warning(
                 "robot %s rejoins with publications up to %d of %d recorded: its later seqs are renumbered",
@@ -244,20 +196,23 @@ class SimHost:
                 self._comm_seq[rid],
             )
         blob = pack_history(self.record.payloads(rid))
-        return Rejoin(
-            run=self.cfg.run,
-            sender="sim",
-            seq=0,
-            sim_time=max(robot.time, 0.0),
-            robot=rid,
-            state=state,
-            next_seq=next_seq,
-            comm_seq=self._comm_seq[rid],
-            pose=(robot.pose.x, robot.pose.y, robot.pose.yaw),
-            answers=self.episode.committed(rid),
-            views=tuple(robot.views),
-            publications=np.frombuffer(blob, dtype=np.uint8),
-            reason=reason,
+        return rejoin_reply(
+            self.cfg.run, robot, state, next_seq, self._comm_seq[rid], self.episode.committed(rid), blob
+        )
+
+    def _taken_over(self, rid: str, next_seq: int) -> None:
+        """A restarted agent takes ``rid`` over at action ``next_seq``: its grace ends."""
+        robot = self.episode.robots[rid]
+        grace = self._grace.pop(rid, None)
+        if grace is not None:
+            grace.cancel()
+        robot.event("rejoined", f"a restarted agent took over at action {next_seq}")
+        log.warning(
+            "robot %s rejoins at %.1f s (action %d, %d observations to re-render)",
+            rid,
+            robot.time,
+            next_seq,
+            len(robot.views) - 1,
         )
 
     def _make_view_handler(self, rid: str):  # type: ignore[no-untyped-def]
