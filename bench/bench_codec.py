@@ -65,14 +65,8 @@ def _time(label: str, fn: Callable[[], Any], repeat: int) -> None:
     print(f"{label:<34} {(time.perf_counter() - start) / repeat * 1e6:9.1f} us")
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=2000)
-    args = parser.parse_args()
-    objects = _objects(10)
-    query = _query(objects)
-    wire = query.to_bytes()
-    reply = ChoiceReply(
+def _reply() -> ChoiceReply:
+    return ChoiceReply(
         run="bench",
         sender="w",
         seq=1,
@@ -87,9 +81,12 @@ def main() -> None:
         batch_size=1,
         replica="w-0",
     )
-    reply_wire = reply.to_bytes()
+
+
+def _observation(objects: tuple[ObjectInfo, ...]) -> Observation:
+    """A 320x240 observation of random pixels (seeded) seeing ``objects``."""
     rng = np.random.default_rng(0)
-    obs = Observation(
+    return Observation(
         run="bench",
         sender="sim",
         seq=1,
@@ -105,6 +102,18 @@ def main() -> None:
         path_length=0.0,
         reason="",
     )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=2000)
+    args = parser.parse_args()
+    objects = _objects(10)
+    query = _query(objects)
+    wire = query.to_bytes()
+    reply = _reply()
+    reply_wire = reply.to_bytes()
+    obs = _observation(objects)
     obs_wire = obs.to_bytes()
     _time("ChoiceQuery construct", lambda: _query(objects), args.repeat)
     _time("ChoiceQuery encode", query.to_bytes, args.repeat)

@@ -30,24 +30,29 @@ def _median_ms(fn: Callable[[], object], runs: int) -> float:
     return 1000.0 * statistics.median(times)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--runs", type=int, default=5, help="scenes generated per size class")
-    parser.add_argument("--frames", type=int, default=20, help="frames rendered per resolution")
-    args = parser.parse_args()
-    print(f"cpus={os.cpu_count()} load={os.getloadavg()[0]:.2f}")
+def _bench_generate(runs: int) -> None:
+    """Scene generation per size class."""
     for size in ("small", "medium", "large"):
         seeds = iter(range(1000))
 
         def generate(size: str = size, seeds: Iterator[int] = seeds) -> None:
             generate_scene(next(seeds), size)
 
-        ms = _median_ms(generate, args.runs)
+        ms = _median_ms(generate, runs)
         s = generate_scene(0, size)
         print(
-            f"generate {size:6s}: {ms:7.1f} ms median of {args.runs}  "
+            f"generate {size:6s}: {ms:7.1f} ms median of {runs}  "
             f"(seed 0: {s.area_m2:.0f} m2, {len(s.rooms)} rooms, {len(s.objects)} objects)"
         )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--runs", type=int, default=5, help="scenes generated per size class")
+    parser.add_argument("--frames", type=int, default=20, help="frames rendered per resolution")
+    args = parser.parse_args()
+    print(f"cpus={os.cpu_count()} load={os.getloadavg()[0]:.2f}")
+    _bench_generate(args.runs)
     scene = generate_scene(0, "medium")
     build = _median_ms(lambda: SceneRenderer(scene), 3)
     renderer = SceneRenderer(scene)

@@ -60,7 +60,7 @@ from commcp_runtime.schema import LETTERS
 from commcp_runtime.schema.messages import QUESTION_TYPES
 from inference_worker.backends.oracle import OracleBackend
 from inference_worker.backends.standin import PROFILES
-from sim_host.benchmark.calibration import load_pairs
+from sim_host.benchmark.calibration import CalibrationPair, load_pairs
 from sim_host.benchmark.files import load_questions
 from sim_host.navigation import NavGrid
 from sim_host.sensors import Sensors, camera_of
@@ -243,7 +243,7 @@ def relevance_summary(results: dict[str, list[RelevanceQuery]], bins: int) -> st
     return "\n".join(lines)
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", default=str(ROOT / "data" / "mmeqa"), help="benchmark directory")
     parser.add_argument("--scenes", type=int, default=10, help="test scenes (the first N)")
@@ -251,30 +251,19 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the poses")
     parser.add_argument("--bins", type=int, default=10, help="equal-width confidence bins")
     parser.add_argument("--out", help="write README.md and reliability.png here")
-    args = parser.parse_args()
-    data = Path(args.data)
-    eps2 = AgentConfig().eps2
-    command = "python bench/bench_standin.py " + " ".join(sys.argv[1:])
-    load = os.getloadavg()[0]
-    print(f"cpus={os.cpu_count()} load={load:.2f}")
-    timer = Timer()
-    probe, n_questions, existence = measure_answers(data, args.scenes, args.poses, args.seed, timer)
-    with timer.stage("load calibration pairs"):
-        pairs = load_pairs(data / "calibration" / "pairs.json")
-    relevance: dict[str, list[RelevanceQuery]] = {}
-    with timer.stage(f"LLM relevance queries ({len(PROFILES)} profiles)"):
-        for name in PROFILES:
-            relevance[name] = probe_relevance(OracleBackend(name), pairs)
+    return parser.parse_args()
 
-    answers = rel_of(probe.queries, args.bins)
-    series = {"VLM answer": answers, **{f"LLM relevance, {n}": rel_of(q, args.bins) for n, q in relevance.items()}}
-    distinct = len({(p.observed_category, p.target_category) for p in pairs})
-    counts = Counter(p.option for p in pairs)
-    distinct_by = Counter(o for o, _, _ in {(p.option, p.observed_category, p.target_category) for p in pairs})
-    sections = [
-        f"# {TITLE}",
-        "Everything here is the simulated model of the `oracle` backend, not a real VLM or LLM.",
-        f"Command: `{command}`",
+
+def answer_sections(
+    args: argparse.Namespace,
+    probe: AnswerProbe,
+    n_questions: int,
+    existence: dict[tuple[str, str], str],
+    answers: Reliability,
+) -> list[str]:
+    """The report's VLM answer role (``answers``: the reliability of all its queries)."""
+    eps2 = AgentConfig().eps2
+    return [
         "## VLM answer role",
         f"{args.scenes} test scenes ({n_questions} questions), {probe.frames} rendered views, {probe.asked} "
         f"answer queries: {len(probe.queries)} with the evidence in view (kept), "
@@ -299,21 +288,67 @@ def main() -> None:
         bins_table({"VLM answer": answers}),
         "By evidence quality (the simulated VLM's sighting quality):",
         quality_table(probe.queries),
+    ]
+
+
+def relevance_sections(
+    pairs: list[CalibrationPair], relevance: dict[str, list[RelevanceQuery]], bins: int
+) -> list[str]:
+    """The report's LLM relevance role: summary, reliability bins and a confusion matrix per profile."""
+    distinct = len({(p.observed_category, p.target_category) for p in pairs})
+    counts = Counter(p.option for p in pairs)
+    distinct_by = Counter(o for o, _, _ in {(p.option, p.observed_category, p.target_category) for p in pairs})
+    sections = [
         "## LLM relevance role",
         f"{len(pairs)} calibration pairs ({', '.join(f'{k}: {counts[k]}' for k in LETTERS)}); {distinct} distinct "
         f"(observed, target) category pairs ({', '.join(f'{k}: {distinct_by[k]}' for k in LETTERS)}). The "
         "stand-in judges one category pair alike wherever it is, so the intervals resample category pairs, and "
         "*accuracy, distinct pairs* counts each category pair once.",
-        relevance_summary(relevance, args.bins),
+        relevance_summary(relevance, bins),
         "Reliability bins per profile:",
-        bins_table({n: rel_of(q, args.bins) for n, q in relevance.items()}),
+        bins_table({n: rel_of(q, bins) for n, q in relevance.items()}),
     ]
     for name, queries in relevance.items():
         sections += [
             f"Confusion matrix, profile `{name}` (rows: true option, columns: argmax):",
             confusion_table(queries),
         ]
-    sections += [
+    return sections
+
+
+def write_report(out: Path, text: str, series: dict[str, Reliability], subtitle: str) -> None:
+    """DIR/README.md (``text`` with the diagram on top) and DIR/reliability.png."""
+    out.mkdir(parents=True, exist_ok=True)
+    png = reliability_diagram(series, f"{TITLE}\n{subtitle}", out / "reliability.png")
+    (out / "README.md").write_text(
+        text.replace(f"# {TITLE}\n\n", f"# {TITLE}\n\n![reliability diagram]({png.name})\n\n", 1), encoding="utf-8"
+    )
+    print(f"wrote {out / 'README.md'} and {png}")
+
+
+def main() -> None:
+    args = parse_args()
+    data = Path(args.data)
+    command = "python bench/bench_standin.py " + " ".join(sys.argv[1:])
+    load = os.getloadavg()[0]
+    print(f"cpus={os.cpu_count()} load={load:.2f}")
+    timer = Timer()
+    probe, n_questions, existence = measure_answers(data, args.scenes, args.poses, args.seed, timer)
+    with timer.stage("load calibration pairs"):
+        pairs = load_pairs(data / "calibration" / "pairs.json")
+    relevance: dict[str, list[RelevanceQuery]] = {}
+    with timer.stage(f"LLM relevance queries ({len(PROFILES)} profiles)"):
+        for name in PROFILES:
+            relevance[name] = probe_relevance(OracleBackend(name), pairs)
+
+    answers = rel_of(probe.queries, args.bins)
+    series = {"VLM answer": answers, **{f"LLM relevance, {n}": rel_of(q, args.bins) for n, q in relevance.items()}}
+    sections = [
+        f"# {TITLE}",
+        "Everything here is the simulated model of the `oracle` backend, not a real VLM or LLM.",
+        f"Command: `{command}`",
+        *answer_sections(args, probe, n_questions, existence, answers),
+        *relevance_sections(pairs, relevance, args.bins),
         "## Overview",
         summary_table(series, "role / profile"),
         f"## Timing\n\n{os.cpu_count()} CPUs, load average {load:.2f} at the start.",
@@ -322,17 +357,8 @@ def main() -> None:
     text = "\n\n".join(sections) + "\n"
     print(text)
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        png = reliability_diagram(
-            series,
-            f"{TITLE}\n{args.scenes} test scenes x {args.poses} poses; {len(pairs)} calibration pairs",
-            out / "reliability.png",
-        )
-        (out / "README.md").write_text(
-            text.replace(f"# {TITLE}\n\n", f"# {TITLE}\n\n![reliability diagram]({png.name})\n\n", 1), encoding="utf-8"
-        )
-        print(f"wrote {out / 'README.md'} and {png}")
+        subtitle = f"{args.scenes} test scenes x {args.poses} poses; {len(pairs)} calibration pairs"
+        write_report(Path(args.out), text, series, subtitle)
 
 
 if __name__ == "__main__":
