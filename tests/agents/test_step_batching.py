@@ -22,13 +22,9 @@ from inference_worker.server import WorkerServer
 from .helpers import episode
 
 
-def observation(step: int) -> Observation:
-    h, w = 48, 64
-    depth = np.full((h, w), 3.0, np.float32)
-    instance = np.zeros((h, w), np.int32)
-    instance[10:30, 20:40] = 11
-    instance[30:40, 40:60] = 12
-    objs = (
+def visible_objects() -> tuple[ObjectInfo, ...]:
+    """A sofa (instance 11) and a bed (instance 12) in bedroom 1."""
+    return (
         ObjectInfo(
             instance_id=11,
             category="sofa",
@@ -48,6 +44,15 @@ def observation(step: int) -> Observation:
             pixels=200,
         ),
     )
+
+
+def observation(step: int) -> Observation:
+    h, w = 48, 64
+    depth = np.full((h, w), 3.0, np.float32)
+    instance = np.zeros((h, w), np.int32)
+    instance[10:30, 20:40] = 11
+    instance[30:40, 40:60] = 12
+    objs = visible_objects()
     return Observation(
         run="t",
         sender="sim",
@@ -82,6 +87,53 @@ def counting(monkeypatch: pytest.MonkeyPatch) -> dict[str, int]:
     return seen
 
 
+def brain_asked_about_q1(client: InferenceClient) -> AgentBrain:
+    """r0's commcp brain that r1 has asked about q1 (the tv's colour)."""
+    cfg = AgentConfig(method="commcp")
+    brain = AgentBrain(
+        "r0",
+        episode(),
+        cfg,
+        METHODS["commcp"],
+        VisionModel(client, 1),
+        RelevanceJudge(client, 1),
+        None,
+        np.random.default_rng(0),
+        use_tsdf=False,
+    )
+    brain.receive(
+        [
+            Request(
+                run="t",
+                sender="r1",
+                seq=0,
+                sim_time=0.0,
+                qid="q1",
+                question="What colour is the tv?",
+                target_categories=("tv",),
+            )
+        ],
+        0.0,
+    )
+    return brain
+
+
+async def think(brain: AgentBrain, steps: int) -> list[tuple[object, ...]]:
+    """Each step's decision, charged message types, accepted answers and q0's history."""
+    out: list[tuple[object, ...]] = []
+    for step in range(steps):
+        decision, sent = await brain.think(observation(step))
+        out.append(
+            (
+                repr(decision),
+                [type(m).__name__ for m in sent.charged],
+                sorted(brain.book.accepted),
+                brain.book.tracker("q0").history[:],
+            )
+        )
+    return out
+
+
 def run_steps(endpoint: str, coalesce: bool, steps: int = 3) -> list[tuple[object, ...]]:
     async def main() -> list[tuple[object, ...]]:
         async with await Bus.open(BusConfig(listen=(endpoint,))) as worker_bus:
@@ -91,43 +143,7 @@ def run_steps(endpoint: str, coalesce: bool, steps: int = 3) -> list[tuple[objec
                 client = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=10, coalesce=coalesce)
                 await client.wait_ready(5)
                 await asyncio.sleep(0.2)
-                cfg = AgentConfig(method="commcp")
-                brain = AgentBrain(
-                    "r0",
-                    episode(),
-                    cfg,
-                    METHODS["commcp"],
-                    VisionModel(client, 1),
-                    RelevanceJudge(client, 1),
-                    None,
-                    np.random.default_rng(0),
-                    use_tsdf=False,
-                )
-                brain.receive(
-                    [
-                        Request(
-                            run="t",
-                            sender="r1",
-                            seq=0,
-                            sim_time=0.0,
-                            qid="q1",
-                            question="What colour is the tv?",
-                            target_categories=("tv",),
-                        )
-                    ],
-                    0.0,
-                )
-                out = []
-                for step in range(steps):
-                    decision, sent = await brain.think(observation(step))
-                    out.append(
-                        (
-                            repr(decision),
-                            [type(m).__name__ for m in sent.charged],
-                            sorted(brain.book.accepted),
-                            brain.book.tracker("q0").history[:],
-                        )
-                    )
+                out = await think(brain_asked_about_q1(client), steps)
             await server.close()
         return out
 
