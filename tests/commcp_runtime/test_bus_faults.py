@@ -126,7 +126,7 @@ def test_connect_timeout_is_a_bus_config_key() -> None:
     assert BusConfig.from_section(cfg.bus).connect_timeout_s == 2.5
     with pytest.raises(CommCPError, match=r"bus\.connect_timeout_s"):
         load_config(None, ["bus.connect_timeout_s=-1"])
-    with pytest.raises(CommCPError, match="bus connect timeout"):
+    with pytest.raises(CommCPError, match=r"bus\.connect_timeout_s"):
         BusConfig(connect_timeout_s=float("nan"))
 
 

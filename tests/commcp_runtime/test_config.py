@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from commcp_runtime.config import RunConfig, load_config, to_overrides
+from commcp_runtime.bus import BusConfig
+from commcp_runtime.config import RunConfig, load_config, to_dict, to_overrides
 from commcp_runtime.errors import ConfigError
 
 
@@ -28,6 +29,25 @@ def test_toml_file_and_dotted_overrides(tmp_path: Path) -> None:
 def test_overrides_round_trip() -> None:
     cfg = load_config(None, ["agent.skip_analysis=true", "robots.count=3", "models.llm.backend=transformers"])
     assert load_config(None, to_overrides(cfg)) == cfg
+
+
+def test_the_bus_section_is_what_the_bus_opens_with() -> None:
+    """``[bus]`` is a BusConfig; its session-only options are no config keys (not read,
+    not written back, not in records)."""
+    cfg = load_config(None, ["bus.connect=tcp/127.0.0.1:1", "bus.connect_timeout_s=3"])
+    assert isinstance(cfg.bus, BusConfig) and BusConfig.from_section(cfg.bus) is cfg.bus
+    assert cfg.bus == BusConfig(connect=("tcp/127.0.0.1:1",), connect_timeout_s=3.0)
+    assert [o for o in to_overrides(cfg) if o.startswith("bus.")] == [
+        "bus.mode=peer",
+        "bus.listen=tcp/127.0.0.1:0",
+        "bus.connect=tcp/127.0.0.1:1",
+        "bus.connect_timeout_s=3.0",
+    ]
+    assert list(to_dict(cfg)["bus"]) == ["mode", "listen", "connect", "connect_timeout_s"]
+    for key in ("shared_memory", "multicast"):
+        known = "known: mode, listen, connect, connect_timeout_s$"
+        with pytest.raises(ConfigError, match=f"bus.{key}: unknown key.*{known}"):
+            load_config(None, [f"bus.{key}=false"])
 
 
 @pytest.mark.parametrize(

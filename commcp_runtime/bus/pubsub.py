@@ -1,0 +1,86 @@
+"""Publish and subscribe. Subscriptions have bounded queues; when one is full the **oldest**
+sample is dropped and counted (``Subscription.dropped``): a slow consumer sees the newest
+data, the network and the other subscribers never wait for it."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import AsyncIterator, Callable
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from commcp_runtime.bus.core import BusCore
+from commcp_runtime.errors import BusError
+
+
+@dataclass(frozen=True)
+class Sample:
+    key: str
+    payload: bytes
+
+
+class Subscription:
+    """A bounded async stream of samples (drop-oldest when full)."""
+
+    def __init__(self, bus: BusCore, maxsize: int) -> None:
+        self._bus = bus
+        self._queue: asyncio.Queue[Sample] = asyncio.Queue(maxsize=maxsize)
+        self.dropped = 0
+        self._handle: Any = None
+
+    def _push(self, sample: Sample) -> None:
+        if self._queue.full():
+            self._queue.get_nowait()
+            self.dropped += 1
+        self._queue.put_nowait(sample)
+
+    async def get(self, timeout: float | None = None) -> Sample:
+        return await asyncio.wait_for(self._queue.get(), timeout)
+
+    def get_nowait(self) -> Sample | None:
+        try:
+            return self._queue.get_nowait()
+        except asyncio.QueueEmpty:
+            return None
+
+    def __aiter__(self) -> AsyncIterator[Sample]:
+        return self._iterate()
+
+    async def _iterate(self) -> AsyncIterator[Sample]:
+        while True:
+            yield await self._queue.get()
+
+    def close(self) -> None:
+        self._bus._undeclare(self._handle)
+
+
+class PubSub(BusCore):
+    """The bus' publish / subscribe operations."""
+
+    def publish(self, key: str, payload: bytes, encoding: str | None = None, lossy: bool = False) -> None:
+        """Publish ``payload``. By default congestion blocks the sender instead of dropping
+        the sample (Zenoh's default for puts is to drop): the protocol's messages must all
+        arrive. ``lossy=True`` is for high-rate data where the newest sample is enough."""
+        if self._closed:
+            raise BusError(f"publish on {key}: bus is closed")
+        control = zenoh.CongestionControl.DROP if lossy else zenoh.CongestionControl.BLOCK
+        self.session.put(key, payload, encoding=encoding, congestion_control=control)
+
+    def subscribe(self, key: str, maxsize: int = 1024) -> Subscription:
+        sub = Subscription(self, maxsize)
+
+        def on_sample(sample: Any) -> None:
+            self._deliver(sub._push, Sample(str(sample.key_expr), sample.payload.to_bytes()))
+
+        sub._handle = self._track(self.session.declare_subscriber(key, on_sample))
+        return sub
+
+    def subscribe_callback(self, key: str, callback: Callable[[Sample], None]) -> Any:
+        """Call ``callback(sample)`` on the loop for each sample; returns a handle to close."""
+
+        def on_sample(sample: Any) -> None:
+            self._deliver(callback, Sample(str(sample.key_expr), sample.payload.to_bytes()))
+
+        return self._track(self.session.declare_subscriber(key, on_sample))

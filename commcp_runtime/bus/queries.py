@@ -1,0 +1,149 @@
+"""Queries and queryables: a served key answers each query with the bytes its handler
+returns, or with an error reply carrying the handler's CommCPError."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from commcp_runtime.bus.core import BusCore
+from commcp_runtime.errors import BusError, CommCPError
+
+log = logging.getLogger("commcp_runtime.bus")
+
+QueryHandler = Callable[[str, bytes], Awaitable[bytes]]
+
+
+@dataclass(frozen=True)
+class Reply:
+    """One reply to a query: ``payload`` on success, ``error`` text otherwise."""
+
+    key: str
+    payload: bytes
+    error: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return not self.error
+
+
+def _convert_reply(reply: Any) -> Reply:
+    if reply.ok is not None:
+        return Reply(str(reply.ok.key_expr), reply.ok.payload.to_bytes())
+    err = reply.err
+    text = err.payload.to_bytes().decode("utf-8", "replace") if err is not None else "error"
+    return Reply("", b"", text or "error")
+
+
+class _Replies:
+    """A query's replies, collected on the loop: ``done`` at the query's completion, or at
+    its first reply unless ``fan_out`` (later replies are then ignored)."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, fan_out: bool) -> None:
+        self.done: asyncio.Future[None] = loop.create_future()
+        self.replies: list[Reply] = []
+        self._fan_out = fan_out
+
+    def finish(self) -> None:
+        if not self.done.done():
+            self.done.set_result(None)
+
+    def collect(self, reply: Reply) -> None:
+        if self.done.done():
+            return  # after the first reply of a single-answer query
+        self.replies.append(reply)
+        if not self._fan_out:
+            self.finish()
+
+
+class Queries(BusCore):
+    """The bus' query operations."""
+
+    def queryable(self, key: str, handler: QueryHandler) -> Any:
+        """Serve ``key``: ``handler(key, payload)`` runs on the loop; its bytes are the reply.
+
+        A handler that raises CommCPError replies with an error carrying its message; the
+        queryable keeps serving.
+        """
+
+        def on_query(query: Any) -> None:
+            if self._closed or self.loop.is_closed():
+                query.drop()
+                return
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                asyncio.run_coroutine_threadsafe(self._answer(query, key, handler, payload), self.loop)
+            except RuntimeError:
+                query.drop()
+
+        return self._track(self.session.declare_queryable(key, on_query))
+
+    async def _answer(self, query: Any, key: str, handler: QueryHandler, payload: bytes) -> None:
+        try:
+            reply = await handler(str(query.key_expr), payload)
+            if not self._closed:
+                query.reply(str(query.key_expr), reply)
+        except CommCPError as exc:
+            if not self._closed:
+                query.reply_err(f"{type(exc).__name__}: {exc}".encode())
+        except Exception as exc:
+            log.exception("queryable %s failed", key)
+            if not self._closed:
+                query.reply_err(f"internal error: {type(exc).__name__}: {exc}".encode())
+        finally:
+            query.drop()
+
+    async def query(self, key: str, payload: bytes = b"", timeout: float = 10.0, fan_out: bool = False) -> list[Reply]:
+        """Send a query and collect its replies (all replicas when ``fan_out``).
+
+        Without ``fan_out`` the query ends at its first reply: it does not wait for the
+        query's completion, which needs a final message from every peer the query went
+        to (a peer that never sends one would hold a served query until its timeout).
+        Replies are not consolidated, so each is delivered as it arrives.
+        """
+        if self._closed:
+            raise BusError(f"query {key}: bus is closed")
+        replies = _Replies(self.loop, fan_out)
+        kwargs: dict[str, Any] = {"payload": payload, "timeout": timeout, "consolidation": zenoh.ConsolidationMode.NONE}
+        if fan_out:
+            kwargs["target"] = zenoh.QueryTarget.ALL
+        self.session.get(key, self._reply_handler(replies), **kwargs)
+        try:
+            await asyncio.wait_for(replies.done, timeout + 1.0)
+        except TimeoutError:
+            raise BusError(f"query {key}: no completion within {timeout + 1.0:.1f} s") from None
+        await asyncio.sleep(0)  # let replies scheduled before completion land
+        return replies.replies
+
+    def _reply_handler(self, replies: _Replies) -> Any:
+        """Zenoh's callbacks for a query: each hands a reply, or the completion, to the loop.
+
+        indirect=False: the two callbacks only hand over to the loop, so they run on Zenoh's
+        own thread; the default starts a Python thread per query (about 1 ms of CPU each).
+        """
+
+        def on_reply(reply: Any) -> None:
+            self._deliver(replies.collect, _convert_reply(reply))
+
+        def on_done() -> None:
+            self._deliver(replies.finish)
+
+        return zenoh.handlers.Callback(on_reply, on_done, indirect=False)
+
+    async def query_one(self, key: str, payload: bytes = b"", timeout: float = 10.0) -> bytes:
+        """A query expecting one successful reply; raises BusError otherwise."""
+        started = self.loop.time()
+        replies = await self.query(key, payload, timeout)
+        for reply in replies:
+            if reply.ok:
+                return reply.payload
+        if replies:
+            raise BusError(f"query {key}: {replies[0].error}")
+        if self.loop.time() - started < 0.9 * timeout:  # the query ended early: nothing serves the key
+            raise BusError(f"query {key}: no reply (nothing serves it now; is its server running?)")
+        raise BusError(f"query {key}: no reply within {timeout:.1f} s (is its server running?)")
