@@ -1,4 +1,4 @@
-"""Message schemas (DESIGN §3): frozen dataclasses with validated binary encoding."""
+"""Message schemas (docs/architecture.md, Messages): frozen dataclasses with validated binary encoding."""
 
 from commcp_runtime.schema.codec import Message, Record
 from commcp_runtime.schema.messages import (

@@ -1,12 +1,7 @@
-"""Validated binary codec for frozen dataclass messages.
+"""Validated codec for frozen dataclass messages.
 
-Wire layout of one payload::
-
-    b"CCP1" | u32 little-endian header length | header (UTF-8 JSON) | array bytes
-
-The header is ``{"schema": "<name>/<version>", "fields": {...}, "arrays": [...]}``. Every
-top-level ``np.ndarray`` field travels as raw C-ordered bytes, described in ``arrays`` by
-name, dtype, shape, offset and byte count; everything else is JSON. Decoding checks every
+A :class:`Message` encodes to one binary payload (its layout: :mod:`commcp_runtime.schema.wire`):
+every top-level ``np.ndarray`` field as raw bytes, everything else as JSON. Decoding checks every
 field against the dataclass' annotations and field metadata and raises
 :class:`~commcp_runtime.errors.SchemaError` naming the field; nothing else escapes.
 """
@@ -18,7 +13,6 @@ import dataclasses
 import json
 import math
 import re
-import struct
 import typing
 from collections.abc import Mapping
 from typing import Any, ClassVar, TypeVar
@@ -30,10 +24,8 @@ from commcp_runtime.schema.compiled import Check, Invalid, compile_check, compil
 from commcp_runtime.schema.compiled import args as _args
 from commcp_runtime.schema.compiled import optional_inner as _optional_inner
 from commcp_runtime.schema.compiled import origin as _origin
+from commcp_runtime.schema.wire import arrays_of, fields_of, frame, split
 
-MAGIC = b"CCP1"
-_HEADER = struct.Struct("<4sI")
-MAX_HEADER_BYTES = 8 * 1024 * 1024
 DEFAULT_MAX_TEXT = 256
 DEFAULT_MAX_ITEMS = 4096
 MAX_JSON_DEPTH = 16
@@ -379,17 +371,17 @@ class Message(Record):
             allow_nan=False,
             separators=(",", ":"),
         ).encode()
-        return b"".join([_HEADER.pack(MAGIC, len(header)), header, *blobs])
+        return frame(header, blobs)
 
     @classmethod
     def from_bytes(cls: type[T], payload: bytes | bytearray | memoryview) -> T:
         token = None
         try:
-            header, body, json_bytes = _split(bytes(payload))
+            header, body, json_bytes = split(bytes(payload))
             if header.get("schema") != getattr(cls, "SCHEMA", None):
                 raise _fail("schema", f"expected {getattr(cls, 'SCHEMA', '?')}, got {header.get('schema')!r}")
-            data = _fields_of(header)
-            data.update(_arrays_of(cls, header, body))
+            data = fields_of(header)
+            data.update(arrays_of(_array_fields(cls), header, body))
             token = _DECODED_JSON_BYTES.set(json_bytes)
             return cls._from_fields(data)
         except SchemaError:
@@ -401,81 +393,6 @@ class Message(Record):
                 _DECODED_JSON_BYTES.reset(token)
 
 
-def _constant(name: str, seen: list[str]) -> float:
-    """json's default for NaN / Infinity / -Infinity, noting that the header held one."""
-    seen.append(name)
-    return float(name)
-
-
-def _split(payload: bytes) -> tuple[dict[str, Any], bytes, int]:
-    """The header, the array bytes, and the header's length (-1 when it held NaN/Infinity)."""
-    if len(payload) < _HEADER.size:
-        raise _fail("payload", f"too short ({len(payload)} bytes)")
-    magic, length = _HEADER.unpack_from(payload)
-    if magic != MAGIC:
-        raise _fail("payload", "not a CommCP payload (bad magic)")
-    if length > MAX_HEADER_BYTES or _HEADER.size + length > len(payload):
-        raise _fail("payload", f"header length {length} exceeds payload")
-    raw = payload[_HEADER.size : _HEADER.size + length]
-    constants: list[str] = []
-    try:
-        header = json.loads(raw.decode("utf-8"), parse_constant=lambda c: _constant(c, constants))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise _fail("header", f"invalid JSON ({exc})") from None
-    if not isinstance(header, dict):
-        raise _fail("header", "must be a JSON object")
-    return header, payload[_HEADER.size + length :], -1 if constants else length
-
-
-def _fields_of(header: Mapping[str, Any]) -> dict[str, Any]:
-    fields = header.get("fields")
-    if not isinstance(fields, dict):
-        raise _fail("fields", "missing or not an object")
-    return dict(fields)
-
-
-def _arrays_of(cls: type, header: Mapping[str, Any], body: bytes) -> dict[str, np.ndarray]:
-    specs = header.get("arrays")
-    if not isinstance(specs, list):
-        raise _fail("arrays", "missing or not a list")
-    meta = {f.name: f.metadata for f in _fields(cls) if "dtype" in f.metadata}
-    out: dict[str, np.ndarray] = {}
-    expected_offset = 0
-    for i, spec in enumerate(specs):
-        name, arr = _one_array(spec, meta, body, expected_offset, f"arrays[{i}]")
-        if name in out:
-            raise _fail(f"arrays[{i}]", f"duplicate array {name!r}")
-        out[name] = arr
-        expected_offset += arr.nbytes
-    if expected_offset != len(body):
-        raise _fail("arrays", f"{len(body) - expected_offset} trailing bytes after the arrays")
-    return out
-
-
-def _is_dim(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 1 << 31
-
-
-def _one_array(
-    spec: Any, meta: Mapping[str, Mapping[str, Any]], body: bytes, offset: int, path: str
-) -> tuple[str, np.ndarray]:
-    if not isinstance(spec, dict):
-        raise _fail(path, "must be an object")
-    name = spec.get("name")
-    if not isinstance(name, str) or name not in meta:
-        raise _fail(path, f"unknown array field {name!r}")
-    want = np.dtype(meta[name]["dtype"])
-    if spec.get("dtype") != want.str:
-        raise _fail(name, f"dtype must be {want.str}, header says {spec.get('dtype')!r}")
-    shape = spec.get("shape")
-    if not isinstance(shape, list) or not all(_is_dim(s) for s in shape):
-        raise _fail(name, f"bad shape {shape!r}")
-    nbytes = int(np.prod(shape, dtype=np.int64)) * want.itemsize
-    if spec.get("offset") != offset or spec.get("nbytes") != nbytes:
-        raise _fail(name, f"offset/nbytes {spec.get('offset')}/{spec.get('nbytes')} do not match shape {shape}")
-    if offset + nbytes > len(body):
-        raise _fail(name, f"truncated: needs {nbytes} bytes at {offset}, body has {len(body)}")
-    if nbytes == 0:
-        return name, np.empty(shape, dtype=want)
-    arr = np.frombuffer(body, dtype=want, count=nbytes // want.itemsize, offset=offset)
-    return name, arr.reshape(shape)
+def _array_fields(cls: type) -> dict[str, Mapping[str, Any]]:
+    """The metadata of each ``np.ndarray`` field of ``cls``, by name."""
+    return {f.name: f.metadata for f in _fields(cls) if "dtype" in f.metadata}

@@ -1,198 +1,63 @@
-"""Every payload of DESIGN §2–3 as a frozen, validated dataclass (**contract**).
+"""Every payload as a frozen, validated dataclass (**contract**).
 
 Envelope: every :class:`Message` carries ``run``, ``sender``, ``seq`` (per sender, from 0)
 and ``sim_time``. Nested records (objects, questions, chat turns...) are :class:`Record`.
 Bump a message's ``SCHEMA`` version when its fields change incompatibly. A new field
 with a default is compatible (a payload written without it still decodes), so it keeps
 the version: ``RobotResult.rejoins`` / ``events`` were added this way.
+
+This module holds the episode's messages (the sim host's and the robots'); the envelope
+and the nested records are in :mod:`~commcp_runtime.schema.records`, the inference
+workers' queries and replies in :mod:`~commcp_runtime.schema.inference`. All are
+importable from here (and from :mod:`commcp_runtime.schema`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
 from commcp_runtime.errors import SchemaError
-from commcp_runtime.schema.codec import Message, Record, array, items, json_object, num
+from commcp_runtime.schema.codec import Message, Record, array, items, num
 from commcp_runtime.schema.codec import text as txt
-
-QUESTION_TYPES = ("location", "identification", "counting", "existence", "state")
-ATTRIBUTES = ("room", "colour", "count", "exists", "state")
-LETTERS = ("A", "B", "C", "D")
-METHODS = ("commcp", "no-cp", "com-control", "no-answer-sharing", "mmeuc", "mmfbe")
-MAX_PROMPT = 32_768
-BIG = 1e9
-MAX_BATCH_ITEMS = 256
-
-
-@dataclass(frozen=True, kw_only=True)
-class Envelope(Message):
-    run: str = txt(ident=True)
-    sender: str = txt(ident=True)
-    seq: int = num(0, 2**53)
-    sim_time: float = num(0.0, BIG)
-
-
-# --- nested records ---------------------------------------------------------------------
-
-
-@dataclass(frozen=True, kw_only=True)
-class ObjectInfo(Record):
-    """One object as the semantic sensor reports it (ground truth of a sighting)."""
-
-    instance_id: int = num(1, 2**31 - 1)
-    category: str = txt(64)
-    colour: str = txt(32)
-    position: tuple[float, float, float] = num(-BIG, BIG)
-    room: str = txt(64)
-    state: str = txt(16, choices=("", "on", "off", "open", "closed"))
-    pixels: int = num(0, 2**31 - 1)
-
-
-@dataclass(frozen=True, kw_only=True)
-class QuestionSpec(Record):
-    """A multiple-choice question with its owner and the structure the oracle needs.
-
-    The correct letter is not here: only the sim host knows it and scores answers.
-    """
-
-    qid: str = txt(ident=True)
-    owner: str = txt(ident=True)
-    qtype: str = txt(16, choices=QUESTION_TYPES)
-    text: str = txt(512)
-    choices: tuple[str, ...] = items(4, min_items=2, max_len=128)
-    target_categories: tuple[str, ...] = items(8, min_items=1, max_len=64)
-    evidence_ids: tuple[int, ...] = items(64, lo=1, hi=2**31 - 1)
-    attribute: str = txt(16, choices=ATTRIBUTES)
-    room: str = txt(64)
-
-    def check(self) -> None:
-        if len(self.choices) not in (2, 4):
-            raise SchemaError(f"choices: need 2 or 4 choices, got {len(self.choices)}")
-        if len(set(c.lower() for c in self.choices)) != len(self.choices):
-            raise SchemaError("choices: duplicates")
-
-    @property
-    def letters(self) -> tuple[str, ...]:
-        return LETTERS[: len(self.choices)]
-
-
-@dataclass(frozen=True, kw_only=True)
-class RobotSpec(Record):
-    rid: str = txt(ident=True)
-    start: tuple[float, float, float] = num(-BIG, BIG)
-
-
-@dataclass(frozen=True, kw_only=True)
-class TimeModel(Record):
-    """DESIGN §4: movement at ``speed``; each message costs its sender 1/message_rate s."""
-
-    mode: str = txt(16, choices=("sim", "realtime"))
-    speed: float = num(1e-3, 100.0)
-    message_rate: float = num(1e-3, 1000.0)
-    t_max: float = num(1e-3, BIG)
-    step_length: float = num(0.05, 100.0)
-
-
-@dataclass(frozen=True, kw_only=True)
-class CameraSpec(Record):
-    width: int = num(8, 8192)
-    height: int = num(8, 8192)
-    hfov_deg: float = num(1.0, 179.0)
-    height_m: float = num(0.0, 10.0)
-    tilt_deg: float = num(-90.0, 90.0)
-    max_depth_m: float = num(0.1, 1000.0)
-
-
-@dataclass(frozen=True, kw_only=True)
-class SenderMark(Record):
-    """The highest ``seq`` of ``sender`` that must be visible at an observation's time."""
-
-    sender: str = txt(ident=True)
-    seq: int = num(-1, 2**53)
-
-
-@dataclass(frozen=True, kw_only=True)
-class AnswerRecord(Record):
-    """An answer a robot commits to, sent with its action so the sim can score it."""
-
-    qid: str = txt(ident=True)
-    letter: str = txt(1, choices=LETTERS)
-    answered_by: str = txt(ident=True)
-    confidence: float = num(0.0, 1.0)
-    forced: bool = False
-
-
-@dataclass(frozen=True, kw_only=True)
-class ChatMessage(Record):
-    role: str = txt(16, choices=("system", "user", "assistant"))
-    content: str = txt(MAX_PROMPT)
-
-
-@dataclass(frozen=True, kw_only=True)
-class SeenObject(Record):
-    """An object in a calibrated message, with the LLM's option probability."""
-
-    category: str = txt(64)
-    colour: str = txt(32)
-    position: tuple[float, float] = num(-BIG, BIG)
-    probability: float = num(0.0, 1.0)
-    instance_id: int = num(0, 2**31 - 1)
-
-
-@dataclass(frozen=True, kw_only=True)
-class QuestionResult(Record):
-    qid: str = txt(ident=True)
-    owner: str = txt(ident=True)
-    qtype: str = txt(16, choices=QUESTION_TYPES)
-    correct_letter: str = txt(1, choices=LETTERS)
-    letter: str = txt(1, choices=("", *LETTERS))
-    answered_by: str = txt(64)
-    correct: bool = False
-    forced: bool = False
-    time_answered: float = num(-1.0, BIG)
-
-
-ROBOT_EVENTS = ("vanished", "rejoined", "lost")
-
-
-@dataclass(frozen=True, kw_only=True)
-class RobotEvent(Record):
-    """A fault in a robot's episode: its process ``vanished`` (liveliness token gone), it
-    ``rejoined`` (a restarted agent took over its place) or it was retired as ``lost``.
-    ``sim_time`` is the robot's simulated time then; ``reason`` says what happened in
-    wall-clock terms (these are the episode's only wall-clock-driven facts)."""
-
-    kind: str = txt(16, choices=ROBOT_EVENTS)
-    sim_time: float = num(-1.0, BIG)
-    reason: str = txt(256)
-
-
-@dataclass(frozen=True, kw_only=True)
-class RobotResult(Record):
-    rid: str = txt(ident=True)
-    path_length: float = num(0.0, BIG)
-    messages_sent: int = num(0, 2**31)
-    steps: int = num(0, 2**31)
-    finish_time: float = num(0.0, BIG)
-    lost: bool = False
-    rejoins: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**31})
-    events: tuple[RobotEvent, ...] = items(256, empty=True)
-
-
-@dataclass(frozen=True, kw_only=True)
-class PastView(Record):
-    """Where a robot stood for one of its past observations (``step``, at ``sim_time``)."""
-
-    step: int = num(0, 2**31)
-    sim_time: float = num(0.0, BIG)
-    pose: tuple[float, float, float] = num(-BIG, BIG)
-
-
-# --- messages ---------------------------------------------------------------------------
+from commcp_runtime.schema.inference import (
+    ChoiceBatch,
+    ChoiceBatchReply,
+    ChoiceOutcome,
+    ChoicePrompt,
+    ChoiceQuery,
+    ChoiceReply,
+    GenerateQuery,
+    GenerateReply,
+    InferenceReply,
+)
+from commcp_runtime.schema.records import (
+    ATTRIBUTES,
+    BIG,
+    LETTERS,
+    MAX_BATCH_ITEMS,
+    MAX_PROMPT,
+    METHODS,
+    QUESTION_TYPES,
+    ROBOT_EVENTS,
+    AnswerRecord,
+    CameraSpec,
+    ChatMessage,
+    Envelope,
+    ObjectInfo,
+    PastView,
+    QuestionResult,
+    QuestionSpec,
+    RobotEvent,
+    RobotResult,
+    RobotSpec,
+    SeenObject,
+    SenderMark,
+    TimeModel,
+)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -335,105 +200,6 @@ class Status(Envelope):
 
 
 @dataclass(frozen=True, kw_only=True)
-class ChoiceQuery(Envelope):
-    SCHEMA: ClassVar[str] = "commcp.ChoiceQuery/1"
-    model: str = txt(128)
-    messages: tuple[ChatMessage, ...] = items(64, min_items=1)
-    options: tuple[str, ...] = items(64, min_items=2, max_len=32)
-    image: np.ndarray | None = array("uint8", 3, optional=True)
-    context: dict[str, Any] = json_object()
-    seed: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**63})
-
-
-@dataclass(frozen=True, kw_only=True)
-class InferenceReply(Envelope):
-    """What every worker reply carries besides its answer: who served it, how, how fast."""
-
-    model: str = txt(128)
-    backend: str = txt(64)
-    oracle: bool = False
-    error: str = txt(2048)
-    queue_s: float = num(0.0, BIG)
-    compute_s: float = num(0.0, BIG)
-    batch_size: int = num(0, 1 << 20)
-    replica: str = txt(128)
-
-
-@dataclass(frozen=True, kw_only=True)
-class ChoiceReply(InferenceReply):
-    SCHEMA: ClassVar[str] = "commcp.ChoiceReply/1"
-    options: tuple[str, ...] = items(64, max_len=32)
-    probabilities: tuple[float, ...] = items(64, lo=0.0, hi=1.0)
-
-    def check(self) -> None:
-        if not self.error and len(self.probabilities) != len(self.options):
-            raise SchemaError("probabilities: one per option required")
-
-
-@dataclass(frozen=True, kw_only=True)
-class ChoicePrompt(Record):
-    """One prompt of a :class:`ChoiceBatch`; ``with_image`` attaches the batch's image."""
-
-    messages: tuple[ChatMessage, ...] = items(64, min_items=1)
-    options: tuple[str, ...] = items(64, min_items=2, max_len=32)
-    context: dict[str, Any] = json_object()
-    seed: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**63})
-    with_image: bool = False
-
-
-@dataclass(frozen=True, kw_only=True)
-class ChoiceBatch(Envelope):
-    """Several choice prompts in one query (an agent step's prompts about one view).
-
-    Served on the same ``choice`` keys as :class:`ChoiceQuery`; answered by a
-    :class:`ChoiceBatchReply` with one outcome per prompt, in order.
-    """
-
-    SCHEMA: ClassVar[str] = "commcp.ChoiceBatch/1"
-    model: str = txt(128)
-    prompts: tuple[ChoicePrompt, ...] = items(MAX_BATCH_ITEMS, min_items=1)
-    image: np.ndarray | None = array("uint8", 3, optional=True)
-
-    def check(self) -> None:
-        if self.image is None and any(p.with_image for p in self.prompts):
-            raise SchemaError("image: required by a prompt with with_image")
-
-
-@dataclass(frozen=True, kw_only=True)
-class ChoiceOutcome(Record):
-    """One prompt's answer: the probabilities of its options, or why it failed."""
-
-    probabilities: tuple[float, ...] = items(64, lo=0.0, hi=1.0)
-    error: str = txt(2048)
-
-
-@dataclass(frozen=True, kw_only=True)
-class ChoiceBatchReply(InferenceReply):
-    """``error`` fails the whole batch (e.g. ``overload: ...``); a prompt fails in its outcome."""
-
-    SCHEMA: ClassVar[str] = "commcp.ChoiceBatchReply/1"
-    outcomes: tuple[ChoiceOutcome, ...] = items(MAX_BATCH_ITEMS, empty=True)
-
-
-@dataclass(frozen=True, kw_only=True)
-class GenerateQuery(Envelope):
-    SCHEMA: ClassVar[str] = "commcp.GenerateQuery/1"
-    model: str = txt(128)
-    messages: tuple[ChatMessage, ...] = items(64, min_items=1)
-    max_new_tokens: int = num(1, 4096)
-    temperature: float = num(0.0, 10.0)
-    image: np.ndarray | None = array("uint8", 3, optional=True)
-    context: dict[str, Any] = json_object()
-    seed: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**63})
-
-
-@dataclass(frozen=True, kw_only=True)
-class GenerateReply(InferenceReply):
-    SCHEMA: ClassVar[str] = "commcp.GenerateReply/1"
-    text: str = txt(MAX_PROMPT)
-
-
-@dataclass(frozen=True, kw_only=True)
 class EpisodeResult(Envelope):
     SCHEMA: ClassVar[str] = "commcp.EpisodeResult/1"
     scene_id: str = txt(128)
@@ -449,3 +215,50 @@ class EpisodeResult(Envelope):
     wall_time_s: float = num(0.0, BIG)
     backend: str = txt(128)
     note: str = txt(1024)
+
+
+__all__ = [
+    "ATTRIBUTES",
+    "BIG",
+    "LETTERS",
+    "MAX_BATCH_ITEMS",
+    "MAX_PROMPT",
+    "METHODS",
+    "QUESTION_TYPES",
+    "REJOIN_STATES",
+    "ROBOT_EVENTS",
+    "Action",
+    "AnswerRecord",
+    "CalibratedMessage",
+    "CameraSpec",
+    "ChatMessage",
+    "ChoiceBatch",
+    "ChoiceBatchReply",
+    "ChoiceOutcome",
+    "ChoicePrompt",
+    "ChoiceQuery",
+    "ChoiceReply",
+    "Envelope",
+    "EpisodeResult",
+    "EpisodeSpec",
+    "GenerateQuery",
+    "GenerateReply",
+    "InferenceReply",
+    "Message",
+    "ObjectInfo",
+    "Observation",
+    "PastView",
+    "QuestionResult",
+    "QuestionSpec",
+    "Record",
+    "Rejoin",
+    "Request",
+    "RobotEvent",
+    "RobotResult",
+    "RobotSpec",
+    "SeenObject",
+    "SenderMark",
+    "SharedAnswer",
+    "Status",
+    "TimeModel",
+]
