@@ -312,21 +312,30 @@ class InferenceClient:
             reply, error = await self._ask_replica(kind, replica, payload, decode)
             if reply is not None:
                 return reply
-            state.last_error = error
-            if error == _VANISHED and loop.time() - started < self.timeout:
-                log.info("replica %s of %s went away during a %s query; asking another", replica, self.model, kind)
-                continue
-            if error == _VANISHED:
-                state.last_error = error = f"no reply within {self.timeout:.0f} s"
-            if OVERLOAD_MARK not in error.lower():
-                state.failures += 1
-                log.warning("replica %s of %s: %s; retrying elsewhere", replica, self.model, error)
+            self._note_failure(state, kind, replica, error, loop.time() - started)
+        raise self._ask_failed(kind, state)
+
+    def _note_failure(self, state: _AskState, kind: str, replica: str, error: str, elapsed: float) -> None:
+        """Note a replica's failed answer: a replica that vanished before the timeout and an
+        ``overload`` reply do not count against ``attempts``."""
+        state.last_error = error
+        if error == _VANISHED and elapsed < self.timeout:
+            log.info("replica %s of %s went away during a %s query; asking another", replica, self.model, kind)
+            return
+        if error == _VANISHED:
+            state.last_error = error = f"no reply within {self.timeout:.0f} s"
+        if OVERLOAD_MARK not in error.lower():
+            state.failures += 1
+            log.warning("replica %s of %s: %s; retrying elsewhere", replica, self.model, error)
+
+    def _ask_failed(self, kind: str, state: _AskState) -> CommCPError:
+        """Why a query got no answer: no live replica at all, or the last replica's error."""
         if not state.asked:
-            raise CommCPError(
+            return CommCPError(
                 f"no live inference replica for model {self.model!r} within {self.replica_wait_s:.0f} s "
                 f"(is a `commcp worker --model {self.model}` running on this bus?)"
             )
-        raise CommCPError(f"{kind} on {self.model!r} failed on replicas {', '.join(state.asked)}: {state.last_error}")
+        return CommCPError(f"{kind} on {self.model!r} failed on replicas {', '.join(state.asked)}: {state.last_error}")
 
     async def _wait_for_replica(self, state: _AskState, now: float) -> bool:
         """Every live replica was tried: wait a little and try them all again (False: give up)."""

@@ -1,8 +1,8 @@
-"""The key-expression scheme of DESIGN §2 (**contract**), in one place.
+"""The key-expression scheme (**contract**; docs/architecture.md, Key expressions), in one place.
 
 Everything of a run lives under ``commcp/<run>/``; liveliness tokens under
 ``commcp/<run>/@alive/...`` would be invalid (``@`` chunks are verbatim), so they live at
-``commcp/<run>/alive/...`` — the documented equivalent of DESIGN's ``@alive/``.
+``commcp/<run>/alive/...`` — the documented equivalent of ``@alive/``.
 Inference keys are shared across runs (``commcp/infer/<model>/...``) so that many runs can
 use the same worker replicas.
 """
