@@ -123,7 +123,7 @@ def test_no_limit_opens_a_peer_at_once_and_it_connects_later(endpoint: str) -> N
 def test_connect_timeout_is_a_bus_config_key() -> None:
     assert load_config().bus.connect_timeout_s == 10.0
     cfg = load_config(None, ["bus.connect_timeout_s=2.5"])
-    assert BusConfig.from_section(cfg.bus).connect_timeout_s == 2.5
+    assert cfg.bus.connect_timeout_s == 2.5 and isinstance(cfg.bus, BusConfig)
     with pytest.raises(CommCPError, match=r"bus\.connect_timeout_s"):
         load_config(None, ["bus.connect_timeout_s=-1"])
     with pytest.raises(CommCPError, match=r"bus\.connect_timeout_s"):
