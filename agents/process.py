@@ -31,7 +31,7 @@ from agents.sim_link import SimLink
 from agents.vision import VisionModel
 from agents.viz import AgentViz
 from commcp_runtime import keys
-from commcp_runtime.bus import Bus, BusConfig
+from commcp_runtime.bus import Bus
 from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import BusError, CommCPError
 from commcp_runtime.inference import InferenceClient
@@ -344,7 +344,7 @@ class AgentProcess:
 async def serve_agent(cfg: RunConfig, rid: str) -> int:
     keys.check_chunk(rid, "robot id")
     thresholds = load_thresholds(cfg, method(cfg.agent.method))
-    bus_cfg = BusConfig.from_section(cfg.bus)
+    bus_cfg = cfg.bus
     async with await Bus.open(bus_cfg) as bus:
         code = await AgentProcess(cfg, rid, bus, thresholds).run()
         await asyncio.sleep(0.2)  # let the last publications leave before the session closes

@@ -66,12 +66,6 @@ class BusConfig:
         if self.mode == "client" and not self.connect:
             raise CommCPError("client mode needs at least one --connect endpoint")
 
-    @classmethod
-    def from_section(cls, section: BusConfig) -> BusConfig:
-        """Deprecated: the ``[bus]`` section of a run's configuration already is the bus'
-        configuration (``cfg.bus``); this returns it unchanged."""
-        return section
-
     @property
     def waits_for_connect(self) -> bool:
         """Whether :meth:`Bus.open` fails when a connect endpoint stays unreachable."""

@@ -41,9 +41,6 @@ from commcp_runtime.config_sections import (
 from commcp_runtime.errors import CommCPError, ConfigError
 from commcp_runtime.inputs import read_text_file
 
-# The ``[bus]`` section's former name (it was a type of its own, converted to the bus').
-BusSection = BusConfig
-
 
 @dataclass
 class RunConfig:
@@ -246,7 +243,6 @@ __all__ = [
     "RETIRED_KEYS",
     "AgentConfig",
     "BusConfig",
-    "BusSection",
     "CameraConfig",
     "ConformalConfig",
     "ModelConfig",

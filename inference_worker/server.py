@@ -28,7 +28,6 @@ import numpy as np
 
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig
-from commcp_runtime.config import BusSection
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.process import run_async
 from commcp_runtime.schema import (
@@ -239,7 +238,7 @@ def main(args: argparse.Namespace, overrides: list[str]) -> int:
     return run_async(lambda: serve_worker(args, worker_bus_config(cfg.bus)))
 
 
-def worker_bus_config(section: BusSection) -> BusConfig:
+def worker_bus_config(section: BusConfig) -> BusConfig:
     """The worker's session: shared memory off, so it maps no segment of its clients.
 
     A worker outlives the episodes it serves; with Zenoh's shared-memory transport on, every
@@ -247,4 +246,4 @@ def worker_bus_config(section: BusSection) -> BusConfig:
     the worker for good (about 17 MB of RSS and 2 descriptors per agent). Over the socket an
     image costs one copy, well under a millisecond.
     """
-    return dataclasses.replace(BusConfig.from_section(section), shared_memory=False)
+    return dataclasses.replace(section, shared_memory=False)

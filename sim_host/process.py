@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from commcp_runtime import keys
-from commcp_runtime.bus import Bus, BusConfig
+from commcp_runtime.bus import Bus
 from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.geometry import Pose2D
@@ -352,13 +352,9 @@ def backend_label(cfg: RunConfig) -> str:
     return f"llm={llm.backend}:{llm.name} vlm={vlm.backend}:{vlm.name}"
 
 
-def bus_config(cfg: RunConfig) -> BusConfig:
-    return BusConfig.from_section(cfg.bus)
-
-
 async def serve_sim(cfg: RunConfig, linger_s: float = 1.0) -> int:
     world = await asyncio.to_thread(load_world, cfg)
-    async with await Bus.open(bus_config(cfg)) as bus:
+    async with await Bus.open(cfg.bus) as bus:
         host = SimHost(cfg, world, bus)
         host.serve()
         log.info(

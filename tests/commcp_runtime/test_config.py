@@ -35,7 +35,7 @@ def test_the_bus_section_is_what_the_bus_opens_with() -> None:
     """``[bus]`` is a BusConfig; its session-only options are no config keys (not read,
     not written back, not in records)."""
     cfg = load_config(None, ["bus.connect=tcp/127.0.0.1:1", "bus.connect_timeout_s=3"])
-    assert isinstance(cfg.bus, BusConfig) and BusConfig.from_section(cfg.bus) is cfg.bus
+    assert isinstance(cfg.bus, BusConfig)
     assert cfg.bus == BusConfig(connect=("tcp/127.0.0.1:1",), connect_timeout_s=3.0)
     assert [o for o in to_overrides(cfg) if o.startswith("bus.")] == [
         "bus.mode=peer",
