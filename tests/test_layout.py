@@ -147,3 +147,30 @@ def test_no_import_cycles() -> None:
 @pytest.mark.parametrize("graph,expected", [({"a": {"b"}, "b": {"a"}}, [["a", "b"]]), ({"a": {"b"}, "b": set()}, [])])
 def test_the_cycle_finder_finds_cycles(graph: dict[str, set[str]], expected: list[list[str]]) -> None:
     assert cycles(graph) == expected
+
+
+MAX_MODULE_LINES, MAX_FUNCTION_LINES = 400, 40
+
+
+def _sized_files() -> list[Path]:
+    return [p for top in (*PACKAGES, "bench") for p in sorted((ROOT / top).rglob("*.py"))]
+
+
+def test_no_module_over_400_lines() -> None:
+    long = [
+        f"{p.relative_to(ROOT)}: {n}"
+        for p in _sized_files()
+        if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES
+    ]
+    assert not long, "\n".join(long)
+
+
+def test_no_function_over_40_lines() -> None:
+    long = []
+    for path in _sized_files():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                size = (node.end_lineno or node.lineno) - node.lineno + 1
+                if size > MAX_FUNCTION_LINES:
+                    long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}: {size} lines")
+    assert not long, "\n".join(long)
