@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Protocol, TextIO
 
 from commcp_runtime.errors import CommCPError
 
@@ -157,6 +157,16 @@ def stdout_sink(width: int) -> Sink:
     return write
 
 
+def log_sink(log: TextIO) -> Sink:
+    """``[name] line`` into ``log``, flushed line by line (the bench's episode and worker logs)."""
+
+    def write(name: str, line: str) -> None:
+        log.write(f"[{name}] {line}\n")
+        log.flush()
+
+    return write
+
+
 async def _pump(name: str, stream: asyncio.StreamReader | None, sink: Sink) -> None:
     if stream is None:
         return
@@ -176,7 +186,9 @@ def _signal(pid: int, sig: int) -> None:
 class Supervisor:
     """Start ``specs``, restart the ones whose policy says so, stop them all.
 
-    ``notify(line)`` hears the supervisor's own lines (losses, restarts, give-ups).
+    ``sink(name, line)`` hears the children's output; ``notify(line)`` the supervisor's own
+    lines (losses, restarts, give-ups); ``spawner`` starts the specs it accepts (the bench's
+    fork server). :meth:`logging_to` makes one that writes both into a log file.
     """
 
     def __init__(
@@ -194,6 +206,12 @@ class Supervisor:
         self._monitors: list[asyncio.Task[None]] = []
         self._stopping = False
         self._t0 = time.monotonic()
+
+    @classmethod
+    def logging_to(cls, specs: list[ProcSpec], log: TextIO, spawner: Spawner | None = None) -> Supervisor:
+        """Children's lines as ``[name] line`` and the supervisor's as ``[supervisor] line`` into ``log``."""
+        sink = log_sink(log)
+        return cls(specs, sink, spawner, notify=lambda line: sink("supervisor", line))
 
     async def _spawn(self, spec: ProcSpec) -> tuple[ChildProcess, asyncio.StreamReader | None]:
         if self.spawner is not None and self.spawner.accepts(spec):
@@ -259,6 +277,23 @@ class Supervisor:
     async def next_exit(self) -> Child:
         """The next child that exited for good (after its restarts, if any)."""
         return await self._exits.get()
+
+    async def watch(self) -> str:
+        """Wait until the primary exits or any child fails for good (after the restarts its
+        policy allows); the error ("" when none). A bench episode fails as a whole."""
+        for _ in self.children:
+            child = await self.next_exit()
+            if child.failed:
+                return f"{child.spec.name} exited with code {child.proc.returncode}"
+            if child.spec.primary:
+                return ""
+        return ""
+
+    def failed_early(self) -> str:
+        """A child that already failed for good, as :meth:`watch` words it ("" when none; for
+        long-lived groups such as the bench's workers)."""
+        failed = self.failed()
+        return f"{failed[0].spec.name} exited with code {failed[0].proc.returncode}" if failed else ""
 
     def restarts(self) -> dict[str, int]:
         return {c.spec.name: c.restarts for c in self.children if c.restarts}

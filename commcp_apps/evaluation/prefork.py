@@ -84,7 +84,7 @@ def _environment(env: dict[str, str]) -> Iterator[None]:
 
 @dataclass
 class ForkedProcess:
-    """The part of ``asyncio.subprocess.Process`` a :class:`ProcessGroup` uses."""
+    """The part of ``asyncio.subprocess.Process`` a :class:`~commcp_apps.launcher.Supervisor` uses."""
 
     process: Any  # multiprocessing.context.ForkServerProcess
     stdout: asyncio.StreamReader

@@ -26,11 +26,10 @@ from typing import Any, TextIO
 from commcp_apps.evaluation.chaos import ChaosMonkey
 from commcp_apps.evaluation.plan import Episode
 from commcp_apps.evaluation.prefork import Prefork
-from commcp_apps.evaluation.procs import ProcessGroup
 from commcp_apps.evaluation.progress import Progress
 from commcp_apps.evaluation.records import RECORDS_FILE, Record, RecordFile, make_record
 from commcp_apps.evaluation.workers import SharedWorkers, shared_models
-from commcp_apps.launcher import local_hub, socket_dir
+from commcp_apps.launcher import Supervisor, local_hub, socket_dir
 from commcp_runtime.errors import CommCPError
 
 _HUBS = itertools.count()
@@ -57,7 +56,7 @@ async def run_episode(
     start = time.monotonic()
     log = log_path.open("w", encoding="utf-8")
     hub = local_hub(opts.sockets, f"e{next(_HUBS)}")  # bound by the episode's sim host itself
-    group = ProcessGroup(process_specs(cfg, hub, worker_endpoints), log, opts.prefork)
+    group = Supervisor.logging_to(process_specs(cfg, hub, worker_endpoints), log, opts.prefork)
     try:
         await group.start()
         if opts.chaos is not None:
@@ -101,14 +100,14 @@ def _episode_paths(ep: Episode, results_dir: Path) -> tuple[Path, Path]:
     return out_json, log_path
 
 
-async def _stop_and_close(group: ProcessGroup, log: TextIO) -> None:
+async def _stop_and_close(group: Supervisor, log: TextIO) -> None:
     try:
         await group.stop()
     finally:
         log.close()
 
 
-async def _until_result(group: ProcessGroup, out_json: Path) -> str:
+async def _until_result(group: Supervisor, out_json: Path) -> str:
     """ "" once the result file holds a result (or the sim ended cleanly); else the failure."""
     watch = asyncio.create_task(group.watch())
     try:

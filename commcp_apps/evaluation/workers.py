@@ -9,8 +9,7 @@ from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from commcp_apps.evaluation.procs import ProcessGroup
-from commcp_apps.launcher import ProcSpec, RestartPolicy, local_hub, module_argv
+from commcp_apps.launcher import ProcSpec, RestartPolicy, Supervisor, local_hub, module_argv
 from commcp_runtime.config import ModelConfig, RunConfig
 from commcp_runtime.errors import CommCPError
 
@@ -75,7 +74,7 @@ class SharedWorkers:
     sockets: Path
     policy: RestartPolicy = field(default_factory=RestartPolicy)
     endpoints: tuple[str, ...] = ()
-    group: ProcessGroup | None = None
+    group: Supervisor | None = None
     _stack: ExitStack = field(default_factory=ExitStack)
 
     async def __aenter__(self) -> SharedWorkers:
@@ -84,7 +83,7 @@ class SharedWorkers:
         )
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         log = self._stack.enter_context(self.log_path.open("w", encoding="utf-8"))
-        self.group = ProcessGroup(specs, log)
+        self.group = Supervisor.logging_to(specs, log)
         try:
             await self.group.start()
             await self._ready(len(self.group.specs))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import io
 import sys
 from pathlib import Path
 
@@ -98,3 +99,26 @@ def test_exit_code_2_is_final_even_on_failure(tmp_path: Path) -> None:
     spec = ProcSpec("bad-input", counting_child(tmp_path / "n", fail_times=5, code=2), restart=FAST)
     sup, _ = asyncio.run(run_until_exit([spec]))
     assert sup.restarts() == {} and [c.spec.name for c in sup.failed()] == ["bad-input"]
+
+
+def test_logging_to_writes_prefixed_lines_and_watch_names_the_failure(tmp_path: Path) -> None:
+    """The bench's form: children's and the supervisor's lines in one log; a failure ends the watch."""
+
+    async def main() -> tuple[str, str]:
+        log = io.StringIO()
+        specs = [
+            ProcSpec("fails", counting_child(tmp_path / "f", fail_times=1, code=4)),
+            ProcSpec("sleeper", [sys.executable, "-c", "import time; time.sleep(30)"], primary=True),
+        ]
+        sup = Supervisor.logging_to(specs, log)
+        await sup.start()
+        try:
+            error = await asyncio.wait_for(sup.watch(), 30)
+            assert sup.failed_early() == error
+        finally:
+            await sup.stop()
+        return error, log.getvalue()
+
+    error, text = asyncio.run(main())
+    assert error == "fails exited with code 4"
+    assert "[fails] run 0\n" in text

@@ -11,8 +11,7 @@ import sys
 import pytest
 
 from commcp_apps.evaluation.prefork import Prefork
-from commcp_apps.evaluation.procs import ProcessGroup
-from commcp_apps.launcher import ProcSpec, module_argv
+from commcp_apps.launcher import ProcSpec, Supervisor, module_argv
 from commcp_runtime.config import RunConfig
 
 ENV = {"OMP_NUM_THREADS": "1"}
@@ -33,7 +32,7 @@ async def _run_and_stop(log: io.StringIO, endpoint: str) -> tuple[list[int | Non
         ProcSpec("router", module_argv("commcp_apps", "router", "--listen", endpoint), env=ENV),
         ProcSpec("plain", [sys.executable, "-c", "print('exec path')"]),
     ]
-    group = ProcessGroup(specs, log, Prefork(dict(ENV)))
+    group = Supervisor.logging_to(specs, log, Prefork(dict(ENV)))
     try:
         await group.start()
         helper, router, plain = (c.proc for c in group.children)
