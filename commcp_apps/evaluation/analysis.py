@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from commcp_apps.evaluation import metrics as m
-from commcp_apps.evaluation.records import Record
+from commcp_apps.evaluation.records import OK, EpisodeRecord
 from commcp_runtime.config import load_config, to_dict
 
 METHOD_ORDER = ("commcp", "no-cp", "com-control", "no-answer-sharing", "mmeuc", "mmfbe")
@@ -23,23 +23,23 @@ _OVERRIDES_TAG = re.compile(r"-x[0-9a-f]{8}$")
 _PER_EPISODE = ("run", "seed", "agent.method", "scene.", "output.", "bus.", "robots.count", "time.message_rate")
 
 
-def _suffix(rec: Record) -> str:
-    return str(rec["run_id"]).partition(f"-s{m.seed_of(rec)}")[2]
+def _suffix(rec: EpisodeRecord) -> str:
+    return rec.run_id.partition(f"-s{m.seed_of(rec)}")[2]
 
 
-def overrides_tag(rec: Record) -> str:
+def overrides_tag(rec: EpisodeRecord) -> str:
     """The run id's ``-x<hash>`` of an invocation's other config overrides ("" for none)."""
     found = _OVERRIDES_TAG.search(_suffix(rec))
     return found.group(0) if found else ""
 
 
-def variant(rec: Record) -> str:
+def variant(rec: EpisodeRecord) -> str:
     """What follows ``-s<seed>`` in the run id, less the overrides tag: "" for the main
     setting, ``-mr0.5``, ``-n3``..."""
     return _OVERRIDES_TAG.sub("", _suffix(rec))
 
 
-def one_override_set(records: Sequence[Record]) -> tuple[list[Record], int]:
+def one_override_set(records: Sequence[EpisodeRecord]) -> tuple[list[EpisodeRecord], int]:
     """The records of the most common overrides tag (a report compares like with like) and
     how many records with other overrides were left out."""
     counts = Counter(overrides_tag(r) for r in records)
@@ -60,11 +60,11 @@ def _flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def non_default_settings(rec: Record) -> list[str]:
+def non_default_settings(rec: EpisodeRecord) -> list[str]:
     """``key=value`` for every setting of the record's config that differs from the defaults,
     leaving out what each episode sets itself (seed, method, scene, rate, team size)."""
     defaults = _flat(to_dict(load_config(None, [])))
-    used = _flat(rec.get("config", {}))
+    used = _flat(rec.config.data)
     return [
         f"{k}={v}"
         for k, v in sorted(used.items())
@@ -76,32 +76,32 @@ def ordered(methods: Sequence[str]) -> list[str]:
     return sorted(methods, key=lambda name: (METHOD_ORDER.index(name) if name in METHOD_ORDER else 99, name))
 
 
-def by_method(records: Sequence[Record]) -> dict[str, list[Record]]:
+def by_method(records: Sequence[EpisodeRecord]) -> dict[str, list[EpisodeRecord]]:
     groups = m.group(records, m.method_of)
     return {name: groups[name] for name in ordered(list(groups))}
 
 
-def on_common_pairs(groups: dict[str, list[Record]]) -> dict[str, list[Record]]:
+def on_common_pairs(groups: dict[str, list[EpisodeRecord]]) -> dict[str, list[EpisodeRecord]]:
     """Every group cut to the (scene, seed) pairs all groups ran (partial benches stay fair)."""
     pairs = m.common_pairs(groups.values())
     return {name: m.restrict(recs, pairs) for name, recs in groups.items()}
 
 
-def _mostly_complete(groups: dict[str, list[Record]]) -> dict[str, list[Record]]:
+def _mostly_complete(groups: dict[str, list[EpisodeRecord]]) -> dict[str, list[EpisodeRecord]]:
     """Groups with at least half the pairs of the largest (a rate still running is left out)."""
     most = max((len({m.pair_key(r) for r in v}) for v in groups.values()), default=0)
     return {k: v for k, v in groups.items() if 2 * len({m.pair_key(r) for r in v}) >= most}
 
 
-def main_setting(records: Sequence[Record]) -> dict[str, list[Record]]:
+def main_setting(records: Sequence[EpisodeRecord]) -> dict[str, list[EpisodeRecord]]:
     return on_common_pairs(by_method([r for r in records if variant(r) == ""]))
 
 
-def rate_sweep(records: Sequence[Record]) -> dict[str, dict[float, list[Record]]]:
+def rate_sweep(records: Sequence[EpisodeRecord]) -> dict[str, dict[float, list[EpisodeRecord]]]:
     """Per method with any non-default rate: records per message rate, on common pairs."""
     two = [r for r in records if m.robots_of(r) == 2 and (variant(r) == "" or variant(r).startswith("-mr"))]
     swept = {m.method_of(r) for r in two if m.rate_of(r) != 1.0}
-    out: dict[str, dict[float, list[Record]]] = {}
+    out: dict[str, dict[float, list[EpisodeRecord]]] = {}
     for name in ordered(list(swept)):
         groups = m.group([r for r in two if m.method_of(r) == name], m.rate_of)
         swept_groups = _mostly_complete({str(k): v for k, v in groups.items() if k != 1.0})
@@ -110,11 +110,11 @@ def rate_sweep(records: Sequence[Record]) -> dict[str, dict[float, list[Record]]
     return out
 
 
-def team_sizes(records: Sequence[Record]) -> dict[str, dict[int, list[Record]]]:
+def team_sizes(records: Sequence[EpisodeRecord]) -> dict[str, dict[int, list[EpisodeRecord]]]:
     """Per method run with another team size: records per robot count, on common pairs."""
     base = [r for r in records if variant(r) in ("", f"-n{m.robots_of(r)}") and m.rate_of(r) == 1.0]
     other = {m.method_of(r) for r in base if m.robots_of(r) != 2}
-    out: dict[str, dict[int, list[Record]]] = {}
+    out: dict[str, dict[int, list[EpisodeRecord]]] = {}
     for name in ordered(list(other)):
         groups = m.group([r for r in base if m.method_of(r) == name], m.robots_of)
         cut = on_common_pairs({str(k): v for k, v in groups.items()})
@@ -128,7 +128,7 @@ class TourCache:
 
     path: Path
 
-    def results(self, records: Sequence[Record]) -> list[dict[str, Any]]:
+    def results(self, records: Sequence[EpisodeRecord]) -> list[dict[str, Any]]:
         cache: dict[str, dict[str, Any]] = json.loads(self.path.read_text()) if self.path.exists() else {}
         out, changed = [], False
         for rec in records:
@@ -141,29 +141,29 @@ class TourCache:
         return out
 
 
-def _tour(rec: Record) -> dict[str, Any]:
+# The settings an oracle tour depends on, as recorded.
+_TOUR_KEYS = (
+    "scene.path",
+    "seed",
+    "robots.count",
+    "robots.questions_per_robot",
+    "time.speed",
+    "time.t_max",
+    "time.t_max_per_sqrt_m2",
+)
+
+
+def _tour(rec: EpisodeRecord) -> dict[str, Any]:
     from commcp_apps.evaluation.oracle_tour import oracle_result
 
-    cfg = rec["config"]
-    cfg_obj = load_config(
-        None,
-        [
-            "scene.source=file",
-            f"scene.path={cfg['scene']['path']}",
-            f"seed={cfg['seed']}",
-            f"robots.count={cfg['robots']['count']}",
-            f"robots.questions_per_robot={cfg['robots']['questions_per_robot']}",
-            f"time.speed={cfg['time']['speed']}",
-            f"time.t_max={cfg['time']['t_max']}",
-            f"time.t_max_per_sqrt_m2={cfg['time']['t_max_per_sqrt_m2']}",
-        ],
+    return oracle_result(
+        load_config(None, ["scene.source=file", *(f"{k}={rec.config.setting(k)}" for k in _TOUR_KEYS)])
     )
-    return oracle_result(cfg_obj)
 
 
-def tour_records(tours: Sequence[dict[str, Any]], like: Sequence[Record]) -> list[Record]:
+def tour_records(tours: Sequence[dict[str, Any]], like: Sequence[EpisodeRecord]) -> list[EpisodeRecord]:
     """Oracle-tour results wrapped as records (same scene/seed keys as ``like``)."""
     return [
-        {"run_id": f"oracle-{r['run_id']}", "config": r["config"], "provenance": r.get("provenance", {}), "result": t}
+        EpisodeRecord(f"oracle-{r.run_id}", OK, config=r.config, provenance=r.provenance, result=t)
         for t, r in zip(tours, like, strict=True)
     ]

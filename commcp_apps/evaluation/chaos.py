@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import os
 import random
 import signal
@@ -24,6 +23,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from commcp_apps.evaluation.records import ChaosKill, append_kill
 from commcp_apps.launcher import Child, Supervisor
 from commcp_runtime.errors import CommCPError
 
@@ -47,7 +47,7 @@ class ChaosMonkey:
     log_path: Path
     workers: Supervisor | None = None
     episodes: dict[str, Supervisor] = field(default_factory=dict)
-    kills: list[dict[str, object]] = field(default_factory=list)
+    kills: list[ChaosKill] = field(default_factory=list)
     min_uptime_s: float = -1.0  # default: max(3 every_s, 20 s)
     max_per_process: int = 3  # kills of one process (episode, name) at most: every episode can finish
     _t0: float = field(default_factory=time.monotonic)
@@ -66,7 +66,7 @@ class ChaosMonkey:
         self.episodes.pop(run_id, None)
 
     def kills_of(self, run_id: str) -> list[str]:
-        return [str(k["process"]) for k in self.kills if k["episode"] == run_id]
+        return [k.process for k in self.kills if k.episode == run_id]
 
     def candidates(self) -> list[tuple[str, Child]]:
         out: list[tuple[str, Child]] = []
@@ -74,7 +74,7 @@ class ChaosMonkey:
 
         hits: dict[tuple[str, str], int] = {}
         for k in self.kills:
-            key = (str(k["episode"]), str(k["process"]))
+            key = (k.episode, k.process)
             hits[key] = hits.get(key, 0) + 1
 
         def up(where: str, c: Child) -> bool:
@@ -95,7 +95,7 @@ class ChaosMonkey:
                 ]
         return out
 
-    def strike(self) -> dict[str, object] | None:
+    def strike(self) -> ChaosKill | None:
         """Kill one live candidate; the kill's record (None when there was nothing to kill)."""
         candidates = self.candidates()
         if not candidates:
@@ -103,16 +103,9 @@ class ChaosMonkey:
         episode, child = candidates[self._rng.randrange(len(candidates))]
         with contextlib.suppress(ProcessLookupError):
             os.killpg(child.proc.pid, signal.SIGKILL)
-        kill: dict[str, object] = {
-            "t_s": round(time.monotonic() - self._t0, 2),
-            "episode": episode,
-            "process": child.spec.name,
-            "pid": child.proc.pid,
-        }
+        kill = ChaosKill(round(time.monotonic() - self._t0, 2), episode, child.spec.name, child.proc.pid)
         self.kills.append(kill)
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        with self.log_path.open("a", encoding="utf-8") as fh:
-            fh.write(json.dumps(kill) + "\n")
+        append_kill(self.log_path, kill)
         return kill
 
     async def run(self) -> None:
@@ -121,7 +114,7 @@ class ChaosMonkey:
             self.strike()
 
     def summary(self) -> str:
-        workers = sum(1 for k in self.kills if k["episode"] == WORKERS)
+        workers = sum(1 for k in self.kills if k.episode == WORKERS)
         return (
             f"[bench] chaos: {len(self.kills)} kills ({workers} of workers, {len(self.kills) - workers} of "
             f"agents) logged in {self.log_path}"

@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from commcp_apps.evaluation.records import Record
+from commcp_apps.evaluation.records import EpisodeRecord, ResultSummary
 
 BUCKETS: tuple[tuple[str, float, float], ...] = (
     ("<150 m²", 0.0, 150.0),
@@ -33,48 +33,42 @@ BUCKETS: tuple[tuple[str, float, float], ...] = (
 DEFAULT_TAUS = tuple(i / 100 for i in range(101))
 
 
-def result(rec: Record) -> dict[str, Any]:
-    res: dict[str, Any] = rec["result"]
-    return res
+def method_of(rec: EpisodeRecord) -> str:
+    return rec.summary.method
 
 
-def method_of(rec: Record) -> str:
-    return str(result(rec)["method"])
-
-
-def scene_of(rec: Record) -> str:
+def scene_of(rec: EpisodeRecord) -> str:
     """The scene's identity: its file's sha256 (the same scene whatever path a run gave it)."""
-    prov = rec.get("provenance") or {}
-    return str(prov.get("scene_sha256") or rec["config"]["scene"]["path"])
+    return rec.provenance.scene_sha256 or rec.config.scene_path
 
 
-def seed_of(rec: Record) -> int:
-    return int(rec["config"]["seed"])
+def seed_of(rec: EpisodeRecord) -> int:
+    return rec.config.seed
 
 
-def robots_of(rec: Record) -> int:
-    return int(rec["config"]["robots"]["count"])
+def robots_of(rec: EpisodeRecord) -> int:
+    return rec.config.robots
 
 
-def rate_of(rec: Record) -> float:
-    return float(rec["config"]["time"]["message_rate"])
+def rate_of(rec: EpisodeRecord) -> float:
+    return rec.config.message_rate
 
 
 def bucket_of(area_m2: float) -> str:
     return next(name for name, lo, hi in BUCKETS if lo <= area_m2 < hi)
 
 
-def sr_at(res: dict[str, Any], tau: float) -> float:
+def sr_at(res: ResultSummary, tau: float) -> float:
     """SR(τ) of one episode result."""
-    questions = res["questions"]
+    questions = res.questions
     if not questions:
         return 0.0
-    limit = tau * float(res["t_max"])
-    hits = sum(1 for q in questions if q["correct"] and 0.0 <= float(q["time_answered"]) <= limit)
+    limit = tau * res.t_max
+    hits = sum(1 for q in questions if q.correct and 0.0 <= q.time_answered <= limit)
     return hits / len(questions)
 
 
-def sr_curve(results: Sequence[dict[str, Any]], taus: Sequence[float] = DEFAULT_TAUS) -> list[float]:
+def sr_curve(results: Sequence[ResultSummary], taus: Sequence[float] = DEFAULT_TAUS) -> list[float]:
     """Mean SR(τ) over episodes, at each τ."""
     if not results:
         return [0.0 for _ in taus]
@@ -88,11 +82,11 @@ class Band:
     high: list[float]
 
 
-def sr_band(records: Sequence[Record], taus: Sequence[float] = DEFAULT_TAUS) -> Band:
+def sr_band(records: Sequence[EpisodeRecord], taus: Sequence[float] = DEFAULT_TAUS) -> Band:
     """The mean curve over all episodes and the min..max of the per-seed mean curves."""
     by_seed = group(records, seed_of)
-    per_seed = [sr_curve([result(r) for r in recs], taus) for recs in by_seed.values()]
-    mean = sr_curve([result(r) for r in records], taus)
+    per_seed = [sr_curve([r.summary for r in recs], taus) for recs in by_seed.values()]
+    mean = sr_curve([r.summary for r in records], taus)
     if not per_seed:
         return Band(mean, mean, mean)
     return Band(
@@ -102,15 +96,11 @@ def sr_band(records: Sequence[Record], taus: Sequence[float] = DEFAULT_TAUS) -> 
     )
 
 
-def group(records: Iterable[Record], key: Callable[[Record], Any]) -> dict[Any, list[Record]]:
-    out: dict[Any, list[Record]] = defaultdict(list)
+def group(records: Iterable[EpisodeRecord], key: Callable[[EpisodeRecord], Any]) -> dict[Any, list[EpisodeRecord]]:
+    out: dict[Any, list[EpisodeRecord]] = defaultdict(list)
     for rec in records:
         out[key(rec)].append(rec)
     return dict(out)
-
-
-def messages(res: dict[str, Any]) -> int:
-    return sum(int(r["messages_sent"]) for r in res["robots"])
 
 
 @dataclass(frozen=True)
@@ -124,51 +114,53 @@ class Summary:
     messages: float
 
 
-def summarize(records: Sequence[Record]) -> Summary:
-    results = [result(r) for r in records]
+def summarize(records: Sequence[EpisodeRecord]) -> Summary:
+    results = [r.summary for r in records]
     if not results:
         return Summary(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     return Summary(
         episodes=len(results),
         sr_04=statistics.fmean(sr_at(r, 0.4) for r in results),
         sr_08=statistics.fmean(sr_at(r, 0.8) for r in results),
-        final_sr=statistics.fmean(float(r["success_rate"]) for r in results),
-        completion_s=statistics.fmean(float(r["completion_time"]) for r in results),
-        ntc=statistics.fmean(float(r["ntc"]) for r in results),
-        messages=statistics.fmean(messages(r) for r in results),
+        final_sr=statistics.fmean(r.success_rate for r in results),
+        completion_s=statistics.fmean(r.completion_time for r in results),
+        ntc=statistics.fmean(r.ntc for r in results),
+        messages=statistics.fmean(r.messages for r in results),
     )
 
 
-def accuracy_by_qtype(records: Sequence[Record]) -> dict[str, float]:
+def accuracy_by_qtype(records: Sequence[EpisodeRecord]) -> dict[str, float]:
     """Fraction of questions answered correctly (at any time), per question type."""
     hits: dict[str, list[bool]] = defaultdict(list)
     for rec in records:
-        for q in result(rec)["questions"]:
-            hits[str(q.get("qtype", "?"))].append(bool(q["correct"]))
+        for q in rec.summary.questions:
+            hits[q.qtype].append(q.correct)
     return {k: sum(v) / len(v) for k, v in sorted(hits.items())}
 
 
-def pair_key(rec: Record) -> tuple[str, int]:
+def pair_key(rec: EpisodeRecord) -> tuple[str, int]:
     return scene_of(rec), seed_of(rec)
 
 
-def ntc_advantage(method_recs: Sequence[Record], base_recs: Sequence[Record]) -> dict[str, tuple[float, int]]:
+def ntc_advantage(
+    method_recs: Sequence[EpisodeRecord], base_recs: Sequence[EpisodeRecord]
+) -> dict[str, tuple[float, int]]:
     """Per size bucket: (mean paired NTC(base) − NTC(method), number of pairs)."""
-    base = {pair_key(r): float(result(r)["ntc"]) for r in base_recs}
+    base = {pair_key(r): r.summary.ntc for r in base_recs}
     diffs: dict[str, list[float]] = defaultdict(list)
     for rec in method_recs:
         key = pair_key(rec)
         if key in base:
-            diffs[bucket_of(float(result(rec)["area_m2"]))].append(base[key] - float(result(rec)["ntc"]))
+            diffs[bucket_of(rec.summary.area_m2)].append(base[key] - rec.summary.ntc)
     return {name: (statistics.fmean(diffs[name]), len(diffs[name])) for name, _, _ in BUCKETS if diffs.get(name)}
 
 
-def ntc_of(rec: Record) -> float:
-    return float(result(rec)["ntc"])
+def ntc_of(rec: EpisodeRecord) -> float:
+    return rec.summary.ntc
 
 
-def final_sr_of(rec: Record) -> float:
-    return float(result(rec)["success_rate"])
+def final_sr_of(rec: EpisodeRecord) -> float:
+    return rec.summary.success_rate
 
 
 @dataclass(frozen=True)
@@ -180,7 +172,9 @@ class Paired:
     n: int
 
 
-def paired_difference(a_recs: Sequence[Record], b_recs: Sequence[Record], value: Callable[[Record], float]) -> Paired:
+def paired_difference(
+    a_recs: Sequence[EpisodeRecord], b_recs: Sequence[EpisodeRecord], value: Callable[[EpisodeRecord], float]
+) -> Paired:
     """``value(a) − value(b)`` over the (scene, seed) pairs both groups ran: mean ± standard error."""
     base = {pair_key(r): value(r) for r in b_recs}
     diffs = [value(r) - base[pair_key(r)] for r in a_recs if pair_key(r) in base]
@@ -190,15 +184,15 @@ def paired_difference(a_recs: Sequence[Record], b_recs: Sequence[Record], value:
     return Paired(statistics.fmean(diffs), se, len(diffs))
 
 
-def common_pairs(groups: Iterable[Sequence[Record]]) -> set[tuple[str, int]]:
+def common_pairs(groups: Iterable[Sequence[EpisodeRecord]]) -> set[tuple[str, int]]:
     """The (scene, seed) pairs present in every group (for comparisons on equal ground)."""
     sets = [{pair_key(r) for r in recs} for recs in groups]
     return set.intersection(*sets) if sets else set()
 
 
-def restrict(records: Iterable[Record], pairs: set[tuple[str, int]]) -> list[Record]:
+def restrict(records: Iterable[EpisodeRecord], pairs: set[tuple[str, int]]) -> list[EpisodeRecord]:
     return [r for r in records if pair_key(r) in pairs]
 
 
-def backends(records: Iterable[Record]) -> list[str]:
-    return sorted({str(result(r).get("backend", "")) or "unknown" for r in records})
+def backends(records: Iterable[EpisodeRecord]) -> list[str]:
+    return sorted({r.summary.backend or "unknown" for r in records})

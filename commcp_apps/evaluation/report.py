@@ -10,7 +10,7 @@ from pathlib import Path
 from commcp_apps.evaluation import analysis as a
 from commcp_apps.evaluation import metrics as m
 from commcp_apps.evaluation import plots
-from commcp_apps.evaluation.records import RECORDS_FILE, Record, RecordFile
+from commcp_apps.evaluation.records import OK, RECORDS_FILE, EpisodeRecord, Provenance, RecordFile, succeeded
 
 DEFINITIONS = """\
 - **SR(τ)**: per episode, the fraction of its questions answered *correctly* at a time ≤ τ·T_max
@@ -29,11 +29,16 @@ DEFINITIONS = """\
 - Comparisons use only the (scene, seed) pairs every compared group ran."""
 
 
+def _or(value: str | None, missing: str) -> str:
+    """A provenance field, or ``missing`` where the record lacks it."""
+    return missing if value is None else value
+
+
 def fmt(x: float, digits: int = 2) -> str:
     return f"{x:.{digits}f}"
 
 
-def summary_table(groups: dict[str, list[Record]], label: str = "method") -> list[str]:
+def summary_table(groups: dict[str, list[EpisodeRecord]], label: str = "method") -> list[str]:
     rows = [
         f"| {label} | episodes | SR@0.4 | SR@0.8 | final SR | completion (s) | NTC | messages |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
@@ -47,7 +52,7 @@ def summary_table(groups: dict[str, list[Record]], label: str = "method") -> lis
     return rows
 
 
-def qtype_table(groups: dict[str, list[Record]]) -> list[str]:
+def qtype_table(groups: dict[str, list[EpisodeRecord]]) -> list[str]:
     per = {name: m.accuracy_by_qtype(recs) for name, recs in groups.items()}
     kinds = sorted({k for v in per.values() for k in v})
     rows = ["| method | " + " | ".join(kinds) + " |", "|---|" + "---:|" * len(kinds)]
@@ -55,16 +60,16 @@ def qtype_table(groups: dict[str, list[Record]]) -> list[str]:
     return ["Final accuracy per question type:", "", *rows]
 
 
-def zoom_limit(groups: dict[str, list[Record]]) -> float:
+def zoom_limit(groups: dict[str, list[EpisodeRecord]]) -> float:
     """An NTC axis limit that shows where the curves rise (95th percentile, >= 0.1)."""
-    ntcs = sorted(float(m.result(r)["ntc"]) for recs in groups.values() for r in recs)
+    ntcs = sorted(r.summary.ntc for recs in groups.values() for r in recs)
     if not ntcs:
         return 1.0
     p95 = ntcs[min(len(ntcs) - 1, int(0.95 * len(ntcs)))]
     return min(1.0, max(0.1, math.ceil(p95 * 20) / 20))
 
 
-def sr_figures(groups: dict[str, list[Record]], backend: str, out: Path) -> list[str]:
+def sr_figures(groups: dict[str, list[EpisodeRecord]], backend: str, out: Path) -> list[str]:
     bands = {name: m.sr_band(recs) for name, recs in groups.items()}
     xmax = zoom_limit(groups)
     panels_all = [("all scenes, NTC 0..1", bands, 1.0)]
@@ -73,7 +78,7 @@ def sr_figures(groups: dict[str, list[Record]], backend: str, out: Path) -> list
     plots.sr_panels(panels_all, backend, out / "sr_vs_ntc.png")
     panels = []
     for name, lo, hi in m.BUCKETS:
-        cut = {k: [r for r in v if lo <= float(m.result(r)["area_m2"]) < hi] for k, v in groups.items()}
+        cut = {k: [r for r in v if lo <= r.summary.area_m2 < hi] for k, v in groups.items()}
         if any(cut.values()):
             n = len({m.scene_of(r) for v in cut.values() for r in v})
             panels.append((f"{name} ({n} scenes)", {k: m.sr_band(v) for k, v in cut.items() if v}, xmax))
@@ -81,7 +86,7 @@ def sr_figures(groups: dict[str, list[Record]], backend: str, out: Path) -> list
     return ["![SR vs NTC](sr_vs_ntc.png)", "", "![SR vs NTC per scene size](sr_vs_ntc_by_size.png)"]
 
 
-def size_section(groups: dict[str, list[Record]], backend: str, out: Path) -> list[str]:
+def size_section(groups: dict[str, list[EpisodeRecord]], backend: str, out: Path) -> list[str]:
     base = groups.get("mmfbe")
     if not base:
         return ["(no MMFBE records: no size analysis)"]
@@ -102,14 +107,14 @@ def size_section(groups: dict[str, list[Record]], backend: str, out: Path) -> li
     )
     mean_ntc = ["| method | " + " | ".join(f"{b}: mean NTC" for b in names) + " |", "|---|" + "---:|" * len(names)]
     for name, recs in groups.items():
-        per = m.group(recs, lambda r: m.bucket_of(float(m.result(r)["area_m2"])))
+        per = m.group(recs, lambda r: m.bucket_of(r.summary.area_m2))
         mean_ntc.append(
             f"| {name} | " + " | ".join(fmt(m.summarize(per[b]).ntc, 3) if b in per else "–" for b in names) + " |"
         )
     return [*rows, "", *mean_ntc, "", "![NTC advantage over MMFBE](size_advantage.png)"]
 
 
-def rate_section(records: Sequence[Record], backend: str, out: Path) -> list[str]:
+def rate_section(records: Sequence[EpisodeRecord], backend: str, out: Path) -> list[str]:
     sweep = a.rate_sweep(records)
     if not sweep:
         return ["(no message-rate sweep in these results)"]
@@ -134,7 +139,7 @@ def rate_section(records: Sequence[Record], backend: str, out: Path) -> list[str
     return lines_out
 
 
-def team_section(records: Sequence[Record]) -> list[str]:
+def team_section(records: Sequence[EpisodeRecord]) -> list[str]:
     sizes = a.team_sizes(records)
     if not sizes:
         return ["(no run with another team size in these results)"]
@@ -144,7 +149,7 @@ def team_section(records: Sequence[Record]) -> list[str]:
     return out
 
 
-def oracle_section(groups: dict[str, list[Record]], tours: list[Record]) -> list[str]:
+def oracle_section(groups: dict[str, list[EpisodeRecord]], tours: list[EpisodeRecord]) -> list[str]:
     if not tours:
         return []
     t = m.summarize(tours)
@@ -155,32 +160,30 @@ def oracle_section(groups: dict[str, list[Record]], tours: list[Record]) -> list
         "| method | completion / oracle-tour completion (mean of per-episode ratios) |",
         "|---|---:|",
     ]
-    tour_time = {m.pair_key(r): float(m.result(r)["completion_time"]) for r in tours}
+    tour_time = {m.pair_key(r): r.summary.completion_time for r in tours}
     for name, recs in groups.items():
         ratios = [
-            float(m.result(r)["completion_time"]) / tour_time[m.pair_key(r)]
-            for r in recs
-            if tour_time.get(m.pair_key(r), 0.0) > 0
+            r.summary.completion_time / tour_time[m.pair_key(r)] for r in recs if tour_time.get(m.pair_key(r), 0.0) > 0
         ]
         rows.append(f"| {name} | {fmt(sum(ratios) / len(ratios)) if ratios else '–'} |")
     return rows
 
 
-def header(all_recs: list[Record], ok: list[Record], results_dir: Path) -> list[str]:
-    prov = ok[0]["provenance"] if ok else {}
-    failed = [r for r in all_recs if r.get("status") != "ok"]
+def header(all_recs: list[EpisodeRecord], ok: list[EpisodeRecord], results_dir: Path) -> list[str]:
+    prov = ok[0].provenance if ok else Provenance()
+    failed = [r for r in all_recs if r.status != OK]
     lines_out = [
         "# CommCP benchmark report",
         "",
         f"Backend(s): **{', '.join(m.backends(ok)) or 'none'}**. Records: {len(ok)} finished episodes, "
         f"{len(failed)} failed (latest record per run id) in `{results_dir / RECORDS_FILE}`.",
         f"Code: {code_versions(ok)}, commcp_runtime "
-        f"{prov.get('commcp_runtime', '?')}; thresholds `{Path(str(prov.get('thresholds', ''))).name}` "
-        f"sha256 `{str(prov.get('thresholds_sha256', ''))[:16]}…`.",
+        f"{_or(prov.commcp_runtime, '?')}; thresholds `{Path(_or(prov.thresholds, '')).name}` "
+        f"sha256 `{_or(prov.thresholds_sha256, '')[:16]}…`.",
         *platform_line(ok),
         "",
     ]
-    wall = [float(r["wall_s"]) for r in ok]
+    wall = [r.wall_s for r in ok]
     if wall:
         lines_out += [
             f"Per-episode wall time (processes started to result): mean {fmt(sum(wall) / len(wall), 1)} s, "
@@ -188,17 +191,17 @@ def header(all_recs: list[Record], ok: list[Record], results_dir: Path) -> list[
             "",
         ]
     for r in failed[:20]:
-        lines_out.append(f"- failed: `{r['run_id']}`: {r.get('error', '')}")
+        lines_out.append(f"- failed: `{r.run_id}`: {r.error}")
     return lines_out
 
 
-def platform_line(ok: list[Record]) -> list[str]:
+def platform_line(ok: list[EpisodeRecord]) -> list[str]:
     """The machines and library builds the episodes ran on (records before provenance had
     ``platform`` say nothing)."""
     seen = Counter(
         ", ".join(f"{k} {v}" for k, v in sorted(plat.items()) if k != "cpu_flags_sha256" and v)
         for r in ok
-        if isinstance(plat := (r.get("provenance") or {}).get("platform"), dict)
+        if (plat := r.provenance.platform) is not None
     )
     if not seen:
         return []
@@ -206,11 +209,11 @@ def platform_line(ok: list[Record]) -> list[str]:
     return [f"Machine: {listed}."]
 
 
-def code_versions(ok: list[Record]) -> str:
+def code_versions(ok: list[EpisodeRecord]) -> str:
     """Every git commit the episodes ran, with its episode count (a resumed run may span several)."""
-    provs = [r.get("provenance") or {} for r in ok]
-    counts = Counter(str(p.get("git") or "?")[:12] for p in provs)
-    dirty = sum(p.get("git_dirty") == "yes" for p in provs)
+    provs = [r.provenance for r in ok]
+    counts = Counter((p.git or "?")[:12] for p in provs)
+    dirty = sum(p.git_dirty == "yes" for p in provs)
     if len(counts) == 1:
         listed = f"git `{next(iter(counts))}`"
     else:
@@ -218,7 +221,7 @@ def code_versions(ok: list[Record]) -> str:
     return f"{listed}, {dirty} episode(s) from a dirty tree"
 
 
-def settings_lines(ok: list[Record], other_overrides: int) -> list[str]:
+def settings_lines(ok: list[EpisodeRecord], other_overrides: int) -> list[str]:
     """The non-default settings every reported episode ran with (and what was left out)."""
     changed = a.non_default_settings(ok[0]) if ok else []
     out = [
@@ -233,12 +236,12 @@ def settings_lines(ok: list[Record], other_overrides: int) -> list[str]:
     return [*out, ""]
 
 
-def sr_at(tau: float) -> Callable[[Record], float]:
+def sr_at(tau: float) -> Callable[[EpisodeRecord], float]:
     """SR(τ) of one episode record."""
-    return lambda rec: m.sr_at(m.result(rec), tau)
+    return lambda rec: m.sr_at(rec.summary, tau)
 
 
-def paired_section(groups: dict[str, list[Record]], base: str = "commcp") -> list[str]:
+def paired_section(groups: dict[str, list[EpisodeRecord]], base: str = "commcp") -> list[str]:
     """CommCP minus every other method on the (scene, seed) pairs both ran: mean ± SE."""
     if base not in groups:
         return ["(no CommCP episodes to compare with)"]
@@ -261,11 +264,11 @@ def paired_section(groups: dict[str, list[Record]], base: str = "commcp") -> lis
     ]
 
 
-def seed_spread(groups: dict[str, list[Record]]) -> list[str]:
+def seed_spread(groups: dict[str, list[EpisodeRecord]]) -> list[str]:
     """Per method, how much a scene's NTC and final SR vary over its seeds (0 for a deterministic method)."""
     rows = ["| method | scenes with ≥ 2 seeds | max NTC spread | max final-SR spread |", "|---|---:|---:|---:|"]
     for name, recs in groups.items():
-        by_scene: dict[str, list[Record]] = {}
+        by_scene: dict[str, list[EpisodeRecord]] = {}
         for rec in recs:
             by_scene.setdefault(m.pair_key(rec)[0], []).append(rec)
         multi = [rs for rs in by_scene.values() if len(rs) > 1]
@@ -287,7 +290,7 @@ def commands(results_dir: Path) -> list[str]:
 
 def write_report(results_dir: Path) -> Path:
     latest = list(RecordFile(results_dir / RECORDS_FILE).latest().values())
-    ok, other_overrides = a.one_override_set([r for r in latest if r.get("status") == "ok" and r.get("result")])
+    ok, other_overrides = a.one_override_set(succeeded(latest))
     groups = a.main_setting(ok)
     main_records = a.by_method([r for r in ok if a.variant(r) == ""])  # every seed, not only common pairs
     backend = ", ".join(m.backends(ok)) or "none"

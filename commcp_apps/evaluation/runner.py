@@ -27,7 +27,7 @@ from commcp_apps.evaluation.chaos import ChaosMonkey
 from commcp_apps.evaluation.plan import Episode
 from commcp_apps.evaluation.prefork import Prefork
 from commcp_apps.evaluation.progress import Progress
-from commcp_apps.evaluation.records import RECORDS_FILE, Record, RecordFile, make_record
+from commcp_apps.evaluation.records import OK, RECORDS_FILE, EpisodeRecord, RecordFile, make_record
 from commcp_apps.evaluation.workers import SharedWorkers, shared_models
 from commcp_apps.launcher import Supervisor, local_hub, socket_dir
 from commcp_runtime.errors import CommCPError
@@ -47,7 +47,7 @@ class BenchOptions:
 
 async def run_episode(
     ep: Episode, opts: BenchOptions, worker_endpoints: tuple[str, ...], cleanup: set[asyncio.Task[None]]
-) -> Record:
+) -> EpisodeRecord:
     """One episode; once its result file is written the lane moves on while ``cleanup`` stops it."""
     from commcp_apps.up import process_specs
 
@@ -84,10 +84,11 @@ async def run_episode(
     record = await asyncio.to_thread(
         make_record, cfg, result if not error else None, error, time.monotonic() - start, code
     )
-    record["restarts"] = group.restarts()  # processes of this episode restarted by their policy
-    if opts.chaos is not None:
-        record["chaos_kills"] = opts.chaos.kills_of(ep.run_id)
-    return record
+    return dataclasses.replace(
+        record,
+        restarts=group.restarts(),  # processes of this episode restarted by their policy
+        chaos_kills=opts.chaos.kills_of(ep.run_id) if opts.chaos is not None else None,
+    )
 
 
 def _episode_paths(ep: Episode, results_dir: Path) -> tuple[Path, Path]:
@@ -148,11 +149,11 @@ class Scheduler:
             finally:
                 self.progress.running -= 1
             self.records.append(record)
-            if record["status"] == "ok":
+            if record.status == OK:
                 self.progress.done += 1
             else:
                 self.progress.failed += 1
-                self.progress.stream.write(f"\n[bench] {ep.run_id} failed: {record['error']}\n")
+                self.progress.stream.write(f"\n[bench] {ep.run_id} failed: {record.error}\n")
             self.progress.show()
 
     async def ticker(self) -> None:

@@ -19,13 +19,21 @@ from pathlib import Path
 from commcp_apps.evaluation import analysis as a
 from commcp_apps.evaluation import metrics as m
 from commcp_apps.evaluation import plots
-from commcp_apps.evaluation.records import RECORDS_FILE, Record, RecordFile, file_sha256
+from commcp_apps.evaluation.records import (
+    OK,
+    RECORDS_FILE,
+    EpisodeRecord,
+    Provenance,
+    RecordFile,
+    file_sha256,
+    succeeded,
+)
 from commcp_apps.evaluation.report import code_versions, commands, fmt, sr_at, summary_table
 from commcp_apps.evaluation.sweep import LLM_LEVELS
 
 COMPARISONS = (("commcp", "no-cp"), ("commcp", "com-control"))
 LABELS = {"commcp": "CommCP", "no-cp": "No-CP", "com-control": "Com-Control"}
-VALUES: tuple[tuple[str, Callable[[Record], float]], ...] = (
+VALUES: tuple[tuple[str, Callable[[EpisodeRecord], float]], ...] = (
     ("SR@0.4", sr_at(0.4)),
     ("NTC", m.ntc_of),
     ("final SR", m.final_sr_of),
@@ -50,11 +58,11 @@ DEFINITIONS = """\
 class LevelData:
     name: str
     path: Path
-    latest: list[Record]  # the latest record per run id, failed ones included
-    groups: dict[str, list[Record]]  # per method, on the pairs all methods ran
+    latest: list[EpisodeRecord]  # the latest record per run id, failed ones included
+    groups: dict[str, list[EpisodeRecord]]  # per method, on the pairs all methods ran
     left_out: int  # finished records of other settings
 
-    def diff(self, ours: str, other: str, value: Callable[[Record], float]) -> m.Paired:
+    def diff(self, ours: str, other: str, value: Callable[[EpisodeRecord], float]) -> m.Paired:
         return m.paired_difference(self.groups.get(ours, []), self.groups.get(other, []), value)
 
 
@@ -69,7 +77,7 @@ def is_sweep(results_dir: Path) -> bool:
     return not (results_dir / RECORDS_FILE).exists() and bool(level_dirs(results_dir))
 
 
-def one_setting(records: Sequence[Record]) -> tuple[list[Record], int]:
+def one_setting(records: Sequence[EpisodeRecord]) -> tuple[list[EpisodeRecord], int]:
     """The records of the most common (overrides, run-id variant) setting, and how many others."""
     kept, other = a.one_override_set(records)
     counts = Counter(a.variant(r) for r in kept)
@@ -82,7 +90,7 @@ def one_setting(records: Sequence[Record]) -> tuple[list[Record], int]:
 
 def load_level(path: Path) -> LevelData:
     latest = list(RecordFile(path / RECORDS_FILE).latest().values())
-    ok, left_out = one_setting([r for r in latest if r.get("status") == "ok" and r.get("result")])
+    ok, left_out = one_setting(succeeded(latest))
     return LevelData(path.name, path, latest, a.on_common_pairs(a.by_method(ok)), left_out)
 
 
@@ -117,11 +125,11 @@ def diff_table(lv: LevelData) -> list[str]:
 def thresholds_facts(lv: LevelData) -> str:
     """The level's CP thresholds, read from the file its episodes recorded (if unchanged)."""
     recs = [r for v in lv.groups.values() for r in v]
-    prov = (recs[0].get("provenance") or {}) if recs else {}
-    path = str(prov.get("thresholds", ""))
+    prov = recs[0].provenance if recs else Provenance()
+    path = prov.thresholds or ""
     if not path:
         return "CP thresholds: not recorded."
-    if file_sha256(path) != prov.get("thresholds_sha256"):
+    if file_sha256(path) != prov.thresholds_sha256:
         return f"CP thresholds: `{path}` is missing or changed since the run."
     th = json.loads(Path(path).read_text())
     return (
@@ -146,7 +154,7 @@ def profile_facts(name: str) -> str:
 
 
 def level_section(lv: LevelData, own_report: bool) -> list[str]:
-    failed = sum(r.get("status") != "ok" for r in lv.latest)
+    failed = sum(r.status != OK for r in lv.latest)
     out = [
         f"## Level `{lv.name}`",
         "",
@@ -164,9 +172,9 @@ def level_section(lv: LevelData, own_report: bool) -> list[str]:
 
 def sweep_backend(levels: Sequence[LevelData]) -> str:
     """The backend of every figure: the LLM backend with ``<level>`` for the swept name, the VLM."""
-    provs = [r.get("provenance") or {} for lv in levels for v in lv.groups.values() for r in v]
-    llm = sorted({str(p.get("llm", "?")).partition(":")[0] for p in provs}) or ["?"]
-    vlm = sorted({str(p.get("vlm", "?")) for p in provs}) or ["?"]
+    provs = [r.provenance for lv in levels for v in lv.groups.values() for r in v]
+    llm = sorted({("?" if p.llm is None else p.llm).partition(":")[0] for p in provs}) or ["?"]
+    vlm = sorted({"?" if p.vlm is None else p.vlm for p in provs}) or ["?"]
     return f"llm={'/'.join(llm)}:<level> vlm={', '.join(vlm)}"
 
 

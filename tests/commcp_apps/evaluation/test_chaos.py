@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 
 from commcp_apps.evaluation.chaos import ChaosMonkey, parse_targets
+from commcp_apps.evaluation.records import ChaosKill
 from commcp_apps.launcher import ProcSpec, Supervisor
 from commcp_runtime.errors import CommCPError
 from tests.conftest import ROOT, Children
@@ -52,14 +53,14 @@ def test_strike_kills_only_live_targets_and_logs_each_kill(tmp_path: Path) -> No
             await asyncio.sleep(0.6)
             names = sorted(c.spec.name for _, c in monkey.candidates())
             assert names == ["r0", "r1"]  # never the sim, never a worker when only agents are targets
-            monkey.kills.append({"episode": "ep", "process": "r0"})  # as if r0 had been hit before
+            monkey.kills.append(ChaosKill(0.0, "ep", "r0", 0))  # as if r0 had been hit before
             monkey.max_per_process = 1
             assert [c.spec.name for _, c in monkey.candidates()] == ["r1"]
             monkey.kills.clear()
             monkey.max_per_process = 3
             first = monkey.strike()
             second = monkey.strike()
-            assert first and second and {first["process"], second["process"]} == {"r0", "r1"}
+            assert first and second and {first.process, second.process} == {"r0", "r1"}
             for _ in range(100):
                 if not monkey.candidates():
                     break
@@ -73,7 +74,7 @@ def test_strike_kills_only_live_targets_and_logs_each_kill(tmp_path: Path) -> No
     monkey, _ = asyncio.run(main())
     assert sorted(monkey.kills_of("ep")) == ["r0", "r1"]
     logged = [json.loads(line) for line in (tmp_path / "chaos.jsonl").read_text().splitlines()]
-    assert [k["process"] for k in logged] == [k["process"] for k in monkey.kills]
+    assert [k["process"] for k in logged] == [k.process for k in monkey.kills]
 
 
 BENCH = [

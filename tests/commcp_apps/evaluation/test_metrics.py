@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -11,7 +11,7 @@ import pytest
 from commcp_apps.evaluation import analysis, metrics
 from commcp_apps.evaluation.oracle_tour import arrival_times, greedy_order, tour_length, two_opt
 from commcp_apps.evaluation.plan import PlanSpec, build_plan, run_suffix
-from commcp_apps.evaluation.records import RecordFile
+from commcp_apps.evaluation.records import EpisodeRecord, Provenance, RecordConfig, RecordFile
 from commcp_runtime.errors import CommCPError
 
 
@@ -28,8 +28,13 @@ def rec(
     rate: float = 1.0,
     suffix: str = "",
     messages: tuple[int, ...] = (1, 2),
-) -> dict[str, Any]:
+    qtypes: tuple[str, ...] = (),
+    provenance: Provenance | None = None,
+    backend: str = "llm=oracle:oracle vlm=oracle:oracle",
+) -> EpisodeRecord:
     questions = [{"qid": f"q{i}", "time_answered": t, "correct": ok} for i, (t, ok) in enumerate(times)]
+    for q, kind in zip(questions, qtypes, strict=False):
+        q["qtype"] = kind
     result = {
         "method": method,
         "t_max": t_max,
@@ -39,14 +44,20 @@ def rec(
         "success_rate": sum(ok for _, ok in times) / len(times),
         "questions": questions,
         "robots": [{"messages_sent": n} for n in messages],
-        "backend": "llm=oracle:oracle vlm=oracle:oracle",
+        "backend": backend,
     }
     config = {"scene": {"path": scene}, "seed": seed, "robots": {"count": robots}, "time": {"message_rate": rate}}
-    return {"run_id": f"b-{method}-{scene}-s{seed}{suffix}", "status": "ok", "config": config, "result": result}
+    return EpisodeRecord(
+        f"b-{method}-{scene}-s{seed}{suffix}",
+        "ok",
+        config=RecordConfig(config),
+        provenance=provenance or Provenance(),
+        result=result,
+    )
 
 
 def test_sr_at_counts_correct_answers_by_tau() -> None:
-    r = metrics.result(rec("commcp", "a", 0, [(10.0, True), (50.0, True), (30.0, False), (-1.0, False)]))
+    r = rec("commcp", "a", 0, [(10.0, True), (50.0, True), (30.0, False), (-1.0, False)]).summary
     assert metrics.sr_at(r, 0.0) == 0.0
     assert metrics.sr_at(r, 0.1) == 0.25  # t = 10 s <= 0.1 * 100 s
     assert metrics.sr_at(r, 0.4) == 0.25  # the wrong answer at 30 s does not count
@@ -58,7 +69,7 @@ def test_curve_is_the_mean_and_band_spans_the_seeds() -> None:
     a = rec("commcp", "a", 0, [(10.0, True), (90.0, False)])
     b = rec("commcp", "a", 1, [(10.0, True), (20.0, True)])
     taus = (0.05, 0.15, 0.25)
-    assert metrics.sr_curve([metrics.result(a), metrics.result(b)], taus) == [0.0, 0.5, 0.75]
+    assert metrics.sr_curve([a.summary, b.summary], taus) == [0.0, 0.5, 0.75]
     band = metrics.sr_band([a, b], taus)
     assert band.mean == [0.0, 0.5, 0.75]
     assert band.low == [0.0, 0.5, 0.5]
@@ -136,13 +147,32 @@ def test_run_ids_distinguish_settings_and_are_key_chunks(tmp_path: Path) -> None
 
 def test_record_file_latest_wins_and_skips_torn_lines(tmp_path: Path) -> None:
     f = RecordFile(tmp_path / "episodes.jsonl")
-    f.append({"run_id": "x", "status": "failed"})
-    f.append({"run_id": "y", "status": "ok"})
+    f.append(EpisodeRecord("x", "failed"))
+    f.append(EpisodeRecord("y", "ok"))
     with f.path.open("a") as fh:
         fh.write('{"run_id": "z", "sta')
     assert f.done() == {"y"}
-    f.append({"run_id": "x", "status": "ok"})
+    f.append(EpisodeRecord("x", "ok"))
     assert f.done() == {"x", "y"}
+    assert f.latest()["x"] == EpisodeRecord("x", "ok")
+
+
+def test_a_record_reads_back_as_it_was_written(tmp_path: Path) -> None:
+    """The JSON line holds the record's fields under their names; reading it gives the record back."""
+    f = RecordFile(tmp_path / "episodes.jsonl")
+    r = dataclasses.replace(
+        rec("commcp", "a", 0, [(1.0, True)], provenance=Provenance(git="abc", platform={"cpu": "x"})),
+        error="",
+        wall_s=1.5,
+        restarts={"r0": 1},
+        chaos_kills=["r0"],
+    )
+    f.append(r)
+    line = f.path.read_text().splitlines()[-1]
+    assert line.startswith('{"chaos_kills": ["r0"], "config": {"robots": {"count": 2}, ')
+    assert '"provenance": {"git": "abc", "platform": {"cpu": "x"}}' in line and '"restarts": {"r0": 1}' in line
+    assert f.latest() == {r.run_id: r}
+    assert f.latest()[r.run_id].summary == r.summary
 
 
 def test_tour_ordering_helpers() -> None:
@@ -157,20 +187,16 @@ def test_tour_ordering_helpers() -> None:
 
 
 def test_accuracy_by_qtype() -> None:
-    r = rec("commcp", "a", 0, [(1.0, True), (2.0, False), (3.0, True)])
-    for q, kind in zip(r["result"]["questions"], ("counting", "counting", "state"), strict=True):
-        q["qtype"] = kind
+    r = rec("commcp", "a", 0, [(1.0, True), (2.0, False), (3.0, True)], qtypes=("counting", "counting", "state"))
     assert metrics.accuracy_by_qtype([r]) == {"counting": 0.5, "state": 1.0}
 
 
 def test_the_same_scene_under_two_paths_is_one_pair() -> None:
     """A resumed run may name the data directory differently: the scene file's hash pairs them."""
-    a = rec("commcp", "/abs/data/test/scene_001.json", 0, [(10.0, True)])
-    b = rec("mmfbe", "data/test/scene_001.json", 0, [(20.0, True)])
-    other = rec("mmfbe", "data/test/scene_002.json", 0, [(20.0, True)])
-    for r, sha in ((a, "abc"), (b, "abc"), (other, "def")):
-        r["provenance"] = {"scene_sha256": sha}
+    a = rec("commcp", "/abs/data/test/scene_001.json", 0, [(10.0, True)], provenance=Provenance(scene_sha256="abc"))
+    b = rec("mmfbe", "data/test/scene_001.json", 0, [(20.0, True)], provenance=Provenance(scene_sha256="abc"))
+    other = rec("mmfbe", "data/test/scene_002.json", 0, [(20.0, True)], provenance=Provenance(scene_sha256="def"))
     assert metrics.pair_key(a) == metrics.pair_key(b) != metrics.pair_key(other)
     assert len(metrics.common_pairs([[a], [b, other]])) == 1
-    del a["provenance"]
+    a = dataclasses.replace(a, provenance=Provenance())
     assert metrics.pair_key(a) != metrics.pair_key(b)  # without a hash, the path is all there is

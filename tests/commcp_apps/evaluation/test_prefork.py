@@ -71,4 +71,4 @@ def test_the_server_remembers_the_code_version_it_preloaded(monkeypatch: pytest.
     prefork.start()
     assert prefork.code == {"git": "abc", "git_dirty": "no"}
     cfg = RunConfig()
-    assert records.make_record(cfg, None, "x", 1.0, prefork.code)["provenance"]["git"] == "abc"
+    assert records.make_record(cfg, None, "x", 1.0, prefork.code).provenance.git == "abc"

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Any
-
+from commcp_apps.evaluation.records import EpisodeRecord
 from commcp_apps.evaluation.report import paired_section, seed_spread
 
 from .test_metrics import rec
 
 
-def groups() -> dict[str, list[dict[str, Any]]]:
+def groups() -> dict[str, list[EpisodeRecord]]:
     commcp = [rec("commcp", s, 0, [(10.0, True), (90.0, True)], ntc=0.3) for s in ("a", "b", "c")]
     no_cp = [
         rec("no-cp", "a", 0, [(10.0, True), (90.0, False)], ntc=0.5),

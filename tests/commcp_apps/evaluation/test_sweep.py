@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -15,7 +16,7 @@ from commcp_apps.cli import build_parser
 from commcp_apps.evaluation import cli as bench_cli
 from commcp_apps.evaluation import plots
 from commcp_apps.evaluation.plan import Episode, PlanSpec, build_plan, run_suffix
-from commcp_apps.evaluation.records import RecordFile
+from commcp_apps.evaluation.records import EpisodeRecord, Provenance, RecordFile
 from commcp_apps.evaluation.sweep import LLM_LEVELS, Level, run_levels, sweep_levels
 from commcp_apps.evaluation.sweep_report import is_sweep, load_level, write_sweep_report
 from commcp_runtime.errors import CommCPError
@@ -183,7 +184,7 @@ def test_a_finished_sweep_resumes_without_running_anything(tmp_path: Path, capsy
     args, overrides = bench_args(str(res), "--sweep", "llm", "--methods", "no-cp", "--seeds", "1", "--data", str(data))
     for lv in sweep_levels("llm", res, overrides):
         for ep in build_plan(PlanSpec(("no-cp",), data / "test", 2, 1, None, lv.overrides)):
-            RecordFile(lv.results_dir / "episodes.jsonl").append({"run_id": ep.run_id, "status": "ok"})
+            RecordFile(lv.results_dir / "episodes.jsonl").append(EpisodeRecord(ep.run_id, "ok"))
     assert bench_cli.run_main(args, overrides) == 0
     captured = capsys.readouterr()
     assert captured.err.count("[bench] 1/1 done, 0 failed") == 4, captured.err
@@ -215,20 +216,21 @@ def sweep_records(root: Path, thresholds: Path, thresholds_sha: str) -> None:
         for (scene, seed), (ntc, sr) in episodes.items():
             # commcp names the scene by another path: pairing goes by the file's hash
             path = f"/abs/data/test/scene_{scene}.json" if method == "commcp" else f"data/test/scene_{scene}.json"
-            r = rec(method, path, seed, _SR[sr], ntc=ntc)
-            r["run_id"] = f"b-{method}-scene{scene}-s{seed}{suffix}"
-            r["provenance"] = {
-                "scene_sha256": f"sha-{scene}",
-                "llm": f"oracle:{level}",
-                "vlm": "oracle:oracle",
-                "thresholds": str(thresholds) if level == "oracle-llm-weak" else "",
-                "git": "abc",
-                "thresholds_sha256": thresholds_sha,
-            }
-            r["result"]["backend"] = f"llm=oracle:{level} vlm=oracle:oracle"
+            prov = Provenance(
+                scene_sha256=f"sha-{scene}",
+                llm=f"oracle:{level}",
+                vlm="oracle:oracle",
+                thresholds=str(thresholds) if level == "oracle-llm-weak" else "",
+                git="abc",
+                thresholds_sha256=thresholds_sha,
+            )
+            r = rec(
+                method, path, seed, _SR[sr], ntc=ntc, provenance=prov, backend=f"llm=oracle:{level} vlm=oracle:oracle"
+            )
+            r = dataclasses.replace(r, run_id=f"b-{method}-scene{scene}-s{seed}{suffix}")
             RecordFile(root / level / "episodes.jsonl").append(r)
     RecordFile(root / "oracle-llm-strong" / "episodes.jsonl").append(
-        {"run_id": "b-no-cp-scenea-s0", "status": "failed", "error": "timed out", "result": None}
+        EpisodeRecord("b-no-cp-scenea-s0", "failed", error="timed out")
     )
 
 
@@ -246,10 +248,10 @@ def test_sweep_report_pairs_by_scene_and_seed(tmp_path: Path, monkeypatch: pytes
     assert is_sweep(res) and not is_sweep(res / "oracle")
 
     weak = load_level(res / "oracle-llm-weak")
-    ntc = weak.diff("commcp", "no-cp", lambda r: float(r["result"]["ntc"]))
+    ntc = weak.diff("commcp", "no-cp", lambda r: r.summary.ntc)
     assert (ntc.n, ntc.mean, ntc.se) == (3, pytest.approx(-0.116667, abs=1e-6), pytest.approx(0.044096, abs=1e-6))
     oracle = load_level(res / "oracle")
-    ntc = oracle.diff("commcp", "no-cp", lambda r: float(r["result"]["ntc"]))
+    ntc = oracle.diff("commcp", "no-cp", lambda r: r.summary.ntc)
     assert (ntc.n, ntc.mean, ntc.se) == (2, pytest.approx(0.1), pytest.approx(0.2))  # on the pairs all 3 ran
 
     calls: list[tuple[Any, ...]] = []
