@@ -68,7 +68,8 @@ def _calibrate_flags(cal: argparse.ArgumentParser) -> None:
     cal.add_argument("--max-pairs", type=int, default=0, help="cap the number of calibration pairs (0: all)")
 
 
-def _eval_flags(ev: argparse.ArgumentParser) -> None:
+def _eval_plan_flags(ev: argparse.ArgumentParser) -> None:
+    """What to run: the action, where the results go, the methods, scenes and seeds."""
     ev.add_argument("action", choices=("run", "report"))
     ev.add_argument("results", nargs="?", default="results/bench")
     ev.add_argument(
@@ -80,6 +81,10 @@ def _eval_flags(ev: argparse.ArgumentParser) -> None:
     ev.add_argument("--seeds", type=int, help="seeds per (method, scene) (default 3; 1 with --quick)")
     ev.add_argument("--scenes", type=int, help="first N scenes of the split (default all; 3 with --quick)")
     ev.add_argument("--data", default="data/mmeqa", help="benchmark directory (generated when missing)")
+
+
+def _eval_run_flags(ev: argparse.ArgumentParser) -> None:
+    """How it runs: limits, parallelism, the smoke preset, a sweep over levels."""
     ev.add_argument("--timeout", type=float, default=300.0, help="hard per-episode wall-clock limit (s)")
     ev.add_argument("--jobs", type=int, default=2)
     ev.add_argument("--quick", action="store_true", help="3 scenes, 1 seed (smoke preset)")
@@ -90,6 +95,10 @@ def _eval_flags(ev: argparse.ArgumentParser) -> None:
         f"profiles {', '.join(LLM_LEVELS)} (models.llm.name=<level>; each needs its thresholds "
         "file; {level} in an override becomes the level). report detects a sweep directory",
     )
+
+
+def _eval_chaos_flags(ev: argparse.ArgumentParser) -> None:
+    """Fault injection (``--chaos-every``) and what it may kill."""
     ev.add_argument(
         "--chaos-every",
         type=float,
@@ -114,6 +123,12 @@ def _eval_flags(ev: argparse.ArgumentParser) -> None:
         help="kill one process (an episode's agent, a worker) at most N times",
     )
     ev.add_argument("--chaos-targets", default="workers,agents", help="what chaos kills: workers, agents or both")
+
+
+def _eval_flags(ev: argparse.ArgumentParser) -> None:
+    _eval_plan_flags(ev)
+    _eval_run_flags(ev)
+    _eval_chaos_flags(ev)
     ev.add_argument(
         "--fresh-processes",
         action="store_true",

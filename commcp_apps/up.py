@@ -66,24 +66,7 @@ def process_specs(cfg: RunConfig, hub: str, worker_endpoints: tuple[str, ...] = 
         )
     ]
     if not worker_endpoints:
-        for model in worker_models(cfg):
-            for i in range(cfg.models.replicas):
-                name = f"worker-{keys.model_chunk(model.name)}" + (f"-{i}" if cfg.models.replicas > 1 else "")
-                argv = module_argv(
-                    "commcp_apps",
-                    "worker",
-                    "--model",
-                    model.name,
-                    "--backend",
-                    model.backend,
-                    "--replica",
-                    f"{cfg.run}-{i}",
-                    "--connect",
-                    hub,
-                    wait,
-                    *(["--path", model.path] if model.path else []),
-                )
-                specs.append(ProcSpec(name, argv, restart=restart_policy(cfg, cfg.supervise.workers)))
+        specs += worker_specs(cfg, hub, wait)
     for i in range(cfg.robots.count):
         specs.append(
             ProcSpec(
@@ -93,6 +76,31 @@ def process_specs(cfg: RunConfig, hub: str, worker_endpoints: tuple[str, ...] = 
                 restart=restart_policy(cfg, cfg.supervise.agents),
             )
         )
+    return specs
+
+
+def worker_specs(cfg: RunConfig, hub: str, wait: str) -> list[ProcSpec]:
+    """The run's own inference workers: ``models.replicas`` per model its method needs,
+    connecting to ``hub`` (``wait``: their connect-timeout flag)."""
+    specs: list[ProcSpec] = []
+    for model in worker_models(cfg):
+        for i in range(cfg.models.replicas):
+            name = f"worker-{keys.model_chunk(model.name)}" + (f"-{i}" if cfg.models.replicas > 1 else "")
+            argv = module_argv(
+                "commcp_apps",
+                "worker",
+                "--model",
+                model.name,
+                "--backend",
+                model.backend,
+                "--replica",
+                f"{cfg.run}-{i}",
+                "--connect",
+                hub,
+                wait,
+                *(["--path", model.path] if model.path else []),
+            )
+            specs.append(ProcSpec(name, argv, restart=restart_policy(cfg, cfg.supervise.workers)))
     return specs
 
 

@@ -113,32 +113,8 @@ def reliability_diagram(series: dict[str, Reliability], title: str, path: Path, 
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 7.2), sharex=True, gridspec_kw={"height_ratios": [3, 1.3]})
     top.plot([0, 1], [0, 1], ":", color="grey", linewidth=1.2, label="calibrated (diagonal)")
     for k, (name, rel) in enumerate(series.items()):
-        colour, marker = SAFE_COLOURS[k % len(SAFE_COLOURS)], MARKERS[k % len(MARKERS)]
-        filled = rel.populated(min_count)
-        top.plot(
-            [b.confidence for b in filled],
-            [b.accuracy for b in filled],
-            "-",
-            marker=marker,
-            color=colour,
-            markersize=6,
-            linewidth=1.4,
-            label=f"{name} (n={rel.n}, ECE {rel.ece:.3f})",
-        )
-        lo = [b.lo for b in rel.bins]
-        step = rel.bins[0].hi - rel.bins[0].lo if rel.bins else 0.1
-        width = step / (len(series) + 1)
-        shares = [b.count / max(rel.n, 1) for b in rel.bins]
-        bottom.bar(
-            [x + (k + 1) * width for x in lo],
-            shares,
-            width,
-            color=colour,
-            label=name,
-            hatch=("", "//", "..", "xx", "\\\\", "++", "oo", "--")[k % 8],
-            edgecolor="white",
-            linewidth=0.3,
-        )
+        _reliability_line(top, k, name, rel, min_count)
+        _share_bars(bottom, k, name, rel, len(series))
     top.set_xlim(0.0, 1.0)
     top.set_ylim(0.0, 1.02)
     top.set_ylabel("accuracy in the bin")
@@ -153,6 +129,39 @@ def reliability_diagram(series: dict[str, Reliability], title: str, path: Path, 
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _reliability_line(ax: Axes, k: int, name: str, rel: Reliability, min_count: int) -> None:
+    """Series ``k``'s accuracy at the mean confidence of each bin of ``min_count`` or more."""
+    filled = rel.populated(min_count)
+    ax.plot(
+        [b.confidence for b in filled],
+        [b.accuracy for b in filled],
+        "-",
+        marker=MARKERS[k % len(MARKERS)],
+        color=SAFE_COLOURS[k % len(SAFE_COLOURS)],
+        markersize=6,
+        linewidth=1.4,
+        label=f"{name} (n={rel.n}, ECE {rel.ece:.3f})",
+    )
+
+
+def _share_bars(ax: Axes, k: int, name: str, rel: Reliability, count: int) -> None:
+    """Series ``k`` of ``count``: the share of its queries in each bin, side by side with the others."""
+    lo = [b.lo for b in rel.bins]
+    step = rel.bins[0].hi - rel.bins[0].lo if rel.bins else 0.1
+    width = step / (count + 1)
+    shares = [b.count / max(rel.n, 1) for b in rel.bins]
+    ax.bar(
+        [x + (k + 1) * width for x in lo],
+        shares,
+        width,
+        color=SAFE_COLOURS[k % len(SAFE_COLOURS)],
+        label=name,
+        hatch=("", "//", "..", "xx", "\\\\", "++", "oo", "--")[k % 8],
+        edgecolor="white",
+        linewidth=0.3,
+    )
 
 
 CB_SAFE = tuple(zip(SAFE_COLOURS, MARKERS, strict=True))

@@ -288,22 +288,13 @@ def commands(results_dir: Path) -> list[str]:
     return ["## Commands", "", "```", *seen, f"commcp eval report {results_dir}", "```", ""]
 
 
-def write_report(results_dir: Path) -> Path:
-    latest = list(RecordFile(results_dir / RECORDS_FILE).latest().values())
-    ok, other_overrides = a.one_override_set(succeeded(latest))
-    groups = a.main_setting(ok)
+def main_section(
+    ok: list[EpisodeRecord], groups: dict[str, list[EpisodeRecord]], tours: list[EpisodeRecord], backend: str, out: Path
+) -> list[str]:
+    """The main setting's tables and SR figures (the oracle tour as one more row and curve)."""
     main_records = a.by_method([r for r in ok if a.variant(r) == ""])  # every seed, not only common pairs
-    backend = ", ".join(m.backends(ok)) or "none"
-    like = next(iter(groups.values()), [])
-    tours = a.tour_records(a.TourCache(results_dir / a.TOUR_CACHE).results(like), like)
     with_tour = {**groups, "oracle-tour": tours} if tours else groups
-    body = [
-        *header(latest, ok, results_dir),
-        *settings_lines(ok, other_overrides),
-        "## Definitions",
-        "",
-        DEFINITIONS,
-        "",
+    return [
         "## Main setting (2 robots, 1 message/s)",
         "",
         *summary_table(with_tour),
@@ -314,8 +305,26 @@ def write_report(results_dir: Path) -> Path:
         "",
         *seed_spread(main_records),
         "",
-        *sr_figures(with_tour, backend, results_dir),
+        *sr_figures(with_tour, backend, out),
         "",
+    ]
+
+
+def write_report(results_dir: Path) -> Path:
+    latest = list(RecordFile(results_dir / RECORDS_FILE).latest().values())
+    ok, other_overrides = a.one_override_set(succeeded(latest))
+    groups = a.main_setting(ok)
+    backend = ", ".join(m.backends(ok)) or "none"
+    like = next(iter(groups.values()), [])
+    tours = a.tour_records(a.TourCache(results_dir / a.TOUR_CACHE).results(like), like)
+    body = [
+        *header(latest, ok, results_dir),
+        *settings_lines(ok, other_overrides),
+        "## Definitions",
+        "",
+        DEFINITIONS,
+        "",
+        *main_section(ok, groups, tours, backend, results_dir),
         "## Scene size",
         "",
         *size_section(groups, backend, results_dir),

@@ -57,29 +57,11 @@ async def run_episode(
     log = log_path.open("w", encoding="utf-8")
     hub = local_hub(opts.sockets, f"e{next(_HUBS)}")  # bound by the episode's sim host itself
     group = Supervisor.logging_to(process_specs(cfg, hub, worker_endpoints), log, opts.prefork)
-    try:
-        await group.start()
-        if opts.chaos is not None:
-            opts.chaos.track(ep.run_id, group)
-        error = await asyncio.wait_for(_until_result(group, out_json), opts.timeout_s)
-    except TimeoutError:
-        error = f"timed out after {opts.timeout_s:.0f} s (process groups killed)"
-    except BaseException:
-        await _stop_and_close(group, log)
-        raise
-    finally:
-        if opts.chaos is not None:
-            opts.chaos.untrack(ep.run_id)
+    error = await _run_until_result(ep, opts, group, log, out_json)
     result = _result(out_json)
     if not error and result is None:
         error = f"the sim wrote no result file {out_json.name}"
-    if error:
-        await group.dump_state()  # where the survivors waited, for the log
-        await _stop_and_close(group, log)
-    else:
-        task = asyncio.create_task(_stop_and_close(group, log))
-        cleanup.add(task)
-        task.add_done_callback(cleanup.discard)
+    await _wind_down(group, log, error, cleanup)
     code = opts.prefork.code if opts.prefork is not None else None
     record = await asyncio.to_thread(
         make_record, cfg, result if not error else None, error, time.monotonic() - start, code
@@ -89,6 +71,36 @@ async def run_episode(
         restarts=group.restarts(),  # processes of this episode restarted by their policy
         chaos_kills=opts.chaos.kills_of(ep.run_id) if opts.chaos is not None else None,
     )
+
+
+async def _run_until_result(ep: Episode, opts: BenchOptions, group: Supervisor, log: TextIO, out_json: Path) -> str:
+    """Start the episode's processes and wait for its result: "" or the failure. The processes
+    are stopped here only when the wait itself is interrupted (Ctrl-C, a lane cancelled)."""
+    try:
+        await group.start()
+        if opts.chaos is not None:
+            opts.chaos.track(ep.run_id, group)
+        return await asyncio.wait_for(_until_result(group, out_json), opts.timeout_s)
+    except TimeoutError:
+        return f"timed out after {opts.timeout_s:.0f} s (process groups killed)"
+    except BaseException:
+        await _stop_and_close(group, log)
+        raise
+    finally:
+        if opts.chaos is not None:
+            opts.chaos.untrack(ep.run_id)
+
+
+async def _wind_down(group: Supervisor, log: TextIO, error: str, cleanup: set[asyncio.Task[None]]) -> None:
+    """A failed episode's processes write their stacks into the log and are stopped; a
+    finished one's are stopped in the background (a task in ``cleanup``)."""
+    if error:
+        await group.dump_state()  # where the survivors waited, for the log
+        await _stop_and_close(group, log)
+    else:
+        task = asyncio.create_task(_stop_and_close(group, log))
+        cleanup.add(task)
+        task.add_done_callback(cleanup.discard)
 
 
 def _episode_paths(ep: Episode, results_dir: Path) -> tuple[Path, Path]:
