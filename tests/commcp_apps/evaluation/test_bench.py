@@ -25,29 +25,14 @@ def bench(children: Children, *args: str, timeout: float = 600) -> str:
     return text
 
 
-@pytest.mark.slow
-@pytest.mark.timeout(900)  # three benches and a report on 2 shared cores
-def test_quick_bench_runs_resumes_and_reports(tmp_path: Path, children: Children) -> None:
-    data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
-    results = tmp_path / "results"
-    args = [
-        "run",
-        str(results),
-        "--quick",
-        "--scenes",
-        "1",
-        "--methods",
-        "commcp,mmfbe",
-        "--jobs",
-        "2",
-        "--data",
-        str(data),
-        "--timeout",
-        "240",
-    ]
-    bench(children, *args)
-    lines = (results / "episodes.jsonl").read_text().splitlines()
-    records = [json.loads(line) for line in lines]
+def quick_args(results: Path, data: Path, methods: str, jobs: int, *extra: str) -> list[str]:
+    """``eval run`` of the quick preset on one scene."""
+    limits = ["--jobs", str(jobs), "--data", str(data), "--timeout", "240"]
+    return ["run", str(results), "--quick", "--scenes", "1", "--methods", methods, *limits, *extra]
+
+
+def _check_records(results: Path, records: list[dict[str, Any]]) -> None:
+    """Both episodes finished, each with its method, provenance and log."""
     assert sorted(r["run_id"] for r in records) == ["b-commcp-scene000-s0", "b-mmfbe-scene000-s0"]
     for r in records:
         assert r["status"] == "ok", r["error"]
@@ -55,24 +40,20 @@ def test_quick_bench_runs_resumes_and_reports(tmp_path: Path, children: Children
         assert r["provenance"]["thresholds_sha256"] and r["provenance"]["commcp_runtime"]
         assert r["provenance"]["llm"] == "oracle:oracle"
         assert (results / "logs" / f"{r['run_id']}.log").stat().st_size > 0
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)  # three benches and a report on 2 shared cores
+def test_quick_bench_runs_resumes_and_reports(tmp_path: Path, children: Children) -> None:
+    data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
+    results = tmp_path / "results"
+    args = quick_args(results, data, "commcp,mmfbe", 2)
+    bench(children, *args)
+    lines = (results / "episodes.jsonl").read_text().splitlines()
+    records = [json.loads(line) for line in lines]
+    _check_records(results, records)
     fresh = tmp_path / "fresh"
-    bench(
-        children,
-        "run",
-        str(fresh),
-        "--quick",
-        "--scenes",
-        "1",
-        "--methods",
-        "commcp",
-        "--jobs",
-        "1",
-        "--data",
-        str(data),
-        "--timeout",
-        "240",
-        "--fresh-processes",
-    )
+    bench(children, *quick_args(fresh, data, "commcp", 1, "--fresh-processes"))
     [exec_record] = [json.loads(line) for line in (fresh / "episodes.jsonl").read_text().splitlines()]
     [fork_record] = [r for r in records if r["run_id"] == "b-commcp-scene000-s0"]
     assert _outcome(exec_record) == _outcome(fork_record)  # forked or exec'd: the same episode

@@ -119,31 +119,26 @@ def test_an_interrupted_level_stops_the_sweep() -> None:
     assert seen == ["oracle-llm-weak", "oracle"]
 
 
+def eval_run(*args: str) -> subprocess.CompletedProcess[str]:
+    """``commcp eval run ARGS`` as a child process (its exit code and output)."""
+    argv = [sys.executable, "-m", "commcp_apps", "eval", "run", *args]
+    return subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=120)
+
+
 def test_missing_thresholds_fail_early_naming_the_calibrate_command(tmp_path: Path) -> None:
     write_thresholds(tmp_path / "th", ["oracle", "oracle-llm-weak"])
     res = tmp_path / "res"
     # --seeds 0: the thresholds check comes first; without it the plan's checks would fail instead
     # (before any benchmark generation or episode could start).
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "commcp_apps",
-            "eval",
-            "run",
-            str(res),
-            "--sweep",
-            "llm",
-            "--seeds",
-            "0",
-            "--data",
-            str(tmp_path / "nodata"),
-            f"--conformal.thresholds={tmp_path}/th/{{level}}.json",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
+    proc = eval_run(
+        str(res),
+        "--sweep",
+        "llm",
+        "--seeds",
+        "0",
+        "--data",
+        str(tmp_path / "nodata"),
+        f"--conformal.thresholds={tmp_path}/th/{{level}}.json",
     )
     assert proc.returncode == 2, proc.stdout + proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -154,26 +149,15 @@ def test_missing_thresholds_fail_early_naming_the_calibrate_command(tmp_path: Pa
         ) in lines[0]
     assert "name=oracle-llm-weak " not in lines[0] and "name=oracle " not in lines[0]
     assert not res.exists()  # nothing started, no benchmark generated
-    no_cp = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "commcp_apps",
-            "eval",
-            "run",
-            str(res),
-            "--sweep",
-            "llm",
-            "--methods",
-            "no-cp,mmfbe",
-            "--data",
-            str(tmp_path / "nodata"),
-            "--models.llm.name=x",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
+    no_cp = eval_run(
+        str(res),
+        "--sweep",
+        "llm",
+        "--methods",
+        "no-cp,mmfbe",
+        "--data",
+        str(tmp_path / "nodata"),
+        "--models.llm.name=x",
     )
     assert no_cp.returncode == 2 and "sets models.llm.name per level" in no_cp.stderr, no_cp.stderr
 
@@ -234,7 +218,9 @@ def sweep_records(root: Path, thresholds: Path, thresholds_sha: str) -> None:
     )
 
 
-def test_sweep_report_pairs_by_scene_and_seed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.fixture
+def swept(tmp_path: Path) -> Path:
+    """A sweep directory of :data:`EPISODES`, the weak level with its (unchanged) thresholds file."""
     from commcp_apps.evaluation.records import file_sha256
 
     th = tmp_path / "th.json"
@@ -245,20 +231,24 @@ def test_sweep_report_pairs_by_scene_and_seed(tmp_path: Path, monkeypatch: pytes
     )
     res = tmp_path / "res"
     sweep_records(res, th, file_sha256(str(th)))
-    assert is_sweep(res) and not is_sweep(res / "oracle")
+    return res
 
-    weak = load_level(res / "oracle-llm-weak")
+
+def test_sweep_levels_pair_by_scene_and_seed(swept: Path) -> None:
+    assert is_sweep(swept) and not is_sweep(swept / "oracle")
+    weak = load_level(swept / "oracle-llm-weak")
     ntc = weak.diff("commcp", "no-cp", lambda r: r.summary.ntc)
     assert (ntc.n, ntc.mean, ntc.se) == (3, pytest.approx(-0.116667, abs=1e-6), pytest.approx(0.044096, abs=1e-6))
-    oracle = load_level(res / "oracle")
+    oracle = load_level(swept / "oracle")
     ntc = oracle.diff("commcp", "no-cp", lambda r: r.summary.ntc)
     assert (ntc.n, ntc.mean, ntc.se) == (2, pytest.approx(0.1), pytest.approx(0.2))  # on the pairs all 3 ran
 
+
+def test_sweep_report_tables_and_figure(swept: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     calls: list[tuple[Any, ...]] = []
     real = plots.paired_levels
     monkeypatch.setattr(plots, "paired_levels", lambda *a: (calls.append(a), real(*a))[1])
-    path = write_sweep_report(res, level_reports=False)
-    report = path.read_text()
+    report = write_sweep_report(swept, level_reports=False).read_text()
     rows = {line.split(" | ")[0]: line for line in report.splitlines() if line.startswith("| oracle")}
     # SR@0.4 equals the final SR here (every answer comes by 0.2 T_max)
     assert rows["| oracle-llm-weak"] == (
@@ -275,7 +265,7 @@ def test_sweep_report_pairs_by_scene_and_seed(tmp_path: Path, monkeypatch: pytes
     assert "| no-cp | 3 | 0.33 | 0.33 | 0.33 |" in report  # (b, 1) left out of the weak level's table
     assert "a = 0.150, b = 0.237, ε₁ = 0.4 (A) / 0.18 (B), calibrated on 7 + 8 pairs" in report
     assert "1 failed" in report and "signal 1.5, relevance bias 1.2" in report
-    assert (res / "sweep.png").read_bytes()[:4] == b"\x89PNG"
+    assert (swept / "sweep.png").read_bytes()[:4] == b"\x89PNG"
     [(levels, panels, _title, backend, _path)] = calls
     assert levels == ["oracle-llm-weak", "oracle", "oracle-llm-strong"]  # sweep order, not directory order
     assert "oracle" in backend and "vlm=oracle:oracle" in backend
