@@ -26,11 +26,10 @@ from typing import Any, TextIO
 from commcp_apps.evaluation.chaos import ChaosMonkey
 from commcp_apps.evaluation.plan import Episode
 from commcp_apps.evaluation.prefork import Prefork
-from commcp_apps.evaluation.procs import ProcessGroup
 from commcp_apps.evaluation.progress import Progress
-from commcp_apps.evaluation.records import RECORDS_FILE, Record, RecordFile, make_record
+from commcp_apps.evaluation.records import OK, RECORDS_FILE, EpisodeRecord, RecordFile, make_record
 from commcp_apps.evaluation.workers import SharedWorkers, shared_models
-from commcp_apps.launcher import local_hub, socket_dir
+from commcp_apps.launcher import Supervisor, local_hub, socket_dir
 from commcp_runtime.errors import CommCPError
 
 _HUBS = itertools.count()
@@ -48,7 +47,7 @@ class BenchOptions:
 
 async def run_episode(
     ep: Episode, opts: BenchOptions, worker_endpoints: tuple[str, ...], cleanup: set[asyncio.Task[None]]
-) -> Record:
+) -> EpisodeRecord:
     """One episode; once its result file is written the lane moves on while ``cleanup`` stops it."""
     from commcp_apps.up import process_specs
 
@@ -57,23 +56,44 @@ async def run_episode(
     start = time.monotonic()
     log = log_path.open("w", encoding="utf-8")
     hub = local_hub(opts.sockets, f"e{next(_HUBS)}")  # bound by the episode's sim host itself
-    group = ProcessGroup(process_specs(cfg, hub, worker_endpoints), log, opts.prefork)
+    group = Supervisor.logging_to(process_specs(cfg, hub, worker_endpoints), log, opts.prefork)
+    error = await _run_until_result(ep, opts, group, log, out_json)
+    result = _result(out_json)
+    if not error and result is None:
+        error = f"the sim wrote no result file {out_json.name}"
+    await _wind_down(group, log, error, cleanup)
+    code = opts.prefork.code if opts.prefork is not None else None
+    record = await asyncio.to_thread(
+        make_record, cfg, result if not error else None, error, time.monotonic() - start, code
+    )
+    return dataclasses.replace(
+        record,
+        restarts=group.restarts(),  # processes of this episode restarted by their policy
+        chaos_kills=opts.chaos.kills_of(ep.run_id) if opts.chaos is not None else None,
+    )
+
+
+async def _run_until_result(ep: Episode, opts: BenchOptions, group: Supervisor, log: TextIO, out_json: Path) -> str:
+    """Start the episode's processes and wait for its result: "" or the failure. The processes
+    are stopped here only when the wait itself is interrupted (Ctrl-C, a lane cancelled)."""
     try:
         await group.start()
         if opts.chaos is not None:
             opts.chaos.track(ep.run_id, group)
-        error = await asyncio.wait_for(_until_result(group, out_json), opts.timeout_s)
+        return await asyncio.wait_for(_until_result(group, out_json), opts.timeout_s)
     except TimeoutError:
-        error = f"timed out after {opts.timeout_s:.0f} s (process groups killed)"
+        return f"timed out after {opts.timeout_s:.0f} s (process groups killed)"
     except BaseException:
         await _stop_and_close(group, log)
         raise
     finally:
         if opts.chaos is not None:
             opts.chaos.untrack(ep.run_id)
-    result = _result(out_json)
-    if not error and result is None:
-        error = f"the sim wrote no result file {out_json.name}"
+
+
+async def _wind_down(group: Supervisor, log: TextIO, error: str, cleanup: set[asyncio.Task[None]]) -> None:
+    """A failed episode's processes write their stacks into the log and are stopped; a
+    finished one's are stopped in the background (a task in ``cleanup``)."""
     if error:
         await group.dump_state()  # where the survivors waited, for the log
         await _stop_and_close(group, log)
@@ -81,14 +101,6 @@ async def run_episode(
         task = asyncio.create_task(_stop_and_close(group, log))
         cleanup.add(task)
         task.add_done_callback(cleanup.discard)
-    code = opts.prefork.code if opts.prefork is not None else None
-    record = await asyncio.to_thread(
-        make_record, cfg, result if not error else None, error, time.monotonic() - start, code
-    )
-    record["restarts"] = group.restarts()  # processes of this episode restarted by their policy
-    if opts.chaos is not None:
-        record["chaos_kills"] = opts.chaos.kills_of(ep.run_id)
-    return record
 
 
 def _episode_paths(ep: Episode, results_dir: Path) -> tuple[Path, Path]:
@@ -101,14 +113,14 @@ def _episode_paths(ep: Episode, results_dir: Path) -> tuple[Path, Path]:
     return out_json, log_path
 
 
-async def _stop_and_close(group: ProcessGroup, log: TextIO) -> None:
+async def _stop_and_close(group: Supervisor, log: TextIO) -> None:
     try:
         await group.stop()
     finally:
         log.close()
 
 
-async def _until_result(group: ProcessGroup, out_json: Path) -> str:
+async def _until_result(group: Supervisor, out_json: Path) -> str:
     """ "" once the result file holds a result (or the sim ended cleanly); else the failure."""
     watch = asyncio.create_task(group.watch())
     try:
@@ -149,11 +161,11 @@ class Scheduler:
             finally:
                 self.progress.running -= 1
             self.records.append(record)
-            if record["status"] == "ok":
+            if record.status == OK:
                 self.progress.done += 1
             else:
                 self.progress.failed += 1
-                self.progress.stream.write(f"\n[bench] {ep.run_id} failed: {record['error']}\n")
+                self.progress.stream.write(f"\n[bench] {ep.run_id} failed: {record.error}\n")
             self.progress.show()
 
     async def ticker(self) -> None:
