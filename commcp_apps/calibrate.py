@@ -29,7 +29,7 @@ from pathlib import Path
 from agents.communication import Judgment, PartnerRequest, RelevanceJudge
 from agents.conformal import CoverageReport, Thresholds, calibrate, coverage
 from agents.process import thresholds_path
-from commcp_apps.launcher import local_hub, module_argv, socket_dir
+from commcp_apps.launcher import local_hub, socket_dir, worker_argv
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import CommCPError
@@ -156,19 +156,7 @@ async def worker_for(cfg: RunConfig):  # type: ignore[no-untyped-def]
     llm = cfg.models.llm
     with socket_dir() as sockets:
         endpoint = local_hub(sockets, "calibrate")
-        argv = module_argv(
-            "commcp_apps",
-            "worker",
-            "--model",
-            llm.name,
-            "--backend",
-            llm.backend,
-            "--listen",
-            endpoint,
-            "--replica",
-            "calibrate",
-            *(["--path", llm.path] if llm.path else []),
-        )
+        argv = worker_argv(llm, "calibrate", "--listen", endpoint)
         proc = await asyncio.create_subprocess_exec(*argv, start_new_session=True)
         try:
             yield endpoint

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol, TextIO
 
+from commcp_runtime.config import ModelConfig
 from commcp_runtime.errors import CommCPError
 
 GRACE_S = 5.0
@@ -126,6 +127,14 @@ class Child:
 
 def module_argv(module: str, *args: str) -> list[str]:
     return [sys.executable, "-m", module, *args]
+
+
+def worker_argv(model: ModelConfig, replica: str, *bus: str) -> list[str]:
+    """``commcp worker`` serving ``model`` as replica ``replica``, with its bus flags."""
+    path = ["--path", model.path] if model.path else []
+    return module_argv(
+        "commcp_apps", "worker", "--model", model.name, "--backend", model.backend, "--replica", replica, *bus, *path
+    )
 
 
 def local_hub(directory: Path, name: str = "hub") -> str:

@@ -7,7 +7,7 @@ import asyncio
 import os
 import sys
 
-from commcp_apps.launcher import ProcSpec, RestartPolicy, launch, local_hub, module_argv, socket_dir
+from commcp_apps.launcher import ProcSpec, RestartPolicy, launch, local_hub, module_argv, socket_dir, worker_argv
 from commcp_runtime import keys
 from commcp_runtime.config import ModelConfig, RunConfig, to_overrides
 from commcp_runtime.errors import CommCPError
@@ -86,20 +86,7 @@ def worker_specs(cfg: RunConfig, hub: str, wait: str) -> list[ProcSpec]:
     for model in worker_models(cfg):
         for i in range(cfg.models.replicas):
             name = f"worker-{keys.model_chunk(model.name)}" + (f"-{i}" if cfg.models.replicas > 1 else "")
-            argv = module_argv(
-                "commcp_apps",
-                "worker",
-                "--model",
-                model.name,
-                "--backend",
-                model.backend,
-                "--replica",
-                f"{cfg.run}-{i}",
-                "--connect",
-                hub,
-                wait,
-                *(["--path", model.path] if model.path else []),
-            )
+            argv = worker_argv(model, f"{cfg.run}-{i}", "--connect", hub, wait)
             specs.append(ProcSpec(name, argv, restart=restart_policy(cfg, cfg.supervise.workers)))
     return specs
 

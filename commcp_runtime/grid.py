@@ -201,11 +201,3 @@ class GridSpec:
     def in_bounds_rc(self, cells: ArrayLike) -> BoolArray:
         """Per cell ``[..., (row, col)]``: whether it lies on the lattice."""
         return self.in_bounds_xy(np.asarray(cells)[..., ::-1])
-
-    def cell_of(self, x: float, y: float) -> tuple[int, int]:
-        """Image order, as :meth:`index_rc` (the sim's older name, kept for its callers)."""
-        return self.index_rc(x, y)
-
-    def centre_of(self, row: int, col: int) -> tuple[float, float]:
-        """Image order, as :meth:`centre_rc` (the sim's older name, kept for its callers)."""
-        return self.centre_rc(row, col)

@@ -34,7 +34,7 @@ def _cells(nav: NavGrid, points: list[tuple[float, float]], reachable: NDArray[n
 def distance_matrix(nav: NavGrid, start: tuple[float, float], points: list[tuple[float, float]]) -> NDArray[np.float64]:
     """Shortest-path metres between the start (index 0) and the points (1..n)."""
     reachable = nav.reachable_from(*start)
-    srow, scol = nav.spec.cell_of(*start) if nav.is_free(*start) else nav._nearest_cell(*start, reachable)
+    srow, scol = nav.spec.index_rc(*start) if nav.is_free(*start) else nav._nearest_cell(*start, reachable)
     cells = [srow * nav.spec.cols + scol, *_cells(nav, points, reachable)]
     dist = dijkstra(nav._graph, indices=cells)
     return np.asarray(dist[:, cells], dtype=np.float64)

@@ -9,7 +9,7 @@ from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from commcp_apps.launcher import ProcSpec, RestartPolicy, Supervisor, local_hub, module_argv
+from commcp_apps.launcher import ProcSpec, RestartPolicy, Supervisor, local_hub, worker_argv
 from commcp_runtime.config import ModelConfig, RunConfig
 from commcp_runtime.errors import CommCPError
 
@@ -47,18 +47,7 @@ def worker_specs(
                 *(arg for e in endpoints for arg in ("--connect", e)),
                 "--bus.connect_timeout_s=0",
             ]
-            argv = module_argv(
-                "commcp_apps",
-                "worker",
-                "--model",
-                model.name,
-                "--backend",
-                model.backend,
-                "--replica",
-                f"{tag}-{len(specs)}",
-                *bus,
-                *(["--path", model.path] if model.path else []),
-            )
+            argv = worker_argv(model, f"{tag}-{len(specs)}", *bus)
             specs.append(ProcSpec(f"worker-{len(specs)}", argv, restart=policy))
             endpoints.append(endpoint)
     return specs, tuple(endpoints)

@@ -119,8 +119,3 @@ def test_flat_indices_follow_an_xy_array() -> None:
 
 def test_whole_cells() -> None:
     assert [SPEC.whole_cells(m) for m in (0.0, -1.0, 0.1, 0.75, 1.0, 1.3)] == [0, 0, 1, 2, 2, 3]
-
-
-def test_older_image_order_names() -> None:
-    assert SPEC.cell_of(0.75, 2.25) == SPEC.index_rc(0.75, 2.25)
-    assert SPEC.centre_of(1, 4) == SPEC.centre_rc(1, 4) == SPEC.centre_xy(4, 1)

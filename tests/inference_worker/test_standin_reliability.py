@@ -54,7 +54,7 @@ def aimed_poses(
     poses = []
     for iid in sorted({i for q, _ in questions for i in q.evidence_ids}):
         x, y, _ = scene.object(iid).position
-        near = [nav.spec.centre_of(int(r), int(c)) for r, c in free]
+        near = [nav.spec.centre_rc(int(r), int(c)) for r, c in free]
         near = [p for p in near if 0.8 <= math.hypot(p[0] - x, p[1] - y) <= 5.0]
         for k in rng.permutation(len(near))[:per_object]:
             px, py = near[int(k)]
