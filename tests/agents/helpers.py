@@ -1,7 +1,16 @@
-"""Tiny episode specs for agent tests."""
+"""Tiny episode specs, and a brain asking a model client, for agent tests."""
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
+
+from agents.agent import AgentBrain
+from agents.communication import RelevanceJudge
+from agents.methods import METHODS
+from agents.vision import VisionModel
+from commcp_runtime.config import AgentConfig
 from commcp_runtime.schema import CameraSpec, EpisodeSpec, QuestionSpec, RobotSpec, TimeModel
 
 
@@ -33,4 +42,19 @@ def episode(run: str = "t") -> EpisodeSpec:
         questions=(question("q0", "r0"), question("q1", "r1", "tv")),
         time=TimeModel(mode="sim", speed=1.0, message_rate=1.0, t_max=750.0, step_length=3.0),
         camera=CameraSpec(width=64, height=48, hfov_deg=120.0, height_m=1.5, tilt_deg=-30.0, max_depth_m=10.0),
+    )
+
+
+def commcp_brain(client: Any, spec: EpisodeSpec | None = None, seed: int = 1) -> AgentBrain:
+    """r0's CommCP brain asking ``client`` (an inference client or a stand-in) for its prompts."""
+    return AgentBrain(
+        "r0",
+        spec or episode(),
+        AgentConfig(method="commcp"),
+        METHODS["commcp"],
+        VisionModel(client, seed),
+        RelevanceJudge(client, seed),
+        None,
+        np.random.default_rng(0),
+        use_tsdf=False,
     )

@@ -11,15 +11,10 @@ from typing import Any, cast
 
 import numpy as np
 
-from agents.agent import AgentBrain
-from agents.communication import RelevanceJudge
-from agents.methods import METHODS
-from agents.vision import VisionModel
-from commcp_runtime.config import AgentConfig
 from commcp_runtime.inference import ChatMessage
 from commcp_runtime.schema import ObjectInfo, Observation, Request
 
-from .helpers import episode
+from .helpers import commcp_brain, episode
 
 COLOUR, ROOM, STATE = "vermilion", "scullery seven", "closed"
 
@@ -79,18 +74,7 @@ def observation() -> Observation:
 def test_no_ground_truth_attribute_reaches_a_prompt() -> None:
     client = RecordingClient()
     spec = episode()
-    llm = cast(Any, client)
-    brain = AgentBrain(
-        "r0",
-        spec,
-        AgentConfig(),
-        METHODS["commcp"],
-        VisionModel(llm, seed=1),
-        RelevanceJudge(llm, seed=1),
-        None,
-        np.random.default_rng(0),
-        use_tsdf=False,
-    )
+    brain = commcp_brain(cast(Any, client), spec)
     brain.receive(
         [
             Request(

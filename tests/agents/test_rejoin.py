@@ -146,55 +146,44 @@ def test_waiting_for_publications_says_what_it_waits_for_and_gives_up_at_the_lim
     assert any("r0 waits for r1's seqs 1..3" in r.message for r in caplog.records)
 
 
+def recover_from(
+    endpoint: str, payloads: list[bytes], span: tuple[int, int], history: list[bytes] | None
+) -> list[bytes]:
+    """r1 recovers r0's publications ``span``: the sim's record holds ``payloads``; r0's own
+    ``history`` is absent (``None``) or answers with ``history`` whatever it is asked."""
+    from commcp_runtime import keys
+    from commcp_runtime.bus import Bus, BusConfig
+
+    async def record(_key: str, wanted: bytes) -> bytes:
+        first, last = (int(v) for v in wanted.decode().split(","))
+        return pack_history(payloads[first : last + 1])
+
+    async def own_history(_key: str, _wanted: bytes) -> bytes:
+        return pack_history(history or [])
+
+    async def main() -> list[bytes]:
+        async with await Bus.open(BusConfig(listen=(endpoint,))) as sim_bus:
+            sim_bus.queryable(keys.sim_history("t", "r0"), record)
+            if history is not None:
+                sim_bus.queryable(keys.robot_history("t", "r0"), own_history)
+            async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
+                await asyncio.sleep(0.3)
+                return await AgentProcess(RunConfig(run="t"), "r1", bus).recover("r0", *span)
+
+    return asyncio.run(main())
+
+
 def test_a_gone_partners_publications_come_from_the_sims_record(endpoint: str) -> None:
     """r0 finished and exited (no ``history`` queryable): r1, rejoining, gets r0's
     publications from the sim host's record instead."""
-    from commcp_runtime import keys
-    from commcp_runtime.bus import Bus, BusConfig
-
-    cfg = RunConfig(run="t")
     payloads = [message(s).to_bytes() for s in range(3)]
-
-    async def main() -> list[bytes]:
-        async with await Bus.open(BusConfig(listen=(endpoint,))) as sim_bus:
-
-            async def record(_key: str, span: bytes) -> bytes:
-                first, last = (int(v) for v in span.decode().split(","))
-                return pack_history(payloads[first : last + 1])
-
-            sim_bus.queryable(keys.sim_history("t", "r0"), record)
-            async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
-                await asyncio.sleep(0.3)
-                return await AgentProcess(cfg, "r1", bus).recover("r0", 1, 2)
-
-    assert asyncio.run(main()) == payloads[1:]
+    assert recover_from(endpoint, payloads, (1, 2), history=None) == payloads[1:]
 
 
 def test_a_restarted_partner_not_yet_rejoined_is_completed_from_the_sims_record(endpoint: str) -> None:
-    """r0 was restarted and waits for its rejoin reply: its ``history`` answers, but empty
-    (nothing restored yet). r1 must not wait for it (r0's rejoin waits for r0's step in
+    """r0 was restarted and waits for its rejoin reply: its ``history`` answers, but with
+    only what it has (seq 1). r1 must not wait for it (r0's rejoin waits for r0's step in
     flight, which may wait for r1): what the history lacks comes from the sim's record."""
-    from commcp_runtime import keys
-    from commcp_runtime.bus import Bus, BusConfig
-
-    cfg = RunConfig(run="t")
     payloads = [message(s).to_bytes() for s in range(4)]
-
-    async def main() -> list[bytes]:
-        async with await Bus.open(BusConfig(listen=(endpoint,))) as sim_bus:
-
-            async def record(_key: str, span: bytes) -> bytes:
-                first, last = (int(v) for v in span.decode().split(","))
-                return pack_history(payloads[first : last + 1])
-
-            async def restarted_history(_key: str, _span: bytes) -> bytes:
-                return pack_history(payloads[1:2])  # only what it has already: seq 1
-
-            sim_bus.queryable(keys.sim_history("t", "r0"), record)
-            sim_bus.queryable(keys.robot_history("t", "r0"), restarted_history)
-            async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
-                await asyncio.sleep(0.3)
-                return await AgentProcess(cfg, "r1", bus).recover("r0", 1, 3)
-
-    got = asyncio.run(main())
+    got = recover_from(endpoint, payloads, (1, 3), history=payloads[1:2])
     assert sorted(set(got)) == sorted(payloads[1:])

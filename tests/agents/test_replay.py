@@ -9,18 +9,13 @@ from collections.abc import AsyncIterator
 
 import numpy as np
 
-from agents.agent import AgentBrain
-from agents.communication import RelevanceJudge
-from agents.methods import METHODS
-from agents.vision import VisionModel
 from commcp_runtime.bus import Bus, BusConfig
-from commcp_runtime.config import AgentConfig
 from commcp_runtime.inference import InferenceClient
 from commcp_runtime.schema import EpisodeSpec, ObjectInfo, Observation
 from inference_worker.backends.oracle import OracleBackend
 from inference_worker.server import WorkerServer
 
-from .helpers import episode
+from .helpers import commcp_brain, episode
 
 H, W = 48, 64
 
@@ -92,17 +87,7 @@ def relive(endpoint: str, window: int, count: int = 12) -> tuple[object, ...]:
             async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
                 client = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=10)
                 await client.wait_ready(5)
-                brain = AgentBrain(
-                    "r0",
-                    counting_episode(),
-                    AgentConfig(method="commcp"),
-                    METHODS["commcp"],
-                    VisionModel(client, 1),
-                    RelevanceJudge(client, 1),
-                    None,
-                    np.random.default_rng(0),
-                    use_tsdf=False,
-                )
+                brain = commcp_brain(client, counting_episode())
                 assert await brain.replay(views(count), window=window) == count
                 values = brain.explorer.values.final(["q0"])
                 state = (

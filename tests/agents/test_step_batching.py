@@ -9,17 +9,13 @@ import numpy as np
 import pytest
 
 from agents.agent import AgentBrain
-from agents.communication import RelevanceJudge
-from agents.methods import METHODS
-from agents.vision import VisionModel
 from commcp_runtime.bus import Bus, BusConfig
-from commcp_runtime.config import AgentConfig
 from commcp_runtime.inference import InferenceClient
 from commcp_runtime.schema import ObjectInfo, Observation, Request
 from inference_worker.backends.oracle import OracleBackend
 from inference_worker.server import WorkerServer
 
-from .helpers import episode
+from .helpers import commcp_brain
 
 
 def visible_objects() -> tuple[ObjectInfo, ...]:
@@ -89,18 +85,7 @@ def counting(monkeypatch: pytest.MonkeyPatch) -> dict[str, int]:
 
 def brain_asked_about_q1(client: InferenceClient) -> AgentBrain:
     """r0's commcp brain that r1 has asked about q1 (the tv's colour)."""
-    cfg = AgentConfig(method="commcp")
-    brain = AgentBrain(
-        "r0",
-        episode(),
-        cfg,
-        METHODS["commcp"],
-        VisionModel(client, 1),
-        RelevanceJudge(client, 1),
-        None,
-        np.random.default_rng(0),
-        use_tsdf=False,
-    )
+    brain = commcp_brain(client)
     brain.receive(
         [
             Request(
