@@ -14,7 +14,7 @@ import pytest
 from tests.conftest import ROOT, Children
 
 
-def bench(children: Children, *args: str, timeout: float = 600) -> str:
+def bench(children: Children, *args: str, timeout: float = 1000) -> str:
     proc = children.start("-m", "commcp_apps", "eval", *args, env={"RERUN": "off"})
     try:
         out, err = proc.communicate(timeout=timeout)
@@ -26,8 +26,10 @@ def bench(children: Children, *args: str, timeout: float = 600) -> str:
 
 
 def quick_args(results: Path, data: Path, methods: str, jobs: int, *extra: str) -> list[str]:
-    """``eval run`` of the quick preset on one scene."""
-    limits = ["--jobs", str(jobs), "--data", str(data), "--timeout", "240"]
+    """``eval run`` of the quick preset on one scene. The per-episode wall-clock limit is
+    generous: a CommCP episode takes about 60 s alone, but over 240 s beside other work on
+    2 cores (it failed so once), and the limit is a safety net, not what is tested."""
+    limits = ["--jobs", str(jobs), "--data", str(data), "--timeout", "900"]
     return ["run", str(results), "--quick", "--scenes", "1", "--methods", methods, *limits, *extra]
 
 
@@ -43,7 +45,7 @@ def _check_records(results: Path, records: list[dict[str, Any]]) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(900)  # three benches and a report on 2 shared cores
+@pytest.mark.timeout(2400)  # three benches and a report on 2 shared cores
 def test_quick_bench_runs_resumes_and_reports(tmp_path: Path, children: Children) -> None:
     data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
     results = tmp_path / "results"
