@@ -93,6 +93,21 @@ BENCH = [
 ]
 
 
+def killed_after_it_stopped(log: str, rid: str) -> bool:
+    """Whether ``rid``'s last kill came after its robot had stopped (its work done, the
+    episode ending: the supervisor's restart is cancelled by the episode's stop)."""
+    stopped = log.find(f"{rid} stopped at ")
+    killed = log.rfind(f"[supervisor] {rid} exited with code -9")
+    return 0 <= stopped < killed
+
+
+def test_a_kill_after_the_robot_stopped_is_told_apart() -> None:
+    log = "[r1] 23:27:51 I r1 agent: r1 stopped at 200.0 s\n[supervisor] r1 exited with code -9; restarting\n"
+    assert killed_after_it_stopped(log, "r1")
+    early = "[supervisor] r1 exited with code -9; restarting\n[r1] 23:27:51 I r1 agent: r1 stopped at 200.0 s\n"
+    assert not killed_after_it_stopped(early, "r1") and not killed_after_it_stopped(log, "r0")
+
+
 def _records(results: Path) -> dict[str, dict[str, Any]]:
     out = {}
     for line in (results / "episodes.jsonl").read_text().splitlines():
@@ -141,8 +156,10 @@ def test_bench_survives_chaos_and_undisturbed_episodes_are_unchanged(tmp_path: P
     for run_id, record in disturbed.items():
         killed = set(record["chaos_kills"])
         rejoins = {r["rid"]: r["rejoins"] for r in record["result"]["robots"]}
+        log = (chaos / "logs" / f"{run_id}.log").read_text(errors="replace")
         for rid in killed:
-            assert record["restarts"].get(rid, 0) >= 1, (run_id, record["restarts"])
+            restarted = record["restarts"].get(rid, 0) >= 1
+            assert restarted or killed_after_it_stopped(log, rid), (run_id, record["restarts"])
         assert all(r["lost"] is False for r in record["result"]["robots"]), run_id
         if not killed:
             assert not any(rejoins.values())
