@@ -70,8 +70,9 @@ def _calibrate_flags(cal: argparse.ArgumentParser) -> None:
 
 def _eval_plan_flags(ev: argparse.ArgumentParser) -> None:
     """What to run: the action, where the results go, the methods, scenes and seeds."""
-    ev.add_argument("action", choices=("run", "report"))
-    ev.add_argument("results", nargs="?", default="results/bench")
+    ev.add_argument("action", choices=("run", "report", "merge"))
+    ev.add_argument("results", nargs="?", default="results/bench", help="results directory (merge: the target)")
+    ev.add_argument("shards", nargs="*", metavar="SHARD_DIR", help="merge: the shards' results directories")
     ev.add_argument(
         "--methods", help="comma-separated methods (default: all six; commcp,no-cp,com-control with --sweep)"
     )
@@ -88,6 +89,19 @@ def _eval_run_flags(ev: argparse.ArgumentParser) -> None:
     ev.add_argument("--timeout", type=float, default=300.0, help="hard per-episode wall-clock limit (s)")
     ev.add_argument("--jobs", type=int, default=2)
     ev.add_argument("--quick", action="store_true", help="3 scenes, 1 seed (smoke preset)")
+    ev.add_argument(
+        "--workers",
+        action="append",
+        metavar="ENDPOINT",
+        help="use the inference workers reachable at this Zenoh endpoint (e.g. a router, tcp/HOST:7447; "
+        "repeatable) instead of starting them; the shards of a multi-machine bench share them so",
+    )
+    ev.add_argument(
+        "--shard",
+        metavar="K/N",
+        help="run only shard K (0-based) of N: a disjoint, deterministic share of the plan, into its own "
+        "results directory; join the shards with `eval merge OUT SHARD_DIR...`",
+    )
     ev.add_argument(
         "--sweep",
         choices=tuple(SWEEPS),

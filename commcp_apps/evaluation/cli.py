@@ -13,7 +13,9 @@ from agents.methods import METHODS
 from commcp_apps.evaluation.chaos import ChaosMonkey, parse_targets
 from commcp_apps.evaluation.plan import DEFAULT_SEEDS, QUICK_SCENES, Episode, PlanSpec, build_plan, parse_methods
 from commcp_apps.evaluation.prefork import Prefork
+from commcp_apps.evaluation.records import RECORDS_FILE
 from commcp_apps.evaluation.runner import BenchOptions, run_bench
+from commcp_apps.evaluation.shards import Shard, merge, write_manifest
 from commcp_apps.evaluation.sweep import SWEEP_METHODS, check_levels, run_levels, shared_file_note, sweep_levels
 from commcp_apps.up import SMALL_PROCESS_ENV
 from commcp_runtime.config import RunConfig, load_config
@@ -66,9 +68,24 @@ def run_main(args: argparse.Namespace, overrides: list[str]) -> int:
         raise CommCPError("bench sets the run id and seed per episode and takes overrides, not --seed/--run/--config")
     if args.jobs < 1 or args.timeout <= 0:
         raise CommCPError("--jobs must be >= 1 and --timeout > 0")
+    if args.shards:
+        raise CommCPError(f"eval run takes one results directory, got also {' '.join(args.shards)}")
     if args.sweep:
         return sweep_main(args, overrides)
-    return run_plan(build_plan(plan_spec(args, overrides)), results_dir(args), args, overrides, new_prefork(args))
+    out = results_dir(args)
+    plan = sharded(build_plan(plan_spec(args, overrides)), out, args)
+    return run_plan(plan, out, args, overrides, new_prefork(args))
+
+
+def sharded(plan: list[Episode], out: Path, args: argparse.Namespace) -> list[Episode]:
+    """``--shard K/N``: this machine's share of the plan (``shard.json`` in ``out`` says which)."""
+    if not args.shard:
+        return plan
+    shard = Shard.parse(args.shard)
+    write_manifest(out, shard, plan)
+    mine = shard.select(plan)
+    print(f"[bench] shard {shard.index}/{shard.count}: {len(mine)} of the plan's {len(plan)} episodes", flush=True)
+    return mine
 
 
 def new_prefork(args: argparse.Namespace) -> Prefork | None:
@@ -88,7 +105,10 @@ def run_plan(
     )
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     log_command(out)
-    opts = BenchOptions(out, args.jobs, args.timeout, prefork, chaos=chaos)
+    workers = tuple(e for item in (args.workers or ()) for e in item.split(",") if e)
+    if workers:
+        print(f"[bench] using the inference workers at {', '.join(workers)} (none started here)", flush=True)
+    opts = BenchOptions(out, args.jobs, args.timeout, prefork, chaos=chaos, worker_endpoints=workers)
     return asyncio.run(run_bench(plan, opts, cfg.models.replicas))
 
 
@@ -131,7 +151,7 @@ def sweep_main(args: argparse.Namespace, overrides: list[str]) -> int:
     out = results_dir(args)
     levels = sweep_levels(args.sweep, out, overrides)
     check_levels(levels, method_list(args), Path(args.data))
-    plans = [build_plan(plan_spec(args, list(level.overrides))) for level in levels]
+    plans = [sharded(build_plan(plan_spec(args, list(level.overrides))), level.results_dir, args) for level in levels]
     note = shared_file_note(overrides)
     if note:
         print(note, flush=True)
@@ -148,18 +168,35 @@ def sweep_main(args: argparse.Namespace, overrides: list[str]) -> int:
 
 
 def report_main(args: argparse.Namespace, overrides: list[str]) -> int:
-    from commcp_apps.evaluation.report import write_report
+    if overrides or args.shards:
+        raise CommCPError(f"eval report takes one results directory and no overrides, got {overrides + args.shards}")
+    out = results_dir(args)
+    if not out.is_dir():
+        raise CommCPError(f"{out}: no such results directory")
+    from commcp_apps.evaluation.report import write_report  # matplotlib: only once the input is good
     from commcp_apps.evaluation.sweep_report import is_sweep, write_sweep_report
 
-    if overrides:
-        raise CommCPError(f"bench report takes no config overrides, got {overrides}")
-    out = results_dir(args)
-    path = write_sweep_report(out) if is_sweep(out) else write_report(out)
+    sweep = is_sweep(out)
+    if not sweep and not (out / RECORDS_FILE).is_file():
+        raise CommCPError(f"{out}: no {RECORDS_FILE} (run `commcp eval run {out}` first, or merge shards into it)")
+    path = write_sweep_report(out) if sweep else write_report(out)
     print(f"[bench] report written to {path}")
     return 0
 
 
+def merge_main(args: argparse.Namespace, overrides: list[str]) -> int:
+    if overrides or not args.shards:
+        raise CommCPError("usage: commcp eval merge OUT SHARD_DIR [SHARD_DIR ...] (no overrides)")
+    out = results_dir(args)
+    summary = merge(out, [Path(p) for p in args.shards])
+    print(summary.line(out), flush=True)
+    print(f"[bench] next: commcp eval report {out}", flush=True)
+    return 0 if not summary.missing else 1
+
+
 def main(args: argparse.Namespace, overrides: list[str]) -> int:
+    if args.action == "merge":
+        return merge_main(args, overrides)
     if args.action == "run":
         return run_main(args, overrides)
     if args.action == "report":

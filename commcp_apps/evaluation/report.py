@@ -311,7 +311,8 @@ def main_section(
 
 
 def write_report(results_dir: Path) -> Path:
-    latest = list(RecordFile(results_dir / RECORDS_FILE).latest().values())
+    # In run-id order: the report is the same whatever order the episodes finished in.
+    latest = sorted(RecordFile(results_dir / RECORDS_FILE).latest().values(), key=lambda r: r.run_id)
     ok, other_overrides = a.one_override_set(succeeded(latest))
     groups = a.main_setting(ok)
     backend = ", ".join(m.backends(ok)) or "none"

@@ -28,7 +28,7 @@ from commcp_apps.evaluation.plan import Episode
 from commcp_apps.evaluation.prefork import Prefork
 from commcp_apps.evaluation.progress import Progress
 from commcp_apps.evaluation.records import OK, RECORDS_FILE, EpisodeRecord, RecordFile, make_record
-from commcp_apps.evaluation.workers import SharedWorkers, shared_models
+from commcp_apps.evaluation.workers import ExternalWorkers, SharedWorkers, shared_models
 from commcp_apps.launcher import Supervisor, local_hub, socket_dir
 from commcp_runtime.errors import CommCPError
 
@@ -43,6 +43,7 @@ class BenchOptions:
     prefork: Prefork | None = None  # None: every episode process is a fresh interpreter
     sockets: Path = Path("/tmp")  # where episode hubs (Unix sockets) live; set by run_bench
     chaos: ChaosMonkey | None = None  # fault injection (--chaos-every)
+    worker_endpoints: tuple[str, ...] = ()  # --workers: use these, start none
 
 
 async def run_episode(
@@ -147,7 +148,7 @@ class Scheduler:
     opts: BenchOptions
     records: RecordFile
     progress: Progress
-    workers: SharedWorkers
+    workers: SharedWorkers | ExternalWorkers
     cleanup: set[asyncio.Task[None]] = field(default_factory=set)
 
     async def lane(self) -> None:
@@ -196,7 +197,12 @@ async def run_bench(plan: list[Episode], opts: BenchOptions, replicas: int) -> i
         with socket_dir() as sockets:
             log_path = opts.results_dir / "logs" / "workers.log"
             policy = restart_policy(first, first.supervise.workers)
-            async with SharedWorkers(models, replicas, log_path, sockets, policy) as workers:
+            pool = (
+                ExternalWorkers(opts.worker_endpoints)
+                if opts.worker_endpoints
+                else SharedWorkers(models, replicas, log_path, sockets, policy)
+            )
+            async with pool as workers:
                 sched = Scheduler(todo, dataclasses.replace(opts, sockets=sockets), records, progress, workers)
                 if opts.chaos is not None:
                     opts.chaos.workers = workers.group

@@ -97,3 +97,23 @@ class SharedWorkers:
         if self.group is not None:
             await self.group.stop()
         self._stack.close()
+
+
+@dataclass
+class ExternalWorkers:
+    """Workers someone else runs (``eval run --workers ENDPOINT``: e.g. a GPU host's replicas
+    reached through a Zenoh router), shared by the shards of a bench on many machines. The
+    episodes' agents connect to ``endpoints`` and wait for a live replica as usual
+    (``models.*.replica_wait_s``); nothing is started or stopped here."""
+
+    endpoints: tuple[str, ...]
+    group: Supervisor | None = None
+
+    async def __aenter__(self) -> ExternalWorkers:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        return None
+
+    def failed(self) -> str:
+        return ""
