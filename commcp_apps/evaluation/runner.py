@@ -29,7 +29,8 @@ from commcp_apps.evaluation.prefork import Prefork
 from commcp_apps.evaluation.progress import Progress
 from commcp_apps.evaluation.records import OK, RECORDS_FILE, EpisodeRecord, RecordFile, make_record
 from commcp_apps.evaluation.workers import ExternalWorkers, SharedWorkers, shared_models
-from commcp_apps.launcher import Supervisor, local_hub, socket_dir
+from commcp_apps.launcher import RestartPolicy, Supervisor, local_hub, socket_dir
+from commcp_runtime.config import ModelConfig
 from commcp_runtime.errors import CommCPError
 
 _HUBS = itertools.count()
@@ -195,14 +196,8 @@ async def run_bench(plan: list[Episode], opts: BenchOptions, replicas: int) -> i
         loop.add_signal_handler(signum, stop.set)
     try:
         with socket_dir() as sockets:
-            log_path = opts.results_dir / "logs" / "workers.log"
             policy = restart_policy(first, first.supervise.workers)
-            pool = (
-                ExternalWorkers(opts.worker_endpoints)
-                if opts.worker_endpoints
-                else SharedWorkers(models, replicas, log_path, sockets, policy)
-            )
-            async with pool as workers:
+            async with _worker_pool(opts, models, replicas, sockets, policy) as workers:
                 sched = Scheduler(todo, dataclasses.replace(opts, sockets=sockets), records, progress, workers)
                 if opts.chaos is not None:
                     opts.chaos.workers = workers.group
@@ -217,6 +212,15 @@ async def run_bench(plan: list[Episode], opts: BenchOptions, replicas: int) -> i
         progress.stream.write("[bench] interrupted; every process stopped, unfinished episodes not recorded\n")
         return 130
     return 1 if progress.failed else 0
+
+
+def _worker_pool(
+    opts: BenchOptions, models: list[ModelConfig], replicas: int, sockets: Path, policy: RestartPolicy
+) -> SharedWorkers | ExternalWorkers:
+    """The workers this bench starts, or (``--workers``) the ones it is given."""
+    if opts.worker_endpoints:
+        return ExternalWorkers(opts.worker_endpoints)
+    return SharedWorkers(models, replicas, opts.results_dir / "logs" / "workers.log", sockets, policy)
 
 
 async def _until_done_or_stopped(sched: Scheduler, jobs: int, stop: asyncio.Event) -> bool:
