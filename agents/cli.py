@@ -11,4 +11,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", required=True, metavar="RID", help="robot id, e.g. r0")
 
 
-COMMAND = Command("agent", "run one robot's agent process", "agents.process:main", add_arguments)
+# The sections an agent reads (listed key by key in its --help).
+SECTIONS = ("agent", "time", "models", "conformal", "rerun", "bus")
+COMMAND = Command("agent", "run one robot's agent process", "agents.process:main", add_arguments, sections=SECTIONS)

@@ -68,6 +68,10 @@ def _calibrate_flags(cal: argparse.ArgumentParser) -> None:
     cal.add_argument("--max-pairs", type=int, default=0, help="cap the number of calibration pairs (0: all)")
 
 
+def _config_flags(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("action", choices=("show",), help="show: print the effective configuration as TOML")
+
+
 def _eval_plan_flags(ev: argparse.ArgumentParser) -> None:
     """What to run: the action, where the results go, the methods, scenes and seeds."""
     ev.add_argument("action", choices=("run", "report", "merge"))
@@ -76,8 +80,8 @@ def _eval_plan_flags(ev: argparse.ArgumentParser) -> None:
     ev.add_argument(
         "--methods", help="comma-separated methods (default: all six; commcp,no-cp,com-control with --sweep)"
     )
-    ev.add_argument("--split", default="test")
-    ev.add_argument("--robots", type=int, default=2)
+    ev.add_argument("--split", default="test", help="benchmark split: test or calibration (default test)")
+    ev.add_argument("--robots", type=int, default=2, help="robots per episode (default 2)")
     ev.add_argument("--out", help="results directory (same as the positional RESULTS)")
     ev.add_argument("--seeds", type=int, help="seeds per (method, scene) (default 3; 1 with --quick)")
     ev.add_argument("--scenes", type=int, help="first N scenes of the split (default all; 3 with --quick)")
@@ -87,10 +91,10 @@ def _eval_plan_flags(ev: argparse.ArgumentParser) -> None:
 def _eval_run_flags(ev: argparse.ArgumentParser) -> None:
     """How it runs: limits, parallelism, the smoke preset, a sweep over levels."""
     ev.add_argument("--timeout", type=float, default=300.0, help="hard per-episode wall-clock limit (s)")
-    ev.add_argument("--jobs", type=int, default=2)
+    ev.add_argument("--jobs", type=int, default=2, help="episodes run side by side (default 2)")
     ev.add_argument("--quick", action="store_true", help="3 scenes, 1 seed (smoke preset)")
     ev.add_argument(
-        "--workers",
+        "--worker-connect",
         action="append",
         metavar="ENDPOINT",
         help="use the inference workers reachable at this Zenoh endpoint (e.g. a router, tcp/HOST:7447; "
@@ -164,6 +168,12 @@ COMMANDS: tuple[Command, ...] = (
     ),
     Command(
         "up", "start every process of one run locally and supervise them", "commcp_apps.up:main", _up_flags, bus=False
+    ),
+    Command(
+        "config",
+        "print the effective configuration (defaults, --config FILE, overrides) as TOML",
+        "commcp_apps.config_show:main",
+        _config_flags,
     ),
     Command(
         "demo",

@@ -36,6 +36,9 @@ class Command:
     bus: bool = True  # takes --connect / --listen / --mode
     common: bool = True  # takes --config / --run / --seed / --log-level
     aliases: tuple[str, ...] = field(default=())  # deprecated names, each said so when used
+    # The config sections the command reads, listed key by key in its --help (None: all;
+    # () lists none: a command that takes no configuration).
+    sections: tuple[str, ...] | None = None
 
     def load(self) -> Main:
         module, _, func = self.entry.partition(":")
@@ -68,11 +71,25 @@ def build_parser(commands: Sequence[Command], prog: str, description: str) -> ar
     parser = argparse.ArgumentParser(prog=prog, description=description, epilog=OVERRIDE_HELP)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in commands:
-        child = sub.add_parser(command.name, help=command.help, description=command.help, epilog=OVERRIDE_HELP)
+        child = sub.add_parser(
+            command.name,
+            help=command.help,
+            description=command.help,
+            epilog=_epilog(command),
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
         if command.common:
             add_common(child, command.bus)
         command.add_arguments(child)
     return parser
+
+
+def _epilog(command: Command) -> str:
+    if not command.common or command.sections == ():
+        return ""
+    from commcp_runtime.config_help import keys_epilog
+
+    return keys_epilog(command.sections)
 
 
 def config_from_args(args: argparse.Namespace, overrides: Sequence[str]) -> RunConfig:

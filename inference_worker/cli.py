@@ -24,4 +24,5 @@ COMMAND = Command(
     "run an inference worker replica (LLM / VLM token probabilities)",
     "inference_worker.server:main",
     add_arguments,
+    sections=("bus",),  # the model comes from the flags above
 )

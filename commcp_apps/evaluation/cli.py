@@ -105,7 +105,7 @@ def run_plan(
     )
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     log_command(out)
-    workers = tuple(e for item in (args.workers or ()) for e in item.split(",") if e)
+    workers = tuple(e for item in (args.worker_connect or ()) for e in item.split(",") if e)
     if workers:
         print(f"[bench] using the inference workers at {', '.join(workers)} (none started here)", flush=True)
     opts = BenchOptions(out, args.jobs, args.timeout, prefork, chaos=chaos, worker_endpoints=workers)

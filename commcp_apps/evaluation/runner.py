@@ -44,7 +44,7 @@ class BenchOptions:
     prefork: Prefork | None = None  # None: every episode process is a fresh interpreter
     sockets: Path = Path("/tmp")  # where episode hubs (Unix sockets) live; set by run_bench
     chaos: ChaosMonkey | None = None  # fault injection (--chaos-every)
-    worker_endpoints: tuple[str, ...] = ()  # --workers: use these, start none
+    worker_endpoints: tuple[str, ...] = ()  # --worker-connect: use these, start none
 
 
 async def run_episode(
@@ -217,7 +217,7 @@ async def run_bench(plan: list[Episode], opts: BenchOptions, replicas: int) -> i
 def _worker_pool(
     opts: BenchOptions, models: list[ModelConfig], replicas: int, sockets: Path, policy: RestartPolicy
 ) -> SharedWorkers | ExternalWorkers:
-    """The workers this bench starts, or (``--workers``) the ones it is given."""
+    """The workers this bench starts, or (``--worker-connect``) the ones it is given."""
     if opts.worker_endpoints:
         return ExternalWorkers(opts.worker_endpoints)
     return SharedWorkers(models, replicas, opts.results_dir / "logs" / "workers.log", sockets, policy)

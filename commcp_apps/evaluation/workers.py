@@ -101,7 +101,7 @@ class SharedWorkers:
 
 @dataclass
 class ExternalWorkers:
-    """Workers someone else runs (``eval run --workers ENDPOINT``: e.g. a GPU host's replicas
+    """Workers someone else runs (``eval run --worker-connect ENDPOINT``: e.g. a GPU host's replicas
     reached through a Zenoh router), shared by the shards of a bench on many machines. The
     episodes' agents connect to ``endpoints`` and wait for a live replica as usual
     (``models.*.replica_wait_s``); nothing is started or stopped here."""

@@ -122,14 +122,14 @@ def test_two_merged_shards_report_what_one_unsharded_run_reports(tmp_path: Path,
 @pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_a_shard_uses_workers_someone_else_runs(tmp_path: Path, children: Children, endpoint: str) -> None:
-    """``--workers ENDPOINT``: the bench starts no worker and its episodes use the given one."""
+    """``--worker-connect ENDPOINT``: the bench starts no worker and its episodes use the given one."""
     data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
     worker = children.start(
         "-m", "commcp_apps", "worker", "--model", "oracle", "--backend", "oracle", "--listen", endpoint
     )
     out = tmp_path / "shard"
     args = ["--scenes", "1", "--seeds", "1", "--methods", "mmfbe", "--data", str(data), "--timeout", "600"]
-    text = bench(children, "run", str(out), *args, "--workers", endpoint, "--shard", "0/1")
+    text = bench(children, "run", str(out), *args, "--worker-connect", endpoint, "--shard", "0/1")
     assert f"using the inference workers at {endpoint}" in text
     [record] = RecordFile(out / RECORDS_FILE).latest().values()
     assert record.succeeded, record.error
