@@ -75,25 +75,36 @@ def sr_curve(results: Sequence[ResultSummary], taus: Sequence[float] = DEFAULT_T
     return [statistics.fmean(sr_at(r, t) for r in results) for t in taus]
 
 
+Z95 = 1.959964  # two-sided 95 % normal quantile
+
+
 @dataclass(frozen=True)
 class Band:
+    """A mean curve and its 95 % confidence band (mean ± 1.96 standard errors)."""
+
     mean: list[float]
     low: list[float]
     high: list[float]
 
 
 def sr_band(records: Sequence[EpisodeRecord], taus: Sequence[float] = DEFAULT_TAUS) -> Band:
-    """The mean curve over all episodes and the min..max of the per-seed mean curves."""
-    by_seed = group(records, seed_of)
-    per_seed = [sr_curve([r.summary for r in recs], taus) for recs in by_seed.values()]
-    mean = sr_curve([r.summary for r in records], taus)
-    if not per_seed:
+    """The mean SR(τ) over episodes and its 95 % confidence band: ± 1.96 standard errors of
+    the mean over the episodes at each τ (no band for a single episode)."""
+    results = [r.summary for r in records]
+    mean = sr_curve(results, taus)
+    if len(results) < 2:
         return Band(mean, mean, mean)
-    return Band(
-        mean,
-        [min(c[i] for c in per_seed) for i in range(len(taus))],
-        [max(c[i] for c in per_seed) for i in range(len(taus))],
-    )
+    half = [Z95 * statistics.stdev(sr_at(r, t) for r in results) / math.sqrt(len(results)) for t in taus]
+    pairs = list(zip(mean, half, strict=True))
+    return Band(mean, [x - h for x, h in pairs], [x + h for x, h in pairs])
+
+
+def mean_se(values: Sequence[float]) -> tuple[float, float]:
+    """Mean and standard error of the mean (nan for fewer than two values)."""
+    if not values:
+        return math.nan, math.nan
+    se = statistics.stdev(values) / math.sqrt(len(values)) if len(values) > 1 else math.nan
+    return statistics.fmean(values), se
 
 
 def group(records: Iterable[EpisodeRecord], key: Callable[[EpisodeRecord], Any]) -> dict[Any, list[EpisodeRecord]]:
@@ -142,17 +153,15 @@ def pair_key(rec: EpisodeRecord) -> tuple[str, int]:
     return scene_of(rec), seed_of(rec)
 
 
-def ntc_advantage(
-    method_recs: Sequence[EpisodeRecord], base_recs: Sequence[EpisodeRecord]
-) -> dict[str, tuple[float, int]]:
-    """Per size bucket: (mean paired NTC(base) − NTC(method), number of pairs)."""
+def ntc_advantage(method_recs: Sequence[EpisodeRecord], base_recs: Sequence[EpisodeRecord]) -> dict[str, Paired]:
+    """Per size bucket: the paired NTC(base) − NTC(method), mean ± standard error over pairs."""
     base = {pair_key(r): r.summary.ntc for r in base_recs}
     diffs: dict[str, list[float]] = defaultdict(list)
     for rec in method_recs:
         key = pair_key(rec)
         if key in base:
             diffs[bucket_of(rec.summary.area_m2)].append(base[key] - rec.summary.ntc)
-    return {name: (statistics.fmean(diffs[name]), len(diffs[name])) for name, _, _ in BUCKETS if diffs.get(name)}
+    return {name: Paired(*mean_se(diffs[name]), len(diffs[name])) for name, _, _ in BUCKETS if diffs.get(name)}
 
 
 def ntc_of(rec: EpisodeRecord) -> float:
@@ -178,10 +187,7 @@ def paired_difference(
     """``value(a) − value(b)`` over the (scene, seed) pairs both groups ran: mean ± standard error."""
     base = {pair_key(r): value(r) for r in b_recs}
     diffs = [value(r) - base[pair_key(r)] for r in a_recs if pair_key(r) in base]
-    if not diffs:
-        return Paired(math.nan, math.nan, 0)
-    se = statistics.stdev(diffs) / math.sqrt(len(diffs)) if len(diffs) > 1 else math.nan
-    return Paired(statistics.fmean(diffs), se, len(diffs))
+    return Paired(*mean_se(diffs), len(diffs))
 
 
 def common_pairs(groups: Iterable[Sequence[EpisodeRecord]]) -> set[tuple[str, int]]:

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -15,41 +17,91 @@ from matplotlib.axes import Axes
 from commcp_apps.evaluation.metrics import DEFAULT_TAUS, Band
 from commcp_apps.evaluation.reliability import Reliability
 
-COLOURS = {
-    "commcp": "tab:red",
-    "no-cp": "tab:orange",
-    "com-control": "tab:purple",
-    "no-answer-sharing": "tab:brown",
-    "mmeuc": "tab:blue",
-    "mmfbe": "tab:green",
-    "oracle-tour": "black",
+# Okabe & Ito's colour-blind-safe palette, and one marker per series so that the lines
+# stay apart in grey-scale too.
+SAFE_COLOURS = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#D55E00", "#56B4E9", "#F0E442", "#000000")
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+
+# Okabe & Ito's colour-blind-safe palette, one line style (and marker) per method, so the
+# curves stay apart in grey-scale too; the oracle tour is a thin black dotted bound.
+STYLES: dict[str, tuple[str, str, str]] = {  # method: (colour, line style, marker)
+    "commcp": ("#D55E00", "-", "o"),
+    "no-cp": ("#E69F00", "--", "s"),
+    "com-control": ("#CC79A7", "-.", "^"),
+    "no-answer-sharing": ("#56B4E9", (0, (1, 1)), "D"),  # type: ignore[dict-item]
+    "mmeuc": ("#0072B2", (0, (5, 1, 1, 1, 1, 1)), "v"),  # type: ignore[dict-item]
+    "mmfbe": ("#009E73", (0, (8, 2)), "P"),  # type: ignore[dict-item]
+    "oracle-tour": ("#000000", ":", "x"),
 }
+COLOURS = {name: style[0] for name, style in STYLES.items()}
+TOUR = "oracle-tour"
 
 
-def _axes_sr(ax: Axes, bands: dict[str, Band], title: str, xmax: float) -> None:
-    for name, band in bands.items():
-        colour = COLOURS.get(name)
-        style = "--" if name == "oracle-tour" else "-"
-        ax.plot(DEFAULT_TAUS, band.mean, style, color=colour, label=name, linewidth=1.6)
+def _style(name: str, k: int) -> tuple[str, Any, str]:
+    if name in STYLES:
+        return STYLES[name]
+    return SAFE_COLOURS[k % len(SAFE_COLOURS)], "-", MARKERS[k % len(MARKERS)]
+
+
+@dataclass(frozen=True)
+class Panel:
+    """One SR-versus-NTC axes: its curves, the NTC range shown and whether the SR axis is
+    fitted to the methods' curves (the oracle tour may then run off the top, and says so)."""
+
+    title: str
+    bands: dict[str, Band]
+    xmax: float = 1.0
+    fit_y: bool = False
+
+
+def _y_range(panel: Panel) -> tuple[float, float]:
+    if not panel.fit_y:
+        return 0.0, 1.02
+    shown = [i for i, t in enumerate(DEFAULT_TAUS) if t <= panel.xmax]
+    lows = [b.low[i] for n, b in panel.bands.items() if n != TOUR for i in shown]
+    highs = [b.high[i] for n, b in panel.bands.items() if n != TOUR for i in shown]
+    if not lows:
+        return 0.0, 1.02
+    pad = 0.05 * max(max(highs) - min(lows), 0.05)
+    return max(0.0, min(lows) - pad), min(1.02, max(highs) + pad)
+
+
+def _axes_sr(ax: Axes, panel: Panel) -> None:
+    for k, (name, band) in enumerate(panel.bands.items()):
+        colour, style, _ = _style(name, k)
+        width = 1.2 if name == TOUR else 1.7
+        ax.plot(DEFAULT_TAUS, band.mean, linestyle=style, color=colour, label=name, linewidth=width)
         if band.low != band.high:
-            ax.fill_between(DEFAULT_TAUS, band.low, band.high, color=colour, alpha=0.18, linewidth=0)
-    ax.set_xlim(0.0, xmax)
-    ax.set_ylim(0.0, 1.02)
+            ax.fill_between(DEFAULT_TAUS, band.low, band.high, color=colour, alpha=0.15, linewidth=0)
+    low, high = _y_range(panel)
+    tour = panel.bands.get(TOUR)
+    if tour is not None and max(tour.mean) > high:
+        reach = next(t for t, v in zip(DEFAULT_TAUS, tour.mean, strict=True) if v > high)
+        ax.annotate(
+            f"oracle tour: above the axis from NTC {reach:.2f}",
+            (0.98, 0.97),
+            xycoords="axes fraction",
+            ha="right",
+            va="top",
+            fontsize=7.5,
+        )
+    ax.set_xlim(0.0, panel.xmax)
+    ax.set_ylim(low, high)
     ax.set_xlabel("NTC (time / T_max)")
     ax.set_ylabel("SR (correct answers by then)")
-    ax.set_title(title, fontsize=10)
+    ax.set_title(panel.title, fontsize=10)
     ax.grid(alpha=0.3)
 
 
-def sr_panels(panels: Sequence[tuple[str, dict[str, Band], float]], backend: str, path: Path) -> Path:
-    """One SR-versus-NTC axes per panel ``(title, bands, NTC axis limit)``."""
+def sr_panels(panels: Sequence[Panel], backend: str, path: Path) -> Path:
+    """The panels side by side, one legend beside the last (never over a curve)."""
     if not panels:
         return path
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.0 * len(panels), 4.2), squeeze=False)
-    for ax, (title, bands, xmax) in zip(axes[0], panels, strict=True):
-        _axes_sr(ax, bands, title, xmax)
-    axes[0][0].legend(fontsize=8, loc="lower right")
-    title = f"SR vs NTC (band: min..max over seeds) — backend: {backend}"
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels) + 1.8, 4.2), squeeze=False)
+    for ax, panel in zip(axes[0], panels, strict=True):
+        _axes_sr(ax, panel)
+    axes[0][-1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    title = f"SR vs NTC (band: 95 % confidence interval of the mean over episodes) — backend: {backend}"
     if len(panels) == 1:  # one panel is too narrow for the title on one line
         title = title.replace(" — ", "\n")
     fig.suptitle(title, fontsize=10)
@@ -59,20 +111,35 @@ def sr_panels(panels: Sequence[tuple[str, dict[str, Band], float]], backend: str
     return path
 
 
-def bars(groups: dict[str, dict[str, float]], ylabel: str, title: str, backend: str, path: Path) -> Path:
-    """Grouped bars: ``groups[x_label][series] = value``."""
+def bars(groups: dict[str, dict[str, tuple[float, float]]], ylabel: str, title: str, backend: str, path: Path) -> Path:
+    """Grouped bars with ±1 SE error bars: ``groups[x_label][series] = (mean, se)``."""
     labels = list(groups)
     present = {s for g in groups.values() for s in g}
-    series = [s for s in COLOURS if s in present] + sorted(present - set(COLOURS))
+    series = [s for s in STYLES if s in present] + sorted(present - set(STYLES))
     width = 0.8 / max(1, len(series))
     fig, ax = plt.subplots(figsize=(max(5.0, 1.2 * len(labels) + 2) + 1.6, 4.0))
+    hatches = ("", "//", "..", "xx", "\\\\", "++", "oo", "--")
     for k, name in enumerate(series):
         xs = [i + (k - (len(series) - 1) / 2) * width for i in range(len(labels))]
-        ax.bar(xs, [groups[label].get(name, 0.0) for label in labels], width, label=name, color=COLOURS.get(name))
+        values = [groups[label].get(name, (0.0, math.nan)) for label in labels]
+        errs = [0.0 if math.isnan(se) else se for _, se in values]
+        ax.bar(
+            xs,
+            [v for v, _ in values],
+            width,
+            yerr=errs,
+            capsize=3,
+            label=name,
+            color=_style(name, k)[0],
+            hatch=hatches[k % len(hatches)],
+            edgecolor="white",
+            linewidth=0.3,
+            error_kw={"elinewidth": 1.0},
+        )
     ax.set_xticks(range(len(labels)), labels)
     ax.set_ylabel(ylabel)
     ax.axhline(0.0, color="grey", linewidth=0.8)
-    ax.set_title(f"{title}\nbackend: {backend}", fontsize=10)
+    ax.set_title(f"{title}\nbars: mean ± 1 SE over the pairs — backend: {backend}", fontsize=10)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, never over them
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
@@ -82,28 +149,35 @@ def bars(groups: dict[str, dict[str, float]], ylabel: str, title: str, backend: 
 
 
 def lines(
-    xs: Sequence[float], series: dict[str, list[float]], xlabel: str, ylabel: str, title: str, backend: str, path: Path
+    xs: Sequence[float],
+    series: dict[str, list[tuple[float, float]]],
+    xlabel: str,
+    ylabel: str,
+    title: str,
+    backend: str,
+    path: Path,
 ) -> Path:
-    fig, ax = plt.subplots(figsize=(5.5, 4.0))
-    for name, ys in series.items():
-        ax.plot(xs, ys, "o-", color=COLOURS.get(name), label=name)
+    """One line per series through ``(mean, se)`` points with ±1 SE error bars."""
+    fig, ax = plt.subplots(figsize=(6.8, 4.0))
+    shift = 1.0 + 0.015 * (len(series) - 1)  # multiplicative offsets on the log axis keep bars apart
+    for k, (name, points) in enumerate(series.items()):
+        colour, style, marker = _style(name, k)
+        at = [x * shift ** (k - (len(series) - 1) / 2) for x in xs]
+        errs = [0.0 if math.isnan(se) else se for _, se in points]
+        ax.errorbar(
+            at, [v for v, _ in points], yerr=errs, color=colour, linestyle=style, marker=marker, capsize=3, label=name
+        )
     ax.set_xscale("log", base=2)
     ax.set_xticks(list(xs), [f"{x:g}" for x in xs])
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(f"{title}\nbackend: {backend}", fontsize=10)
-    ax.legend(fontsize=8)
+    ax.set_title(f"{title}\nerror bars: ± 1 SE over episodes — backend: {backend}", fontsize=10)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
-
-
-# Okabe & Ito's colour-blind-safe palette, and one marker per series so that the lines
-# stay apart in grey-scale too.
-SAFE_COLOURS = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#D55E00", "#56B4E9", "#F0E442", "#000000")
-MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 
 
 def reliability_diagram(series: dict[str, Reliability], title: str, path: Path, min_count: int = 10) -> Path:

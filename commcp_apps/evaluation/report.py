@@ -15,13 +15,16 @@ from commcp_apps.evaluation.records import OK, RECORDS_FILE, EpisodeRecord, Prov
 DEFINITIONS = """\
 - **SR(τ)**: per episode, the fraction of its questions answered *correctly* at a time ≤ τ·T_max
   (`time_answered / t_max` of correct answers; forced end-of-episode answers count at their time);
-  averaged over episodes. Curves: mean over all episodes; band: min..max over seeds of the
-  per-seed mean curves. **SR@0.4 / SR@0.8** are SR(0.4), SR(0.8).
+  averaged over episodes. Curves: mean over all episodes; band: its 95 % confidence interval
+  (± 1.96 standard errors over episodes); a zoom panel shows NTC up to where every method's
+  curve reaches 95 % of its value before the answers forced at T_max (at most 0.5), its SR
+  axis fitted to the methods (the oracle tour may run off its top). **SR@0.4 / SR@0.8** are SR(0.4), SR(0.8).
 - **final SR**: the episode's `success_rate` (all answers, forced included); **completion**: the
   episode's `completion_time` (s, the time the last question was answered); **NTC**:
   completion / T_max with T_max = 75·√area s; **messages**: robots' `messages_sent` summed, per episode.
-- **NTC advantage over MMFBE** in a size bucket: mean over the (scene, seed) pairs both ran of
-  NTC(MMFBE) − NTC(method); positive = the method completes earlier than MMFBE.
+- **NTC advantage over MMFBE** in a size bucket: mean ± standard error over the (scene, seed)
+  pairs both ran of NTC(MMFBE) − NTC(method) (number of pairs in brackets); positive = the
+  method completes earlier than MMFBE. Error bars in the figures: ± 1 SE.
 - **oracle tour** (upper bound): each robot, from its start pose, walks a greedy + 2-opt tour to the
   nearest reachable cell of every evidence object of its own questions (NavGrid 8-connected
   shortest paths, 1 m/s); a question counts as correctly answered when its last evidence object is
@@ -60,28 +63,37 @@ def qtype_table(groups: dict[str, list[EpisodeRecord]]) -> list[str]:
     return ["Final accuracy per question type:", "", *rows]
 
 
-def zoom_limit(groups: dict[str, list[EpisodeRecord]]) -> float:
-    """An NTC axis limit that shows where the curves rise (95th percentile, >= 0.1)."""
-    ntcs = sorted(r.summary.ntc for recs in groups.values() for r in recs)
-    if not ntcs:
-        return 1.0
-    p95 = ntcs[min(len(ntcs) - 1, int(0.95 * len(ntcs)))]
-    return min(1.0, max(0.1, math.ceil(p95 * 20) / 20))
+def zoom_limit(bands: dict[str, m.Band], share: float = 0.95, most: float = 0.5) -> float:
+    """The informative NTC range: the smallest multiple of 0.05 by which every method's mean
+    curve has reached ``share`` of its value just before NTC 1 (the answers forced at T_max
+    jump the last point), within 0.1 .. ``most``."""
+    taus = m.DEFAULT_TAUS
+    reach = [
+        next(t for t, v in zip(taus, band.mean, strict=True) if v >= share * band.mean[-2])
+        for name, band in bands.items()
+        if name != plots.TOUR and band.mean[-2] > 0
+    ]
+    if not reach:
+        return most
+    return min(most, max(0.1, math.ceil(max(reach) * 20 - 1e-9) / 20))
 
 
 def sr_figures(groups: dict[str, list[EpisodeRecord]], backend: str, out: Path) -> list[str]:
     bands = {name: m.sr_band(recs) for name, recs in groups.items()}
-    xmax = zoom_limit(groups)
-    panels_all = [("all scenes, NTC 0..1", bands, 1.0)]
-    if xmax < 1.0:  # a zoomed panel only where the curves rise early
-        panels_all.append((f"all scenes, NTC 0..{xmax:g}", bands, xmax))
+    xmax = zoom_limit(bands)
+    # The whole range, then the range where the curves rise with the SR axis fitted to the methods.
+    panels_all = [
+        plots.Panel("all scenes, NTC 0..1", bands),
+        plots.Panel(f"all scenes, zoom: NTC 0..{xmax:g}", bands, xmax, fit_y=True),
+    ]
     plots.sr_panels(panels_all, backend, out / "sr_vs_ntc.png")
     panels = []
     for name, lo, hi in m.BUCKETS:
         cut = {k: [r for r in v if lo <= r.summary.area_m2 < hi] for k, v in groups.items()}
         if any(cut.values()):
             n = len({m.scene_of(r) for v in cut.values() for r in v})
-            panels.append((f"{name} ({n} scenes)", {k: m.sr_band(v) for k, v in cut.items() if v}, xmax))
+            cut_bands = {k: m.sr_band(v) for k, v in cut.items() if v}
+            panels.append(plots.Panel(f"{name} ({n} scenes), NTC 0..{xmax:g}", cut_bands, xmax, fit_y=True))
     plots.sr_panels(panels, backend, out / "sr_vs_ntc_by_size.png")
     return ["![SR vs NTC](sr_vs_ntc.png)", "", "![SR vs NTC per scene size](sr_vs_ntc_by_size.png)"]
 
@@ -91,17 +103,16 @@ def size_section(groups: dict[str, list[EpisodeRecord]], backend: str, out: Path
     if not base:
         return ["(no MMFBE records: no size analysis)"]
     names = [b[0] for b in m.BUCKETS]
-    rows = ["| method | " + " | ".join(f"{b}: NTC adv. (pairs)" for b in names) + " |", "|---|" + "---:|" * len(names)]
-    bars: dict[str, dict[str, float]] = {b: {} for b in names}
+    head = " | ".join(f"{b}: NTC adv. ± SE (pairs)" for b in names)
+    rows = [f"| method | {head} |", "|---|" + "---:|" * len(names)]
+    bars: dict[str, dict[str, tuple[float, float]]] = {b: {} for b in names}
     for name, recs in groups.items():
         if name == "mmfbe":
             continue
         adv = m.ntc_advantage(recs, base)
-        rows.append(
-            f"| {name} | " + " | ".join(f"{fmt(adv[b][0], 3)} ({adv[b][1]})" if b in adv else "–" for b in names) + " |"
-        )
+        rows.append(f"| {name} | " + " | ".join(_paired_cell(adv[b]) if b in adv else "–" for b in names) + " |")
         for b in adv:
-            bars[b][name] = adv[b][0]
+            bars[b][name] = (adv[b].mean, adv[b].se)
     plots.bars(
         bars, "NTC(MMFBE) − NTC(method)", "NTC advantage over MMFBE per scene size", backend, out / "size_advantage.png"
     )
@@ -114,23 +125,29 @@ def size_section(groups: dict[str, list[EpisodeRecord]], backend: str, out: Path
     return [*rows, "", *mean_ntc, "", "![NTC advantage over MMFBE](size_advantage.png)"]
 
 
+def _paired_cell(p: m.Paired) -> str:
+    """``mean ± SE (pairs)``."""
+    se = "" if math.isnan(p.se) else f" ± {fmt(p.se, 3)}"
+    return f"{fmt(p.mean, 3)}{se} ({p.n})"
+
+
 def rate_section(records: Sequence[EpisodeRecord], backend: str, out: Path) -> list[str]:
     sweep = a.rate_sweep(records)
     if not sweep:
         return ["(no message-rate sweep in these results)"]
     lines_out: list[str] = []
-    series: dict[str, list[float]] = {}
+    series: dict[str, list[tuple[float, float]]] = {}
     rates: list[float] = []
     for name, per_rate in sweep.items():
         lines_out += [f"**{name}**", "", *summary_table({f"{k:g}/s": v for k, v in per_rate.items()}, "rate"), ""]
         rates = sorted(set(rates) | set(per_rate))
-        series[name] = [m.summarize(per_rate.get(r, [])).final_sr for r in rates]
+        series[name] = [m.mean_se([x.summary.success_rate for x in per_rate.get(r, [])]) for r in rates]
     if all(len(v) == len(rates) for v in series.values()):
         plots.lines(
             rates,
             series,
             "message rate (messages/s)",
-            "final SR",
+            "final SR (mean over episodes)",
             "Message-rate sweep",
             backend,
             out / "message_rate.png",

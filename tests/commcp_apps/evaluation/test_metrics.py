@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+import statistics
 from pathlib import Path
 
 import numpy as np
@@ -65,15 +67,17 @@ def test_sr_at_counts_correct_answers_by_tau() -> None:
     assert metrics.sr_at(r, 1.0) == 0.5
 
 
-def test_curve_is_the_mean_and_band_spans_the_seeds() -> None:
+def test_curve_is_the_mean_and_band_its_95_percent_confidence_interval() -> None:
     a = rec("commcp", "a", 0, [(10.0, True), (90.0, False)])
     b = rec("commcp", "a", 1, [(10.0, True), (20.0, True)])
     taus = (0.05, 0.15, 0.25)
     assert metrics.sr_curve([a.summary, b.summary], taus) == [0.0, 0.5, 0.75]
     band = metrics.sr_band([a, b], taus)
     assert band.mean == [0.0, 0.5, 0.75]
-    assert band.low == [0.0, 0.5, 0.5]
-    assert band.high == [0.0, 0.5, 1.0]
+    half = 1.959964 * statistics.stdev([0.5, 1.0]) / math.sqrt(2)  # SR(0.25) is 0.5 and 1.0
+    assert band.low == pytest.approx([0.0, 0.5, 0.75 - half])
+    assert band.high == pytest.approx([0.0, 0.5, 0.75 + half])
+    assert metrics.sr_band([a], taus).low == metrics.sr_curve([a.summary], taus)  # one episode: no band
 
 
 def test_buckets_follow_the_paper() -> None:
@@ -98,8 +102,9 @@ def test_ntc_advantage_is_paired_per_bucket() -> None:
         rec("mmfbe", "b", 0, [(1.0, True)], area=300.0, ntc=0.9),
     ]  # no pair for scene c
     adv = metrics.ntc_advantage(ours, base)
-    assert adv["<150 m²"][0] == pytest.approx(0.3) and adv["<150 m²"][1] == 1
-    assert adv[">=250 m²"][0] == pytest.approx(0.6) and adv[">=250 m²"][1] == 1
+    assert adv["<150 m²"].mean == pytest.approx(0.3) and adv["<150 m²"].n == 1
+    assert adv[">=250 m²"].mean == pytest.approx(0.6) and adv[">=250 m²"].n == 1
+    assert math.isnan(adv[">=250 m²"].se)  # one pair: no standard error
     assert "150–250 m²" not in adv
 
 
