@@ -132,6 +132,8 @@ def module_argv(module: str, *args: str) -> list[str]:
 def worker_argv(model: ModelConfig, replica: str, *bus: str) -> list[str]:
     """``commcp worker`` serving ``model`` as replica ``replica``, with its bus flags."""
     path = ["--path", model.path] if model.path else []
+    path += ["--device", model.device] if model.device != "auto" else []
+    path += ["--dtype", model.dtype] if model.dtype != "float32" else []
     return module_argv(
         "commcp_apps", "worker", "--model", model.name, "--backend", model.backend, "--replica", replica, *bus, *path
     )

@@ -66,6 +66,12 @@ class RunConfig:
         except Exception as exc:
             raise ConfigError(f"run: {exc}") from None
         need(0 <= self.seed < 2**63, "seed", f"0..2^63, got {self.seed}")
+        need(
+            self.agent.perception != "vlm" or self.models.vlm.backend != "oracle",
+            "agent.perception",
+            "vlm needs a real VLM (models.vlm.backend = transformers): the oracle backend reads the sim's "
+            "ground truth and cannot perceive an image",
+        )
 
 
 # --- loading ------------------------------------------------------------------------------

@@ -8,11 +8,15 @@ metadata is :data:`SESSION_ONLY` is no config key: the loader neither reads nor 
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from commcp_runtime.errors import ConfigError
+
+MODEL_DTYPES = ("float32", "bfloat16", "float16")
+PERCEPTION_MODES = ("sim", "vlm")
 
 # Field metadata of a section's option that the code sets, not the run's configuration.
 SESSION_ONLY: Mapping[str, bool] = {"config_key": False}
@@ -153,8 +157,17 @@ class AgentConfig:
     # it (the floor grids come from the depth points directly), so it is off by default:
     # it costs about 3 ms per step and open3d's 1 s import in every agent.
     fuse_tsdf: bool = False
+    # Where a robot's object list comes from: "sim" (the sim's semantic sensor, ground
+    # truth) or "vlm" (the VLM's answer to the paper's PERCEIVE prompt on the RGB frame,
+    # placed with depth and the instance mask; docs/vlm.md).
+    perception: str = "sim"
 
     def __post_init__(self) -> None:
+        need(
+            self.perception in PERCEPTION_MODES,
+            "agent.perception",
+            f"sim or vlm, got {self.perception!r}",
+        )
         need(0.0 < self.eps2 < 1.0, "agent.eps2", f"in (0, 1), got {self.eps2}")
         need(self.tau1 >= 0 and self.tau2 >= 0, "agent.tau1/tau2", "must be >= 0")
         need(self.value_warmup_steps >= 0, "agent.value_warmup_steps", "must be >= 0")
@@ -163,7 +176,9 @@ class AgentConfig:
 
 @dataclass
 class ModelConfig:
-    """One model role served by inference workers."""
+    """One model role served by inference workers. ``device`` and ``dtype`` are the
+    transformers backend's (``commcp worker --device/--dtype``): ``auto`` is CUDA when the
+    worker's host has it, else the CPU."""
 
     name: str = "oracle"
     backend: str = "oracle"
@@ -171,9 +186,21 @@ class ModelConfig:
     timeout_s: float = 120.0
     send_image: bool = False
     replica_wait_s: float = 60.0  # how long a query waits for a live replica (e.g. one restarting)
+    device: str = "auto"
+    dtype: str = "float32"
 
     def __post_init__(self) -> None:
         need(bool(self.name), "models.*.name", "must not be empty")
+        need(
+            re.fullmatch(r"auto|cpu|mps|cuda(:\d+)?", self.device) is not None,
+            "models.*.device",
+            f"auto, cpu, mps, cuda or cuda:N; got {self.device!r}",
+        )
+        need(
+            self.dtype in MODEL_DTYPES,
+            "models.*.dtype",
+            f"one of {', '.join(MODEL_DTYPES)}; got {self.dtype!r}",
+        )
         need(self.timeout_s > 0, "models.*.timeout_s", f"> 0, got {self.timeout_s}")
         need(self.replica_wait_s >= 0, "models.*.replica_wait_s", f">= 0, got {self.replica_wait_s}")
 

@@ -270,6 +270,7 @@ class InferenceClient:
         context: dict[str, Any] | None = None,
         seed: int = 0,
         sim_time: float = 0.0,
+        image: np.ndarray | None = None,
     ) -> GenerateResult:
         query = GenerateQuery(
             run=self.run,
@@ -280,6 +281,7 @@ class InferenceClient:
             messages=messages,
             max_new_tokens=max_new_tokens,
             temperature=temperature,
+            image=image,
             context=context or {},
             seed=seed,
         )

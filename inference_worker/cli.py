@@ -11,6 +11,15 @@ def add_arguments(worker: argparse.ArgumentParser) -> None:
     worker.add_argument("--model", default="oracle", help="model name served (key infer/<model>/...)")
     worker.add_argument("--backend", default="oracle", help="oracle | transformers")
     worker.add_argument("--path", default="", help="model directory or GGUF file (transformers)")
+    worker.add_argument(
+        "--device", default="auto", help="transformers: auto (CUDA when present, else CPU), cpu, cuda, cuda:N"
+    )
+    worker.add_argument(
+        "--dtype",
+        default="float32",
+        choices=("float32", "bfloat16", "float16"),
+        help="transformers: weight dtype (bfloat16 / float16 on a GPU)",
+    )
     worker.add_argument("--replica", default="", help="replica id (default: host-pid)")
     worker.add_argument("--batch-window-ms", type=float, default=5.0, help="batch collection window")
     worker.add_argument("--max-batch", type=int, default=16, help="largest batch (1 turns batching off)")

@@ -200,10 +200,13 @@ def _choice_item(prompt: ChoiceQuery | ChoicePrompt, image: np.ndarray | None) -
     )
 
 
-def backend_options(backend: str, model: str, path: str) -> dict[str, Any]:
-    """Constructor options for the named backend from the worker's command line."""
+def backend_options(
+    backend: str, model: str, path: str, device: str = "auto", dtype: str = "float32"
+) -> dict[str, Any]:
+    """Constructor options for the named backend from the worker's command line
+    (``device`` and ``dtype`` concern the transformers backend only)."""
     if backend == "transformers":
-        return {"model": path or None, "name": model}
+        return {"model": path or None, "name": model, "device": device, "dtype": dtype}
     if backend == "oracle":
         return {"name": model, "path": path or None}
     return {"model": path} if path else {}
@@ -211,7 +214,7 @@ def backend_options(backend: str, model: str, path: str) -> dict[str, Any]:
 
 async def serve_worker(args: argparse.Namespace, bus_config: BusConfig) -> int:
     """Load the backend, join the bus, serve until cancelled."""
-    options = backend_options(args.backend, args.model, args.path)
+    options = backend_options(args.backend, args.model, args.path, args.device, args.dtype)
     backend = await asyncio.to_thread(create_backend, args.backend, **options)
     if not backend.is_oracle:  # the first forward pass is slow; pay it before joining
         warm = ChoiceItem(messages=(("user", "Answer A or B."),), options=("A", "B"))

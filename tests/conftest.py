@@ -64,3 +64,12 @@ def children() -> Iterator[Children]:
         yield kids
     finally:
         kids.stop_all()
+
+
+@pytest.fixture(scope="session")
+def tiny_vlm(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny random LLaVA-style model directory (tests/tiny_vlm.py), built once per session."""
+    pytest.importorskip("torch")
+    from tests.tiny_vlm import build_tiny_vlm
+
+    return build_tiny_vlm(tmp_path_factory.mktemp("tiny-vlm"))

@@ -1,0 +1,100 @@
+"""A tiny randomly initialised LLaVA-style vision-language model, built offline in a test.
+
+A byte-level BPE tokenizer trained in milliseconds on a few sentences (so option letters,
+"Yes" and "No" are single tokens), a two-layer CLIP vision tower on 32 x 32 images with
+8 x 8 patches, a two-layer Llama of width 32, a ``LlavaProcessor`` with a chat template and
+an ``<image>`` token. Saved with ``save_pretrained`` it is about 0.3 MB and loads like any
+Hugging Face model directory (``AutoProcessor`` + ``AutoModelForImageTextToText``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+SPECIALS = ("<|pad|>", "<|im_start|>", "<|im_end|>", "<image>")
+
+CHAT_TEMPLATE = (
+    "{% for message in messages %}<|im_start|>{{ message['role'] }}\n"
+    "{% if message['content'] is string %}{{ message['content'] }}{% else %}"
+    "{% for part in message['content'] %}{% if part['type'] == 'image' %}<image>{% else %}"
+    "{{ part['text'] }}{% endif %}{% endfor %}{% endif %}<|im_end|>\n{% endfor %}"
+    "{% if add_generation_prompt %}<|im_start|>assistant\n{% endif %}"
+)
+
+CORPUS = (
+    "A B C D Yes No. Answer with the option's letter from the given choices directly.",
+    "Consider the indoor scenario, analyze the provided image and list all the objects you observe.",
+    "sofa, red\nchair, blue\ntable, brown\nbed, white\nlamp, yellow\ntv, black\nplant, green",
+    "Question: where is the sofa? kitchen bedroom bathroom living room office hallway",
+    "In the current view you see: a chair at (1.0, 2.0). Are you confident? Answer Yes or No.",
+)
+
+
+def build_tiny_vlm(directory: Path, seed: int = 0) -> Path:
+    """Write the tiny model, its tokenizer and its processor into ``directory``."""
+    import torch
+    from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
+    from transformers import (
+        CLIPImageProcessorPil,
+        CLIPVisionConfig,
+        LlamaConfig,
+        LlavaConfig,
+        LlavaForConditionalGeneration,
+        LlavaProcessor,
+        PreTrainedTokenizerFast,
+    )
+
+    bpe = Tokenizer(models.BPE())
+    bpe.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    bpe.decoder = decoders.ByteLevel()
+    trainer = trainers.BpeTrainer(
+        vocab_size=600, special_tokens=list(SPECIALS), initial_alphabet=pre_tokenizers.ByteLevel.alphabet()
+    )
+    bpe.train_from_iterator(list(CORPUS) * 20, trainer)
+    tokenizer = PreTrainedTokenizerFast(
+        tokenizer_object=bpe,
+        pad_token="<|pad|>",
+        bos_token="<|im_start|>",
+        eos_token="<|im_end|>",
+        extra_special_tokens={"image_token": "<image>"},
+    )
+    text = LlamaConfig(
+        vocab_size=len(tokenizer),
+        hidden_size=32,
+        intermediate_size=64,
+        num_hidden_layers=2,
+        num_attention_heads=2,
+        num_key_value_heads=2,
+        max_position_embeddings=1024,
+        pad_token_id=tokenizer.pad_token_id,
+        bos_token_id=tokenizer.bos_token_id,
+        eos_token_id=tokenizer.eos_token_id,
+    )
+    vision = CLIPVisionConfig(
+        hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2, image_size=32, patch_size=8
+    )
+    config = LlavaConfig(
+        vision_config=vision,
+        text_config=text,
+        image_token_id=tokenizer.convert_tokens_to_ids("<image>"),
+        vision_feature_layer=-1,
+        vision_feature_select_strategy="default",
+    )
+    torch.manual_seed(seed)
+    model = LlavaForConditionalGeneration(config)
+    model.generation_config.eos_token_id = tokenizer.eos_token_id
+    model.generation_config.pad_token_id = tokenizer.pad_token_id
+    images = CLIPImageProcessorPil(size={"shortest_edge": 32}, crop_size={"height": 32, "width": 32})
+    processor = LlavaProcessor(
+        image_processor=images,
+        tokenizer=tokenizer,
+        patch_size=8,
+        vision_feature_select_strategy="default",
+        chat_template=CHAT_TEMPLATE,
+        image_token="<image>",
+        num_additional_image_tokens=1,
+    )
+    directory.mkdir(parents=True, exist_ok=True)
+    model.save_pretrained(directory)
+    processor.save_pretrained(directory)
+    return directory
