@@ -27,6 +27,7 @@ from agents.confidence import confident_letter
 from agents.conformal import Thresholds
 from agents.exploration import Decision, Explorer
 from agents.methods import Method
+from agents.perception import Perceiver
 from agents.prompts import message_text
 from agents.state import Accepted, Detections, QuestionBook
 from agents.vision import View, VisionModel
@@ -72,9 +73,12 @@ class AgentBrain:
         thresholds: Thresholds | None,
         rng: np.random.Generator,
         use_tsdf: bool | None = None,
+        perceiver: Perceiver | None = None,
     ) -> None:
-        """``use_tsdf`` overrides ``cfg.fuse_tsdf`` (tests)."""
+        """``use_tsdf`` overrides ``cfg.fuse_tsdf`` (tests); ``perceiver``: the VLM's perception
+        (``agent.perception = "vlm"``), else the sim's semantic sensor (``obs.visible``)."""
         self.rid, self.spec, self.cfg, self.method = rid, spec, cfg, method
+        self.perceiver = perceiver
         self.vision, self.judge, self.thresholds, self.rng = vision, judge, thresholds, rng
         self.book = QuestionBook.from_episode(spec, rid)
         start = next(r.start for r in spec.robots if r.rid == rid)
@@ -184,7 +188,7 @@ class AgentBrain:
         inflight: deque[tuple[float, list[QuestionSpec], asyncio.Future[Any], asyncio.Future[Any] | None]] = deque()
         count = 0
         async for obs in views:
-            inflight.append(self._replay_prompts(obs))
+            inflight.append(await self._replay_prompts(obs))
             count += 1
             if len(inflight) >= window:
                 await self._replay_apply(*inflight.popleft())
@@ -198,13 +202,19 @@ class AgentBrain:
                     values.cancel()
         return count
 
-    def _replay_prompts(
+    async def _perceive(self, obs: Observation) -> list[ObjectInfo]:
+        """The objects of a view: the sim's sensor list, or what the VLM reports (placed)."""
+        if self.perceiver is None:
+            return list(obs.visible)
+        return await self.perceiver.perceive(obs, self.explorer.k, self.explorer.c2w(Pose2D(*obs.pose)))
+
+    async def _replay_prompts(
         self, obs: Observation
     ) -> tuple[float, list[QuestionSpec], asyncio.Future[Any], asyncio.Future[Any] | None]:
-        """A past view's local part (maps, detections) now; its prompts sent, not awaited."""
+        """A past view's local part (maps, perception, detections) now; its prompts sent, not awaited."""
         t, step = obs.sim_time, obs.step
         self.explorer.integrate(obs)
-        visible = list(obs.visible)
+        visible = await self._perceive(obs)
         self.detections.add(visible)
         own = self.book.own_open()
         probes = asyncio.gather(*(self._probe(q, visible, obs, t, step) for q in own))
@@ -231,7 +241,7 @@ class AgentBrain:
         """
         t, step = obs.sim_time, obs.step
         self.explorer.integrate(obs)
-        visible = list(obs.visible)
+        visible = await self._perceive(obs)
         self.detections.add(visible)
         own = self.book.own_open()
         partners = self.book.partner_open() if self.method.answer_sharing else []

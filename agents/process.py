@@ -25,6 +25,7 @@ from agents.conformal import Thresholds
 from agents.exploration import Decision
 from agents.inbox import Inbox, pack_history, unpack_history
 from agents.methods import Method, method
+from agents.perception import Perceiver
 from agents.rejoin import log_rejoined, orphans, recover_everything, restore_publications, resume_action
 from agents.seeds import derive_seed
 from agents.sim_link import SimLink
@@ -175,6 +176,7 @@ class AgentProcess:
             judge = RelevanceJudge(llm, seed, self.cfg.agent.skip_analysis, self.cfg.agent.judge_once)
         await vlm.wait_ready()
         rng = np.random.default_rng(seed)
+        perceiver = Perceiver(vlm, seed) if self.cfg.agent.perception == "vlm" else None
         return AgentBrain(
             self.rid,
             spec,
@@ -184,6 +186,7 @@ class AgentProcess:
             judge,
             self.thresholds if self.thresholds is not None else load_thresholds(self.cfg, m),
             rng,
+            perceiver=perceiver,
         )
 
     def action(
