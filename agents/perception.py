@@ -35,6 +35,7 @@ colour, the segment's id, centroid and pixel count, and no room and no state.
 
 from __future__ import annotations
 
+import logging
 import re
 from dataclasses import dataclass
 
@@ -46,6 +47,8 @@ from commcp_runtime.geometry import backproject
 from commcp_runtime.household import COLOURS, canonical_category, is_structural, rooms_of_category
 from commcp_runtime.inference import InferenceClient, chat
 from commcp_runtime.schema import ObjectInfo, Observation
+
+log = logging.getLogger("agent")
 
 UNKNOWN_COLOUR_COST = 1000.0
 PERCEIVE_TOKENS = 128
@@ -224,4 +227,12 @@ class Perceiver:
             image=obs.rgb,
         )
         self.last_text = reply.text
-        return perceived_objects(reply.text, obs, k, c2w)
+        objects = perceived_objects(reply.text, obs, k, c2w)
+        log.info(
+            "%s step %d perceives %s (VLM said %r)",
+            obs.robot,
+            obs.step,
+            ", ".join(f"{o.colour} {o.category}".strip() for o in objects) or "nothing placeable",
+            reply.text[:200],
+        )
+        return objects
