@@ -27,6 +27,7 @@ def test_an_episode_with_vlm_perception_against_the_tiny_vlm(tmp_path: Path, tin
         "--models.vlm.name=tiny-vlm", "--models.vlm.backend=transformers", f"--models.vlm.path={tiny_vlm}",
         "--models.vlm.send_image=true", "--models.vlm.device=cpu",
         timeout=540,
+        env={"OMP_NUM_THREADS": "1"},  # the worker's torch on 2 shared cores
     )  # fmt: skip
     assert len(result["questions"]) == 6 and all(q["letter"] for q in result["questions"])
     assert "SR " in stdout

@@ -93,7 +93,10 @@ def test_worker_process_answers_choice_and_generate_with_an_image(
 
     async def scenario() -> tuple[float, list[float]]:
         async with await Bus.open(BusConfig(listen=(endpoint,))) as bus:  # the worker connects when loaded
-            children.start("-m", "commcp_apps", "worker", *argv, "--replica", "v0", "--connect", endpoint)
+            one_thread = {"OMP_NUM_THREADS": "1"}  # 2 shared cores: torch's own threads would fight
+            children.start(
+                "-m", "commcp_apps", "worker", *argv, "--replica", "v0", "--connect", endpoint, env=one_thread
+            )
             vlm = InferenceClient(bus, "tiny-vlm", run="t", sender="r0", timeout=60)
             await vlm.wait_ready(120)
             await asyncio.sleep(0.2)
