@@ -1,15 +1,19 @@
-"""A tiny randomly initialised LLaVA-style vision-language model, built offline in a test.
+"""Tiny randomly initialised vision-language models, built offline in a test.
 
-A byte-level BPE tokenizer trained in milliseconds on a few sentences (so option letters,
-"Yes" and "No" are single tokens), a two-layer CLIP vision tower on 32 x 32 images with
-8 x 8 patches, a two-layer Llama of width 32, a ``LlavaProcessor`` with a chat template and
-an ``<image>`` token. Saved with ``save_pretrained`` it is about 0.3 MB and loads like any
-Hugging Face model directory (``AutoProcessor`` + ``AutoModelForImageTextToText``).
+:func:`build_tiny_vlm` (LLaVA-style): a byte-level BPE tokenizer trained in milliseconds on
+a few sentences (so option letters, "Yes" and "No" are single tokens), a two-layer CLIP
+vision tower on 32 x 32 images with 8 x 8 patches, a two-layer Llama of width 32, a
+``LlavaProcessor`` with a chat template and an ``<image>`` token. :func:`build_tiny_idefics3`:
+the same sizes as an Idefics3 model (SmolVLM's architecture: pixel-shuffled image tokens
+between ``<fake_token_around_image>`` markers, "User:" / "Assistant:" turns). Saved with
+``save_pretrained`` each is about 0.3 MB and loads like any Hugging Face model directory
+(``AutoProcessor`` + ``AutoModelForImageTextToText``).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 SPECIALS = ("<|pad|>", "<|im_start|>", "<|im_end|>", "<image>")
 
@@ -30,35 +34,38 @@ CORPUS = (
 )
 
 
-def build_tiny_vlm(directory: Path, seed: int = 0) -> Path:
-    """Write the tiny model, its tokenizer and its processor into ``directory``."""
-    import torch
+IDEFICS3_SPECIALS = (
+    "<|pad|>", "<|im_start|>", "<end_of_utterance>", "<image>", "<fake_token_around_image>", "<global-img>"
+)  # fmt: skip
+
+IDEFICS3_TEMPLATE = (
+    "<|im_start|>{% for message in messages %}{{ message['role'] | capitalize }}:"
+    "{% for part in message['content'] %}{% if part['type'] == 'image' %}<image>{% else %}"
+    "{{ part['text'] }}{% endif %}{% endfor %}<end_of_utterance>\n{% endfor %}"
+    "{% if add_generation_prompt %}Assistant:{% endif %}"
+)
+
+
+def _tokenizer(specials: tuple[str, ...], eos: str, **extra: str) -> Any:
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
-    from transformers import (
-        CLIPImageProcessorPil,
-        CLIPVisionConfig,
-        LlamaConfig,
-        LlavaConfig,
-        LlavaForConditionalGeneration,
-        LlavaProcessor,
-        PreTrainedTokenizerFast,
-    )
+    from transformers import PreTrainedTokenizerFast
 
     bpe = Tokenizer(models.BPE())
     bpe.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
     bpe.decoder = decoders.ByteLevel()
     trainer = trainers.BpeTrainer(
-        vocab_size=600, special_tokens=list(SPECIALS), initial_alphabet=pre_tokenizers.ByteLevel.alphabet()
+        vocab_size=600, special_tokens=list(specials), initial_alphabet=pre_tokenizers.ByteLevel.alphabet()
     )
     bpe.train_from_iterator(list(CORPUS) * 20, trainer)
-    tokenizer = PreTrainedTokenizerFast(
-        tokenizer_object=bpe,
-        pad_token="<|pad|>",
-        bos_token="<|im_start|>",
-        eos_token="<|im_end|>",
-        extra_special_tokens={"image_token": "<image>"},
+    return PreTrainedTokenizerFast(
+        tokenizer_object=bpe, pad_token="<|pad|>", bos_token="<|im_start|>", eos_token=eos, extra_special_tokens=extra
     )
-    text = LlamaConfig(
+
+
+def _llama(tokenizer: Any) -> Any:
+    from transformers import LlamaConfig
+
+    return LlamaConfig(
         vocab_size=len(tokenizer),
         hidden_size=32,
         intermediate_size=64,
@@ -70,6 +77,30 @@ def build_tiny_vlm(directory: Path, seed: int = 0) -> Path:
         bos_token_id=tokenizer.bos_token_id,
         eos_token_id=tokenizer.eos_token_id,
     )
+
+
+def _save(model: Any, processor: Any, tokenizer: Any, directory: Path) -> Path:
+    model.generation_config.eos_token_id = tokenizer.eos_token_id
+    model.generation_config.pad_token_id = tokenizer.pad_token_id
+    directory.mkdir(parents=True, exist_ok=True)
+    model.save_pretrained(directory)
+    processor.save_pretrained(directory)
+    return directory
+
+
+def build_tiny_vlm(directory: Path, seed: int = 0) -> Path:
+    """Write the tiny LLaVA-style model, its tokenizer and its processor into ``directory``."""
+    import torch
+    from transformers import (
+        CLIPImageProcessorPil,
+        CLIPVisionConfig,
+        LlavaConfig,
+        LlavaForConditionalGeneration,
+        LlavaProcessor,
+    )
+
+    tokenizer = _tokenizer(SPECIALS, "<|im_end|>", image_token="<image>")
+    text = _llama(tokenizer)
     vision = CLIPVisionConfig(
         hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2, image_size=32, patch_size=8
     )
@@ -82,8 +113,6 @@ def build_tiny_vlm(directory: Path, seed: int = 0) -> Path:
     )
     torch.manual_seed(seed)
     model = LlavaForConditionalGeneration(config)
-    model.generation_config.eos_token_id = tokenizer.eos_token_id
-    model.generation_config.pad_token_id = tokenizer.pad_token_id
     images = CLIPImageProcessorPil(size={"shortest_edge": 32}, crop_size={"height": 32, "width": 32})
     processor = LlavaProcessor(
         image_processor=images,
@@ -94,7 +123,43 @@ def build_tiny_vlm(directory: Path, seed: int = 0) -> Path:
         image_token="<image>",
         num_additional_image_tokens=1,
     )
-    directory.mkdir(parents=True, exist_ok=True)
-    model.save_pretrained(directory)
-    processor.save_pretrained(directory)
-    return directory
+    return _save(model, processor, tokenizer, directory)
+
+
+def build_tiny_idefics3(directory: Path, seed: int = 0) -> Path:
+    """Write the tiny Idefics3 (SmolVLM-style) model, tokenizer and processor into ``directory``."""
+    import torch
+    from transformers import (
+        Idefics3Config,
+        Idefics3ForConditionalGeneration,
+        Idefics3ImageProcessorPil,
+        Idefics3Processor,
+        Idefics3VisionConfig,
+    )
+
+    tokenizer = _tokenizer(
+        IDEFICS3_SPECIALS,
+        "<end_of_utterance>",
+        image_token="<image>",
+        fake_image_token="<fake_token_around_image>",
+        global_image_token="<global-img>",
+    )
+    vision = Idefics3VisionConfig(
+        hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2, image_size=32, patch_size=8
+    )
+    config = Idefics3Config(
+        vision_config=vision,
+        text_config=_llama(tokenizer),
+        image_token_id=tokenizer.convert_tokens_to_ids("<image>"),
+        scale_factor=2,
+        pad_token_id=tokenizer.pad_token_id,
+    )
+    torch.manual_seed(seed)
+    model = Idefics3ForConditionalGeneration(config)
+    images = Idefics3ImageProcessorPil(
+        do_image_splitting=False, size={"longest_edge": 32}, max_image_size={"longest_edge": 32}
+    )
+    processor = Idefics3Processor(
+        image_processor=images, tokenizer=tokenizer, image_seq_len=4, chat_template=IDEFICS3_TEMPLATE
+    )  # (32 / 8)^2 patches, pixel-shuffled by 2: 4 image tokens
+    return _save(model, processor, tokenizer, directory)

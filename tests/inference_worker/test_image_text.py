@@ -28,9 +28,18 @@ def frame(seed: int, shape: tuple[int, int] = (120, 160)) -> np.ndarray:
     return np.random.default_rng(seed).integers(0, 256, (*shape, 3), dtype=np.uint8)
 
 
-@pytest.fixture(scope="module")
-def vlm(tiny_vlm: Path) -> Backend:
-    return create_backend("transformers", model=str(tiny_vlm), device="cpu", name="tiny-vlm")
+@pytest.fixture(scope="module", params=["llava", "idefics3"])
+def vlm(request: pytest.FixtureRequest, tiny_vlm: Path, tmp_path_factory: pytest.TempPathFactory) -> Backend:
+    """The backend on each tiny model family (LLaVA-style; Idefics3, SmolVLM's architecture)."""
+    if request.param == "llava":
+        directory = tiny_vlm
+    else:
+        from tests.tiny_vlm import build_tiny_idefics3
+
+        directory = build_tiny_idefics3(tmp_path_factory.mktemp("tiny-idefics3"))
+    backend = create_backend("transformers", model=str(directory), device="cpu", name=f"tiny-{request.param}")
+    assert type(backend.model).__name__.lower().startswith(request.param)  # type: ignore[attr-defined]
+    return backend
 
 
 def test_the_directory_is_served_as_an_image_text_model(vlm: Backend, tiny_vlm: Path) -> None:
