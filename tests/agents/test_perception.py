@@ -141,3 +141,28 @@ def test_perception_is_a_validated_config_key() -> None:
     real = ModelConfig(name="tiny", backend="transformers", path="/x", send_image=True)
     cfg = RunConfig(agent=AgentConfig(perception="vlm"), models=ModelsConfig(vlm=real))
     assert cfg.agent.perception == "vlm"
+
+
+def test_a_restarted_agent_perceives_its_past_views_again() -> None:
+    """Replay (a rejoin) asks PERCEIVE for every past view: the detections come back as they were."""
+    spec = episode()
+    spec = dataclasses.replace(spec, camera=dataclasses.replace(spec.camera, width=W, height=H))
+
+    def brain(client: PerceivingClient) -> Any:
+        b = commcp_brain(cast(Any, client), spec)
+        b.perceiver = Perceiver(cast(Any, client), seed=1)
+        return b
+
+    lived, relived = PerceivingClient("pillow, red"), PerceivingClient("pillow, red")
+    first, second = brain(lived), brain(relived)
+    views = [frame(), dataclasses.replace(frame(), step=1, sim_time=3.0)]
+    for obs in views:
+        asyncio.run(first.think(obs))
+
+    async def past() -> Any:
+        for obs in views:
+            yield obs
+
+    assert asyncio.run(second.replay(past())) == 2
+    assert relived.prompts.count(prompts.PERCEIVE) == 2
+    assert second.detections.best == first.detections.best and list(second.detections.best) == [7]
