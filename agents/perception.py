@@ -214,7 +214,6 @@ class Perceiver:
 
     def __init__(self, client: InferenceClient, seed: int, max_new_tokens: int = PERCEIVE_TOKENS) -> None:
         self.client, self.seed, self.max_new_tokens = client, seed, max_new_tokens
-        self.last_text = ""
 
     async def perceive(self, obs: Observation, k: np.ndarray, c2w: np.ndarray) -> list[ObjectInfo]:
         reply = await self.client.generate(
@@ -226,7 +225,6 @@ class Perceiver:
             sim_time=obs.sim_time,
             image=obs.rgb,
         )
-        self.last_text = reply.text
         objects = perceived_objects(reply.text, obs, k, c2w)
         log.info(
             "%s step %d perceives %s (VLM said %r)",
