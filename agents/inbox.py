@@ -10,6 +10,15 @@ A publication can be missed (sent before this robot's subscription reached the s
 or lost with a connection); after ``RECOVER_AFTER_S`` of waiting the inbox asks the
 sender's ``history`` queryable for the missing seqs (:func:`pack_history` /
 :func:`unpack_history` are that reply's format).
+
+What a peer sends is not trusted (docs/security.md): a publication whose payload
+``sender`` is not the robot of the key it came on (or of the history it was recovered
+from) is dropped as forged; the first publication of a seq is kept, and a different one
+with the same seq later is dropped as a conflict (an identical copy, such as a recovered
+one, is no conflict); a :class:`SharedAnswer` must name a question of the episode, with
+that question's owner and one of its choices' letters (checked once :meth:`Inbox.expect`
+has the episode's questions). Each kind is counted in :attr:`Inbox.counts` and warned of
+at a bounded rate.
 """
 
 from __future__ import annotations
@@ -20,9 +29,11 @@ import logging
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
+from commcp_runtime import keys
 from commcp_runtime.bus import Sample
 from commcp_runtime.errors import CommCPError, SchemaError
-from commcp_runtime.schema import Envelope
+from commcp_runtime.ratelimit import Throttled
+from commcp_runtime.schema import Envelope, QuestionSpec, SharedAnswer
 from commcp_runtime.schema.publications import decode_any, pack_history, unpack_history
 
 log = logging.getLogger(__name__)
@@ -48,6 +59,7 @@ def seq_ranges(seqs: list[int]) -> str:
 @dataclass
 class _Sender:
     received: dict[int, Envelope] = field(default_factory=dict)
+    raw: dict[int, bytes] = field(default_factory=dict)  # the payload each seq came as
     used_up_to: int = -1
 
     def contiguous(self) -> int:
@@ -62,24 +74,80 @@ class Inbox:
         self.me, self.run, self.recover = me, run, recover
         self._senders: dict[str, _Sender] = {}
         self._arrived = asyncio.Event()
-        self.rejected = 0
+        self._questions: dict[str, QuestionSpec] | None = None
+        self.warnings = Throttled(log)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Dropped publications by kind: malformed, forged, conflict, invalid-answer."""
+        return self.warnings.counts
+
+    @property
+    def rejected(self) -> int:
+        """Malformed publications dropped."""
+        return self.warnings.count("malformed")
+
+    def expect(self, questions: tuple[QuestionSpec, ...]) -> None:
+        """The episode's questions: shared answers are checked against them from now on
+        (and those received before are checked now)."""
+        self._questions = {q.qid: q for q in questions}
+        for sender in self._senders.values():
+            for seq, msg in list(sender.received.items()):
+                if not self._valid(msg):
+                    del sender.received[seq], sender.raw[seq]
 
     def on_sample(self, sample: Sample) -> None:
-        self.on_payload(sample.payload, sample.key)
+        try:
+            sender = keys.robot_of_key(sample.key)
+        except CommCPError:
+            self.warnings.warn("malformed", "dropped a publication on %s: its key names no robot", sample.key)
+            return
+        self.on_payload(sample.payload, sender, sample.key)
 
-    def on_payload(self, payload: bytes, where: str) -> None:
+    def on_payload(self, payload: bytes, sender: str, where: str = "") -> None:
+        """A publication that came from ``sender``'s key (or ``sender``'s history)."""
+        where = where or f"{sender}/history"
         try:
             msg = decode_any(payload)
         except SchemaError as exc:
-            self.rejected += 1
-            log.warning("dropped a malformed publication on %s: %s", where, exc)
+            self.warnings.warn("malformed", "dropped a malformed publication on %s: %s", where, exc)
             return
-        if not isinstance(msg, Envelope) or msg.run != self.run or msg.sender == self.me:
+        if not isinstance(msg, Envelope) or msg.run != self.run or sender == self.me:
             return
-        sender = self._senders.setdefault(msg.sender, _Sender())
-        if msg.seq > sender.used_up_to:
-            sender.received[msg.seq] = msg
+        if msg.sender != sender:
+            self.warnings.warn(
+                "forged", "dropped a publication on %s that claims to be from %s (forged?)", where, msg.sender
+            )
+            return
+        if not self._valid(msg):
+            return
+        record = self._senders.setdefault(sender, _Sender())
+        if msg.seq <= record.used_up_to:
+            return
+        kept = record.raw.setdefault(msg.seq, payload)
+        if kept != payload:
+            self.warnings.warn(
+                "conflict", "dropped %s's seq %d on %s: it differs from the one received first", sender, msg.seq, where
+            )
+            return
+        record.received.setdefault(msg.seq, msg)
         self._arrived.set()
+
+    def _valid(self, msg: Envelope) -> bool:
+        """False (warned, counted) for a shared answer that does not fit the question it names."""
+        if not isinstance(msg, SharedAnswer) or self._questions is None:
+            return True
+        question = self._questions.get(msg.qid)
+        if question is None:
+            problem = f"names no question of the episode ({msg.qid})"
+        elif question.owner != msg.owner:
+            problem = f"says {msg.owner} owns {msg.qid}, its owner is {question.owner}"
+        elif msg.letter not in question.letters:
+            problem = f"letter {msg.letter} is not one of {msg.qid}'s {len(question.choices)} choices"
+        else:
+            return True
+        self.warnings.warn("invalid-answer", "dropped %s's shared answer seq %d: it %s", msg.sender, msg.seq, problem)
+        return False
 
     def _missing(self, marks: dict[str, int]) -> dict[str, int]:
         return {s: m for s, m in marks.items() if self._senders.setdefault(s, _Sender()).contiguous() < m}
@@ -155,7 +223,7 @@ class Inbox:
                     "recovered %d of %s's publications %d..%d from its history", len(payloads), sender, first, mark
                 )
             for payload in payloads:
-                self.on_payload(payload, f"{sender}/history")
+                self.on_payload(payload, sender)
 
     def take(self, marks: dict[str, int] | None) -> list[Envelope]:
         """Publications up to the marks (everything received when ``marks`` is None)."""
@@ -165,5 +233,6 @@ class Inbox:
             limit = max(sender.received, default=-1) if marks is None else marks.get(name, sender.used_up_to)
             for seq in sorted(s for s in sender.received if s <= limit):
                 out.append(sender.received.pop(seq))
+                sender.raw.pop(seq, None)
             sender.used_up_to = max(sender.used_up_to, limit)
         return out

@@ -64,7 +64,7 @@ async def recover_everything(rid: str, spec: EpisodeSpec, recover: Recover, inbo
         if r.rid != rid:
             with contextlib.suppress(CommCPError):
                 for payload in await recover(r.rid, 0, 2**31):
-                    inbox.on_payload(payload, f"{r.rid}/history")
+                    inbox.on_payload(payload, r.rid)
 
 
 def log_rejoined(rid: str, run: str, rejoin: Rejoin, latest: Observation, own: int) -> None:

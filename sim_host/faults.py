@@ -15,6 +15,7 @@ import logging
 from commcp_runtime import keys
 from commcp_runtime.bus import Sample
 from commcp_runtime.errors import CommCPError, SchemaError
+from commcp_runtime.ratelimit import Throttled
 from commcp_runtime.schema import Envelope
 from commcp_runtime.schema.publications import decode_any
 
@@ -28,7 +29,7 @@ class PublicationRecord:
         self.run = run
         self._by_robot: dict[str, dict[int, bytes]] = {rid: {} for rid in robots}
         self._changed = asyncio.Event()
-        self.rejected = 0
+        self.warnings = Throttled(log)
 
     def on_sample(self, sample: Sample) -> None:
         self.add(sample.key, sample.payload)
@@ -44,13 +45,20 @@ class PublicationRecord:
         try:
             msg = decode_any(payload)
         except SchemaError as exc:
-            self.rejected += 1
-            log.warning("dropped a malformed publication on %s: %s", key, exc)
+            self.warnings.warn("malformed", "dropped a malformed publication on %s: %s", key, exc)
             return
-        if not isinstance(msg, Envelope) or msg.run != self.run or msg.sender != rid:
+        if not isinstance(msg, Envelope) or msg.run != self.run:
+            return
+        if msg.sender != rid:
+            self.warnings.warn("forged", "dropped a publication on %s that claims to be from %s", key, msg.sender)
             return
         record.setdefault(msg.seq, payload)
         self._changed.set()
+
+    @property
+    def rejected(self) -> int:
+        """Malformed publications dropped."""
+        return self.warnings.count("malformed")
 
     def contiguous(self, rid: str) -> int:
         """The highest seq up to which every publication of ``rid`` is here (-1: none)."""

@@ -27,6 +27,7 @@ from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.process import run_async
+from commcp_runtime.ratelimit import Throttled
 from commcp_runtime.schema import Action, Observation, PastView, Rejoin, SenderMark
 from commcp_runtime.schema.codec import to_json
 from commcp_runtime.schema.publications import pack_history, parse_span, unpack_history
@@ -44,6 +45,9 @@ log = logging.getLogger("sim")
 EXIT_ALL_LOST = 3
 RECORD_WAIT_S = 10.0  # how long a rejoin waits for the robot's reported publications to reach the record
 FILL_AFTER_S = 1.0  # a gap in a live robot's record is asked from its history after this
+# A refused step query is told this and nothing else: not the robot's state, nor the seq the
+# sim expects (the details go to the sim's own log, rate-limited).
+STEP_REFUSED = "step refused (the sim host's log says why)"
 
 
 class SimHost:
@@ -60,6 +64,7 @@ class SimHost:
         self.record = PublicationRecord(cfg.run, list(world.starts))
         self._grace: dict[str, asyncio.Task[None]] = {}
         self._contact: dict[str, float] = {}  # loop time of a robot's last step or rejoin query
+        self._refused = Throttled(log)  # refused step queries, counted by kind
         self._members: set[str] = set()
         self._tasks: set[asyncio.Task[None]] = set()
         self.done = asyncio.Event()
@@ -95,16 +100,21 @@ class SimHost:
         async def handler(_key: str, payload: bytes) -> bytes:
             action = Action.from_bytes(payload)
             if action.run != self.cfg.run or action.sender != rid:
-                raise CommCPError(f"step for {rid} in run {self.cfg.run} got {action.sender}@{action.run}")
-            self._contact[rid] = asyncio.get_running_loop().time()
+                self._refused.warn("foreign", "refused a step of %s sent as %s@%s", rid, action.sender, action.run)
+                raise CommCPError(STEP_REFUSED)
             task = self._steps.get((rid, action.seq))
             if task is None:
                 if action.seq != self._next_seq[rid]:
-                    raise CommCPError(f"{rid}: expected action seq {self._next_seq[rid]}, got {action.seq}")
+                    expected = self._next_seq[rid]
+                    self._refused.warn(
+                        "seq", "refused a step of %s: action seq %d, expected %d", rid, action.seq, expected
+                    )
+                    raise CommCPError(STEP_REFUSED)
                 self._next_seq[rid] += 1
                 task = asyncio.ensure_future(self._step(rid, action))
                 self._steps[(rid, action.seq)] = task
                 self._steps.pop((rid, action.seq - 2), None)
+            self._contact[rid] = asyncio.get_running_loop().time()
             return await asyncio.shield(task)
 
         return handler

@@ -18,7 +18,7 @@ def request(seq: int, sender: str = "r1") -> bytes:
 def test_take_respects_marks_and_keeps_later_publications() -> None:
     inbox = Inbox("r0", "t")
     for seq in (0, 1, 2):
-        inbox.on_sample(Sample("k", request(seq)))
+        inbox.on_sample(Sample("commcp/t/robot/r1/request", request(seq)))
     assert [m.seq for m in inbox.take({"r1": 1})] == [0, 1]
     assert [m.seq for m in inbox.take({"r1": 2})] == [2]
     assert inbox.take({"r1": 2}) == []
@@ -26,13 +26,14 @@ def test_take_respects_marks_and_keeps_later_publications() -> None:
 
 def test_own_and_foreign_run_publications_are_ignored() -> None:
     inbox = Inbox("r0", "t")
-    inbox.on_sample(Sample("k", request(0, sender="r0")))
+    inbox.on_sample(Sample("commcp/t/robot/r0/request", request(0, sender="r0")))
     inbox.on_sample(
         Sample(
-            "k", Status(run="other", sender="r1", seq=0, sim_time=0.0, step=0, answered=(), open=(), note="").to_bytes()
+            "commcp/other/robot/r1/status",
+            Status(run="other", sender="r1", seq=0, sim_time=0.0, step=0, answered=(), open=(), note="").to_bytes(),
         )
     )
-    inbox.on_sample(Sample("k", b"garbage"))
+    inbox.on_sample(Sample("commcp/t/robot/r1/request", b"garbage"))
     assert inbox.take(None) == [] and inbox.rejected == 1
 
 
@@ -46,7 +47,7 @@ def test_missing_publications_are_recovered_from_the_senders_history() -> None:
 
     async def scenario() -> list[int]:
         inbox = Inbox("r0", "t", recover)
-        inbox.on_sample(Sample("k", history[0]))  # 1..3 were "lost"
+        inbox.on_sample(Sample("commcp/t/robot/r1/request", history[0]))  # 1..3 were "lost"
         missing = await inbox.wait_for({"r1": 3}, timeout=5.0)
         assert missing == {}
         return [m.seq for m in inbox.take({"r1": 3})]

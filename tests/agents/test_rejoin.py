@@ -135,7 +135,7 @@ def test_waiting_for_publications_says_what_it_waits_for_and_gives_up_at_the_lim
             Request(
                 run="t", sender="r1", seq=0, sim_time=0.0, qid="q1", question="?", target_categories=("tv",)
             ).to_bytes(),
-            "k",
+            "r1",
         )
         missing = await inbox.wait_for({"r1": 3}, timeout=0.5, info_every=0.2)
         return missing, inbox.describe({"r1": 3})
