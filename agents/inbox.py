@@ -139,14 +139,14 @@ class Inbox:
             return True
         question = self._questions.get(msg.qid)
         if question is None:
-            problem = f"names no question of the episode ({msg.qid})"
+            problem = f"it names no question of the episode ({msg.qid})"
         elif question.owner != msg.owner:
-            problem = f"says {msg.owner} owns {msg.qid}, its owner is {question.owner}"
+            problem = f"it says {msg.owner} owns {msg.qid}, whose owner is {question.owner}"
         elif msg.letter not in question.letters:
-            problem = f"letter {msg.letter} is not one of {msg.qid}'s {len(question.choices)} choices"
+            problem = f"its letter {msg.letter} is not one of {msg.qid}'s {len(question.choices)} choices"
         else:
             return True
-        self.warnings.warn("invalid-answer", "dropped %s's shared answer seq %d: it %s", msg.sender, msg.seq, problem)
+        self.warnings.warn("invalid-answer", "dropped %s's shared answer seq %d: %s", msg.sender, msg.seq, problem)
         return False
 
     def _missing(self, marks: dict[str, int]) -> dict[str, int]:

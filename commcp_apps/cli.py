@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 from agents.cli import COMMAND as AGENT
 from commcp_apps.evaluation.sweep import LLM_LEVELS, SWEEPS
-from commcp_runtime.command import Command, run
+from commcp_runtime.command import Command, add_zenoh_config, run
 from commcp_runtime.command import build_parser as _build
 from inference_worker.cli import COMMAND as WORKER
 from sim_host.cli import COMMAND as SIM
@@ -33,7 +33,19 @@ def _router_flags(router: argparse.ArgumentParser) -> None:
         "--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on (default tcp/127.0.0.1:7447)"
     )
     router.add_argument("--connect", action="append", metavar="ENDPOINT", help="other routers")
+    router.add_argument(
+        "--config",
+        metavar="FILE",
+        help="Zenoh JSON5 router configuration (TLS, auth, access control; `commcp deploy acl` writes one)",
+    )
+    add_zenoh_config(router)
     router.add_argument("--log-level", default="INFO")
+
+
+def _deploy_flags(deploy: argparse.ArgumentParser) -> None:
+    from commcp_apps.deploy.cli import add_arguments
+
+    add_arguments(deploy)
 
 
 def _up_flags(up: argparse.ArgumentParser) -> None:
@@ -146,6 +158,13 @@ COMMANDS: tuple[Command, ...] = (
         "run a Zenoh router for multi-host deployments",
         "commcp_apps.router:main",
         _router_flags,
+        common=False,
+    ),
+    Command(
+        "deploy",
+        "the secure profile (certificates, access control) and multi-host runs from a site manifest",
+        "commcp_apps.deploy.cli:main",
+        _deploy_flags,
         common=False,
     ),
     Command(

@@ -1,4 +1,10 @@
-"""``commcp router``: a Zenoh session in router mode for multi-host deployments."""
+"""``commcp router``: a Zenoh router for multi-host deployments.
+
+``--config FILE`` (or ``--zenoh-config FILE``) is a Zenoh JSON5 router configuration: TLS
+and mutual TLS, user/password authentication, access control (``commcp deploy acl`` writes
+one; docs/security.md). Its ``listen`` / ``connect`` endpoints are used unless ``--listen``
+/ ``--connect`` are given; without either, the router listens on ``tcp/127.0.0.1:7447``.
+"""
 
 from __future__ import annotations
 
@@ -7,19 +13,30 @@ import asyncio
 import logging
 
 from commcp_runtime.bus import Bus, BusConfig
+from commcp_runtime.bus_config import file_endpoints
 from commcp_runtime.process import run_async
 
 log = logging.getLogger(__name__)
+DEFAULT_LISTEN = ("tcp/127.0.0.1:7447",)
 
 
-async def serve_router(listen: tuple[str, ...], connect: tuple[str, ...] = ()) -> int:
+def router_config(args: argparse.Namespace) -> BusConfig:
+    """The router's session: the flags' endpoints, else the configuration file's, else the default."""
+    path = getattr(args, "zenoh_config", None) or getattr(args, "config", None) or ""
+    listen = tuple(args.listen or ()) or (file_endpoints(path, "listen") if path else ()) or DEFAULT_LISTEN
+    connect = tuple(args.connect or ()) or (file_endpoints(path, "connect") if path else ())
+    return BusConfig(mode="router", listen=listen, connect=connect, zenoh_config=path)
+
+
+async def serve_router(config: BusConfig) -> int:
     """Route for clients and peers until stopped (SIGINT / SIGTERM)."""
-    async with await Bus.open(BusConfig(mode="router", listen=listen, connect=connect)) as bus:
-        log.info("router %s listening on %s", bus.zid(), ", ".join(listen))
+    async with await Bus.open(config) as bus:
+        extra = f" with {config.zenoh_config}" if config.zenoh_config else ""
+        log.info("router %s listening on %s%s", bus.zid(), ", ".join(config.listen), extra)
         await asyncio.Event().wait()
     return 0
 
 
 def main(args: argparse.Namespace, _overrides: list[str]) -> int:
-    listen = tuple(args.listen or ["tcp/127.0.0.1:7447"])
-    return run_async(lambda: serve_router(listen, tuple(args.connect or [])))
+    config = router_config(args)
+    return run_async(lambda: serve_router(config))

@@ -53,7 +53,8 @@ LOCAL_CONNECT_TIMEOUT_S = 120.0
 def process_specs(cfg: RunConfig, hub: str, worker_endpoints: tuple[str, ...] = ()) -> list[ProcSpec]:
     """The run's processes: the sim listens on ``hub``; workers (unless ``worker_endpoints``
     lead to running ones) and agents connect to it."""
-    base = [o for o in to_overrides(cfg) if not o.startswith("bus.")]
+    zenoh = [f"bus.zenoh_config={cfg.bus.zenoh_config}"] if cfg.bus.zenoh_config else []
+    base = [o for o in to_overrides(cfg) if not o.startswith("bus.")] + zenoh
     endpoints = [*worker_endpoints, hub]
     wait = f"--bus.connect_timeout_s={max(cfg.bus.connect_timeout_s, LOCAL_CONNECT_TIMEOUT_S):g}"
     peer = [f"--{o}" for o in base] + [arg for e in endpoints for arg in ("--connect", e)] + [wait]
@@ -86,7 +87,8 @@ def worker_specs(cfg: RunConfig, hub: str, wait: str) -> list[ProcSpec]:
     for model in worker_models(cfg):
         for i in range(cfg.models.replicas):
             name = f"worker-{keys.model_chunk(model.name)}" + (f"-{i}" if cfg.models.replicas > 1 else "")
-            argv = worker_argv(model, f"{cfg.run}-{i}", "--connect", hub, wait)
+            zenoh = ("--zenoh-config", cfg.bus.zenoh_config) if cfg.bus.zenoh_config else ()
+            argv = worker_argv(model, f"{cfg.run}-{i}", "--connect", hub, wait, *zenoh)
             specs.append(ProcSpec(name, argv, restart=restart_policy(cfg, cfg.supervise.workers)))
     return specs
 

@@ -1,8 +1,8 @@
 """How a process joins the Zenoh network: the ``[bus]`` section of a run's configuration,
 which is also what :meth:`commcp_runtime.bus.Bus.open` takes (one type, no conversion).
 
-Its config keys (``bus.mode``, ``bus.listen``, ``bus.connect``, ``bus.connect_timeout_s``)
-are checked like every other section's; ``multicast`` and ``shared_memory`` are options of
+Its config keys (``bus.mode``, ``bus.listen``, ``bus.connect``, ``bus.connect_timeout_s``,
+``bus.zenoh_config``) are checked like every other section's; ``multicast`` and ``shared_memory`` are options of
 the session alone, set by the code that opens it (no config key sets them, so a run's
 configuration, its overrides and its records never carry them).
 """
@@ -45,6 +45,11 @@ class BusConfig:
     receive large payloads from short-lived peers (inference workers) need this: Zenoh
     1.10 keeps every sender's shared-memory segment mapped in the receiver for the
     receiver's lifetime, about 17 MB and 2 descriptors per sending process.
+
+    ``zenoh_config``: a Zenoh JSON5 configuration file (``--zenoh-config FILE``) the
+    session starts from: TLS, authentication, access control, transport tuning. The settings
+    above are then written over it (mode, listen and connect endpoints, connect timeout and
+    retry, multicast scouting, shared memory); every other key of the file is kept.
     """
 
     mode: str = "peer"
@@ -53,6 +58,7 @@ class BusConfig:
     multicast: bool = field(default=False, metadata=SESSION_ONLY)
     connect_timeout_s: float = 10.0
     shared_memory: bool = field(default=True, metadata=SESSION_ONLY)
+    zenoh_config: str = ""
 
     def __post_init__(self) -> None:
         need(self.mode in ("peer", "client", "router"), "bus.mode", f"peer, client or router, got {self.mode!r}")
@@ -65,6 +71,9 @@ class BusConfig:
             check_endpoint(endpoint)
         if self.mode == "client" and not self.connect:
             raise CommCPError("client mode needs at least one --connect endpoint")
+        if self.zenoh_config and not os.path.isfile(self.zenoh_config):
+            why = "is a directory" if os.path.isdir(self.zenoh_config) else "no such file"
+            raise CommCPError(f"{self.zenoh_config}: {why} (bus.zenoh_config)")
 
     @property
     def waits_for_connect(self) -> bool:
@@ -75,7 +84,7 @@ class BusConfig:
         """The Zenoh configuration of this session."""
         import zenoh  # here, not at the top: reading a run's configuration needs no Zenoh
 
-        conf = zenoh.Config()
+        conf = load_zenoh_config(self.zenoh_config) if self.zenoh_config else zenoh.Config()
         conf.insert_json5("mode", f'"{self.mode}"')
         if self.mode != "client":
             conf.insert_json5("listen/endpoints", _json_list(self.listen))
@@ -91,6 +100,55 @@ class BusConfig:
         if not self.shared_memory:
             conf.insert_json5("transport/shared_memory/enabled", "false")
         return conf
+
+
+# Files a Zenoh configuration names; a relative one is taken relative to the configuration
+# file's directory (Zenoh itself would take it relative to the working directory), so a
+# certificate directory can be copied anywhere.
+CONFIG_FILE_KEYS = (
+    "transport/link/tls/root_ca_certificate",
+    "transport/link/tls/listen_private_key",
+    "transport/link/tls/listen_certificate",
+    "transport/link/tls/connect_private_key",
+    "transport/link/tls/connect_certificate",
+    "transport/auth/usrpwd/dictionary_file",
+)
+
+
+def load_zenoh_config(path: str) -> zenoh.Config:
+    """A Zenoh JSON5 configuration file; CommCPError ``<path>: <problem>`` when it is not one."""
+    import json
+
+    import zenoh
+
+    try:
+        conf = zenoh.Config.from_file(path)
+    except Exception as exc:  # zenoh raises its own ZError, naming the JSON5 problem
+        text = " ".join(str(exc).split()).split(" at /", 1)[0]
+        raise CommCPError(f"{path}: not a Zenoh configuration: {text}") from None
+    base = os.path.dirname(os.path.abspath(path))
+    for key in CONFIG_FILE_KEYS:
+        try:
+            value = json.loads(conf.get_json(key))
+        except Exception:
+            continue
+        if isinstance(value, str) and value and not os.path.isabs(value):
+            conf.insert_json5(key, json.dumps(os.path.join(base, value)))
+    return conf
+
+
+def file_endpoints(path: str, kind: str) -> tuple[str, ...]:
+    """The ``listen`` or ``connect`` endpoints a Zenoh configuration file names (none: ())."""
+    import json
+
+    conf = load_zenoh_config(path)
+    try:
+        value = json.loads(conf.get_json(f"{kind}/endpoints"))
+    except Exception:
+        return ()
+    if isinstance(value, dict):  # per-mode endpoints: {router: [...], peer: [...], client: [...]}
+        value = value.get("router", [])
+    return tuple(str(v) for v in value) if isinstance(value, list) else ()
 
 
 def check_endpoint(endpoint: str) -> None:

@@ -48,6 +48,7 @@ def add_common(parser: argparse.ArgumentParser, bus: bool = True) -> None:
     parser.add_argument("--run", metavar="ID", help="run id (key prefix commcp/<run>/)")
     parser.add_argument("--seed", type=int, help="master seed of the run")
     parser.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING (default INFO)")
+    add_zenoh_config(parser)
     if bus:
         parser.add_argument(
             "--connect",
@@ -62,6 +63,14 @@ def add_common(parser: argparse.ArgumentParser, bus: bool = True) -> None:
             help="Zenoh endpoint to listen on (default tcp/127.0.0.1:0)",
         )
         parser.add_argument("--mode", choices=("peer", "client"), help="Zenoh session mode (default peer)")
+
+
+def add_zenoh_config(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help="Zenoh JSON5 configuration (TLS, authentication, ...) the bus starts from (bus.zenoh_config)",
+    )
 
 
 def build_parser(commands: Sequence[Command], prog: str, description: str) -> argparse.ArgumentParser:
@@ -86,6 +95,8 @@ def config_from_args(args: argparse.Namespace, overrides: Sequence[str]) -> RunC
         extra.append("bus.listen=" + ",".join(args.listen))
     if getattr(args, "mode", None):
         extra.append(f"bus.mode={args.mode}")
+    if getattr(args, "zenoh_config", None):
+        extra.append(f"bus.zenoh_config={args.zenoh_config}")
     return load_config(args.config, extra)
 
 
@@ -143,6 +154,7 @@ __all__ = [
     "Command",
     "Main",
     "add_common",
+    "add_zenoh_config",
     "build_parser",
     "config_from_args",
     "run",

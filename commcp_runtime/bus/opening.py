@@ -99,10 +99,15 @@ def open_error(config: BusConfig, exc: Exception) -> str:
     text = " ".join(str(exc).split())
     text = text.split(" at /", 1)[0]  # Zenoh appends the Rust source location
     if config.waits_for_connect and "Unable to connect" in text:
+        refused = (
+            f", and does it accept the certificate or credentials of {config.zenoh_config} (bus.zenoh_config)?"
+            if config.zenoh_config
+            else "?"
+        )
         return (
             f"cannot connect to {', '.join(config.connect)}: nothing answered within "
             f"{config.connect_timeout_s:g} s (bus.connect_timeout_s); is the process that "
-            f"listens there running?"
+            f"listens there running{refused}"
         )
     endpoints = (
         f"listen {', '.join(config.listen)}; " if config.mode != "client" else ""

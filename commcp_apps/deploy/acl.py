@@ -1,0 +1,103 @@
+"""The router's access-control rules, derived from the key scheme (:mod:`commcp_runtime.keys`).
+
+Subjects are the common names of the process certificates (``commcp deploy certs``):
+
+* robot ``rK`` publishes only under ``robot/rK/*``, declares only its own ``history``
+  queryable and ``alive/robot/rK`` token, queries only its own sim keys (step, rejoin,
+  view), the episode, partners' histories (its own and the sim's record of them) and the
+  inference keys; it receives partners' publications, the results and liveliness;
+* ``sim`` alone serves ``sim/**`` and publishes ``results``;
+* ``worker`` alone serves ``infer/**``.
+
+Everything else is denied (``default_permission: "deny"``). ``run`` is one run id or ``*``
+(every run).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from commcp_runtime.keys import ROBOT_TOPICS, ROOT, check_chunk
+
+ALIVE = ("liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
+
+
+def _rule(rid: str, messages: list[str], flows: list[str], key_exprs: list[str]) -> dict[str, Any]:
+    return {"id": rid, "messages": messages, "flows": flows, "permission": "allow", "key_exprs": key_exprs}
+
+
+def _watch_alive(name: str, run: str) -> list[dict[str, Any]]:
+    """Seeing liveliness tokens (membership) of the run and of the workers."""
+    alive = [f"{ROOT}/{run}/alive/**", f"{ROOT}/alive/**"]
+    return [
+        _rule(f"{name}-watch-alive", list(ALIVE[1:]), ["ingress"], alive),
+        _rule(f"{name}-see-alive", ["liveliness_token", "reply"], ["egress"], alive),
+    ]
+
+
+def robot_rules(rid: str, run: str) -> list[dict[str, Any]]:
+    p = f"{ROOT}/{run}"
+    own = [f"{p}/robot/{rid}/{t}" for t in ROBOT_TOPICS]
+    asks = [
+        f"{p}/sim/episode",
+        *(f"{p}/sim/robot/{rid}/{k}" for k in ("step", "rejoin", "view")),
+        f"{p}/sim/robot/*/history",
+        f"{p}/robot/*/history",
+        f"{ROOT}/infer/**",
+    ]
+    hears = [f"{p}/robot/*/*", f"{p}/results"]
+    history = [f"{p}/robot/{rid}/history"]
+    return [
+        _rule(f"{rid}-publish", ["put"], ["ingress"], own),
+        _rule(f"{rid}-subscribe", ["declare_subscriber"], ["ingress"], hears),
+        _rule(f"{rid}-hear", ["put"], ["egress"], hears),
+        _rule(f"{rid}-ask", ["query"], ["ingress"], asks),
+        _rule(f"{rid}-answers", ["reply"], ["egress"], asks),
+        _rule(f"{rid}-serve-history", ["declare_queryable", "reply"], ["ingress"], history),
+        _rule(f"{rid}-history-asked", ["query"], ["egress"], history),
+        _rule(f"{rid}-token", ["liveliness_token"], ["ingress"], [f"{p}/alive/robot/{rid}"]),
+        *_watch_alive(rid, run),
+    ]
+
+
+def sim_rules(run: str) -> list[dict[str, Any]]:
+    p = f"{ROOT}/{run}"
+    served = [f"{p}/sim/**"]
+    return [
+        _rule("sim-serve", ["declare_queryable", "reply"], ["ingress"], served),
+        _rule("sim-asked", ["query"], ["egress"], served),
+        _rule("sim-subscribe", ["declare_subscriber"], ["ingress"], [f"{p}/robot/*/*"]),
+        _rule("sim-hear", ["put"], ["egress"], [f"{p}/robot/*/*"]),
+        _rule("sim-results", ["put"], ["ingress"], [f"{p}/results"]),
+        _rule("sim-ask-history", ["query"], ["ingress"], [f"{p}/robot/*/history"]),
+        _rule("sim-history-answers", ["reply"], ["egress"], [f"{p}/robot/*/history"]),
+        _rule("sim-token", ["liveliness_token"], ["ingress"], [f"{p}/alive/sim"]),
+        *_watch_alive("sim", run),
+    ]
+
+
+def worker_rules() -> list[dict[str, Any]]:
+    served = [f"{ROOT}/infer/**"]
+    return [
+        _rule("worker-serve", ["declare_queryable", "reply"], ["ingress"], served),
+        _rule("worker-asked", ["query"], ["egress"], served),
+        _rule("worker-token", ["liveliness_token"], ["ingress"], [f"{ROOT}/alive/infer/**"]),
+        *_watch_alive("worker", "*"),
+    ]
+
+
+def access_control(robots: list[str], run: str = "*") -> dict[str, Any]:
+    """Zenoh's ``access_control`` section for these robots (subjects by certificate CN)."""
+    if run != "*":
+        check_chunk(run, "run id")
+    for rid in robots:
+        check_chunk(rid, "robot id")
+    groups: dict[str, list[dict[str, Any]]] = {"sim": sim_rules(run), "worker": worker_rules()}
+    groups.update({rid: robot_rules(rid, run) for rid in robots})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": [rule for rules in groups.values() for rule in rules],
+        "subjects": [{"id": name, "cert_common_names": [name]} for name in groups],
+        "policies": [{"rules": [r["id"] for r in rules], "subjects": [name]} for name, rules in groups.items()],
+    }
