@@ -189,3 +189,39 @@ def test_a_two_host_site_from_the_manifest_runs_the_loopback_episode(
         assert "secure profile" in (tmp_path / "a.log").read_text()
     finally:
         place.close()
+
+
+@pytest.mark.timeout(120)
+def test_the_router_takes_user_password_authentication_from_its_file(site: tuple[Site, Path], tmp_path: Path) -> None:
+    """`commcp router --config` with TLS (server side) and a user/password dictionary: the right
+    password gets in, a wrong one is refused."""
+    place, certs = site
+    (tmp_path / "users.txt").write_text("r0:s3cret\n")
+    tls = {"root_ca_certificate": str(certs / "ca.pem")}
+    router = {
+        "listen": {"endpoints": [endpoint(place)]},
+        "transport": {
+            "link": {"tls": {**tls, "listen_private_key": str(certs / "router.key"),
+                             "listen_certificate": str(certs / "router.pem")}},
+            "auth": {"usrpwd": {"dictionary_file": str(tmp_path / "users.txt")}},
+        },
+    }  # fmt: skip
+    (tmp_path / "router.json5").write_text(json.dumps(router))
+    report_path = tmp_path / "client.json"
+    try:
+        place.start(
+            "router",
+            ["-m", "commcp_apps", "router", "--config", str(tmp_path / "router.json5")],
+            tmp_path / "router.log",
+        )
+        time.sleep(1.0)
+        for password, opens in (("wrong", False), ("s3cret", True)):
+            client = tmp_path / f"{password}.json5"
+            auth = {"usrpwd": {"user": "r0", "password": password}}
+            client.write_text(json.dumps({"transport": {"link": {"tls": tls}, "auth": auth}}))
+            done = place.run(
+                "rogue", [*rogue_args(place, str(client), report_path, 0.2), "--wait-s", "0.2"], timeout=60
+            )
+            assert json.loads(report_path.read_text())["opened"] is opens, done.stderr[-2000:]
+    finally:
+        place.stop_processes()

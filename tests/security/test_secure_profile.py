@@ -171,3 +171,16 @@ def test_a_bad_manifest_is_one_line_naming_it(tmp_path: Path, body: str, problem
     with pytest.raises(CommCPError, match=problem.replace("[", r"\[").replace(".", r"\.")) as err:
         load_site(path)
     assert str(path) in str(err.value)
+
+
+def test_up_hands_its_zenoh_configuration_to_every_child(tmp_path: Path) -> None:
+    from commcp_apps.up import process_specs
+
+    path = tmp_path / "z.json5"
+    path.write_text("{}")
+    cfg = load_config(overrides=[f"bus.zenoh_config={path}", "robots.count=2"])
+    specs = process_specs(cfg, "unixsock-stream/x/hub.sock")
+    assert {s.name for s in specs} >= {"sim", "r0", "r1"} and any(s.name.startswith("worker") for s in specs)
+    for spec in specs:
+        argv = " ".join(spec.argv)
+        assert f"bus.zenoh_config={path}" in argv or f"--zenoh-config {path}" in argv, spec.name
