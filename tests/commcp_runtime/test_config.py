@@ -42,10 +42,11 @@ def test_the_bus_section_is_what_the_bus_opens_with() -> None:
         "bus.listen=tcp/127.0.0.1:0",
         "bus.connect=tcp/127.0.0.1:1",
         "bus.connect_timeout_s=3.0",
+        "bus.zenoh_config=",
     ]
-    assert list(to_dict(cfg)["bus"]) == ["mode", "listen", "connect", "connect_timeout_s"]
+    assert list(to_dict(cfg)["bus"]) == ["mode", "listen", "connect", "connect_timeout_s", "zenoh_config"]
     for key in ("shared_memory", "multicast"):
-        known = "known: mode, listen, connect, connect_timeout_s$"
+        known = "known: mode, listen, connect, connect_timeout_s, zenoh_config$"
         with pytest.raises(ConfigError, match=f"bus.{key}: unknown key.*{known}"):
             load_config(None, [f"bus.{key}=false"])
 
