@@ -78,6 +78,7 @@ MEANING: dict[str, str] = {
     "bus.listen": "Zenoh endpoints to listen on (comma-separated)",
     "bus.connect": "Zenoh endpoints to connect to (comma-separated)",
     "bus.connect_timeout_s": "how long opening the bus waits for every connect endpoint (s; 0: no limit)",
+    "bus.zenoh_config": "a Zenoh JSON5 file (TLS, auth, access control) the [bus] settings are merged over",
     "rerun.mode": "off | serve (a viewer on this machine) | save (an .rrd file) | connect (a viewer's URL)",
     "rerun.target": "the .rrd path (save) or viewer URL (connect)",
     "rerun.grpc_port": "gRPC port of the served viewer",

@@ -34,7 +34,13 @@ def sources() -> list[Path]:
     return files
 
 
+# Directories that commands write into (git-ignored): a path there names an output, not a file of the repository.
+GENERATED = ("deploy/certs/",)
+
+
 def resolves(ref: str, cited_in: Path) -> bool:
+    if ref.startswith(GENERATED):
+        return True
     first = ref.split("/")[0]
     if first in TOP:
         return (ROOT / ref).exists()
