@@ -93,7 +93,8 @@ class AgentBrain:
         )
         self.sent_pairs: set[tuple[int, str]] = set()
         self.detections = Detections()
-        self.messages_sent = 0
+        self.messages_sent = 0  # calibrated messages published (charged)
+        self.answers_shared = 0  # shared answers to partners' questions published (charged too)
         self.received_messages = 0
 
     # --- inputs -----------------------------------------------------------------------------
@@ -166,6 +167,7 @@ class AgentBrain:
                 self.messages_sent += 1
             elif isinstance(pub, SharedAnswer):
                 self.book.shared.add(pub.qid)
+                self.answers_shared += 1
 
     async def replay(self, views: AsyncIterator[Observation], window: int = REPLAY_WINDOW) -> int:
         """Re-live past observations (re-rendered by the sim at their poses) without acting.
@@ -305,6 +307,7 @@ class AgentBrain:
             if letter is None:
                 continue
             self.book.shared.add(q.qid)
+            self.answers_shared += 1
             out.append(
                 SharedAnswer(
                     run=self.spec.run,

@@ -107,11 +107,14 @@ class AgentProcess:
         self.thresholds = thresholds  # read before the bus opens: a bad file fails at once
         self.sim = SimLink(cfg, rid, bus)
         self._carry: list[int] = []  # charged seqs a crashed predecessor sent but never reported
+        self._answer_seqs: set[int] = set()  # seqs of own shared answers (charged, counted apart)
 
     def publish(self, topic: str, msg: Message) -> int:
         stamped = dataclasses.replace(msg, seq=self.seq)  # type: ignore[type-var]
         payload = stamped.to_bytes()
         self.sent[self.seq] = payload
+        if isinstance(msg, SharedAnswer):
+            self._answer_seqs.add(self.seq)
         self.bus.publish(keys.robot_topic(self.cfg.run, self.rid, topic), payload, stamped.SCHEMA)
         self.seq += 1
         return self.seq - 1
@@ -214,6 +217,7 @@ class AgentProcess:
             answers=brain.book.commit(),
             message_seqs=tuple(charged),
             comm_seq=comm_seq,
+            answer_seqs=tuple(s for s in charged if s in self._answer_seqs),
         )
 
     def send(self, out: Outgoing) -> list[int]:
@@ -264,11 +268,12 @@ class AgentProcess:
             seq += 1
             if kind == "stop":
                 log.info(
-                    "%s stopped at %.1f s after %d steps, %d messages sent",
+                    "%s stopped at %.1f s after %d steps, %d messages sent, %d answers shared",
                     self.rid,
                     obs.sim_time,
                     seq - 1,
                     brain.messages_sent,
+                    brain.answers_shared,
                 )
                 return 0
 
@@ -277,6 +282,7 @@ class AgentProcess:
     def _restore_publications(self, rejoin: Rejoin) -> list[tuple[int, Envelope]]:
         """Own publications the sim recorded: served again as history, seq numbering goes on after them."""
         own = restore_publications(rejoin, self.rid, self.sent)
+        self._answer_seqs.update(s for s, pub in own if isinstance(pub, SharedAnswer))
         self.seq = max([self.seq, rejoin.comm_seq + 1, *(s + 1 for s, _ in own)])
         if own:
             log.info("%s: %d own publications restored from the sim (seq goes on at %d)", self.rid, len(own), self.seq)

@@ -32,7 +32,8 @@ class RobotState:
     time: float = 0.0
     step: int = 0
     path_length: float = 0.0
-    messages_sent: int = 0
+    messages_sent: int = 0  # calibrated messages; shared answers (charged too) are counted apart
+    answers_shared: int = 0
     finished: bool = False
     lost: bool = False
     trajectory: list[tuple[float, float, float]] = field(default_factory=list)
@@ -149,6 +150,7 @@ class Episode:
             rid=r.rid,
             path_length=r.path_length,
             messages_sent=r.messages_sent,
+            answers_shared=r.answers_shared,
             steps=r.step,
             finish_time=r.time,
             lost=r.lost,
@@ -175,8 +177,9 @@ def results_table(result: EpisodeResult) -> str:
     for r in result.robots:
         rejoined = f", rejoined {r.rejoins}x" if r.rejoins else ""
         lines.append(
-            f"robot {r.rid}: path {r.path_length:.1f} m, {r.messages_sent} messages, "
-            f"{r.steps} steps, finished at {r.finish_time:.1f} s{rejoined}" + (" (LOST)" if r.lost else "")
+            f"robot {r.rid}: path {r.path_length:.1f} m, {r.messages_sent} messages sent, "
+            f"{r.answers_shared} answers shared, {r.steps} steps, finished at {r.finish_time:.1f} s{rejoined}"
+            + (" (LOST)" if r.lost else "")
         )
         for ev in r.events:
             lines.append(f"  {ev.kind:<8} at {ev.sim_time:7.1f} s: {ev.reason}")

@@ -276,7 +276,8 @@ class SimHost:
         self._comm_seq[rid] = max(self._comm_seq[rid], action.comm_seq)
         if self.record.contiguous(rid) < action.comm_seq:
             self._spawn(self._fill_record(rid, action.comm_seq))
-        robot.messages_sent += len(action.message_seqs)
+        robot.answers_shared += len(action.answer_seqs)
+        robot.messages_sent += len(action.message_seqs) - len(action.answer_seqs)
         if action.kind == "stop":
             robot.time = min(t, self.t_max)
             self._retire(rid, lost=False)

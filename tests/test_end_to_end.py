@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -33,7 +34,7 @@ def up(
         env={**os.environ, "RERUN": "off", **(env or {})},
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    return json.loads(out.read_text()), proc.stdout
+    return json.loads(out.read_text()), proc.stdout + proc.stderr
 
 
 def wait_for_line(proc: subprocess.Popen[bytes], text: str, timeout: float) -> None:
@@ -63,6 +64,9 @@ def test_every_method_runs_an_episode(tmp_path: Path, method: str) -> None:
         assert q["letter"], f"{q['qid']} has no answer (forced answers are given at T_max)"
     if not METHODS[method].communicate:
         assert all(r["messages_sent"] == 0 for r in result["robots"])
+    for r in result["robots"]:  # the agent and the sim count messages and shared answers alike
+        said = re.search(rf"{r['rid']} stopped at .* (\d+) messages sent, (\d+) answers shared", stdout)
+        assert said and (int(said[1]), int(said[2])) == (r["messages_sent"], r["answers_shared"]), r
 
 
 @pytest.mark.slow

@@ -5,9 +5,9 @@ Definitions (stated in the report):
 - ``SR(τ)`` of an episode: the fraction of its questions answered correctly at a time
   ``<= τ · T_max`` (``time_answered / t_max`` of the correct answers; forced answers
   count at the time they were given). A method's curve is the mean over its episodes;
-  the band is the min..max over seeds of the per-seed mean curves.
+  the band is its 95 % confidence interval (± 1.96 standard errors over episodes).
 - final SR: the episode's ``success_rate``; completion: ``completion_time`` (s); NTC:
-  ``completion_time / t_max``; messages: the sum of the robots' ``messages_sent``.
+  ``completion_time / t_max``; messages: the charged publications (calibrated messages + shared answers).
 - NTC advantage over MMFBE in a size bucket: mean over the (scene, seed) pairs both
   methods ran of ``NTC(MMFBE) − NTC(method)``; positive means the method finishes earlier.
 - paired difference of a value between two groups: mean and standard error (sample
@@ -122,7 +122,8 @@ class Summary:
     final_sr: float
     completion_s: float
     ntc: float
-    messages: float
+    messages: float  # charged publications per episode: calibrated messages + shared answers
+    answers_shared: float = math.nan  # of messages, per episode; nan when a record predates the count
 
 
 def summarize(records: Sequence[EpisodeRecord]) -> Summary:
@@ -137,6 +138,11 @@ def summarize(records: Sequence[EpisodeRecord]) -> Summary:
         completion_s=statistics.fmean(r.completion_time for r in results),
         ntc=statistics.fmean(r.ntc for r in results),
         messages=statistics.fmean(r.messages for r in results),
+        answers_shared=(
+            statistics.fmean(r.answers_shared for r in results if r.answers_shared is not None)
+            if all(r.answers_shared is not None for r in results)
+            else math.nan
+        ),
     )
 
 

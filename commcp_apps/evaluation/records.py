@@ -172,9 +172,10 @@ class ResultSummary:
     success_rate: float
     completion_time: float
     ntc: float
-    messages: int  # the robots' messages_sent, summed
+    messages: int  # charged publications, summed over robots: calibrated messages + shared answers
     backend: str  # "" where the result names none
     questions: tuple[QuestionOutcome, ...]
+    answers_shared: int | None = None  # of ``messages``; None: the result predates counting them apart
 
     @classmethod
     def of(cls, result: dict[str, Any]) -> ResultSummary:
@@ -185,11 +186,18 @@ class ResultSummary:
             success_rate=float(result["success_rate"]),
             completion_time=float(result["completion_time"]),
             ntc=float(result["ntc"]),
-            messages=sum(int(r["messages_sent"]) for r in result["robots"]),
+            # A result's messages_sent excluded shared answers once they were counted apart
+            # (answers_shared); before, it counted both. Either way: every charged publication.
+            messages=sum(int(r["messages_sent"]) + int(r.get("answers_shared", 0)) for r in result["robots"]),
             backend=str(result.get("backend", "")),
             questions=tuple(
                 QuestionOutcome(bool(q["correct"]), float(q["time_answered"]), str(q.get("qtype", "?")))
                 for q in result["questions"]
+            ),
+            answers_shared=(
+                sum(int(r["answers_shared"]) for r in result["robots"])
+                if all("answers_shared" in r for r in result["robots"]) and result["robots"]
+                else None
             ),
         )
 

@@ -21,7 +21,11 @@ DEFINITIONS = """\
   axis fitted to the methods (the oracle tour may run off its top). **SR@0.4 / SR@0.8** are SR(0.4), SR(0.8).
 - **final SR**: the episode's `success_rate` (all answers, forced included); **completion**: the
   episode's `completion_time` (s, the time the last question was answered); **NTC**:
-  completion / T_max with T_max = 75·√area s; **messages**: robots' `messages_sent` summed, per episode.
+  completion / T_max with T_max = 75·√area s; **messages**: charged publications per episode,
+  all robots: calibrated messages (`messages_sent`) plus shared answers (`answers_shared`),
+  each costing 1 / message rate;
+  **of which answers**: the shared answers among them (– for records made before the two
+  were counted apart, whose `messages_sent` counted both).
 - **NTC advantage over MMFBE** in a size bucket: mean ± standard error over the (scene, seed)
   pairs both ran of NTC(MMFBE) − NTC(method) (number of pairs in brackets); positive = the
   method completes earlier than MMFBE. Error bars in the figures: ± 1 SE.
@@ -43,14 +47,15 @@ def fmt(x: float, digits: int = 2) -> str:
 
 def summary_table(groups: dict[str, list[EpisodeRecord]], label: str = "method") -> list[str]:
     rows = [
-        f"| {label} | episodes | SR@0.4 | SR@0.8 | final SR | completion (s) | NTC | messages |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        f"| {label} | episodes | SR@0.4 | SR@0.8 | final SR | completion (s) | NTC | messages | of which answers |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, recs in groups.items():
         s = m.summarize(recs)
         rows.append(
             f"| {name} | {s.episodes} | {fmt(s.sr_04)} | {fmt(s.sr_08)} | {fmt(s.final_sr)} | "
-            f"{fmt(s.completion_s, 1)} | {fmt(s.ntc, 3)} | {fmt(s.messages, 1)} |"
+            f"{fmt(s.completion_s, 1)} | {fmt(s.ntc, 3)} | {fmt(s.messages, 1)} | "
+            f"{'–' if math.isnan(s.answers_shared) else fmt(s.answers_shared, 1)} |"
         )
     return rows
 

@@ -44,7 +44,7 @@ DEFINITIONS = """\
   (scene, seed) pairs every method of that level ran (scenes identified by their file's sha256).
 - **SR@0.4 / SR@0.8**: fraction of questions answered correctly by 0.4·T_max / 0.8·T_max;
   **final SR**: the episode's success rate; **NTC**: completion time / T_max; **messages**:
-  messages sent per episode (all robots).
+  charged publications per episode (all robots): calibrated messages plus shared answers.
 - **Δ CommCP − X**: mean over the n pairs of value(CommCP) − value(X), ± one standard error
   (sample standard deviation / √n; `–` below 2 pairs). Positive ΔSR@0.4: CommCP has more
   questions right by 0.4·T_max; negative ΔNTC: CommCP finishes earlier; positive Δfinal SR:

@@ -96,6 +96,12 @@ class Action(Envelope):
     answers: tuple[AnswerRecord, ...] = items(64)
     message_seqs: tuple[int, ...] = items(256, lo=0, hi=2**53)
     comm_seq: int = num(-1, 2**53)
+    # Which of ``message_seqs`` are shared answers (charged like messages, counted apart).
+    answer_seqs: tuple[int, ...] = items(256, lo=0, hi=2**53, empty=True)
+
+    def check(self) -> None:
+        if not set(self.answer_seqs) <= set(self.message_seqs):
+            raise SchemaError("answer_seqs: every shared answer's seq must be one of message_seqs")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -171,7 +171,8 @@ class RobotEvent(Record):
 class RobotResult(Record):
     rid: str = txt(ident=True)
     path_length: float = num(0.0, BIG)
-    messages_sent: int = num(0, 2**31)
+    messages_sent: int = num(0, 2**31)  # calibrated messages (charged), shared answers not included
+    answers_shared: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**31})  # charged too
     steps: int = num(0, 2**31)
     finish_time: float = num(0.0, BIG)
     lost: bool = False

@@ -94,6 +94,7 @@ def samples() -> dict[type[Message], Message]:
             answers=(AnswerRecord(qid="q0", letter="B", answered_by="r1", confidence=0.8),),
             message_seqs=(1, 2),
             comm_seq=2,
+            answer_seqs=(2,),
         ),
         Observation(
             **ENV,
@@ -362,3 +363,11 @@ def test_a_robot_result_written_before_rejoins_existed_still_decodes() -> None:
     raw = json.dumps(header).encode()
     old = EpisodeResult.from_bytes(payload[:4] + struct.pack("<I", len(raw)) + raw + payload[8 + n :])
     assert old.robots[0].rejoins == 0 and old.robots[0].events == ()
+
+
+def test_an_action_names_as_shared_answers_only_seqs_it_reports() -> None:
+    base = {"kind": "observe", "goal": (0.0, 0.0), "goal_yaw": 0.0, "answers": (), "comm_seq": 3}
+    ok = Action(**ENV, **base, message_seqs=(2, 3), answer_seqs=(3,))
+    assert Action.from_bytes(ok.to_bytes()).answer_seqs == (3,)
+    with pytest.raises(SchemaError, match="answer_seqs"):
+        Action(**ENV, **base, message_seqs=(2,), answer_seqs=(3,))
