@@ -17,7 +17,7 @@ import numpy as np
 
 from commcp_runtime.geometry import Pose2D
 from sim_host.navigation import NavGrid
-from sim_host.render import Camera, SceneRenderer
+from sim_host.render import Camera, TriangleRenderer
 from sim_host.world import generate_scene
 
 
@@ -54,9 +54,9 @@ def main() -> None:
     print(f"cpus={os.cpu_count()} load={os.getloadavg()[0]:.2f}")
     _bench_generate(args.runs)
     scene = generate_scene(0, "medium")
-    build = _median_ms(lambda: SceneRenderer(scene), 3)
-    renderer = SceneRenderer(scene)
-    nav = NavGrid(scene)
+    build = _median_ms(lambda: TriangleRenderer.from_scene(scene), 3)
+    renderer = TriangleRenderer.from_scene(scene)
+    nav = NavGrid.from_scene(scene)
     poses = nav.sample_free_poses(np.random.default_rng(0), args.frames)
     print(f"renderer build (medium, {renderer.triangle_count} triangles): {build:.1f} ms")
     for width, height in ((640, 480), (320, 240)):
@@ -69,7 +69,7 @@ def main() -> None:
 
         ms = _median_ms(render, args.frames)
         print(f"render {width}x{height} (RGB+depth+ids): {ms:7.1f} ms/frame median of {args.frames}")
-    nav_ms = _median_ms(lambda: NavGrid(scene), 3)
+    nav_ms = _median_ms(lambda: NavGrid.from_scene(scene), 3)
     pairs = iter(itertools.pairwise(poses))
 
     def one_move() -> None:

@@ -112,7 +112,7 @@ def measure_answers(
         with timer.stage("load scenes, questions, nav grids, renderers"):
             scene = load_scene(path)
             questions = load_questions(path.with_name(f"scene_{i:03d}.questions.json"))
-            nav = NavGrid(scene)
+            nav = NavGrid.from_scene(scene)
             sensors = Sensors(scene, camera_of(CameraConfig()))
         n_questions += len(questions)
         existence.update(

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,11 +21,15 @@ from typing import Any
 import numpy as np
 
 from commcp_runtime.config import RunConfig
+from commcp_runtime.config_sections import SceneConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.inputs import read_json_file
 from commcp_runtime.schema import QuestionSpec
-from sim_host.navigation import NavGrid
+from sim_host.hm3d import mesh_paths as mesh_paths
+from sim_host.mesh import read_annotations
+from sim_host.mesh_world import mesh_world
+from sim_host.sources import Navigation, WorldModel, box_world
 from sim_host.world import Scene, generate_scene
 from sim_host.world.io import FORMAT as SCENE_FORMAT
 from sim_host.world.io import scene_from_dict
@@ -36,10 +41,23 @@ MAX_EXTENT_M = 100.0
 
 @dataclass(frozen=True)
 class World:
-    scene: Scene
-    nav: NavGrid
+    """A run's world (:class:`WorldModel`, from its source) with the questions and starts."""
+
+    model: WorldModel
     questions: list[tuple[QuestionSpec, str]]
     starts: dict[str, Pose2D]
+
+    @property
+    def scene(self) -> Scene:
+        return self.model.scene
+
+    @property
+    def nav(self) -> Navigation:
+        return self.model.nav
+
+    @property
+    def area_m2(self) -> float:
+        return self.model.area_m2
 
 
 def robot_ids(count: int) -> list[str]:
@@ -47,8 +65,8 @@ def robot_ids(count: int) -> list[str]:
 
 
 def load_world(cfg: RunConfig) -> World:
-    scene = _scene(cfg)
-    nav = NavGrid(scene)
+    model = build_world(cfg.scene)
+    scene, nav = model.scene, model.nav
     rids = robot_ids(cfg.robots.count)
     pool = _question_pool(cfg, scene)
     questions = assign_owners(pool, rids, cfg.robots.questions_per_robot)
@@ -61,7 +79,42 @@ def load_world(cfg: RunConfig) -> World:
     except ValueError as exc:  # no free floor cell at all
         raise CommCPError(f"{cfg.scene.path or 'the procedural scene'}: {exc}") from None
     starts = dict(zip(rids, poses, strict=True))
-    return World(scene, nav, questions, starts)
+    return World(model, questions, starts)
+
+
+# --- world sources ------------------------------------------------------------------------
+
+
+def _procedural(source: SceneConfig) -> WorldModel:
+    return box_world("procedural", generate_scene(source.seed, size_class=source.size))
+
+
+def _file(source: SceneConfig) -> WorldModel:
+    return box_world("file", read_scene_file(source.path))
+
+
+def _mesh(source: SceneConfig) -> WorldModel:
+    model = mesh_world(source.path)
+    problem = _scene_problem(model.scene)
+    if problem:
+        raise CommCPError(f"{source.path}: {problem}")
+    return model
+
+
+# The world sources by name (``scene.source``); see sim_host.sources.
+SOURCES: dict[str, Callable[[SceneConfig], WorldModel]] = {"procedural": _procedural, "file": _file, "mesh": _mesh}
+
+
+def register_source(name: str, build: Callable[[SceneConfig], WorldModel]) -> None:
+    """Add a world source (a function from the scene configuration to a WorldModel)."""
+    SOURCES[name] = build
+
+
+def build_world(source: SceneConfig) -> WorldModel:
+    build = SOURCES.get(source.source)
+    if build is None:
+        raise CommCPError(f"scene.source: no world source {source.source!r} (known: {', '.join(sorted(SOURCES))})")
+    return build(source)
 
 
 def check_inputs(cfg: RunConfig) -> None:
@@ -78,26 +131,8 @@ def check_inputs(cfg: RunConfig) -> None:
         if questions.exists():
             read_questions_file(questions, scene)
     elif source.source == "mesh":
-        from sim_host.mesh import read_annotations
-
         _, notes = mesh_paths(source.path)
         read_annotations(notes)
-
-
-def _scene(cfg: RunConfig) -> Scene:
-    source = cfg.scene
-    if source.source == "procedural":
-        return generate_scene(source.seed, size_class=source.size)
-    if source.source == "file":
-        return read_scene_file(source.path)
-    from sim_host.mesh import load_mesh_scene  # open3d mesh IO only when asked for
-
-    mesh, notes = mesh_paths(source.path)
-    scene = load_mesh_scene(mesh, notes).scene
-    problem = _scene_problem(scene)
-    if problem:
-        raise CommCPError(f"{mesh}: {problem}")
-    return scene
 
 
 def _question_pool(cfg: RunConfig, scene: Scene) -> list[tuple[QuestionSpec, str]]:
@@ -272,22 +307,3 @@ def read_questions_file(path: str | Path, scene: Scene) -> list[tuple[QuestionSp
 
 
 # --- mesh scenes --------------------------------------------------------------------------
-
-
-def mesh_paths(path: str | Path) -> tuple[Path, Path]:
-    """``(mesh, annotations)`` of ``scene.path`` for a mesh scene: a mesh file with its
-    ``.txt`` annotations beside it (``x.semantic.glb`` -> ``x.semantic.txt``), or an HM3D
-    scene directory holding one ``*.semantic.glb`` and its ``.txt``."""
-    from sim_host.mesh import MESH_SUFFIXES, hm3d_paths
-
-    given = Path(path)
-    if given.is_dir():
-        return hm3d_paths(given)
-    if not given.exists():
-        raise CommCPError(f"{path}: no such mesh file or HM3D scene directory")
-    if given.suffix.lower() not in MESH_SUFFIXES:
-        raise CommCPError(f"{path}: not a mesh file (expected {', '.join(MESH_SUFFIXES)})")
-    notes = given.with_suffix(".txt")
-    if not notes.is_file():
-        raise CommCPError(f"{path}: its annotation file {notes.name} is missing (expected beside the mesh)")
-    return given, notes

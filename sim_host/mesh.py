@@ -3,26 +3,28 @@
 A mesh whose faces are coloured per object instance (HM3D's ``<id>.semantic.glb``, by
 vertex colour or texture) plus an annotation file (``<id>.semantic.txt``: a first line
 ``HM3D Semantic Annotations``, then ``<instance id>,<6 hex digits>,"<category>",<region>``)
-becomes:
+and, where there is one, an appearance mesh (``<id>.glb`` or ``<id>.basis.glb``) becomes a
+:class:`MeshScene`:
 
+- its :class:`~sim_host.triangles.Triangles`: the semantic mesh's faces, z up; per face the
+  instance id (through its semantic colour; 0 for unlabelled faces and for structure), the
+  surface kind (floor, wall, object) and the appearance colour at the face's closest point
+  on the appearance mesh (:mod:`sim_host.appearance`), or, with no appearance mesh, its
+  semantic colour (``colour_source`` says which);
 - a :class:`~sim_host.world.model.Scene`: one :class:`SceneObject` per annotated instance
-  that owns triangles — category through :func:`household.canonical_category`, position
-  and size its axis-aligned bounding box (yaw 0), colour the household colour nearest the
-  mean face colour, room ``"region <id>"``; one :class:`Room` (type ``"region"``) per
-  region, its rectangle the region's objects' xy bounds. No walls, no doors.
-- per-triangle instance ids and colours, for :class:`MeshRenderer`, which raycasts the
-  real triangles through :class:`~sim_host.render.SceneRenderer`'s ``render``.
-- free space for :class:`MeshNavGrid` (a :class:`~sim_host.navigation.NavGrid`): cells
-  covered by the floor (faces with upward normals at the lowest floor height) and clear of
-  any surface between ``step_m`` above the floor and ``clearance_m``, inflated by the robot
-  radius.
+  that owns triangles and is an object (structure, :func:`sim_host.hm3d.is_structural`,
+  and placeholder labels are not): category through :func:`household.canonical_category`,
+  position and size its axis-aligned bounding box (yaw 0), colour the household colour
+  nearest its faces' area-weighted mean appearance colour, room ``"region <id>"``; one
+  :class:`Room` (type ``"region"``) per region of ``semantic.txt``, its rectangle the xy
+  bounds of every face of that region (structure included). No walls, no doors.
 
 Conventions: HM3D / glTF are y-up; ``up="y"`` (default) turns them into the project's
 z-up frame, ``(x, y, z) -> (x, -z, y)``; ``up="z"`` leaves vertices as they are.
-Not supported: face colours of an appearance mesh (``.basis.glb``: colours and colour
-names come from the semantic mesh, pass ``appearance`` with the same triangles to use
-another), several storeys (only the lowest floor is navigable), Habitat's ``.navmesh``,
-region types (HM3D does not name them), doors and their states.
+Not supported: several storeys (only the lowest floor is navigable), Habitat's
+``.navmesh``, region types (HM3D does not name them), doors and their states, Basis
+Universal textures (a ``.basis.glb`` whose textures Open3D cannot decode gives no
+colours: the semantic colours are used and the log says so).
 """
 
 from __future__ import annotations
@@ -37,17 +39,16 @@ from numpy.typing import NDArray
 
 from commcp_runtime import household as hh
 from commcp_runtime.errors import CommCPError
-from commcp_runtime.grid import GridSpec
 from commcp_runtime.inputs import read_text_file
-from sim_host import render
-from sim_host.navigation import NavGrid
-from sim_host.world import grid
+from sim_host import appearance, hm3d
+from sim_host.hm3d import MESH_SUFFIXES
+from sim_host.hm3d import hm3d_paths as hm3d_paths
+from sim_host.hm3d import mesh_paths as mesh_paths
+from sim_host.mesh_space import floor_height
+from sim_host.triangles import SURFACE_FLOOR, SURFACE_OBJECT, SURFACE_WALL, Triangles
 from sim_host.world.model import Room, Scene, SceneObject
 
 HM3D_HEADER = "HM3D Semantic Annotations"
-MESH_SUFFIXES = (".glb", ".gltf", ".ply", ".obj")
-_FLOOR_CATEGORIES = frozenset({"floor", "rug", "carpet", "floor mat"})
-_WALL_CATEGORIES = frozenset({"wall", "ceiling", "door", "window", "doorway", "column"})
 _COLOUR_NAMES = tuple(hh.COLOURS)
 _COLOUR_RGB = np.array([hh.COLOURS[c] for c in _COLOUR_NAMES], dtype=np.float64)
 
@@ -64,14 +65,12 @@ class Annotation:
 
 @dataclass(frozen=True)
 class MeshScene:
-    """A loaded mesh scene: world model plus the triangles the renderer casts against."""
+    """A loaded mesh scene: the world model and the triangles it renders and navigates."""
 
     scene: Scene
-    vertices: NDArray[np.float32]  # V x 3, z up
-    triangles: NDArray[np.int32]  # T x 3
-    triangle_instance: NDArray[np.int32]  # T, 0 for unlabelled faces
-    triangle_rgb: NDArray[np.uint8]  # T x 3, the faces' own colours
-    floor_z: float
+    mesh: Triangles
+    colour_source: str  # "appearance mesh <file>" or "semantic colours (...)"
+    structural: tuple[int, ...]  # annotated instances that are structure
 
 
 def read_annotations(path: str | Path) -> list[Annotation]:
@@ -114,29 +113,14 @@ def _read_mesh(path: Path) -> o3d.geometry.TriangleMesh:
 
 
 def _triangle_colours(mesh: o3d.geometry.TriangleMesh, where: Path) -> NDArray[np.uint8]:
-    """Each face's 8-bit colour: its first vertex's colour, or the texture at its centroid."""
-    tris = np.asarray(mesh.triangles)
+    """Each semantic face's 8-bit colour: its first vertex's colour (exact: no blending of
+    two instances' colours), or the texture at its centroid."""
     if mesh.has_vertex_colors():
-        colours = np.asarray(mesh.vertex_colors)[tris[:, 0]]
+        colours = np.asarray(mesh.vertex_colors)[np.asarray(mesh.triangles)[:, 0]]
         rgb: NDArray[np.uint8] = np.clip(np.round(colours * 255.0), 0, 255).astype(np.uint8)
         return rgb
-    if mesh.has_triangle_uvs() and len(mesh.textures) > 0:
-        uv = np.asarray(mesh.triangle_uvs).reshape(-1, 3, 2).mean(axis=1)
-        ids = (
-            np.asarray(mesh.triangle_material_ids)
-            if mesh.has_triangle_material_ids()
-            else np.zeros(len(tris), dtype=np.int64)
-        )
-        out = np.zeros((len(tris), 3), dtype=np.uint8)
-        for mat, texture in enumerate(mesh.textures):
-            image = np.asarray(texture)
-            pick = ids == mat
-            if image.ndim == 3 and image.size and pick.any():
-                h, w = image.shape[:2]
-                col = np.clip((uv[pick, 0] % 1.0 * w).astype(int), 0, w - 1)
-                row = np.clip((uv[pick, 1] % 1.0 * h).astype(int), 0, h - 1)
-                out[pick] = image[row, col, :3]
-        return out
+    if appearance.has_colours(mesh):
+        return appearance.own_face_colours(mesh)
     raise CommCPError(f"{where}: the mesh has neither vertex colours nor a texture")
 
 
@@ -146,6 +130,11 @@ def _z_up(vertices: NDArray[np.float64], up: str) -> NDArray[np.float32]:
     if up == "y":
         return np.stack([vertices[:, 0], -vertices[:, 2], vertices[:, 1]], axis=1).astype(np.float32)
     raise CommCPError(f"up axis must be 'y' or 'z', got {up!r}")
+
+
+def _rgb_of(mean: NDArray[np.float64]) -> tuple[int, int, int]:
+    r, g, b = (int(v) for v in np.clip(np.round(mean), 0, 255))
+    return (r, g, b)
 
 
 def nearest_colour(rgb: NDArray[np.float64]) -> str:
@@ -170,223 +159,106 @@ def load_mesh_scene(
     appearance: str | Path | None = None,
     scene_id: str = "",
 ) -> MeshScene:
-    """Load a semantic mesh and its annotations (default: the mesh path with its last
-    suffix replaced by ``.txt``, so ``x.semantic.glb`` -> ``x.semantic.txt``)."""
+    """Load a semantic mesh, its annotations (default: the mesh path with its last suffix
+    replaced by ``.txt``, so ``x.semantic.glb`` -> ``x.semantic.txt``) and an appearance
+    mesh (default: ``x.glb`` or ``x.basis.glb`` beside it, if one exists)."""
     path = Path(mesh_path)
-    notes_path = Path(annotations) if annotations else path.with_suffix(".txt")
-    notes = read_annotations(notes_path)
+    notes = read_annotations(Path(annotations) if annotations else path.with_suffix(".txt"))
     mesh = _read_mesh(path)
-    vertices = _z_up(np.asarray(mesh.vertices, dtype=np.float64), up)
-    triangles = np.asarray(mesh.triangles).astype(np.int32)
+    raw = np.asarray(mesh.vertices, dtype=np.float64)
+    vertices = _z_up(raw, up)
+    triangles = np.asarray(mesh.triangles).astype(np.uint32)
     semantic_rgb = _triangle_colours(mesh, path)
     instance = _instances(semantic_rgb, notes)
-    rgb = semantic_rgb
-    if appearance is not None:
-        look = _read_mesh(Path(appearance))
-        if len(look.triangles) != len(triangles):
-            raise CommCPError(f"{appearance}: {len(look.triangles)} triangles, the semantic mesh has {len(triangles)}")
-        rgb = _triangle_colours(look, Path(appearance))
-    floor_z = floor_height(vertices, triangles)
-    scene = _scene(scene_id or path.name.split(".")[0], vertices, triangles, instance, rgb, notes)
-    return MeshScene(scene, vertices, triangles, instance, rgb, floor_z)
+    look_path = Path(appearance) if appearance is not None else hm3d.appearance_path(path)
+    rgb, source = _appearance(look_path, raw[triangles].mean(axis=1), semantic_rgb)
+    by_id = {n.instance_id: n for n in notes}
+    structural = sorted(i for i, n in by_id.items() if hm3d.is_structural(n.category))
+    floorish = {i for i in structural if hm3d.is_floor_like(by_id[i].category)}
+    dropped = set(structural) | {i for i, n in by_id.items() if hm3d.is_placeholder(n.category)}
+    full = Triangles(vertices, triangles, instance, np.zeros(len(triangles), np.int8), rgb)
+    surface = _surfaces(full, instance, dropped, floorish)
+    kept = np.where(np.isin(instance, sorted(dropped)), 0, instance).astype(np.int32)
+    tris = Triangles(vertices, triangles, kept, surface, rgb)
+    scene = _scene(scene_id or path.name.split(".")[0], tris, instance, dropped, notes)
+    return MeshScene(scene, tris, source, tuple(structural))
+
+
+def _appearance(
+    look_path: Path | None, centroids: NDArray[np.float64], semantic_rgb: NDArray[np.uint8]
+) -> tuple[NDArray[np.uint8], str]:
+    """Face colours from the appearance mesh at each face centroid's closest point (in the
+    files' shared frame), or the semantic colours when there is none to read."""
+    if look_path is None:
+        return semantic_rgb, "semantic colours (no appearance mesh <id>.glb / <id>.basis.glb beside the semantic mesh)"
+    look = _read_mesh(look_path)
+    if not appearance.has_colours(look):
+        return semantic_rgb, f"semantic colours ({look_path.name} has no vertex colours or texture Open3D can read)"
+    return appearance.transferred_colours(look, centroids), f"appearance mesh {look_path.name}"
+
+
+def _surfaces(
+    mesh: Triangles, instance: NDArray[np.int32], structural: set[int], floorish: set[int]
+) -> NDArray[np.int8]:
+    """Surface kind per face: objects; structure as floor or wall; unlabelled faces by
+    their geometry (upward at the floor height: floor; else wall)."""
+    floor_z = floor_height(mesh)
+    normals_z = mesh.unit_normals()[:, 2]
+    heights = mesh.vertices[mesh.triangles][:, :, 2].mean(axis=1) - floor_z
+    geometric = np.where((np.abs(normals_z) > 0.9) & (np.abs(heights) < 0.1), SURFACE_FLOOR, SURFACE_WALL)
+    out = np.where(instance > 0, SURFACE_OBJECT, geometric).astype(np.int8)
+    out[np.isin(instance, sorted(structural))] = SURFACE_WALL
+    out[np.isin(instance, sorted(floorish))] = SURFACE_FLOOR
+    return out
 
 
 def _scene(
-    scene_id: str,
-    vertices: NDArray[np.float32],
-    triangles: NDArray[np.int32],
-    instance: NDArray[np.int32],
-    rgb: NDArray[np.uint8],
-    notes: list[Annotation],
+    scene_id: str, mesh: Triangles, instance: NDArray[np.int32], dropped: set[int], notes: list[Annotation]
 ) -> Scene:
-    objects = []
+    points_of = mesh.vertices[mesh.triangles].astype(np.float64)  # T x 3 x 3
+    areas = mesh.areas()
+    objects: list[SceneObject] = []
+    regions: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
     for note in notes:
         faces = np.flatnonzero(instance == note.instance_id)
         if len(faces) == 0:
             continue
-        points = vertices[triangles[faces].reshape(-1)].astype(np.float64)
+        points = points_of[faces].reshape(-1, 3)
         lo, hi = points.min(axis=0), points.max(axis=0)
-        centre, size = (lo + hi) / 2.0, hi - lo
-        objects.append(
-            SceneObject(
-                instance_id=note.instance_id,
-                category=hh.canonical_category(note.category),
-                colour=nearest_colour(rgb[faces].astype(np.float64).mean(axis=0)),
-                rgb=note.rgb,
-                position=(float(centre[0]), float(centre[1]), float(centre[2])),
-                size=(float(size[0]), float(size[1]), float(size[2])),
-                yaw=0.0,
-                room=f"region {note.region}",
-            )
-        )
-    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    return Scene(
-        scene_id=scene_id,
-        seed=0,
-        bounds=(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])),
-        rooms=_regions(objects),
-        walls=(),
-        doors=(),
-        objects=tuple(objects),
-        wall_height=float(hi[2] - lo[2]),
+        room = f"region {note.region}"
+        rlo, rhi = regions.get(room, (lo, hi))
+        regions[room] = (np.minimum(rlo, lo), np.maximum(rhi, hi))
+        if note.instance_id not in dropped:
+            objects.append(_object(note, mesh.rgb[faces], areas[faces], lo, hi))
+    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    rooms = tuple(
+        Room(name, "region", (float(a[0]), float(a[1]), float(b[0]), float(b[1])))
+        for name, (a, b) in sorted(regions.items())
+        if b[0] > a[0] and b[1] > a[1]
     )
+    bounds = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+    return Scene(scene_id, 0, bounds, rooms, (), (), tuple(objects), wall_height=float(hi[2] - lo[2]))
 
 
-def _regions(objects: list[SceneObject]) -> tuple[Room, ...]:
-    rooms = []
-    for name in sorted({o.room for o in objects}):
-        corners = np.array([c for o in objects if o.room == name for c in o.footprint()])
-        x0, y0 = corners.min(axis=0)
-        x1, y1 = corners.max(axis=0)
-        if x1 > x0 and y1 > y0:
-            rooms.append(Room(name, "region", (float(x0), float(y0), float(x1), float(y1))))
-    return tuple(rooms)
-
-
-def _normals(vertices: NDArray[np.float32], triangles: NDArray[np.int32]) -> NDArray[np.float64]:
-    tri = vertices[triangles].astype(np.float64)
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    length = np.linalg.norm(cross, axis=1, keepdims=True)
-    return np.asarray(cross / np.where(length > 0, length, 1.0))
-
-
-def floor_height(vertices: NDArray[np.float32], triangles: NDArray[np.int32], bin_m: float = 0.05) -> float:
-    """The lowest height holding at least a fifth of the largest upward-facing area."""
-    tri = vertices[triangles].astype(np.float64)
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    area = np.linalg.norm(cross, axis=1) / 2.0
-    up = cross[:, 2] > 0.9 * np.maximum(2.0 * area, 1e-12)
-    if not up.any():
-        raise CommCPError("the mesh has no upward-facing (floor) triangles")
-    z = tri[up, :, 2].mean(axis=1)
-    bins = np.floor((z - z.min()) / bin_m).astype(int)
-    weight = np.bincount(bins, weights=area[up])
-    first = int(np.flatnonzero(weight >= 0.2 * weight.max())[0])
-    return float(np.median(z[bins == first]))
-
-
-def _surface_points(
-    vertices: NDArray[np.float32], triangles: NDArray[np.int32], spacing: float
-) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Points on every face on a barycentric lattice no coarser than ``spacing``."""
-    tri = vertices[triangles].astype(np.float64)
-    edge = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
-    steps = np.clip(np.ceil(edge / spacing), 1, 256).astype(int)
-    points, owners = [], []
-    for k in np.unique(steps):
-        idx = np.flatnonzero(steps == k)
-        i, j = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
-        keep = i + j <= k
-        bary = np.stack([i[keep], j[keep], k - i[keep] - j[keep]], axis=1) / k
-        points.append(np.einsum("pk,tkd->tpd", bary, tri[idx]).reshape(-1, 3))
-        owners.append(np.repeat(idx, len(bary)))
-    return np.concatenate(points), np.concatenate(owners)
-
-
-def free_space(
-    mesh: MeshScene, cell: float = 0.1, robot_radius: float = 0.2, step_m: float = 0.1, clearance_m: float = 1.6
-) -> tuple[GridSpec, grid.BoolGrid]:
-    """Navigable cells, inflated by ``robot_radius``.
-
-    A cell is floor when a ray cast down from ``clearance_m`` above the floor through its
-    centre first meets an upward face within ``step_m`` of the floor height. Obstacles
-    are cells where that ray meets anything else first (furniture, the inside of a closed
-    object) and cells holding any surface point from ``step_m`` to ``clearance_m`` above
-    the floor (walls and other thin vertical surfaces the ray would slip past).
-    """
-    spec = GridSpec.covering(mesh.scene.bounds, cell, margin=cell)
-    first_floor, first_other = _downward_hits(mesh, spec, step_m, clearance_m)
-    points, _ = _surface_points(mesh.vertices, mesh.triangles, cell / 2.0)
-    height = points[:, 2] - mesh.floor_z
-    blocked = _cells(spec, points[(height >= step_m) & (height <= clearance_m)]) | first_other
-    return spec, first_floor & ~grid.inflate(blocked, robot_radius, cell)
-
-
-def _downward_hits(
-    mesh: MeshScene, spec: GridSpec, step_m: float, clearance_m: float
-) -> tuple[grid.BoolGrid, grid.BoolGrid]:
-    """Per cell: the downward ray's first hit is floor / is something else."""
-    xs, ys = spec.centres()
-    gx, gy = np.meshgrid(xs, ys)
-    rays = np.zeros((gx.size, 6), dtype=np.float32)
-    rays[:, 0], rays[:, 1] = gx.reshape(-1), gy.reshape(-1)
-    rays[:, 2], rays[:, 5] = mesh.floor_z + clearance_m, -1.0
-    caster = o3d.t.geometry.RaycastingScene()
-    caster.add_triangles(
-        o3d.core.Tensor.from_numpy(mesh.vertices), o3d.core.Tensor.from_numpy(mesh.triangles.astype(np.uint32))
+def _object(
+    note: Annotation,
+    rgb: NDArray[np.uint8],
+    areas: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+) -> SceneObject:
+    """An annotated instance's object: its faces' bounding box, colour from their
+    area-weighted mean colour."""
+    weight = areas if areas.sum() > 0 else np.ones(len(areas))
+    mean_rgb = (rgb.astype(np.float64) * weight[:, None]).sum(axis=0) / weight.sum()
+    centre, size = (lo + hi) / 2.0, np.maximum(hi - lo, 1e-3)
+    return SceneObject(
+        instance_id=note.instance_id,
+        category=hh.canonical_category(note.category),
+        colour=nearest_colour(mean_rgb),
+        rgb=_rgb_of(mean_rgb),
+        position=(float(centre[0]), float(centre[1]), float(centre[2])),
+        size=(float(size[0]), float(size[1]), float(size[2])),
+        yaw=0.0,
+        room=f"region {note.region}",
     )
-    hits = caster.cast_rays(o3d.core.Tensor.from_numpy(rays))
-    t = hits["t_hit"].numpy().reshape(gx.shape)
-    normal_z = hits["primitive_normals"].numpy()[:, 2].reshape(gx.shape)
-    hit = np.isfinite(t)
-    floor = hit & (np.abs(clearance_m - t) < step_m) & (normal_z > 0.9)
-    return floor, hit & ~floor
-
-
-def _cells(spec: GridSpec, points: NDArray[np.float64]) -> grid.BoolGrid:
-    """The image-order cells holding at least one of the points."""
-    out = spec.zeros_rc(np.bool_)
-    cells = spec.cells_rc(points)
-    ok = spec.in_bounds_rc(cells)
-    out[cells[ok, 0], cells[ok, 1]] = True
-    return out
-
-
-class MeshNavGrid(NavGrid):
-    """:class:`NavGrid` paths and moves over a mesh scene's floor-derived free space."""
-
-    def __init__(self, mesh: MeshScene, cell: float = 0.1, robot_radius: float = 0.2) -> None:
-        self.scene = mesh.scene
-        self.robot_radius = robot_radius
-        self.spec, self.free = free_space(mesh, cell, robot_radius)
-        self._graph = self._build_graph()
-
-
-class MeshRenderer(render.SceneRenderer):
-    """:class:`SceneRenderer` over a mesh scene's own triangles (same ``render``)."""
-
-    def __init__(self, mesh: MeshScene) -> None:  # the parent builds from boxes: not called
-        self._raycaster = o3d.t.geometry.RaycastingScene()
-        self._raycaster.add_triangles(
-            o3d.core.Tensor.from_numpy(mesh.vertices), o3d.core.Tensor.from_numpy(mesh.triangles.astype(np.uint32))
-        )
-        self._tri_instance = np.append(mesh.triangle_instance, 0).astype(np.int32)
-        self._tri_surface = np.append(_surfaces(mesh), render.SURFACE_NONE).astype(np.int8)
-        normals = _normals(mesh.vertices, mesh.triangles)
-        shade = render._AMBIENT + (1.0 - render._AMBIENT) * np.abs(normals @ render._LIGHT)
-        lit = mesh.triangle_rgb.astype(np.float64) * shade[:, None]
-        self._tri_rgb = np.clip(np.round(np.vstack([lit, np.zeros((1, 3))])), 0, 255).astype(np.uint8)
-        self._miss_row = len(mesh.triangles)
-        self.triangle_count = len(mesh.triangles)
-        self._plane_n, self._plane_c = render.triangle_planes(mesh.vertices, mesh.triangles)
-
-
-def _surfaces(mesh: MeshScene) -> NDArray[np.int8]:
-    """Surface kind per face: labelled objects, their floors / walls, or by the geometry."""
-    normals_z = _normals(mesh.vertices, mesh.triangles)[:, 2]
-    heights = mesh.vertices[mesh.triangles][:, :, 2].mean(axis=1) - mesh.floor_z
-    geometric = np.where((normals_z > 0.9) & (np.abs(heights) < 0.1), render.SURFACE_FLOOR, render.SURFACE_WALL)
-    top = max([0, *(o.instance_id for o in mesh.scene.objects)])
-    kinds = np.full(top + 1, -1, dtype=np.int8)  # -1: unlabelled, keep the geometric kind
-    for obj in mesh.scene.objects:
-        kinds[obj.instance_id] = (
-            render.SURFACE_FLOOR
-            if obj.category in _FLOOR_CATEGORIES
-            else render.SURFACE_WALL
-            if obj.category in _WALL_CATEGORIES
-            else render.SURFACE_OBJECT
-        )
-    labelled = kinds[np.clip(mesh.triangle_instance, 0, top)]
-    return np.where(labelled >= 0, labelled, geometric).astype(np.int8)
-
-
-def hm3d_paths(scene_dir: str | Path) -> tuple[Path, Path]:
-    """``(<id>.semantic.glb, <id>.semantic.txt)`` of an HM3D scene directory."""
-    folder = Path(scene_dir)
-    found = sorted(folder.glob("*.semantic.glb"))
-    if len(found) != 1:
-        raise CommCPError(f"{folder}: expected one *.semantic.glb, found {len(found)}")
-    txt = found[0].with_suffix(".txt")
-    if not txt.is_file():
-        raise CommCPError(f"{folder}: {txt.name} is missing")
-    return found[0], txt

@@ -22,6 +22,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from commcp_runtime.geometry import Pose2D, wrap_angle
 from commcp_runtime.grid import GridSpec
+from sim_host.mesh_space import FreeSpace
 from sim_host.world import grid
 from sim_host.world.model import Scene
 
@@ -59,12 +60,26 @@ class MoveResult:
 class NavGrid:
     """The navigable cells of a scene and paths across them."""
 
-    def __init__(self, scene: Scene, cell: float = 0.1, robot_radius: float = 0.2) -> None:
-        self.scene = scene
-        self.robot_radius = robot_radius
-        self.spec = GridSpec.covering(scene.bounds, cell, margin=cell)
-        self.free = grid.free_space(self.spec, [r.rect for r in scene.rooms], scene.walls, scene.objects, robot_radius)
+    def __init__(self, spec: GridSpec, free: NDArray[np.bool_], robot_radius: float = 0.2) -> None:
+        """``free``: the navigable cells of ``spec``'s lattice (image order), already
+        inflated by ``robot_radius``."""
+        if free.shape != (spec.rows, spec.cols) or free.dtype != np.bool_:
+            raise ValueError(f"free must be a bool {spec.rows} x {spec.cols} grid, got {free.dtype} {free.shape}")
+        self.spec, self.free, self.robot_radius = spec, free, robot_radius
         self._graph = self._build_graph()
+
+    @classmethod
+    def from_scene(cls, scene: Scene, cell: float = 0.1, robot_radius: float = 0.2) -> NavGrid:
+        """A box scene's grid: inside the rooms, clear of inflated walls and floor-standing
+        objects (door gaps open)."""
+        spec = GridSpec.covering(scene.bounds, cell, margin=cell)
+        free = grid.free_space(spec, [r.rect for r in scene.rooms], scene.walls, scene.objects, robot_radius)
+        return cls(spec, free, robot_radius)
+
+    @classmethod
+    def from_mesh(cls, space: FreeSpace) -> NavGrid:
+        """A mesh scene's grid, from the free space derived from its triangles."""
+        return cls(space.spec, space.free, space.robot_radius)
 
     def _build_graph(self) -> csr_matrix:
         """Edges between 8-neighbouring free cells; diagonals only past two free cells."""
@@ -200,6 +215,19 @@ class NavGrid:
             if failures % 200 == 0:
                 separation /= 2.0
         return poses
+
+    def distance_matrix(self, start: XY, points: list[XY]) -> NDArray[np.float64]:
+        """Shortest-path metres between ``start`` (index 0) and ``points`` (1..n), each
+        taken at its nearest cell reachable from the start (inf where none is)."""
+        reachable = self.reachable_from(*start)
+        srow, scol = self.spec.index_rc(*start) if self.is_free(*start) else self._nearest_cell(*start, reachable)
+        cols = self.spec.cols
+        cells = [srow * cols + scol]
+        for x, y in points:
+            row, col = self._nearest_cell(x, y, reachable)
+            cells.append(row * cols + col)
+        dist = dijkstra(self._graph, indices=cells)
+        return np.asarray(dist[:, cells], dtype=np.float64)
 
     def reachable_from(self, x: float, y: float) -> NDArray[np.bool_]:
         """Free cells connected to the point's cell (8-connected, as paths move)."""

@@ -49,9 +49,9 @@ FILL_AFTER_S = 1.0  # a gap in a live robot's record is asked from its history a
 class SimHost:
     def __init__(self, cfg: RunConfig, world: World, bus: Bus) -> None:
         self.cfg, self.world, self.bus = cfg, world, bus
-        self.t_max = cfg.time.horizon(world.scene.area_m2)
+        self.t_max = cfg.time.horizon(world.area_m2)
         self.episode = Episode(world.questions, world.starts, self.t_max)
-        self.sensors = Sensors(world.scene, camera_of(cfg.camera))
+        self.sensors = Sensors.of_world(world.model, camera_of(cfg.camera))
         self.scheduler = Scheduler(list(world.starts), cfg.time.message_rate, cfg.time.mode == "realtime")
         self.spec = episode_spec(cfg, world, self.t_max)
         self._steps: dict[tuple[str, int], asyncio.Task[bytes]] = {}
@@ -64,7 +64,7 @@ class SimHost:
         self._tasks: set[asyncio.Task[None]] = set()
         self.done = asyncio.Event()
         self._started = time.perf_counter()
-        self.viz = SimViz(cfg, world.scene, list(world.starts), [q for q, _ in world.questions])
+        self.viz = SimViz(cfg, world.model, list(world.starts), [q for q, _ in world.questions])
 
     # --- bus handlers -----------------------------------------------------------------------
 
@@ -331,7 +331,7 @@ class SimHost:
             self.cfg.run,
             1,
             self.world.scene.scene_id,
-            self.world.scene.area_m2,
+            self.world.area_m2,
             self.cfg.agent.method,
             self.cfg.seed,
             time.perf_counter() - self._started,
@@ -357,10 +357,12 @@ async def serve_sim(cfg: RunConfig, linger_s: float = 1.0) -> int:
     async with await Bus.open(cfg.bus) as bus:
         host = SimHost(cfg, world, bus)
         host.serve()
+        for note in world.model.notes:
+            log.info("%s", note)
         log.info(
             "scene %s (%.0f m², %d objects), %d robots, %d questions, T_max %.0f s, %s mode",
             world.scene.scene_id,
-            world.scene.area_m2,
+            world.area_m2,
             len(world.scene.objects),
             len(world.starts),
             len(world.questions),

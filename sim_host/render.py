@@ -1,15 +1,16 @@
-"""CPU rendering of a scene with open3d's raycasting scene: RGB, z-depth and instance ids.
+"""CPU rendering of a world's triangles with open3d's raycasting scene: RGB, z-depth and
+instance ids.
 
-The whole scene (floor, walls with door lintels, every object as a box) is one triangle
-mesh; per-triangle tables map a hit back to its instance id, colour and normal. The mesh
-is built once per scene and rendered from many poses. Rays are generated here (not by
+The world is one triangle mesh (:class:`~sim_host.triangles.Triangles`: a box scene's
+floor, walls, lintels and object boxes, or a mesh scene's own faces); per-triangle tables
+map a hit back to its instance id, colour and normal. The renderer is built once per
+world and renders from many poses. Rays are generated here (not by
 ``create_rays_pinhole``) so pixel centres follow :func:`commcp_runtime.geometry.intrinsics`
 exactly: pixel ``(u, v)`` looks along ``((u - cx) / f, (v - cy) / f, 1)``.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -17,32 +18,16 @@ import numpy as np
 import open3d as o3d
 from numpy.typing import NDArray
 
-from commcp_runtime import household as hh
 from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics
-from sim_host.world.grid import wall_boxes
-from sim_host.world.model import DOOR_HEIGHT, Scene
+from sim_host.triangles import SURFACE_FLOOR as SURFACE_FLOOR
+from sim_host.triangles import SURFACE_NONE as SURFACE_NONE
+from sim_host.triangles import SURFACE_OBJECT as SURFACE_OBJECT
+from sim_host.triangles import SURFACE_WALL as SURFACE_WALL
+from sim_host.triangles import Triangles, box_triangles
+from sim_host.world.model import Scene
 
-SURFACE_NONE, SURFACE_FLOOR, SURFACE_WALL, SURFACE_OBJECT = 0, 1, 2, 3
 _AMBIENT = 0.35
 _LIGHT = np.array([0.3, 0.5, 1.0]) / np.linalg.norm([0.3, 0.5, 1.0])
-# Box corners (unit cube, centred) and its 12 triangles, wound counter-clockwise outside.
-_CORNERS = np.array([[x, y, z] for z in (-0.5, 0.5) for y in (-0.5, 0.5) for x in (-0.5, 0.5)])
-_BOX_TRIS = np.array(
-    [
-        [0, 2, 1],
-        [1, 2, 3],
-        [4, 5, 6],
-        [5, 7, 6],  # bottom, top
-        [0, 1, 4],
-        [1, 5, 4],
-        [2, 6, 3],
-        [3, 6, 7],  # -y, +y
-        [0, 4, 2],
-        [2, 4, 6],
-        [1, 3, 5],
-        [3, 7, 5],  # -x, +x
-    ]
-)
 
 
 @dataclass(frozen=True)
@@ -69,66 +54,6 @@ class Frame:
     c2w: NDArray[np.float64]  # 4 x 4 camera-to-world
 
 
-@dataclass
-class _MeshParts:
-    vertices: list[NDArray[np.float64]]
-    triangles: list[NDArray[np.int64]]
-    instance: list[int]
-    rgb: list[tuple[int, int, int]]
-    surface: list[int]
-    count: int = 0
-
-    def add_box(
-        self,
-        centre: NDArray[np.float64],
-        size: NDArray[np.float64],
-        yaw: float,
-        instance: int,
-        rgb: tuple[int, int, int],
-        surface: int,
-    ) -> None:
-        c, s = math.cos(yaw), math.sin(yaw)
-        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        self.vertices.append((_CORNERS * size) @ rot.T + centre)
-        self.triangles.append(_BOX_TRIS + self.count)
-        self.count += 8
-        self.instance.append(instance)
-        self.rgb.append(rgb)
-        self.surface.append(surface)
-
-
-def _scene_parts(scene: Scene) -> _MeshParts:
-    parts = _MeshParts([], [], [], [], [])
-    x0, y0, x1, y1 = scene.bounds
-    # The floor is a thin slab whose top face is z = 0.
-    parts.add_box(
-        np.array([(x0 + x1) / 2, (y0 + y1) / 2, -0.025]),
-        np.array([x1 - x0, y1 - y0, 0.05]),
-        0.0,
-        0,
-        hh.FLOOR_RGB,
-        SURFACE_FLOOR,
-    )
-    height = scene.wall_height
-    for cx, cy, hl, ht, yaw in wall_boxes(scene.walls):
-        parts.add_box(
-            np.array([cx, cy, height / 2]), np.array([2 * hl, 2 * ht, height]), yaw, 0, hh.WALL_RGB, SURFACE_WALL
-        )
-    for door in scene.doors:  # the lintel above each doorway
-        length = (door.width, 0.1) if door.along_x else (0.1, door.width)
-        parts.add_box(
-            np.array([*door.center, (DOOR_HEIGHT + height) / 2]),
-            np.array([*length, height - DOOR_HEIGHT]),
-            0.0,
-            0,
-            hh.WALL_RGB,
-            SURFACE_WALL,
-        )
-    for obj in scene.objects:
-        parts.add_box(np.array(obj.position), np.array(obj.size), obj.yaw, obj.instance_id, obj.rgb, SURFACE_OBJECT)
-    return parts
-
-
 @lru_cache(maxsize=8)
 def _camera_rays(width: int, height: int, hfov_deg: float) -> NDArray[np.float32]:
     """Camera-frame ray directions with z = 1, 3 x (pixels, row-major).
@@ -146,30 +71,33 @@ def _camera_rays(width: int, height: int, hfov_deg: float) -> NDArray[np.float32
     return flat
 
 
-class SceneRenderer:
-    """Renders one scene from any camera pose; build once, render many times."""
+class TriangleRenderer:
+    """Renders a :class:`Triangles` mesh from any camera pose; build once, render many times.
 
-    def __init__(self, scene: Scene) -> None:
-        parts = _scene_parts(scene)
-        vertices = np.concatenate(parts.vertices).astype(np.float32)
-        triangles = np.concatenate(parts.triangles).astype(np.uint32)
+    Box scenes come through :meth:`from_scene`; a mesh scene passes its own triangles.
+    """
+
+    def __init__(self, mesh: Triangles) -> None:
         self._raycaster = o3d.t.geometry.RaycastingScene()
-        self._raycaster.add_triangles(o3d.core.Tensor.from_numpy(vertices), o3d.core.Tensor.from_numpy(triangles))
-        per_tri = len(_BOX_TRIS)
-        # Tables indexed by triangle id; the rows after the last triangle stand for "no hit".
-        self._tri_instance = np.repeat(np.array([*parts.instance, 0], np.int32), per_tri)
-        self._tri_surface = np.repeat(np.array([*parts.surface, 0], np.int8), per_tri)
-        rgb = np.repeat(np.array(parts.rgb, np.float32), per_tri, axis=0)
-        tri_v = vertices[triangles].astype(np.float64)
-        normals = np.cross(tri_v[:, 1] - tri_v[:, 0], tri_v[:, 2] - tri_v[:, 0])
-        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        self._raycaster.add_triangles(
+            o3d.core.Tensor.from_numpy(mesh.vertices), o3d.core.Tensor.from_numpy(mesh.triangles)
+        )
+        # Tables indexed by triangle id; the row after the last triangle stands for "no hit".
+        self._tri_instance = np.append(mesh.instance, 0).astype(np.int32)
+        self._tri_surface = np.append(mesh.surface, SURFACE_NONE).astype(np.int8)
+        normals = mesh.unit_normals()
         # Two-sided Lambert with ambient: walls seen from either side are lit alike.
         shade = _AMBIENT + (1.0 - _AMBIENT) * np.abs(normals @ _LIGHT)
-        lit = np.vstack([rgb * shade[:, None], np.zeros((per_tri, 3))])
+        lit = np.vstack([mesh.rgb.astype(np.float32) * shade[:, None], np.zeros((1, 3))])
         self._tri_rgb = np.clip(np.round(lit), 0, 255).astype(np.uint8)
-        self._miss_row = len(triangles)
-        self.triangle_count = len(triangles)
-        self._plane_n, self._plane_c = triangle_planes(vertices, triangles)
+        self._miss_row = mesh.count
+        self.triangle_count = mesh.count
+        self._plane_n, self._plane_c = triangle_planes(mesh.vertices, mesh.triangles)
+
+    @classmethod
+    def from_scene(cls, scene: Scene) -> TriangleRenderer:
+        """The renderer of a box scene (floor slab, walls, lintels, object boxes)."""
+        return cls(box_triangles(scene))
 
     def render(self, pose: Pose2D, camera: Camera) -> Frame:
         """RGB, depth, instance ids and surface kinds seen from ``pose``."""

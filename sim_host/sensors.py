@@ -7,7 +7,8 @@ from dataclasses import dataclass
 from commcp_runtime.config import CameraConfig
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.schema import CameraSpec, ObjectInfo
-from sim_host.render import Camera, Frame, SceneRenderer, pixel_counts
+from sim_host.render import Camera, Frame, TriangleRenderer, pixel_counts
+from sim_host.sources import Renderer, WorldModel
 from sim_host.world.model import Scene
 
 
@@ -39,11 +40,26 @@ class Sensors:
     the image border does not count as a sighting.
     """
 
-    def __init__(self, scene: Scene, camera: Camera, min_pixels: int | None = None) -> None:
-        self.renderer = SceneRenderer(scene)
+    def __init__(
+        self,
+        scene: Scene,
+        camera: Camera,
+        min_pixels: int | None = None,
+        *,
+        renderer: Renderer | None = None,
+        listed: frozenset[int] | None = None,
+    ) -> None:
+        """``renderer``: the world's (default: the box renderer of ``scene``); ``listed``:
+        the instance ids that may be listed (default: every object of ``scene``)."""
+        self.renderer: Renderer = renderer if renderer is not None else TriangleRenderer.from_scene(scene)
         self.camera = camera
         self.min_pixels = min_pixels or max(8, camera.width * camera.height // 1000)
-        self._objects = {o.instance_id: o for o in scene.objects}
+        allowed = listed if listed is not None else frozenset(o.instance_id for o in scene.objects)
+        self._objects = {o.instance_id: o for o in scene.objects if o.instance_id in allowed}
+
+    @classmethod
+    def of_world(cls, world: WorldModel, camera: Camera) -> Sensors:
+        return cls(world.scene, camera, renderer=world.renderer, listed=world.listed)
 
     def sense(self, pose: Pose2D) -> Sensing:
         frame = self.renderer.render(pose, self.camera)

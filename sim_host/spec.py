@@ -17,7 +17,7 @@ def episode_spec(cfg: RunConfig, world: World, t_max: float) -> EpisodeSpec:
         seq=0,
         sim_time=0.0,
         scene_id=scene.scene_id,
-        area_m2=scene.area_m2,
+        area_m2=world.area_m2,
         bounds=scene.bounds,
         rooms=tuple(r.name for r in scene.rooms),
         robots=tuple(RobotSpec(rid=rid, start=(p.x, p.y, p.yaw)) for rid, p in world.starts.items()),

@@ -6,11 +6,15 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from commcp_runtime.config import RunConfig
 from commcp_runtime.schema import EpisodeResult, QuestionSpec
 from commcp_runtime.viz import Sink, open_sink, paths
 from commcp_runtime.viz import blueprint as viz_blueprint
 from sim_host.episode import Episode
+from sim_host.sources import WorldModel
+from sim_host.triangles import Triangles
 from sim_host.world.model import Scene
 
 if TYPE_CHECKING:
@@ -65,12 +69,33 @@ def question_table(questions: list[QuestionSpec], state: dict[str, str]) -> str:
     return "\n".join(rows)
 
 
+def log_mesh(rec: RecordingStream, mesh: Triangles) -> None:
+    """A mesh world's triangles with their colours (each face its own three vertices, since
+    Rerun colours vertices and the world colours faces)."""
+    import rerun as rr
+
+    positions = mesh.vertices[mesh.triangles.reshape(-1)]
+    colours = np.repeat(mesh.rgb, 3, axis=0)
+    indices = np.arange(len(positions), dtype=np.uint32).reshape(-1, 3)
+    rec.log(
+        paths.MESH,
+        rr.Mesh3D(vertex_positions=positions, triangle_indices=indices, vertex_colors=colours),
+        static=True,
+    )
+
+
 class SimViz:
     """Owned by the sim host; every method only queues work for the sink's thread."""
 
     def __init__(
-        self, cfg: RunConfig, scene: Scene, robots: list[str], questions: list[QuestionSpec], sink: Sink | None = None
+        self,
+        cfg: RunConfig,
+        world: WorldModel,
+        robots: list[str],
+        questions: list[QuestionSpec],
+        sink: Sink | None = None,
     ) -> None:
+        scene = world.scene
         bounds = scene.bounds
         self.sink = (
             sink
@@ -81,6 +106,8 @@ class SimViz:
         self.state: dict[str, str] = {}
         if self.sink.enabled:
             self.sink.submit(lambda rec: log_scene(rec, scene))
+            if world.source == "mesh":  # box worlds are their boxes, logged by log_scene
+                self.sink.submit(lambda rec: log_mesh(rec, world.mesh))
             self.sink.submit(self._open_questions, t=0.0)
 
     def _open_questions(self, rec: RecordingStream) -> None:

@@ -128,7 +128,7 @@ import numpy as np
 import open3d as o3d
 import sim_host.render as render
 
-_init = render.SceneRenderer.__init__
+_init = render.TriangleRenderer.__init__
 
 
 class _Nudged:
@@ -147,7 +147,7 @@ def _nudged_init(self, *args, **kwargs):
     self._raycaster = _Nudged(self._raycaster)
 
 
-render.SceneRenderer.__init__ = _nudged_init
+render.TriangleRenderer.__init__ = _nudged_init
 """
 
 

@@ -16,28 +16,17 @@ import itertools
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse.csgraph import dijkstra
 
 from commcp_runtime.config import RunConfig
 from sim_host.loading import World, load_world
-from sim_host.navigation import NavGrid
+from sim_host.sources import Navigation
 
 
-def _cells(nav: NavGrid, points: list[tuple[float, float]], reachable: NDArray[np.bool_]) -> list[int]:
-    out = []
-    for x, y in points:
-        row, col = nav._nearest_cell(x, y, reachable)  # the sim's own nearest-cell rule
-        out.append(row * nav.spec.cols + col)
-    return out
-
-
-def distance_matrix(nav: NavGrid, start: tuple[float, float], points: list[tuple[float, float]]) -> NDArray[np.float64]:
+def distance_matrix(
+    nav: Navigation, start: tuple[float, float], points: list[tuple[float, float]]
+) -> NDArray[np.float64]:
     """Shortest-path metres between the start (index 0) and the points (1..n)."""
-    reachable = nav.reachable_from(*start)
-    srow, scol = nav.spec.index_rc(*start) if nav.is_free(*start) else nav._nearest_cell(*start, reachable)
-    cells = [srow * nav.spec.cols + scol, *_cells(nav, points, reachable)]
-    dist = dijkstra(nav._graph, indices=cells)
-    return np.asarray(dist[:, cells], dtype=np.float64)
+    return nav.distance_matrix(start, points)
 
 
 def tour_length(order: list[int], dist: NDArray[np.float64]) -> float:
@@ -99,7 +88,7 @@ def robot_tour(world: World, rid: str, speed: float) -> dict[str, float]:
 def oracle_result(cfg: RunConfig) -> dict[str, object]:
     """An EpisodeResult-shaped dict for the oracle tour of ``cfg``'s scene, seed and team."""
     world = load_world(cfg)
-    t_max = cfg.time.horizon(world.scene.area_m2)
+    t_max = cfg.time.horizon(world.area_m2)
     times: dict[str, float] = {}
     for rid in world.starts:
         times.update(robot_tour(world, rid, cfg.time.speed))
@@ -108,7 +97,7 @@ def oracle_result(cfg: RunConfig) -> dict[str, object]:
     return {
         "method": "oracle-tour",
         "scene_id": world.scene.scene_id,
-        "area_m2": world.scene.area_m2,
+        "area_m2": world.area_m2,
         "t_max": t_max,
         "questions": questions,
         "robots": [],

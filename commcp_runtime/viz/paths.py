@@ -7,6 +7,7 @@ ROOMS = "world/rooms"
 WALLS = "world/walls"
 DOORS = "world/doors"
 OBJECTS = "world/objects"
+MESH = "world/mesh"  # a mesh scene's triangles
 QUESTIONS = "questions"
 QUESTION_TABLE = "questions/table"
 

@@ -66,7 +66,7 @@ def aimed_poses(
 def world() -> tuple[Scene, list[Question], list[list[ObjectInfo]], NavGrid]:
     scene = generate_scene(SEED, "small")
     questions = generate_questions(scene, np.random.default_rng([SEED, 1]))
-    nav = NavGrid(scene)
+    nav = NavGrid.from_scene(scene)
     sensors = Sensors(scene, camera_of(CameraConfig()))
     rng = np.random.default_rng(0)
     poses = free_poses(nav, rng, 10) + aimed_poses(nav, scene, questions, rng, 4)

@@ -15,15 +15,10 @@ import pytest
 
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.geometry import Pose2D
-from sim_host.mesh import (
-    HM3D_HEADER,
-    MeshNavGrid,
-    MeshRenderer,
-    hm3d_paths,
-    load_mesh_scene,
-    read_annotations,
-)
-from sim_host.render import SURFACE_FLOOR, SURFACE_OBJECT, Camera, visible_objects
+from sim_host.mesh import HM3D_HEADER, hm3d_paths, load_mesh_scene, read_annotations
+from sim_host.mesh_space import floor_height, free_space
+from sim_host.navigation import NavGrid
+from sim_host.render import SURFACE_FLOOR, SURFACE_OBJECT, Camera, TriangleRenderer, visible_objects
 
 # Semantic colours (hex) per instance: floor, a red chair-ish box, a blue box.
 FLOOR, RED, BLUE = (40, 200, 90), (190, 40, 40), (45, 80, 180)
@@ -115,24 +110,27 @@ def mesh_file(request: pytest.FixtureRequest, tmp_path: Path) -> Path:
 def test_objects_come_through(mesh_file: Path) -> None:
     mesh = load_mesh_scene(mesh_file)
     objects = {o.instance_id: o for o in mesh.scene.objects}
-    assert sorted(objects) == [1, 7, 9]
+    assert sorted(objects) == [7, 9]  # the floor is structure, not an object
+    assert mesh.structural == (1,) and mesh.colour_source.startswith("semantic colours")
     assert (objects[7].category, objects[9].category) == ("sofa", "fridge")
     assert (objects[7].colour, objects[9].colour) == ("red", "blue")
     assert objects[9].room == "region 1" and objects[7].room == "region 0"
     np.testing.assert_allclose(objects[9].position, (4.5, 2.5, 0.91), atol=1e-5)
     np.testing.assert_allclose(objects[9].size, (1.0, 1.0, 1.78), atol=1e-5)
-    assert abs(mesh.floor_z) < 1e-6
+    assert abs(floor_height(mesh.mesh)) < 1e-6
     assert {r.name for r in mesh.scene.rooms} == {"region 0", "region 1"}
+    assert mesh.scene.room_at(0.5, 3.5) is not None  # region 0 spans the floor, structure included
 
 
 def test_render_sees_the_instances(mesh_file: Path) -> None:
     mesh = load_mesh_scene(mesh_file)
-    renderer = MeshRenderer(mesh)
+    renderer = TriangleRenderer(mesh.mesh)
     frame = renderer.render(Pose2D(0.3, 2.0, 0.0), Camera(160, 120, 90.0, tilt_deg=-20.0))
     assert {7, 9} <= set(visible_objects(frame.instance_ids, 5))
     sofa = frame.instance_ids == 7
     assert (frame.surface[sofa] == SURFACE_OBJECT).all()
-    assert (frame.surface[frame.instance_ids == 1] == SURFACE_FLOOR).all()
+    assert not (frame.instance_ids == 1).any()  # structure renders with no instance id
+    assert (frame.surface[(frame.instance_ids == 0) & (frame.depth > 0)] == SURFACE_FLOOR).all()
     red = frame.rgb[sofa].astype(int)
     assert (red[:, 0] > red[:, 2]).all()  # shaded, but still red
     d = frame.depth[sofa]
@@ -140,7 +138,8 @@ def test_render_sees_the_instances(mesh_file: Path) -> None:
 
 
 def test_free_space_and_paths(mesh_file: Path) -> None:
-    nav = MeshNavGrid(load_mesh_scene(mesh_file))
+    mesh = load_mesh_scene(mesh_file)
+    nav = NavGrid.from_mesh(free_space(mesh.mesh, mesh.scene.bounds))
     assert nav.is_free(0.5, 0.5) and nav.is_free(3.0, 2.0)
     assert not nav.is_free(1.5, 1.5) and not nav.is_free(4.5, 2.5)  # the boxes
     assert not nav.is_free(1.5, 0.85)  # inflated by the robot radius

@@ -21,7 +21,7 @@ def _assert_path_free(nav: NavGrid, path: tuple[tuple[float, float], ...]) -> No
 
 
 def test_walls_blocked_door_open(empty_two_rooms: Scene) -> None:
-    nav = NavGrid(empty_two_rooms)
+    nav = NavGrid.from_scene(empty_two_rooms)
     assert not nav.is_free(5.0, 3.0)  # the dividing wall
     assert not nav.is_free(5.2, 3.0)  # within the robot radius of it
     assert nav.is_free(5.0, 1.0)  # the doorway
@@ -30,7 +30,7 @@ def test_walls_blocked_door_open(empty_two_rooms: Scene) -> None:
 
 
 def test_path_through_door(empty_two_rooms: Scene) -> None:
-    nav = NavGrid(empty_two_rooms)
+    nav = NavGrid.from_scene(empty_two_rooms)
     result = nav.move(Pose2D(2.0, 3.0, 0.0), (8.0, 3.0), 1.0, max_step_m=100.0)
     assert result.reached and not result.blocked
     assert result.pose == Pose2D(8.0, 3.0, 1.0)
@@ -43,7 +43,7 @@ def test_path_through_door(empty_two_rooms: Scene) -> None:
 
 
 def test_truncation_at_step_length(empty_two_rooms: Scene) -> None:
-    nav = NavGrid(empty_two_rooms)
+    nav = NavGrid.from_scene(empty_two_rooms)
     result = nav.move(Pose2D(1.0, 2.0, 2.0), (4.0, 2.0), 0.0, max_step_m=1.25)
     assert not result.reached and not result.blocked
     assert result.path_length == pytest.approx(1.25)
@@ -55,7 +55,7 @@ def test_truncation_at_step_length(empty_two_rooms: Scene) -> None:
 
 
 def test_walk_into_wall_is_stopped(empty_two_rooms: Scene) -> None:
-    nav = NavGrid(empty_two_rooms)
+    nav = NavGrid.from_scene(empty_two_rooms)
     result = nav.move(Pose2D(3.0, 3.0, 0.0), (5.0, 3.0), 0.0, max_step_m=10.0)
     assert result.blocked and result.reached
     assert nav.is_free(*result.target)
@@ -68,7 +68,7 @@ def test_walk_into_wall_is_stopped(empty_two_rooms: Scene) -> None:
 
 def test_goal_inside_furniture_goes_to_nearest_free_cell() -> None:
     scene = two_rooms((box(1, "sofa", (2.5, 2.0, 0.4), (1.0, 1.0, 0.8), "left"),))
-    nav = NavGrid(scene)
+    nav = NavGrid.from_scene(scene)
     assert not nav.is_free(2.5, 2.0)
     result = nav.move(Pose2D(1.0, 1.0, 0.0), (2.5, 2.0), 0.0, max_step_m=10.0)
     assert result.blocked and result.reached
@@ -79,12 +79,12 @@ def test_goal_inside_furniture_goes_to_nearest_free_cell() -> None:
 
 def test_flat_objects_do_not_block() -> None:
     scene = two_rooms((box(1, "bath mat", (2.5, 2.0, 0.005), (1.0, 1.0, 0.01), "left"),))
-    assert NavGrid(scene).is_free(2.5, 2.0)
+    assert NavGrid.from_scene(scene).is_free(2.5, 2.0)
 
 
 def test_paths_in_generated_scene_never_cross_blocked_cells() -> None:
     scene = generate_scene(4, "medium")
-    nav = NavGrid(scene)
+    nav = NavGrid.from_scene(scene)
     rng = np.random.default_rng(0)
     poses = nav.sample_free_poses(rng, 8)
     for start, goal in itertools.pairwise(poses):
@@ -96,7 +96,7 @@ def test_paths_in_generated_scene_never_cross_blocked_cells() -> None:
 
 
 def test_sample_free_poses_is_deterministic_and_separated(empty_two_rooms: Scene) -> None:
-    nav = NavGrid(empty_two_rooms)
+    nav = NavGrid.from_scene(empty_two_rooms)
     first = nav.sample_free_poses(np.random.default_rng(3), 5, min_separation_m=1.0)
     assert first == nav.sample_free_poses(np.random.default_rng(3), 5, min_separation_m=1.0)
     for i, a in enumerate(first):

@@ -12,7 +12,7 @@ from sim_host.render import (
     SURFACE_NONE,
     SURFACE_WALL,
     Camera,
-    SceneRenderer,
+    TriangleRenderer,
     pixel_counts,
     visible_objects,
 )
@@ -26,7 +26,7 @@ LEVEL = Camera(81, 61, 90.0, height_m=1.0, tilt_deg=0.0)
 def test_fronto_parallel_wall_depth(empty_two_rooms: Scene) -> None:
     # Looking along +x from x = 1 at the dividing wall, whose near face is x = 4.95: every
     # pixel on that plane has z-depth 3.95 (z-depth, not ray length).
-    frame = SceneRenderer(empty_two_rooms).render(Pose2D(1.0, 3.0, 0.0), LEVEL)
+    frame = TriangleRenderer.from_scene(empty_two_rooms).render(Pose2D(1.0, 3.0, 0.0), LEVEL)
     assert frame.depth[30, 40] == pytest.approx(3.95, abs=0.01)
     # The central window sees only that wall (side walls and floor fall outside it).
     window = (slice(24, 37), slice(33, 48))
@@ -37,7 +37,7 @@ def test_fronto_parallel_wall_depth(empty_two_rooms: Scene) -> None:
 def test_tilted_view_backprojects_onto_floor_and_walls(empty_two_rooms: Scene) -> None:
     camera = Camera(64, 48, 120.0)  # EUC mounting: height 1.5 m, tilt -30
     pose = Pose2D(2.0, 2.0, 0.4)
-    frame = SceneRenderer(empty_two_rooms).render(pose, camera)
+    frame = TriangleRenderer.from_scene(empty_two_rooms).render(pose, camera)
     for kind, check in (
         (SURFACE_FLOOR, lambda p: np.abs(p[:, 2])),
         (SURFACE_WALL, lambda p: _distance_to_wall_faces(p)),
@@ -58,7 +58,7 @@ def _distance_to_wall_faces(points: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def test_misses_and_far_hits_have_zero_depth(empty_two_rooms: Scene) -> None:
-    renderer = SceneRenderer(empty_two_rooms)
+    renderer = TriangleRenderer.from_scene(empty_two_rooms)
     up = renderer.render(Pose2D(2.0, 2.0, 0.0), Camera(32, 24, 90.0, tilt_deg=80.0))
     assert (up.depth == 0).any() and (up.surface == SURFACE_NONE).any()
     assert (up.instance_ids[up.depth == 0] == 0).all()
@@ -82,7 +82,7 @@ def _hand_scene() -> Scene:
 
 def test_visible_objects_match_projection_and_occlusion() -> None:
     scene, pose = _hand_scene(), Pose2D(1.0, 3.0, 0.0)
-    frame = SceneRenderer(scene).render(pose, LEVEL)
+    frame = TriangleRenderer.from_scene(scene).render(pose, LEVEL)
     assert visible_objects(frame.instance_ids) == [1, 5]
     k = intrinsics(LEVEL.width, LEVEL.height, LEVEL.hfov_deg)
     w2c = world_to_camera(pose, LEVEL.height_m, LEVEL.tilt_deg)
@@ -98,7 +98,7 @@ def test_visible_objects_match_projection_and_occlusion() -> None:
 
 
 def test_min_pixels_and_counts() -> None:
-    frame = SceneRenderer(_hand_scene()).render(Pose2D(1.0, 3.0, 0.0), LEVEL)
+    frame = TriangleRenderer.from_scene(_hand_scene()).render(Pose2D(1.0, 3.0, 0.0), LEVEL)
     counts = pixel_counts(frame.instance_ids)
     assert set(counts) == {1, 5}
     assert counts[1] > counts[5] > 0  # the sofa is nearer and larger
@@ -107,7 +107,7 @@ def test_min_pixels_and_counts() -> None:
 
 def test_generated_scene_frame_types() -> None:
     scene = generate_scene(0, "small")
-    renderer = SceneRenderer(scene)
+    renderer = TriangleRenderer.from_scene(scene)
     camera = Camera(32, 24, 120.0)
     room = scene.rooms[0]
     x0, y0, x1, y1 = room.rect
@@ -151,7 +151,7 @@ class _LongerHits:
 
 def test_depth_does_not_depend_on_the_ray_casters_hit_distance() -> None:
     scene = generate_scene(3, "medium")
-    renderer = SceneRenderer(scene)
+    renderer = TriangleRenderer.from_scene(scene)
     camera = Camera(160, 120, 120.0)
     poses = [Pose2D(r.rect[0] + 1.0, r.rect[1] + 1.0, 0.7 * i) for i, r in enumerate(scene.rooms)]
     exact = [renderer.render(p, camera) for p in poses]
@@ -167,7 +167,7 @@ def test_depth_does_not_inherit_the_ray_casters_last_bits() -> None:
     caster's arithmetic: a caster one ULP off leaves it bit-identical (bar a ray that now
     hits a neighbouring triangle at an edge)."""
     scene = generate_scene(3, "medium")
-    renderer = SceneRenderer(scene)
+    renderer = TriangleRenderer.from_scene(scene)
     camera = Camera(160, 120, 120.0)
     poses = [Pose2D(r.rect[0] + 1.0, r.rect[1] + 1.0, 0.7 * i) for i, r in enumerate(scene.rooms)]
     exact = [renderer.render(p, camera).depth for p in poses]

@@ -58,7 +58,7 @@ def test_drawn_size_classes_cover_all_buckets() -> None:
 @pytest.mark.parametrize(("seed", "size_class"), CASES)
 def test_rooms_connected(seed: int, size_class: str) -> None:
     s = scene(seed, size_class)
-    nav = NavGrid(s)
+    nav = NavGrid.from_scene(s)
     xs, ys = nav.spec.centres()
     rows, cols = nav.free.nonzero()
     reach = nav.reachable_from(xs[cols[0]], ys[rows[0]])
