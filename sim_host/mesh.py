@@ -17,7 +17,8 @@ and, where there is one, an appearance mesh (``<id>.glb`` or ``<id>.basis.glb``)
   position and size its axis-aligned bounding box (yaw 0), colour the household colour
   nearest its faces' area-weighted mean appearance colour, room ``"region <id>"``; one
   :class:`Room` (type ``"region"``) per region of ``semantic.txt``, its rectangle the xy
-  bounds of every face of that region (structure included). No walls, no doors.
+  bounds of that region's objects and floors (walls, often shared by two regions, are left
+  out). No walls, no doors.
 
 Conventions: HM3D / glTF are y-up; ``up="y"`` (default) turns them into the project's
 z-up frame, ``(x, y, z) -> (x, -z, y)``; ``up="z"`` leaves vertices as they are.
@@ -180,7 +181,7 @@ def load_mesh_scene(
     surface = _surfaces(full, instance, dropped, floorish)
     kept = np.where(np.isin(instance, sorted(dropped)), 0, instance).astype(np.int32)
     tris = Triangles(vertices, triangles, kept, surface, rgb)
-    scene = _scene(scene_id or path.name.split(".")[0], tris, instance, dropped, notes)
+    scene = _scene(scene_id or path.name.split(".")[0], tris, instance, dropped, floorish, notes)
     return MeshScene(scene, tris, source, tuple(structural))
 
 
@@ -213,7 +214,12 @@ def _surfaces(
 
 
 def _scene(
-    scene_id: str, mesh: Triangles, instance: NDArray[np.int32], dropped: set[int], notes: list[Annotation]
+    scene_id: str,
+    mesh: Triangles,
+    instance: NDArray[np.int32],
+    dropped: set[int],
+    floors: set[int],
+    notes: list[Annotation],
 ) -> Scene:
     points_of = mesh.vertices[mesh.triangles].astype(np.float64)  # T x 3 x 3
     areas = mesh.areas()
@@ -225,6 +231,8 @@ def _scene(
             continue
         points = points_of[faces].reshape(-1, 3)
         lo, hi = points.min(axis=0), points.max(axis=0)
+        if note.instance_id in dropped and note.instance_id not in floors:
+            continue  # walls and the like may be shared by regions: they do not bound one
         room = f"region {note.region}"
         rlo, rhi = regions.get(room, (lo, hi))
         regions[room] = (np.minimum(rlo, lo), np.maximum(rhi, hi))

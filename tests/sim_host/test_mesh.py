@@ -4,9 +4,7 @@ free space and paths."""
 from __future__ import annotations
 
 import itertools
-import json
 import math
-import struct
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +17,8 @@ from sim_host.mesh import HM3D_HEADER, hm3d_paths, load_mesh_scene, read_annotat
 from sim_host.mesh_space import floor_height, free_space
 from sim_host.navigation import NavGrid
 from sim_host.render import SURFACE_FLOOR, SURFACE_OBJECT, Camera, TriangleRenderer, visible_objects
+
+from .hm3d_scene import write_glb
 
 # Semantic colours (hex) per instance: floor, a red chair-ish box, a blue box.
 FLOOR, RED, BLUE = (40, 200, 90), (190, 40, 40), (45, 80, 180)
@@ -54,45 +54,6 @@ def _to_y_up(mesh: o3d.geometry.TriangleMesh) -> o3d.geometry.TriangleMesh:
     out = o3d.geometry.TriangleMesh(mesh)
     out.vertices = o3d.utility.Vector3dVector(np.stack([v[:, 0], v[:, 2], -v[:, 1]], axis=1))
     return out
-
-
-def write_glb(path: Path, mesh: o3d.geometry.TriangleMesh) -> None:
-    """A minimal binary glTF (positions, vertex colours, indices): open3d's glb writer
-    produces files its own reader rejects."""
-    pos = np.asarray(mesh.vertices, dtype=np.float32)
-    col = np.asarray(mesh.vertex_colors, dtype=np.float32)
-    idx = np.asarray(mesh.triangles, dtype=np.uint32).reshape(-1)
-    blobs = [pos.tobytes(), col.tobytes(), idx.tobytes()]
-    offsets = np.cumsum([0, *(len(b) for b in blobs)])
-    views = [{"buffer": 0, "byteOffset": int(o), "byteLength": len(b)} for o, b in zip(offsets, blobs, strict=False)]
-    accessors = [
-        {
-            "bufferView": 0,
-            "componentType": 5126,
-            "count": len(pos),
-            "type": "VEC3",
-            "min": pos.min(axis=0).tolist(),
-            "max": pos.max(axis=0).tolist(),
-        },
-        {"bufferView": 1, "componentType": 5126, "count": len(col), "type": "VEC3"},
-        {"bufferView": 2, "componentType": 5125, "count": len(idx), "type": "SCALAR"},
-    ]
-    doc = {
-        "asset": {"version": "2.0"},
-        "scene": 0,
-        "scenes": [{"nodes": [0]}],
-        "nodes": [{"mesh": 0}],
-        "buffers": [{"byteLength": int(offsets[-1])}],
-        "bufferViews": views,
-        "accessors": accessors,
-        "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "COLOR_0": 1}, "indices": 2, "mode": 4}]}],
-    }
-    text = json.dumps(doc).encode()
-    text += b" " * (-len(text) % 4)
-    body = b"".join(blobs)
-    body += b"\0" * (-len(body) % 4)
-    chunks = struct.pack("<II", len(text), 0x4E4F534A) + text + struct.pack("<II", len(body), 0x004E4942) + body
-    path.write_bytes(struct.pack("<III", 0x46546C67, 2, 12 + len(chunks)) + chunks)
 
 
 @pytest.fixture(params=["ply", "glb"])
