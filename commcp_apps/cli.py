@@ -57,8 +57,19 @@ def _dataset_flags(dataset: argparse.ArgumentParser) -> None:
     dataset.add_argument(
         "--out", default="data/mmeqa", help="output directory (--seed sets the scene plan's seed, default 2024)"
     )
-    dataset.add_argument("--test-scenes", type=int, default=70)
-    dataset.add_argument("--calibration-scenes", type=int, default=20)
+    dataset.add_argument(
+        "--source",
+        choices=("procedural", "mesh"),
+        default="procedural",
+        help="procedural households, or the mesh scenes (HM3D layout) under --scenes",
+    )
+    dataset.add_argument("--scenes", default="", help="with --source mesh: the folder of scene directories")
+    dataset.add_argument(
+        "--test-scenes", type=int, default=None, help="default 70; with --source mesh: all but the calibration scenes"
+    )
+    dataset.add_argument(
+        "--calibration-scenes", type=int, default=None, help="default 20; with --source mesh: a fifth of the scenes"
+    )
 
 
 def _calibrate_flags(cal: argparse.ArgumentParser) -> None:

@@ -25,13 +25,37 @@ def generate(out: Path, test_scenes: int, calibration_scenes: int, seed: int) ->
     return elapsed
 
 
+def generate_from_meshes(
+    out: Path, scenes: Path, test_scenes: int | None, calibration_scenes: int | None, seed: int
+) -> float:
+    """Questions and calibration pairs for the mesh scenes under ``scenes``; the seconds it took."""
+    from sim_host.benchmark.mesh_files import scene_dirs, write_mesh_splits
+
+    count = len(scene_dirs(scenes))
+    cal = calibration_scenes if calibration_scenes is not None else (count // 5 if test_scenes is None else 0)
+    test = test_scenes if test_scenes is not None else count - cal
+    if test < 0 or cal < 0 or test + cal == 0:
+        raise CommCPError(f"{scenes}: {count} scenes; scene counts must be >= 0 and not both 0")
+    start = time.perf_counter()
+    write_mesh_splits(out, scenes, test, cal, seed, lambda line: print(line, flush=True))
+    elapsed = time.perf_counter() - start
+    write_summary(out, {"seed": seed, "source": "mesh", "scenes": str(scenes), "generation_s": round(elapsed, 2)})
+    return elapsed
+
+
 def main(args: argparse.Namespace, overrides: list[str]) -> int:
     if overrides:
         raise CommCPError(f"benchmark takes no config overrides, got {overrides}")
     out = Path(args.out)
     if args.action == "generate":
         seed = DEFAULT_SEED if getattr(args, "seed", None) is None else int(args.seed)
-        elapsed = generate(out, int(args.test_scenes), int(args.calibration_scenes), seed)
+        test, cal = getattr(args, "test_scenes", None), getattr(args, "calibration_scenes", None)
+        if getattr(args, "source", "procedural") == "mesh":
+            if not getattr(args, "scenes", ""):
+                raise CommCPError("--source mesh needs --scenes DIR (a folder of scene directories)")
+            elapsed = generate_from_meshes(out, Path(args.scenes), test, cal, seed)
+        else:
+            elapsed = generate(out, 70 if test is None else int(test), 20 if cal is None else int(cal), seed)
         print(render_markdown(summarize(out)))
         print(f"written to {out} in {elapsed:.1f} s (seed {seed})")
         return 0

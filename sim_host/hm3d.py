@@ -18,8 +18,10 @@ from pathlib import Path
 
 from commcp_runtime import household as hh
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.inputs import read_json_file
 
 MESH_SUFFIXES = (".glb", ".gltf", ".ply", ".obj")
+MESH_SCENE_FORMAT = "commcp-mesh-scene/1"  # a benchmark's pointer to a scene directory
 
 # Words that make an HM3D category part of the building, not an object: never a question
 # subject, never listed by the semantic sensor (so never in a message); it still renders.
@@ -95,11 +97,14 @@ def hm3d_paths(scene_dir: str | Path) -> tuple[Path, Path]:
 
 def mesh_paths(path: str | Path) -> tuple[Path, Path]:
     """``(mesh, annotations)`` of ``scene.path`` for a mesh scene: a mesh file with its
-    ``.txt`` annotations beside it (``x.semantic.glb`` -> ``x.semantic.txt``), or an HM3D
-    scene directory holding one ``*.semantic.glb`` and its ``.txt``."""
+    ``.txt`` annotations beside it (``x.semantic.glb`` -> ``x.semantic.txt``), an HM3D
+    scene directory holding one ``*.semantic.glb`` and its ``.txt``, or a benchmark's
+    ``scene_k.mesh.json`` pointing at such a directory."""
     given = Path(path)
     if given.is_dir():
         return hm3d_paths(given)
+    if given.name.endswith(".mesh.json"):
+        return hm3d_paths(read_pointer(given))
     if not given.exists():
         raise CommCPError(f"{path}: no such mesh file or HM3D scene directory")
     if given.suffix.lower() not in MESH_SUFFIXES:
@@ -122,3 +127,18 @@ def appearance_path(semantic_mesh: Path) -> Path | None:
         if path.is_file() and path != semantic_mesh:
             return path
     return None
+
+
+def read_pointer(path: Path) -> Path:
+    """The scene directory a benchmark's ``commcp-mesh-scene/1`` pointer file names
+    (relative paths are taken from the pointer's folder)."""
+    data = read_json_file(path, "mesh scene pointer")
+    if not isinstance(data, dict) or data.get("format") != MESH_SCENE_FORMAT:
+        raise CommCPError(f"{path}: not a {MESH_SCENE_FORMAT} file")
+    target = data.get("path")
+    if not isinstance(target, str) or not target:
+        raise CommCPError(f"{path}: path: missing or not a string")
+    folder = path.parent / target
+    if not folder.is_dir():
+        raise CommCPError(f"{path}: its scene directory {target} does not exist")
+    return folder

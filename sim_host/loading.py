@@ -133,14 +133,19 @@ def check_inputs(cfg: RunConfig) -> None:
     elif source.source == "mesh":
         _, notes = mesh_paths(source.path)
         read_annotations(notes)
+        questions = questions_path(source.path)
+        if questions.is_file():
+            from sim_host.benchmark.files import load_questions
+
+            load_questions(questions)
 
 
 def _question_pool(cfg: RunConfig, scene: Scene) -> list[tuple[QuestionSpec, str]]:
     from sim_host.benchmark.questions import generate_questions
 
-    if cfg.scene.source == "file":
+    if cfg.scene.source in ("file", "mesh"):  # a mesh benchmark's pointer has its questions beside it
         path = questions_path(cfg.scene.path)
-        if path.exists():
+        if path.is_file():
             return read_questions_file(path, scene)
     return generate_questions(scene, np.random.default_rng([cfg.scene.seed, 7]))
 

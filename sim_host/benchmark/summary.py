@@ -12,6 +12,7 @@ from commcp_runtime.errors import CommCPError
 from commcp_runtime.schema.messages import LETTERS, QUESTION_TYPES
 from sim_host.benchmark.calibration import OPTIONS, load_pairs
 from sim_host.benchmark.files import SPLITS, load_questions
+from sim_host.hm3d import read_pointer
 from sim_host.world import load_scene
 
 BUCKETS = ("<150", "150-250", ">=250")
@@ -25,31 +26,43 @@ def _scene_files(folder: Path) -> list[Path]:
     return sorted(p for p in folder.glob("scene_*.json") if not p.name.endswith(".questions.json"))
 
 
+def _scene_entry(path: Path) -> dict[str, Any]:
+    try:
+        scene = load_scene(path)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CommCPError(f"{path}: bad scene file: {exc}") from None
+    return {
+        "file": path.name,
+        "scene_id": scene.scene_id,
+        "seed": scene.seed,
+        "area_m2": scene.area_m2,
+        "rooms": len(scene.rooms),
+        "objects": len(scene.objects),
+    }
+
+
+def _mesh_entry(path: Path) -> dict[str, Any]:
+    """A mesh benchmark's scene pointer (its area: the navigable floor)."""
+    read_pointer(path)  # checks the format and that the scene directory exists
+    data = json.loads(path.read_text(encoding="utf-8"))
+    keys = ("scene_id", "area_m2", "rooms", "objects", "path")
+    if any(k not in data for k in keys):
+        raise CommCPError(f"{path}: a mesh scene pointer needs {', '.join(keys)}")
+    return {"file": path.name, **{k: data[k] for k in keys}}
+
+
 def summarize_split(folder: Path) -> dict[str, Any]:
     scenes: list[dict[str, Any]] = []
     types: Counter[str] = Counter()
     letters: Counter[str] = Counter()
     buckets: Counter[str] = Counter()
     for path in _scene_files(folder):
-        try:
-            scene = load_scene(path)
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise CommCPError(f"{path}: bad scene file: {exc}") from None
-        questions = load_questions(path.with_name(path.stem + ".questions.json"))
+        entry = _mesh_entry(path) if path.name.endswith(".mesh.json") else _scene_entry(path)
+        questions = load_questions(path.with_name(path.stem + ".questions.json"), scene_id=entry["scene_id"])
         types.update(s.qtype for s, _ in questions)
         letters.update(a for _, a in questions)
-        buckets[area_bucket(scene.area_m2)] += 1
-        scenes.append(
-            {
-                "file": path.name,
-                "scene_id": scene.scene_id,
-                "seed": scene.seed,
-                "area_m2": scene.area_m2,
-                "rooms": len(scene.rooms),
-                "objects": len(scene.objects),
-                "questions": len(questions),
-            }
-        )
+        buckets[area_bucket(entry["area_m2"])] += 1
+        scenes.append({**entry, "questions": len(questions)})
     out: dict[str, Any] = {
         "scenes": len(scenes),
         "questions": sum(types.values()),

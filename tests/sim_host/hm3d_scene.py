@@ -154,19 +154,19 @@ def write_glb(path: Path, mesh: o3d.geometry.TriangleMesh) -> None:
     path.write_bytes(struct.pack("<III", 0x46546C67, 2, 12 + len(chunks)) + chunks)
 
 
-def write_scene_dir(folder: Path, appearance: bool = True) -> Path:
+def write_scene_dir(folder: Path, appearance: bool = True, scene_id: str = SCENE_ID, number: int = 42) -> Path:
     """Write the scene directory ``folder/00042-TEST0rotwall`` and return it."""
-    scene_dir = folder / f"00042-{SCENE_ID}"
+    scene_dir = folder / f"{number:05d}-{scene_id}"
     scene_dir.mkdir(parents=True, exist_ok=True)
     semantic, look = z_up_meshes()
-    write_glb(scene_dir / f"{SCENE_ID}.semantic.glb", to_y_up(semantic))
+    write_glb(scene_dir / f"{scene_id}.semantic.glb", to_y_up(semantic))
     if appearance:
-        write_glb(scene_dir / f"{SCENE_ID}.basis.glb", to_y_up(look))
+        write_glb(scene_dir / f"{scene_id}.basis.glb", to_y_up(look))
     lines = [HM3D_HEADER]
     for p in parts():
         r, g, b = semantic_colour(p.instance)
         lines.append(f'{p.instance},{r:02X}{g:02X}{b:02X},"{p.category}",{p.region}')
-    (scene_dir / f"{SCENE_ID}.semantic.txt").write_text("\n".join(lines) + "\n")
+    (scene_dir / f"{scene_id}.semantic.txt").write_text("\n".join(lines) + "\n")
     return scene_dir
 
 
