@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from commcp_apps.dataset import main
 from commcp_runtime.config import load_config
 from commcp_runtime.errors import CommCPError
-from commcp_apps.dataset import main
 from sim_host.benchmark.calibration import OPTIONS, load_pairs
 from sim_host.benchmark.files import load_questions
 from sim_host.hm3d import is_structural
