@@ -1,0 +1,87 @@
+"""Render time per frame: a mesh scene against the box renderer, at 320 x 240 by default.
+
+Usage: PYTHONPATH=$PWD python bench/bench_render.py [--frames N] [--width W --height H]
+
+Worlds, each built through its world source as the sim host builds it:
+
+* ``box``: a procedural household (seed 0, medium), the box renderer;
+* ``mesh``: the HM3D-layout test scene (tests/sim_host/hm3d_scene.py: a 45° wall, 14
+  objects, an appearance mesh), rendered from its own triangles;
+* ``mesh-1M``: the same scene with every semantic face split 4^6 ways (about the triangle
+  count of an HM3D semantic mesh, 0.5 to 2 M), so the ray caster's cost per triangle shows.
+
+Prints per world: triangles, build seconds, median ms per frame (the sim's own
+``Sensors.sense``: render plus the visible-object list, one thread) and the ratio to
+``box``. Frames are taken from the same free poses of each world (its own sampler, seed 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+
+from commcp_runtime.config import load_config
+from sim_host.loading import load_world
+from sim_host.render import Camera
+from sim_host.sensors import Sensors
+from tests.sim_host import hm3d_scene as hs
+
+
+def _dense_scene(folder: Path, levels: int) -> Path:
+    """The test scene with its semantic mesh subdivided ``levels`` times (4^levels faces each)."""
+    scene_dir = hs.write_scene_dir(folder, scene_id="DenseScene", number=1)
+    semantic, _ = hs.z_up_meshes()
+    dense = semantic.subdivide_midpoint(levels)
+    hs.write_glb(scene_dir / "DenseScene.semantic.glb", hs.to_y_up(dense))
+    return scene_dir
+
+
+def _measure(name: str, overrides: list[str], camera: Camera, frames: int) -> float:
+    start = time.perf_counter()
+    world = load_world(load_config(None, [*overrides, "robots.count=1"]))
+    sensors = Sensors.of_world(world.model, camera)
+    build = time.perf_counter() - start
+    poses = world.nav.sample_free_poses(np.random.default_rng(0), frames, 0.3)
+    sensors.sense(poses[0])  # warm up (ray tables, caches)
+    times = []
+    for pose in poses:
+        t = time.perf_counter()
+        sensors.sense(pose)
+        times.append(time.perf_counter() - t)
+    ms = 1000.0 * statistics.median(times)
+    print(f"| {name} | {world.model.mesh.count:,} | {build:.2f} | {ms:.2f} |", flush=True)
+    return ms
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--frames", type=int, default=60)
+    parser.add_argument("--width", type=int, default=320)
+    parser.add_argument("--height", type=int, default=240)
+    parser.add_argument("--levels", type=int, default=6, help="subdivision levels of the dense mesh (4^levels)")
+    args = parser.parse_args()
+    camera = Camera(args.width, args.height, 90.0)
+    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+    print(f"{args.width}x{args.height}, {args.frames} frames, load {os.getloadavg()[0]:.2f} (1 min)")
+    print("| world | triangles | build s | ms / frame |\n|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        mesh_dir = hs.write_scene_dir(Path(tmp))
+        dense_dir = _dense_scene(Path(tmp), args.levels)
+        box = _measure("box (procedural seed 0, medium)", ["scene.seed=0", "scene.size=medium"], camera, args.frames)
+        mesh = _measure("mesh (test scene)", ["scene.source=mesh", f"scene.path={mesh_dir}"], camera, args.frames)
+        dense = _measure(
+            f"mesh-{4**args.levels}x", ["scene.source=mesh", f"scene.path={dense_dir}"], camera, args.frames
+        )
+    print(f"\nratio to box: mesh {mesh / box:.2f}, dense mesh {dense / box:.2f}")
+    print(f"load after: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (1, 5, 15 min; a shared machine)")
+
+
+if __name__ == "__main__":
+    main()
