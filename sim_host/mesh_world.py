@@ -17,7 +17,7 @@ def world_of(loaded: MeshScene, where: str | Path) -> WorldModel:
     """The world of a loaded mesh scene: its renderer, grid and navigable floor area."""
     space = free_space(loaded.mesh, loaded.scene.bounds)
     notes = (
-        f"{where}: colours from the {loaded.colour_source}",
+        f"{where}: colours from {loaded.colour_source}",
         f"{where}: floor at z = {space.floor_z:.2f} m, navigable floor {space.area_m2:.1f} m², "
         f"{len(loaded.scene.objects)} objects, {len(loaded.structural)} structural instances (never listed)",
     )

@@ -213,4 +213,4 @@ def test_commcp_up_on_the_scene_directory(scene_dir: Path, tmp_path: Path) -> No
     assert result["scene_id"] == SCENE_ID and len(result["questions"]) == 6
     assert all(q["correct_letter"] in "ABCD" for q in result["questions"])
     assert 0.0 <= result["success_rate"] <= 1.0 and sum(r["steps"] for r in result["robots"]) > 2
-    assert "colours from the appearance mesh" in proc.stdout + proc.stderr
+    assert "colours from appearance mesh" in proc.stdout + proc.stderr
