@@ -155,9 +155,11 @@ _TOUR_KEYS = (
 
 def _tour(rec: EpisodeRecord) -> dict[str, Any]:
     from commcp_apps.evaluation.oracle_tour import oracle_result
+    from commcp_apps.evaluation.plan import scene_source
 
+    source = scene_source(str(rec.config.setting("scene.path")))
     return oracle_result(
-        load_config(None, ["scene.source=file", *(f"{k}={rec.config.setting(k)}" for k in _TOUR_KEYS)])
+        load_config(None, [f"scene.source={source}", *(f"{k}={rec.config.setting(k)}" for k in _TOUR_KEYS)])
     )
 
 

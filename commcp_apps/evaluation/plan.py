@@ -32,7 +32,7 @@ class Episode:
                 f"run={self.run_id}",
                 f"seed={self.seed}",
                 f"agent.method={self.method}",
-                "scene.source=file",
+                f"scene.source={scene_source(self.scene)}",
                 f"scene.path={self.scene}",
                 f"output.results={results_json}",
             ],
@@ -55,6 +55,11 @@ def parse_methods(text: str) -> tuple[str, ...]:
     if unknown or not methods:
         raise CommCPError(f"unknown methods {unknown or text!r}; choose from {', '.join(METHODS)}")
     return methods
+
+
+def scene_source(scene: Path | str) -> str:
+    """``mesh`` for a mesh benchmark's ``scene_k.mesh.json`` pointer, else ``file``."""
+    return "mesh" if str(scene).endswith(".mesh.json") else "file"
 
 
 def scene_files(split_dir: Path, limit: int | None) -> list[Path]:
@@ -90,6 +95,6 @@ def build_plan(spec: PlanSpec) -> list[Episode]:
     for seed in range(spec.seeds):
         for scene in scene_files(spec.split_dir, spec.scenes):
             for method in spec.methods:
-                run_id = f"b-{method}-{scene.stem.replace('_', '')}-s{seed}{suffix}"
+                run_id = f"b-{method}-{scene.name.split('.')[0].replace('_', '')}-s{seed}{suffix}"
                 out.append(Episode(run_id, method, scene, seed, overrides))
     return out

@@ -80,3 +80,13 @@ def test_bad_requests(tmp_path: Path, bench: tuple[Path, Path]) -> None:
         main(_args(tmp_path / "o", tmp_path), [])
     with pytest.raises(CommCPError, match="needs --scenes"):
         main(_args(tmp_path / "o", ""), [])
+
+
+def test_the_bench_plans_mesh_episodes(bench: tuple[Path, Path], tmp_path: Path) -> None:
+    from commcp_apps.evaluation.plan import PlanSpec, build_plan
+
+    _, out = bench
+    plan = build_plan(PlanSpec(("mmfbe",), out / "test", 2, 1, 2, ()))
+    assert [e.run_id for e in plan] == ["b-mmfbe-scene000-s0", "b-mmfbe-scene001-s0"]
+    cfg = plan[1].config(tmp_path / "r.json")
+    assert cfg.scene.source == "mesh" and cfg.scene.path.endswith("scene_001.mesh.json")
