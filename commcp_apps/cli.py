@@ -82,6 +82,14 @@ def _dataset_flags(dataset: argparse.ArgumentParser) -> None:
     dataset.add_argument(
         "--calibration-scenes", type=int, default=None, help="default 20; with --source mesh: a fifth of the scenes"
     )
+    dataset.add_argument(
+        "--questions",
+        type=int,
+        default=None,
+        metavar="N",
+        help="questions per procedural scene (default 12: 2 robots x 3 with spares); a team of R robots "
+        "with Q questions each needs R x Q (the first 12 are the default benchmark's)",
+    )
 
 
 def _calibrate_flags(cal: argparse.ArgumentParser) -> None:

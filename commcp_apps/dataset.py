@@ -9,19 +9,27 @@ from pathlib import Path
 
 from commcp_runtime.errors import CommCPError
 from sim_host.benchmark.files import DEFAULT_SEED, write_split
+from sim_host.benchmark.questions import QUESTIONS_PER_SCENE
 from sim_host.benchmark.summary import render_markdown, summarize, write_summary
 
+MAX_QUESTIONS = 256  # 64 robots (robots.count's limit) x 4
 
-def generate(out: Path, test_scenes: int, calibration_scenes: int, seed: int) -> float:
+
+def generate(
+    out: Path, test_scenes: int, calibration_scenes: int, seed: int, questions: int = QUESTIONS_PER_SCENE
+) -> float:
     """Write both splits and the summary; returns the seconds it took."""
     if test_scenes < 0 or calibration_scenes < 0 or test_scenes + calibration_scenes == 0:
         raise CommCPError("scene counts must be >= 0 and not both 0")
+    if not 1 <= questions <= MAX_QUESTIONS:
+        raise CommCPError(f"--questions must be 1..{MAX_QUESTIONS}, got {questions}")
     start = time.perf_counter()
     for split, count in (("test", test_scenes), ("calibration", calibration_scenes)):
         if count:
-            write_split(out, split, count, seed, lambda line: print(line, flush=True))
+            write_split(out, split, count, seed, lambda line: print(line, flush=True), questions)
     elapsed = time.perf_counter() - start
-    write_summary(out, {"seed": seed, "generation_s": round(elapsed, 2)})
+    extra = {} if questions == QUESTIONS_PER_SCENE else {"questions_per_scene": questions}
+    write_summary(out, {"seed": seed, "generation_s": round(elapsed, 2), **extra})
     return elapsed
 
 
@@ -55,7 +63,8 @@ def main(args: argparse.Namespace, overrides: list[str]) -> int:
                 raise CommCPError("--source mesh needs --scenes DIR (a folder of scene directories)")
             elapsed = generate_from_meshes(out, Path(args.scenes), test, cal, seed)
         else:
-            elapsed = generate(out, 70 if test is None else int(test), 20 if cal is None else int(cal), seed)
+            questions = int(getattr(args, "questions", None) or QUESTIONS_PER_SCENE)
+            elapsed = generate(out, 70 if test is None else int(test), 20 if cal is None else int(cal), seed, questions)
         print(render_markdown(summarize(out)))
         print(f"written to {out} in {elapsed:.1f} s (seed {seed})")
         return 0

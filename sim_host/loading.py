@@ -141,13 +141,18 @@ def check_inputs(cfg: RunConfig) -> None:
 
 
 def _question_pool(cfg: RunConfig, scene: Scene) -> list[tuple[QuestionSpec, str]]:
-    from sim_host.benchmark.questions import generate_questions
+    from sim_host.benchmark.questions import QUESTIONS_PER_SCENE, generate_questions
 
     if cfg.scene.source in ("file", "mesh"):  # a mesh benchmark's pointer has its questions beside it
         path = questions_path(cfg.scene.path)
         if path.is_file():
             return read_questions_file(path, scene)
-    return generate_questions(scene, np.random.default_rng([cfg.scene.seed, 7]))
+    # As many as the team needs (at least the default 12; the first ones never depend on the count).
+    count = max(QUESTIONS_PER_SCENE, cfg.robots.count * cfg.robots.questions_per_robot)
+    try:
+        return generate_questions(scene, np.random.default_rng([cfg.scene.seed, 7]), count)
+    except CommCPError as exc:
+        raise CommCPError(f"{exc}: use a larger house (--scene.size=large) or fewer questions_per_robot") from None
 
 
 def assign_owners(
@@ -156,7 +161,10 @@ def assign_owners(
     """The first ``per_robot * len(rids)`` questions, dealt round-robin to the robots."""
     need = per_robot * len(rids)
     if len(pool) < need:
-        raise CommCPError(f"the scene has {len(pool)} questions; {len(rids)} robots x {per_robot} need {need}")
+        raise CommCPError(
+            f"the scene has {len(pool)} questions; {len(rids)} robots x {per_robot} need {need} "
+            f"(for a benchmark: commcp dataset generate --questions {need}; or fewer --robots.questions_per_robot)"
+        )
     out = []
     for i, (q, letter) in enumerate(pool[:need]):
         owner = rids[i % len(rids)]

@@ -30,7 +30,7 @@ from commcp_runtime.errors import CommCPError
 from commcp_runtime.inputs import read_json_file
 from commcp_runtime.schema import QuestionSpec
 from sim_host.benchmark.calibration import balance, save_pairs, scene_pairs
-from sim_host.benchmark.questions import Question, generate_questions
+from sim_host.benchmark.questions import QUESTIONS_PER_SCENE, Question, generate_questions
 from sim_host.world import Scene, generate_scene, save_scene
 
 DEFAULT_SEED = 2024
@@ -58,7 +58,9 @@ def _seeds(rng: np.random.Generator, split: int) -> Iterator[int]:
             yield scene_seed
 
 
-def _scene_and_questions(scene_seed: int, size: str, progress: Progress) -> tuple[Scene, list[Question]] | None:
+def _scene_and_questions(
+    scene_seed: int, size: str, progress: Progress, questions: int = QUESTIONS_PER_SCENE
+) -> tuple[Scene, list[Question]] | None:
     """The scene and its questions, or None (reported) if either cannot be made."""
     try:
         scene = generate_scene(scene_seed, size)
@@ -67,7 +69,7 @@ def _scene_and_questions(scene_seed: int, size: str, progress: Progress) -> tupl
         return None
     try:
         rng = np.random.default_rng([scene.seed, QUESTION_STREAM])
-        return scene, generate_questions(scene, rng)
+        return scene, generate_questions(scene, rng, questions)
     except CommCPError as exc:
         progress(f"seed {scene_seed} ({size}): {exc}; next seed")
         return None
@@ -129,8 +131,12 @@ def load_questions(path: str | Path, scene_id: str | None = None) -> list[Questi
     return out
 
 
-def write_split(out: Path, split: str, count: int, seed: int, progress: Progress) -> None:
-    """Generate and save ``count`` scenes with their questions (and pairs for calibration)."""
+def write_split(
+    out: Path, split: str, count: int, seed: int, progress: Progress, n_questions: int = QUESTIONS_PER_SCENE
+) -> None:
+    """Generate and save ``count`` scenes with ``n_questions`` questions each (and pairs for
+    calibration). The first questions of a scene do not depend on how many are asked for, so
+    a benchmark for a larger team extends the default one's scenes and questions."""
     folder = out / split
     folder.mkdir(parents=True, exist_ok=True)
     classes, seeds = plan_split(count, seed, SPLITS.index(split))
@@ -138,7 +144,7 @@ def write_split(out: Path, split: str, count: int, seed: int, progress: Progress
     written = 0
     while written < count:
         scene_seed = next(seeds)
-        made = _scene_and_questions(scene_seed, classes[written], progress)
+        made = _scene_and_questions(scene_seed, classes[written], progress, n_questions)
         if made is None:
             continue
         scene, questions = made
