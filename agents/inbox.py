@@ -35,6 +35,7 @@ from commcp_runtime.errors import CommCPError, SchemaError
 from commcp_runtime.ratelimit import Throttled
 from commcp_runtime.schema import Envelope, QuestionSpec, SharedAnswer
 from commcp_runtime.schema.publications import decode_any, pack_history, unpack_history
+from commcp_runtime.stats import Timings
 
 log = logging.getLogger(__name__)
 RECOVER_AFTER_S = 1.0
@@ -76,6 +77,7 @@ class Inbox:
         self._arrived = asyncio.Event()
         self._questions: dict[str, QuestionSpec] | None = None
         self.warnings = Throttled(log)
+        self.latency = Timings()  # partners' publications: sender's publish to this loop
 
     @property
     def counts(self) -> dict[str, int]:
@@ -102,6 +104,8 @@ class Inbox:
         except CommCPError:
             self.warnings.warn("malformed", "dropped a publication on %s: its key names no robot", sample.key)
             return
+        if sender != self.me:
+            self.latency.add(sample.latency_s)
         self.on_payload(sample.payload, sender, sample.key)
 
     def on_payload(self, payload: bytes, sender: str, where: str = "") -> None:

@@ -108,6 +108,7 @@ class AgentProcess:
         self.sim = SimLink(cfg, rid, bus)
         self._carry: list[int] = []  # charged seqs a crashed predecessor sent but never reported
         self._answer_seqs: set[int] = set()  # seqs of own shared answers (charged, counted apart)
+        self._clients: dict[str, InferenceClient] = {}  # role -> client, for the end-of-run figures
 
     def publish(self, topic: str, msg: Message) -> int:
         stamped = dataclasses.replace(msg, seq=self.seq)  # type: ignore[type-var]
@@ -166,6 +167,7 @@ class AgentProcess:
             models.vlm.timeout_s,
             replica_wait_s=models.vlm.replica_wait_s,
         )
+        self._clients["vlm"] = vlm
         judge = None
         if m.communicate:
             llm = InferenceClient(
@@ -176,6 +178,7 @@ class AgentProcess:
                 models.llm.timeout_s,
                 replica_wait_s=models.llm.replica_wait_s,
             )
+            self._clients["llm"] = llm
             await llm.wait_ready()
             judge = RelevanceJudge(llm, seed, self.cfg.agent.skip_analysis, self.cfg.agent.judge_once)
         await vlm.wait_ready()
@@ -275,7 +278,14 @@ class AgentProcess:
                     brain.messages_sent,
                     brain.answers_shared,
                 )
+                self._log_figures()
                 return 0
+
+    def _log_figures(self) -> None:
+        """Where time went: the bus latency of partners' publications, each model's queue and
+        round trip (one line, read by ``bench/bench_scale.py``)."""
+        models = "; ".join(f"{role} {client.figures()}" for role, client in sorted(self._clients.items()))
+        log.info("%s figures: bus latency %s; %s", self.rid, self.inbox.latency.summary_ms(), models)
 
     # --- rejoining ------------------------------------------------------------------------
 

@@ -26,6 +26,7 @@ import numpy as np
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, MembershipWatcher
 from commcp_runtime.errors import BusError, CommCPError
+from commcp_runtime.inference_results import ChoiceResult, GenerateResult
 from commcp_runtime.schema import (
     ChatMessage,
     ChoiceBatch,
@@ -36,6 +37,7 @@ from commcp_runtime.schema import (
     GenerateQuery,
     GenerateReply,
 )
+from commcp_runtime.stats import Timings
 
 log = logging.getLogger(__name__)
 
@@ -49,26 +51,6 @@ R = TypeVar("R", bound=_Reply)
 OVERLOAD_MARK = "overload"
 _VANISHED = "no reply (the replica went away)"
 BATCH_CHUNK = 64  # prompts per ChoiceBatch message
-
-
-@dataclass(frozen=True)
-class ChoiceResult:
-    probabilities: dict[str, float]
-    model: str
-    backend: str
-    oracle: bool
-    compute_s: float
-    queue_s: float = 0.0
-    batch_size: int = 1
-
-
-@dataclass(frozen=True)
-class GenerateResult:
-    text: str
-    model: str
-    backend: str
-    oracle: bool
-    compute_s: float
 
 
 @dataclass
@@ -125,6 +107,8 @@ class InferenceClient:
         self._seq = itertools.count()
         self._in_flight: dict[str, int] = {}
         self._watcher: MembershipWatcher = bus.watch_members(keys.alive_infer_all(model))
+        self.queue = Timings()  # per prompt: time in the worker's queue before its batch ran
+        self.round_trip = Timings()  # per query message: sent to reply (batches count once)
 
     async def wait_ready(self, timeout: float = 60.0) -> None:
         try:
@@ -188,7 +172,7 @@ class InferenceClient:
             reply.backend,
             reply.oracle,
             reply.compute_s,
-            reply.queue_s,
+            self._queued_for(reply.queue_s),
             reply.batch_size,
         )
 
@@ -256,7 +240,7 @@ class InferenceClient:
                         reply.backend,
                         reply.oracle,
                         reply.compute_s,
-                        reply.queue_s,
+                        self._queued_for(reply.queue_s),
                         reply.batch_size,
                     )
                 )
@@ -288,6 +272,14 @@ class InferenceClient:
         reply = await self._ask("generate", query.to_bytes(), GenerateReply.from_bytes)
         return GenerateResult(reply.text, reply.model, reply.backend, reply.oracle, reply.compute_s)
 
+    def _queued_for(self, queue_s: float) -> float:
+        self.queue.add(queue_s)
+        return queue_s
+
+    def figures(self) -> str:
+        """One line of this client's inference figures (read by ``bench/bench_scale.py``)."""
+        return f"queue {self.queue.summary_ms()}; round trip {self.round_trip.summary_ms()}"
+
     async def _ask(self, kind: str, payload: bytes, decode: Callable[[bytes], R]) -> R:
         """Ask the least busy replica; another one after a timeout or a vanished replica.
 
@@ -313,6 +305,7 @@ class InferenceClient:
             started = loop.time()
             reply, error = await self._ask_replica(kind, replica, payload, decode)
             if reply is not None:
+                self.round_trip.add(loop.time() - started)
                 return reply
             self._note_failure(state, kind, replica, error, loop.time() - started)
         raise self._ask_failed(kind, state)

@@ -1,10 +1,17 @@
 """Publish and subscribe. Subscriptions have bounded queues; when one is full the **oldest**
 sample is dropped and counted (``Subscription.dropped``): a slow consumer sees the newest
-data, the network and the other subscribers never wait for it."""
+data, the network and the other subscribers never wait for it.
+
+Every publication carries its sender's wall-clock send time (nanoseconds since the epoch,
+8 bytes little-endian) as the Zenoh attachment, and a :class:`Sample` says how long it took
+from the sender's ``publish`` to the receiving event loop (``latency_s``): the bus latency
+a scaling benchmark reports. Across hosts the figure includes the hosts' clock offset."""
 
 from __future__ import annotations
 
 import asyncio
+import struct
+import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from typing import Any
@@ -19,6 +26,19 @@ from commcp_runtime.errors import BusError
 class Sample:
     key: str
     payload: bytes
+    latency_s: float | None = None  # sender's publish to this loop; None without a send stamp
+
+
+def _stamp() -> bytes:
+    return struct.pack("<q", time.time_ns())
+
+
+def _sample(raw: Any) -> Sample:
+    """A bus sample from a Zenoh sample, built on the loop (so its latency includes the hand-over)."""
+    attachment = raw.attachment
+    sent = attachment.to_bytes() if attachment is not None else b""
+    latency = (time.time_ns() - struct.unpack("<q", sent)[0]) / 1e9 if len(sent) == 8 else None
+    return Sample(str(raw.key_expr), raw.payload.to_bytes(), latency)
 
 
 class Subscription:
@@ -66,13 +86,13 @@ class PubSub(BusCore):
         if self._closed:
             raise BusError(f"publish on {key}: bus is closed")
         control = zenoh.CongestionControl.DROP if lossy else zenoh.CongestionControl.BLOCK
-        self.session.put(key, payload, encoding=encoding, congestion_control=control)
+        self.session.put(key, payload, encoding=encoding, congestion_control=control, attachment=_stamp())
 
     def subscribe(self, key: str, maxsize: int = 1024) -> Subscription:
         sub = Subscription(self, maxsize)
 
         def on_sample(sample: Any) -> None:
-            self._deliver(sub._push, Sample(str(sample.key_expr), sample.payload.to_bytes()))
+            self._deliver(lambda raw: sub._push(_sample(raw)), sample)
 
         sub._handle = self._track(self.session.declare_subscriber(key, on_sample))
         return sub
@@ -81,6 +101,6 @@ class PubSub(BusCore):
         """Call ``callback(sample)`` on the loop for each sample; returns a handle to close."""
 
         def on_sample(sample: Any) -> None:
-            self._deliver(callback, Sample(str(sample.key_expr), sample.payload.to_bytes()))
+            self._deliver(lambda raw: callback(_sample(raw)), sample)
 
         return self._track(self.session.declare_subscriber(key, on_sample))

@@ -34,8 +34,10 @@ def test_two_processes_pub_sub_and_query(children: Children, endpoint: str) -> N
             await asyncio.sleep(0.3)  # let the subscription's declaration reach the server
             for i in range(5):
                 bus.publish("t/ping", f"ping{i}".encode())
-            got = [(await pongs.get(timeout=5)).payload for _ in range(5)]
-            assert got == [f"ping{i}".encode() for i in range(5)]
+            samples = [await pongs.get(timeout=5) for _ in range(5)]
+            assert [x.payload for x in samples] == [f"ping{i}".encode() for i in range(5)]
+            # every publication carries its send time: its latency (ping, the echo, pong) is measured
+            assert all(x.latency_s is not None and 0.0 <= x.latency_s < 5.0 for x in samples)
             assert await bus.query_one("t/echo", b"abc", timeout=5) == b"cba"
 
     asyncio.run(scenario())
