@@ -20,6 +20,15 @@ def add_arguments(worker: argparse.ArgumentParser) -> None:
         choices=("float32", "bfloat16", "float16"),
         help="transformers: weight dtype (bfloat16 / float16 on a GPU)",
     )
+    worker.add_argument(
+        "--prefix-cache",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="transformers, text models: reuse the KV cache of prompts' shared token prefix for choice",
+    )
+    worker.add_argument(
+        "--threads", type=int, default=0, help="transformers: torch threads (0: $OMP_NUM_THREADS, else the cores)"
+    )
     worker.add_argument("--replica", default="", help="replica id (default: host-pid)")
     worker.add_argument("--batch-window-ms", type=float, default=5.0, help="batch collection window")
     worker.add_argument("--max-batch", type=int, default=16, help="largest batch (1 turns batching off)")

@@ -201,12 +201,19 @@ def _choice_item(prompt: ChoiceQuery | ChoicePrompt, image: np.ndarray | None) -
 
 
 def backend_options(
-    backend: str, model: str, path: str, device: str = "auto", dtype: str = "float32"
+    backend: str,
+    model: str,
+    path: str,
+    device: str = "auto",
+    dtype: str = "float32",
+    prefix_cache: bool = True,
+    threads: int = 0,
 ) -> dict[str, Any]:
     """Constructor options for the named backend from the worker's command line
-    (``device`` and ``dtype`` concern the transformers backend only)."""
+    (``device``, ``dtype``, ``prefix_cache`` and ``threads`` concern the transformers backend only)."""
     if backend == "transformers":
-        return {"model": path or None, "name": model, "device": device, "dtype": dtype}
+        return {"model": path or None, "name": model, "device": device, "dtype": dtype,
+                "prefix_cache": prefix_cache, "threads": threads}  # fmt: skip
     if backend == "oracle":
         return {"name": model, "path": path or None}
     return {"model": path} if path else {}
@@ -214,7 +221,8 @@ def backend_options(
 
 async def serve_worker(args: argparse.Namespace, bus_config: BusConfig) -> int:
     """Load the backend, join the bus, serve until cancelled."""
-    options = backend_options(args.backend, args.model, args.path, args.device, args.dtype)
+    options = backend_options(args.backend, args.model, args.path, args.device, args.dtype,
+                              getattr(args, "prefix_cache", True), getattr(args, "threads", 0))  # fmt: skip
     backend = await asyncio.to_thread(create_backend, args.backend, **options)
     if not backend.is_oracle:  # the first forward pass is slow; pay it before joining
         warm = ChoiceItem(messages=(("user", "Answer A or B."),), options=("A", "B"))

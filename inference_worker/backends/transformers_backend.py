@@ -59,6 +59,7 @@ from inference_worker.backends.base import (
     validate_generate_item,
 )
 from inference_worker.backends.image_text import ImageTextModel, pick_token, softmax_at
+from inference_worker.backends.prefix_cache import PrefixCache, prefix_choice_logits
 
 DTYPES = ("float32", "bfloat16", "float16")
 hf_logging.disable_progress_bar()  # type: ignore[no-untyped-call]  # no "Loading weights" bars in a worker's log
@@ -150,6 +151,17 @@ def is_image_text_model(directory: Path) -> bool:
     return isinstance(data, dict) and "vision_config" in data
 
 
+def set_threads(threads: int = 0) -> int:
+    """Set torch's intra-op thread count: ``threads`` when > 0, else ``$OMP_NUM_THREADS`` when
+    set, else the cores this process may run on. Returns the count in force."""
+    if threads <= 0:
+        env = os.environ.get("OMP_NUM_THREADS", "")
+        threads = int(env) if env.isdigit() and int(env) > 0 else len(os.sched_getaffinity(0))
+    if torch.get_num_threads() != threads:
+        torch.set_num_threads(threads)
+    return threads
+
+
 def pick_device(device: str) -> torch.device:
     """``"auto"``: CUDA when available, else CPU."""
     if device == "auto":
@@ -178,7 +190,10 @@ class TransformersBackend:
         dtype: str = "float32",
         name: str | None = None,
         cache_converted: bool = True,
+        prefix_cache: bool = True,
+        threads: int = 0,
     ) -> None:
+        set_threads(threads)
         directory, gguf = resolve_model(model, gguf_file)
         self.name = name or (Path(gguf).stem if gguf else directory.name)
         if gguf is not None and cache_converted:
@@ -195,6 +210,9 @@ class TransformersBackend:
         )
         params = inspect.signature(self.model.forward).parameters
         self._cache_kwarg = "cache" if "cache" in params else "past_key_values"
+        self._keep_kwarg: dict[str, int] = {"logits_to_keep": 1} if "logits_to_keep" in params else {}
+        reuse = prefix_cache and not self.vision and bool(self._keep_kwarg)
+        self.prefix_cache: PrefixCache | None = PrefixCache() if reuse else None
         self._lock = threading.Lock()  # one forward pass at a time
 
     def _load(self, directory: Path, gguf: str | None, dtype: torch.dtype) -> None:
@@ -280,11 +298,22 @@ class TransformersBackend:
                 return self.image_text.choice(items, self.option_token_ids)
         prompts = [self.prompt_text(item.messages) for item in items]
         option_ids = [self.option_token_ids(p, it.options) for p, it in zip(prompts, items, strict=True)]
-        batch = self._left_pad([self._encode(p) for p in prompts])
+        seqs = [self._encode(p) for p in prompts]
         with self._lock, torch.inference_mode():
-            out = self.model(input_ids=batch.ids, attention_mask=batch.mask, position_ids=batch.positions)
-            last = out.logits[:, -1, :].float().cpu()
+            last = self._last_logits(seqs).float().cpu()
         return [softmax_at(last[row], ids) for row, ids in enumerate(option_ids)]
+
+    def _last_logits(self, seqs: list[list[int]]) -> torch.Tensor:
+        """(B, V) logits after each sequence: through the prefix cache where it applies."""
+        if self.prefix_cache is not None:
+            reused = prefix_choice_logits(self.model, self.prefix_cache, seqs, self.pad_id, self.device)
+            if reused is not None:
+                return reused
+        batch = self._left_pad(seqs)
+        out = self.model(input_ids=batch.ids, attention_mask=batch.mask, position_ids=batch.positions,
+                         use_cache=False, **self._keep_kwarg)  # fmt: skip
+        logits: torch.Tensor = out.logits[:, -1, :]
+        return logits
 
     # ---- generate ------------------------------------------------------------------
 
