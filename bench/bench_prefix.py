@@ -1,0 +1,145 @@
+"""The relevance workload on the transformers backend: prefix KV-cache reuse versus the plain path.
+
+Usage: python bench/bench_prefix.py [--steps 3] [--objects 8] [--rounds 2] [--threads 1,2]
+
+In-process (no worker, no bus: this measures the backend alone). One "step" is what an
+agent sends per step in CommCP's relevance reasoning: the choice prompt of
+``agents.prompts.relevance_choice_user`` (system "one letter") for every observed object
+against every partner request (``--objects`` x 2 requests, no analysis text), options A-D,
+as the agent's ``choice-batch`` delivers them. Configurations, interleaved in every round
+(order reversed every other round, so load drift from other processes hits them alike):
+
+- ``before-1``: the backend's choice path as it was before this change, one prompt at a
+  time (logits at every position, a KV cache built and dropped);
+- ``plain-1``: prefix cache off, one prompt per forward pass (plain transformers, one at a time);
+- ``plain-batch``: prefix cache off, a step's prompts as one left-padded batch;
+- ``prefix-1``: prefix cache on, one prompt per call (reuse across calls only);
+- ``prefix-batch``: prefix cache on, a step's prompts as one batch.
+
+Each is run at every ``--threads`` count (``torch.set_num_threads``). qps = prompts / wall
+time; latency = one call (one prompt for ``-1``, one step for ``-batch``); |dp| = the largest
+probability difference from ``before-1`` at the same thread count. Steps draw their objects
+from a fixed list (no randomness), so every configuration sees the same prompts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from agents.prompts import ONE_LETTER_SYSTEM, relevance_choice_user
+from inference_worker.backends.base import ChoiceItem
+from inference_worker.backends.image_text import softmax_at
+from inference_worker.backends.transformers_backend import TransformersBackend
+
+OBJECTS = ("chair", "sofa", "bathtub", "kitchen counter", "pillow", "television", "toilet", "bed", "lamp",
+           "fridge", "sink", "towel rack", "dining table", "bookshelf", "plant", "wardrobe")  # fmt: skip
+REQUESTS = ("a towel", "a nightstand")
+MODES = ("before-1", "plain-1", "plain-batch", "prefix-1", "prefix-batch")
+
+
+def steps(n_steps: int, n_objects: int) -> list[list[ChoiceItem]]:
+    out = []
+    for s in range(n_steps):
+        seen = [f"a {OBJECTS[(s * 3 + k) % len(OBJECTS)]}" for k in range(n_objects)]
+        out.append([ChoiceItem(messages=(("system", ONE_LETTER_SYSTEM), ("user", relevance_choice_user(o, r, ""))),
+                               options=("A", "B", "C", "D")) for r in REQUESTS for o in seen])  # fmt: skip
+    return out
+
+
+def before_choice(backend: TransformersBackend, items: list[ChoiceItem]) -> list[list[float]]:
+    """The text choice path before prefix reuse: every position's logits, default cache."""
+    prompts = [backend.prompt_text(item.messages) for item in items]
+    option_ids = [backend.option_token_ids(p, it.options) for p, it in zip(prompts, items, strict=True)]
+    batch = backend._left_pad([backend._encode(p) for p in prompts])
+    with torch.inference_mode():
+        out = backend.model(input_ids=batch.ids, attention_mask=batch.mask, position_ids=batch.positions)
+        last = out.logits[:, -1, :].float().cpu()
+    return [softmax_at(last[row], ids) for row, ids in enumerate(option_ids)]
+
+
+def run(backend: TransformersBackend, mode: str, work: list[list[ChoiceItem]]) -> tuple[float, list[float], np.ndarray]:
+    """(seconds, per-call latencies, probabilities) of one configuration over all steps."""
+    cache = backend.prefix_cache
+    if mode.startswith(("plain", "before")):
+        backend.prefix_cache = None
+    elif cache is not None:
+        cache.clear()  # every prefix run starts cold: the first step pays for its prefix
+    latencies, probs = [], []
+    start = time.perf_counter()
+    try:
+        for items in work:
+            calls = [items] if mode.endswith("batch") else [[item] for item in items]
+            for call in calls:
+                t = time.perf_counter()
+                probs += before_choice(backend, call) if mode.startswith("before") else backend.choice_batch(call)
+                latencies.append(time.perf_counter() - t)
+    finally:
+        backend.prefix_cache = cache
+    return time.perf_counter() - start, latencies, np.array(probs)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=3)
+    parser.add_argument("--objects", type=int, default=8, help="objects per step (x 2 requests = prompts)")
+    parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument(
+        "--threads", type=lambda s: [int(x) for x in s.split(",")], default=[len(os.sched_getaffinity(0))]
+    )
+    args = parser.parse_args()
+    print(f"cpus={os.cpu_count()} uptime load={os.getloadavg()} torch={torch.__version__}", flush=True)
+    backend = TransformersBackend(device="cpu")
+    assert backend.prefix_cache is not None, "prefix cache unavailable for this model"
+    work = steps(args.steps, args.objects)
+    backend.choice_batch(work[0][:2])  # warm-up
+    configs = [(t, m) for t in args.threads for m in MODES]
+    qps: dict[tuple[int, str], list[float]] = {}
+    lat: dict[tuple[int, str], list[float]] = {}
+    dp: dict[tuple[int, str], float] = {}
+    for r in range(args.rounds):
+        got: dict[tuple[int, str], np.ndarray] = {}
+        for threads, mode in configs if r % 2 == 0 else configs[::-1]:
+            torch.set_num_threads(threads)
+            seconds, latencies, probs = run(backend, mode, work)
+            key = (threads, mode)
+            qps.setdefault(key, []).append(len(probs) / seconds)
+            lat.setdefault(key, []).extend(latencies)
+            got[key] = probs
+            print(f"  round {r + 1} threads={threads} {mode:12s} qps={len(probs) / seconds:6.2f} "
+                  f"load1={os.getloadavg()[0]:.2f}", flush=True)  # fmt: skip
+        for key, probs in got.items():  # against this round's before-1 at the same thread count
+            diff = float(np.abs(probs - got[(key[0], "before-1")]).max())
+            dp[key] = max(dp.get(key, 0.0), diff)
+    report(configs, qps, lat, dp, len(work) * len(work[0]))
+
+
+Key = tuple[int, str]  # threads, mode
+
+
+def report(
+    configs: list[Key], qps: dict[Key, list[float]], lat: dict[Key, list[float]], dp: dict[Key, float], prompts: int
+) -> None:
+    print(f"\n{prompts} prompts per run; qps = median over rounds; latency per call (ms)")
+    print(
+        f"{'threads':>7} {'mode':12s} {'qps':>6} {'range':>11} {'p50 ms':>7} {'p90 ms':>7} "
+        f"{'vs before-1':>11} {'max|dp|':>9}"
+    )
+    for threads, mode in configs:
+        key = (threads, mode)
+        base = statistics.median(qps[(threads, "before-1")])
+        q = statistics.median(qps[key])
+        ms = np.array(lat[key]) * 1000
+        print(f"{threads:>7} {mode:12s} {q:6.2f} {min(qps[key]):5.2f}-{max(qps[key]):5.2f} "
+              f"{np.percentile(ms, 50):7.0f} {np.percentile(ms, 90):7.0f}"
+              f" {q / base:10.2f}x {dp[key]:9.1e}")  # fmt: skip
+    print(f"load after: {os.getloadavg()}")
+
+
+if __name__ == "__main__":
+    main()
