@@ -1,6 +1,12 @@
 """Inference worker benchmark: ``choice`` throughput and latency, batched versus batching off.
 
 Usage: python bench/bench_worker.py [--seconds S] [--rounds N] [--clients 1,4,16] [--backends transformers,oracle]
+       [--worker-flags "--no-prefix-cache --threads 1"]
+
+The relevance workload (prefix reuse against the plain path, in-process) is
+``bench/bench_prefix.py``. The answer prompts here repeat, so with the worker's prefix cache on
+(the default) most of each prompt is a cache hit; pass ``--worker-flags=--no-prefix-cache`` to
+measure full forward passes.
 
 For each backend the script starts two worker processes at once, each listening on a Unix socket of its own
 (``python -m commcp_apps worker --backend B --max-batch 16 --batch-window-ms 5`` and
@@ -98,18 +104,22 @@ class Worker:
         return "\n".join(text[-lines:])
 
 
-def worker_argv(mode: Mode, endpoint: str, window_ms: float) -> list[str]:
+def worker_argv(mode: Mode, endpoint: str, window_ms: float, extra: str = "") -> list[str]:
+    return [*_worker_base(mode, endpoint, window_ms), *extra.split()]
+
+
+def _worker_base(mode: Mode, endpoint: str, window_ms: float) -> list[str]:
     return [sys.executable, "-m", "commcp_apps", "worker", "--model", mode.model, "--backend", mode.backend,
             "--max-batch", str(mode.max_batch), "--batch-window-ms", str(window_ms), "--replica", mode.model,
             "--listen", endpoint, "--log-level", "WARNING"]  # fmt: skip
 
 
 @contextlib.contextmanager
-def worker_process(mode: Mode, window_ms: float) -> Iterator[Worker]:
+def worker_process(mode: Mode, window_ms: float, extra: str = "") -> Iterator[Worker]:
     """One worker replica as a child process (own session), always stopped on exit."""
     with socket_dir() as sockets, tempfile.NamedTemporaryFile(prefix=f"bench-{mode.model}-", suffix=".log") as log:
         endpoint = local_hub(sockets, "worker")  # the worker binds it itself
-        argv = worker_argv(mode, endpoint, window_ms)
+        argv = worker_argv(mode, endpoint, window_ms, extra)
         print(f"  start: {' '.join(argv[1:])}")
         proc = subprocess.Popen(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
                                 env={**os.environ, "PYTHONUNBUFFERED": "1"})  # fmt: skip
@@ -219,7 +229,8 @@ Key = tuple[str, int, str]  # backend, clients, mode label
 async def bench_backend(backend: str, args: argparse.Namespace, seconds: float) -> dict[Key, Cell]:
     modes = [Mode(backend, args.max_batch), Mode(backend, 1)]
     with contextlib.ExitStack() as stack:
-        workers = [stack.enter_context(worker_process(m, args.window_ms)) for m in modes]
+        extra = args.worker_flags if backend == "transformers" else ""
+        workers = [stack.enter_context(worker_process(m, args.window_ms, extra)) for m in modes]
         cells = await with_clients(backend, workers, args, seconds)
     return cells
 
@@ -309,6 +320,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--backends", default="transformers,oracle", help="comma separated: transformers, oracle")
     parser.add_argument("--max-batch", type=int, default=16, help="batched mode's --max-batch")
     parser.add_argument("--window-ms", type=float, default=5.0, help="--batch-window-ms of both workers")
+    parser.add_argument("--worker-flags", default="", help="extra transformers worker flags, e.g. '--no-prefix-cache'")
     parser.add_argument("--ready-timeout", type=float, default=240.0, help="seconds to wait for a worker to load")
     return parser.parse_args()
 

@@ -27,7 +27,10 @@ def add_arguments(worker: argparse.ArgumentParser) -> None:
         help="transformers, text models: reuse the KV cache of prompts' shared token prefix for choice",
     )
     worker.add_argument(
-        "--threads", type=int, default=0, help="transformers: torch threads (0: $OMP_NUM_THREADS, else the cores)"
+        "--threads",
+        type=int,
+        default=0,
+        help="transformers: torch threads (0: $OMP_NUM_THREADS, else the cores less one)",
     )
     worker.add_argument("--replica", default="", help="replica id (default: host-pid)")
     worker.add_argument("--batch-window-ms", type=float, default=5.0, help="batch collection window")

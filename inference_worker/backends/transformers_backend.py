@@ -153,10 +153,15 @@ def is_image_text_model(directory: Path) -> bool:
 
 def set_threads(threads: int = 0) -> int:
     """Set torch's intra-op thread count: ``threads`` when > 0, else ``$OMP_NUM_THREADS`` when
-    set, else the cores this process may run on. Returns the count in force."""
+    set, else one less than the cores this process may run on (at least 1). Returns it.
+
+    The spare core is for the worker's event loop and Zenoh threads and the processes beside
+    it (sim, agents): OpenMP threads that wait at a barrier for a descheduled sibling make a
+    forward pass on busy cores several times slower than one thread (docs/architecture.md).
+    """
     if threads <= 0:
         env = os.environ.get("OMP_NUM_THREADS", "")
-        threads = int(env) if env.isdigit() and int(env) > 0 else len(os.sched_getaffinity(0))
+        threads = int(env) if env.isdigit() and int(env) > 0 else max(1, len(os.sched_getaffinity(0)) - 1)
     if torch.get_num_threads() != threads:
         torch.set_num_threads(threads)
     return threads
