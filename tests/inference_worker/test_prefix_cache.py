@@ -147,3 +147,22 @@ def test_lru_is_bounded_in_entries_and_bytes() -> None:
     assert len(cache) == 2 and cache.bytes == 640
     cache.put((9,), ((torch.zeros(1000), torch.zeros(1000)),))  # larger than the bound: not kept
     assert len(cache) == 2
+
+
+def test_thread_count_flag_env_and_default(monkeypatch: pytest.MonkeyPatch) -> None:
+    import os
+
+    from inference_worker.backends.transformers_backend import set_threads
+    from inference_worker.server import backend_options
+
+    before = torch.get_num_threads()
+    try:
+        assert set_threads(1) == 1 and torch.get_num_threads() == 1
+        monkeypatch.setenv("OMP_NUM_THREADS", "3")
+        assert set_threads(0) == 3
+        monkeypatch.delenv("OMP_NUM_THREADS")
+        assert set_threads(0) == max(1, len(os.sched_getaffinity(0)) - 1)
+    finally:
+        torch.set_num_threads(before)
+    options = backend_options("transformers", "m", "", prefix_cache=False, threads=2)
+    assert options["prefix_cache"] is False and options["threads"] == 2
