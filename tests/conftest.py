@@ -8,6 +8,7 @@ import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -22,6 +23,19 @@ def endpoint() -> Iterator[str]:
     so parallel tests never race for a port."""
     with socket_dir() as sockets:
         yield local_hub(sockets)
+
+
+def stop_process_groups(procs: list[subprocess.Popen[Any]], grace_s: float = 5.0) -> None:
+    """SIGTERM every still running process' group, then SIGKILL those not gone in ``grace_s``."""
+    for proc in procs:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)
+    for proc in procs:
+        try:
+            proc.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=grace_s)
 
 
 class Children:
@@ -43,15 +57,8 @@ class Children:
         return proc
 
     def stop_all(self) -> None:
+        stop_process_groups(self.procs)
         for proc in self.procs:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-        for proc in self.procs:
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=5)
             for stream in (proc.stdout, proc.stderr):
                 if stream is not None:
                     stream.close()

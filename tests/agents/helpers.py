@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -11,6 +12,7 @@ from agents.communication import RelevanceJudge
 from agents.methods import METHODS
 from agents.vision import VisionModel
 from commcp_runtime.config import AgentConfig
+from commcp_runtime.inference import ChatMessage
 from commcp_runtime.schema import CameraSpec, EpisodeSpec, QuestionSpec, RobotSpec, TimeModel
 
 
@@ -58,3 +60,29 @@ def commcp_brain(client: Any, spec: EpisodeSpec | None = None, seed: int = 1) ->
         np.random.default_rng(0),
         use_tsdf=False,
     )
+
+
+@dataclass
+class RecordingClient:
+    """Stands in for the inference client: answers uniformly, keeps every prompt and context."""
+
+    prompts: list[str] = field(default_factory=list)
+    contexts: list[dict[str, Any]] = field(default_factory=list)
+
+    def _keep(self, messages: tuple[ChatMessage, ...], context: dict[str, Any] | None) -> None:
+        self.prompts += [m.content for m in messages]
+        self.contexts.append(context or {})
+
+    async def choice(
+        self,
+        messages: tuple[ChatMessage, ...],
+        options: tuple[str, ...],
+        context: dict[str, Any] | None = None,
+        **_: Any,
+    ) -> Any:
+        self._keep(messages, context)
+        return type("Result", (), {"probabilities": {o: 1.0 / len(options) for o in options}})()
+
+    async def generate(self, messages: tuple[ChatMessage, ...], context: dict[str, Any] | None = None, **_: Any) -> Any:
+        self._keep(messages, context)
+        return type("Result", (), {"text": "an analysis"})()

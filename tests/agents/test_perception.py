@@ -19,7 +19,7 @@ from commcp_runtime.household import COLOURS
 from commcp_runtime.inference import ChatMessage
 from commcp_runtime.schema import ObjectInfo, Observation
 
-from .helpers import commcp_brain, episode
+from .helpers import RecordingClient, commcp_brain, episode
 
 
 @pytest.mark.parametrize(
@@ -82,30 +82,16 @@ def test_an_unknown_colour_takes_what_is_left_largest_first() -> None:
 
 
 @dataclass
-class PerceivingClient:
+class PerceivingClient(RecordingClient):
     """Answers PERCEIVE with ``answer``, every choice uniformly; keeps prompts, contexts, images."""
 
-    answer: str
-    prompts: list[str] = field(default_factory=list)
-    contexts: list[dict[str, Any]] = field(default_factory=list)
+    answer: str = ""
     images: list[Any] = field(default_factory=list)
-
-    async def choice(
-        self,
-        messages: tuple[ChatMessage, ...],
-        options: tuple[str, ...],
-        context: dict[str, Any] | None = None,
-        **_: Any,
-    ) -> Any:
-        self.prompts += [m.content for m in messages]
-        self.contexts.append(context or {})
-        return type("Result", (), {"probabilities": {o: 1.0 / len(options) for o in options}})()
 
     async def generate(
         self, messages: tuple[ChatMessage, ...], context: dict[str, Any] | None = None, **kw: Any
     ) -> Any:
-        self.prompts += [m.content for m in messages]
-        self.contexts.append(context or {})
+        self._keep(messages, context)
         self.images.append(kw.get("image"))
         text = self.answer if messages[-1].content == prompts.PERCEIVE else "an analysis"
         return type("Result", (), {"text": text})()
@@ -117,7 +103,7 @@ def test_the_brain_prompts_about_what_it_perceived_only() -> None:
                    state="closed", pixels=600)
         for i, c in ((7, "wardrobe"), (8, "pillow"))
     )  # fmt: skip
-    client = PerceivingClient("pillow, red\nbed, blue")
+    client = PerceivingClient(answer="pillow, red\nbed, blue")
     spec = episode()
     spec = dataclasses.replace(spec, camera=dataclasses.replace(spec.camera, width=W, height=H))
     brain = commcp_brain(cast(Any, client), spec)
@@ -153,7 +139,7 @@ def test_a_restarted_agent_perceives_its_past_views_again() -> None:
         b.perceiver = Perceiver(cast(Any, client), seed=1)
         return b
 
-    lived, relived = PerceivingClient("pillow, red"), PerceivingClient("pillow, red")
+    lived, relived = PerceivingClient(answer="pillow, red"), PerceivingClient(answer="pillow, red")
     first, second = brain(lived), brain(relived)
     views = [frame(), dataclasses.replace(frame(), step=1, sim_time=3.0)]
     for obs in views:

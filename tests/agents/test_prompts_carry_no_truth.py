@@ -6,43 +6,15 @@ model reads, and it must not be handed the answer."""
 from __future__ import annotations
 
 import asyncio
-from dataclasses import dataclass, field
 from typing import Any, cast
 
 import numpy as np
 
-from commcp_runtime.inference import ChatMessage
 from commcp_runtime.schema import ObjectInfo, Observation, Request
 
-from .helpers import commcp_brain, episode
+from .helpers import RecordingClient, commcp_brain, episode
 
 COLOUR, ROOM, STATE = "vermilion", "scullery seven", "closed"
-
-
-@dataclass
-class RecordingClient:
-    """Stands in for the inference client: answers uniformly, keeps every prompt and context."""
-
-    prompts: list[str] = field(default_factory=list)
-    contexts: list[dict[str, Any]] = field(default_factory=list)
-
-    def _keep(self, messages: tuple[ChatMessage, ...], context: dict[str, Any] | None) -> None:
-        self.prompts += [m.content for m in messages]
-        self.contexts.append(context or {})
-
-    async def choice(
-        self,
-        messages: tuple[ChatMessage, ...],
-        options: tuple[str, ...],
-        context: dict[str, Any] | None = None,
-        **_: Any,
-    ) -> Any:
-        self._keep(messages, context)
-        return type("Result", (), {"probabilities": {o: 1.0 / len(options) for o in options}})()
-
-    async def generate(self, messages: tuple[ChatMessage, ...], context: dict[str, Any] | None = None, **_: Any) -> Any:
-        self._keep(messages, context)
-        return type("Result", (), {"text": "an analysis"})()
 
 
 def observation() -> Observation:

@@ -19,6 +19,8 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from tests.conftest import stop_process_groups
+
 ROOT = Path(__file__).resolve().parents[2]
 SUBNET = "10.231.{}.{}"
 
@@ -106,15 +108,7 @@ class Site:
         )
 
     def stop_processes(self) -> None:
-        for proc in self.procs:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-        for proc in self.procs:
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=5)
+        stop_process_groups(self.procs)
         self.procs.clear()
 
     def close(self) -> None:
