@@ -10,6 +10,7 @@ from __future__ import annotations
 import atexit
 import logging
 import time
+import zlib
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -24,6 +25,7 @@ from commcp_runtime.schema import CalibratedMessage, Envelope, Observation, Requ
 from commcp_runtime.viz import Sink, open_sink, paths
 
 if TYPE_CHECKING:
+    import rerun as rr
     from rerun import GridMap, RecordingStream
     from rerun.components import Colormap
 
@@ -32,6 +34,13 @@ MAP_Z = -0.02
 MARK_Z = 0.15
 LABEL_WEIGHT = 0.1  # frontiers below this sampling weight get no label (less clutter)
 SENT, RECEIVED = (255, 150, 40), (60, 200, 255)
+# Detections coloured by category (a stable hash into a colour-blind-safe palette).
+PALETTE = ((0, 114, 178), (230, 159, 0), (0, 158, 115), (204, 121, 167), (86, 180, 233), (213, 94, 0), (240, 228, 66))
+Detection = tuple[str, tuple[float, float, float]]  # category, position where it was detected
+
+
+def category_colour(category: str) -> tuple[int, int, int]:
+    return PALETTE[zlib.crc32(category.encode()) % len(PALETTE)]
 
 
 @dataclass(frozen=True)
@@ -48,6 +57,8 @@ class MapSnapshot:
     pose: tuple[float, float, float]
     path: list[tuple[float, float]]
 
+    detections: tuple[Detection, ...] = ()
+
     def log(self, rec: RecordingStream, rid: str) -> None:
         import rerun as rr
 
@@ -60,6 +71,7 @@ class MapSnapshot:
                 paths.robot(rid, "values"),
                 grid_map(self.spec, value_image(self.values), rr.components.Colormap.Viridis),
             )
+        rec.log(paths.robot(rid, "map/detections"), detections_points(self.detections))
         rec.log(
             paths.robot(rid, "map/frontiers"),
             rr.Points3D(
@@ -71,6 +83,11 @@ class MapSnapshot:
         )
         goal = [(*self.goal, MARK_Z)] if self.goal else []
         rec.log(paths.robot(rid, "map/goal"), rr.Points3D(goal, radii=0.15, colors=(255, 60, 60)))
+        self._log_track(rec, rid)
+
+    def _log_track(self, rec: RecordingStream, rid: str) -> None:
+        import rerun as rr
+
         x, y, yaw = self.pose
         rec.log(
             paths.robot(rid, "map/pose"),
@@ -86,6 +103,20 @@ class MapSnapshot:
             paths.robot(rid, "map/path"),
             rr.LineStrips3D([[(px, py, MARK_Z) for px, py in self.path]], radii=0.04, colors=(255, 120, 200)),
         )
+
+
+def detections_points(detections: tuple[Detection, ...]) -> rr.Points3D:
+    """What the robot knows of the objects: each detected instance as its category at the
+    position it was detected (not the ground-truth box, size or colour)."""
+    import rerun as rr
+
+    return rr.Points3D(
+        [(x, y, MARK_Z) for _, (x, y, _z) in detections],
+        radii=0.12,
+        colors=[category_colour(c) for c, _ in detections],
+        labels=[c for c, _ in detections],
+        show_labels=True,
+    )
 
 
 def occupancy(explored: NDArray[np.bool_], occupied: NDArray[np.bool_]) -> NDArray[np.uint8]:
@@ -150,6 +181,7 @@ def snapshot(
         goal,
         obs.pose,
         list(path),
+        tuple((o.category, o.position) for _, o in sorted(brain.detections.best.items())),
     )
 
 
@@ -167,6 +199,12 @@ def describe(pub: Envelope, me: str, sent: bool) -> tuple[str, tuple[float, floa
         who = me if sent else pub.sender
         return f"{who} {verb} [{pub.qid}] {pub.question}", None
     return None
+
+
+def latest_label(labels: list[str]) -> list[str]:
+    """Only the newest message mark keeps its label (``rA -> rB``): marks pile up at the
+    same few places, and one label per mark would overlap; every message is in the comm log."""
+    return [""] * (len(labels) - 1) + labels[-1:]
 
 
 @dataclass
@@ -269,5 +307,11 @@ def _comm(rec: RecordingStream, rid: str, texts: list[str], marks: _Marks) -> No
     if marks.xy:
         rec.log(
             paths.robot(rid, "map/messages"),
-            rr.Points3D([(x, y, MARK_Z) for x, y in marks.xy], radii=0.2, colors=marks.colors, labels=marks.labels),
+            rr.Points3D(
+                [(x, y, MARK_Z) for x, y in marks.xy],
+                radii=0.2,
+                colors=marks.colors,
+                labels=latest_label(marks.labels),
+                show_labels=True,
+            ),
         )

@@ -64,8 +64,11 @@ def log_scene(rec: RecordingStream, scene: Scene) -> None:
 
 
 def question_table(questions: list[QuestionSpec], state: dict[str, str]) -> str:
-    rows = ["| question | state | owner | type | text |", "|---|---|---|---|---|"]
-    rows += [f"| {q.qid} | {state.get(q.qid, 'open')} | {q.owner} | {q.qtype} | {q.text} |" for q in questions]
+    """A narrow table (id, owner, type, state) that fits the side panel, then each
+    question's text as a list item (list items wrap; table cells do not)."""
+    rows = ["| q | owner | type | state |", "|---|---|---|---|"]
+    rows += [f"| {q.qid} | {q.owner} | {q.qtype} | {state.get(q.qid, 'open')} |" for q in questions]
+    rows += ["", *(f"* **{q.qid}** {q.text}" for q in questions)]
     return "\n".join(rows)
 
 
@@ -135,7 +138,7 @@ class SimViz:
         lines = []
         for qid, a in new.items():
             how = "forced at T_max" if a.forced else f"confidence {a.confidence:.2f}"
-            self.state[qid] = f"answered {a.letter} by {a.answered_by} at {a.time:.1f} s"
+            self.state[qid] = f"{a.letter} by {a.answered_by}, {a.time:.0f} s"
             lines.append(f"{qid} answered {a.letter} by {a.answered_by} ({how}), committed by {rid}")
         state = dict(self.state)
         self.sink.submit(lambda rec: self._log_lines(rec, lines, state), t=t)

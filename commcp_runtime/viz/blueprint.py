@@ -1,9 +1,14 @@
-"""The default layout: per robot a top-down map (floor plan, its grid, frontiers, path,
-messages) and its value map over its camera (RGB / instances, depth); on the right the
-questions table and the text log of messages, answers and question states."""
+"""The default layout: per robot a top-down map of what that robot knows (floor plan, its
+grid, detections, frontiers, path, messages; the ground truth one tab away) and its value
+map over its camera (RGB / instances, depth); on the right the questions table and the
+text log of messages, answers and question states.
+
+Every view is first described as a :class:`ViewSpec` (kind, origin, contents), so that a
+test can check that each view of the default blueprint gets data in a recording."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from commcp_runtime.viz import paths
@@ -12,6 +17,53 @@ if TYPE_CHECKING:
     import rerun.blueprint as rrb
 
 Bounds = tuple[float, float, float, float] | None  # None: the viewer frames the scene itself
+FLOOR = (paths.ROOMS, paths.WALLS, paths.DOORS)
+
+
+@dataclass(frozen=True)
+class ViewSpec:
+    """One view: ``kind`` is map | values | image | table | log; ``entities`` the paths it
+    draws (``path/**`` for a subtree), ``hidden`` those it holds but does not show."""
+
+    name: str
+    kind: str
+    origin: str
+    entities: tuple[str, ...] = ()
+    hidden: tuple[str, ...] = ()
+    excluded: tuple[str, ...] = ()
+
+
+def robot_specs(rid: str) -> list[ViewSpec]:
+    cam = paths.robot(rid, "camera")
+    own = f"{paths.robot(rid, 'map')}/**"
+    return [
+        ViewSpec(f"{rid} map", "map", "/", (*FLOOR, own, paths.GROUND_TRUTH), hidden=(paths.GROUND_TRUTH,)),
+        ViewSpec(f"{rid} map + truth", "map", "/", (*FLOOR, own, paths.GROUND_TRUTH)),
+        ViewSpec(
+            f"{rid} value map", "values", "/", (paths.WALLS, paths.robot(rid, "values"), paths.robot(rid, "map/pose"))
+        ),
+        ViewSpec(f"{rid} rgb", "image", f"{cam}/rgb"),
+        ViewSpec(f"{rid} instances", "image", f"{cam}/instance"),
+        ViewSpec(f"{rid} depth", "image", f"{cam}/depth"),
+    ]
+
+
+def side_specs(robots: list[str]) -> list[ViewSpec]:
+    logs = tuple(paths.robot(rid, leaf) for rid in robots for leaf in ("comm", "status"))
+    return [
+        ViewSpec("questions", "table", paths.QUESTION_TABLE),
+        ViewSpec(
+            "messages, answers, questions",
+            "log",
+            "/",
+            (*logs, f"{paths.QUESTIONS}/**"),
+            excluded=(paths.QUESTION_TABLE,),
+        ),
+    ]
+
+
+def all_specs(robots: list[str]) -> list[ViewSpec]:
+    return [s for rid in robots for s in robot_specs(rid)] + side_specs(robots)
 
 
 def top_down(bounds: Bounds) -> rrb.EyeControls3D | None:
@@ -27,65 +79,43 @@ def top_down(bounds: Bounds) -> rrb.EyeControls3D | None:
     )
 
 
-def map_view(rid: str, bounds: Bounds) -> rrb.Spatial3DView:
+def view(spec: ViewSpec, bounds: Bounds) -> rrb.View:
+    """The Rerun view of a spec (3D views look straight down on the floor plan)."""
     import rerun.blueprint as rrb
 
-    contents = [
-        f"+ {paths.ROOMS}",
-        f"+ {paths.WALLS}",
-        f"+ {paths.DOORS}",
-        f"+ {paths.OBJECTS}",
-        f"+ {paths.robot(rid, 'map')}/**",
-    ]
-    return rrb.Spatial3DView(
-        name=f"{rid} map",
-        origin="/",
-        contents=contents,
-        eye_controls=top_down(bounds),
-        line_grid=rrb.LineGrid3D(visible=False),
-    )
-
-
-def value_view(rid: str, bounds: Bounds) -> rrb.Spatial3DView:
-    import rerun.blueprint as rrb
-
-    contents = [f"+ {paths.WALLS}", f"+ {paths.robot(rid, 'values')}", f"+ {paths.robot(rid, 'map/pose')}"]
-    return rrb.Spatial3DView(
-        name=f"{rid} value map",
-        origin="/",
-        contents=contents,
-        eye_controls=top_down(bounds),
-        line_grid=rrb.LineGrid3D(visible=False),
-    )
+    contents = [f"+ {p}" for p in spec.entities] + [f"- {p}" for p in spec.excluded]
+    if spec.kind in ("map", "values"):
+        return rrb.Spatial3DView(
+            name=spec.name,
+            origin=spec.origin,
+            contents=contents,
+            eye_controls=top_down(bounds),
+            line_grid=rrb.LineGrid3D(visible=False),
+            overrides={p: rrb.EntityBehavior(visible=False) for p in spec.hidden},
+        )
+    if spec.kind == "image":
+        return rrb.Spatial2DView(name=spec.name, origin=spec.origin)
+    if spec.kind == "table":
+        return rrb.TextDocumentView(name=spec.name, origin=spec.origin)
+    return rrb.TextLogView(name=spec.name, origin=spec.origin, contents=contents)
 
 
 def robot_column(rid: str, bounds: Bounds) -> rrb.Vertical:
     import rerun.blueprint as rrb
 
-    cam = paths.robot(rid, "camera")
-    camera = rrb.Tabs(
-        rrb.Spatial2DView(name=f"{rid} rgb", origin=f"{cam}/rgb"),
-        rrb.Spatial2DView(name=f"{rid} instances", origin=f"{cam}/instance"),
-    )
-    depth = rrb.Spatial2DView(name=f"{rid} depth", origin=f"{cam}/depth")
+    own, truth, values, rgb, instances, depth = (view(s, bounds) for s in robot_specs(rid))
     return rrb.Vertical(
-        map_view(rid, bounds), rrb.Horizontal(value_view(rid, bounds), camera, depth), row_shares=[2, 1]
+        rrb.Tabs(own, truth, active_tab=0),
+        rrb.Horizontal(values, rrb.Tabs(rgb, instances, active_tab=0), depth),
+        row_shares=[2, 1],
     )
 
 
 def side_column(robots: list[str]) -> rrb.Vertical:
     import rerun.blueprint as rrb
 
-    logs = [f"+ {paths.robot(rid, leaf)}" for rid in robots for leaf in ("comm", "status")]
-    return rrb.Vertical(
-        rrb.TextDocumentView(name="questions", origin=paths.QUESTION_TABLE),
-        rrb.TextLogView(
-            name="messages, answers, questions",
-            origin="/",
-            contents=[*logs, f"+ {paths.QUESTIONS}/**", f"- {paths.QUESTION_TABLE}"],
-        ),
-        row_shares=[1, 2],
-    )
+    table, logs = (view(s, None) for s in side_specs(robots))
+    return rrb.Vertical(table, logs, row_shares=[1, 1])
 
 
 def build(robots: list[str], bounds: Bounds) -> rrb.Blueprint:
@@ -94,7 +124,8 @@ def build(robots: list[str], bounds: Bounds) -> rrb.Blueprint:
 
     columns = [robot_column(rid, bounds) for rid in robots]
     team = rrb.Horizontal(*columns) if len(columns) <= 3 else rrb.Grid(*columns)
-    layout = rrb.Horizontal(team, side_column(robots), column_shares=[3 * max(1, min(3, len(robots))), 2])
+    share = 3 * max(1, min(3, len(robots)))
+    layout = rrb.Horizontal(team, side_column(robots), column_shares=[share, max(2, share // 2)])
     return rrb.Blueprint(
         layout, rrb.BlueprintPanel(state="hidden"), rrb.SelectionPanel(state="hidden"), rrb.TimePanel(state="collapsed")
     )

@@ -6,7 +6,8 @@ WORLD = "world"
 ROOMS = "world/rooms"
 WALLS = "world/walls"
 DOORS = "world/doors"
-OBJECTS = "world/objects"
+GROUND_TRUTH = "world/ground_truth"  # every object as its box: hidden by the default blueprint
+OBJECTS = GROUND_TRUTH
 MESH = "world/mesh"  # a mesh scene's triangles
 QUESTIONS = "questions"
 QUESTION_TABLE = "questions/table"
@@ -17,6 +18,7 @@ ROBOT_LEAVES = (
     "camera/depth",
     "camera/instance",
     "map/grid",
+    "map/detections",
     "map/frontiers",
     "map/goal",
     "map/pose",
