@@ -32,6 +32,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("viz")
 MAP_Z = -0.02
 MARK_Z = 0.15
+LABEL_GAP = 0.8  # metres between two detection labels
 LABEL_WEIGHT = 0.1  # frontiers below this sampling weight get no label (less clutter)
 SENT, RECEIVED = (255, 150, 40), (60, 200, 255)
 # Detections coloured by category (a stable hash into a colour-blind-safe palette).
@@ -114,9 +115,23 @@ def detections_points(detections: tuple[Detection, ...]) -> rr.Points3D:
         [(x, y, MARK_Z) for _, (x, y, _z) in detections],
         radii=0.12,
         colors=[category_colour(c) for c, _ in detections],
-        labels=[c for c, _ in detections],
+        labels=spaced_labels(detections),
         show_labels=True,
     )
+
+
+def spaced_labels(detections: tuple[Detection, ...], min_gap: float = LABEL_GAP) -> list[str]:
+    """Category labels, but none within ``min_gap`` metres of one already placed (objects
+    cluster on furniture; their labels would overlap). Unlabelled points keep their
+    category's colour; the robot's text log names what it sends about them."""
+    placed: list[tuple[float, float]] = []
+    labels = []
+    for category, (x, y, _z) in detections:
+        free = all((x - px) ** 2 + (y - py) ** 2 >= min_gap**2 for px, py in placed)
+        labels.append(category if free else "")
+        if free:
+            placed.append((x, y))
+    return labels
 
 
 def occupancy(explored: NDArray[np.bool_], occupied: NDArray[np.bool_]) -> NDArray[np.uint8]:

@@ -9,10 +9,11 @@ from pathlib import Path
 
 import pytest
 
+from commcp_runtime.viz import blueprint as viz_blueprint
 from commcp_runtime.viz import paths
 from tests.conftest import Children
 
-from .helpers import rows_on, static_paths
+from .helpers import drawn, has_data, rows_on, static_paths
 
 ROBOTS = ("r0", "r1")
 
@@ -46,4 +47,19 @@ def test_save_merges_one_recording_with_every_entity(tmp_path: Path, children: C
             assert rows.get(path, 0) > 0, f"{path} has no data on the sim timeline: {sorted(rows)}"
         assert rows_on(target, "step").get(paths.robot(rid, "map/grid"), 0) > 0
     assert rows.get(paths.QUESTION_TABLE, 0) > 0 and rows.get(paths.question("q0"), 0) > 0
-    assert {paths.ROOMS, paths.WALLS, paths.OBJECTS} <= static_paths(target)
+    assert {paths.ROOMS, paths.WALLS, paths.GROUND_TRUTH} <= static_paths(target)
+    every_view_has_data(target)
+
+
+def every_view_has_data(target: Path) -> None:
+    """Each view of the default blueprint: every entity it shows got at least one row
+    (static or on ``sim``), except message marks and comm lines, which only a method that
+    communicates logs (at least one entity of a log view must still have data)."""
+    got = set(rows_on(target)) | static_paths(target)
+    for spec in viz_blueprint.all_specs(list(ROBOTS)):
+        shown = drawn(spec.entities, spec.hidden) or [spec.origin]
+        missing = [e for e in shown if not has_data(e, got)]
+        if spec.kind == "log":
+            assert len(missing) < len(shown), (spec.name, missing)
+        else:
+            assert not missing, (spec.name, missing, sorted(got))

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from agents.viz import MapSnapshot, latest_label
+import numpy as np
+
+from agents.viz import MapSnapshot, latest_label, spaced_labels
 from commcp_runtime.grid import GridSpec
 from commcp_runtime.schema import QuestionSpec
 from commcp_runtime.viz import RerunSink, part_path, paths
@@ -31,6 +33,11 @@ def test_only_the_latest_message_mark_is_labelled() -> None:
     assert latest_label(["r0 -> r1", "r0 <- r1", "r0 -> r1"]) == ["", "", "r0 -> r1"]
 
 
+def test_detection_labels_keep_their_distance() -> None:
+    seen = (("cup", (1.0, 1.0, 0.8)), ("plate", (1.3, 1.0, 0.8)), ("fridge", (3.0, 1.0, 0.9)), ("cup", (1.0, 1.9, 0.8)))
+    assert spaced_labels(seen, min_gap=0.8) == ["cup", "", "fridge", "cup"]
+
+
 def test_question_table_is_narrow_and_keeps_the_text() -> None:
     qs = [
         QuestionSpec(
@@ -40,6 +47,9 @@ def test_question_table_is_narrow_and_keeps_the_text() -> None:
             text="Is there a table lamp in the bedroom, next to the bed by the window? " * 2,
             choices=("yes", "no"),
             target_categories=("table lamp",),
+            evidence_ids=(3,),
+            attribute="exists",
+            room="bedroom",
         )
         for i in range(3)
     ]
@@ -54,22 +64,9 @@ def test_detections_are_logged_as_the_robot_knows_them(tmp_path: Path) -> None:
     from rerun.chunk import RrdReader
 
     spec = GridSpec(0.0, 0.0, 0.1, 20, 10)
-    grid = spec.zeros_bool() if hasattr(spec, "zeros_bool") else None
-    import numpy as np
-
-    explored = np.zeros(spec.shape_xy, dtype=bool) if grid is None else grid
-    snap = MapSnapshot(
-        spec,
-        explored,
-        explored,
-        None,
-        [],
-        [],
-        None,
-        (0.5, 0.5, 0.0),
-        [(0.5, 0.5)],
-        (("bed", (1.0, 0.5, 0.3)), ("table lamp", (1.5, 0.8, 0.6))),
-    )
+    explored = np.zeros(spec.shape_xy, dtype=bool)
+    seen = (("bed", (0.2, 0.5, 0.3)), ("table lamp", (1.5, 0.8, 0.6)))
+    snap = MapSnapshot(spec, explored, explored, None, [], [], None, (0.5, 0.5, 0.0), [(0.5, 0.5)], seen)
     target = tmp_path / "run.rrd"
     sink = RerunSink("save", str(target), "run-det", "r0")
     sink.submit(lambda rec: snap.log(rec, "r0"), t=1.0, step=0)
@@ -77,8 +74,9 @@ def test_detections_are_logged_as_the_robot_knows_them(tmp_path: Path) -> None:
     part = part_path(target, "r0")
     assert rows_on(part).get(paths.robot("r0", "map/detections")) == 1
     chunk = next(c for c in RrdReader(part).stream().to_chunks() if c.entity_path.endswith("map/detections"))
-    text = str(chunk.to_record_batch().to_pydict()) if hasattr(chunk, "to_record_batch") else ""
-    assert "table lamp" in text or not text
+    batch = chunk.to_record_batch()
+    text = str([batch.column(i).to_pylist() for i, f in enumerate(batch.schema) if f.name.endswith(":labels")])
+    assert "table lamp" in text and "bed" in text, batch.schema.names
 
 
 def test_every_view_pattern_is_checkable() -> None:
