@@ -32,7 +32,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("viz")
 MAP_Z = -0.02
 MARK_Z = 0.15
-LABEL_GAP = 0.8  # metres between two detection labels
+LABEL_GAP = (1.6, 0.5)  # metres (x, y) a detection label keeps from another
 LABEL_WEIGHT = 0.1  # frontiers below this sampling weight get no label (less clutter)
 SENT, RECEIVED = (255, 150, 40), (60, 200, 255)
 # Detections coloured by category (a stable hash into a colour-blind-safe palette).
@@ -120,14 +120,15 @@ def detections_points(detections: tuple[Detection, ...]) -> rr.Points3D:
     )
 
 
-def spaced_labels(detections: tuple[Detection, ...], min_gap: float = LABEL_GAP) -> list[str]:
-    """Category labels, but none within ``min_gap`` metres of one already placed (objects
-    cluster on furniture; their labels would overlap). Unlabelled points keep their
-    category's colour; the robot's text log names what it sends about them."""
+def spaced_labels(detections: tuple[Detection, ...], gap: tuple[float, float] = LABEL_GAP) -> list[str]:
+    """Category labels, but none whose box (``gap`` = width, height in metres, the size a
+    label takes in a top-down map of a house) overlaps one already placed: objects cluster
+    on furniture and their labels would overlap. Unlabelled points keep their category's
+    colour."""
     placed: list[tuple[float, float]] = []
     labels = []
     for category, (x, y, _z) in detections:
-        free = all((x - px) ** 2 + (y - py) ** 2 >= min_gap**2 for px, py in placed)
+        free = all(abs(x - px) >= gap[0] or abs(y - py) >= gap[1] for px, py in placed)
         labels.append(category if free else "")
         if free:
             placed.append((x, y))
@@ -182,7 +183,9 @@ def snapshot(
     path: list[tuple[float, float]],
 ) -> MapSnapshot:
     ex = brain.explorer
-    values = ex.values.final([q.qid for q in brain.book.own_open()]) if brain.method.semantic_values else None
+    still = [q.qid for q in brain.book.own_open()]
+    # With no open own question the value map is all zero: not logged, the last one stays.
+    values = ex.values.final(still) if brain.method.semantic_values and still else None
     choice = decision.choice if decision else None
     weights = [float(p) for p in choice.probabilities] if choice is not None else [0.0] * len(ex.frontiers)
     goal = decision.goal if decision and decision.kind == "frontier" else None

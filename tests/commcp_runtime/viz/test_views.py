@@ -35,7 +35,7 @@ def test_only_the_latest_message_mark_is_labelled() -> None:
 
 def test_detection_labels_keep_their_distance() -> None:
     seen = (("cup", (1.0, 1.0, 0.8)), ("plate", (1.3, 1.0, 0.8)), ("fridge", (3.0, 1.0, 0.9)), ("cup", (1.0, 1.9, 0.8)))
-    assert spaced_labels(seen, min_gap=0.8) == ["cup", "", "fridge", "cup"]
+    assert spaced_labels(seen, gap=(1.6, 0.5)) == ["cup", "", "fridge", "cup"]
 
 
 def test_question_table_is_narrow_and_keeps_the_text() -> None:
@@ -65,7 +65,7 @@ def test_detections_are_logged_as_the_robot_knows_them(tmp_path: Path) -> None:
 
     spec = GridSpec(0.0, 0.0, 0.1, 20, 10)
     explored = np.zeros(spec.shape_xy, dtype=bool)
-    seen = (("bed", (0.2, 0.5, 0.3)), ("table lamp", (1.5, 0.8, 0.6)))
+    seen = (("bed", (0.2, 0.5, 0.3)), ("table lamp", (2.0, 0.8, 0.6)))
     snap = MapSnapshot(spec, explored, explored, None, [], [], None, (0.5, 0.5, 0.0), [(0.5, 0.5)], seen)
     target = tmp_path / "run.rrd"
     sink = RerunSink("save", str(target), "run-det", "r0")
