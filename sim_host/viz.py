@@ -50,7 +50,7 @@ def log_scene(rec: RecordingStream, scene: Scene) -> None:
     objs = scene.objects
     if objs:
         rec.log(
-            paths.OBJECTS,
+            paths.GROUND_TRUTH,
             rr.Boxes3D(
                 centers=[o.position for o in objs],
                 half_sizes=[tuple(s / 2 for s in o.size) for o in objs],

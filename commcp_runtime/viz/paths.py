@@ -7,7 +7,6 @@ ROOMS = "world/rooms"
 WALLS = "world/walls"
 DOORS = "world/doors"
 GROUND_TRUTH = "world/ground_truth"  # every object as its box: hidden by the default blueprint
-OBJECTS = GROUND_TRUTH
 MESH = "world/mesh"  # a mesh scene's triangles
 QUESTIONS = "questions"
 QUESTION_TABLE = "questions/table"
