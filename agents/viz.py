@@ -164,12 +164,12 @@ def grid_map(spec: GridSpec, cells: NDArray[np.uint8], colormap: Colormap) -> Gr
     )
 
 
-def log_camera(rec: RecordingStream, rid: str, obs: Observation, jpeg: bool) -> None:
-    """RGB (JPEG-compressed when streaming live), depth in metres as float16, instance ids."""
+def log_camera(rec: RecordingStream, rid: str, obs: Observation) -> None:
+    """RGB (raw, live too: a busy web viewer showed JPEG frames as a spinner while it
+    decoded them), depth in metres as float16, instance ids."""
     import rerun as rr
 
-    rgb = rr.Image(obs.rgb)
-    rec.log(paths.robot(rid, "camera/rgb"), rgb.compress(jpeg_quality=80) if jpeg else rgb)
+    rec.log(paths.robot(rid, "camera/rgb"), rr.Image(obs.rgb))
     rec.log(paths.robot(rid, "camera/depth"), rr.DepthImage(obs.depth.astype(np.float16), meter=1.0))
     ids = obs.instance
     seg = ids.astype(np.uint16) if ids.size == 0 or (ids.min() >= 0 and ids.max() < 65536) else ids.astype(np.uint32)
@@ -244,7 +244,6 @@ class AgentViz:
         self.marks = _Marks([], [], [])
         self.status: tuple[tuple[str, ...], tuple[str, ...]] | None = None
         self.steps, self.spent_s = 0, 0.0
-        self.jpeg = getattr(self.sink, "mode", "") == "connect"  # live streams send JPEG, files keep raw RGB
         if self.sink.enabled:
             atexit.register(self.report)
 
@@ -255,8 +254,7 @@ class AgentViz:
         start = time.perf_counter()
         self.path.append((obs.pose[0], obs.pose[1]))
         snap = snapshot(brain, obs, decision, self.path)
-        jpeg = self.jpeg
-        self.sink.submit(lambda rec: _step_job(rec, self.rid, obs, snap, jpeg), obs.sim_time, obs.step)
+        self.sink.submit(lambda rec: _step_job(rec, self.rid, obs, snap), obs.sim_time, obs.step)
         self._status(brain, obs)
         self.steps += 1
         self.spent_s += time.perf_counter() - start
@@ -306,8 +304,8 @@ class AgentViz:
         self.sink.close()
 
 
-def _step_job(rec: RecordingStream, rid: str, obs: Observation, snap: MapSnapshot, jpeg: bool) -> None:
-    log_camera(rec, rid, obs, jpeg)
+def _step_job(rec: RecordingStream, rid: str, obs: Observation, snap: MapSnapshot) -> None:
+    log_camera(rec, rid, obs)
     snap.log(rec, rid)
 
 

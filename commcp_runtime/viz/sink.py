@@ -177,6 +177,8 @@ class RerunSink:
                     )
                     return None
                 rec.connect_grpc(url, default_blueprint=blueprint)
+                if blueprint is not None:  # active, over the viewer's own (which has no floor bounds)
+                    rec.send_blueprint(blueprint, make_active=True, make_default=True)
             return rec
         except Exception as exc:
             log.warning(
