@@ -1,8 +1,10 @@
 """Screenshot of the Rerun web viewer showing a recording, in headless Chromium.
 
     python scripts/rerun_screenshot.py run.rrd docs/rerun-live.png [--wait 150]
+    python scripts/rerun_screenshot.py 'http://127.0.0.1:9090/?url=...' out.png   # a live viewer
 
-Serves ``run.rrd`` with ``rerun --serve-web`` (gRPC 19876, web 19090 on loopback), opens
+Serves ``run.rrd`` with ``rerun --serve-web`` (gRPC 19876, web 19090 on loopback), or takes
+the URL of a running web viewer (what ``commcp up --rerun serve`` prints), opens
 the viewer in headless Chromium with software WebGL (SwiftShader), waits ``--wait`` real
 seconds (the viewer must load, then ingest the recording; ``--screenshot`` alone fires
 before the WebAssembly app has drawn anything) and captures the page over the DevTools
@@ -117,18 +119,21 @@ def rerun_cli() -> str:
     return found
 
 
-def shoot(rrd: Path, out: Path, wait_s: float, size: str) -> None:
+def shoot(source: str, out: Path, wait_s: float, size: str) -> None:
     grpc, web, devtools = 19876, 19090, 19222
-    server = subprocess.Popen(
-        [rerun_cli(), "--serve-web", "--port", str(grpc), "--web-viewer-port", str(web), str(rrd)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    server = None
+    url = source
+    if not source.startswith("http"):
+        server = subprocess.Popen(
+            [rerun_cli(), "--serve-web", "--port", str(grpc), "--web-viewer-port", str(web), source],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        url = f"http://127.0.0.1:{web}/?url=" + urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
+        time.sleep(5)
     profile = tempfile.mkdtemp()
-    url = f"http://127.0.0.1:{web}/?url=" + urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
     browser = None
     try:
-        time.sleep(5)
         browser = subprocess.Popen(
             ["chromium", *FLAGS, f"--user-data-dir={profile}", f"--window-size={size}",
              f"--remote-debugging-port={devtools}", url],
@@ -152,14 +157,14 @@ def shoot(rrd: Path, out: Path, wait_s: float, size: str) -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("rrd", type=Path)
+    p.add_argument("source", help="a .rrd file, or the URL of a running web viewer")
     p.add_argument("out", type=Path)
     p.add_argument("--wait", type=float, default=150.0, help="real seconds before the capture")
     p.add_argument("--size", default="1600,1000", help="window size, W,H")
     args = p.parse_args()
-    if not args.rrd.is_file():
-        raise SystemExit(f"error: no recording at {args.rrd}")
-    shoot(args.rrd, args.out, args.wait, args.size)
+    if not args.source.startswith("http") and not Path(args.source).is_file():
+        raise SystemExit(f"error: no recording at {args.source}")
+    shoot(args.source, args.out, args.wait, args.size)
 
 
 if __name__ == "__main__":
