@@ -10,6 +10,7 @@ from __future__ import annotations
 import atexit
 import logging
 import time
+import zlib
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -24,14 +25,23 @@ from commcp_runtime.schema import CalibratedMessage, Envelope, Observation, Requ
 from commcp_runtime.viz import Sink, open_sink, paths
 
 if TYPE_CHECKING:
+    import rerun as rr
     from rerun import GridMap, RecordingStream
     from rerun.components import Colormap
 
 log = logging.getLogger("viz")
 MAP_Z = -0.02
 MARK_Z = 0.15
+LABEL_GAP = (1.6, 0.5)  # metres (x, y) a detection label keeps from another
 LABEL_WEIGHT = 0.1  # frontiers below this sampling weight get no label (less clutter)
 SENT, RECEIVED = (255, 150, 40), (60, 200, 255)
+# Detections coloured by category (a stable hash into a colour-blind-safe palette).
+PALETTE = ((0, 114, 178), (230, 159, 0), (0, 158, 115), (204, 121, 167), (86, 180, 233), (213, 94, 0), (240, 228, 66))
+Detection = tuple[str, tuple[float, float, float]]  # category, position where it was detected
+
+
+def category_colour(category: str) -> tuple[int, int, int]:
+    return PALETTE[zlib.crc32(category.encode()) % len(PALETTE)]
 
 
 @dataclass(frozen=True)
@@ -48,6 +58,8 @@ class MapSnapshot:
     pose: tuple[float, float, float]
     path: list[tuple[float, float]]
 
+    detections: tuple[Detection, ...] = ()
+
     def log(self, rec: RecordingStream, rid: str) -> None:
         import rerun as rr
 
@@ -60,6 +72,7 @@ class MapSnapshot:
                 paths.robot(rid, "values"),
                 grid_map(self.spec, value_image(self.values), rr.components.Colormap.Viridis),
             )
+        rec.log(paths.robot(rid, "map/detections"), detections_points(self.detections))
         rec.log(
             paths.robot(rid, "map/frontiers"),
             rr.Points3D(
@@ -71,6 +84,11 @@ class MapSnapshot:
         )
         goal = [(*self.goal, MARK_Z)] if self.goal else []
         rec.log(paths.robot(rid, "map/goal"), rr.Points3D(goal, radii=0.15, colors=(255, 60, 60)))
+        self._log_track(rec, rid)
+
+    def _log_track(self, rec: RecordingStream, rid: str) -> None:
+        import rerun as rr
+
         x, y, yaw = self.pose
         rec.log(
             paths.robot(rid, "map/pose"),
@@ -86,6 +104,35 @@ class MapSnapshot:
             paths.robot(rid, "map/path"),
             rr.LineStrips3D([[(px, py, MARK_Z) for px, py in self.path]], radii=0.04, colors=(255, 120, 200)),
         )
+
+
+def detections_points(detections: tuple[Detection, ...]) -> rr.Points3D:
+    """What the robot knows of the objects: each detected instance as its category at the
+    position it was detected (not the ground-truth box, size or colour)."""
+    import rerun as rr
+
+    return rr.Points3D(
+        [(x, y, MARK_Z) for _, (x, y, _z) in detections],
+        radii=0.12,
+        colors=[category_colour(c) for c, _ in detections],
+        labels=spaced_labels(detections),
+        show_labels=True,
+    )
+
+
+def spaced_labels(detections: tuple[Detection, ...], gap: tuple[float, float] = LABEL_GAP) -> list[str]:
+    """Category labels, but none whose box (``gap`` = width, height in metres, the size a
+    label takes in a top-down map of a house) overlaps one already placed: objects cluster
+    on furniture and their labels would overlap. Unlabelled points keep their category's
+    colour."""
+    placed: list[tuple[float, float]] = []
+    labels = []
+    for category, (x, y, _z) in detections:
+        free = all(abs(x - px) >= gap[0] or abs(y - py) >= gap[1] for px, py in placed)
+        labels.append(category if free else "")
+        if free:
+            placed.append((x, y))
+    return labels
 
 
 def occupancy(explored: NDArray[np.bool_], occupied: NDArray[np.bool_]) -> NDArray[np.uint8]:
@@ -117,12 +164,12 @@ def grid_map(spec: GridSpec, cells: NDArray[np.uint8], colormap: Colormap) -> Gr
     )
 
 
-def log_camera(rec: RecordingStream, rid: str, obs: Observation, jpeg: bool) -> None:
-    """RGB (JPEG-compressed when streaming live), depth in metres as float16, instance ids."""
+def log_camera(rec: RecordingStream, rid: str, obs: Observation) -> None:
+    """RGB (raw, live too: a busy web viewer showed JPEG frames as a spinner while it
+    decoded them), depth in metres as float16, instance ids."""
     import rerun as rr
 
-    rgb = rr.Image(obs.rgb)
-    rec.log(paths.robot(rid, "camera/rgb"), rgb.compress(jpeg_quality=80) if jpeg else rgb)
+    rec.log(paths.robot(rid, "camera/rgb"), rr.Image(obs.rgb))
     rec.log(paths.robot(rid, "camera/depth"), rr.DepthImage(obs.depth.astype(np.float16), meter=1.0))
     ids = obs.instance
     seg = ids.astype(np.uint16) if ids.size == 0 or (ids.min() >= 0 and ids.max() < 65536) else ids.astype(np.uint32)
@@ -136,7 +183,9 @@ def snapshot(
     path: list[tuple[float, float]],
 ) -> MapSnapshot:
     ex = brain.explorer
-    values = ex.values.final([q.qid for q in brain.book.own_open()]) if brain.method.semantic_values else None
+    still = [q.qid for q in brain.book.own_open()]
+    # With no open own question the value map is all zero: not logged, the last one stays.
+    values = ex.values.final(still) if brain.method.semantic_values and still else None
     choice = decision.choice if decision else None
     weights = [float(p) for p in choice.probabilities] if choice is not None else [0.0] * len(ex.frontiers)
     goal = decision.goal if decision and decision.kind == "frontier" else None
@@ -150,6 +199,7 @@ def snapshot(
         goal,
         obs.pose,
         list(path),
+        tuple((o.category, o.position) for _, o in sorted(brain.detections.best.items())),
     )
 
 
@@ -167,6 +217,12 @@ def describe(pub: Envelope, me: str, sent: bool) -> tuple[str, tuple[float, floa
         who = me if sent else pub.sender
         return f"{who} {verb} [{pub.qid}] {pub.question}", None
     return None
+
+
+def latest_label(labels: list[str]) -> list[str]:
+    """Only the newest message mark keeps its label (``rA -> rB``): marks pile up at the
+    same few places, and one label per mark would overlap; every message is in the comm log."""
+    return [""] * (len(labels) - 1) + labels[-1:]
 
 
 @dataclass
@@ -188,7 +244,6 @@ class AgentViz:
         self.marks = _Marks([], [], [])
         self.status: tuple[tuple[str, ...], tuple[str, ...]] | None = None
         self.steps, self.spent_s = 0, 0.0
-        self.jpeg = getattr(self.sink, "mode", "") == "connect"  # live streams send JPEG, files keep raw RGB
         if self.sink.enabled:
             atexit.register(self.report)
 
@@ -199,8 +254,7 @@ class AgentViz:
         start = time.perf_counter()
         self.path.append((obs.pose[0], obs.pose[1]))
         snap = snapshot(brain, obs, decision, self.path)
-        jpeg = self.jpeg
-        self.sink.submit(lambda rec: _step_job(rec, self.rid, obs, snap, jpeg), obs.sim_time, obs.step)
+        self.sink.submit(lambda rec: _step_job(rec, self.rid, obs, snap), obs.sim_time, obs.step)
         self._status(brain, obs)
         self.steps += 1
         self.spent_s += time.perf_counter() - start
@@ -250,8 +304,8 @@ class AgentViz:
         self.sink.close()
 
 
-def _step_job(rec: RecordingStream, rid: str, obs: Observation, snap: MapSnapshot, jpeg: bool) -> None:
-    log_camera(rec, rid, obs, jpeg)
+def _step_job(rec: RecordingStream, rid: str, obs: Observation, snap: MapSnapshot) -> None:
+    log_camera(rec, rid, obs)
     snap.log(rec, rid)
 
 
@@ -269,5 +323,11 @@ def _comm(rec: RecordingStream, rid: str, texts: list[str], marks: _Marks) -> No
     if marks.xy:
         rec.log(
             paths.robot(rid, "map/messages"),
-            rr.Points3D([(x, y, MARK_Z) for x, y in marks.xy], radii=0.2, colors=marks.colors, labels=marks.labels),
+            rr.Points3D(
+                [(x, y, MARK_Z) for x, y in marks.xy],
+                radii=0.2,
+                colors=marks.colors,
+                labels=latest_label(marks.labels),
+                show_labels=True,
+            ),
         )
