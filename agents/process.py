@@ -343,7 +343,18 @@ class AgentProcess:
             log.info("%s: %s; forced answers for %s", self.rid, decision.reason, forced)
             return "stop", None, charged
         if self.cfg.agent.log_decisions:
-            log.info("%s step %d t=%.1f: %s", self.rid, obs.step, obs.sim_time, decision.reason)
+            x, y, _ = obs.pose
+            moved = " (last move blocked)" if obs.blocked else ""
+            log.info(
+                "%s step %d t=%.1f at (%.1f, %.1f)%s: %s",
+                self.rid,
+                obs.step,
+                obs.sim_time,
+                x,
+                y,
+                moved,
+                decision.reason,
+            )
         return "move", decision, charged
 
     def _status(self, obs: Observation, brain: AgentBrain, done: bool) -> Status:
