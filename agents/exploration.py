@@ -46,11 +46,12 @@ class Explorer:
     ``frontier_rule``: ``"sample"`` (EUC's weighted sampling, drawing from ``rng``) or
     ``"best"`` (plain FBE's fixed rule: the best-scored frontier, no random draws).
 
-    The fixed rule gives up on a frontier the robot has stood at for ``give_up_steps``
+    Both rules give up on a frontier the robot has stood at for ``give_up_steps``
     steps without it clearing (a frontier its camera cannot resolve from where it can
     stand), as frontier explorers do: frontiers within ``give_up_radius_m`` of it are not
-    chosen again. Without this, a deterministic explorer picks the same frontier forever;
-    the sampled rule escapes by chance.
+    chosen again. Without this, a deterministic explorer picks the same frontier forever,
+    and the sampled rule does too whenever the value map makes one frontier dominate
+    (measured: 727 consecutive steps standing still at p = 0.98, docs/architecture.md).
     """
 
     give_up_steps = 3
@@ -136,8 +137,7 @@ class Explorer:
         robot = (pose.x, pose.y)
         island = self.grids.island(robot)
         self.frontiers = detect_frontiers(self.spec, island, self.grids.explored, self.grids.unexplored(), robot)
-        if self.frontier_rule == "best":
-            self.frontiers = [f for f in self.frontiers if not self._near_given_up(f.xy)]
+        self.frontiers = [f for f in self.frontiers if not self._near_given_up(f.xy)]
         values = self.values.final(open_questions) if use_values else None
         view = MapView(self.spec, self.grids.unexplored(), self.grids.occupied, values)
         choice = select_frontier(
@@ -145,8 +145,7 @@ class Explorer:
         )
         if choice is not None:
             self._turns = 0
-            if self.frontier_rule == "best":
-                self._track(choice.frontier.xy, robot)
+            self._track(choice.frontier.xy, robot)
             return Decision(
                 "frontier",
                 choice.viewpoint,

@@ -110,3 +110,19 @@ def test_fixed_rule_keeps_a_frontier_while_the_robot_moves_towards_it() -> None:
     for step in range(6):  # the robot advances 0.5 m a step: never "stuck"
         ex.decide(Pose2D(5.0 + 0.5 * step, 5.0, 0.0), step, ["q0"], use_values=False)
     assert not ex._given_up
+
+
+def test_sampled_rule_gives_up_frontiers_it_cannot_clear() -> None:
+    """One small unexplored patch (a few frontiers within 0.5 m of each other) that never
+    clears while the robot stands still: the sampled rule, too, gives those frontiers up
+    and turns to look around instead of standing there until the time budget runs out."""
+    spec = episode()
+    ex = Explorer(spec.bounds, Pose2D(5.0, 5.0, 0.0), spec.camera, np.random.default_rng(0), frontier_rule="sample")
+    ex.grids.floor_seen |= disc_mask(ex.spec, 5.0, 5.0, 3.0)
+    ex.grids.explored[:] = True
+    ex.grids.explored &= ~disc_mask(ex.spec, 7.0, 5.0, 0.3)  # the patch, inside the seen disc
+    kinds = [ex.decide(Pose2D(5.0, 5.0, 0.0), step, ["q0"], use_values=False).kind for step in range(12)]
+    assert kinds[0] == "frontier"
+    assert "turn" in kinds, kinds
+    assert "frontier" not in kinds[kinds.index("turn") :], kinds
+    assert ex._given_up
