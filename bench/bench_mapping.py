@@ -1,12 +1,18 @@
 """Per-step cost of the agent's mapping library on box-room scenes.
 
-Usage: .venv/bin/python bench/bench_mapping.py [--frames 20] [--seed 0]
+Usage: .venv/bin/python bench/bench_mapping.py [--frames 40] [--seed 0] [--no-reference]
 
 For each scene (~150 m² and ~300 m², 5 m rooms with doors and a table per room) and each
 resolution, a robot walks a serpentine path through every room; each step integrates one
 depth frame (EUC camera: hfov 120°, 1.5 m high, tilted −30°) and runs the per-step
 mapping work. Rendering the depth image is timed separately and not part of the step.
-The table gives medians over the frames, in milliseconds.
+
+Each frame is run through the package's code ("new") and, unless ``--no-reference``,
+through the pre-issue-18 reference kept in ``tests/agents/mapping/reference`` ("ref"),
+one right after the other, so both see the same frames and the same machine load. The
+TSDF (off by default in the agent, ``agent.fuse_tsdf``) is the same code in both and is
+timed once per frame. ``step`` is the agent's default step (grids to select, no TSDF);
+``+tsdf`` adds the TSDF. The table gives medians over the frames, in milliseconds.
 """
 
 from __future__ import annotations
@@ -14,23 +20,43 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
+import os
 import time
+from dataclasses import dataclass
 from statistics import median
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 
-from agents.mapping.frontiers import detect_frontiers
-from agents.mapping.grids import FloorGrids
-from agents.mapping.selection import MapView, select_frontier
+from agents.mapping import frontiers, grids, selection, values
 from agents.mapping.tsdf import TsdfVolume
-from agents.mapping.values import ValueMaps
 from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics
 from commcp_runtime.grid import GridSpec
 from tests.agents.mapping.boxworld import BoxScene, room_grid_scene
+from tests.agents.mapping.reference import frontiers as ref_frontiers
+from tests.agents.mapping.reference import grids as ref_grids
+from tests.agents.mapping.reference import selection as ref_selection
+from tests.agents.mapping.reference import values as ref_values
 
 ROOM_M = 5.0
 QUESTIONS = ("q0", "q1")
-STAGES = ("tsdf", "grids", "island", "frontiers", "values", "select")
+STAGES = ("grids", "island", "frontiers", "values", "select")
+
+
+@dataclass(frozen=True)
+class Impl:
+    """One implementation of the mapping step: its four modules."""
+
+    name: str
+    grids: ModuleType
+    frontiers: ModuleType
+    values: ModuleType
+    selection: ModuleType
+
+
+NEW = Impl("new", grids, frontiers, values, selection)
+REFERENCE = Impl("ref", ref_grids, ref_frontiers, ref_values, ref_selection)
 
 
 def serpentine(rooms_x: int, rooms_y: int, frames: int) -> list[Pose2D]:
@@ -58,75 +84,108 @@ class Stopwatch:
     """Milliseconds per named stage, one entry per frame."""
 
     def __init__(self) -> None:
-        self.times: dict[str, list[float]] = {name: [] for name in (*STAGES, "render", "step")}
-        self._t = time.perf_counter()
+        self.times: dict[str, list[float]] = {name: [] for name in (*STAGES, "step")}
+        self._t = self._t0 = time.perf_counter()
 
     def start(self) -> None:
-        self._t = time.perf_counter()
+        self._t = self._t0 = time.perf_counter()
 
     def lap(self, name: str) -> None:
         now = time.perf_counter()
         self.times[name].append((now - self._t) * 1e3)
         self._t = now
 
+    def stop(self) -> None:
+        self.times["step"].append((time.perf_counter() - self._t0) * 1e3)
 
-def run(scene: BoxScene, rooms: tuple[int, int], width: int, height: int, frames: int, seed: int) -> dict[str, float]:
-    k = intrinsics(width, height, 120.0)
-    spec = GridSpec.from_bounds(*scene.bounds, margin=0.5)
-    poses = serpentine(*rooms, frames)
-    grids = FloorGrids(spec, start_xy=poses[0].position())
-    tsdf, values = TsdfVolume(), ValueMaps(spec)
-    rng = np.random.default_rng(seed)
-    watch, n_frontiers = Stopwatch(), []
-    for step, pose in enumerate(poses):
-        c2w = camera_to_world(pose, 1.5, -30.0)
+
+class Agent:
+    """One implementation's map state over a walk, timed stage by stage."""
+
+    def __init__(self, impl: Impl, spec: GridSpec, start: tuple[float, float], seed: int) -> None:
+        self.impl, self.spec = impl, spec
+        self.grids: Any = impl.grids.FloorGrids(spec, start_xy=start)
+        self.values: Any = impl.values.ValueMaps(spec)
+        self.rng = np.random.default_rng(seed)
+        self.watch = Stopwatch()
+        self.n_frontiers: list[int] = []
+
+    def step(self, depth: np.ndarray, k: np.ndarray, c2w: np.ndarray, pose: Pose2D, step: int) -> None:
+        impl, watch = self.impl, self.watch
         watch.start()
-        depth = scene.render_depth(k, c2w, width, height)
-        watch.lap("render")
-        t0 = time.perf_counter()
-        tsdf.integrate(depth, k, c2w)
-        watch.lap("tsdf")
-        grids.integrate(depth, k, c2w)
+        self.grids.integrate(depth, k, c2w)
         watch.lap("grids")
-        island = grids.island(pose.position())
+        island = self.grids.island(pose.position())
         watch.lap("island")
-        unexplored = grids.unexplored()
-        frontiers = detect_frontiers(spec, island, grids.explored, unexplored, pose.position())
+        unexplored = self.grids.unexplored()
+        found = impl.frontiers.detect_frontiers(self.spec, island, self.grids.explored, unexplored, pose.position())
         watch.lap("frontiers")
         # Stand-in VLM values (random), written 2 m ahead for each open question.
         ahead = (pose.x + 2.0 * math.cos(pose.yaw), pose.y + 2.0 * math.sin(pose.yaw))
         for q in QUESTIONS:
-            values.write_own(q, ahead, float(rng.random()))
-        final = values.final(QUESTIONS)
+            self.values.write_own(q, ahead, float(self.rng.random()))
+        final = self.values.final(QUESTIONS)
         watch.lap("values")
-        view = MapView(spec, unexplored, grids.occupied, final)
-        select_frontier(view, frontiers, pose.position(), pose.yaw, step, rng)
+        view = impl.selection.MapView(self.spec, unexplored, self.grids.occupied, final)
+        impl.selection.select_frontier(view, found, pose.position(), pose.yaw, step, self.rng)
         watch.lap("select")
-        watch.times["step"].append((time.perf_counter() - t0) * 1e3)
-        n_frontiers.append(len(frontiers))
-    out = {name: median(v) for name, v in watch.times.items()}
-    out["frontiers_n"] = float(median(n_frontiers))
-    out["cells"] = float(spec.nx * spec.ny)
-    out["tsdf_blocks"] = float(tsdf.block_count)
-    return out
+        watch.stop()
+        self.n_frontiers.append(len(found))
+
+
+def run(
+    scene: BoxScene, rooms: tuple[int, int], size: tuple[int, int], frames: int, seed: int, impls: list[Impl]
+) -> tuple[dict[str, dict[str, float]], dict[str, float]]:
+    """Per implementation, the median ms of each stage and of the step; and the shared
+    figures (tsdf, render, cells, TSDF blocks)."""
+    width, height = size
+    k = intrinsics(width, height, 120.0)
+    spec = GridSpec.from_bounds(*scene.bounds, margin=0.5)
+    poses = serpentine(*rooms, frames)
+    agents = [Agent(impl, spec, poses[0].position(), seed) for impl in impls]
+    tsdf, shared = TsdfVolume(), {"tsdf": list[float](), "render": list[float]()}
+    for step, pose in enumerate(poses):
+        c2w = camera_to_world(pose, 1.5, -30.0)
+        t0 = time.perf_counter()
+        depth = scene.render_depth(k, c2w, width, height)
+        t1 = time.perf_counter()
+        tsdf.integrate(depth, k, c2w)
+        shared["render"].append((t1 - t0) * 1e3)
+        shared["tsdf"].append((time.perf_counter() - t1) * 1e3)
+        for agent in agents:
+            agent.step(depth, k, c2w, pose, step)
+    tsdf_ms = median(shared["tsdf"])
+    out = {}
+    for agent in agents:
+        row = {name: median(v) for name, v in agent.watch.times.items()}
+        # The step with the TSDF fused as well, frame by frame.
+        row["+tsdf"] = median(a + b for a, b in zip(agent.watch.times["step"], shared["tsdf"], strict=True))
+        row["#front"] = float(median(agent.n_frontiers))
+        out[agent.impl.name] = row
+    return out, {"tsdf": tsdf_ms, "render": median(shared["render"]), "cells": float(spec.nx * spec.ny)}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=20)
+    parser.add_argument("--frames", type=int, default=40)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-reference", action="store_true", help="time the package's code only")
     args = parser.parse_args()
-    header = ["scene", "res", *STAGES, "step", "render", "#front", "cells", "blocks"]
+    impls = [NEW] if args.no_reference else [REFERENCE, NEW]
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    header = ["scene", "res", "code", "tsdf", *STAGES, "step", "+tsdf", "render", "#front", "cells"]
     print(" | ".join(f"{h:>9}" for h in header))
     for rooms in ((3, 2), (4, 3)):
         scene = room_grid_scene(*rooms, room_m=ROOM_M)
         area = rooms[0] * rooms[1] * ROOM_M**2
-        for width, height in ((640, 480), (320, 240)):
-            r = run(scene, rooms, width, height, args.frames, args.seed)
-            cells = [f"{area:.0f} m²", f"{width}x{height}"]
-            cells += [f"{r[name]:.1f}" for name in (*STAGES, "step", "render")]
-            cells += [f"{r['frontiers_n']:.0f}", f"{r['cells']:.0f}", f"{r['tsdf_blocks']:.0f}"]
-            print(" | ".join(f"{c:>9}" for c in cells))
+        for size in ((640, 480), (320, 240)):
+            rows, shared = run(scene, rooms, size, args.frames, args.seed, impls)
+            for name, r in rows.items():
+                cells = [f"{area:.0f} m²", f"{size[0]}x{size[1]}", name, f"{shared['tsdf']:.1f}"]
+                cells += [f"{r[s]:.2f}" for s in (*STAGES, "step", "+tsdf")]
+                cells += [f"{shared['render']:.0f}", f"{r['#front']:.0f}", f"{shared['cells']:.0f}"]
+                print(" | ".join(f"{c:>9}" for c in cells))
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":

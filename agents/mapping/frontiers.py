@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy import ndimage
 
 from commcp_runtime.grid import BoolArray, FloatArray, GridSpec
@@ -57,40 +58,111 @@ class Frontier:
 
 def frontier_mask(island: BoolArray, explored: BoolArray, unexplored: BoolArray, params: FrontierParams) -> BoolArray:
     """Cells that are explored island cells with 3-4 unexplored 8-neighbours."""
-    src = unexplored.astype(np.float64)
-    box = _separable(src, np.ones(3), np.ones(3))  # 3x3 sums, separably: cheaper
-    counts = np.rint(box - src)
+    counts = neighbour_counts(unexplored)
     in_range = (counts >= params.min_unexplored) & (counts <= params.max_unexplored)
     return np.asarray(island & explored & in_range, dtype=bool)
 
 
-def cluster_cells(mask: BoolArray, params: FrontierParams) -> list[np.ndarray]:
-    """Frontier clusters as arrays of cells (K x 2), ordered by their first cell."""
+def neighbour_counts(mask: BoolArray) -> NDArray[np.uint8]:
+    """Per cell, how many of its 8 neighbours are set (outside the grid: not set), as
+    separable 3-sums of small integers (exact)."""
+    nx, ny = mask.shape
+    padded = np.zeros((nx + 2, ny + 2), dtype=np.uint8)
+    padded[1:-1, 1:-1] = mask
+    rows = padded[:-2] + padded[1:-1] + padded[2:]  # (nx, ny + 2)
+    box = rows[:, :-2] + rows[:, 1:-1] + rows[:, 2:]
+    return np.asarray(box - padded[1:-1, 1:-1], dtype=np.uint8)
+
+
+@dataclass(frozen=True)
+class Clusters:
+    """Frontier clusters, concatenated: ``cells`` (N x 2) grouped by cluster in cluster
+    order, each group in row-major order, ``sizes`` the group lengths."""
+
+    cells: NDArray[np.int64]
+    sizes: NDArray[np.int64]
+
+    @property
+    def starts(self) -> NDArray[np.int64]:
+        return np.concatenate([np.zeros(1, dtype=np.int64), np.cumsum(self.sizes)[:-1]])
+
+    @property
+    def owner(self) -> NDArray[np.int64]:
+        """The cluster number of each cell."""
+        return np.repeat(np.arange(len(self.sizes), dtype=np.int64), self.sizes)
+
+    def split(self) -> list[NDArray[np.int64]]:
+        return np.split(self.cells, np.cumsum(self.sizes)[:-1])
+
+
+def find_clusters(mask: BoolArray, params: FrontierParams) -> Clusters:
+    """Frontier clusters ordered by their first cell (row-major), each cell its own
+    cluster when there are at most ``cluster_when_more_than`` frontier cells."""
     cells = np.argwhere(mask)
     if len(cells) <= params.cluster_when_more_than:
-        return [c[None, :] for c in cells]
-    labels, _ = ndimage.label(mask, structure=_EIGHT_CONNECTED)
-    # argwhere and boolean indexing both walk the grid in row-major order, so a stable
-    # sort by label groups the cells without one full-grid pass per label.
-    lab = labels[mask]
+        return Clusters(cells, np.ones(len(cells), dtype=np.int64))
+    # Label only the window holding the frontier cells: the components, and their order
+    # by first cell (ndimage numbers them in raster order), are those of the whole grid.
+    lo, hi = cells.min(axis=0), cells.max(axis=0) + 1
+    labels, _ = ndimage.label(mask[lo[0] : hi[0], lo[1] : hi[1]], structure=_EIGHT_CONNECTED)
+    lab = labels[cells[:, 0] - lo[0], cells[:, 1] - lo[1]]
+    # argwhere walks the grid in row-major order, so a stable sort by label groups the
+    # cells with each group still in row-major order.
     order = np.argsort(lab, kind="stable")
-    _, starts = np.unique(lab[order], return_index=True)
-    groups = np.split(cells[order], starts[1:])
-    return [g for g in groups if len(g) >= params.min_cluster_cells]
+    _, sizes = np.unique(lab[order], return_counts=True)
+    keep = sizes >= params.min_cluster_cells
+    return Clusters(cells[order][np.repeat(keep, sizes)], sizes[keep].astype(np.int64))
 
 
-def normal_field(unexplored: BoolArray, radius: int) -> tuple[FloatArray, FloatArray]:
-    """Per cell, the summed offsets (x, y) to unexplored cells within a square window."""
-    offsets = np.arange(-radius, radius + 1, dtype=np.float64)
-    ones = np.ones_like(offsets)
-    src = unexplored.astype(np.float64)
-    return _separable(src, offsets, ones), _separable(src, ones, offsets)
+def cluster_cells(mask: BoolArray, params: FrontierParams) -> list[NDArray[np.int64]]:
+    """Frontier clusters as arrays of cells (K x 2), ordered by their first cell."""
+    return find_clusters(mask, params).split()
 
 
-def _separable(src: FloatArray, along_x: FloatArray, along_y: FloatArray) -> FloatArray:
-    """Correlation with the outer product kernel ``along_x ⊗ along_y`` (zero borders)."""
-    tmp = ndimage.correlate1d(src, along_x, axis=0, mode="constant", cval=0.0)
-    return np.asarray(ndimage.correlate1d(tmp, along_y, axis=1, mode="constant", cval=0.0))
+def normal_sums(unexplored: BoolArray, cells: NDArray[np.int64], radius: int) -> tuple[FloatArray, FloatArray]:
+    """Per cell (N x 2), the summed offsets (x, y) to unexplored cells within a square
+    window of ``radius`` (outside the grid: not unexplored). Integer-valued, so exact."""
+    nx, ny = unexplored.shape
+    padded = np.zeros((nx + 2 * radius, ny + 2 * radius), dtype=np.int64)
+    padded[radius : radius + nx, radius : radius + ny] = unexplored
+    offsets = np.arange(-radius, radius + 1)
+    ii = cells[:, 0, None, None] + radius + offsets[None, :, None]
+    jj = cells[:, 1, None, None] + radius + offsets[None, None, :]
+    window = padded[ii, jj]  # N x (2r + 1) x (2r + 1), [cell, dx, dy]
+    gx = (window.sum(axis=2) * offsets[None, :]).sum(axis=1)
+    gy = (window.sum(axis=1) * offsets[None, :]).sum(axis=1)
+    return gx.astype(np.float64), gy.astype(np.float64)
+
+
+def representatives(clusters: Clusters) -> NDArray[np.int64]:
+    """Per cluster, the cell nearest the cluster mean (the first such cell on ties): what
+    ``argmin(((c - c.mean(axis=0)) ** 2).sum(axis=1))`` gives for each cluster ``c``. Sums
+    of cell indices are exact, so the means are the very ones ``mean`` computes."""
+    cells, owner, starts = clusters.cells, clusters.owner, clusters.starts
+    mean = np.add.reduceat(cells, starts, axis=0).astype(np.float64) / clusters.sizes[:, None]
+    d = cells - mean[owner]
+    d2 = d[:, 0] ** 2 + d[:, 1] ** 2
+    best = np.flatnonzero(d2 == np.minimum.reduceat(d2, starts)[owner])
+    _, first = np.unique(owner[best], return_index=True)  # the first minimum of each cluster
+    return np.asarray(cells[best[first]], dtype=np.int64)
+
+
+def cluster_normals(
+    clusters: Clusters, unexplored: BoolArray, points: FloatArray, robot_xy: tuple[float, float], radius: int
+) -> FloatArray:
+    """Per cluster, the unit sum over its cells of the offsets to unexplored cells within
+    ``radius``; the direction from the robot to its point when that sum is zero."""
+    gx, gy = normal_sums(unexplored, clusters.cells, radius)
+    starts = clusters.starts
+    v = np.stack([np.add.reduceat(gx, starts), np.add.reduceat(gy, starts)], axis=1)
+    norm = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1])  # exact integers under the root
+    out = np.empty_like(v)
+    ok = norm > 1e-9
+    out[ok] = v[ok] / norm[ok, None]
+    robot = np.asarray(robot_xy, dtype=np.float64)
+    for i in np.flatnonzero(~ok).tolist():
+        out[i] = _unit(v[i], points[i] - robot)
+    return out
 
 
 def backoff_viewpoints(
@@ -132,36 +204,15 @@ def detect_frontiers(
 ) -> list[Frontier]:
     """All frontiers of the current map, in a deterministic order."""
     p = params or FrontierParams()
-    clusters = cluster_cells(frontier_mask(island, explored, unexplored, p), p)
-    if not clusters:
+    clusters = find_clusters(frontier_mask(island, explored, unexplored, p), p)
+    if len(clusters.sizes) == 0:
         return []
-    gx, gy = normal_field(unexplored, p.normal_radius_cells)
-    robot = np.asarray(robot_xy, dtype=np.float64)
-    reps = np.array([_representative(c) for c in clusters])
+    reps = representatives(clusters)
     points = spec.centres_xy(reps)
-    normals = np.array(
-        [
-            _unit(np.array([gx[c[:, 0], c[:, 1]].sum(), gy[c[:, 0], c[:, 1]].sum()]), pt - robot)
-            for c, pt in zip(clusters, points, strict=True)
-        ]
-    )
+    normals = cluster_normals(clusters, unexplored, points, robot_xy, p.normal_radius_cells)
     views = backoff_viewpoints(spec, island, points, normals, p.backoff_m)
-    return [
-        Frontier(
-            (int(r[0]), int(r[1])),
-            (float(pt[0]), float(pt[1])),
-            (float(nv[0]), float(nv[1])),
-            len(c),
-            (float(v[0]), float(v[1])),
-        )
-        for c, r, pt, nv, v in zip(clusters, reps, points, normals, views, strict=True)
-    ]
-
-
-def _representative(cells: np.ndarray) -> np.ndarray:
-    """The cluster cell nearest the cluster mean."""
-    mean = cells.mean(axis=0)
-    return np.asarray(cells[int(np.argmin(((cells - mean) ** 2).sum(axis=1)))])
+    rows = zip(reps.tolist(), points.tolist(), normals.tolist(), clusters.sizes.tolist(), views.tolist(), strict=True)
+    return [Frontier((r[0], r[1]), (pt[0], pt[1]), (nv[0], nv[1]), n, (v[0], v[1])) for r, pt, nv, n, v in rows]
 
 
 def heading_to(src: tuple[float, float], dst: tuple[float, float], default: float) -> float:

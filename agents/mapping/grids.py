@@ -88,6 +88,33 @@ def depth_points(
     return out.T
 
 
+def frame_grid_coordinates(
+    spec: GridSpec, depth: NDArray[np.float32], k: FloatArray, c2w: FloatArray, stride: int
+) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray]:
+    """Per pixel of the ``stride``-subsampled frame (2D arrays, no compaction): the grid
+    coordinates ``(x - x0) / cell`` and ``(y - y0) / cell`` of its world point (floor
+    them for the cell), its world z and whether its depth is positive.
+
+    The arithmetic is :func:`depth_points` followed by :meth:`GridSpec.cells_xy`, element
+    by element, so the same cells; it is only laid out as whole-frame, in-place array
+    passes (pixels without depth are computed too and masked out by ``valid``).
+    """
+    h, w = depth.shape
+    sub = depth[::stride, ::stride]
+    xn = (np.arange(0, w, stride) - k[0, 2]) / k[0, 0]
+    yn = (np.arange(0, h, stride) - k[1, 2]) / k[1, 1]
+    r, t = c2w[:3, :3], c2w[:3, 3]
+    out = []
+    for row in range(3):
+        world = (r[row, 0] * xn)[None, :] + (r[row, 1] * yn + r[row, 2])[:, None]
+        world *= sub
+        world += t[row]
+        out.append(world)
+    fx = _grid_coordinate(out[0], spec.x0, spec.cell)
+    fy = _grid_coordinate(out[1], spec.y0, spec.cell)
+    return fx, fy, out[2], np.asarray(sub > 0, dtype=bool)
+
+
 def _stride(depth: NDArray[np.float32], width_px: int) -> int:
     width: int = depth.shape[1]
     return max(1, round(width / max(1, width_px)))
@@ -96,7 +123,11 @@ def _stride(depth: NDArray[np.float32], width_px: int) -> int:
 def ray_cells(spec: GridSpec, origin_xy: FloatArray, ends_xy: FloatArray, max_range_m: float) -> NDArray[np.int64]:
     """Flat indices of the in-bounds cells crossed by 2D segments from ``origin_xy`` to
     each end (clipped to ``max_range_m``). Segments are deduplicated by end cell first,
-    which keeps this cheap for whole depth frames."""
+    which keeps this cheap for whole depth frames.
+
+    The segments are sampled at half-cell steps, x and y as separate contiguous arrays
+    (the same arithmetic, element by element, as :meth:`GridSpec.cells_xy` on the stacked
+    samples, so the same cells)."""
     d = ends_xy - origin_xy
     dist = np.linalg.norm(d, axis=1)
     scale = np.minimum(1.0, max_range_m / np.maximum(dist, 1e-9))
@@ -111,9 +142,29 @@ def ray_cells(spec: GridSpec, origin_xy: FloatArray, ends_xy: FloatArray, max_ra
     # Half-cell steps: a segment cannot skip a cell it crosses by more than a corner.
     steps = max(2, math.ceil(longest / (0.5 * spec.cell)) + 1)
     t = np.linspace(0.0, 1.0, steps)
-    samples = origin_xy + (centres - origin_xy)[:, None, :] * t[None, :, None]
-    cells = spec.cells_xy(samples.reshape(-1, 2))
-    return spec.flat_xy(cells[spec.in_bounds_xy(cells)])
+    ox, oy = float(origin_xy[0]), float(origin_xy[1])
+    fx = _grid_coordinate(ox + (centres[:, 0] - ox)[:, None] * t[None, :], spec.x0, spec.cell)
+    fy = _grid_coordinate(oy + (centres[:, 1] - oy)[:, None] * t[None, :], spec.y0, spec.cell)
+    inside = _in_lattice(fx, fy, spec)
+    return _flat_cells(fx[inside], fy[inside], spec)
+
+
+def _grid_coordinate(world: FloatArray, lo: float, cell: float) -> FloatArray:
+    """``(world - lo) / cell``, in place (its floor is the cell index)."""
+    world -= lo
+    world /= cell
+    return world
+
+
+def _in_lattice(fx: FloatArray, fy: FloatArray, spec: GridSpec) -> BoolArray:
+    """Whether floor(fx), floor(fy) is a cell of the lattice (NaN is not)."""
+    return np.asarray((fx >= 0) & (fx < spec.nx) & (fy >= 0) & (fy < spec.ny), dtype=bool)
+
+
+def _flat_cells(fx: FloatArray, fy: FloatArray, spec: GridSpec) -> NDArray[np.int64]:
+    """Flat xy-order indices of in-lattice grid coordinates (non-negative, so truncation
+    is the floor)."""
+    return np.asarray(fx.astype(np.int64) * spec.ny + fy.astype(np.int64), dtype=np.int64)
 
 
 class FloorGrids:
@@ -134,14 +185,13 @@ class FloorGrids:
         self._mark_explored(depth, k, c2w)
 
     def _mark_occupancy(self, depth: NDArray[np.float32], k: FloatArray, c2w: FloatArray) -> None:
-        p = self.params
-        pts = depth_points(depth, k, c2w, _stride(depth, p.occupancy_width_px))
-        z = pts[:, 2]
-        flat, inside = self._cells(pts)
-        floor = (np.abs(z) < p.floor_max_z) & inside
-        obstacle = (z >= p.floor_max_z) & (z <= p.obstacle_max_z) & inside
-        self.floor_seen.reshape(-1)[flat[floor]] = True
-        self.occupied.reshape(-1)[flat[obstacle]] = True
+        p, spec = self.params, self.spec
+        fx, fy, z, valid = frame_grid_coordinates(spec, depth, k, c2w, _stride(depth, p.occupancy_width_px))
+        inside = valid & _in_lattice(fx, fy, spec)
+        floor = inside & (np.abs(z) < p.floor_max_z)
+        obstacle = inside & (z >= p.floor_max_z) & (z <= p.obstacle_max_z)
+        self.floor_seen.reshape(-1)[_flat_cells(fx[floor], fy[floor], spec)] = True
+        self.occupied.reshape(-1)[_flat_cells(fx[obstacle], fy[obstacle], spec)] = True
 
     def _mark_explored(self, depth: NDArray[np.float32], k: FloatArray, c2w: FloatArray) -> None:
         p = self.params
@@ -152,11 +202,6 @@ class FloorGrids:
             return
         flat = ray_cells(self.spec, c2w[:2, 3], pts[:, :2], p.explored_range_m)
         self.explored.reshape(-1)[flat] = True
-
-    def _cells(self, pts: FloatArray) -> tuple[NDArray[np.int64], BoolArray]:
-        """Each point's flat cell index and whether it lies on the grid (computed once per frame)."""
-        cells = self.spec.cells_xy(pts)
-        return self.spec.flat_xy(cells), self.spec.in_bounds_xy(cells)
 
     def free(self) -> BoolArray:
         """Observed floor that is not occupied."""
@@ -171,9 +216,7 @@ class FloorGrids:
         """Free plus the start disc, closed with a 0.4 m disc, minus occupied cells."""
         base = self.free() | (self._start_disc & ~self.occupied)
         radius = max(1, round(self.params.closing_diameter_m / (2 * self.spec.cell)))
-        yy, xx = np.mgrid[-radius : radius + 1, -radius : radius + 1]
-        closed = ndimage.binary_closing(base, structure=xx**2 + yy**2 <= radius**2)
-        return np.asarray(closed | base, dtype=bool) & ~self.occupied
+        return (binary_closing(base, radius) | base) & ~self.occupied
 
     def island(self, robot_xy: tuple[float, float], navigable: BoolArray | None = None) -> BoolArray:
         """The 4-connected navigable component holding the robot (empty when no navigable
@@ -184,6 +227,30 @@ class FloorGrids:
             return self.spec.zeros_xy(np.bool_)
         labels, _ = ndimage.label(nav, structure=_FOUR_CONNECTED)
         return np.asarray(labels == labels[seed], dtype=bool)
+
+
+def disc_offsets(radius: int) -> list[tuple[int, int]]:
+    """Offsets (dx, dy) of the cells of a disc of ``radius`` cells (the closing's structure)."""
+    r = range(-radius, radius + 1)
+    return [(dx, dy) for dx in r for dy in r if dx * dx + dy * dy <= radius * radius]
+
+
+def binary_closing(mask: BoolArray, radius: int) -> BoolArray:
+    """``scipy.ndimage.binary_closing`` of ``mask`` with a disc of ``radius`` cells (zero
+    border), as shifted ORs then ANDs of views into a padded copy: a few dozen
+    cheap whole-grid boolean passes instead of ndimage's per-cell structure walk."""
+    nx, ny = mask.shape
+    offsets = disc_offsets(radius)
+    padded = np.zeros((nx + 2 * radius, ny + 2 * radius), dtype=bool)
+    padded[radius : radius + nx, radius : radius + ny] = mask
+    grown = np.zeros_like(mask)
+    for dx, dy in offsets:  # dilation: outside the grid is empty
+        np.logical_or(grown, padded[radius + dx : radius + dx + nx, radius + dy : radius + dy + ny], out=grown)
+    padded[radius : radius + nx, radius : radius + ny] = grown
+    closed = grown.copy()
+    for dx, dy in offsets:  # erosion: outside the grid counts as empty too
+        np.logical_and(closed, padded[radius + dx : radius + dx + nx, radius + dy : radius + dy + ny], out=closed)
+    return closed
 
 
 def nearest_true(spec: GridSpec, mask: BoolArray, xy: tuple[float, float], max_dist_m: float) -> tuple[int, int] | None:

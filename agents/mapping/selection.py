@@ -84,34 +84,55 @@ class MapView:
     values: FloatArray | None = None
 
 
+class Along:
+    """The frontiers' points, normals and cells as arrays, and the cells one, two, ...
+    cells from each point along its normal (F x n, the point itself excluded), built
+    once per step and shared by every term that samples the maps."""
+
+    def __init__(self, spec: GridSpec, frontiers: list[Frontier], length_m: float) -> None:
+        self.spec = spec
+        self.xy = np.array([f.xy for f in frontiers], dtype=np.float64)
+        self.normals = np.array([f.normal for f in frontiers], dtype=np.float64)
+        self.cells = np.array([f.cell for f in frontiers], dtype=np.int64).reshape(-1, 2)
+        steps = np.arange(1, spec.whole_cells(length_m) + 1, dtype=np.float64) * spec.cell
+        cells = spec.cells_xy(self.xy[:, None, :] + self.normals[:, None, :] * steps[None, :, None])  # F x n x 2
+        self.inside = spec.in_bounds_xy(cells)
+        safe = np.where(self.inside[..., None], cells, 0)
+        self.ix, self.iy = safe[..., 0], safe[..., 1]
+
+    def mean(self, grid: np.ndarray, length_m: float) -> FloatArray:
+        """Per frontier, the mean of ``grid`` over the first ``length_m`` of samples that lie
+        inside the grid (0 when none does)."""
+        n = self.spec.whole_cells(length_m)
+        inside = self.inside[:, :n]
+        vals = np.where(inside, grid[self.ix[:, :n], self.iy[:, :n]], 0.0).astype(np.float64)
+        return np.asarray(vals.sum(axis=1) / np.maximum(inside.sum(axis=1), 1))
+
+
+def _along(view: MapView, frontiers: list[Frontier], p: SelectionParams) -> Along:
+    return Along(view.spec, frontiers, max(p.unexplored_len_m, p.unoccupied_len_m, p.value_len_m))
+
+
 def sample_along(spec: GridSpec, grid: np.ndarray, frontiers: list[Frontier], length_m: float) -> FloatArray:
     """Per frontier, the mean of ``grid`` at one-cell steps from its point along its normal
     (the point itself excluded), over the samples inside the grid (0 when none is)."""
-    steps = np.arange(1, spec.whole_cells(length_m) + 1, dtype=np.float64) * spec.cell
-    pts = np.array([f.xy for f in frontiers])[:, None, :]
-    normals = np.array([f.normal for f in frontiers])[:, None, :]
-    cells = spec.cells_xy(pts + normals * steps[None, :, None])  # F x n x 2
-    inside = spec.in_bounds_xy(cells)
-    safe = np.where(inside[..., None], cells, 0)
-    vals = np.where(inside, grid[safe[..., 0], safe[..., 1]], 0.0).astype(np.float64)
-    return np.asarray(vals.sum(axis=1) / np.maximum(inside.sum(axis=1), 1))
+    return Along(spec, frontiers, length_m).mean(grid, length_m)
 
 
-def exploration_terms(view: MapView, frontiers: list[Frontier], p: SelectionParams) -> FloatArray:
+def exploration_terms(view: MapView, along: Along, p: SelectionParams) -> FloatArray:
     """log of exp(unexplored_rate / T) · exp(unoccupied_rate / T), per frontier."""
-    unexplored = sample_along(view.spec, view.unexplored, frontiers, p.unexplored_len_m)
-    unoccupied = 1.0 - sample_along(view.spec, view.occupied, frontiers, p.unoccupied_len_m)
+    unexplored = along.mean(view.unexplored, p.unexplored_len_m)
+    unoccupied = 1.0 - along.mean(view.occupied, p.unoccupied_len_m)
     return np.asarray(unexplored / p.unexplored_temp + unoccupied / p.unoccupied_temp)
 
 
-def value_inputs(view: MapView, frontiers: list[Frontier], p: SelectionParams) -> tuple[FloatArray, FloatArray]:
+def value_inputs(view: MapView, along: Along, p: SelectionParams) -> tuple[FloatArray, FloatArray]:
     """Per frontier: (value at its point, mean value along its normal)."""
     if view.values is None:
-        zeros = np.zeros(len(frontiers))
+        zeros = np.zeros(len(along.xy))
         return zeros, zeros
-    cells = np.array([f.cell for f in frontiers])
-    at_point = np.asarray(view.values[cells[:, 0], cells[:, 1]], dtype=np.float64)
-    return at_point, sample_along(view.spec, view.values, frontiers, p.value_len_m)
+    at_point = np.asarray(view.values[along.cells[:, 0], along.cells[:, 1]], dtype=np.float64)
+    return at_point, along.mean(view.values, p.value_len_m)
 
 
 def log_weights(
@@ -121,10 +142,22 @@ def log_weights(
     use_values: bool,
     p: SelectionParams,
 ) -> FloatArray:
-    w = exploration_terms(view, frontiers, p) - distances_m / p.distance_scale_m
-    if use_values:
-        at_point, along = value_inputs(view, frontiers, p)
-        w = w + at_point / p.point_value_temp + along / p.normal_value_temp
+    along = _along(view, frontiers, p)
+    values = value_inputs(view, along, p) if use_values else None
+    return _log_weights(view, along, distances_m, values, p)
+
+
+def _log_weights(
+    view: MapView,
+    along: Along,
+    distances_m: FloatArray,
+    values: tuple[FloatArray, FloatArray] | None,
+    p: SelectionParams,
+) -> FloatArray:
+    w = exploration_terms(view, along, p) - distances_m / p.distance_scale_m
+    if values is not None:
+        at_point, on_normal = values
+        w = w + at_point / p.point_value_temp + on_normal / p.normal_value_temp
     return np.asarray(w)
 
 
@@ -133,11 +166,10 @@ def _probabilities(log_w: FloatArray) -> FloatArray:
     return np.asarray(w / w.sum())
 
 
-def _distances(frontiers: list[Frontier], robot_xy: tuple[float, float], distances_m: FloatArray | None) -> FloatArray:
+def _distances(along: Along, robot_xy: tuple[float, float], distances_m: FloatArray | None) -> FloatArray:
     if distances_m is not None:
         return distances_m
-    pts = np.array([f.xy for f in frontiers])
-    return np.asarray(np.linalg.norm(pts - np.asarray(robot_xy), axis=1))
+    return np.asarray(np.linalg.norm(along.xy - np.asarray(robot_xy), axis=1))
 
 
 def frontier_probabilities(
@@ -151,13 +183,14 @@ def frontier_probabilities(
     """Sampling probability of each frontier at this step (see the module docstring).
     ``distances_m`` overrides the straight-line robot-frontier distance (e.g. path length)."""
     p = params or SelectionParams()
-    distances_m = _distances(frontiers, robot_xy, distances_m)
-    use_values = step >= p.value_free_steps
-    if use_values:
-        at_point, along = value_inputs(view, frontiers, p)
-        if not (np.any(at_point) or np.any(along)):
+    along = _along(view, frontiers, p)
+    distances_m = _distances(along, robot_xy, distances_m)
+    values = None
+    if step >= p.value_free_steps:
+        values = value_inputs(view, along, p)
+        if not (np.any(values[0]) or np.any(values[1])):
             return np.full(len(frontiers), 1.0 / len(frontiers))
-    return _probabilities(log_weights(view, frontiers, distances_m, use_values, p))
+    return _probabilities(_log_weights(view, along, distances_m, values, p))
 
 
 def best_frontier(
@@ -170,9 +203,9 @@ def best_frontier(
     """Index of the frontier with the largest exploration weight, value terms left out; ties
     go to the smallest x, then the smallest y (the "best" rule; no randomness)."""
     p = params or SelectionParams()
-    log_w = log_weights(view, frontiers, _distances(frontiers, robot_xy, distances_m), False, p)
-    xy = np.array([f.xy for f in frontiers], dtype=np.float64)
-    order = np.lexsort((xy[:, 1], xy[:, 0], -log_w))  # last key first: weight, then x, then y
+    along = _along(view, frontiers, p)
+    log_w = _log_weights(view, along, _distances(along, robot_xy, distances_m), None, p)
+    order = np.lexsort((along.xy[:, 1], along.xy[:, 0], -log_w))  # last key first: weight, then x, then y
     return int(order[0])
 
 
