@@ -104,10 +104,11 @@ def frame_grid_coordinates(
     xn = (np.arange(0, w, stride) - k[0, 2]) / k[0, 0]
     yn = (np.arange(0, h, stride) - k[1, 2]) / k[1, 1]
     r, t = c2w[:3, :3], c2w[:3, 3]
+    z = sub.astype(np.float64)  # once, contiguous: three products read it
     out = []
     for row in range(3):
         world = (r[row, 0] * xn)[None, :] + (r[row, 1] * yn + r[row, 2])[:, None]
-        world *= sub
+        world *= z
         world += t[row]
         out.append(world)
     fx = _grid_coordinate(out[0], spec.x0, spec.cell)
@@ -125,27 +126,34 @@ def ray_cells(spec: GridSpec, origin_xy: FloatArray, ends_xy: FloatArray, max_ra
     each end (clipped to ``max_range_m``). Segments are deduplicated by end cell first,
     which keeps this cheap for whole depth frames.
 
-    The segments are sampled at half-cell steps, x and y as separate contiguous arrays
-    (the same arithmetic, element by element, as :meth:`GridSpec.cells_xy` on the stacked
-    samples, so the same cells)."""
-    d = ends_xy - origin_xy
-    dist = np.linalg.norm(d, axis=1)
-    scale = np.minimum(1.0, max_range_m / np.maximum(dist, 1e-9))
-    ends = origin_xy + d * scale[:, None]
-    end_cells = spec.cells_xy(ends)
-    end_cells = end_cells[spec.in_bounds_xy(end_cells)]
-    if len(end_cells) == 0:
+    Computed on x and y as separate contiguous arrays with the arithmetic of
+    :meth:`GridSpec.cells_xy` and ``np.linalg.norm`` element by element, so the cells are
+    exactly those of the stacked (N x 2) formulation."""
+    ox, oy = float(origin_xy[0]), float(origin_xy[1])
+    dx, dy = ends_xy[:, 0] - ox, ends_xy[:, 1] - oy
+    scale = np.minimum(1.0, max_range_m / np.maximum(np.sqrt(dx * dx + dy * dy), 1e-9))
+    fx = _grid_coordinate(ox + dx * scale, spec.x0, spec.cell)
+    fy = _grid_coordinate(oy + dy * scale, spec.y0, spec.cell)
+    inside = _in_lattice(fx, fy, spec)
+    if not inside.any():
         return np.zeros(0, dtype=np.int64)
-    uniq = np.unique(spec.flat_xy(end_cells))
-    centres = spec.centres_xy(spec.unflat_xy(uniq))
-    longest = float(np.max(np.linalg.norm(centres - origin_xy, axis=1)))
+    seen = np.zeros(spec.nx * spec.ny, dtype=bool)
+    seen[_flat_cells(fx[inside], fy[inside], spec)] = True
+    uniq = np.flatnonzero(seen)  # sorted, as np.unique gives them
+    cx = (uniq // spec.ny).astype(np.float64)
+    cy = (uniq % spec.ny).astype(np.float64)
+    cx = (cx + 0.5) * spec.cell + spec.x0
+    cy = (cy + 0.5) * spec.cell + spec.y0
+    ux, uy = cx - ox, cy - oy
+    longest = float(np.max(np.sqrt(ux * ux + uy * uy)))
     # Half-cell steps: a segment cannot skip a cell it crosses by more than a corner.
     steps = max(2, math.ceil(longest / (0.5 * spec.cell)) + 1)
     t = np.linspace(0.0, 1.0, steps)
-    ox, oy = float(origin_xy[0]), float(origin_xy[1])
-    fx = _grid_coordinate(ox + (centres[:, 0] - ox)[:, None] * t[None, :], spec.x0, spec.cell)
-    fy = _grid_coordinate(oy + (centres[:, 1] - oy)[:, None] * t[None, :], spec.y0, spec.cell)
+    fx = _grid_coordinate(ox + ux[:, None] * t[None, :], spec.x0, spec.cell)
+    fy = _grid_coordinate(oy + uy[:, None] * t[None, :], spec.y0, spec.cell)
     inside = _in_lattice(fx, fy, spec)
+    if inside.all():
+        return _flat_cells(fx, fy, spec).reshape(-1)
     return _flat_cells(fx[inside], fy[inside], spec)
 
 

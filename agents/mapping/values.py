@@ -210,16 +210,44 @@ class ValueMaps:
 
     def _refresh(self, ids: tuple[str, ...], cached: _Final) -> None:
         """Bring a cached final map up to date after writes to ``cached.pending``."""
-        for window in cached.pending:
+        written = merge_windows(cached.pending)
+        cached.pending = []
+        for window in written:
             cached.mean[window] = self._mean(ids, window)
         reach = smoothing_radius(self.sigma_cells)
-        grown = [_grow(self.spec, w, reach) for w in cached.pending]
-        cached.pending = []
-        if sum(_area(w) for w in grown) >= self.spec.nx * self.spec.ny:
+        grown = merge_windows([_grow(self.spec, w, reach) for w in written])
+        # Filtering a window costs its input window plus the output rows of that input.
+        cost = sum(_area(_grow(self.spec, w, reach)) * 2 for w in grown)
+        if cost >= 2 * self.spec.nx * self.spec.ny:
             cached.smoothed = smooth(cached.mean, self.sigma_cells)
             return
         for out in grown:
             cached.smoothed[out] = _smooth_window(self.spec, cached.mean, out, self.sigma_cells, reach)
+
+
+def merge_windows(windows: list[Window]) -> list[Window]:
+    """The windows with duplicates dropped and any two merged into their bounding window
+    when that is no larger than the two together (so overlapping writes are done once)."""
+    out: list[Window] = []
+    for w in windows:
+        while True:
+            for i, o in enumerate(out):
+                box = _union(w, o)
+                if _area(box) <= _area(w) + _area(o):
+                    w = box
+                    del out[i]
+                    break
+            else:
+                break
+        out.append(w)
+    return out
+
+
+def _union(a: Window, b: Window) -> Window:
+    return (
+        slice(min(a[0].start, b[0].start), max(a[0].stop, b[0].stop)),
+        slice(min(a[1].start, b[1].start), max(a[1].stop, b[1].stop)),
+    )
 
 
 def _grow(spec: GridSpec, window: Window, cells: int) -> Window:
