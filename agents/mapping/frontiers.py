@@ -109,7 +109,9 @@ def find_clusters(mask: BoolArray, params: FrontierParams) -> Clusters:
     # argwhere walks the grid in row-major order, so a stable sort by label groups the
     # cells with each group still in row-major order.
     order = np.argsort(lab, kind="stable")
-    _, sizes = np.unique(lab[order], return_counts=True)
+    sorted_labels = lab[order]
+    bounds = np.flatnonzero(np.diff(sorted_labels)) + 1
+    sizes = np.diff(np.concatenate([[0], bounds, [len(sorted_labels)]]))
     keep = sizes >= params.min_cluster_cells
     return Clusters(cells[order][np.repeat(keep, sizes)], sizes[keep].astype(np.int64))
 
@@ -123,15 +125,15 @@ def normal_sums(unexplored: BoolArray, cells: NDArray[np.int64], radius: int) ->
     """Per cell (N x 2), the summed offsets (x, y) to unexplored cells within a square
     window of ``radius`` (outside the grid: not unexplored). Integer-valued, so exact."""
     nx, ny = unexplored.shape
+    side = 2 * radius + 1
     padded = np.zeros((nx + 2 * radius, ny + 2 * radius), dtype=np.int64)
     padded[radius : radius + nx, radius : radius + ny] = unexplored
     offsets = np.arange(-radius, radius + 1)
-    ii = cells[:, 0, None, None] + radius + offsets[None, :, None]
-    jj = cells[:, 1, None, None] + radius + offsets[None, None, :]
-    window = padded[ii, jj]  # N x (2r + 1) x (2r + 1), [cell, dx, dy]
-    gx = (window.sum(axis=2) * offsets[None, :]).sum(axis=1)
-    gy = (window.sum(axis=1) * offsets[None, :]).sum(axis=1)
-    return gx.astype(np.float64), gy.astype(np.float64)
+    dx, dy = np.repeat(offsets, side), np.tile(offsets, side)  # the window, row-major
+    stride = padded.shape[1]
+    at = (cells[:, 0] * stride + cells[:, 1])[:, None] + ((dx + radius) * stride + dy + radius)[None, :]
+    window = padded.reshape(-1)[at]  # N x side², one window per row
+    return (window @ dx).astype(np.float64), (window @ dy).astype(np.float64)
 
 
 def representatives(clusters: Clusters) -> NDArray[np.int64]:

@@ -198,8 +198,10 @@ class FloorGrids:
         inside = valid & _in_lattice(fx, fy, spec)
         floor = inside & (np.abs(z) < p.floor_max_z)
         obstacle = inside & (z >= p.floor_max_z) & (z <= p.obstacle_max_z)
-        self.floor_seen.reshape(-1)[_flat_cells(fx[floor], fy[floor], spec)] = True
-        self.occupied.reshape(-1)[_flat_cells(fx[obstacle], fy[obstacle], spec)] = True
+        with np.errstate(invalid="ignore"):  # off-lattice pixels: any index, masked out
+            flat = _flat_cells(fx, fy, spec)
+        self.floor_seen.reshape(-1)[flat[floor]] = True
+        self.occupied.reshape(-1)[flat[obstacle]] = True
 
     def _mark_explored(self, depth: NDArray[np.float32], k: FloatArray, c2w: FloatArray) -> None:
         p = self.params

@@ -91,14 +91,17 @@ class Along:
 
     def __init__(self, spec: GridSpec, frontiers: list[Frontier], length_m: float) -> None:
         self.spec = spec
-        self.xy = np.array([f.xy for f in frontiers], dtype=np.float64)
-        self.normals = np.array([f.normal for f in frontiers], dtype=np.float64)
-        self.cells = np.array([f.cell for f in frontiers], dtype=np.int64).reshape(-1, 2)
+        table = np.array([(*f.xy, *f.normal, *f.cell) for f in frontiers], dtype=np.float64).reshape(-1, 6)
+        self.xy, self.normals = table[:, 0:2], table[:, 2:4]
+        self.cells = table[:, 4:6].astype(np.int64)  # small integers: exact in float64
         steps = np.arange(1, spec.whole_cells(length_m) + 1, dtype=np.float64) * spec.cell
-        cells = spec.cells_xy(self.xy[:, None, :] + self.normals[:, None, :] * steps[None, :, None])  # F x n x 2
-        self.inside = spec.in_bounds_xy(cells)
-        safe = np.where(self.inside[..., None], cells, 0)
-        self.ix, self.iy = safe[..., 0], safe[..., 1]
+        # GridSpec.cells_xy of point + normal * step, x and y apart (F x n each).
+        fx = (self.xy[:, 0, None] + self.normals[:, 0, None] * steps[None, :] - spec.x0) / spec.cell
+        fy = (self.xy[:, 1, None] + self.normals[:, 1, None] * steps[None, :] - spec.y0) / spec.cell
+        self.inside = (fx >= 0) & (fx < spec.nx) & (fy >= 0) & (fy < spec.ny)
+        # Off-grid samples read cell (0, 0), masked out; on the grid truncation is the floor.
+        self.ix = np.where(self.inside, fx, 0.0).astype(np.int64)
+        self.iy = np.where(self.inside, fy, 0.0).astype(np.int64)
 
     def mean(self, grid: np.ndarray, length_m: float) -> FloatArray:
         """Per frontier, the mean of ``grid`` over the first ``length_m`` of samples that lie
