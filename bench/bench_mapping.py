@@ -1,6 +1,6 @@
 """Per-step cost of the agent's mapping library on box-room scenes.
 
-Usage: .venv/bin/python bench/bench_mapping.py [--frames 40] [--seed 0] [--no-reference]
+Usage: .venv/bin/python bench/bench_mapping.py [--frames 40] [--seed 0] [--no-reference] [--cpu]
 
 For each scene (~150 m² and ~300 m², 5 m rooms with doors and a table per room) and each
 resolution, a robot walks a serpentine path through every room; each step integrates one
@@ -12,7 +12,9 @@ through the pre-issue-18 reference kept in ``tests/agents/mapping/reference`` ("
 one right after the other, so both see the same frames and the same machine load. The
 TSDF (off by default in the agent, ``agent.fuse_tsdf``) is the same code in both and is
 timed once per frame. ``step`` is the agent's default step (grids to select, no TSDF);
-``+tsdf`` adds the TSDF. The table gives medians over the frames, in milliseconds.
+``+tsdf`` adds the TSDF. The table gives medians over the frames, in milliseconds of
+wall-clock time, or with ``--cpu`` of this thread's CPU time (steadier on a shared machine:
+time spent waiting for a core is left out).
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ from tests.agents.mapping.reference import values as ref_values
 ROOM_M = 5.0
 QUESTIONS = ("q0", "q1")
 STAGES = ("grids", "island", "frontiers", "values", "select")
+clock = time.perf_counter  # main() switches it to time.thread_time for --cpu
 
 
 @dataclass(frozen=True)
@@ -85,18 +88,18 @@ class Stopwatch:
 
     def __init__(self) -> None:
         self.times: dict[str, list[float]] = {name: [] for name in (*STAGES, "step")}
-        self._t = self._t0 = time.perf_counter()
+        self._t = self._t0 = clock()
 
     def start(self) -> None:
-        self._t = self._t0 = time.perf_counter()
+        self._t = self._t0 = clock()
 
     def lap(self, name: str) -> None:
-        now = time.perf_counter()
+        now = clock()
         self.times[name].append((now - self._t) * 1e3)
         self._t = now
 
     def stop(self) -> None:
-        self.times["step"].append((time.perf_counter() - self._t0) * 1e3)
+        self.times["step"].append((clock() - self._t0) * 1e3)
 
 
 class Agent:
@@ -146,12 +149,12 @@ def run(
     tsdf, shared = TsdfVolume(), {"tsdf": list[float](), "render": list[float]()}
     for step, pose in enumerate(poses):
         c2w = camera_to_world(pose, 1.5, -30.0)
-        t0 = time.perf_counter()
+        t0 = clock()
         depth = scene.render_depth(k, c2w, width, height)
-        t1 = time.perf_counter()
+        t1 = clock()
         tsdf.integrate(depth, k, c2w)
         shared["render"].append((t1 - t0) * 1e3)
-        shared["tsdf"].append((time.perf_counter() - t1) * 1e3)
+        shared["tsdf"].append((clock() - t1) * 1e3)
         for agent in agents:
             agent.step(depth, k, c2w, pose, step)
     tsdf_ms = median(shared["tsdf"])
@@ -165,14 +168,21 @@ def run(
     return out, {"tsdf": tsdf_ms, "render": median(shared["render"]), "cells": float(spec.nx * spec.ny)}
 
 
+def _load() -> str:
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=40)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-reference", action="store_true", help="time the package's code only")
+    parser.add_argument("--cpu", action="store_true", help="CPU time of this thread instead of wall-clock")
     args = parser.parse_args()
+    global clock
+    clock = time.thread_time if args.cpu else time.perf_counter
     impls = [NEW] if args.no_reference else [REFERENCE, NEW]
-    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"{'CPU' if args.cpu else 'wall-clock'} ms; load average before: {_load()}")
     header = ["scene", "res", "code", "tsdf", *STAGES, "step", "+tsdf", "render", "#front", "cells"]
     print(" | ".join(f"{h:>9}" for h in header))
     for rooms in ((3, 2), (4, 3)):
@@ -185,7 +195,7 @@ def main() -> None:
                 cells += [f"{r[s]:.2f}" for s in (*STAGES, "step", "+tsdf")]
                 cells += [f"{shared['render']:.0f}", f"{r['#front']:.0f}", f"{shared['cells']:.0f}"]
                 print(" | ".join(f"{c:>9}" for c in cells))
-    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"load average after: {_load()}")
 
 
 if __name__ == "__main__":
