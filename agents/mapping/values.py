@@ -140,6 +140,7 @@ class _Final:
 
     mean: FloatArray
     smoothed: FloatArray
+    sigma_cells: float
     pending: list[Window] = field(default_factory=list)
 
 
@@ -188,11 +189,12 @@ class ValueMaps:
         if not ids:
             return self.spec.zeros_xy(np.float64)
         cached = self._finals.get(ids)
-        if cached is None:
+        if cached is None or cached.sigma_cells != self.sigma_cells:
             for qid in ids:
                 self.question(qid)
             mean = self._mean(ids, self._whole)
-            cached = _Final(mean, smooth(mean, self.sigma_cells))
+            cached = _Final(mean, smooth(mean, self.sigma_cells), self.sigma_cells)
+            self._finals.pop(ids, None)
             if len(self._finals) >= CACHED_FINALS:
                 del self._finals[next(iter(self._finals))]
             self._finals[ids] = cached

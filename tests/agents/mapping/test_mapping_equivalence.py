@@ -129,3 +129,5 @@ def test_incremental_value_maps_match_full_recomputation(sigma: float) -> None:
     final = new.final(("a",))
     final[:] = 7.0  # a caller's copy: the cache is not touched
     assert np.array_equal(new.final(("a",)), ref.final(("a",)))
+    new.sigma_cells = ref.sigma_cells = sigma + 1.0  # a changed smoothing is not served stale
+    assert np.array_equal(new.final(("a",)), ref.final(("a",)))
