@@ -116,12 +116,6 @@ def _along(view: MapView, frontiers: list[Frontier], p: SelectionParams) -> Alon
     return Along(view.spec, frontiers, max(p.unexplored_len_m, p.unoccupied_len_m, p.value_len_m))
 
 
-def sample_along(spec: GridSpec, grid: np.ndarray, frontiers: list[Frontier], length_m: float) -> FloatArray:
-    """Per frontier, the mean of ``grid`` at one-cell steps from its point along its normal
-    (the point itself excluded), over the samples inside the grid (0 when none is)."""
-    return Along(spec, frontiers, length_m).mean(grid, length_m)
-
-
 def exploration_terms(view: MapView, along: Along, p: SelectionParams) -> FloatArray:
     """log of exp(unexplored_rate / T) · exp(unoccupied_rate / T), per frontier."""
     unexplored = along.mean(view.unexplored, p.unexplored_len_m)
