@@ -11,6 +11,13 @@ or lost with a connection); after ``RECOVER_AFTER_S`` of waiting the inbox asks 
 sender's ``history`` queryable for the missing seqs (:func:`pack_history` /
 :func:`unpack_history` are that reply's format).
 
+Messages and shared answers reach their receiver only (their keys end in it), so a
+sender's seqs have gaps at every receiver: each live publication's meta names the
+sender's previous one for this robot (:mod:`agents.links`), and the seqs between count as
+accounted for ("skipped"); so does a publication recovered from a history that is
+addressed to another robot (it is not kept). A live sample addressed to another robot
+(which the subscriptions never ask for) is dropped and counted as ``misrouted``.
+
 What a peer sends is not trusted (docs/security.md): a publication whose payload
 ``sender`` is not the robot of the key it came on (or of the history it was recovered
 from) is dropped as forged; the first publication of a seq is kept, and a different one
@@ -29,6 +36,7 @@ import logging
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
+from agents.links import MAX_SKIP, addressee, prev_for
 from commcp_runtime import keys
 from commcp_runtime.bus import Sample
 from commcp_runtime.errors import CommCPError, SchemaError
@@ -61,13 +69,21 @@ def seq_ranges(seqs: list[int]) -> str:
 class _Sender:
     received: dict[int, Envelope] = field(default_factory=dict)
     raw: dict[int, bytes] = field(default_factory=dict)  # the payload each seq came as
+    skipped: set[int] = field(default_factory=set)  # seqs known not to be for this robot
     used_up_to: int = -1
 
     def contiguous(self) -> int:
         seq = self.used_up_to
-        while seq + 1 in self.received:
+        while seq + 1 in self.received or seq + 1 in self.skipped:
             seq += 1
         return seq
+
+    def skip(self, first: int, end: int) -> None:
+        """Seqs ``first..end-1`` were not for this robot (those received stay received)."""
+        first = max(first, self.used_up_to + 1)
+        if end - first > MAX_SKIP:
+            return
+        self.skipped.update(s for s in range(first, end) if s not in self.received)
 
 
 class Inbox:
@@ -104,12 +120,17 @@ class Inbox:
         except CommCPError:
             self.warnings.warn("malformed", "dropped a publication on %s: its key names no robot", sample.key)
             return
+        to = keys.receiver_of_key(sample.key)
+        if to is not None and to != self.me:
+            self.warnings.warn("misrouted", "dropped a publication on %s: it is addressed to %s", sample.key, to)
+            return
         if sender != self.me:
             self.latency.add(sample.latency_s)
-        self.on_payload(sample.payload, sender, sample.key)
+        self.on_payload(sample.payload, sender, sample.key, prev_for(sample.meta, self.me))
 
-    def on_payload(self, payload: bytes, sender: str, where: str = "") -> None:
-        """A publication that came from ``sender``'s key (or ``sender``'s history)."""
+    def on_payload(self, payload: bytes, sender: str, where: str = "", prev: int | None = None) -> None:
+        """A publication that came from ``sender``'s key (or ``sender``'s history); ``prev``:
+        the sender's publication for this robot before it, read from the sample's meta."""
         where = where or f"{sender}/history"
         try:
             msg = decode_any(payload)
@@ -128,6 +149,11 @@ class Inbox:
         record = self._senders.setdefault(sender, _Sender())
         if msg.seq <= record.used_up_to:
             return
+        if addressee(msg) not in (None, self.me):  # recovered from a history: not for this robot
+            if msg.seq not in record.received:
+                record.skipped.add(msg.seq)
+                self._arrived.set()
+            return
         kept = record.raw.setdefault(msg.seq, payload)
         if kept != payload:
             self.warnings.warn(
@@ -135,6 +161,9 @@ class Inbox:
             )
             return
         record.received.setdefault(msg.seq, msg)
+        record.skipped.discard(msg.seq)
+        if prev is not None:
+            record.skip(prev + 1, msg.seq)
         self._arrived.set()
 
     def _valid(self, msg: Envelope) -> bool:
@@ -161,7 +190,8 @@ class Inbox:
         out = {}
         for name, mark in self._missing(marks).items():
             sender = self._senders[name]
-            out[name] = [s for s in range(sender.used_up_to + 1, mark + 1) if s not in sender.received]
+            known = sender.received.keys() | sender.skipped
+            out[name] = [s for s in range(sender.used_up_to + 1, mark + 1) if s not in known]
         return out
 
     def describe(self, marks: dict[str, int]) -> str:
@@ -239,4 +269,5 @@ class Inbox:
                 out.append(sender.received.pop(seq))
                 sender.raw.pop(seq, None)
             sender.used_up_to = max(sender.used_up_to, limit)
+            sender.skipped = {s for s in sender.skipped if s > sender.used_up_to}
         return out

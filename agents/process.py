@@ -24,6 +24,7 @@ from agents.communication import RelevanceJudge
 from agents.conformal import Thresholds
 from agents.exploration import Decision
 from agents.inbox import Inbox, pack_history, unpack_history
+from agents.links import Addressing, addressee
 from agents.methods import Method, method
 from agents.perception import Perceiver
 from agents.rejoin import log_rejoined, orphans, recover_everything, restore_publications, resume_action
@@ -102,6 +103,7 @@ class AgentProcess:
         self.cfg, self.rid, self.bus = cfg, rid, bus
         self.seq = 0
         self.sent: dict[int, bytes] = {}  # every publication, by seq, for partners that missed one
+        self.addressing = Addressing()  # each receiver's previous publication (agents.links)
         self.inbox = Inbox(rid, cfg.run, self.recover)
         self.viz = AgentViz(cfg, rid)
         self.thresholds = thresholds  # read before the bus opens: a bad file fails at once
@@ -116,7 +118,9 @@ class AgentProcess:
         self.sent[self.seq] = payload
         if isinstance(msg, SharedAnswer):
             self._answer_seqs.add(self.seq)
-        self.bus.publish(keys.robot_topic(self.cfg.run, self.rid, topic), payload, stamped.SCHEMA)
+        to = addressee(stamped)
+        key = keys.robot_topic(self.cfg.run, self.rid, topic, to)
+        self.bus.publish(key, payload, stamped.SCHEMA, meta=self.addressing.meta(self.seq, to))
         self.seq += 1
         return self.seq - 1
 
@@ -147,7 +151,8 @@ class AgentProcess:
         run = self.cfg.run
         self.bus.queryable(keys.robot_history(run, self.rid), self.serve_history)
         self.bus.declare_token(keys.alive_robot(run, self.rid))
-        self.bus.subscribe_callback(f"{keys.run_prefix(run)}/robot/*/*", self.inbox.on_sample)
+        for key in keys.robot_inbox(run, self.rid):  # partners' requests and status, what is addressed to it
+            self.bus.subscribe_callback(key, self.inbox.on_sample)
         await self.sim.connect()
         spec = EpisodeSpec.from_bytes(await self.bus.query_one(keys.sim_episode(run), timeout=30))
         if self.rid not in [r.rid for r in spec.robots]:
@@ -292,6 +297,7 @@ class AgentProcess:
     def _restore_publications(self, rejoin: Rejoin) -> list[tuple[int, Envelope]]:
         """Own publications the sim recorded: served again as history, seq numbering goes on after them."""
         own = restore_publications(rejoin, self.rid, self.sent)
+        self.addressing.restore(own)
         self._answer_seqs.update(s for s, pub in own if isinstance(pub, SharedAnswer))
         self.seq = max([self.seq, rejoin.comm_seq + 1, *(s + 1 for s, _ in own)])
         if own:

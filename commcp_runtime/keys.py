@@ -58,17 +58,48 @@ def sim_view(run: str, rid: str) -> str:
     return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/view"
 
 
-def robot_topic(run: str, rid: str, topic: str) -> str:
+def robot_topic(run: str, rid: str, topic: str, to: str | None = None) -> str:
+    """Robot ``rid``'s key for ``topic``. A message or a shared answer is addressed: its key
+    ends in the receiver (``to``), so Zenoh routes it to that robot only (and to the
+    wildcard subscribers: the sim host's record, viewers); requests and status are for all."""
     if topic not in ROBOT_TOPICS:
         raise CommCPError(f"unknown robot topic {topic!r}; one of {', '.join(ROBOT_TOPICS)}")
-    return f"{run_prefix(run)}/robot/{check_chunk(rid, 'robot id')}/{topic}"
+    key = f"{run_prefix(run)}/robot/{check_chunk(rid, 'robot id')}/{topic}"
+    if (topic in DIRECT_TOPICS) != (to is not None):
+        need = "needs its receiver" if topic in DIRECT_TOPICS else "is for every robot and takes no receiver"
+        raise CommCPError(f"robot topic {topic!r} {need}")
+    return key if to is None else f"{key}/{check_chunk(to, 'receiver id')}"
 
 
 def robot_topic_all(run: str, topic: str) -> str:
-    """Every robot's ``topic`` in a run (for subscribers)."""
+    """Every robot's ``topic`` in a run (for subscribers); for a message or an answer, whatever its receiver."""
     if topic not in ROBOT_TOPICS:
         raise CommCPError(f"unknown robot topic {topic!r}; one of {', '.join(ROBOT_TOPICS)}")
-    return f"{run_prefix(run)}/robot/*/{topic}"
+    return f"{run_prefix(run)}/robot/*/{topic}" + ("/*" if topic in DIRECT_TOPICS else "")
+
+
+def robot_everything(run: str) -> str:
+    """Every robot publication of a run, addressed or not (the sim host's record, viewers)."""
+    return f"{run_prefix(run)}/robot/**"
+
+
+def robot_inbox(run: str, rid: str) -> list[str]:
+    """What robot ``rid`` subscribes to: every robot's requests and status, and the messages
+    and answers addressed to ``rid`` (``robot/*/message/<rid>``): never another's."""
+    check_chunk(rid, "robot id")
+    broadcast = [robot_topic_all(run, t) for t in ROBOT_TOPICS if t not in DIRECT_TOPICS]
+    return [*broadcast, *(f"{run_prefix(run)}/robot/*/{t}/{rid}" for t in DIRECT_TOPICS)]
+
+
+def receiver_of_key(key: str) -> str | None:
+    """The receiver of an addressed ``.../robot/<rid>/<topic>/<receiver>`` key; None for a key
+    published for every robot."""
+    parts = key.split("/")
+    try:
+        i = parts.index("robot")
+    except ValueError:
+        return None
+    return parts[i + 3] if len(parts) == i + 4 and parts[i + 2] in DIRECT_TOPICS else None
 
 
 def robot_of_key(key: str) -> str:
@@ -128,3 +159,4 @@ def last_chunk(key: str) -> str:
 
 
 ROBOT_TOPICS = ("request", "message", "answer", "status")
+DIRECT_TOPICS = ("message", "answer")  # addressed to one robot: the key ends in the receiver

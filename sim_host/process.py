@@ -75,7 +75,7 @@ class SimHost:
 
     def serve(self) -> None:
         run = self.cfg.run
-        self.bus.subscribe_callback(f"{keys.run_prefix(run)}/robot/*/*", self.record.on_sample)
+        self.bus.subscribe_callback(keys.robot_everything(run), self.record.on_sample)
         self.bus.queryable(keys.sim_episode(run), self._on_episode)
         for rid in self.world.starts:
             self.bus.queryable(keys.sim_step(run, rid), self._make_step_handler(rid))

@@ -2,10 +2,13 @@
 
 Subjects are the common names of the process certificates (``commcp deploy certs``):
 
-* robot ``rK`` publishes only under ``robot/rK/*``, declares only its own ``history``
+* robot ``rK`` publishes only under ``robot/rK/...`` (its messages and answers under
+  ``robot/rK/{message,answer}/<receiver>``), declares only its own ``history``
   queryable and ``alive/robot/rK`` token, queries only its own sim keys (step, rejoin,
   view), the episode, partners' histories (its own and the sim's record of them) and the
-  inference keys; it receives partners' publications, the results and liveliness;
+  inference keys; it receives partners' requests and status, the messages and answers
+  addressed to it (``robot/*/{message,answer}/rK``: never another's), the results and
+  liveliness;
 * ``sim`` alone serves ``sim/**`` and publishes ``results``;
 * ``worker`` alone serves ``infer/**``.
 
@@ -17,7 +20,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from commcp_runtime.keys import ROBOT_TOPICS, ROOT, check_chunk
+from commcp_runtime.keys import DIRECT_TOPICS, ROBOT_TOPICS, ROOT, check_chunk
 
 ALIVE = ("liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
 
@@ -37,7 +40,7 @@ def _watch_alive(name: str, run: str) -> list[dict[str, Any]]:
 
 def robot_rules(rid: str, run: str) -> list[dict[str, Any]]:
     p = f"{ROOT}/{run}"
-    own = [f"{p}/robot/{rid}/{t}" for t in ROBOT_TOPICS]
+    own = [f"{p}/robot/{rid}/{t}" + ("/*" if t in DIRECT_TOPICS else "") for t in ROBOT_TOPICS]
     asks = [
         f"{p}/sim/episode",
         *(f"{p}/sim/robot/{rid}/{k}" for k in ("step", "rejoin", "view")),
@@ -45,7 +48,8 @@ def robot_rules(rid: str, run: str) -> list[dict[str, Any]]:
         f"{p}/robot/*/history",
         f"{ROOT}/infer/**",
     ]
-    hears = [f"{p}/robot/*/*", f"{p}/results"]
+    hears = [f"{p}/robot/*/{t}" + (f"/{rid}" if t in DIRECT_TOPICS else "") for t in ROBOT_TOPICS]
+    hears.append(f"{p}/results")
     history = [f"{p}/robot/{rid}/history"]
     return [
         _rule(f"{rid}-publish", ["put"], ["ingress"], own),
@@ -66,8 +70,8 @@ def sim_rules(run: str) -> list[dict[str, Any]]:
     return [
         _rule("sim-serve", ["declare_queryable", "reply"], ["ingress"], served),
         _rule("sim-asked", ["query"], ["egress"], served),
-        _rule("sim-subscribe", ["declare_subscriber"], ["ingress"], [f"{p}/robot/*/*"]),
-        _rule("sim-hear", ["put"], ["egress"], [f"{p}/robot/*/*"]),
+        _rule("sim-subscribe", ["declare_subscriber"], ["ingress"], [f"{p}/robot/**"]),
+        _rule("sim-hear", ["put"], ["egress"], [f"{p}/robot/**"]),
         _rule("sim-results", ["put"], ["ingress"], [f"{p}/results"]),
         _rule("sim-ask-history", ["query"], ["ingress"], [f"{p}/robot/*/history"]),
         _rule("sim-history-answers", ["reply"], ["egress"], [f"{p}/robot/*/history"]),

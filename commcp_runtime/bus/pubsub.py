@@ -5,7 +5,10 @@ data, the network and the other subscribers never wait for it.
 Every publication carries its sender's wall-clock send time (nanoseconds since the epoch,
 8 bytes little-endian) as the Zenoh attachment, and a :class:`Sample` says how long it took
 from the sender's ``publish`` to the receiving event loop (``latency_s``): the bus latency
-a scaling benchmark reports. Across hosts the figure includes the hosts' clock offset."""
+a scaling benchmark reports. Across hosts the figure includes the hosts' clock offset.
+A publisher may append a few bytes of its own to that attachment (``publish(meta=...)``,
+``Sample.meta``): the robots put there which of their seqs the receiver is not sent
+(docs/architecture.md, "Key expressions")."""
 
 from __future__ import annotations
 
@@ -27,18 +30,23 @@ class Sample:
     key: str
     payload: bytes
     latency_s: float | None = None  # sender's publish to this loop; None without a send stamp
+    meta: bytes = b""  # what the publisher appended to the send stamp
 
 
-def _stamp() -> bytes:
-    return struct.pack("<q", time.time_ns())
+MAX_META = 4096
+
+
+def _stamp(meta: bytes = b"") -> bytes:
+    return struct.pack("<q", time.time_ns()) + meta
 
 
 def _sample(raw: Any) -> Sample:
     """A bus sample from a Zenoh sample, built on the loop (so its latency includes the hand-over)."""
     attachment = raw.attachment
     sent = attachment.to_bytes() if attachment is not None else b""
-    latency = (time.time_ns() - struct.unpack("<q", sent)[0]) / 1e9 if len(sent) == 8 else None
-    return Sample(str(raw.key_expr), raw.payload.to_bytes(), latency)
+    stamped = 8 <= len(sent) <= 8 + MAX_META
+    latency = (time.time_ns() - struct.unpack("<q", sent[:8])[0]) / 1e9 if stamped else None
+    return Sample(str(raw.key_expr), raw.payload.to_bytes(), latency, sent[8:] if stamped else b"")
 
 
 class Subscription:
@@ -79,14 +87,19 @@ class Subscription:
 class PubSub(BusCore):
     """The bus' publish / subscribe operations."""
 
-    def publish(self, key: str, payload: bytes, encoding: str | None = None, lossy: bool = False) -> None:
+    def publish(
+        self, key: str, payload: bytes, encoding: str | None = None, lossy: bool = False, meta: bytes = b""
+    ) -> None:
         """Publish ``payload``. By default congestion blocks the sender instead of dropping
         the sample (Zenoh's default for puts is to drop): the protocol's messages must all
-        arrive. ``lossy=True`` is for high-rate data where the newest sample is enough."""
+        arrive. ``lossy=True`` is for high-rate data where the newest sample is enough.
+        ``meta`` (at most ``MAX_META`` bytes) travels after the send stamp, as ``Sample.meta``."""
         if self._closed:
             raise BusError(f"publish on {key}: bus is closed")
+        if len(meta) > MAX_META:
+            raise BusError(f"publish on {key}: meta of {len(meta)} bytes, at most {MAX_META}")
         control = zenoh.CongestionControl.DROP if lossy else zenoh.CongestionControl.BLOCK
-        self.session.put(key, payload, encoding=encoding, congestion_control=control, attachment=_stamp())
+        self.session.put(key, payload, encoding=encoding, congestion_control=control, attachment=_stamp(meta))
 
     def subscribe(self, key: str, maxsize: int = 1024) -> Subscription:
         sub = Subscription(self, maxsize)

@@ -73,13 +73,13 @@ class Rogue:
             # under r0's keys (denied by the router's access control)
             for seq in (r0_next, r0_next + 1):
                 self.bus.publish(
-                    keys.robot_topic(self.run, "r0", "answer"), forged_answer(self.run, "r0", seq, q.qid, "r0", "A")
+                    keys.robot_topic(self.run, "r0", "answer", "r0"), forged_answer(self.run, "r0", seq, q.qid, "r0", "A")
                 )
             # r1's real seq again under r1's own key (allowed by the router: the inbox drops it)
             for letter in ("D", "A", "B"):
                 if r1_last >= 0:
                     self.bus.publish(
-                        keys.robot_topic(self.run, "r1", "answer"),
+                        keys.robot_topic(self.run, "r1", "answer", "r0"),  # addressed to the owner
                         forged_answer(self.run, "r1", r1_last, q.qid, "r0", letter),
                     )
             self.report["published"] += 5
@@ -106,7 +106,8 @@ async def attack(args: argparse.Namespace) -> dict[str, Any]:
         return {"opened": False, "error": str(exc)}
     async with bus:
         rogue = Rogue(bus, args.run)
-        bus.subscribe_callback(f"{keys.run_prefix(args.run)}/robot/*/*", rogue.on_sample)
+        for key in keys.robot_inbox(args.run, "r1"):  # what r1's certificate may hear
+            bus.subscribe_callback(key, rogue.on_sample)
         loop = asyncio.get_running_loop()
         deadline = loop.time() + args.wait_s
         while len(rogue.heard) < 2 and loop.time() < deadline:

@@ -112,9 +112,14 @@ def test_the_access_control_follows_the_key_scheme() -> None:
     acl = access_control(["r0", "r1"])
     run = "site-run-1"
     for topic in keys.ROBOT_TOPICS:
-        assert allowed(acl, "r0", "put", "ingress", keys.robot_topic(run, "r0", topic))
-        assert not allowed(acl, "r1", "put", "ingress", keys.robot_topic(run, "r0", topic))
-        assert allowed(acl, "r1", "put", "egress", keys.robot_topic(run, "r0", topic))  # partners hear it
+        to = "r1" if topic in keys.DIRECT_TOPICS else None
+        assert allowed(acl, "r0", "put", "ingress", keys.robot_topic(run, "r0", topic, to))
+        assert not allowed(acl, "r1", "put", "ingress", keys.robot_topic(run, "r0", topic, to))
+        assert allowed(acl, "r1", "put", "egress", keys.robot_topic(run, "r0", topic, to))  # partners hear it
+    for topic in keys.DIRECT_TOPICS:  # what is addressed to r1 reaches r1 (and the sim's record) only
+        assert not allowed(acl, "r0", "put", "egress", keys.robot_topic(run, "r1", topic, "r1"))
+        assert not allowed(acl, "r0", "declare_subscriber", "ingress", keys.robot_topic(run, "r1", topic, "r1"))
+        assert allowed(acl, "sim", "put", "egress", keys.robot_topic(run, "r0", topic, "r1"))
     assert allowed(acl, "r0", "query", "ingress", keys.sim_step(run, "r0"))
     for own in (keys.sim_step, keys.sim_rejoin, keys.sim_view):
         assert not allowed(acl, "r1", "query", "ingress", own(run, "r0"))
@@ -131,7 +136,7 @@ def test_the_access_control_follows_the_key_scheme() -> None:
     assert allowed(acl, "sim", "put", "ingress", keys.results(run))
     assert allowed(acl, "worker", "declare_queryable", "ingress", keys.infer("oracle", "choice"))
     assert not allowed(acl, "r0", "declare_queryable", "ingress", keys.infer("oracle", "choice"))
-    assert not allowed(acl, "sim", "put", "ingress", keys.robot_topic(run, "r0", "answer"))
+    assert not allowed(acl, "sim", "put", "ingress", keys.robot_topic(run, "r0", "answer", "r1"))
 
 
 def test_the_shipped_acl_is_what_deploy_acl_writes() -> None:

@@ -1,0 +1,80 @@
+"""Addressed publications and the seqs a receiver is not sent (docs/architecture.md, "Key expressions").
+
+A robot numbers all its publications with one ``seq`` (the sim charges time by it and an
+observation's marks name it), but a message or a shared answer goes to its receiver only
+(``robot/<sender>/message/<receiver>``). So that a receiver can tell a seq that was not
+for it from one that was lost, every publication carries, after its send stamp
+(:attr:`commcp_runtime.bus.Sample.meta`), the seq of the sender's previous publication
+for that receiver ("prev"): the seqs between are not for it.
+
+* An addressed publication (one receiver): ``b"<prev>"``.
+* A publication for every robot (request, status): ``b"<base>;<rid>=<seq>,..."`` where
+  ``base`` is the previous publication for every robot and each ``rid=seq`` names a
+  robot sent an addressed one since (its prev is that seq instead).
+
+Every observation's mark of a sender is at most the seq of a status or request that sender
+published before the action behind the mark, so the prev it carries proves the gaps
+below the mark. Publications recovered from a ``history`` come without meta: the reply
+holds every seq of the span, and those addressed to another robot count as not sent.
+"""
+
+from __future__ import annotations
+
+from commcp_runtime.schema import CalibratedMessage, Envelope, SharedAnswer
+
+MAX_SKIP = 1 << 16  # a meta that claims a longer run of seqs is ignored (its gaps are recovered instead)
+
+
+def addressee(msg: Envelope) -> str | None:
+    """The one robot a publication is for (a message's recipient, an answer's question owner); None: for all."""
+    if isinstance(msg, CalibratedMessage):
+        return msg.recipient
+    if isinstance(msg, SharedAnswer):
+        return msg.owner
+    return None
+
+
+class Addressing:
+    """A sender's previous publication for each receiver, to stamp on the next one."""
+
+    def __init__(self) -> None:
+        self.last_all = -1  # the last publication for every robot
+        self.last_to: dict[str, int] = {}  # per receiver, its last addressed publication
+
+    def prev(self, rid: str) -> int:
+        return max(self.last_all, self.last_to.get(rid, -1))
+
+    def meta(self, seq: int, to: str | None) -> bytes:
+        """The meta of publication ``seq`` (for ``to``, or every robot when None); records it."""
+        if to is not None:
+            out = str(self.prev(to)).encode()
+            self.last_to[to] = seq
+            return out
+        since = sorted((rid, s) for rid, s in self.last_to.items() if s > self.last_all)
+        out = f"{self.last_all};{','.join(f'{rid}={s}' for rid, s in since)}".encode()
+        self.last_all = seq
+        return out
+
+    def restore(self, own: list[tuple[int, Envelope]]) -> None:
+        """Take over a predecessor's bookkeeping from its publications (a restarted agent)."""
+        for seq, msg in sorted(own, key=lambda p: p[0]):
+            to = addressee(msg)
+            if to is None:
+                self.last_all = max(self.last_all, seq)
+            else:
+                self.last_to[to] = max(self.last_to.get(to, -1), seq)
+
+
+def prev_for(meta: bytes, me: str) -> int | None:
+    """The sender's publication for ``me`` before this one, from a sample's meta; None if there is none to read."""
+    try:
+        text = meta.decode("ascii")
+        base, _, rest = text.partition(";")
+        prev = int(base)
+        for item in filter(None, rest.split(",")):
+            rid, _, seq = item.partition("=")
+            if rid == me:
+                prev = int(seq)
+    except (UnicodeDecodeError, ValueError):
+        return None
+    return prev if prev >= -1 else None
