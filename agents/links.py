@@ -25,7 +25,7 @@ from commcp_runtime.schema import CalibratedMessage, Envelope, SharedAnswer
 MAX_SKIP = 1 << 16  # a meta that claims a longer run of seqs is ignored (its gaps are recovered instead)
 
 
-def addressee(msg: Envelope) -> str | None:
+def addressee(msg: object) -> str | None:
     """The one robot a publication is for (a message's recipient, an answer's question owner); None: for all."""
     if isinstance(msg, CalibratedMessage):
         return msg.recipient

@@ -147,12 +147,16 @@ class AgentProcess:
         record = unpack_history(await self.bus.query_one(keys.sim_history(self.cfg.run, sender), span, timeout=5.0))
         return [*payloads, *record]
 
+    def listen(self) -> None:
+        """Serve its history; hear partners' requests and status and what is addressed to it."""
+        self.bus.queryable(keys.robot_history(self.cfg.run, self.rid), self.serve_history)
+        for key in keys.robot_inbox(self.cfg.run, self.rid):
+            self.bus.subscribe_callback(key, self.inbox.on_sample)
+
     async def setup(self) -> tuple[EpisodeSpec, Rejoin, AgentBrain]:
         run = self.cfg.run
-        self.bus.queryable(keys.robot_history(run, self.rid), self.serve_history)
+        self.listen()
         self.bus.declare_token(keys.alive_robot(run, self.rid))
-        for key in keys.robot_inbox(run, self.rid):  # partners' requests and status, what is addressed to it
-            self.bus.subscribe_callback(key, self.inbox.on_sample)
         await self.sim.connect()
         spec = EpisodeSpec.from_bytes(await self.bus.query_one(keys.sim_episode(run), timeout=30))
         if self.rid not in [r.rid for r in spec.robots]:

@@ -73,7 +73,8 @@ class Rogue:
             # under r0's keys (denied by the router's access control)
             for seq in (r0_next, r0_next + 1):
                 self.bus.publish(
-                    keys.robot_topic(self.run, "r0", "answer", "r0"), forged_answer(self.run, "r0", seq, q.qid, "r0", "A")
+                    keys.robot_topic(self.run, "r0", "answer", "r0"),
+                    forged_answer(self.run, "r0", seq, q.qid, "r0", "A"),
                 )
             # r1's real seq again under r1's own key (allowed by the router: the inbox drops it)
             for letter in ("D", "A", "B"):
