@@ -97,7 +97,7 @@ class Inbox:
 
     @property
     def counts(self) -> dict[str, int]:
-        """Dropped publications by kind: malformed, forged, conflict, invalid-answer."""
+        """Dropped publications by kind: malformed, forged, conflict, invalid-answer, misrouted."""
         return self.warnings.counts
 
     @property

@@ -1,6 +1,6 @@
 """Message fan-out: deliveries and bytes per robot, robots hearing every message vs addressed keys.
 
-Usage: python bench/bench_fanout.py [--robots 2 4 8 16] [--messages M]
+Usage: PYTHONPATH=. python bench/bench_fanout.py [--robots 2 4 8 16] [--messages M]
 
 N robots, each its own Zenoh session connected to one hub (a Unix socket, as ``commcp
 up`` runs them), each sends M calibrated messages to one partner (the next robot). Two
@@ -25,17 +25,13 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import sys
 from dataclasses import dataclass, field
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from agents.links import Addressing  # noqa: E402
-from commcp_apps.launcher import local_hub, socket_dir  # noqa: E402
-from commcp_runtime import keys  # noqa: E402
-from commcp_runtime.bus import Bus, BusConfig, Sample  # noqa: E402
-from commcp_runtime.schema import CalibratedMessage, SeenObject  # noqa: E402
+from agents.links import Addressing
+from commcp_apps.launcher import local_hub, socket_dir
+from commcp_runtime import keys
+from commcp_runtime.bus import Bus, BusConfig, Sample
+from commcp_runtime.schema import CalibratedMessage, SeenObject
 
 RUN = "fanout"
 
