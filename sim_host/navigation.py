@@ -5,20 +5,31 @@ radius and everything outside the rooms; door gaps stay open. Shortest paths are
 Dijkstra on the 8-connected free cells (no corner cutting), then shortened by dropping
 waypoints while the straight segment stays on free cells, so movement time reflects a
 sensible path rather than grid zig-zags.
+
+A move's cost is bounded by the move, not the grid, with results bit-identical to a
+search of the whole grid: which cells a start reaches is static (the graph's connected
+components, labelled once), so the cell a path heads for is known before searching; the
+search from the start stops at that cell's distance (scipy's ``limit``, grown until the
+cell is settled); and the path is shortened lazily, only as far as the move walks.
+scipy's Dijkstra (1.17) settles cells in the total order (distance, then the larger
+index first), so a limited search settles the same cells in the same order with the same
+predecessors as a full one; ``tests/sim_host/test_navigation_exact.py`` checks this
+against the full search on thousands of random moves.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from commcp_runtime.geometry import Pose2D, wrap_angle
 from commcp_runtime.grid import GridSpec
@@ -67,6 +78,7 @@ class NavGrid:
             raise ValueError(f"free must be a bool {spec.rows} x {spec.cols} grid, got {free.dtype} {free.shape}")
         self.spec, self.free, self.robot_radius = spec, free, robot_radius
         self._graph = self._build_graph()
+        self._components: dict[int, NDArray[np.intp]] = {}
 
     @classmethod
     def from_scene(cls, scene: Scene, cell: float = 0.1, robot_radius: float = 0.2) -> NavGrid:
@@ -100,6 +112,26 @@ class NavGrid:
         n = rows * cols
         return csr_matrix((np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))), shape=(n, n))
 
+    @cached_property
+    def _labels(self) -> NDArray[np.int32]:
+        """Connected component of every cell (flat index): a search from a cell reaches
+        exactly the cells that share its label (a blocked cell is alone in its own)."""
+        _, labels = connected_components(self._graph, directed=False)
+        return np.asarray(labels, dtype=np.int32)
+
+    @cached_property
+    def _centres(self) -> tuple[list[float], list[float]]:
+        """Cell-centre x per column and y per row, as Python floats (``centre_rc``'s values)."""
+        xs, ys = self.spec.centres()
+        return xs.tolist(), ys.tolist()
+
+    def _component_cells(self, label: int) -> NDArray[np.intp]:
+        """The cells of one component, row-major (as ``np.argwhere`` of its mask), cached."""
+        cells = self._components.get(label)
+        if cells is None:
+            cells = self._components[label] = np.argwhere(self._labels.reshape(self.free.shape) == label)
+        return cells
+
     def is_free(self, x: float, y: float) -> bool:
         """Whether the cell containing the point is navigable (outside the grid: no)."""
         if not self.spec.contains(x, y):
@@ -108,7 +140,10 @@ class NavGrid:
 
     def _nearest_cell(self, x: float, y: float, mask: NDArray[np.bool_]) -> tuple[int, int]:
         """The cell of ``mask`` whose centre is nearest to the point."""
-        cells = np.argwhere(mask)
+        return self._nearest_of(x, y, np.argwhere(mask))
+
+    def _nearest_of(self, x: float, y: float, cells: NDArray[np.intp]) -> tuple[int, int]:
+        """The cell of ``cells`` (row-major) whose centre is nearest (the first on ties)."""
         if len(cells) == 0:
             raise ValueError("no free cell in the scene")
         xs, ys = self.spec.centres()
@@ -127,61 +162,88 @@ class NavGrid:
         when it was not, the path ends at the reachable cell nearest to the goal. None
         when the start has no free cell at all.
         """
+        planned = self._grid_path(start, goal)
+        if planned is None:
+            return None
+        points, exact = planned
+        return list(self._pulled(points)), exact
+
+    def _grid_path(self, start: XY, goal: XY) -> tuple[list[XY], bool] | None:
+        """The path's points before shortening: the start, the grid path's cell centres,
+        the end (the goal, or the reachable cell nearest to it); and whether it is the goal."""
         if not self.free.any():
             return None
-        srow, scol = self._start_cell(*start)
         cols = self.spec.cols
-        dist, pred = dijkstra(self._graph, indices=srow * cols + scol, return_predecessors=True)
-        reachable = np.isfinite(dist).reshape(self.free.shape)
+        srow, scol = self._start_cell(*start)
+        source = srow * cols + scol
+        label = int(self._labels[source])
         grow, gcol = self.spec.index_rc(*goal)
-        exact = self.is_free(*goal) and bool(reachable[grow, gcol])
+        exact = self.is_free(*goal) and int(self._labels[grow * cols + gcol]) == label
         if not exact:
-            grow, gcol = self._nearest_cell(*goal, reachable)
-        chain = [grow * cols + gcol]
-        while chain[-1] != srow * cols + scol:
+            grow, gcol = self._nearest_of(*goal, self._component_cells(label))
+        target = grow * cols + gcol
+        pred = self._predecessors(source, target, math.dist((srow, scol), (grow, gcol)) * self.spec.cell)
+        chain = [target]
+        while chain[-1] != source:
             chain.append(int(pred[chain[-1]]))
-        cells = [self.spec.centre_rc(i // cols, i % cols) for i in reversed(chain)]
+        xs, ys = self._centres
+        cells = [(xs[i % cols], ys[i // cols]) for i in reversed(chain)]
         end = (float(goal[0]), float(goal[1])) if exact else cells[-1]
         # A start off the free cells (e.g. nudged into the inflation) first steps onto
         # the nearest free cell's centre; otherwise the start lies in the first cell.
         mids = cells[1:-1] if self.is_free(*start) else cells[:-1]
-        points = [(float(start[0]), float(start[1])), *mids, end]
-        return self._shorten(points), exact
+        return [(float(start[0]), float(start[1])), *mids, end], exact
+
+    def _predecessors(self, source: int, target: int, straight_m: float) -> NDArray[np.int32]:
+        """Dijkstra's predecessors from ``source``, searched only as far as ``target``
+        (same component): the limit starts at 1.5 x the straight line plus 0.5 m and
+        doubles until the target is settled (the whole grid past any path's length)."""
+        limit, longest = 1.5 * straight_m + 0.5, math.sqrt(2.0) * self.spec.cell * self.free.size
+        while True:
+            dist, pred = dijkstra(self._graph, indices=source, return_predecessors=True, limit=limit)
+            if math.isfinite(dist[target]):
+                return np.asarray(pred)
+            if math.isinf(limit):
+                raise RuntimeError("the target is not connected to the start")  # labels say it is
+            limit = 2.0 * limit if limit < longest else math.inf
 
     def segment_free(self, a: XY, b: XY) -> bool:
         """Whether every cell the straight segment passes through is free."""
-        steps = max(1, math.ceil(math.dist(a, b) / (self.spec.cell / 4.0)))
+        spec = self.spec
+        steps = max(1, math.ceil(math.dist(a, b) / (spec.cell / 4.0)))
         ts = _unit_steps(steps + 1)
-        samples = np.stack([a[0] + ts * (b[0] - a[0]), a[1] + ts * (b[1] - a[1])], axis=1)
-        cells = self.spec.cells_rc(samples)
-        if not self.spec.in_bounds_rc(cells).all():
+        # The samples' cells as GridSpec.cells_rc computes them, one axis at a time.
+        ix = np.floor(((a[0] + ts * (b[0] - a[0])) - spec.x0) / spec.cell).astype(np.int64)
+        iy = np.floor(((a[1] + ts * (b[1] - a[1])) - spec.y0) / spec.cell).astype(np.int64)
+        if not ((ix >= 0) & (ix < spec.nx) & (iy >= 0) & (iy < spec.ny)).all():
             return False
-        return bool(self.free[cells[:, 0], cells[:, 1]].all())
+        return bool(self.free[iy, ix].all())
 
-    def _shorten(self, points: list[XY]) -> list[XY]:
+    def _pulled(self, points: list[XY]) -> Iterator[XY]:
         """Greedy string pulling: from each kept waypoint, skip ahead while in sight.
 
-        Scanning forward (not back from the goal) keeps this linear in the path length.
+        Scanning forward (not back from the goal) keeps this linear in the path length,
+        and yields each waypoint as soon as it is known: a move stops asking once it has
+        walked its step.
         """
-        if len(points) <= 2:
-            return points
-        out, i = [points[0]], 0
+        yield points[0]
+        i = 0
         while i < len(points) - 1:
             j = i + 1
             while j + 1 < len(points) and self.segment_free(points[i], points[j + 1]):
                 j += 1
-            out.append(points[j])
+            yield points[j]
             i = j
-        return out
 
     def move(self, start: Pose2D, goal_xy: XY, goal_yaw: float, max_step_m: float) -> MoveResult:
         """Follow the shortest free path towards the goal for at most ``max_step_m``."""
-        found = self.shortest_path(start.position(), goal_xy)
-        if found is None:
+        planned = self._grid_path(start.position(), goal_xy)
+        if planned is None:
             return MoveResult(start, (start.position(),), 0.0, False, True, start.position())
-        path, exact = found
-        walked, length = _truncate(path, max_step_m)
-        reached = walked[-1] == path[-1]
+        points, exact = planned
+        walked, length = _truncate(self._pulled(points), max_step_m)
+        end = points[-1]  # the shortened path's last point too
+        reached = walked[-1] == end
         if reached:
             yaw = goal_yaw
         elif len(walked) >= 2 and walked[-1] != walked[-2]:
@@ -190,7 +252,7 @@ class NavGrid:
         else:
             yaw = start.yaw
         pose = Pose2D(walked[-1][0], walked[-1][1], wrap_angle(yaw))
-        return MoveResult(pose, tuple(walked), length, reached, not exact, path[-1])
+        return MoveResult(pose, tuple(walked), length, reached, not exact, end)
 
     def sample_free_poses(self, rng: np.random.Generator, count: int, min_separation_m: float = 1.0) -> list[Pose2D]:
         """``count`` poses on free cells of the largest connected free region.
@@ -232,8 +294,8 @@ class NavGrid:
     def reachable_from(self, x: float, y: float) -> NDArray[np.bool_]:
         """Free cells connected to the point's cell (8-connected, as paths move)."""
         srow, scol = self._start_cell(x, y)
-        dist = dijkstra(self._graph, indices=srow * self.spec.cols + scol)
-        return np.asarray(np.isfinite(dist).reshape(self.free.shape))
+        label = self._labels[srow * self.spec.cols + scol]
+        return np.asarray((self._labels == label).reshape(self.free.shape))
 
 
 Slices = tuple[slice, slice]
@@ -249,10 +311,13 @@ def path_length(path: list[XY] | tuple[XY, ...]) -> float:
     return float(sum(math.dist(a, b) for a, b in itertools.pairwise(path)))
 
 
-def _truncate(path: list[XY], max_len: float) -> tuple[list[XY], float]:
-    """The path's prefix of at most ``max_len`` metres (cut inside a segment if need be)."""
-    out, total = [path[0]], 0.0
-    for a, b in itertools.pairwise(path):
+def _truncate(path: Iterable[XY], max_len: float) -> tuple[list[XY], float]:
+    """The path's prefix of at most ``max_len`` metres (cut inside a segment if need be);
+    reads ``path`` only as far as the cut."""
+    points = iter(path)
+    out, total = [next(points)], 0.0
+    for b in points:
+        a = out[-1]
         seg = math.dist(a, b)
         if total + seg <= max_len + 1e-9:
             out.append(b)
