@@ -39,7 +39,9 @@ def _islands() -> NavGrid:
 def _mesh_nav(tmp_path: Path) -> NavGrid:
     scene_dir = hs.write_scene_dir(tmp_path / "hm3d")
     cfg = load_config(None, ["scene.source=mesh", f"scene.path={scene_dir}", "robots.count=2"])
-    return load_world(cfg).model.nav
+    nav = load_world(cfg).model.nav
+    assert isinstance(nav, NavGrid)
+    return nav
 
 
 @pytest.fixture(scope="module")
