@@ -55,20 +55,44 @@ class Frame:
 
 
 @lru_cache(maxsize=8)
-def _camera_rays(width: int, height: int, hfov_deg: float) -> NDArray[np.float32]:
-    """Camera-frame ray directions with z = 1, 3 x (pixels, row-major).
+def _camera_rays(width: int, height: int, hfov_deg: float) -> NDArray[np.float64]:
+    """Camera-frame ray directions with z = 1, as the x and y rows, 2 x (pixels,
+    row-major), set up once per camera.
 
-    Kept as 3 x N so that rotating them is one BLAS matrix product (N x 3 @ 3 x 3 in
-    numpy is several times slower).
+    float32 values held in float64 (what every per-pose product promotes them to; the
+    rays travel to the ray caster as float32), so each render does its float64
+    arithmetic without converting them again.
     """
     k = intrinsics(width, height, hfov_deg)
     cols, rows = np.meshgrid(np.arange(width), np.arange(height))
-    dirs = np.stack(
-        [(cols - k[0, 2]) / k[0, 0], (rows - k[1, 2]) / k[1, 1], np.ones_like(cols, dtype=np.float64)], axis=-1
-    )
-    flat = np.ascontiguousarray(dirs.reshape(-1, 3).T, dtype=np.float32)
+    xy = np.stack([(cols - k[0, 2]) / k[0, 0], (rows - k[1, 2]) / k[1, 1]]).reshape(2, -1)
+    flat = np.ascontiguousarray(xy.astype(np.float32), dtype=np.float64)
     flat.setflags(write=False)
     return flat
+
+
+def _world_dirs(rot: NDArray[np.float64], cam_xy: NDArray[np.float64]) -> NDArray[np.float64]:
+    """World ray directions (z-depth = ray parameter), 3 x N: row i is
+    ``(rot[i, 0] * x + rot[i, 1] * y) + rot[i, 2] * 1`` in element-wise float64 operations
+    only (no BLAS product, whose rounding depends on the CPU's kernel), computed in place."""
+    dirs = np.empty((3, cam_xy.shape[1]))
+    term = np.empty(cam_xy.shape[1])
+    for i in range(3):
+        np.multiply(cam_xy[0], rot[i, 0], out=dirs[i])
+        np.multiply(cam_xy[1], rot[i, 1], out=term)
+        dirs[i] += term
+        dirs[i] += rot[i, 2]
+    return dirs
+
+
+def pose_rays(c2w: NDArray[np.float64], camera: Camera) -> tuple[NDArray[np.float64], NDArray[np.float32]]:
+    """One pose's rays: world directions (3 x N, float64) and the ray caster's input
+    (N x 6 float32: origin, direction), from the camera's rays set up once."""
+    dirs = _world_dirs(c2w[:3, :3], _camera_rays(camera.width, camera.height, camera.hfov_deg))
+    rays = np.empty((dirs.shape[1], 6), dtype=np.float32)
+    rays[:, :3] = c2w[:3, 3]
+    rays[:, 3:] = dirs.T
+    return dirs, rays
 
 
 class TriangleRenderer:
@@ -101,28 +125,24 @@ class TriangleRenderer:
 
     def render(self, pose: Pose2D, camera: Camera) -> Frame:
         """RGB, depth, instance ids and surface kinds seen from ``pose``."""
-        k = intrinsics(camera.width, camera.height, camera.hfov_deg)
         c2w = camera_to_world(pose, camera.height_m, camera.tilt_deg)
-        cam_dirs = _camera_rays(camera.width, camera.height, camera.hfov_deg)
-        # World ray directions (z-depth = ray parameter) by element-wise float64 operations
-        # only: no BLAS product, whose rounding depends on the CPU's kernel.
-        origin, rot = c2w[:3, 3], c2w[:3, :3]
-        dirs = np.stack([rot[i, 0] * cam_dirs[0] + rot[i, 1] * cam_dirs[1] + rot[i, 2] for i in range(3)])
-        rays = np.empty((cam_dirs.shape[1], 6), dtype=np.float32)
-        rays[:, :3] = origin
-        rays[:, 3:] = dirs.T
+        dirs, rays = pose_rays(c2w, camera)
+        return self.frame(self.hit_triangles(rays), c2w, dirs, camera)
+
+    def hit_triangles(self, rays: NDArray[np.float32]) -> NDArray[np.int64]:
+        """The triangle each ray (N x 6, origin and direction) hits; the miss row if none."""
         # One thread per cast: the sim serves its robots from a thread pool and episodes run side by side.
         hits = self._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=1)
         tri = hits["primitive_ids"].numpy().astype(np.int64)
         tri[~np.isfinite(hits["t_hit"].numpy())] = self._miss_row
-        # The ray caster only says which triangle a ray hits; its t_hit differs in the last
-        # bits between CPU instruction sets (Embree's SIMD kernels), and the agents' maps
-        # bin depth points into cells, so one bit can move a cell and change an episode.
-        # The depth is recomputed from the hit triangle's plane with IEEE-exact
-        # element-wise float64 operations, the same on every machine.
-        n = self._plane_n[:, tri]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            depth64 = (self._plane_c[tri] - _dot3(n, origin[:, None])) / _dot3(n, dirs)
+        return np.asarray(tri, dtype=np.int64)
+
+    def frame(
+        self, tri: NDArray[np.int64], c2w: NDArray[np.float64], dirs: NDArray[np.float64], camera: Camera
+    ) -> Frame:
+        """The frame of the hit triangles ``tri`` of rays ``dirs`` from ``c2w``'s origin:
+        plane depths, then the per-triangle colour, instance and surface gathered."""
+        depth64 = self._plane_depth(tri, c2w[:3, 3], dirs)
         miss = ~((depth64 > 0.0) & (depth64 <= camera.max_depth_m))  # NaN and inf compare False
         depth = depth64.astype(np.float32)
         depth[miss] = 0.0
@@ -133,9 +153,31 @@ class TriangleRenderer:
             depth=depth.reshape(shape),
             instance_ids=np.take(self._tri_instance, tri).reshape(shape),
             surface=np.take(self._tri_surface, tri).reshape(shape),
-            k=k,
+            k=intrinsics(camera.width, camera.height, camera.hfov_deg),
             c2w=c2w,
         )
+
+    def _plane_depth(
+        self, tri: NDArray[np.int64], origin: NDArray[np.float64], dirs: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """Each ray's distance to its hit triangle's plane (inf or NaN for "no hit").
+
+        The ray caster only says which triangle a ray hits; its t_hit differs in the last
+        bits between CPU instruction sets (Embree's SIMD kernels), and the agents' maps
+        bin depth points into cells, so one bit can move a cell and change an episode.
+        The depth is ``(c - n . origin) / (n . dir)`` from the hit triangle's plane in
+        IEEE-exact element-wise float64 operations, the same on every machine. The
+        numerator depends on the triangle only: with fewer triangles than pixels it is
+        computed per triangle and gathered (the same operations on the same values).
+        """
+        n = self._plane_n
+        if n.shape[1] <= tri.size:
+            numer = np.take(self._plane_c - _dot3(n, origin[:, None]), tri)
+        else:
+            numer = np.take(self._plane_c, tri) - _dot3(np.take(n, tri, axis=1), origin[:, None])
+        nx, ny, nz = (np.take(n[i], tri) for i in range(3))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.asarray(numer / ((nx * dirs[0] + ny * dirs[1]) + nz * dirs[2]))
 
 
 def triangle_planes(

@@ -57,6 +57,12 @@ def _shorten(nav: NavGrid, points: list[XY]) -> list[XY]:
 
 
 def shortest_path(nav: NavGrid, start: XY, goal: XY) -> tuple[list[XY], bool] | None:
+    found = grid_path(nav, start, goal)
+    return None if found is None else (_shorten(nav, found[0]), found[1])
+
+
+def grid_path(nav: NavGrid, start: XY, goal: XY) -> tuple[list[XY], bool] | None:
+    """The path's points before shortening (the grid cells' centres between the ends)."""
     if not nav.free.any():
         return None
     srow, scol = _start_cell(nav, *start)
@@ -73,8 +79,7 @@ def shortest_path(nav: NavGrid, start: XY, goal: XY) -> tuple[list[XY], bool] | 
     cells = [nav.spec.centre_rc(i // cols, i % cols) for i in reversed(chain)]
     end = (float(goal[0]), float(goal[1])) if exact else cells[-1]
     mids = cells[1:-1] if nav.is_free(*start) else cells[:-1]
-    points = [(float(start[0]), float(start[1])), *mids, end]
-    return _shorten(nav, points), exact
+    return [(float(start[0]), float(start[1])), *mids, end], exact
 
 
 def _truncate(path: list[XY], max_len: float) -> tuple[list[XY], float]:

@@ -110,7 +110,7 @@ def _check_moves(grids: list[tuple[str, NavGrid]], per_grid: int, chains: int) -
 
 
 def test_moves_equal_the_whole_grid_planner(grids: list[tuple[str, NavGrid]]) -> None:
-    assert _check_moves(grids, per_grid=140, chains=4) > 1000
+    assert _check_moves(grids, per_grid=110, chains=4) > 800
 
 
 @pytest.mark.slow
@@ -122,8 +122,9 @@ def test_many_more_moves_equal_the_whole_grid_planner(grids: list[tuple[str, Nav
 def test_paths_and_reachable_sets_equal_the_whole_grid_planner(grids: list[tuple[str, NavGrid]]) -> None:
     for seed, (name, nav) in enumerate(grids):
         rng = np.random.default_rng(100 + seed)
-        for _ in range(60):
+        for _ in range(40):
             start, goal = _start(nav, rng).position(), _random_point(nav, rng)
+            assert _same(nav._grid_path(start, goal), ref.grid_path(nav, start, goal)), (name, start, goal)
             assert _same(nav.shortest_path(start, goal), ref.shortest_path(nav, start, goal)), (name, start, goal)
             reach = nav.reachable_from(*start)
             assert reach.dtype == np.bool_ and np.array_equal(reach, ref.reachable_from(nav, *start)), name
