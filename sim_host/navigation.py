@@ -224,16 +224,37 @@ class NavGrid:
 
         Scanning forward (not back from the goal) keeps this linear in the path length,
         and yields each waypoint as soon as it is known: a move stops asking once it has
-        walked its step.
+        walked its step. Sight lines are checked a batch at a time (4, 8, ... 32 of the
+        next points), the same checks as one :meth:`segment_free` each.
         """
         yield points[0]
-        i = 0
-        while i < len(points) - 1:
-            j = i + 1
-            while j + 1 < len(points) and self.segment_free(points[i], points[j + 1]):
-                j += 1
+        i, n = 0, len(points)
+        while i < n - 1:
+            j, batch = i + 1, 4
+            while j + 1 < n:
+                ends = points[j + 1 : j + 1 + batch]
+                in_sight = self._in_sight(points[i], ends)
+                j += in_sight
+                if in_sight < len(ends):
+                    break
+                batch = min(2 * batch, 32)
             yield points[j]
             i = j
+
+    def _in_sight(self, a: XY, ends: list[XY]) -> int:
+        """How many of ``ends``, from the first, ``segment_free(a, end)`` holds for."""
+        spec = self.spec
+        counts = [max(1, math.ceil(math.dist(a, b) / (spec.cell / 4.0))) + 1 for b in ends]
+        ts = np.concatenate([_unit_steps(c) for c in counts])
+        dx = np.repeat(np.array([b[0] - a[0] for b in ends]), counts)
+        dy = np.repeat(np.array([b[1] - a[1] for b in ends]), counts)
+        ix = np.floor(((a[0] + ts * dx) - spec.x0) / spec.cell).astype(np.int64)
+        iy = np.floor(((a[1] + ts * dy) - spec.y0) / spec.cell).astype(np.int64)
+        inside = (ix >= 0) & (ix < spec.nx) & (iy >= 0) & (iy < spec.ny)
+        ok = inside & self.free[np.where(inside, iy, 0), np.where(inside, ix, 0)]
+        starts = np.cumsum([0, *counts[:-1]])
+        blocked = np.flatnonzero(~np.logical_and.reduceat(ok, starts))
+        return int(blocked[0]) if len(blocked) else len(ends)
 
     def move(self, start: Pose2D, goal_xy: XY, goal_yaw: float, max_step_m: float) -> MoveResult:
         """Follow the shortest free path towards the goal for at most ``max_step_m``."""
