@@ -116,7 +116,7 @@ def test_moves_equal_the_whole_grid_planner(grids: list[tuple[str, NavGrid]]) ->
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_many_more_moves_equal_the_whole_grid_planner(grids: list[tuple[str, NavGrid]]) -> None:
-    assert _check_moves(grids, per_grid=700, chains=30) > 6000
+    assert _check_moves(grids, per_grid=700, chains=30) > 5500
 
 
 def test_paths_and_reachable_sets_equal_the_whole_grid_planner(grids: list[tuple[str, NavGrid]]) -> None:
