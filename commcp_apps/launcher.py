@@ -134,6 +134,8 @@ def worker_argv(model: ModelConfig, replica: str, *bus: str) -> list[str]:
     path = ["--path", model.path] if model.path else []
     path += ["--device", model.device] if model.device != "auto" else []
     path += ["--dtype", model.dtype] if model.dtype != "float32" else []
+    path += ["--threads", str(model.threads)] if model.threads else []
+    path += [] if model.prefix_cache else ["--no-prefix-cache"]
     return module_argv(
         "commcp_apps", "worker", "--model", model.name, "--backend", model.backend, "--replica", replica, *bus, *path
     )

@@ -176,9 +176,10 @@ class AgentConfig:
 
 @dataclass
 class ModelConfig:
-    """One model role served by inference workers. ``device`` and ``dtype`` are the
-    transformers backend's (``commcp worker --device/--dtype``): ``auto`` is CUDA when the
-    worker's host has it, else the CPU."""
+    """One model role served by inference workers. ``device``, ``dtype``, ``threads`` and
+    ``prefix_cache`` are the transformers backend's (``commcp worker --device/--dtype/
+    --threads/--[no-]prefix-cache``): ``auto`` is CUDA when the worker's host has it, else
+    the CPU; ``threads`` 0 is the worker's default ($OMP_NUM_THREADS, else the cores less one)."""
 
     name: str = "oracle"
     backend: str = "oracle"
@@ -188,9 +189,12 @@ class ModelConfig:
     replica_wait_s: float = 60.0  # how long a query waits for a live replica (e.g. one restarting)
     device: str = "auto"
     dtype: str = "float32"
+    threads: int = 0
+    prefix_cache: bool = True
 
     def __post_init__(self) -> None:
         need(bool(self.name), "models.*.name", "must not be empty")
+        need(0 <= self.threads <= 1024, "models.*.threads", f"0..1024 (0: the worker's default), got {self.threads}")
         need(
             re.fullmatch(r"auto|cpu|mps|cuda(:\d+)?", self.device) is not None,
             "models.*.device",
