@@ -67,8 +67,9 @@ class RelevanceJudge:
         judge_once: bool = True,
         analysis_tokens: int = 96,
         temperature: float = 0.7,
+        prompt_order: str = "paper",
     ) -> None:
-        self.llm, self.seed = llm, seed
+        self.llm, self.seed, self.prompt_order = llm, seed, prompt_order
         self.skip_analysis, self.judge_once = skip_analysis, judge_once
         self.analysis_tokens, self.temperature = analysis_tokens, temperature
         self._cache: dict[tuple[int, str], Judgment] = {}
@@ -96,7 +97,9 @@ class RelevanceJudge:
             )
             analysis = gen.text.strip()
         result = await self.llm.choice(
-            chat(prompts.ONE_LETTER_SYSTEM, prompts.relevance_choice_user(observed, target, analysis)),
+            chat(
+                prompts.ONE_LETTER_SYSTEM, prompts.relevance_choice_user(observed, target, analysis, self.prompt_order)
+            ),
             LETTERS,
             context=context,
             seed=seed,

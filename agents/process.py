@@ -57,6 +57,7 @@ def thresholds_path(cfg: RunConfig) -> Path:
     if cfg.conformal.thresholds:
         return Path(cfg.conformal.thresholds)
     mode = "-direct" if cfg.agent.skip_analysis else ""  # one-stage reasoning has its own scores
+    mode += "" if cfg.agent.relevance_prompt == "paper" else f"-{cfg.agent.relevance_prompt}"  # so has each order
     return THRESHOLDS_DIR / f"{keys.model_chunk(cfg.models.llm.name)}{mode}.json"
 
 
@@ -69,6 +70,7 @@ def load_thresholds(cfg: RunConfig, m: Method) -> Thresholds | None:
             f"method {m.name} needs conformal thresholds for model {cfg.models.llm.name!r}, and {path} does not "
             f"exist. Make one with: commcp calibrate --models.llm.name={cfg.models.llm.name} "
             f"--models.llm.backend={cfg.models.llm.backend} --agent.skip_analysis={cfg.agent.skip_analysis} "
+            f"--agent.relevance_prompt={cfg.agent.relevance_prompt} "
             f"--out {path}"
         )
     th = Thresholds.load(path)
@@ -180,7 +182,10 @@ class AgentProcess:
             )
             self._clients["llm"] = llm
             await llm.wait_ready()
-            judge = RelevanceJudge(llm, seed, self.cfg.agent.skip_analysis, self.cfg.agent.judge_once)
+            agent = self.cfg.agent
+            judge = RelevanceJudge(
+                llm, seed, agent.skip_analysis, agent.judge_once, prompt_order=agent.relevance_prompt
+            )
         await vlm.wait_ready()
         rng = np.random.default_rng(seed)
         perceiver = Perceiver(vlm, seed) if self.cfg.agent.perception == "vlm" else None

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from commcp_runtime.config_sections import RELEVANCE_PROMPTS
 from commcp_runtime.schema import LETTERS, ObjectInfo, QuestionSpec
 
 PERCEIVE = (
@@ -86,20 +87,31 @@ def relevance_user(observed: str, request: str) -> str:
     )
 
 
-def relevance_choice_user(observed: str, request: str, analysis: str) -> str:
-    base = (
-        f"Your observe {observed} now. Your partner wants to find {request}. Since you are in "
-        f"different locations, you need to assess if it's worthwhile for your partner to come for "
-        f"{request}. You have four options: A, B, C, D."
+def relevance_choice_user(observed: str, request: str, analysis: str, order: str = "paper") -> str:
+    """The relevance choice prompt (one letter A-D).
+
+    ``paper``: the paper's template, which names the observed object first. ``request-first``
+    (a deviation, docs/architecture.md): the same sentences reordered so that the part a
+    step's prompts share comes first (the partner's request and the options that do not
+    name the object), then the observed object and what names it; prefix KV reuse then
+    covers most of the prompt. The model's probabilities differ between the two orders, so
+    each needs its own calibration."""
+    observe = f"Your observe {observed} now."
+    request_part = (
+        f"Your partner wants to find {request}. Since you are in different locations, you need "
+        f"to assess if it's worthwhile for your partner to come for {request}. You have four "
+        "options: A, B, C, D."
     )
-    if analysis:
-        base += f" Here is your previous analysis: {analysis}."
+    shared_options = "B: they are highly relevant. C: not strongly related. D: a common feature."
+    option_a = f"A: {observed} and {request} are the same."
+    own = f"Here is your previous analysis: {analysis}." if analysis else ""
+    if order == "request-first":
+        parts = [request_part, *([] if analysis else [shared_options]), observe, own or option_a]
+    elif order == "paper":
+        parts = [observe, request_part, own or f"{option_a} {shared_options}"]
     else:
-        base += (
-            f" A: {observed} and {request} are the same. B: they are highly relevant. "
-            "C: not strongly related. D: a common feature."
-        )
-    return base + " You should only output one letter."
+        raise ValueError(f"relevance prompt order {order!r}: one of {', '.join(RELEVANCE_PROMPTS)}")
+    return " ".join(parts) + " " + ONE_LETTER_SYSTEM
 
 
 def message_text(relevant: Sequence[str], target: str, possible: Sequence[str], position: tuple[float, float]) -> str:

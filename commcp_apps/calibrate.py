@@ -188,7 +188,9 @@ async def calibrate_main(cfg: RunConfig, args: argparse.Namespace) -> int:
         )
         llm = InferenceClient(bus, cfg.models.llm.name, cfg.run, "calibrate", cfg.models.llm.timeout_s)
         await llm.wait_ready(timeout=180)
-        judge = RelevanceJudge(llm, cfg.seed, cfg.agent.skip_analysis, judge_once=False)
+        judge = RelevanceJudge(
+            llm, cfg.seed, cfg.agent.skip_analysis, judge_once=False, prompt_order=cfg.agent.relevance_prompt
+        )
         return await run_calibration(cfg, args, judge)
     return 1
 

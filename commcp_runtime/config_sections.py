@@ -17,6 +17,8 @@ from commcp_runtime.errors import ConfigError
 
 MODEL_DTYPES = ("float32", "bfloat16", "float16")
 PERCEPTION_MODES = ("sim", "vlm")
+# Orders of the relevance choice prompt (agents/prompts.py relevance_choice_user).
+RELEVANCE_PROMPTS = ("paper", "request-first")
 
 # Field metadata of a section's option that the code sets, not the run's configuration.
 SESSION_ONLY: Mapping[str, bool] = {"config_key": False}
@@ -161,8 +163,17 @@ class AgentConfig:
     # truth) or "vlm" (the VLM's answer to the paper's PERCEIVE prompt on the RGB frame,
     # placed with depth and the instance mask; docs/vlm.md).
     perception: str = "sim"
+    # The relevance choice prompt's order: "paper" (the paper's template) or "request-first"
+    # (the same sentences, the part a step's prompts share first, so that prefix KV reuse
+    # covers most of it; a deviation that needs its own calibration, docs/architecture.md).
+    relevance_prompt: str = "paper"
 
     def __post_init__(self) -> None:
+        need(
+            self.relevance_prompt in RELEVANCE_PROMPTS,
+            "agent.relevance_prompt",
+            f"one of {', '.join(RELEVANCE_PROMPTS)}; got {self.relevance_prompt!r}",
+        )
         need(
             self.perception in PERCEPTION_MODES,
             "agent.perception",

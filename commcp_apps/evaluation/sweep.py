@@ -24,7 +24,7 @@ SWEEPS: dict[str, tuple[str, tuple[str, ...]]] = {"llm": ("models.llm.name", LLM
 SWEEP_METHODS = "commcp,no-cp,com-control"
 PLACEHOLDER = "{level}"
 # Overrides that change what calibration measures (repeated in the calibrate command).
-_CALIBRATION_KEYS = ("models.llm.", "agent.skip_analysis", "conformal.eps1")
+_CALIBRATION_KEYS = ("models.llm.", "agent.skip_analysis", "agent.relevance_prompt", "conformal.eps1")
 
 
 @dataclass(frozen=True)
