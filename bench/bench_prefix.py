@@ -1,12 +1,15 @@
 """The relevance workload on the transformers backend: prefix KV-cache reuse versus the plain path.
 
 Usage: python bench/bench_prefix.py [--steps 3] [--objects 8] [--rounds 2] [--threads 1,2]
+                                    [--orders paper,request-first]
 
 In-process (no worker, no bus: this measures the backend alone). One "step" is what an
 agent sends per step in CommCP's relevance reasoning: the choice prompt of
 ``agents.prompts.relevance_choice_user`` (system "one letter") for every observed object
 against every partner request (``--objects`` x 2 requests, no analysis text), options A-D,
-as the agent's ``choice-batch`` delivers them. Configurations, interleaved in every round
+as the agent's ``choice-batch`` delivers them, in each prompt order of ``--orders``
+(``agent.relevance_prompt``: ``paper`` names the object first, ``request-first`` puts the
+part a step's prompts share first). Configurations, interleaved in every round
 (order reversed every other round, so load drift from other processes hits them alike):
 
 - ``before-1``: the backend's choice path as it was before this change, one prompt at a
@@ -16,10 +19,13 @@ as the agent's ``choice-batch`` delivers them. Configurations, interleaved in ev
 - ``prefix-1``: prefix cache on, one prompt per call (reuse across calls only);
 - ``prefix-batch``: prefix cache on, a step's prompts as one batch.
 
-Each is run at every ``--threads`` count (``torch.set_num_threads``). qps = prompts / wall
-time; latency = one call (one prompt for ``-1``, one step for ``-batch``); |dp| = the largest
-probability difference from ``before-1`` at the same thread count. Steps draw their objects
-from a fixed list (no randomness), so every configuration sees the same prompts.
+Each is run at every ``--threads`` count (``torch.set_num_threads``) and prompt order. qps =
+prompts / wall time; latency = one call (one prompt for ``-1``, one step for ``-batch``);
+the speed-ups are against ``before-1`` and ``plain-1`` of the same order and thread count
+(the same prompt texts); |dp| = the largest probability difference from ``before-1`` of the
+same order and thread count, in the same round. Steps draw their objects
+from a fixed list of 32 (no randomness; no prompt repeats within 4 steps of 8 objects), so
+every configuration sees the same prompts.
 """
 
 from __future__ import annotations
@@ -33,22 +39,27 @@ import numpy as np
 import torch
 
 from agents.prompts import ONE_LETTER_SYSTEM, relevance_choice_user
+from commcp_runtime.config_sections import RELEVANCE_PROMPTS
 from inference_worker.backends.base import ChoiceItem
 from inference_worker.backends.image_text import softmax_at
 from inference_worker.backends.transformers_backend import TransformersBackend
 
 OBJECTS = ("chair", "sofa", "bathtub", "kitchen counter", "pillow", "television", "toilet", "bed", "lamp",
-           "fridge", "sink", "towel rack", "dining table", "bookshelf", "plant", "wardrobe")  # fmt: skip
+           "fridge", "sink", "towel rack", "dining table", "bookshelf", "plant", "wardrobe", "mirror",
+           "shower", "desk", "armchair", "microwave", "oven", "stove", "cabinet", "curtain", "rug", "painting",
+           "clock", "vase", "laptop", "dresser", "washing machine")  # fmt: skip
 REQUESTS = ("a towel", "a nightstand")
 MODES = ("before-1", "plain-1", "plain-batch", "prefix-1", "prefix-batch")
+LETTERS = ("A", "B", "C", "D")
+Key = tuple[int, str, str]  # threads, prompt order, mode
 
 
-def steps(n_steps: int, n_objects: int) -> list[list[ChoiceItem]]:
+def steps(n_steps: int, n_objects: int, order: str = "paper") -> list[list[ChoiceItem]]:
     out = []
     for s in range(n_steps):
-        seen = [f"a {OBJECTS[(s * 3 + k) % len(OBJECTS)]}" for k in range(n_objects)]
-        out.append([ChoiceItem(messages=(("system", ONE_LETTER_SYSTEM), ("user", relevance_choice_user(o, r, ""))),
-                               options=("A", "B", "C", "D")) for r in REQUESTS for o in seen])  # fmt: skip
+        seen = [f"a {OBJECTS[(s * n_objects + k) % len(OBJECTS)]}" for k in range(n_objects)]
+        user = [relevance_choice_user(o, r, "", order) for r in REQUESTS for o in seen]
+        out.append([ChoiceItem(messages=(("system", ONE_LETTER_SYSTEM), ("user", u)), options=LETTERS) for u in user])
     return out
 
 
@@ -92,53 +103,54 @@ def main() -> None:
     parser.add_argument(
         "--threads", type=lambda s: [int(x) for x in s.split(",")], default=[len(os.sched_getaffinity(0))]
     )
+    parser.add_argument("--orders", type=lambda s: s.split(","), default=list(RELEVANCE_PROMPTS))
+    parser.add_argument("--modes", type=lambda s: s.split(","), default=list(MODES))
     args = parser.parse_args()
     print(f"cpus={os.cpu_count()} uptime load={os.getloadavg()} torch={torch.__version__}", flush=True)
     backend = TransformersBackend(device="cpu")
     assert backend.prefix_cache is not None, "prefix cache unavailable for this model"
-    work = steps(args.steps, args.objects)
-    backend.choice_batch(work[0][:2])  # warm-up
-    configs = [(t, m) for t in args.threads for m in MODES]
-    qps: dict[tuple[int, str], list[float]] = {}
-    lat: dict[tuple[int, str], list[float]] = {}
-    dp: dict[tuple[int, str], float] = {}
+    work = {order: steps(args.steps, args.objects, order) for order in args.orders}
+    backend.choice_batch(work[args.orders[0]][0][:2])  # warm-up
+    modes = ["before-1", *(m for m in args.modes if m != "before-1")]  # |dp| is against before-1
+    configs = [(t, o, m) for t in args.threads for o in args.orders for m in modes]
+    qps: dict[Key, list[float]] = {}
+    lat: dict[Key, list[float]] = {}
+    dp: dict[Key, float] = {}
+    loads = [os.getloadavg()[0]]
     for r in range(args.rounds):
-        got: dict[tuple[int, str], np.ndarray] = {}
-        for threads, mode in configs if r % 2 == 0 else configs[::-1]:
-            torch.set_num_threads(threads)
-            seconds, latencies, probs = run(backend, mode, work)
-            key = (threads, mode)
+        got: dict[Key, np.ndarray] = {}
+        for key in configs if r % 2 == 0 else configs[::-1]:
+            torch.set_num_threads(key[0])
+            seconds, latencies, probs = run(backend, key[2], work[key[1]])
             qps.setdefault(key, []).append(len(probs) / seconds)
             lat.setdefault(key, []).extend(latencies)
             got[key] = probs
-            print(f"  round {r + 1} threads={threads} {mode:12s} qps={len(probs) / seconds:6.2f} "
-                  f"load1={os.getloadavg()[0]:.2f}", flush=True)  # fmt: skip
-        for key, probs in got.items():  # against this round's before-1 at the same thread count
-            diff = float(np.abs(probs - got[(key[0], "before-1")]).max())
+            loads.append(os.getloadavg()[0])
+            print(f"  round {r + 1} threads={key[0]} {key[1]:13s} {key[2]:12s} qps={len(probs) / seconds:6.2f} "
+                  f"load1={loads[-1]:.2f}", flush=True)  # fmt: skip
+        for key, probs in got.items():  # against this round's before-1 of the same order and threads
+            diff = float(np.abs(probs - got[(key[0], key[1], "before-1")]).max())
             dp[key] = max(dp.get(key, 0.0), diff)
-    report(configs, qps, lat, dp, len(work) * len(work[0]))
-
-
-Key = tuple[int, str]  # threads, mode
+    report(configs, qps, lat, dp, args.steps * args.objects * len(REQUESTS))
+    print(f"load average (1 min) during the run: {min(loads):.2f}-{max(loads):.2f}; after: {os.getloadavg()}")
 
 
 def report(
     configs: list[Key], qps: dict[Key, list[float]], lat: dict[Key, list[float]], dp: dict[Key, float], prompts: int
 ) -> None:
-    print(f"\n{prompts} prompts per run; qps = median over rounds; latency per call (ms)")
-    print(
-        f"{'threads':>7} {'mode':12s} {'qps':>6} {'range':>11} {'p50 ms':>7} {'p90 ms':>7} "
-        f"{'vs before-1':>11} {'max|dp|':>9}"
-    )
-    for threads, mode in configs:
-        key = (threads, mode)
-        base = statistics.median(qps[(threads, "before-1")])
+    print(f"\n{prompts} prompts per run; qps = median over rounds (range); latency per call (ms)")
+    print(f"{'threads':>7} {'order':13s} {'mode':12s} {'qps':>6} {'range':>11} {'p50 ms':>7} {'p90 ms':>7} "
+          f"{'vs before-1':>11} {'vs plain-1':>10} {'max|dp|':>9}")  # fmt: skip
+    for key in configs:
+        threads, order, mode = key
         q = statistics.median(qps[key])
+        base = statistics.median(qps[(threads, order, "before-1")])
+        plain = qps.get((threads, order, "plain-1"))
+        vs_plain = f"{q / statistics.median(plain):9.2f}x" if plain else f"{'-':>10}"
         ms = np.array(lat[key]) * 1000
-        print(f"{threads:>7} {mode:12s} {q:6.2f} {min(qps[key]):5.2f}-{max(qps[key]):5.2f} "
+        print(f"{threads:>7} {order:13s} {mode:12s} {q:6.2f} {min(qps[key]):5.2f}-{max(qps[key]):5.2f} "
               f"{np.percentile(ms, 50):7.0f} {np.percentile(ms, 90):7.0f}"
-              f" {q / base:10.2f}x {dp[key]:9.1e}")  # fmt: skip
-    print(f"load after: {os.getloadavg()}")
+              f" {q / base:10.2f}x {vs_plain} {dp[key]:9.1e}")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -52,11 +52,18 @@ def crop(kv: KV, length: int) -> KV:
 
 
 class PrefixCache:
-    """LRU of token prefix -> keys and values, bounded in entries and bytes."""
+    """LRU of token prefix -> keys and values, bounded in entries and bytes.
+
+    An entry is either a whole prompt (stored after a single prompt's forward pass, useful
+    only for the part a later prompt shares with it) or a *shared* prefix (a batch's common
+    prefix, or the part of a whole prompt a later prompt shared). Eviction takes the least
+    recently used whole prompt first, and a shared prefix only when no whole prompt is left,
+    so a step's prompts do not push out the prefix that the next step's prompts share."""
 
     def __init__(self, max_entries: int = DEFAULT_MAX_ENTRIES, max_bytes: int = DEFAULT_MAX_BYTES) -> None:
         self.max_entries, self.max_bytes = max_entries, max_bytes
         self._entries: OrderedDict[tuple[int, ...], KV] = OrderedDict()
+        self._shared: set[tuple[int, ...]] = set()
         self.bytes = 0
         self.hits = self.partial_hits = self.misses = 0
 
@@ -65,14 +72,19 @@ class PrefixCache:
 
     def clear(self) -> None:
         self._entries.clear()
+        self._shared.clear()
         self.bytes = 0
 
+    def is_shared(self, key: tuple[int, ...]) -> bool:
+        return key in self._shared
+
     def best(self, prefix: tuple[int, ...]) -> tuple[int, tuple[int, ...] | None]:
-        """(shared length, key) of the entry sharing the longest prefix with ``prefix``."""
+        """(shared length, key) of the entry sharing the longest prefix with ``prefix``; among
+        equals the shortest key (the one needing no crop)."""
         best_len, best_key = 0, None
         for key in self._entries:
             n = common_prefix_len((key, prefix))
-            if n > best_len:
+            if n > best_len or (n == best_len and best_key is not None and len(key) < len(best_key)):
                 best_len, best_key = n, key
         return best_len, best_key
 
@@ -80,17 +92,22 @@ class PrefixCache:
         self._entries.move_to_end(key)
         return self._entries[key]
 
-    def put(self, key: tuple[int, ...], kv: KV) -> None:
+    def put(self, key: tuple[int, ...], kv: KV, shared: bool = False) -> None:
+        """Store ``key`` (most recently used); ``shared``: a prefix that prompts share."""
         size = kv_bytes(kv)
         if size > self.max_bytes:
             return
         if key in self._entries:
             self.bytes -= kv_bytes(self._entries.pop(key))
+            shared = shared or key in self._shared
         self._entries[key] = kv
         self.bytes += size
+        if shared:
+            self._shared.add(key)
         while len(self._entries) > self.max_entries or self.bytes > self.max_bytes:
-            _, old = self._entries.popitem(last=False)
-            self.bytes -= kv_bytes(old)
+            victim = next((k for k in self._entries if k not in self._shared), next(iter(self._entries)))
+            self.bytes -= kv_bytes(self._entries.pop(victim))
+            self._shared.discard(victim)
 
 
 def _fresh_cache(kv: KV, batch: int, config: Any) -> DynamicCache:
@@ -132,7 +149,7 @@ def cached_base(cache: PrefixCache, prefix: tuple[int, ...]) -> tuple[int, KV | 
     base = cache.get(key)
     if shared < len(key):  # keep the shorter shared part: it is what holds across batches
         base = crop(base, shared)
-        cache.put(prefix[:shared], base)
+        cache.put(prefix[:shared], base, shared=True)
     if shared == len(prefix) == len(key):
         cache.hits += 1
     else:
@@ -146,7 +163,7 @@ def prefix_kv(model: Any, cache: PrefixCache, prefix: tuple[int, ...], device: t
     if base is not None and shared == len(prefix):
         return base
     kv = extend(model, base, shared, prefix[shared:], device)
-    cache.put(prefix, kv)
+    cache.put(prefix, kv, shared=True)
     return kv
 
 
@@ -181,7 +198,9 @@ def prefix_choice_logits(
 
     A single prompt runs from its longest cached prefix, and its own keys and values (free
     after the forward pass) are stored, so the next prompt finds the part they share; a
-    batch computes its common prefix once (from the longest cached part) and stores it."""
+    batch computes its common prefix once (from the longest cached part) and stores it,
+    and is split into groups with longer prefixes of their own where that saves enough
+    (:func:`batch_logits`)."""
     shared = min(common_prefix_len(seqs), min(len(s) for s in seqs) - 1)  # each keeps >= 1 token
     if len(seqs) == 1:
         start, base = cached_base(cache, tuple(seqs[0][:shared]))
@@ -190,5 +209,50 @@ def prefix_choice_logits(
         return logits
     if shared < MIN_PREFIX_TOKENS:
         return None
+    return batch_logits(model, cache, seqs, pad_id, device)
+
+
+SPLIT_GAIN = 0.25  # split a batch when its groups' own prefixes skip this share of its suffix tokens
+
+
+def groups_at(seqs: Sequence[Sequence[int]], position: int) -> list[list[int]]:
+    """Row indices grouped by their token at ``position`` (in order of first appearance)."""
+    groups: dict[int, list[int]] = {}
+    for row, seq in enumerate(seqs):
+        groups.setdefault(seq[position], []).append(row)
+    return list(groups.values())
+
+
+def own_prefix_len(seqs: Sequence[Sequence[int]]) -> int:
+    """The common prefix length of ``seqs``, each keeping at least one token of its own."""
+    return min(common_prefix_len(seqs), min(len(s) for s in seqs) - 1)
+
+
+def split_pays(seqs: Sequence[Sequence[int]], shared: int, groups: list[list[int]]) -> bool:
+    """Whether running each group of two or more from its own common prefix skips at least
+    ``SPLIT_GAIN`` of the suffix tokens the batch would run after its ``shared`` prefix."""
+    total = sum(len(s) - shared for s in seqs)
+    saved = sum((len(g) - 1) * (own_prefix_len([seqs[r] for r in g]) - shared) for g in groups if len(g) > 1)
+    return len(groups) > 1 and saved >= SPLIT_GAIN * total
+
+
+def batch_logits(
+    model: Any, cache: PrefixCache, seqs: list[list[int]], pad_id: int, device: torch.device
+) -> torch.Tensor:
+    """(B, V) logits of a batch after its common prefix (cached): as one batch of suffixes,
+    or, where :func:`split_pays`, each group that shares a longer prefix (the prompts of one
+    partner request in the request-first order) recursively from that prefix (extended from
+    this one) and the prompts alone in their group as one batch after this prefix."""
+    shared = own_prefix_len(seqs)
     kv = prefix_kv(model, cache, tuple(seqs[0][:shared]), device)
-    return suffix_logits(model, kv, shared, [s[shared:] for s in seqs], pad_id, device)[0]
+    groups = groups_at(seqs, shared)
+    if not split_pays(seqs, shared, groups):
+        return suffix_logits(model, kv, shared, [s[shared:] for s in seqs], pad_id, device)[0]
+    parts = [(g, batch_logits(model, cache, [seqs[r] for r in g], pad_id, device)) for g in groups if len(g) > 1]
+    alone = [g[0] for g in groups if len(g) == 1]
+    if alone:
+        parts.append((alone, suffix_logits(model, kv, shared, [seqs[r][shared:] for r in alone], pad_id, device)[0]))
+    out = torch.empty((len(seqs), parts[0][1].shape[-1]), dtype=parts[0][1].dtype, device=parts[0][1].device)
+    for rows, logits in parts:
+        out[rows] = logits
+    return out

@@ -59,6 +59,7 @@ from inference_worker.backends.base import (
     validate_generate_item,
 )
 from inference_worker.backends.image_text import ImageTextModel, pick_token, softmax_at
+from inference_worker.backends.option_tokens import OptionTokens
 from inference_worker.backends.prefix_cache import PrefixCache, prefix_choice_logits
 
 DTYPES = ("float32", "bfloat16", "float16")
@@ -219,6 +220,7 @@ class TransformersBackend:
         reuse = prefix_cache and not self.vision and bool(self._keep_kwarg)
         self.prefix_cache: PrefixCache | None = PrefixCache() if reuse else None
         self._lock = threading.Lock()  # one forward pass at a time
+        self.options = OptionTokens(self.tokenizer, self.name)
 
     def _load(self, directory: Path, gguf: str | None, dtype: torch.dtype) -> None:
         kwargs: dict[str, Any] = {"gguf_file": gguf} if gguf else {}
@@ -256,23 +258,11 @@ class TransformersBackend:
         return str(text)
 
     def _encode(self, text: str) -> list[int]:
-        return list(self.tokenizer(text, add_special_tokens=False)["input_ids"])
+        return self.options.encode(text)
 
     def option_token_ids(self, prompt: str, options: tuple[str, ...]) -> list[int]:
         """Each option's token as generated right after ``prompt``; refuse multi-token ones."""
-        base = self._encode(prompt)
-        ids = []
-        for option in options:
-            full = self._encode(prompt + option)
-            extra = full[len(base) :]
-            if full[: len(base)] != base or len(extra) != 1:
-                raise CommCPError(
-                    f"option {option!r} is not a single token for model {self.name} "
-                    f"(it encodes as {len(extra)} tokens after the prompt); "
-                    "use short option labels such as 'A', 'B' or 'Yes'"
-                )
-            ids.append(extra[0])
-        return ids
+        return self.options.ids(prompt, options)
 
     def _left_pad(self, sequences: list[list[int]]) -> _Batch:
         width = max(len(s) for s in sequences)
@@ -302,8 +292,8 @@ class TransformersBackend:
             with self._lock, torch.inference_mode():
                 return self.image_text.choice(items, self.option_token_ids)
         prompts = [self.prompt_text(item.messages) for item in items]
-        option_ids = [self.option_token_ids(p, it.options) for p, it in zip(prompts, items, strict=True)]
         seqs = [self._encode(p) for p in prompts]
+        option_ids = [self.options.ids(p, it.options, s) for p, s, it in zip(prompts, seqs, items, strict=True)]
         with self._lock, torch.inference_mode():
             last = self._last_logits(seqs).float().cpu()
         return [softmax_at(last[row], ids) for row, ids in enumerate(option_ids)]

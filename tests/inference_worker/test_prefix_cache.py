@@ -166,3 +166,76 @@ def test_thread_count_flag_env_and_default(monkeypatch: pytest.MonkeyPatch) -> N
         torch.set_num_threads(before)
     options = backend_options("transformers", "m", "", prefix_cache=False, threads=2)
     assert options["prefix_cache"] is False and options["threads"] == 2
+
+
+def request_first(observed: str, request: str) -> ChoiceItem:
+    from agents.prompts import relevance_choice_user
+
+    user = relevance_choice_user(observed, request, "", "request-first")
+    return ChoiceItem(messages=(("system", SYSTEM), ("user", user)), options=LETTERS)
+
+
+def test_request_first_batch_splits_by_request_and_equals_the_plain_path(smol: object) -> None:
+    items = [request_first(o, r) for r in REQUESTS for o in OBJECTS]
+    cache = smol.prefix_cache  # type: ignore[attr-defined]
+    cache.clear()
+    got = np.array(smol.choice_batch(items))  # type: ignore[attr-defined]
+    np.testing.assert_allclose(got, plain(smol, items), atol=1e-4)
+    seqs = [smol._encode(smol.prompt_text(it.messages)) for it in items]  # type: ignore[attr-defined]
+    whole = common_prefix_len(seqs)
+    per_request = [common_prefix_len(seqs[i : i + len(OBJECTS)]) for i in (0, len(OBJECTS))]
+    assert min(per_request) > whole + 40  # the request and the options that do not name the object
+    assert sorted(len(k) for k in cache._entries) == sorted([whole, *per_request])
+    assert all(cache.is_shared(k) for k in cache._entries)
+
+
+def test_request_first_one_at_a_time_reuses_the_request_prefix_in_the_next_step(smol: object) -> None:
+    step1 = [request_first(o, r) for r in REQUESTS for o in OBJECTS]
+    step2 = [request_first(o, r) for r in REQUESTS for o in ("a sofa", "a lamp", "a sink", "a desk", "a rug")]
+    cache = smol.prefix_cache  # type: ignore[attr-defined]
+    cache.clear()
+    got = [smol.choice_batch([item])[0] for item in step1]  # type: ignore[attr-defined]
+    misses, partial = cache.misses, cache.partial_hits
+    got += [smol.choice_batch([item])[0] for item in step2]  # type: ignore[attr-defined]
+    np.testing.assert_allclose(np.array(got), plain(smol, step1 + step2), atol=1e-4)
+    assert cache.misses == misses and cache.partial_hits == partial + len(step2)
+    seqs = [smol._encode(smol.prompt_text(it.messages)) for it in step2[:2]]  # type: ignore[attr-defined]
+    shared = tuple(seqs[0][: common_prefix_len(seqs)])
+    assert shared in cache._entries and cache.is_shared(shared)  # the request prefix is kept
+
+
+def test_eviction_takes_whole_prompts_before_shared_prefixes_and_ties_pick_the_shortest() -> None:
+    layer = (torch.zeros(1, 1, 10, 4), torch.zeros(1, 1, 10, 4))  # 320 bytes
+    cache = PrefixCache(max_entries=3, max_bytes=10_000)
+    cache.put((1,) * 5, (layer,), shared=True)
+    for i in range(2, 8):
+        cache.put((1,) * 5 + (i,) * 5, (layer,))
+    assert (1,) * 5 in cache._entries and len(cache) == 3 and cache.is_shared((1,) * 5)
+    assert cache.best((1,) * 5 + (9,)) == (5, (1,) * 5)  # three entries share 5 tokens: the shortest
+    cache.put((2,) * 5, (layer,), shared=True)
+    cache.put((3,) * 5, (layer,), shared=True)
+    cache.put((4,) * 5, (layer,), shared=True)  # only shared entries left: the oldest goes
+    assert set(cache._entries) == {(2,) * 5, (3,) * 5, (4,) * 5}
+    cache.put((2,) * 5, (layer,))  # storing a shared key again keeps it shared
+    assert cache.is_shared((2,) * 5)
+    cache.clear()
+    assert len(cache) == 0 and cache.bytes == 0 and not cache.is_shared((2,) * 5)
+
+
+def test_option_tokens_remembered_by_the_generation_prompt_equal_a_fresh_tokenisation(smol: object) -> None:
+    from commcp_runtime.errors import CommCPError
+    from inference_worker.backends.option_tokens import OptionTokens
+
+    fresh = OptionTokens(smol.tokenizer, "smol")  # type: ignore[attr-defined]
+    remembered = smol.options  # type: ignore[attr-defined]
+    prompts = [smol.prompt_text(it.messages) for it in (relevance("a chair", "a towel"), request_first("a b", "c"))]  # type: ignore[attr-defined]
+    for prompt in prompts:
+        for options in (LETTERS, ("Yes", "No")):
+            first = remembered.ids(prompt, options)
+            assert first == remembered.ids(prompt, options) == OptionTokens(smol.tokenizer, "s").ids(prompt, options)  # type: ignore[attr-defined]
+    assert fresh.tail("no special token here") is None
+    assert fresh.tail(prompts[0]) == "assistant\n"
+    assert fresh.ids("plain text ends", ("A",)) == fresh.ids("plain text ends", ("A",))
+    assert not any(key[0] is None for key in fresh._memo)
+    with pytest.raises(CommCPError, match="not a single token"):
+        remembered.ids(prompts[0], ("A", "Perhaps not"))
