@@ -21,6 +21,7 @@ import numpy as np
 from agents import prompts
 from agents.conformal import Thresholds
 from agents.seeds import derive_seed
+from commcp_runtime.config_sections import AgentConfig
 from commcp_runtime.inference import InferenceClient, chat
 from commcp_runtime.schema import LETTERS, ObjectInfo, SeenObject
 from commcp_runtime.schema.codec import to_json
@@ -73,6 +74,11 @@ class RelevanceJudge:
         self.skip_analysis, self.judge_once = skip_analysis, judge_once
         self.analysis_tokens, self.temperature = analysis_tokens, temperature
         self._cache: dict[tuple[int, str], Judgment] = {}
+
+    @classmethod
+    def for_agent(cls, llm: InferenceClient, seed: int, agent: AgentConfig) -> RelevanceJudge:
+        """A judge with the ``[agent]`` section's switches (analysis, judge once, prompt order)."""
+        return cls(llm, seed, agent.skip_analysis, agent.judge_once, prompt_order=agent.relevance_prompt)
 
     async def judge(self, obj: ObjectInfo, request: PartnerRequest, t: float) -> Judgment:
         key = (obj.instance_id, request.qid)

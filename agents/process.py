@@ -182,10 +182,7 @@ class AgentProcess:
             )
             self._clients["llm"] = llm
             await llm.wait_ready()
-            agent = self.cfg.agent
-            judge = RelevanceJudge(
-                llm, seed, agent.skip_analysis, agent.judge_once, prompt_order=agent.relevance_prompt
-            )
+            judge = RelevanceJudge.for_agent(llm, seed, self.cfg.agent)
         await vlm.wait_ready()
         rng = np.random.default_rng(seed)
         perceiver = Perceiver(vlm, seed) if self.cfg.agent.perception == "vlm" else None

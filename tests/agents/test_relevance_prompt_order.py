@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import asyncio
 import re
+from types import SimpleNamespace
+from typing import Any
 
 import pytest
 
+from agents.communication import PartnerRequest, RelevanceJudge
 from agents.process import thresholds_path
 from agents.prompts import relevance_choice_user
 from commcp_runtime.config import load_config
 from commcp_runtime.config_sections import AgentConfig
 from commcp_runtime.errors import ConfigError
+from commcp_runtime.schema import ObjectInfo
 
 PAPER = (
     "Your observe a chair now. Your partner wants to find a towel. Since you are in different "
@@ -63,3 +68,27 @@ def test_the_key_is_validated_and_has_its_own_thresholds() -> None:
     assert first.agent.relevance_prompt == "request-first"
     assert thresholds_path(paper).name == "smollm2.json"
     assert thresholds_path(first).name == "smollm2-request-first.json"
+
+
+class _Recorder:
+    """An LLM client that records the choice prompts it is asked (uniform answers)."""
+
+    def __init__(self) -> None:
+        self.users: list[str] = []
+
+    async def choice(self, messages: Any, options: Any, **_: Any) -> Any:
+        self.users.append(messages[-1].content)
+        return SimpleNamespace(probabilities=dict.fromkeys(options, 0.25))
+
+
+@pytest.mark.parametrize("order", ["paper", "request-first"])
+def test_the_agents_judge_asks_in_the_configured_order(order: str) -> None:
+    llm = _Recorder()
+    agent = AgentConfig(skip_analysis=True, relevance_prompt=order)
+    judge = RelevanceJudge.for_agent(llm, 7, agent)  # type: ignore[arg-type]
+    obj = ObjectInfo(
+        instance_id=3, category="chair", colour="red", position=(1.0, 2.0, 0.0), room="kitchen", state="", pixels=100
+    )
+    request = PartnerRequest(owner="r1", qid="q1", question="Where is the towel?", targets=("towel",))
+    asyncio.run(judge.judge(obj, request, 0.0))
+    assert llm.users == [relevance_choice_user("a chair", "towel", "", order)]
