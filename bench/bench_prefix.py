@@ -131,8 +131,20 @@ def main() -> None:
         for key, probs in got.items():  # against this round's before-1 of the same order and threads
             diff = float(np.abs(probs - got[(key[0], key[1], "before-1")]).max())
             dp[key] = max(dp.get(key, 0.0), diff)
+    if len(args.orders) == 2:
+        order_effect(
+            got[(args.threads[0], args.orders[0], "before-1")], got[(args.threads[0], args.orders[1], "before-1")]
+        )
     report(configs, qps, lat, dp, args.steps * args.objects * len(REQUESTS))
     print(f"load average (1 min) during the run: {min(loads):.2f}-{max(loads):.2f}; after: {os.getloadavg()}")
+
+
+def order_effect(first: np.ndarray, second: np.ndarray) -> None:
+    """How much the LLM's answer depends on the prompt order (the same pairs, the plain path)."""
+    diff = np.abs(first - second)
+    same = float(np.mean(first.argmax(axis=1) == second.argmax(axis=1)))
+    print(f"prompt order effect (before-1, same pairs): |dp| mean {diff.mean():.3f} max {diff.max():.3f}; "
+          f"p(A) mean {first[:, 0].mean():.3f} vs {second[:, 0].mean():.3f}; same top option {same:.0%}")  # fmt: skip
 
 
 def report(
