@@ -22,9 +22,10 @@ part a step's prompts share first). Configurations, interleaved in every round
 Each is run at every ``--threads`` count (``torch.set_num_threads``) and prompt order. qps =
 prompts / wall time; latency = one call (one prompt for ``-1``, one step for ``-batch``);
 the speed-ups are against ``before-1`` and ``plain-1`` of the same order and thread count
-(the same prompt texts); |dp| = the largest probability difference from ``before-1`` of the
-same order and thread count, in the same round. Steps draw their objects
-from a fixed list of 32 (no randomness; no prompt repeats within 4 steps of 8 objects), so
+(the same prompt texts): ratios of the medians, and for ``plain-1`` also the median and
+range of the ratios within each round (robust to load that drifts between rounds);
+|dp| = the largest probability difference from ``before-1`` of the same order and thread
+count, in the same round. Steps draw their objects from a fixed list of 32 (no randomness; no prompt repeats within 4 steps of 8 objects), so
 every configuration sees the same prompts.
 """
 
@@ -95,7 +96,7 @@ def run(backend: TransformersBackend, mode: str, work: list[list[ChoiceItem]]) -
     return time.perf_counter() - start, latencies, np.array(probs)
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=3)
     parser.add_argument("--objects", type=int, default=8, help="objects per step (x 2 requests = prompts)")
@@ -105,7 +106,11 @@ def main() -> None:
     )
     parser.add_argument("--orders", type=lambda s: s.split(","), default=list(RELEVANCE_PROMPTS))
     parser.add_argument("--modes", type=lambda s: s.split(","), default=list(MODES))
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def main() -> None:
+    args = parse_args()
     print(f"cpus={os.cpu_count()} uptime load={os.getloadavg()} torch={torch.__version__}", flush=True)
     backend = TransformersBackend(device="cpu")
     assert backend.prefix_cache is not None, "prefix cache unavailable for this model"
@@ -152,13 +157,19 @@ def report(
 ) -> None:
     print(f"\n{prompts} prompts per run; qps = median over rounds (range); latency per call (ms)")
     print(f"{'threads':>7} {'order':13s} {'mode':12s} {'qps':>6} {'range':>11} {'p50 ms':>7} {'p90 ms':>7} "
-          f"{'vs before-1':>11} {'vs plain-1':>10} {'max|dp|':>9}")  # fmt: skip
+          f"{'vs before-1':>11} {'vs plain-1':>10} {'per round':>17} {'max|dp|':>9}")  # fmt: skip
     for key in configs:
         threads, order, mode = key
         q = statistics.median(qps[key])
         base = statistics.median(qps[(threads, order, "before-1")])
         plain = qps.get((threads, order, "plain-1"))
-        vs_plain = f"{q / statistics.median(plain):9.2f}x" if plain else f"{'-':>10}"
+        paired = [a / b for a, b in zip(qps[key], plain, strict=True)] if plain else []  # per round
+        vs_plain = (
+            f"{q / statistics.median(plain):9.2f}x {statistics.median(paired):5.2f}x "
+            f"({min(paired):.2f}-{max(paired):.2f})"
+            if plain
+            else f"{'-':>28}"
+        )
         ms = np.array(lat[key]) * 1000
         print(f"{threads:>7} {order:13s} {mode:12s} {q:6.2f} {min(qps[key]):5.2f}-{max(qps[key]):5.2f} "
               f"{np.percentile(ms, 50):7.0f} {np.percentile(ms, 90):7.0f}"
