@@ -25,8 +25,9 @@ the speed-ups are against ``before-1`` and ``plain-1`` of the same order and thr
 (the same prompt texts): ratios of the medians, and for ``plain-1`` also the median and
 range of the ratios within each round (robust to load that drifts between rounds);
 |dp| = the largest probability difference from ``before-1`` of the same order and thread
-count, in the same round. Steps draw their objects from a fixed list of 32 (no randomness; no prompt repeats within 4 steps of 8 objects), so
-every configuration sees the same prompts.
+count, in the same round. Steps draw their objects from a fixed list of 32 (no
+randomness; no prompt repeats within 4 steps of 8 objects), so every configuration sees
+the same prompts.
 """
 
 from __future__ import annotations
