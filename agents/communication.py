@@ -21,6 +21,7 @@ import numpy as np
 from agents import prompts
 from agents.conformal import Thresholds
 from agents.seeds import derive_seed
+from commcp_runtime.config_sections import AgentConfig
 from commcp_runtime.inference import InferenceClient, chat
 from commcp_runtime.schema import LETTERS, ObjectInfo, SeenObject
 from commcp_runtime.schema.codec import to_json
@@ -67,11 +68,17 @@ class RelevanceJudge:
         judge_once: bool = True,
         analysis_tokens: int = 96,
         temperature: float = 0.7,
+        prompt_order: str = "paper",
     ) -> None:
-        self.llm, self.seed = llm, seed
+        self.llm, self.seed, self.prompt_order = llm, seed, prompt_order
         self.skip_analysis, self.judge_once = skip_analysis, judge_once
         self.analysis_tokens, self.temperature = analysis_tokens, temperature
         self._cache: dict[tuple[int, str], Judgment] = {}
+
+    @classmethod
+    def for_agent(cls, llm: InferenceClient, seed: int, agent: AgentConfig) -> RelevanceJudge:
+        """A judge with the ``[agent]`` section's switches (analysis, judge once, prompt order)."""
+        return cls(llm, seed, agent.skip_analysis, agent.judge_once, prompt_order=agent.relevance_prompt)
 
     async def judge(self, obj: ObjectInfo, request: PartnerRequest, t: float) -> Judgment:
         key = (obj.instance_id, request.qid)
@@ -96,7 +103,9 @@ class RelevanceJudge:
             )
             analysis = gen.text.strip()
         result = await self.llm.choice(
-            chat(prompts.ONE_LETTER_SYSTEM, prompts.relevance_choice_user(observed, target, analysis)),
+            chat(
+                prompts.ONE_LETTER_SYSTEM, prompts.relevance_choice_user(observed, target, analysis, self.prompt_order)
+            ),
             LETTERS,
             context=context,
             seed=seed,
