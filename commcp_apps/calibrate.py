@@ -28,7 +28,7 @@ from pathlib import Path
 
 from agents.communication import Judgment, PartnerRequest, RelevanceJudge
 from agents.conformal import CoverageReport, Thresholds, calibrate, coverage
-from agents.process import thresholds_path
+from agents.threshold_files import thresholds_path
 from commcp_apps.launcher import local_hub, socket_dir, worker_argv
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.config import RunConfig

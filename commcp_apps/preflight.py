@@ -15,7 +15,7 @@ def check_run_inputs(cfg: RunConfig) -> None:
     """The scene file and its questions (or a mesh scene's files), and the conformal
     thresholds when the method needs them; cheap (milliseconds: no mesh is read)."""
     from agents.methods import method
-    from agents.process import load_thresholds
+    from agents.threshold_files import load_thresholds
     from sim_host.loading import check_inputs
 
     check_inputs(cfg)

@@ -265,7 +265,7 @@ class EpisodeRecord:
 def provenance(cfg: RunConfig, code: dict[str, str] | None = None) -> Provenance:
     """``code``: the code version the episode ran (forked from a server that imported it
     earlier); by default the working tree's now."""
-    from agents.process import thresholds_path
+    from agents.threshold_files import thresholds_path
 
     th = thresholds_path(cfg)
     return Provenance.from_json(

@@ -81,7 +81,7 @@ def check_levels(levels: Sequence[Level], methods: Sequence[str], data: Path) ->
 
 
 def threshold_file(cfg: RunConfig) -> Path:
-    from agents.process import thresholds_path
+    from agents.threshold_files import thresholds_path
 
     return thresholds_path(cfg)
 

@@ -10,8 +10,8 @@ from typing import Any
 import pytest
 
 from agents.communication import PartnerRequest, RelevanceJudge
-from agents.process import thresholds_path
 from agents.prompts import relevance_choice_user
+from agents.threshold_files import thresholds_path
 from commcp_runtime.config import load_config
 from commcp_runtime.config_sections import AgentConfig
 from commcp_runtime.errors import ConfigError
