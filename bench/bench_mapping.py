@@ -1,6 +1,6 @@
 """Per-step cost of the agent's mapping library on box-room scenes.
 
-Usage: .venv/bin/python bench/bench_mapping.py [--frames 40] [--seed 0] [--no-reference] [--cpu]
+Usage: PYTHONPATH=. .venv/bin/python bench/bench_mapping.py [--frames 40] [--seed 0] [--no-reference] [--cpu]
 
 For each scene (~150 m² and ~300 m², 5 m rooms with doors and a table per room) and each
 resolution, a robot walks a serpentine path through every room; each step integrates one

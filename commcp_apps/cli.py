@@ -122,7 +122,9 @@ def _eval_plan_flags(ev: argparse.ArgumentParser) -> None:
 def _eval_run_flags(ev: argparse.ArgumentParser) -> None:
     """How it runs: limits, parallelism, the smoke preset, a sweep over levels."""
     ev.add_argument("--timeout", type=float, default=300.0, help="hard per-episode wall-clock limit (s)")
-    ev.add_argument("--jobs", type=int, default=2, help="episodes run side by side (default 2)")
+    ev.add_argument(
+        "--jobs", type=int, default=3, help="episodes run side by side (default 3: fastest measured on 2 cores)"
+    )
     ev.add_argument("--quick", action="store_true", help="3 scenes, 1 seed (smoke preset)")
     ev.add_argument(
         "--worker-connect",
