@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 from dataclasses import dataclass, field
+from functools import partial
 
 from agents.links import Addressing
 from commcp_apps.launcher import local_hub, socket_dir
@@ -75,7 +76,7 @@ async def one(endpoint: str, n: int, m: int, scheme: str) -> tuple[list[Tally], 
                 buses.append(bus)
                 subs = keys.robot_inbox(RUN, rid) if scheme == "addressed" else [f"commcp/{RUN}/robot/*/*"]
                 for key in subs:
-                    bus.subscribe_callback(key, lambda s, t=tally, me=rid: t.add(s, me))
+                    bus.subscribe_callback(key, partial(tally.add, me=rid))
             await asyncio.sleep(0.5 + 0.05 * n)  # the subscriptions reach every session
             for i, (rid, bus) in enumerate(zip(robots, buses, strict=True)):
                 to, addressing = robots[(i + 1) % n], Addressing()

@@ -57,7 +57,8 @@ def _tokenizer(specials: tuple[str, ...], eos: str, **extra: str) -> Any:
         vocab_size=600, special_tokens=list(specials), initial_alphabet=pre_tokenizers.ByteLevel.alphabet()
     )
     bpe.train_from_iterator(list(CORPUS) * 20, trainer)
-    return PreTrainedTokenizerFast(
+    # transformers leaves TokenizersBackend.__init__ (PreTrainedTokenizerFast) unannotated
+    return PreTrainedTokenizerFast(  # type: ignore[no-untyped-call]
         tokenizer_object=bpe, pad_token="<|pad|>", bos_token="<|im_start|>", eos_token=eos, extra_special_tokens=extra
     )
 
@@ -107,14 +108,15 @@ def build_tiny_vlm(directory: Path, seed: int = 0) -> Path:
     config = LlavaConfig(
         vision_config=vision,
         text_config=text,
-        image_token_id=tokenizer.convert_tokens_to_ids("<image>"),
+        # an alias of image_token_index (LlavaConfig.attribute_map) the typed signature lacks
+        image_token_id=tokenizer.convert_tokens_to_ids("<image>"),  # type: ignore[call-arg]
         vision_feature_layer=-1,
         vision_feature_select_strategy="default",
     )
     torch.manual_seed(seed)
     model = LlavaForConditionalGeneration(config)
     images = CLIPImageProcessorPil(size={"shortest_edge": 32}, crop_size={"height": 32, "width": 32})
-    processor = LlavaProcessor(
+    processor = LlavaProcessor(  # type: ignore[no-untyped-call]  # transformers: __init__ unannotated
         image_processor=images,
         tokenizer=tokenizer,
         patch_size=8,
@@ -152,7 +154,8 @@ def build_tiny_idefics3(directory: Path, seed: int = 0) -> Path:
         text_config=_llama(tokenizer),
         image_token_id=tokenizer.convert_tokens_to_ids("<image>"),
         scale_factor=2,
-        pad_token_id=tokenizer.pad_token_id,
+        # taken from **kwargs in Idefics3Config.__post_init__, so not in the typed signature
+        pad_token_id=tokenizer.pad_token_id,  # type: ignore[call-arg]
     )
     torch.manual_seed(seed)
     model = Idefics3ForConditionalGeneration(config)
