@@ -3,7 +3,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import struct
-from typing import Any
+from typing import Any, TypedDict, TypeVar, cast
 
 import numpy as np
 import pytest
@@ -45,7 +45,27 @@ from commcp_runtime.schema import (
     TimeModel,
 )
 
-ENV = {"run": "run0", "sender": "r0", "seq": 3, "sim_time": 12.5}
+M = TypeVar("M", bound=Message)
+
+
+class Env(TypedDict):
+    """The envelope fields every sample shares."""
+
+    run: str
+    sender: str
+    seq: int
+    sim_time: float
+
+
+class ActionBase(TypedDict):
+    kind: str
+    goal: tuple[float, float]
+    goal_yaw: float
+    answers: tuple[AnswerRecord, ...]
+    comm_seq: int
+
+
+ENV: Env = {"run": "run0", "sender": "r0", "seq": 3, "sim_time": 12.5}
 
 
 def obj(i: int = 1) -> ObjectInfo:
@@ -261,6 +281,11 @@ def samples() -> dict[type[Message], Message]:
     return {type(m): m for m in out}
 
 
+def sample(cls: type[M]) -> M:
+    """The sample of ``cls`` (``samples`` keys each message by its own type)."""
+    return cast(M, samples()[cls])
+
+
 def assert_same(a: Any, b: Any) -> None:
     assert type(a) is type(b)
     for f in dataclasses.fields(a):
@@ -286,14 +311,14 @@ def test_round_trip(cls: type[Message]) -> None:
 
 
 def test_observation_arrays_travel_raw_not_as_json() -> None:
-    msg = samples()[Observation]
+    msg = sample(Observation)
     payload = msg.to_bytes()
     assert len(payload) > msg.rgb.nbytes + msg.depth.nbytes + msg.instance.nbytes
     assert b"[[" not in payload[:2000]
 
 
 def test_wrong_schema_name_is_rejected() -> None:
-    payload = samples()[Request].to_bytes()
+    payload = sample(Request).to_bytes()
     with pytest.raises(SchemaError, match="schema"):
         Status.from_bytes(payload)
 
@@ -301,17 +326,17 @@ def test_wrong_schema_name_is_rejected() -> None:
 @pytest.mark.parametrize(
     ("build", "field"),
     [
-        (lambda: dataclasses.replace(samples()[Request], seq=-1), "seq"),
-        (lambda: dataclasses.replace(samples()[Request], run="bad/run"), "run"),
-        (lambda: dataclasses.replace(samples()[Request], sim_time=float("nan")), "sim_time"),
-        (lambda: dataclasses.replace(samples()[Request], question="x" * 600), "question"),
-        (lambda: dataclasses.replace(samples()[SharedAnswer], letter="E"), "letter"),
-        (lambda: dataclasses.replace(samples()[SharedAnswer], confidence=1.5), "confidence"),
-        (lambda: dataclasses.replace(samples()[Action], seq=True), "seq"),
-        (lambda: dataclasses.replace(samples()[Observation], depth=np.zeros((24, 32), np.float64)), "depth"),
-        (lambda: dataclasses.replace(samples()[Observation], rgb=np.zeros((24, 31, 3), np.uint8)), "rgb"),
+        (lambda: dataclasses.replace(sample(Request), seq=-1), "seq"),
+        (lambda: dataclasses.replace(sample(Request), run="bad/run"), "run"),
+        (lambda: dataclasses.replace(sample(Request), sim_time=float("nan")), "sim_time"),
+        (lambda: dataclasses.replace(sample(Request), question="x" * 600), "question"),
+        (lambda: dataclasses.replace(sample(SharedAnswer), letter="E"), "letter"),
+        (lambda: dataclasses.replace(sample(SharedAnswer), confidence=1.5), "confidence"),
+        (lambda: dataclasses.replace(sample(Action), seq=True), "seq"),
+        (lambda: dataclasses.replace(sample(Observation), depth=np.zeros((24, 32), np.float64)), "depth"),
+        (lambda: dataclasses.replace(sample(Observation), rgb=np.zeros((24, 31, 3), np.uint8)), "rgb"),
         (lambda: dataclasses.replace(question(), choices=("a", "b", "c")), "choices"),
-        (lambda: dataclasses.replace(samples()[ChoiceQuery], context={"x": float("inf")}), "context"),
+        (lambda: dataclasses.replace(sample(ChoiceQuery), context={"x": float("inf")}), "context"),
     ],
 )
 def test_invalid_fields_are_named(build: Any, field: str) -> None:
@@ -320,7 +345,7 @@ def test_invalid_fields_are_named(build: Any, field: str) -> None:
 
 
 def test_array_header_must_match_the_bytes() -> None:
-    payload = bytearray(samples()[Observation].to_bytes())
+    payload = bytearray(sample(Observation).to_bytes())
     with pytest.raises(SchemaError):
         Observation.from_bytes(bytes(payload[:-10]))
     with pytest.raises(SchemaError, match="trailing"):
@@ -328,13 +353,13 @@ def test_array_header_must_match_the_bytes() -> None:
 
 
 def test_unknown_fields_are_rejected() -> None:
-    payload = samples()[Status].to_bytes().replace(b'"note"', b'"nose"')
+    payload = sample(Status).to_bytes().replace(b'"note"', b'"nose"')
     with pytest.raises(SchemaError, match="nose"):
         Status.from_bytes(payload)
 
 
 def test_choice_batch_needs_its_image_when_a_prompt_asks_for_it() -> None:
-    batch = samples()[ChoiceBatch]
+    batch = sample(ChoiceBatch)
     assert isinstance(batch, ChoiceBatch)
     with pytest.raises(SchemaError, match="image"):
         dataclasses.replace(batch, image=None)
@@ -343,7 +368,7 @@ def test_choice_batch_needs_its_image_when_a_prompt_asks_for_it() -> None:
 
 
 def test_choice_batch_bad_prompt_is_named() -> None:
-    payload = samples()[ChoiceBatch].to_bytes()
+    payload = sample(ChoiceBatch).to_bytes()
     (length,) = struct.unpack_from("<I", payload, 4)
     header = json.loads(payload[8 : 8 + length])
     header["fields"]["prompts"][1]["options"] = ["A"]
@@ -355,7 +380,7 @@ def test_choice_batch_bad_prompt_is_named() -> None:
 
 def test_a_robot_result_written_before_rejoins_existed_still_decodes() -> None:
     """New fields with defaults keep a message's version: older payloads still decode."""
-    payload = samples()[EpisodeResult].to_bytes()
+    payload = sample(EpisodeResult).to_bytes()
     (n,) = struct.unpack_from("<I", payload, 4)
     header = json.loads(payload[8 : 8 + n])
     for robot in header["fields"]["robots"]:
@@ -366,7 +391,7 @@ def test_a_robot_result_written_before_rejoins_existed_still_decodes() -> None:
 
 
 def test_an_action_names_as_shared_answers_only_seqs_it_reports() -> None:
-    base = {"kind": "observe", "goal": (0.0, 0.0), "goal_yaw": 0.0, "answers": (), "comm_seq": 3}
+    base: ActionBase = {"kind": "observe", "goal": (0.0, 0.0), "goal_yaw": 0.0, "answers": (), "comm_seq": 3}
     ok = Action(**ENV, **base, message_seqs=(2, 3), answer_seqs=(3,))
     assert Action.from_bytes(ok.to_bytes()).answer_seqs == (3,)
     with pytest.raises(SchemaError, match="answer_seqs"):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -11,6 +11,9 @@ from commcp_runtime.errors import SchemaError
 from commcp_runtime.schema.codec import _checks, _fields, _hints, check_value
 
 from .test_schema import samples
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 CANDIDATES: list[Any] = [
     None,
@@ -89,7 +92,8 @@ def test_compiled_checks_agree_with_the_interpreted_ones_on_every_field() -> Non
 
 
 def test_a_bad_value_still_gets_the_precise_message() -> None:
-    sample = samples()[next(iter(samples()))]
+    # every sample is a dataclass instance, though their base ``Message`` is not declared one
+    sample = cast("DataclassInstance", samples()[next(iter(samples()))])
     first = _fields(type(sample))[0].name
     try:
         dataclasses.replace(sample, **{first: 12345})
