@@ -12,8 +12,7 @@ from agents.communication import RelevanceJudge
 from agents.methods import METHODS
 from agents.vision import VisionModel
 from commcp_runtime.config import AgentConfig
-from commcp_runtime.inference import ChatMessage
-from commcp_runtime.schema import CameraSpec, EpisodeSpec, QuestionSpec, RobotSpec, TimeModel
+from commcp_runtime.schema import CameraSpec, ChatMessage, EpisodeSpec, QuestionSpec, RobotSpec, TimeModel
 
 
 def question(qid: str, owner: str, target: str = "pillow") -> QuestionSpec:

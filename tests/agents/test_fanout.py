@@ -69,7 +69,8 @@ async def exchange(endpoint: str) -> tuple[dict[str, list[str]], list[str], dict
             procs = {rid: AgentProcess(RunConfig(run=RUN), rid, bus) for rid, bus in zip(ROBOTS, buses, strict=True)}
             for rid, proc in procs.items():
                 proc.inbox.recover = None  # nothing may be asked of a history: the metas must do
-                proc.inbox.on_sample = tap(proc.inbox.on_sample, heard[rid])  # type: ignore[method-assign]
+                # mypy checks this instance attribute against the unbound def (self, sample): hence [assignment]
+                proc.inbox.on_sample = tap(proc.inbox.on_sample, heard[rid])  # type: ignore[method-assign, assignment]
                 proc.listen()  # the agent's own subscriptions
             await asyncio.sleep(0.5)  # the subscriptions reach every session
             for rid, proc in procs.items():

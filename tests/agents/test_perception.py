@@ -16,8 +16,7 @@ from commcp_runtime.config import AgentConfig, ModelConfig, ModelsConfig, RunCon
 from commcp_runtime.errors import ConfigError
 from commcp_runtime.geometry import Pose2D, backproject, camera_to_world, intrinsics
 from commcp_runtime.household import COLOURS
-from commcp_runtime.inference import ChatMessage
-from commcp_runtime.schema import ObjectInfo, Observation
+from commcp_runtime.schema import ChatMessage, ObjectInfo, Observation
 
 from .helpers import RecordingClient, commcp_brain, episode
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 
 import numpy as np
 import pytest
@@ -71,10 +71,12 @@ def counting(monkeypatch: pytest.MonkeyPatch) -> dict[str, int]:
     """Count the queries the worker serves, per kind."""
     seen = {"choice": 0, "choice-batch": 0, "generate": 0}
 
-    def wrap(kind: str, original: Callable[..., object]) -> Callable[..., object]:
+    Handler = Callable[[WorkerServer, str, bytes], Awaitable[bytes]]
+
+    def wrap(kind: str, original: Handler) -> Handler:
         async def handler(self: WorkerServer, key: str, payload: bytes) -> bytes:
             seen[kind] += 1
-            return await original(self, key, payload)  # type: ignore[misc]
+            return await original(self, key, payload)
 
         return handler
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 import asyncio
 import os
 import signal
+import subprocess
 import time
 
 import pytest
@@ -12,9 +13,9 @@ from commcp_runtime.errors import BusError, CommCPError
 from tests.conftest import Children
 
 
-def start_server(children: Children, endpoint: str):  # type: ignore[no-untyped-def]
+def start_server(children: Children, endpoint: str) -> subprocess.Popen[bytes]:
     proc = children.start("-m", "tests.commcp_runtime.bus_peer", str(endpoint))
-    assert proc.stdout is not None
+    assert proc.stdout is not None and proc.stderr is not None  # Children.start pipes both
     line = proc.stdout.readline()
     assert line.strip() == b"READY", (line, proc.stderr.read() if proc.poll() is not None else b"")
     return proc

@@ -27,7 +27,8 @@ CONTEXT = {"kind": "object_relevance", "observed": {"category": "pillow"},
 
 
 def shm_enabled(config: BusConfig) -> bool:
-    return config.to_zenoh().get_json("transport/shared_memory/enabled") == "true"
+    enabled: str = config.to_zenoh().get_json("transport/shared_memory/enabled")
+    return enabled == "true"
 
 
 def test_the_workers_session_has_shared_memory_off_and_others_keep_it() -> None:

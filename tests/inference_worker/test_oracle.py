@@ -204,7 +204,9 @@ def test_llm_over_assigns_relevance_to_unrelated_objects() -> None:
     """With its bias, the simulated LLM calls an unrelated (C) object relevant (B) more
     often than the reverse, and those mistakes come with lower confidence."""
     p = PROFILES["oracle"]
-    c_as_b, b_as_c, wrong_conf, right_conf = 0, 0, [], []
+    c_as_b, b_as_c = 0, 0
+    wrong_conf: list[float] = []
+    right_conf: list[float] = []
     for seed in range(3000):
         probs = observe(4, 2, p.llm_signal, seed, 1, p.llm_relevance_bias)
         c_as_b += int(np.argmax(probs)) == 1

@@ -23,7 +23,8 @@ from sim_host.loading import check_inputs, load_world, mesh_paths, read_scene_fi
 from sim_host.world import generate_scene, save_scene
 
 from ..commcp_runtime.bad_files import COMMON_KINDS, assert_one_line_error, run_commcp, write_bad
-from .test_mesh import ANNOTATIONS, _to_y_up, _world_z_up, write_glb
+from .hm3d_scene import write_glb
+from .test_mesh import ANNOTATIONS, _to_y_up, _world_z_up
 
 
 def good_scene(folder: Path) -> Path:

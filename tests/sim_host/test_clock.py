@@ -8,7 +8,7 @@ import pytest
 from sim_host.clock import Scheduler
 
 
-async def robot(sched: Scheduler, rid: str, rng: np.random.Generator, steps: int, log: list) -> None:
+async def robot(sched: Scheduler, rid: str, rng: np.random.Generator, steps: int, log: list[tuple[float, str]]) -> None:
     t = 0.0
     for _ in range(steps):
         await asyncio.sleep(float(rng.uniform(0, 0.004)))  # thinking takes wall time, not sim time

@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import open3d as o3d
@@ -23,6 +24,7 @@ from commcp_runtime.viz import paths
 from sim_host.hm3d import is_structural
 from sim_host.loading import World, load_world
 from sim_host.mesh import load_mesh_scene
+from sim_host.navigation import NavGrid
 from sim_host.sensors import Sensors, camera_of
 
 from . import hm3d_scene as hs
@@ -67,8 +69,12 @@ def _file_depth(scene_dir: Path, k: np.ndarray, c2w: np.ndarray, width: int, hei
     # both cast the same rays.
     shifted = k.copy()
     shifted[:2, 2] += 0.5
+    # open3d's stubs make Tensor's dtype and device required; they default at runtime
     rays = caster.create_rays_pinhole(
-        o3d.core.Tensor(shifted), o3d.core.Tensor(np.linalg.inv(c2w)), width_px=width, height_px=height
+        o3d.core.Tensor(shifted),  # type: ignore[call-overload]
+        o3d.core.Tensor(np.linalg.inv(c2w)),  # type: ignore[call-overload]
+        width_px=width,
+        height_px=height,
     )
     depth: np.ndarray = caster.cast_rays(rays)["t_hit"].numpy()
     return depth
@@ -110,11 +116,12 @@ def test_navigation_goes_around_the_rotated_wall(world: World) -> None:
         assert world.nav.is_free(x, y)
     moved = world.nav.move(Pose2D(*a, 0.0), b, 0.0, 100.0)
     assert moved.reached and not moved.blocked
+    radius = cast(NavGrid, world.nav).robot_radius  # a mesh world navigates a NavGrid (NavGrid.from_mesh)
     assert moved.path_length > math.dist(a, b) + 1.0  # around an end of the wall, not through it
     for (ax, ay), (bx, by) in zip(moved.path, moved.path[1:], strict=False):
         for t in np.linspace(0.0, 1.0, 50):
             p = (ax + t * (bx - ax), ay + t * (by - ay))
-            assert _wall_distance(*p) > ROT_WALL_HALF_T + world.nav.robot_radius - 0.1, p
+            assert _wall_distance(*p) > ROT_WALL_HALF_T + radius - 0.1, p
 
 
 def test_structure_is_never_listed_or_asked(scene_dir: Path, world: World) -> None:

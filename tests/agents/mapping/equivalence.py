@@ -28,6 +28,8 @@ from tests.agents.mapping.reference import values as ref_values
 
 QUESTIONS = ("q0", "q1", "q2")
 
+Frame = tuple[np.ndarray, np.ndarray, np.ndarray]  # depth, intrinsics, camera to world
+
 
 @dataclass
 class StepOutputs:
@@ -109,7 +111,7 @@ class Pipeline:
         return tuple(out)
 
 
-def frames(scene: BoxScene, poses: list[Pose2D], width: int, height: int) -> Iterator[tuple[np.ndarray, ...]]:
+def frames(scene: BoxScene, poses: list[Pose2D], width: int, height: int) -> Iterator[Frame]:
     """Depth frame, intrinsics and camera pose of each robot pose (EUC's camera)."""
     k = intrinsics(width, height, 120.0)
     for pose in poses:

@@ -77,16 +77,18 @@ def test_frontier_mask_and_clusters_match_on_random_maps() -> None:
         unexplored = rng.random(spec.shape_xy) < rng.uniform(0.05, 0.6)
         explored = ~unexplored & (rng.random(spec.shape_xy) < 0.9)
         island = rng.random(spec.shape_xy) < 0.95
-        p = FrontierParams(cluster_when_more_than=int(rng.choice([0, 10, 10_000])))
+        cluster_when = int(rng.choice([0, 10, 10_000]))
+        p = FrontierParams(cluster_when_more_than=cluster_when)
+        ref_p = ref_frontiers.FrontierParams(cluster_when_more_than=cluster_when)
         mask = frontier_mask(island, explored, unexplored, p)
-        assert np.array_equal(mask, ref_frontiers.frontier_mask(island, explored, unexplored, p)), trial
-        ref_clusters = ref_frontiers.cluster_cells(mask, p)
+        assert np.array_equal(mask, ref_frontiers.frontier_mask(island, explored, unexplored, ref_p)), trial
+        ref_clusters = ref_frontiers.cluster_cells(mask, ref_p)
         clusters = cluster_cells(mask, p)
         assert len(clusters) == len(ref_clusters) and all(map(np.array_equal, clusters, ref_clusters)), trial
         robot = (float(rng.uniform(0, 4)), float(rng.uniform(0, 3)))
         ref = [
             tuple(vars(f).values())
-            for f in ref_frontiers.detect_frontiers(spec, island, explored, unexplored, robot, p)
+            for f in ref_frontiers.detect_frontiers(spec, island, explored, unexplored, robot, ref_p)
         ]
         assert [tuple(vars(f).values()) for f in detect_frontiers(spec, island, explored, unexplored, robot, p)] == ref
 

@@ -238,16 +238,21 @@ def test_sweep_levels_pair_by_scene_and_seed(swept: Path) -> None:
     assert is_sweep(swept) and not is_sweep(swept / "oracle")
     weak = load_level(swept / "oracle-llm-weak")
     ntc = weak.diff("commcp", "no-cp", lambda r: r.summary.ntc)
-    assert (ntc.n, ntc.mean, ntc.se) == (3, pytest.approx(-0.116667, abs=1e-6), pytest.approx(0.044096, abs=1e-6))
+    assert ntc.n == 3 and ntc.mean == pytest.approx(-0.116667, abs=1e-6) and ntc.se == pytest.approx(0.044096, abs=1e-6)
     oracle = load_level(swept / "oracle")
     ntc = oracle.diff("commcp", "no-cp", lambda r: r.summary.ntc)
-    assert (ntc.n, ntc.mean, ntc.se) == (2, pytest.approx(0.1), pytest.approx(0.2))  # on the pairs all 3 ran
+    assert ntc.n == 2 and ntc.mean == pytest.approx(0.1) and ntc.se == pytest.approx(0.2)  # on the pairs all 3 ran
 
 
 def test_sweep_report_tables_and_figure(swept: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     calls: list[tuple[Any, ...]] = []
     real = plots.paired_levels
-    monkeypatch.setattr(plots, "paired_levels", lambda *a: (calls.append(a), real(*a))[1])
+
+    def recorded(*a: Any) -> Path:
+        calls.append(a)
+        return real(*a)
+
+    monkeypatch.setattr(plots, "paired_levels", recorded)
     report = write_sweep_report(swept, level_reports=False).read_text()
     rows = {line.split(" | ")[0]: line for line in report.splitlines() if line.startswith("| oracle")}
     # SR@0.4 equals the final SR here (every answer comes by 0.2 T_max)
