@@ -1,6 +1,6 @@
 """Message fan-out: deliveries and bytes per robot, robots hearing every message vs addressed keys.
 
-Usage: PYTHONPATH=. python bench/bench_fanout.py [--robots 2 4 8 16] [--messages M]
+Usage: python bench/bench_fanout.py [--robots 2 4 8 16] [--messages M]
 
 N robots, each its own Zenoh session connected to one hub (a Unix socket, as ``commcp
 up`` runs them), each sends M calibrated messages to one partner (the next robot). Two

@@ -1,6 +1,6 @@
 """Per-step cost of the agent's mapping library on box-room scenes.
 
-Usage: PYTHONPATH=. .venv/bin/python bench/bench_mapping.py [--frames 40] [--seed 0] [--no-reference] [--cpu]
+Usage: .venv/bin/python bench/bench_mapping.py [--frames 40] [--seed 0] [--no-reference] [--cpu]
 
 For each scene (~150 m² and ~300 m², 5 m rooms with doors and a table per room) and each
 resolution, a robot walks a serpentine path through every room; each step integrates one
@@ -23,11 +23,15 @@ import argparse
 import itertools
 import math
 import os
+import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from statistics import median
 from types import ModuleType
 from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the repository root, for tests.*
 
 import numpy as np
 

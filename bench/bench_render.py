@@ -1,6 +1,6 @@
 """Render time per frame: a mesh scene against the box renderer, at 320 x 240 by default.
 
-Usage: PYTHONPATH=$PWD python bench/bench_render.py [--frames N] [--width W --height H]
+Usage: python bench/bench_render.py [--frames N] [--width W --height H]
 
 Worlds, each built through its world source as the sim host builds it:
 
@@ -20,9 +20,12 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the repository root, for tests.*
 
 import numpy as np
 import open3d as o3d

@@ -1,7 +1,7 @@
 """Sim host benchmark: scene generation, render time per frame, navigation moves, and a
 robot step's stages before and after the step was bounded by the move.
 
-Usage: PYTHONPATH=. python bench/bench_sim.py [--runs N] [--frames N] [--steps N]
+Usage: python bench/bench_sim.py [--runs N] [--frames N] [--steps N]
 Prints medians of wall-clock times on this machine (CPU only) and the load average.
 The stage table runs the earlier planner and per-pose render arithmetic (kept in
 ``tests/sim_host/reference_*.py``) and today's on the same steps, interleaved (which goes
@@ -14,8 +14,12 @@ import argparse
 import itertools
 import os
 import statistics
+import sys
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the repository root, for tests.*
 
 import numpy as np
 
