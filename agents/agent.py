@@ -273,7 +273,7 @@ class AgentBrain:
         about the detections as they stand now."""
         view = View(visible, self.detections.for_question(q), int(obs.rgb.shape[0] * obs.rgb.shape[1]))
         return asyncio.gather(
-            self.vision.answer(q, view, obs.rgb, t),  # type: ignore[return-value]
+            self.vision.answer(q, view, obs.rgb, t),
             self.vision.relevance(q, view, obs.rgb, t),
         )
 

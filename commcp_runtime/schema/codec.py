@@ -86,7 +86,7 @@ def _hints(cls: type) -> dict[str, Any]:
 
 def _fields(cls: type) -> tuple[dataclasses.Field[Any], ...]:
     if cls not in _FIELDS:
-        _FIELDS[cls] = dataclasses.fields(cls)  # type: ignore[arg-type]
+        _FIELDS[cls] = dataclasses.fields(cls)
     return _FIELDS[cls]
 
 
