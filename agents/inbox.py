@@ -8,7 +8,8 @@ ones for later steps. In realtime mode (no marks) everything received is used.
 
 A publication can be missed (sent before this robot's subscription reached the sender,
 or lost with a connection); after ``RECOVER_AFTER_S`` of waiting the inbox asks the
-sender's ``history`` queryable for the missing seqs (:func:`pack_history` /
+sender's ``history`` queryable for the missing seqs, as this robot: the reply holds what
+was for it and names the seqs that were not (:func:`pack_history` /
 :func:`unpack_history` are that reply's format).
 
 Messages and shared answers reach their receiver only (their keys end in it), so a
@@ -49,9 +50,10 @@ log = logging.getLogger(__name__)
 RECOVER_AFTER_S = 1.0
 RECOVER_MAX_S = 5.0  # recovery attempts back off from RECOVER_AFTER_S to this
 INFO_EVERY_S = 10.0
-Recover = Callable[[str, int, int], Awaitable[list[bytes]]]
+Recovered = tuple[list[bytes], list[int]]  # a sender's publications for this robot, and the seqs not for it
+Recover = Callable[[str, int, int], Awaitable[Recovered]]
 
-__all__ = ["Inbox", "decode_any", "pack_history", "seq_ranges", "unpack_history"]
+__all__ = ["Inbox", "Recover", "Recovered", "decode_any", "pack_history", "seq_ranges", "unpack_history"]
 
 
 def seq_ranges(seqs: list[int]) -> str:
@@ -241,7 +243,7 @@ class Inbox:
         for sender, mark in missing.items():
             first = self._senders[sender].contiguous() + 1
             try:
-                payloads = await self.recover(sender, first, mark)
+                payloads, not_for_me = await self.recover(sender, first, mark)
             except CommCPError as exc:
                 log.log(
                     logging.DEBUG if quiet else logging.WARNING,
@@ -256,8 +258,17 @@ class Inbox:
                 log.info(
                     "recovered %d of %s's publications %d..%d from its history", len(payloads), sender, first, mark
                 )
+            self.on_skipped(sender, not_for_me)
             for payload in payloads:
                 self.on_payload(payload, sender)
+
+    def on_skipped(self, sender: str, seqs: list[int]) -> None:
+        """Seqs of ``sender`` that a history reply names as not for this robot: accounted for."""
+        record = self._senders.setdefault(sender, _Sender())
+        fresh = [s for s in seqs if s > record.used_up_to and s not in record.received]
+        if fresh:
+            record.skipped.update(fresh)
+            self._arrived.set()
 
     def take(self, marks: dict[str, int] | None) -> list[Envelope]:
         """Publications up to the marks (everything received when ``marks`` is None)."""

@@ -20,18 +20,10 @@ holds every seq of the span, and those addressed to another robot count as not s
 
 from __future__ import annotations
 
-from commcp_runtime.schema import CalibratedMessage, Envelope, SharedAnswer
+from commcp_runtime.schema import Envelope
+from commcp_runtime.schema.publications import addressee as addressee
 
 MAX_SKIP = 1 << 16  # a meta that claims a longer run of seqs is ignored (its gaps are recovered instead)
-
-
-def addressee(msg: object) -> str | None:
-    """The one robot a publication is for (a message's recipient, an answer's question owner); None: for all."""
-    if isinstance(msg, CalibratedMessage):
-        return msg.recipient
-    if isinstance(msg, SharedAnswer):
-        return msg.owner
-    return None
 
 
 class Addressing:

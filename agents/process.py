@@ -22,7 +22,7 @@ from agents.agent import AgentBrain, Outgoing
 from agents.communication import RelevanceJudge
 from agents.conformal import Thresholds
 from agents.exploration import Decision
-from agents.inbox import Inbox, pack_history, unpack_history
+from agents.inbox import Inbox, Recovered
 from agents.links import Addressing, addressee
 from agents.methods import Method, method
 from agents.perception import Perceiver
@@ -48,7 +48,7 @@ from commcp_runtime.schema import (
     Status,
 )
 from commcp_runtime.schema.codec import Message
-from commcp_runtime.schema.publications import parse_span
+from commcp_runtime.schema.publications import history_for, parse_span, unpack_history_skips
 
 log = logging.getLogger("agent")
 
@@ -79,32 +79,39 @@ class AgentProcess:
         self.seq += 1
         return self.seq - 1
 
-    async def serve_history(self, _key: str, payload: bytes) -> bytes:
+    async def serve_history(self, key: str, payload: bytes) -> bytes:
+        """Own publications ``first..last`` for the robot the query's key names: what was
+        published for it (everything for the sim's record), the other seqs named as left out."""
         first, last = parse_span(payload)
         top = min(last, self.seq - 1)
-        return pack_history([self.sent[s] for s in range(max(first, 0), top + 1) if s in self.sent])
+        span = ((s, self.sent[s]) for s in range(max(first, 0), top + 1) if s in self.sent)
+        return history_for(keys.history_asker(key), span)
 
-    async def recover(self, sender: str, first: int, last: int) -> list[bytes]:
-        """A partner's publications ``first..last``: from its own ``history``, and what that
-        lacks from the sim host's record of them. The partner may be gone (finished, being
-        restarted), or restarted and still waiting for its rejoin reply: then its history
-        is empty, while its step in flight, which the rejoin waits for, may wait for us."""
+    async def recover(self, sender: str, first: int, last: int) -> Recovered:
+        """A partner's publications ``first..last`` for this robot (and the seqs that were not
+        for it): from its own ``history``, and what that lacks from the sim host's record of
+        them. The partner may be gone (finished, being restarted), or restarted and still
+        waiting for its rejoin reply: then its history is empty, while its step in flight,
+        which the rejoin waits for, may wait for us."""
         span = f"{first},{last}".encode()
         payloads: list[bytes] = []
+        skipped: list[int] = []
         try:
-            payloads = unpack_history(
-                await self.bus.query_one(keys.robot_history(self.cfg.run, sender), span, timeout=5.0)
+            payloads, skipped = unpack_history_skips(
+                await self.bus.query_one(keys.robot_history(self.cfg.run, sender, self.rid), span, timeout=5.0)
             )
         except BusError as exc:
             log.info("%s's history did not answer (%s); asking the sim host's record", sender, exc)
-        if len(payloads) > last - first:
-            return payloads
-        record = unpack_history(await self.bus.query_one(keys.sim_history(self.cfg.run, sender), span, timeout=5.0))
-        return [*payloads, *record]
+        if len(payloads) + len(skipped) > last - first:
+            return payloads, skipped
+        record, record_skipped = unpack_history_skips(
+            await self.bus.query_one(keys.sim_history(self.cfg.run, sender, self.rid), span, timeout=5.0)
+        )
+        return [*payloads, *record], [*skipped, *record_skipped]
 
     def listen(self) -> None:
         """Serve its history; hear partners' requests and status and what is addressed to it."""
-        self.bus.queryable(keys.robot_history(self.cfg.run, self.rid), self.serve_history)
+        self.bus.queryable(keys.robot_history_all(self.cfg.run, self.rid), self.serve_history)
         for key in keys.robot_inbox(self.cfg.run, self.rid):
             self.bus.subscribe_callback(key, self.inbox.on_sample)
 

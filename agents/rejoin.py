@@ -6,9 +6,8 @@ from __future__ import annotations
 
 import contextlib
 import logging
-from collections.abc import Awaitable, Callable
 
-from agents.inbox import Inbox, decode_any, unpack_history
+from agents.inbox import Inbox, Recover, decode_any, unpack_history
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.schema import (
     Action,
@@ -21,7 +20,6 @@ from commcp_runtime.schema import (
 )
 
 log = logging.getLogger("agent")
-Recover = Callable[[str, int, int], Awaitable[list[bytes]]]
 
 
 def restore_publications(rejoin: Rejoin, rid: str, sent: dict[int, bytes]) -> list[tuple[int, Envelope]]:
@@ -63,7 +61,9 @@ async def recover_everything(rid: str, spec: EpisodeSpec, recover: Recover, inbo
     for r in spec.robots:
         if r.rid != rid:
             with contextlib.suppress(CommCPError):
-                for payload in await recover(r.rid, 0, 2**31):
+                payloads, not_for_me = await recover(r.rid, 0, 2**31)
+                inbox.on_skipped(r.rid, not_for_me)
+                for payload in payloads:
                     inbox.on_payload(payload, r.rid)
 
 

@@ -47,10 +47,30 @@ def sim_rejoin(run: str, rid: str) -> str:
     return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/rejoin"
 
 
-def sim_history(run: str, rid: str) -> str:
+RECORD_ASKER = "sim"  # the asker a history serves everything to: the sim host's record
+
+
+def sim_history(run: str, rid: str, asker: str) -> str:
     """The sim host's record of a robot's publications, served like the robot's own
-    ``history`` (payload ``first,last``): for partners once the robot itself is gone."""
-    return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/history"
+    ``history`` (payload ``first,last``): for partners once the robot itself is gone. The
+    key ends in the asking robot (the access control lets a robot ask only as itself);
+    the reply holds only what was published for the asker."""
+    return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/history/{_asker(asker)}"
+
+
+def sim_history_all(run: str, rid: str) -> str:
+    """What the sim host serves ``rid``'s record on: every asker."""
+    return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/history/*"
+
+
+def history_asker(key: str) -> str:
+    """The asking robot (or :data:`RECORD_ASKER`) a history query's key ends in."""
+    asker = key.rsplit("/", 1)[-1]
+    return _asker(asker)
+
+
+def _asker(asker: str) -> str:
+    return asker if asker == RECORD_ASKER else check_chunk(asker, "asking robot id")
 
 
 def sim_view(run: str, rid: str) -> str:
@@ -111,9 +131,16 @@ def robot_of_key(key: str) -> str:
         raise CommCPError(f"key {key!r} names no robot") from None
 
 
-def robot_history(run: str, rid: str) -> str:
-    """A robot's queryable that re-serves its past publications (recovery of lost samples)."""
-    return f"{run_prefix(run)}/robot/{check_chunk(rid, 'robot id')}/history"
+def robot_history(run: str, rid: str, asker: str) -> str:
+    """A robot's queryable that re-serves its past publications (recovery of lost samples),
+    asked as ``asker``: the reply holds what was published for ``asker`` (everything for
+    :data:`RECORD_ASKER`) and names the seqs it leaves out."""
+    return f"{run_prefix(run)}/robot/{check_chunk(rid, 'robot id')}/history/{_asker(asker)}"
+
+
+def robot_history_all(run: str, rid: str) -> str:
+    """What a robot serves its history on: every asker."""
+    return f"{run_prefix(run)}/robot/{check_chunk(rid, 'robot id')}/history/*"
 
 
 def results(run: str) -> str:

@@ -30,7 +30,7 @@ from commcp_runtime.process import run_async
 from commcp_runtime.ratelimit import Throttled
 from commcp_runtime.schema import Action, Observation, PastView, Rejoin, SenderMark
 from commcp_runtime.schema.codec import to_json
-from commcp_runtime.schema.publications import pack_history, parse_span, unpack_history
+from commcp_runtime.schema.publications import history_for, pack_history, parse_span, unpack_history
 from sim_host.clock import Scheduler
 from sim_host.episode import Episode, action_duration, results_table
 from sim_host.faults import PublicationRecord
@@ -81,7 +81,7 @@ class SimHost:
             self.bus.queryable(keys.sim_step(run, rid), self._make_step_handler(rid))
             self.bus.queryable(keys.sim_rejoin(run, rid), self._make_rejoin_handler(rid))
             self.bus.queryable(keys.sim_view(run, rid), self._make_view_handler(rid))
-            self.bus.queryable(keys.sim_history(run, rid), self._make_history_handler(rid))
+            self.bus.queryable(keys.sim_history_all(run, rid), self._make_history_handler(rid))
         watcher = self.bus.watch_members(keys.alive_robots(run))
         self._spawn(self._watch_robots(watcher))
         self._spawn(self._join_deadline())
@@ -241,9 +241,10 @@ class SimHost:
         return handler
 
     def _make_history_handler(self, rid: str):  # type: ignore[no-untyped-def]
-        async def handler(_key: str, payload: bytes) -> bytes:
+        async def handler(key: str, payload: bytes) -> bytes:
             first, last = parse_span(payload)
-            return pack_history(self.record.payloads(rid)[max(first, 0) : last + 1])
+            span = list(enumerate(self.record.payloads(rid)))[max(first, 0) : last + 1]
+            return history_for(keys.history_asker(key), span)
 
         return handler
 
@@ -255,7 +256,7 @@ class SimHost:
             return
         try:
             blob = await self.bus.query_one(
-                keys.robot_history(self.cfg.run, rid), f"{first},{seq}".encode(), timeout=5.0
+                keys.robot_history(self.cfg.run, rid, keys.RECORD_ASKER), f"{first},{seq}".encode(), timeout=5.0
             )
         except CommCPError as exc:
             log.info("could not fill %s's publications %d..%d into the record: %s", rid, first, seq, exc)

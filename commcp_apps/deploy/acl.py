@@ -5,7 +5,8 @@ Subjects are the common names of the process certificates (``commcp deploy certs
 * robot ``rK`` publishes only under ``robot/rK/...`` (its messages and answers under
   ``robot/rK/{message,answer}/<receiver>``), declares only its own ``history``
   queryable and ``alive/robot/rK`` token, queries only its own sim keys (step, rejoin,
-  view), the episode, partners' histories (its own and the sim's record of them) and the
+  view), the episode, partners' histories (its own and the sim's record of them), asked
+  as itself (``.../history/rK``: the reply holds only what was published for it), and the
   inference keys; it receives partners' requests and status, the messages and answers
   addressed to it (``robot/*/{message,answer}/rK``: never another's), the results and
   liveliness;
@@ -20,7 +21,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from commcp_runtime.keys import DIRECT_TOPICS, ROBOT_TOPICS, ROOT, check_chunk
+from commcp_runtime.errors import CommCPError
+from commcp_runtime.keys import DIRECT_TOPICS, RECORD_ASKER, ROBOT_TOPICS, ROOT, check_chunk
 
 ALIVE = ("liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
 
@@ -44,13 +46,13 @@ def robot_rules(rid: str, run: str) -> list[dict[str, Any]]:
     asks = [
         f"{p}/sim/episode",
         *(f"{p}/sim/robot/{rid}/{k}" for k in ("step", "rejoin", "view")),
-        f"{p}/sim/robot/*/history",
-        f"{p}/robot/*/history",
+        f"{p}/sim/robot/*/history/{rid}",
+        f"{p}/robot/*/history/{rid}",
         f"{ROOT}/infer/**",
     ]
     hears = [f"{p}/robot/*/{t}" + (f"/{rid}" if t in DIRECT_TOPICS else "") for t in ROBOT_TOPICS]
     hears.append(f"{p}/results")
-    history = [f"{p}/robot/{rid}/history"]
+    history = [f"{p}/robot/{rid}/history/*"]
     return [
         _rule(f"{rid}-publish", ["put"], ["ingress"], own),
         _rule(f"{rid}-subscribe", ["declare_subscriber"], ["ingress"], hears),
@@ -73,8 +75,8 @@ def sim_rules(run: str) -> list[dict[str, Any]]:
         _rule("sim-subscribe", ["declare_subscriber"], ["ingress"], [f"{p}/robot/**"]),
         _rule("sim-hear", ["put"], ["egress"], [f"{p}/robot/**"]),
         _rule("sim-results", ["put"], ["ingress"], [f"{p}/results"]),
-        _rule("sim-ask-history", ["query"], ["ingress"], [f"{p}/robot/*/history"]),
-        _rule("sim-history-answers", ["reply"], ["egress"], [f"{p}/robot/*/history"]),
+        _rule("sim-ask-history", ["query"], ["ingress"], [f"{p}/robot/*/history/{RECORD_ASKER}"]),
+        _rule("sim-history-answers", ["reply"], ["egress"], [f"{p}/robot/*/history/{RECORD_ASKER}"]),
         _rule("sim-token", ["liveliness_token"], ["ingress"], [f"{p}/alive/sim"]),
         *_watch_alive("sim", run),
     ]
@@ -96,6 +98,8 @@ def access_control(robots: list[str], run: str = "*") -> dict[str, Any]:
         check_chunk(run, "run id")
     for rid in robots:
         check_chunk(rid, "robot id")
+        if rid in ("sim", "worker"):
+            raise CommCPError(f"robot id {rid!r} is the name of a service's certificate; use another")
     groups: dict[str, list[dict[str, Any]]] = {"sim": sim_rules(run), "worker": worker_rules()}
     groups.update({rid: robot_rules(rid, run) for rid in robots})
     return {

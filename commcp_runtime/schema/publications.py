@@ -3,20 +3,58 @@
 Partners recover missed publications from a robot's ``history`` queryable and a restarted
 agent gets its own back from the sim (``Rejoin.publications``); both carry a list of
 payloads as ``u32 length | payload`` records (:func:`pack_history` / :func:`unpack_history`).
+A history reply holds only what was published for the robot that asked (its key ends in
+the asker, :func:`commcp_runtime.keys.robot_history`): each publication addressed to
+another robot is left out and named instead, as a record of the ``u32`` :data:`SKIPPED`
+followed by the ``u64`` seq (:func:`history_for`, :func:`unpack_history_skips`).
 """
 
 from __future__ import annotations
 
 import json
 import struct
+from collections.abc import Iterable
 
 from commcp_runtime.errors import SchemaError
-from commcp_runtime.schema import BY_SCHEMA
+from commcp_runtime.keys import RECORD_ASKER
+from commcp_runtime.schema import BY_SCHEMA, CalibratedMessage, SharedAnswer
 from commcp_runtime.schema.codec import Message
 
+SKIPPED = 0xFFFFFFFF  # a record "length" that is no length: a u64 seq left out follows
 
-def pack_history(payloads: list[bytes]) -> bytes:
-    return b"".join(struct.pack("<I", len(p)) + p for p in payloads)
+
+def pack_history(payloads: list[bytes], skipped: Iterable[int] = ()) -> bytes:
+    """Payloads as length-prefixed records, then the ``skipped`` seqs (not for the asker)."""
+    body = b"".join(struct.pack("<I", len(p)) + p for p in payloads)
+    return body + b"".join(struct.pack("<IQ", SKIPPED, s) for s in skipped)
+
+
+def addressee(msg: object) -> str | None:
+    """The one robot a publication is for (a message's recipient, an answer's question owner); None: for all."""
+    if isinstance(msg, CalibratedMessage):
+        return msg.recipient
+    if isinstance(msg, SharedAnswer):
+        return msg.owner
+    return None
+
+
+def history_for(asker: str, published: Iterable[tuple[int, bytes]]) -> bytes:
+    """A history reply for ``asker`` from ``(seq, payload)`` pairs: what was published for
+    every robot or for ``asker``, and the seqs of the rest named (all of it for the sim's
+    record, :data:`~commcp_runtime.keys.RECORD_ASKER`). An undecodable payload is served
+    (the asker's inbox drops it as malformed)."""
+    kept: list[bytes] = []
+    skipped: list[int] = []
+    for seq, payload in published:
+        try:
+            to = addressee(decode_any(payload)) if asker != RECORD_ASKER else None
+        except SchemaError:
+            to = None
+        if to is None or to == asker:
+            kept.append(payload)
+        else:
+            skipped.append(seq)
+    return pack_history(kept, skipped)
 
 
 def parse_span(payload: bytes) -> tuple[int, int]:
@@ -29,12 +67,26 @@ def parse_span(payload: bytes) -> tuple[int, int]:
 
 
 def unpack_history(blob: bytes) -> list[bytes]:
-    out, i = [], 0
+    """The payloads of a packed history (any seqs it names as left out are ignored)."""
+    return unpack_history_skips(blob)[0]
+
+
+def unpack_history_skips(blob: bytes) -> tuple[list[bytes], list[int]]:
+    """The payloads of a packed history and the seqs it names as left out (not for the asker)."""
+    out: list[bytes] = []
+    skipped: list[int] = []
+    i = 0
     while i + 4 <= len(blob):
         (n,) = struct.unpack_from("<I", blob, i)
+        if n == SKIPPED:
+            if i + 12 > len(blob):
+                break
+            skipped.append(struct.unpack_from("<Q", blob, i + 4)[0])
+            i += 12
+            continue
         out.append(blob[i + 4 : i + 4 + n])
         i += 4 + n
-    return out
+    return out, skipped
 
 
 def decode_any(payload: bytes) -> Message:

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import asyncio
 
-from agents.inbox import Inbox, pack_history, unpack_history
+from agents.inbox import Inbox, Recovered, pack_history
 from commcp_runtime.bus import Sample
 from commcp_runtime.schema import Request, Status
+from commcp_runtime.schema.publications import unpack_history_skips
 
 
 def request(seq: int, sender: str = "r1") -> bytes:
@@ -41,9 +42,9 @@ def test_missing_publications_are_recovered_from_the_senders_history() -> None:
     history = [request(seq) for seq in range(4)]
     asked: list[tuple[str, int, int]] = []
 
-    async def recover(sender: str, first: int, last: int) -> list[bytes]:
+    async def recover(sender: str, first: int, last: int) -> Recovered:
         asked.append((sender, first, last))
-        return unpack_history(pack_history(history[first : last + 1]))
+        return unpack_history_skips(pack_history(history[first : last + 1]))
 
     async def scenario() -> list[int]:
         inbox = Inbox("r0", "t", recover)

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import asyncio
 
-from agents.inbox import Inbox, pack_history, unpack_history
+from agents.inbox import Inbox, Recovered, pack_history
 from agents.links import MAX_SKIP, Addressing, addressee, prev_for
 from commcp_runtime import keys
 from commcp_runtime.bus import Sample
 from commcp_runtime.schema import CalibratedMessage, Envelope, Request, SeenObject, Status
+from commcp_runtime.schema.publications import unpack_history_skips
 
 
 def message(seq: int, to: str, sender: str = "r1") -> CalibratedMessage:
@@ -81,12 +82,13 @@ def test_a_lost_publication_for_the_receiver_is_still_awaited() -> None:
 
 
 def test_a_history_reply_fills_the_gaps_and_keeps_only_what_is_for_the_receiver() -> None:
-    """A restarted r0 hears nothing live: it recovers r1's seqs 0..6 from r1's history, which
-    serves them all; the messages to r2 count as not sent to r0 and are not handed out."""
+    """A restarted r0 hears nothing live: it recovers r1's seqs 0..6 from a history that
+    serves them all (an unfiltered reply); the messages to r2 count as not sent to r0 and are
+    not handed out."""
     history = [pub.to_bytes() for pub, _ in stream()]
 
-    async def recover(_sender: str, first: int, last: int) -> list[bytes]:
-        return unpack_history(pack_history(history[first : last + 1]))
+    async def recover(_sender: str, first: int, last: int) -> Recovered:
+        return unpack_history_skips(pack_history(history[first : last + 1]))
 
     async def scenario() -> list[Envelope]:
         inbox = Inbox("r0", "t", recover)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from agents.agent import AgentBrain
-from agents.inbox import Inbox, seq_ranges
+from agents.inbox import Inbox, Recovered, seq_ranges
 from agents.methods import METHODS
 from agents.process import AgentProcess
 from commcp_runtime.config import AgentConfig, RunConfig
@@ -109,7 +109,7 @@ def test_a_restarted_process_serves_its_restored_publications_and_numbers_on() -
         proc = AgentProcess(RunConfig(run="t"), "r0", NoBus())  # type: ignore[arg-type]
         own = proc._restore_publications(rejoin)
         assert proc.seq == 3 and [s for s, _ in own] == [0, 1, 2]
-        assert unpack_history(await proc.serve_history("k", b"1,5")) == payloads[1:]
+        assert unpack_history(await proc.serve_history("commcp/t/robot/r0/history/sim", b"1,5")) == payloads[1:]
         assert proc.publish("status", req) == 3
         b = brain()
         b.restore((), [m for _, m in own], 3.0)
@@ -126,8 +126,8 @@ def test_seq_ranges() -> None:
 def test_waiting_for_publications_says_what_it_waits_for_and_gives_up_at_the_limit(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    async def recover(_sender: str, _first: int, _last: int) -> list[bytes]:
-        return []
+    async def recover(_sender: str, _first: int, _last: int) -> Recovered:
+        return [], []
 
     async def scenario() -> tuple[dict[str, int], str]:
         inbox = Inbox("r0", "t", recover)
@@ -163,12 +163,14 @@ def recover_from(
 
     async def main() -> list[bytes]:
         async with await Bus.open(BusConfig(listen=(endpoint,))) as sim_bus:
-            sim_bus.queryable(keys.sim_history("t", "r0"), record)
+            sim_bus.queryable(keys.sim_history_all("t", "r0"), record)
             if history is not None:
-                sim_bus.queryable(keys.robot_history("t", "r0"), own_history)
+                sim_bus.queryable(keys.robot_history_all("t", "r0"), own_history)
             async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
                 await asyncio.sleep(0.3)
-                return await AgentProcess(RunConfig(run="t"), "r1", bus).recover("r0", *span)
+                payloads, skipped = await AgentProcess(RunConfig(run="t"), "r1", bus).recover("r0", *span)
+                assert skipped == []
+                return payloads
 
     return asyncio.run(main())
 

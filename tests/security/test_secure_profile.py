@@ -124,8 +124,13 @@ def test_the_access_control_follows_the_key_scheme() -> None:
     for own in (keys.sim_step, keys.sim_rejoin, keys.sim_view):
         assert not allowed(acl, "r1", "query", "ingress", own(run, "r0"))
     assert not allowed(acl, "r1", "query", "ingress", f"{keys.run_prefix(run)}/sim/robot/*/step")
-    assert allowed(acl, "r1", "query", "ingress", keys.robot_history(run, "r0"))
-    assert allowed(acl, "r1", "query", "ingress", keys.sim_history(run, "r0"))
+    for history in (keys.robot_history, keys.sim_history):  # a robot asks a history only as itself
+        assert allowed(acl, "r1", "query", "ingress", history(run, "r0", "r1"))
+        assert not allowed(acl, "r1", "query", "ingress", history(run, "r0", "r2"))
+        assert not allowed(acl, "r1", "query", "ingress", history(run, "r0", keys.RECORD_ASKER))
+    assert allowed(acl, "sim", "query", "ingress", keys.robot_history(run, "r0", keys.RECORD_ASKER))
+    assert allowed(acl, "r0", "declare_queryable", "ingress", keys.robot_history_all(run, "r0"))
+    assert not allowed(acl, "r1", "declare_queryable", "ingress", keys.robot_history_all(run, "r0"))
     assert allowed(acl, "r1", "query", "ingress", keys.infer_replica("oracle", "choice", "w-0"))
     assert allowed(acl, "r0", "liveliness_token", "ingress", keys.alive_robot(run, "r0"))
     assert not allowed(acl, "r1", "liveliness_token", "ingress", keys.alive_robot(run, "r0"))
@@ -137,6 +142,12 @@ def test_the_access_control_follows_the_key_scheme() -> None:
     assert allowed(acl, "worker", "declare_queryable", "ingress", keys.infer("oracle", "choice"))
     assert not allowed(acl, "r0", "declare_queryable", "ingress", keys.infer("oracle", "choice"))
     assert not allowed(acl, "sim", "put", "ingress", keys.robot_topic(run, "r0", "answer", "r1"))
+
+
+def test_a_robot_may_not_take_a_services_name() -> None:
+    for name in ("sim", "worker"):
+        with pytest.raises(CommCPError, match="service"):
+            access_control(["r0", name])
 
 
 def test_the_shipped_acl_is_what_deploy_acl_writes() -> None:
