@@ -139,7 +139,7 @@ def test_bench_survives_chaos_and_undisturbed_episodes_are_unchanged(tmp_path: P
         "--chaos-every",
         "5",
         "--chaos-min-uptime",
-        "20",
+        "8",  # episodes' agents live 15-20 s here: 20 s let only the workers be hit (seen in CI)
         "--chaos-seed",
         "1",
         *BENCH,
