@@ -243,7 +243,8 @@ class SimHost:
     def _make_history_handler(self, rid: str):  # type: ignore[no-untyped-def]
         async def handler(key: str, payload: bytes) -> bytes:
             first, last = parse_span(payload)
-            span = list(enumerate(self.record.payloads(rid)))[max(first, 0) : last + 1]
+            recorded = self.record.payloads(rid)
+            span = ((s, recorded[s]) for s in range(max(first, 0), min(last + 1, len(recorded))))
             return history_for(keys.history_asker(key), span)
 
         return handler

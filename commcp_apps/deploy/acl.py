@@ -25,6 +25,7 @@ from commcp_runtime.errors import CommCPError
 from commcp_runtime.keys import DIRECT_TOPICS, RECORD_ASKER, ROBOT_TOPICS, ROOT, check_chunk
 
 ALIVE = ("liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
+SERVICES = ("router", "sim", "worker")  # the services' certificate names: never a robot's
 
 
 def _rule(rid: str, messages: list[str], flows: list[str], key_exprs: list[str]) -> dict[str, Any]:
@@ -98,7 +99,7 @@ def access_control(robots: list[str], run: str = "*") -> dict[str, Any]:
         check_chunk(run, "run id")
     for rid in robots:
         check_chunk(rid, "robot id")
-        if rid in ("sim", "worker"):
+        if rid in SERVICES:
             raise CommCPError(f"robot id {rid!r} is the name of a service's certificate; use another")
     groups: dict[str, list[dict[str, Any]]] = {"sim": sim_rules(run), "worker": worker_rules()}
     groups.update({rid: robot_rules(rid, run) for rid in robots})

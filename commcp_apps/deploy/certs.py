@@ -27,11 +27,10 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
-from commcp_apps.deploy.acl import access_control
+from commcp_apps.deploy.acl import SERVICES, access_control
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.keys import check_chunk
 
-SERVICES = ("router", "sim", "worker")
 DAYS = 365
 
 

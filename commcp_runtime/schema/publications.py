@@ -43,11 +43,13 @@ def history_for(asker: str, published: Iterable[tuple[int, bytes]]) -> bytes:
     every robot or for ``asker``, and the seqs of the rest named (all of it for the sim's
     record, :data:`~commcp_runtime.keys.RECORD_ASKER`). An undecodable payload is served
     (the asker's inbox drops it as malformed)."""
+    if asker == RECORD_ASKER:
+        return pack_history([payload for _, payload in published])
     kept: list[bytes] = []
     skipped: list[int] = []
     for seq, payload in published:
         try:
-            to = addressee(decode_any(payload)) if asker != RECORD_ASKER else None
+            to = addressee(decode_any(payload))
         except SchemaError:
             to = None
         if to is None or to == asker:

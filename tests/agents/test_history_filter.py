@@ -15,12 +15,7 @@ from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.schema import CalibratedMessage, Request
 from commcp_runtime.schema.publications import history_for, pack_history, unpack_history_skips
-from tests.agents.test_rejoin import answer, message
-
-
-class NoBus:
-    def publish(self, *_args: object, **_kwargs: object) -> None:
-        pass
+from tests.agents.test_rejoin import NoBus, answer, message
 
 
 def to(msg: CalibratedMessage, recipient: str, seq: int) -> bytes:
