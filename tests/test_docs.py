@@ -79,3 +79,32 @@ def test_the_reference_checker_finds_a_missing_file() -> None:
     ]
     assert not resolves("agents/nothing_here.py", ROOT / "README.md")
     assert resolves("sim_host/process.py", ROOT / "README.md")
+
+
+LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")  # a Markdown link's target, without its #anchor
+
+
+def broken_links(path: Path) -> list[str]:
+    """Relative Markdown links of ``path`` whose target is not in the repository."""
+    return [
+        target
+        for target in LINK.findall(path.read_text(errors="replace"))
+        if not target.startswith(("http://", "https://", "mailto:")) and not (path.parent / target).exists()
+    ]
+
+
+def test_every_relative_markdown_link_resolves() -> None:
+    broken = [
+        f"{path.relative_to(ROOT)}: {target}"
+        for path in sources()
+        if path.suffix == ".md"
+        for target in broken_links(path)
+    ]
+    assert not broken, "\n".join(broken)
+
+
+def test_the_link_checker_finds_a_broken_link(tmp_path: Path) -> None:
+    (tmp_path / "there.md").write_text("x")
+    doc = tmp_path / "doc.md"
+    doc.write_text("[a](there.md) [b](missing/report.md#top) [c](https://example.org/x.md) [d](#anchor)")
+    assert broken_links(doc) == ["missing/report.md"]
