@@ -48,7 +48,7 @@ from commcp_runtime.schema import (
     Status,
 )
 from commcp_runtime.schema.codec import Message
-from commcp_runtime.schema.publications import history_for, parse_span, unpack_history_skips
+from commcp_runtime.schema.publications import Published, history_for, parse_span, unpack_history_skips
 
 log = logging.getLogger("agent")
 
@@ -57,7 +57,7 @@ class AgentProcess:
     def __init__(self, cfg: RunConfig, rid: str, bus: Bus, thresholds: Thresholds | None = None) -> None:
         self.cfg, self.rid, self.bus = cfg, rid, bus
         self.seq = 0
-        self.sent: dict[int, bytes] = {}  # every publication, by seq, for partners that missed one
+        self.sent: dict[int, Published] = {}  # every publication, by seq, for partners that missed one
         self.addressing = Addressing()  # each receiver's previous publication (agents.links)
         self.inbox = Inbox(rid, cfg.run, self.recover)
         self.viz = AgentViz(cfg, rid)
@@ -70,10 +70,10 @@ class AgentProcess:
     def publish(self, topic: str, msg: Message) -> int:
         stamped = dataclasses.replace(msg, seq=self.seq)  # type: ignore[type-var]
         payload = stamped.to_bytes()
-        self.sent[self.seq] = payload
+        to = addressee(stamped)
+        self.sent[self.seq] = (self.seq, payload, to)
         if isinstance(msg, SharedAnswer):
             self._answer_seqs.add(self.seq)
-        to = addressee(stamped)
         key = keys.robot_topic(self.cfg.run, self.rid, topic, to)
         self.bus.publish(key, payload, stamped.SCHEMA, meta=self.addressing.meta(self.seq, to))
         self.seq += 1
@@ -84,7 +84,7 @@ class AgentProcess:
         published for it (everything for the sim's record), the other seqs named as left out."""
         first, last = parse_span(payload)
         top = min(last, self.seq - 1)
-        span = ((s, self.sent[s]) for s in range(max(first, 0), top + 1) if s in self.sent)
+        span = (self.sent[s] for s in range(max(first, 0), top + 1) if s in self.sent)
         return history_for(keys.history_asker(key), span)
 
     async def recover(self, sender: str, first: int, last: int) -> Recovered:

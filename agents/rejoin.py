@@ -18,11 +18,12 @@ from commcp_runtime.schema import (
     Rejoin,
     SharedAnswer,
 )
+from commcp_runtime.schema.publications import Published, history_entry
 
 log = logging.getLogger("agent")
 
 
-def restore_publications(rejoin: Rejoin, rid: str, sent: dict[int, bytes]) -> list[tuple[int, Envelope]]:
+def restore_publications(rejoin: Rejoin, rid: str, sent: dict[int, Published]) -> list[tuple[int, Envelope]]:
     """``rid``'s own publications in the sim's record, by seq in record order, put back into
     ``sent`` (what its ``history`` serves)."""
     blob = rejoin.publications.tobytes() if rejoin.publications is not None else b""
@@ -30,7 +31,7 @@ def restore_publications(rejoin: Rejoin, rid: str, sent: dict[int, bytes]) -> li
     for payload in unpack_history(blob):
         msg = decode_any(payload)
         if isinstance(msg, Envelope) and msg.sender == rid:
-            sent[msg.seq] = payload
+            sent[msg.seq] = history_entry(msg.seq, payload, msg)
             own.append((msg.seq, msg))
     return own
 

@@ -17,7 +17,7 @@ from commcp_runtime.bus import Sample
 from commcp_runtime.errors import CommCPError, SchemaError
 from commcp_runtime.ratelimit import Throttled
 from commcp_runtime.schema import Envelope
-from commcp_runtime.schema.publications import decode_any
+from commcp_runtime.schema.publications import Published, decode_any, history_entry
 
 log = logging.getLogger("sim")
 
@@ -27,7 +27,7 @@ class PublicationRecord:
 
     def __init__(self, run: str, robots: list[str]) -> None:
         self.run = run
-        self._by_robot: dict[str, dict[int, bytes]] = {rid: {} for rid in robots}
+        self._by_robot: dict[str, dict[int, Published]] = {rid: {} for rid in robots}
         self._changed = asyncio.Event()
         self.warnings = Throttled(log)
 
@@ -52,7 +52,8 @@ class PublicationRecord:
         if msg.sender != rid:
             self.warnings.warn("forged", "dropped a publication on %s that claims to be from %s", key, msg.sender)
             return
-        record.setdefault(msg.seq, payload)
+        if msg.seq not in record:
+            record[msg.seq] = history_entry(msg.seq, payload, msg)
         self._changed.set()
 
     @property
@@ -69,6 +70,10 @@ class PublicationRecord:
 
     def payloads(self, rid: str) -> list[bytes]:
         """``rid``'s publications 0.. up to the first gap."""
+        return [payload for _, payload, _ in self.entries(rid)]
+
+    def entries(self, rid: str) -> list[Published]:
+        """``rid``'s publications 0.. up to the first gap, each with its addressee."""
         record = self._by_robot[rid]
         return [record[s] for s in range(self.contiguous(rid) + 1)]
 

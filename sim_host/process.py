@@ -243,9 +243,8 @@ class SimHost:
     def _make_history_handler(self, rid: str):  # type: ignore[no-untyped-def]
         async def handler(key: str, payload: bytes) -> bytes:
             first, last = parse_span(payload)
-            recorded = self.record.payloads(rid)
-            span = ((s, recorded[s]) for s in range(max(first, 0), min(last + 1, len(recorded))))
-            return history_for(keys.history_asker(key), span)
+            recorded = self.record.entries(rid)
+            return history_for(keys.history_asker(key), recorded[max(first, 0) : max(last + 1, 0)])
 
         return handler
 

@@ -38,20 +38,24 @@ def addressee(msg: object) -> str | None:
     return None
 
 
-def history_for(asker: str, published: Iterable[tuple[int, bytes]]) -> bytes:
-    """A history reply for ``asker`` from ``(seq, payload)`` pairs: what was published for
-    every robot or for ``asker``, and the seqs of the rest named (all of it for the sim's
-    record, :data:`~commcp_runtime.keys.RECORD_ASKER`). An undecodable payload is served
-    (the asker's inbox drops it as malformed)."""
+Published = tuple[int, bytes, str | None]  # seq, payload, addressee (None: for every robot)
+
+
+def history_entry(seq: int, payload: bytes, msg: object) -> Published:
+    """The entry a history keeps of one publication: its addressee taken once, from the
+    decoded message, so that serving the history never decodes it again."""
+    return seq, payload, addressee(msg)
+
+
+def history_for(asker: str, entries: Iterable[Published]) -> bytes:
+    """A history reply for ``asker`` from ``(seq, payload, addressee)`` entries: what was
+    published for every robot or for ``asker``, and the seqs of the rest named (all of it
+    for the sim's record, :data:`~commcp_runtime.keys.RECORD_ASKER`)."""
     if asker == RECORD_ASKER:
-        return pack_history([payload for _, payload in published])
+        return pack_history([payload for _, payload, _ in entries])
     kept: list[bytes] = []
     skipped: list[int] = []
-    for seq, payload in published:
-        try:
-            to = addressee(decode_any(payload))
-        except SchemaError:
-            to = None
+    for seq, payload, to in entries:
         if to is None or to == asker:
             kept.append(payload)
         else:

@@ -14,7 +14,15 @@ from commcp_runtime import keys
 from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.schema import CalibratedMessage, Request
-from commcp_runtime.schema.publications import history_for, pack_history, unpack_history_skips
+from commcp_runtime.schema.publications import (
+    Published,
+    decode_any,
+    history_entry,
+    history_for,
+    pack_history,
+    unpack_history_skips,
+)
+from sim_host.faults import PublicationRecord
 from tests.agents.test_rejoin import NoBus, answer, message
 
 
@@ -35,6 +43,15 @@ def published() -> list[tuple[int, bytes]]:
     return [(0, request(0)), (1, to(m, "r2", 1)), (2, to(m, "r1", 2)), (3, answer(3).to_bytes()), (4, to(m, "r2", 4))]
 
 
+def entries(items: list[tuple[int, bytes]]) -> list[Published]:
+    """History entries as a publisher keeps them: each addressee read from the decoded message."""
+    return [history_entry(seq, payload, decode_any(payload)) for seq, payload in items]
+
+
+def test_an_entry_names_the_one_robot_a_publication_is_for() -> None:
+    assert [to for _, _, to in entries(published())] == [None, "r2", "r1", "r1", "r2"]
+
+
 def test_the_packed_history_names_the_seqs_it_leaves_out() -> None:
     blob = pack_history([b"ab", b"", b"c"], [5, 2**40])
     assert unpack_history_skips(blob) == ([b"ab", b"", b"c"], [5, 2**40])
@@ -42,9 +59,9 @@ def test_the_packed_history_names_the_seqs_it_leaves_out() -> None:
 
 def test_a_reply_holds_what_was_for_the_asker_and_everything_for_the_record() -> None:
     items = published()
-    assert unpack_history_skips(history_for("r1", items)) == ([items[0][1], items[2][1], items[3][1]], [1, 4])
-    assert unpack_history_skips(history_for("r2", items)) == ([items[0][1], items[1][1], items[4][1]], [2, 3])
-    assert unpack_history_skips(history_for(keys.RECORD_ASKER, items)) == ([p for _, p in items], [])
+    assert unpack_history_skips(history_for("r1", entries(items))) == ([items[0][1], items[2][1], items[3][1]], [1, 4])
+    assert unpack_history_skips(history_for("r2", entries(items))) == ([items[0][1], items[1][1], items[4][1]], [2, 3])
+    assert unpack_history_skips(history_for(keys.RECORD_ASKER, entries(items))) == ([p for _, p in items], [])
 
 
 def test_the_asker_is_the_last_chunk_of_the_key_and_must_be_a_robot_id() -> None:
@@ -59,7 +76,7 @@ def test_the_asker_is_the_last_chunk_of_the_key_and_must_be_a_robot_id() -> None
 def test_a_robot_serves_its_history_to_each_asker_filtered() -> None:
     async def scenario() -> tuple[Recovered, Recovered]:
         proc = AgentProcess(RunConfig(run="t"), "r0", NoBus())  # type: ignore[arg-type]
-        proc.sent = dict(published())
+        proc.sent = {entry[0]: entry for entry in entries(published())}
         proc.seq = 5
         r1 = unpack_history_skips(await proc.serve_history(keys.robot_history("t", "r0", "r1"), b"1,9"))
         sim = unpack_history_skips(await proc.serve_history(keys.robot_history("t", "r0", keys.RECORD_ASKER), b"0,4"))
@@ -76,7 +93,7 @@ def test_an_inbox_completes_from_a_filtered_reply() -> None:
     items = dict(published())
 
     async def recover(_sender: str, first: int, last: int) -> Recovered:
-        return unpack_history_skips(history_for("r1", [(s, items[s]) for s in range(first, last + 1)]))
+        return unpack_history_skips(history_for("r1", entries([(s, items[s]) for s in range(first, last + 1)])))
 
     async def scenario() -> tuple[dict[str, int], list[int]]:
         inbox = Inbox("r1", "t", recover)
@@ -85,3 +102,11 @@ def test_an_inbox_completes_from_a_filtered_reply() -> None:
         return missing, [m.seq for m in inbox.take({"r0": 4})]
 
     assert asyncio.run(scenario()) == ({}, [0, 2, 3])
+
+
+def test_the_sims_record_keeps_each_addressee_and_serves_a_span() -> None:
+    record = PublicationRecord("t", ["r0"])
+    for _, payload in published():
+        record.add(keys.robot_topic("t", "r0", "request"), payload)  # the record keys by sender only
+    assert record.entries("r0") == entries(published())
+    assert record.payloads("r0") == [payload for _, payload in published()]
