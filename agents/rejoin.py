@@ -31,7 +31,7 @@ def restore_publications(rejoin: Rejoin, rid: str, sent: dict[int, Published]) -
     for payload in unpack_history(blob):
         msg = decode_any(payload)
         if isinstance(msg, Envelope) and msg.sender == rid:
-            sent[msg.seq] = history_entry(msg.seq, payload, msg)
+            sent[msg.seq] = history_entry(payload, msg)
             own.append((msg.seq, msg))
     return own
 

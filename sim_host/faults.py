@@ -53,7 +53,7 @@ class PublicationRecord:
             self.warnings.warn("forged", "dropped a publication on %s that claims to be from %s", key, msg.sender)
             return
         if msg.seq not in record:
-            record[msg.seq] = history_entry(msg.seq, payload, msg)
+            record[msg.seq] = history_entry(payload, msg)
         self._changed.set()
 
     @property

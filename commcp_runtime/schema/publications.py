@@ -17,7 +17,7 @@ from collections.abc import Iterable
 
 from commcp_runtime.errors import SchemaError
 from commcp_runtime.keys import RECORD_ASKER
-from commcp_runtime.schema import BY_SCHEMA, CalibratedMessage, SharedAnswer
+from commcp_runtime.schema import BY_SCHEMA, CalibratedMessage, Envelope, SharedAnswer
 from commcp_runtime.schema.codec import Message
 
 SKIPPED = 0xFFFFFFFF  # a record "length" that is no length: a u64 seq left out follows
@@ -41,10 +41,10 @@ def addressee(msg: object) -> str | None:
 Published = tuple[int, bytes, str | None]  # seq, payload, addressee (None: for every robot)
 
 
-def history_entry(seq: int, payload: bytes, msg: object) -> Published:
-    """The entry a history keeps of one publication: its addressee taken once, from the
-    decoded message, so that serving the history never decodes it again."""
-    return seq, payload, addressee(msg)
+def history_entry(payload: bytes, msg: Envelope) -> Published:
+    """The entry a history keeps of one publication (``msg`` is ``payload`` decoded): its
+    addressee taken once, so that serving the history never decodes it again."""
+    return msg.seq, payload, addressee(msg)
 
 
 def history_for(asker: str, entries: Iterable[Published]) -> bytes:

@@ -13,7 +13,7 @@ from agents.process import AgentProcess
 from commcp_runtime import keys
 from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import CommCPError
-from commcp_runtime.schema import CalibratedMessage, Request
+from commcp_runtime.schema import CalibratedMessage, Envelope, Request
 from commcp_runtime.schema.publications import (
     Published,
     decode_any,
@@ -45,7 +45,9 @@ def published() -> list[tuple[int, bytes]]:
 
 def entries(items: list[tuple[int, bytes]]) -> list[Published]:
     """History entries as a publisher keeps them: each addressee read from the decoded message."""
-    return [history_entry(seq, payload, decode_any(payload)) for seq, payload in items]
+    out = [history_entry(payload, msg) for _, payload in items if isinstance(msg := decode_any(payload), Envelope)]
+    assert [seq for seq, _, _ in out] == [seq for seq, _ in items]
+    return out
 
 
 def test_an_entry_names_the_one_robot_a_publication_is_for() -> None:
