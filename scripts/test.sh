@@ -5,6 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1
+echo "[test] lock" && .venv/bin/python -m commcp_apps.lockfile check
 echo "[test] ruff check" && .venv/bin/ruff check .
 echo "[test] ruff format --check" && .venv/bin/ruff format --check .
 echo "[test] mypy (strict)" && .venv/bin/mypy

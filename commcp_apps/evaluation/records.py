@@ -82,7 +82,24 @@ def platform_info() -> dict[str, str]:
             out[lib] = metadata.version(lib)
         except metadata.PackageNotFoundError:
             out[lib] = ""
-    return out
+    return {**out, **lock_info()}
+
+
+def lock_info() -> dict[str, str]:
+    """``lock``: the sha256 of the ``requirements.lock`` the environment was installed from
+    (``""`` where it was not installed by ``scripts/install.sh``); ``lock_drift``: how many of
+    the lock's packages are installed at another version or missing since (``""`` when none;
+    checked against the tree's lock where it is the one installed)."""
+    from commcp_apps.lockfile import LOCK, Lock, environment_drift, environment_lock
+
+    sha = environment_lock()
+    if not sha or not LOCK.is_file():
+        return {"lock": sha, "lock_drift": ""}
+    lock = Lock.read(LOCK)
+    if lock.sha256 != sha:
+        return {"lock": sha, "lock_drift": "the tree's requirements.lock is another (rerun scripts/install.sh)"}
+    drift = environment_drift(lock)
+    return {"lock": sha, "lock_drift": f"{len(drift)} package(s): {', '.join(drift[:5])}" if drift else ""}
 
 
 @functools.cache

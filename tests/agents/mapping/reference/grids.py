@@ -172,8 +172,8 @@ class FloorGrids:
         base = self.free() | (self._start_disc & ~self.occupied)
         radius = max(1, round(self.params.closing_diameter_m / (2 * self.spec.cell)))
         yy, xx = np.mgrid[-radius : radius + 1, -radius : radius + 1]
-        closed = ndimage.binary_closing(base, structure=xx**2 + yy**2 <= radius**2)
-        return np.asarray(closed | base, dtype=bool) & ~self.occupied
+        closed: BoolArray = np.asarray(ndimage.binary_closing(base, structure=xx**2 + yy**2 <= radius**2), dtype=bool)
+        return (closed | base) & ~self.occupied
 
     def island(self, robot_xy: tuple[float, float], navigable: BoolArray | None = None) -> BoolArray:
         """The 4-connected navigable component holding the robot (empty when no navigable
