@@ -18,6 +18,9 @@ if [ ! -x .venv/bin/python ]; then
     "$PY" -m venv .venv
 fi
 VPY=.venv/bin/python
+# pip warns once per package about configured local index folders that lack it (a machine's
+# pip.conf may list several); those lines say nothing about this install, so they are dropped.
+quiet_pip() { "$VPY" -m pip "$@" 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2); }
 # Exactly the lock: every package at its locked version, checked against its locked hashes,
 # nothing resolved here (--no-deps: the lock already lists every dependency). torch is the
 # CPU build (2.13.0+cpu); where the package index has no such wheel, TORCH_INDEX_URL names one
@@ -25,16 +28,16 @@ VPY=.venv/bin/python
 EXTRA=()
 if [ -n "${TORCH_INDEX_URL:-}" ]; then EXTRA=(--extra-index-url "$TORCH_INDEX_URL"); fi
 echo "[install] requirements.lock ($(grep -c '^[a-z0-9].*==' requirements.lock) packages, hashes checked)"
-$VPY -m pip install -q --require-hashes --no-deps "${EXTRA[@]}" -r requirements.lock
+quiet_pip install -q --require-hashes --no-deps "${EXTRA[@]}" -r requirements.lock
 # Packages an earlier install left that the lock no longer has.
 STALE=$($VPY -m commcp_apps.lockfile stale)
 if [ -n "$STALE" ]; then
     echo "[install] removing packages the lock does not have: $STALE"
     # shellcheck disable=SC2086
-    $VPY -m pip uninstall -q -y $STALE
+    quiet_pip uninstall -q -y $STALE
 fi
 # The project itself, editable, built by the locked setuptools (no isolated build env to resolve).
-$VPY -m pip install -q --no-deps --no-build-isolation -e .
+quiet_pip install -q --no-deps --no-build-isolation -e .
 $VPY -m commcp_apps.lockfile check
 sha256sum requirements.lock | cut -d" " -f1 > .venv/commcp-lock.sha256
-echo "[install] done: $(.venv/bin/python -c 'import commcp_runtime, zenoh, open3d, rerun, torch; print("zenoh", zenoh.__version__ if hasattr(zenoh, "__version__") else "?", "open3d", open3d.__version__, "rerun", rerun.__version__, "torch", torch.__version__)')"
+echo "[install] done: $($VPY -c 'import commcp_runtime, zenoh, open3d, rerun, torch; from importlib.metadata import version as v; print(*(f"{p} {v(p)}" for p in ("eclipse-zenoh", "open3d", "rerun-sdk", "torch")), sep=", ")')"
