@@ -95,15 +95,15 @@ class Detections:
                 self.best[obj.instance_id] = obj
 
     def for_question(self, q: QuestionSpec) -> tuple[ObjectInfo, ...]:
-        """The detections a question's prompts are about: its evidence and target-category
-        objects, and for existence every object of its room (the oracle reads only these;
-        sending them all would only cost bytes)."""
+        """The detections a counting or existence question's prompts are about: the robot's
+        sightings of its target categories and of every object in its room, both read from
+        the question's wording (the model reads only these; sending them all would only cost
+        bytes). Nothing here needs the ground truth."""
         if q.qtype not in ("counting", "existence"):
             return ()
-        evidence, targets = set(q.evidence_ids), {t.lower() for t in q.target_categories}
-        room = q.room.lower() if q.qtype == "existence" else None
+        targets, room = {t.lower() for t in q.target_categories}, q.room.lower()
         return tuple(
             o
-            for iid, o in sorted(self.best.items())
-            if iid in evidence or o.category.lower() in targets or o.room.lower() == room
+            for _, o in sorted(self.best.items())
+            if o.category.lower() in targets or (room and o.room.lower() == room)
         )

@@ -122,7 +122,7 @@ def measure_answers(
             views = [sensors.sense(p).visible for p in free_poses(nav, np.random.default_rng([seed, i]), poses)]
         with timer.stage("VLM answer queries (oracle)"):
             pixels = sensors.camera.width * sensors.camera.height
-            total.extend(probe_views(backend, scene.scene_id, questions, views, pixels))
+            total.extend(probe_views(backend, scene, questions, views, pixels))
         sys.stderr.write(
             f"[bench_standin] scene {i + 1}/{scenes} {scene.scene_id}: "
             f"{len(total.queries)} answer queries with evidence in view so far\n"

@@ -38,6 +38,12 @@ def sim_episode(run: str) -> str:
     return f"{run_prefix(run)}/sim/episode"
 
 
+def sim_answer_key(run: str) -> str:
+    """The scene knowledge the stand-in worker plays its model with (``AnswerKey``):
+    served by the sim host, readable by the worker alone (never by a robot)."""
+    return f"{run_prefix(run)}/sim/answer-key"
+
+
 def sim_step(run: str, rid: str) -> str:
     return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/step"
 

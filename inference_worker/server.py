@@ -9,7 +9,9 @@ batch size. A full queue answers with an error starting ``overload:`` so the cli
 retries another replica; a bad query (e.g. a multi-token option) fails alone with its
 reason in ``error``. A :class:`~commcp_runtime.schema.ChoiceBatch` (``choice-batch``) puts
 all its prompts into the batcher at once and answers them in one reply; a bad prompt fails
-in its own outcome.
+in its own outcome. A stand-in backend that plays its model with the scene's truth
+(``answer_key_kinds``) gets each run's answer key from the sim host
+(:mod:`inference_worker.answer_keys`), added to every query's context.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from commcp_runtime.schema import (
     GenerateQuery,
     GenerateReply,
 )
+from inference_worker.answer_keys import AnswerKeys
 from inference_worker.backends.base import Backend, ChoiceItem, GenerateItem, create_backend
 from inference_worker.batching import Batcher, OverloadError, Timed
 
@@ -78,6 +81,8 @@ class WorkerServer:
         self.choices: Batcher[ChoiceItem, list[float]] = Batcher(backend.choice_batch, **batching)
         self.generations: Batcher[GenerateItem, str] = Batcher(backend.generate_batch, **batching)
         self._seq = itertools.count()
+        self.key_kinds: frozenset[str] = frozenset(getattr(backend, "answer_key_kinds", ()))
+        self.answer_keys = AnswerKeys(bus) if self.key_kinds else None
 
     def serve(self) -> None:
         """Declare the queryables, then the liveliness token."""
@@ -93,10 +98,19 @@ class WorkerServer:
         await self.choices.close()
         await self.generations.close()
 
+    async def _keyed(self, run: str, context: dict[str, Any]) -> dict[str, Any]:
+        """``context`` with the run's answer key, for a backend that wants it (a stand-in)."""
+        if self.answer_keys is None or context.get("kind") not in self.key_kinds:
+            return context
+        return {**context, "answer_key": await self.answer_keys.context(run)}
+
     async def on_choice(self, _key: str, payload: bytes) -> bytes:
         query = ChoiceQuery.from_bytes(payload)
-        item = _choice_item(query, query.image)
-        timed, error = await self._run(self.choices, item, query.model)
+        try:
+            item = _choice_item(query, query.image, await self._keyed(query.run, dict(query.context)))
+            timed, error = await self._run(self.choices, item, query.model)
+        except CommCPError as exc:
+            timed, error = None, str(exc)[:2000]
         reply = ChoiceReply(
             **self._envelope(query.run, query.sim_time, query.model, timed, error),
             options=tuple(query.options),
@@ -106,8 +120,15 @@ class WorkerServer:
 
     async def on_choice_batch(self, _key: str, payload: bytes) -> bytes:
         batch = ChoiceBatch.from_bytes(payload)
-        items = [_choice_item(p, batch.image if p.with_image else None) for p in batch.prompts]
-        timed, outcomes, error = await self._run_many(self.choices, items, batch.model)
+        try:
+            contexts = [await self._keyed(batch.run, dict(p.context)) for p in batch.prompts]
+            items = [
+                _choice_item(p, batch.image if p.with_image else None, c)
+                for p, c in zip(batch.prompts, contexts, strict=True)
+            ]
+            timed, outcomes, error = await self._run_many(self.choices, items, batch.model)
+        except CommCPError as exc:
+            timed, outcomes, error = None, (), str(exc)[:2000]
         reply = ChoiceBatchReply(
             **self._envelope(batch.run, batch.sim_time, batch.model, timed, error),
             outcomes=outcomes,
@@ -140,15 +161,23 @@ class WorkerServer:
 
     async def on_generate(self, _key: str, payload: bytes) -> bytes:
         query = GenerateQuery.from_bytes(payload)
+        try:
+            context = await self._keyed(query.run, dict(query.context))
+        except CommCPError as exc:
+            context, error = {}, str(exc)[:2000]
+        else:
+            error = ""
         item = GenerateItem(
             messages=tuple((m.role, m.content) for m in query.messages),
             max_new_tokens=query.max_new_tokens,
             temperature=query.temperature,
             image=query.image,
-            context=dict(query.context),
+            context=context,
             seed=query.seed,
         )
-        timed, error = await self._run(self.generations, item, query.model)
+        timed: Timed[Any] | None = None
+        if not error:
+            timed, error = await self._run(self.generations, item, query.model)
         reply = GenerateReply(
             **self._envelope(query.run, query.sim_time, query.model, timed, error),
             text=timed.value if timed else "",
@@ -189,13 +218,13 @@ class WorkerServer:
         }
 
 
-def _choice_item(prompt: ChoiceQuery | ChoicePrompt, image: np.ndarray | None) -> ChoiceItem:
+def _choice_item(prompt: ChoiceQuery | ChoicePrompt, image: np.ndarray | None, context: dict[str, Any]) -> ChoiceItem:
     """The backend's item for one choice prompt (a whole query, or one prompt of a batch)."""
     return ChoiceItem(
         messages=tuple((m.role, m.content) for m in prompt.messages),
         options=tuple(prompt.options),
         image=image,
-        context=dict(prompt.context),
+        context=context,
         seed=prompt.seed,
     )
 

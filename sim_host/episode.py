@@ -14,9 +14,9 @@ from commcp_runtime.geometry import Pose2D, wrap_angle
 from commcp_runtime.schema import (
     AnswerRecord,
     EpisodeResult,
+    GroundedQuestion,
     PastView,
     QuestionResult,
-    QuestionSpec,
     RobotEvent,
     RobotResult,
 )
@@ -67,7 +67,7 @@ def action_duration(start: Pose2D, end: Pose2D, path_length: float, speed: float
 class Episode:
     """Questions with their ground truth, the robots' progress and the answers they commit."""
 
-    def __init__(self, questions: list[tuple[QuestionSpec, str]], starts: dict[str, Pose2D], t_max: float) -> None:
+    def __init__(self, questions: list[tuple[GroundedQuestion, str]], starts: dict[str, Pose2D], t_max: float) -> None:
         self.questions = {q.qid: q for q, _ in questions}
         self.truth = {q.qid: letter for q, letter in questions}
         self.robots = {rid: RobotState(rid, pose) for rid, pose in starts.items()}
@@ -129,7 +129,7 @@ class Episode:
             note=note,
         )
 
-    def _question_result(self, q: QuestionSpec) -> QuestionResult:
+    def _question_result(self, q: GroundedQuestion) -> QuestionResult:
         a = self.answers.get(q.qid)
         truth = self.truth[q.qid]
         return QuestionResult(

@@ -25,7 +25,7 @@ from commcp_runtime.config_sections import SceneConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.inputs import read_json_file
-from commcp_runtime.schema import QuestionSpec
+from commcp_runtime.schema import GroundedQuestion
 from sim_host.hm3d import mesh_paths as mesh_paths
 from sim_host.mesh import read_annotations
 from sim_host.mesh_world import mesh_world
@@ -44,7 +44,7 @@ class World:
     """A run's world (:class:`WorldModel`, from its source) with the questions and starts."""
 
     model: WorldModel
-    questions: list[tuple[QuestionSpec, str]]
+    questions: list[tuple[GroundedQuestion, str]]
     starts: dict[str, Pose2D]
 
     @property
@@ -140,7 +140,7 @@ def check_inputs(cfg: RunConfig) -> None:
             load_questions(questions)
 
 
-def _question_pool(cfg: RunConfig, scene: Scene) -> list[tuple[QuestionSpec, str]]:
+def _question_pool(cfg: RunConfig, scene: Scene) -> list[tuple[GroundedQuestion, str]]:
     from sim_host.benchmark.questions import QUESTIONS_PER_SCENE, generate_questions
 
     if cfg.scene.source in ("file", "mesh"):  # a mesh benchmark's pointer has its questions beside it
@@ -156,8 +156,8 @@ def _question_pool(cfg: RunConfig, scene: Scene) -> list[tuple[QuestionSpec, str
 
 
 def assign_owners(
-    pool: list[tuple[QuestionSpec, str]], rids: list[str], per_robot: int
-) -> list[tuple[QuestionSpec, str]]:
+    pool: list[tuple[GroundedQuestion, str]], rids: list[str], per_robot: int
+) -> list[tuple[GroundedQuestion, str]]:
     """The first ``per_robot * len(rids)`` questions, dealt round-robin to the robots."""
     need = per_robot * len(rids)
     if len(pool) < need:
@@ -304,7 +304,7 @@ def questions_path(scene_path: str | Path) -> Path:
     return Path(scene_path).with_suffix(".questions.json")
 
 
-def read_questions_file(path: str | Path, scene: Scene) -> list[tuple[QuestionSpec, str]]:
+def read_questions_file(path: str | Path, scene: Scene) -> list[tuple[GroundedQuestion, str]]:
     """A questions file, checked on its own and against the scene it goes with."""
     from sim_host.benchmark.files import load_questions
 

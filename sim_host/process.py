@@ -1,10 +1,10 @@
 """``commcp sim``: the sim host process (world, rendering, motion, clock, scoring).
 
-Serves ``sim/episode`` and, per robot, ``sim/robot/<rid>/step`` (idempotent per ``seq``,
-so an agent may retry one), ``.../rejoin`` and ``.../view`` (for a restarted agent),
-declares ``alive/sim``, records every robot's publications, watches the robots'
-liveliness and publishes the :class:`EpisodeResult` on ``results`` when every robot has
-stopped or was lost.
+Serves ``sim/episode``, ``sim/answer-key`` (the stand-in worker's alone) and, per robot,
+``sim/robot/<rid>/step`` (idempotent per ``seq``, so an agent may retry one), ``.../rejoin``
+and ``.../view`` (for a restarted agent), declares ``alive/sim``, records every robot's
+publications, watches the robots' liveliness and publishes the :class:`EpisodeResult` on
+``results`` when every robot has stopped or was lost.
 
 A robot whose liveliness token vanishes keeps its place in the schedule for
 ``robots.rejoin_grace_s``: a restarted agent asks ``rejoin`` and goes on where it was; one
@@ -38,7 +38,7 @@ from sim_host.loading import World, load_world
 from sim_host.navigation import MoveResult
 from sim_host.rejoin import rejoin_reply, rejoin_state
 from sim_host.sensors import Sensors, camera_of
-from sim_host.spec import episode_spec
+from sim_host.spec import answer_key, episode_spec
 from sim_host.viz import SimViz
 
 log = logging.getLogger("sim")
@@ -77,6 +77,7 @@ class SimHost:
         run = self.cfg.run
         self.bus.subscribe_callback(keys.robot_everything(run), self.record.on_sample)
         self.bus.queryable(keys.sim_episode(run), self._on_episode)
+        self.bus.queryable(keys.sim_answer_key(run), self._on_answer_key)
         for rid in self.world.starts:
             self.bus.queryable(keys.sim_step(run, rid), self._make_step_handler(rid))
             self.bus.queryable(keys.sim_rejoin(run, rid), self._make_rejoin_handler(rid))
@@ -95,6 +96,9 @@ class SimHost:
 
     async def _on_episode(self, _key: str, _payload: bytes) -> bytes:
         return self.spec.to_bytes()
+
+    async def _on_answer_key(self, _key: str, _payload: bytes) -> bytes:
+        return answer_key(self.cfg, self.world).to_bytes()
 
     def _make_step_handler(self, rid: str):  # type: ignore[no-untyped-def]
         async def handler(_key: str, payload: bytes) -> bytes:

@@ -8,10 +8,13 @@ Subjects are the common names of the process certificates (``commcp deploy certs
   view), the episode, partners' histories (its own and the sim's record of them), asked
   as itself (``.../history/rK``: the reply holds only what was published for it), and the
   inference keys; it receives partners' requests and status, the messages and answers
-  addressed to it (``robot/*/{message,answer}/rK``: never another's), the results and
-  liveliness;
+  addressed to it (``robot/*/{message,answer}/rK``: never another's) and liveliness;
+  never ``sim/answer-key`` nor the ``results`` (both hold the ground truth: the scene's
+  objects, the correct letters);
 * ``sim`` alone serves ``sim/**`` and publishes ``results``;
-* ``worker`` alone serves ``infer/**``.
+* ``worker`` alone serves ``infer/**``, and alone may ask ``sim/answer-key`` (the scene
+  knowledge its stand-in model plays with; a robot's ``sim/...`` queries name only the
+  episode and its own keys, so no robot can read it).
 
 Everything else is denied (``default_permission: "deny"``). ``run`` is one run id or ``*``
 (every run).
@@ -23,6 +26,8 @@ from typing import Any
 
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.keys import DIRECT_TOPICS, RECORD_ASKER, ROBOT_TOPICS, ROOT, check_chunk
+
+ANSWER_KEY = "sim/answer-key"  # keys.sim_answer_key without its run prefix
 
 ALIVE = ("liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
 SERVICES = ("router", "sim", "worker")  # the services' certificate names: never a robot's
@@ -52,7 +57,6 @@ def robot_rules(rid: str, run: str) -> list[dict[str, Any]]:
         f"{ROOT}/infer/**",
     ]
     hears = [f"{p}/robot/*/{t}" + (f"/{rid}" if t in DIRECT_TOPICS else "") for t in ROBOT_TOPICS]
-    hears.append(f"{p}/results")
     history = [f"{p}/robot/{rid}/history/*"]
     return [
         _rule(f"{rid}-publish", ["put"], ["ingress"], own),
@@ -83,11 +87,14 @@ def sim_rules(run: str) -> list[dict[str, Any]]:
     ]
 
 
-def worker_rules() -> list[dict[str, Any]]:
+def worker_rules(run: str = "*") -> list[dict[str, Any]]:
     served = [f"{ROOT}/infer/**"]
+    key = [f"{ROOT}/{run}/{ANSWER_KEY}"]
     return [
         _rule("worker-serve", ["declare_queryable", "reply"], ["ingress"], served),
         _rule("worker-asked", ["query"], ["egress"], served),
+        _rule("worker-ask-key", ["query"], ["ingress"], key),
+        _rule("worker-key-answers", ["reply"], ["egress"], key),
         _rule("worker-token", ["liveliness_token"], ["ingress"], [f"{ROOT}/alive/infer/**"]),
         *_watch_alive("worker", "*"),
     ]
@@ -101,7 +108,7 @@ def access_control(robots: list[str], run: str = "*") -> dict[str, Any]:
         check_chunk(rid, "robot id")
         if rid in SERVICES:
             raise CommCPError(f"robot id {rid!r} is the name of a service's certificate; use another")
-    groups: dict[str, list[dict[str, Any]]] = {"sim": sim_rules(run), "worker": worker_rules()}
+    groups: dict[str, list[dict[str, Any]]] = {"sim": sim_rules(run), "worker": worker_rules(run)}
     groups.update({rid: robot_rules(rid, run) for rid in robots})
     return {
         "enabled": True,

@@ -4,7 +4,8 @@ VLM answer role: views rendered by the sim host's own sensors (``sim_host.sensor
 renderer's instance ids, pixels per instance, the sim's minimum of 0.1 % of the image)
 from random poses on the free cells of the navigation grid, and every question of the
 scene asked about every view with the context the agents send (``kind`` "answer", the
-question, the view's objects, the image size). A query whose report is uniform (the
+question as an agent reads it, the view's objects, the image size) and the scene's answer
+key, as the worker adds it (:mod:`inference_worker.answer_keys`). A query whose report is uniform (the
 evidence is not in view, or the view supports a value that is none of the choices, such
 as a partial count below the lowest choice) claims nothing; those are counted apart.
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -25,14 +27,17 @@ from agents.prompts import answer_prompt
 from agents.vision import YES_NO
 from commcp_apps.calibrate import pair_object
 from commcp_runtime.geometry import Pose2D
-from commcp_runtime.schema import LETTERS, ObjectInfo, QuestionSpec
+from commcp_runtime.schema import LETTERS, GroundedQuestion, ObjectInfo
 from commcp_runtime.schema.codec import to_json
+from inference_worker.answer_keys import key_context
 from inference_worker.backends.base import ChoiceItem
 from inference_worker.backends.oracle import OracleBackend
 from sim_host.benchmark.calibration import CalibrationPair
 from sim_host.navigation import NavGrid
+from sim_host.spec import scene_answer_key
+from sim_host.world import Scene
 
-Question = tuple[QuestionSpec, str]
+Question = tuple[GroundedQuestion, str]
 
 
 @dataclass(frozen=True)
@@ -83,20 +88,26 @@ def free_poses(nav: NavGrid, rng: np.random.Generator, count: int) -> list[Pose2
     return nav.sample_free_poses(rng, count, min_separation_m=0.5)
 
 
-def answer_context(q: QuestionSpec, visible: Sequence[ObjectInfo], image_pixels: int) -> dict[str, object]:
+def answer_context(
+    q: GroundedQuestion, visible: Sequence[ObjectInfo], image_pixels: int, key: dict[str, Any]
+) -> dict[str, object]:
+    """What an agent sends (the question as it reads it, the view), with the worker's answer key."""
     return {
         "kind": "answer",
-        "question": to_json(q),
+        "question": to_json(q.public()),
         "visible": [to_json(o) for o in visible],
         "image_pixels": image_pixels,
+        "answer_key": key,
     }
 
 
-def answer_item(q: QuestionSpec, visible: Sequence[ObjectInfo], image_pixels: int) -> ChoiceItem:
+def answer_item(
+    q: GroundedQuestion, visible: Sequence[ObjectInfo], image_pixels: int, key: dict[str, Any]
+) -> ChoiceItem:
     return ChoiceItem(
         messages=(("user", answer_prompt(q, visible)),),
         options=q.letters,
-        context=answer_context(q, visible, image_pixels),
+        context=answer_context(q, visible, image_pixels, key),
     )
 
 
@@ -107,16 +118,17 @@ def relevance_item(answer: ChoiceItem) -> ChoiceItem:
 
 def probe_views(
     backend: OracleBackend,
-    scene_id: str,
+    scene: Scene,
     questions: Sequence[Question],
     views: Sequence[Sequence[ObjectInfo]],
     image_pixels: int,
 ) -> AnswerProbe:
     """Every question asked about every view (one list of visible objects per view), with
     the view-relevance report of the kept queries."""
-    probe = AnswerProbe(frames=len(views))
+    probe, scene_id = AnswerProbe(frames=len(views)), scene.scene_id
+    key = key_context(scene_answer_key("probe", scene))
     for pose, visible in enumerate(views):
-        items = [answer_item(q, visible, image_pixels) for q, _ in questions]
+        items = [answer_item(q, visible, image_pixels, key) for q, _ in questions]
         reports = backend.choice_batch(items)
         probe.asked += len(items)
         for (q, letter), item, report in zip(questions, items, reports, strict=True):

@@ -47,6 +47,7 @@ from commcp_runtime.schema.records import (
     CameraSpec,
     ChatMessage,
     Envelope,
+    GroundedQuestion,
     ObjectInfo,
     PastView,
     QuestionResult,
@@ -54,6 +55,7 @@ from commcp_runtime.schema.records import (
     RobotEvent,
     RobotResult,
     RobotSpec,
+    RoomObjects,
     SeenObject,
     SenderMark,
     TimeModel,
@@ -206,6 +208,17 @@ class Status(Envelope):
 
 
 @dataclass(frozen=True, kw_only=True)
+class AnswerKey(Envelope):
+    """What the stand-in worker may know of a run's scene and no agent may read, served by
+    the sim host on ``sim/answer-key`` (the access control gives that key to the worker
+    alone): every room and the objects in it."""
+
+    SCHEMA: ClassVar[str] = "commcp.AnswerKey/1"
+    scene_id: str = txt(128)
+    rooms: tuple[RoomObjects, ...] = items(256)
+
+
+@dataclass(frozen=True, kw_only=True)
 class EpisodeResult(Envelope):
     SCHEMA: ClassVar[str] = "commcp.EpisodeResult/1"
     scene_id: str = txt(128)
@@ -234,6 +247,7 @@ __all__ = [
     "REJOIN_STATES",
     "ROBOT_EVENTS",
     "Action",
+    "AnswerKey",
     "AnswerRecord",
     "CalibratedMessage",
     "CameraSpec",
@@ -249,6 +263,7 @@ __all__ = [
     "EpisodeSpec",
     "GenerateQuery",
     "GenerateReply",
+    "GroundedQuestion",
     "InferenceReply",
     "Message",
     "ObjectInfo",
@@ -262,6 +277,7 @@ __all__ = [
     "RobotEvent",
     "RobotResult",
     "RobotSpec",
+    "RoomObjects",
     "SeenObject",
     "SenderMark",
     "SharedAnswer",

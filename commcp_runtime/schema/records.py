@@ -49,9 +49,11 @@ class ObjectInfo(Record):
 
 @dataclass(frozen=True, kw_only=True)
 class QuestionSpec(Record):
-    """A multiple-choice question with its owner and the structure the oracle needs.
+    """A multiple-choice question as every agent reads it: its wording, choices, type and
+    owner, and the words of the wording (target categories, attribute, room).
 
-    The correct letter is not here: only the sim host knows it and scores answers.
+    Nothing here needs the ground truth: the correct letter and the evidence instances
+    are in :class:`GroundedQuestion`, which only the sim host holds.
     """
 
     qid: str = txt(ident=True)
@@ -60,7 +62,6 @@ class QuestionSpec(Record):
     text: str = txt(512)
     choices: tuple[str, ...] = items(4, min_items=2, max_len=128)
     target_categories: tuple[str, ...] = items(8, min_items=1, max_len=64)
-    evidence_ids: tuple[int, ...] = items(64, lo=1, hi=2**31 - 1)
     attribute: str = txt(16, choices=ATTRIBUTES)
     room: str = txt(64)
 
@@ -73,6 +74,27 @@ class QuestionSpec(Record):
     @property
     def letters(self) -> tuple[str, ...]:
         return LETTERS[: len(self.choices)]
+
+
+@dataclass(frozen=True, kw_only=True)
+class GroundedQuestion(QuestionSpec):
+    """A question with its ground-truth evidence instances: the sim host's and the
+    dataset's form, never sent to an agent (:meth:`public` is what an agent gets)."""
+
+    evidence_ids: tuple[int, ...] = items(64, lo=1, hi=2**31 - 1)
+
+    def public(self) -> QuestionSpec:
+        """The question as an agent may read it: without the evidence."""
+        shown = {f.name: getattr(self, f.name) for f in dataclasses.fields(QuestionSpec)}
+        return QuestionSpec(**shown)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RoomObjects(Record):
+    """One room of a scene and the instance ids of every object in it (the answer key)."""
+
+    room: str = txt(64)
+    objects: tuple[int, ...] = items(4096, empty=True, lo=1, hi=2**31 - 1)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,4 +1,5 @@
-"""Oracle backend: a simulated LLM/VLM that answers from the ground truth in ``context``.
+"""Oracle backend: a simulated LLM/VLM that answers from what the agent perceived
+(``context``) and the run's answer key, which the worker adds (``answer_key_kinds``).
 
 Everything it returns is simulated: ``is_oracle`` is True and generated text starts with
 ``[oracle]``. The prompt text is ignored; only ``context`` and ``options`` count, and the
@@ -9,7 +10,9 @@ the evidence a context shows is :mod:`inference_worker.backends.evidence`.
 Kinds (``context["kind"]``)
 ---------------------------
 - ``"answer"``: options = one letter per choice. True option: the choice equal to the
-  value the evidence supports (case-insensitive, numbers also as words); strength
+  value the evidence supports (:mod:`inference_worker.backends.evidence`: the subject
+  resolved from the wording, which a distractor can fool; counts and absences trusted as
+  far as the question's room has been observed) (case-insensitive, numbers also as words); strength
   ``vlm_signal x quality``; confuser: the nearest colour (identification), the count one
   below (counting; one above when there is none), "yes" (existence, ``existence_yes_bias``),
   the other state (state), a fixed other room (location).
@@ -127,9 +130,10 @@ def answer_confuser(question: dict[str, Any], true: int, value: str) -> int | No
 
 @register_backend("oracle")
 class OracleBackend:
-    """Simulated LLM/VLM answering from ground truth; see the module docstring."""
+    """Simulated LLM/VLM answering from the sightings and the answer key; see the module docstring."""
 
     is_oracle = True
+    answer_key_kinds = ("answer", "view_relevance")  # the worker adds the run's answer key to these
 
     def __init__(self, name: str = "oracle", params: StandInParams | None = None, path: str | None = None) -> None:
         self.name = name

@@ -55,8 +55,9 @@ class StandInParams:
     pixel_scale: float = 0.001  # image fraction at which a sighting reaches quality 1 - 1/e
     relevance_mid: float = 0.5  # view relevance P(Yes) = sigmoid((q - mid) / width)
     relevance_width: float = 0.08
-    room_objects: int = 6  # objects of a room to detect for a full-strength existence "no"
     absence_weight: float = 0.85  # the most an absence ("no") is trusted
+    count_exponent: float = 2.0  # counting quality: (share of the room's objects detected) ** this
+    room_recognition: float = 0.3  # how surely a view tells an object of another room from the named one
     # LLM role: relevance of an observed object to a partner's target.
     llm_signal: float = 2.5
     llm_overconfidence: float = 1.0
@@ -68,12 +69,12 @@ class StandInParams:
 
     def __post_init__(self) -> None:
         positive = ("vlm_signal", "vlm_overconfidence", "pixel_scale", "relevance_width",
-                    "llm_signal", "llm_overconfidence", "direction_radius")  # fmt: skip
+                    "llm_signal", "llm_overconfidence", "direction_radius", "count_exponent")  # fmt: skip
         for name in positive:
             if not float(getattr(self, name)) > 0:
                 raise CommCPError(f"stand-in parameter {name} must be > 0, got {getattr(self, name)}")
-        if self.room_objects < 1:
-            raise CommCPError(f"stand-in parameter room_objects must be >= 1, got {self.room_objects}")
+        if not 0.0 <= self.room_recognition <= 1.0:
+            raise CommCPError(f"stand-in parameter room_recognition must be in [0, 1], got {self.room_recognition}")
         if not 0.0 < self.absence_weight <= 1.0:
             raise CommCPError(f"stand-in parameter absence_weight must be in (0, 1], got {self.absence_weight}")
         for name in ("vlm_confusion_bias", "existence_yes_bias", "llm_relevance_bias", "target_weight"):
@@ -101,7 +102,7 @@ class StandInParams:
         return asdict(self)
 
 
-INTEGER_PARAMS = ("min_pixels", "room_objects")
+INTEGER_PARAMS = ("min_pixels",)
 DEFAULT = StandInParams()
 PROFILES: dict[str, StandInParams] = {
     "oracle": DEFAULT,

@@ -30,7 +30,7 @@ import numpy as np
 
 from commcp_runtime import household as hh
 from commcp_runtime.errors import CommCPError
-from commcp_runtime.schema import QuestionSpec
+from commcp_runtime.schema import GroundedQuestion
 from sim_host.world.model import Scene
 
 OPTIONS = ("A", "B", "C", "D")
@@ -78,7 +78,7 @@ def _candidates(scene: Scene, target: str) -> dict[str, list[CalibrationPair]]:
 
 
 def scene_pairs(
-    scene: Scene, questions: list[tuple[QuestionSpec, str]], rng: np.random.Generator, per_option: int = 2
+    scene: Scene, questions: list[tuple[GroundedQuestion, str]], rng: np.random.Generator, per_option: int = 2
 ) -> list[CalibrationPair]:
     """Up to ``per_option`` pairs per option for each question target present in the scene."""
     present = {o.category for o in scene.objects}

@@ -28,7 +28,7 @@ import numpy as np
 
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.inputs import read_json_file
-from commcp_runtime.schema import QuestionSpec
+from commcp_runtime.schema import GroundedQuestion
 from sim_host.benchmark.calibration import balance, save_pairs, scene_pairs
 from sim_host.benchmark.questions import QUESTIONS_PER_SCENE, Question, generate_questions
 from sim_host.world import Scene, generate_scene, save_scene
@@ -75,7 +75,7 @@ def _scene_and_questions(
         return None
 
 
-def question_to_dict(spec: QuestionSpec, letter: str) -> dict[str, Any]:
+def question_to_dict(spec: GroundedQuestion, letter: str) -> dict[str, Any]:
     return {
         "qid": spec.qid,
         "owner": spec.owner,
@@ -104,7 +104,7 @@ def _question_from(item: Any, where: str) -> Question:
     if not isinstance(item, dict) or "answer" not in item:
         raise CommCPError(f"{where}: expected an object with an 'answer'")
     fields = {k: v for k, v in item.items() if k != "answer"}
-    spec = QuestionSpec._from_fields(fields, where)  # SchemaError is a CommCPError
+    spec = GroundedQuestion._from_fields(fields, where)  # SchemaError is a CommCPError
     letter = item["answer"]
     if letter not in spec.letters:
         raise CommCPError(f"{where}: answer {letter!r} is not one of {spec.letters}")

@@ -1,6 +1,6 @@
 """MM-EQA questions of the five types, generated from a scene's ground truth.
 
-Every question is a :class:`~commcp_runtime.schema.QuestionSpec` plus its correct letter,
+Every question is a :class:`~commcp_runtime.schema.GroundedQuestion` plus its correct letter,
 kept apart (agents never see it). Choices are exactly the value strings the oracle VLM
 derives from the visible evidence objects (docs/architecture.md, "The world"; compared case-insensitively):
 
@@ -45,7 +45,7 @@ import numpy as np
 
 from commcp_runtime import household as hh
 from commcp_runtime.errors import CommCPError
-from commcp_runtime.schema import QuestionSpec
+from commcp_runtime.schema import GroundedQuestion
 from commcp_runtime.schema.messages import LETTERS, QUESTION_TYPES
 from sim_host.benchmark.phrases import article, plural, room_phrase, subject_phrase
 from sim_host.world.model import Scene, SceneObject
@@ -55,7 +55,7 @@ ATTRIBUTE_OF = dict(zip(QUESTION_TYPES, ("room", "colour", "count", "exists", "s
 # Mass nouns and sets: "how many" reads badly for them.
 NOT_COUNTED = frozenset({"clothes", "toilet paper", "detergent", "soap", "keys", "shoes"})
 YES_NO = ("Yes", "No")
-Question = tuple[QuestionSpec, str]
+Question = tuple[GroundedQuestion, str]
 
 
 @dataclass(frozen=True)
@@ -246,7 +246,7 @@ def generate_questions(scene: Scene, rng: np.random.Generator, count: int = QUES
 
 
 def _finish(scene: Scene, index: int, draft: Draft) -> Question:
-    spec = QuestionSpec(
+    spec = GroundedQuestion(
         qid=f"{scene.scene_id}-q{index:02d}",
         owner=f"r{index // 3}",
         qtype=draft.qtype,

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import re
 
-from commcp_runtime.schema import QuestionSpec
+from commcp_runtime.schema import GroundedQuestion
 from sim_host.world.model import Scene, SceneObject
 
 _LOCATION = re.compile(r"^Where is the (?P<subject>[a-z ]+)\?$")
@@ -58,12 +58,12 @@ def _match(text: str, pattern: re.Pattern[str]) -> re.Match[str]:
     return found
 
 
-def _single(scene: Scene, spec: QuestionSpec, obj: SceneObject) -> None:
+def _single(scene: Scene, spec: GroundedQuestion, obj: SceneObject) -> None:
     if spec.evidence_ids != (obj.instance_id,):
         raise CheckFailure(f"{spec.qid}: evidence {spec.evidence_ids} is not the subject {obj.instance_id}")
 
 
-def true_value(scene: Scene, spec: QuestionSpec) -> str:
+def true_value(scene: Scene, spec: GroundedQuestion) -> str:
     """The correct answer value of ``spec``, worked out from the scene alone."""
     text = spec.text
     if spec.qtype == "location":
@@ -101,7 +101,7 @@ def _plurals(category: str) -> set[str]:
     }
 
 
-def _count(scene: Scene, spec: QuestionSpec) -> str:
+def _count(scene: Scene, spec: GroundedQuestion) -> str:
     found = _match(spec.text, _COUNT)
     room = _room(scene, found["room"])
     words = found["plural"]
@@ -114,7 +114,7 @@ def _count(scene: Scene, spec: QuestionSpec) -> str:
     return str(len(counted))
 
 
-def _exists(scene: Scene, spec: QuestionSpec) -> str:
+def _exists(scene: Scene, spec: GroundedQuestion) -> str:
     found = _match(spec.text, _EXISTS)
     room, category = _room(scene, found["room"]), found["category"]
     if room != spec.room or spec.target_categories != (category,):
@@ -131,7 +131,7 @@ def _exists(scene: Scene, spec: QuestionSpec) -> str:
     return "Yes" if matches else "No"
 
 
-def check_question(scene: Scene, spec: QuestionSpec, letter: str) -> None:
+def check_question(scene: Scene, spec: GroundedQuestion, letter: str) -> None:
     """Raise :class:`CheckFailure` unless ``letter`` is the one right choice of ``spec``."""
     lowered = [c.lower() for c in spec.choices]
     if len(set(lowered)) != len(lowered):

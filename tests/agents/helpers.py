@@ -11,8 +11,19 @@ from agents.agent import AgentBrain
 from agents.communication import RelevanceJudge
 from agents.methods import METHODS
 from agents.vision import VisionModel
+from commcp_runtime import keys
+from commcp_runtime.bus import Bus
 from commcp_runtime.config import AgentConfig
-from commcp_runtime.schema import CameraSpec, ChatMessage, EpisodeSpec, QuestionSpec, RobotSpec, TimeModel
+from commcp_runtime.schema import (
+    AnswerKey,
+    CameraSpec,
+    ChatMessage,
+    EpisodeSpec,
+    QuestionSpec,
+    RobotSpec,
+    RoomObjects,
+    TimeModel,
+)
 
 
 def question(qid: str, owner: str, target: str = "pillow") -> QuestionSpec:
@@ -23,7 +34,6 @@ def question(qid: str, owner: str, target: str = "pillow") -> QuestionSpec:
         text=f"What colour is the {target}?",
         choices=("red", "blue", "green", "white"),
         target_categories=(target,),
-        evidence_ids=(7,),
         attribute="colour",
         room="",
     )
@@ -44,6 +54,17 @@ def episode(run: str = "t") -> EpisodeSpec:
         time=TimeModel(mode="sim", speed=1.0, message_rate=1.0, t_max=750.0, step_length=3.0),
         camera=CameraSpec(width=64, height=48, hfov_deg=120.0, height_m=1.5, tilt_deg=-30.0, max_depth_m=10.0),
     )
+
+
+def serve_answer_key(bus: Bus, spec: EpisodeSpec, objects: dict[str, tuple[int, ...]]) -> None:
+    """Serve the answer key of ``spec``'s run on ``bus``, as the sim host does for the worker."""
+    rooms = tuple(RoomObjects(room=room, objects=objects.get(room, ())) for room in spec.rooms)
+    key = AnswerKey(run=spec.run, sender="sim", seq=0, sim_time=0.0, scene_id=spec.scene_id, rooms=rooms)
+
+    async def handler(_key: str, _payload: bytes) -> bytes:
+        return key.to_bytes()
+
+    bus.queryable(keys.sim_answer_key(spec.run), handler)
 
 
 def commcp_brain(client: Any, spec: EpisodeSpec | None = None, seed: int = 1) -> AgentBrain:

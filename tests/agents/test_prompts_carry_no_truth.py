@@ -1,7 +1,9 @@
-"""No ground-truth attribute (colour, state, room) of a seen object reaches any prompt.
+"""No ground-truth attribute (colour, state, room) of a seen object reaches any prompt, and
+no query's context carries what needs the ground truth (evidence ids, correct letters).
 
-The oracle gets the truth through the query's ``context``; the prompt text is what a real
-model reads, and it must not be handed the answer."""
+A query's ``context`` holds what the robot perceived (its sightings, for the stand-in to
+play a VLM with); the prompt text is what a real model reads, and it must not be handed
+the answer. The answer key reaches the stand-in from the sim host, never from an agent."""
 
 from __future__ import annotations
 
@@ -67,4 +69,17 @@ def test_no_ground_truth_attribute_reaches_a_prompt() -> None:
     assert {"answer", "view_relevance", "object_relevance"} <= kinds  # the VLM and the LLM roles were asked
     assert client.prompts and all(COLOUR not in p and ROOM not in p and STATE not in p for p in client.prompts)
     assert any("pillow" in p for p in client.prompts)  # the detections themselves are named
-    assert any(COLOUR in str(c) for c in client.contexts)  # the oracle's own channel has the truth
+    assert any(COLOUR in str(c) for c in client.contexts)  # the sightings, as perceived
+    sent = {k for c in client.contexts for k in json_keys(c)}
+    assert not sent & TRUTH_FIELDS, sent & TRUTH_FIELDS
+
+
+TRUTH_FIELDS = frozenset({"evidence_ids", "correct_letter", "truth", "correct", "answer_key"})
+
+
+def json_keys(value: Any) -> set[str]:
+    if isinstance(value, dict):
+        return set(value) | {k for v in value.values() for k in json_keys(v)}
+    if isinstance(value, list | tuple):
+        return {k for v in value for k in json_keys(v)}
+    return set()

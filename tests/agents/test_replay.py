@@ -15,7 +15,7 @@ from commcp_runtime.schema import EpisodeSpec, ObjectInfo, Observation
 from inference_worker.backends.oracle import OracleBackend
 from inference_worker.server import WorkerServer
 
-from .helpers import commcp_brain, episode
+from .helpers import commcp_brain, episode, serve_answer_key
 
 H, W = 48, 64
 
@@ -26,10 +26,10 @@ def counting_episode() -> EpisodeSpec:
     q0 = dataclasses.replace(
         spec.questions[0],
         qtype="counting",
-        text="How many pillows are there?",
+        text="How many pillows are there in bedroom 1?",
         choices=("1", "2", "3", "4"),
-        evidence_ids=(7, 8),
         attribute="count",
+        room="bedroom 1",
     )
     return dataclasses.replace(spec, questions=(q0, spec.questions[1]))
 
@@ -84,6 +84,7 @@ def relive(endpoint: str, window: int, count: int = 12) -> tuple[object, ...]:
         async with await Bus.open(BusConfig(listen=(endpoint,))) as worker_bus:
             server = WorkerServer(worker_bus, OracleBackend(), "oracle", "w0")
             server.serve()
+            serve_answer_key(worker_bus, episode(), {"bedroom 1": (7, 8, 21, 22)})
             async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
                 client = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=10)
                 await client.wait_ready(5)

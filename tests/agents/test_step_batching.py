@@ -15,7 +15,7 @@ from commcp_runtime.schema import ObjectInfo, Observation, Request
 from inference_worker.backends.oracle import OracleBackend
 from inference_worker.server import WorkerServer
 
-from .helpers import commcp_brain
+from .helpers import commcp_brain, episode, serve_answer_key
 
 
 def visible_objects() -> tuple[ObjectInfo, ...]:
@@ -126,6 +126,7 @@ def run_steps(endpoint: str, coalesce: bool, steps: int = 3) -> list[tuple[objec
         async with await Bus.open(BusConfig(listen=(endpoint,))) as worker_bus:
             server = WorkerServer(worker_bus, OracleBackend(), "oracle", "w0")
             server.serve()
+            serve_answer_key(worker_bus, episode(), {"bedroom 1": (11, 12)})
             async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
                 client = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=10, coalesce=coalesce)
                 await client.wait_ready(5)

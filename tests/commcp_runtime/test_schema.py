@@ -13,6 +13,7 @@ from commcp_runtime.schema import (
     BY_SCHEMA,
     MESSAGE_TYPES,
     Action,
+    AnswerKey,
     AnswerRecord,
     CalibratedMessage,
     CameraSpec,
@@ -38,6 +39,7 @@ from commcp_runtime.schema import (
     RobotEvent,
     RobotResult,
     RobotSpec,
+    RoomObjects,
     SeenObject,
     SenderMark,
     SharedAnswer,
@@ -82,7 +84,6 @@ def question() -> QuestionSpec:
         text="What colour is the pillow?",
         choices=("red", "blue", "green", "white"),
         target_categories=("pillow",),
-        evidence_ids=(1,),
         attribute="colour",
         room="",
     )
@@ -222,6 +223,7 @@ def samples() -> dict[type[Message], Message]:
             batch_size=1,
             replica="w0",
         ),
+        AnswerKey(**ENV, scene_id="s1", rooms=(RoomObjects(room="kitchen", objects=(1, 2)),)),
         EpisodeResult(
             **ENV,
             scene_id="s1",

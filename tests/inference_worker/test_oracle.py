@@ -26,13 +26,16 @@ LAMP = {"instance_id": 8, "category": "lamp", "colour": "white", "position": [9.
 def colour_question(qid: str = "q0") -> dict[str, Any]:
     return {"qid": qid, "owner": "r0", "qtype": "identification",
             "text": f"What colour is the sofa ({qid})?", "choices": ["blue", "Red", "green", "black"],
-            "target_categories": ["sofa"], "evidence_ids": [7], "attribute": "colour",
-            "room": ""}  # fmt: skip
+            "target_categories": ["sofa"], "attribute": "colour", "room": ""}  # fmt: skip
+
+
+# The run's answer key as the worker adds it: each room's objects (the kitchen's 9 is an oven).
+KEY = {"scene_id": "s", "rooms": {"living room": [7, 20], "bedroom": [8, 21], "kitchen": [1, 2, 3, 9]}}
 
 
 def ask(kind: str, visible: list[dict[str, Any]], seed: int = 0, options: tuple[str, ...] = LETTERS,
         question: dict[str, Any] | None = None, **extra: Any) -> ChoiceItem:  # fmt: skip
-    context = {"kind": kind, "question": question or colour_question(), "visible": visible, **extra}
+    context = {"kind": kind, "question": question or colour_question(), "visible": visible, "answer_key": KEY, **extra}
     return ChoiceItem(messages=(("user", "ignored"),), options=options, context=context, seed=seed)
 
 
@@ -130,8 +133,8 @@ def test_systematic_confusions() -> None:
 
 def counting_question() -> dict[str, Any]:
     return {"qid": "qc", "owner": "r0", "qtype": "counting", "text": "How many chairs are in the kitchen?",
-            "choices": ["1", "2", "3", "4"], "target_categories": ["chair"], "evidence_ids": [1, 2, 3],
-            "attribute": "count", "room": "kitchen"}  # fmt: skip
+            "choices": ["1", "2", "3", "4"], "target_categories": ["chair"], "attribute": "count",
+            "room": "kitchen"}  # fmt: skip
 
 
 def chair(i: int, pixels: int = 2000) -> dict[str, Any]:
@@ -148,8 +151,8 @@ def test_counting_accumulates_detections_over_views(oracle: OracleBackend) -> No
 
 
 def test_existence_no_needs_a_look_around_the_room(oracle: OracleBackend) -> None:
-    """Three objects of the room detected make a full-strength "no", whatever the
-    question's evidence; an object of another room says nothing."""
+    """A "no" is as strong as the share of the room's objects detected (the answer key's
+    kitchen holds 1, 2, 3 and an oven, 9); an object of another room says nothing."""
     q = {**counting_question(), "qtype": "existence", "choices": ["Yes", "No"], "target_categories": ["oven"]}
     partial = oracle.truth(ask("answer", [chair(1)], options=("A", "B"), question=q).context, ("A", "B"))
     full = oracle.truth(ask("answer", [chair(1)], options=("A", "B"), question=q,
@@ -157,13 +160,63 @@ def test_existence_no_needs_a_look_around_the_room(oracle: OracleBackend) -> Non
     assert partial.index == full.index == 1 and full.strength == pytest.approx(3 * partial.strength)
     oven = {**chair(9), "category": "oven"}
     assert oracle.truth(ask("answer", [oven], options=("A", "B"), question=q).context, ("A", "B")).index == 0
-    yes_question = {**q, "evidence_ids": [9]}  # the oven is there, but out of sight: a miss
-    missed = oracle.truth(ask("answer", [chair(1)], options=("A", "B"), question=yes_question,
-                              seen=[chair(2), chair(3)]).context, ("A", "B"))  # fmt: skip
-    assert missed.index == 1 and missed.strength == pytest.approx(full.strength)
     elsewhere = {**chair(4), "room": "bedroom"}
     assert oracle.truth(ask("answer", [elsewhere], options=("A", "B"), question=q).context,
                         ("A", "B")).index is None  # fmt: skip
+
+
+def test_an_answer_query_needs_the_answer_key(oracle: OracleBackend) -> None:
+    item = ask("answer", [chair(1)], question=counting_question())
+    del item.context["answer_key"]
+    with pytest.raises(CommCPError, match="answer key"):
+        oracle.choice_batch([item])
+
+
+def room_question(qid: str) -> dict[str, Any]:
+    return {**colour_question(qid), "text": f"What colour is the sofa in the living room ({qid})?"}
+
+
+def test_a_distractor_in_view_can_make_the_stand_in_answer_wrong() -> None:
+    """Only a blue sofa of the bedroom is in view; the question is about the living room's
+    red one. The stand-in takes it for the subject, as a VLM would: a wrong answer, often
+    confident enough to pass the agents' acceptance rule (Ans x Rel > 0.9)."""
+    distractor = {**SOFA, "instance_id": 20, "colour": "blue", "room": "bedroom", "pixels": 2000}
+    for recognition, min_accepted in ((0.0, 0.5), (StandInParams().room_recognition, 0.3)):
+        oracle = OracleBackend(params=StandInParams(room_recognition=recognition))
+        answers = [oracle.choice_batch([ask("answer", [distractor], question=room_question(f"d{i}"))])[0]
+                   for i in range(200)]  # fmt: skip
+        relevance = [oracle.choice_batch([ask("view_relevance", [distractor], options=("Yes", "No"),
+                                              question=room_question(f"d{i}"))])[0][0] for i in range(200)]  # fmt: skip
+        wrong = [int(np.argmax(a)) == 0 and max(a) > 0.5 for a in answers]  # a claim of "blue", the distractor's
+        accepted_wrong = [w and max(a) * r > 0.9 for w, a, r in zip(wrong, answers, relevance, strict=True)]
+        assert np.mean(wrong) > 0.8
+        assert np.mean(accepted_wrong) > min_accepted
+    both = OracleBackend().truth(ask("answer", [distractor, SOFA], question=room_question("b")).context, LETTERS)
+    assert both.index == 1  # with the living room's sofa in view too, the named room wins
+
+
+def test_a_colour_the_wording_names_rules_out_other_colours(oracle: OracleBackend) -> None:
+    q = {**colour_question(), "qtype": "location", "text": "Where is the red sofa?",
+         "choices": ["bedroom", "living room", "kitchen", "hall"]}  # fmt: skip
+    blue = {**SOFA, "instance_id": 20, "colour": "blue", "room": "bedroom"}
+    assert oracle.truth(ask("answer", [blue], question=q).context, LETTERS).index is None
+    assert oracle.truth(ask("answer", [blue, SOFA], question=q).context, LETTERS).index == 1
+
+
+def test_counting_confidence_follows_the_observed_share_of_the_room(oracle: OracleBackend) -> None:
+    """The same two chairs detected, and half the room's objects seen: the same belief,
+    whether one more chair is still unseen (room A) or none (room B). Seeing more of the
+    room's other objects strengthens it."""
+    q = counting_question()
+    table = {**chair(10), "category": "table"}
+    seen = [chair(1), chair(2)]
+    room_a = {**KEY, "rooms": {"kitchen": [1, 2, 3, 10]}}  # chair 3 unseen
+    room_b = {**KEY, "rooms": {"kitchen": [1, 2, 10, 11]}}  # every chair seen
+    a = oracle.truth(ask("answer", [], question=q, seen=seen, answer_key=room_a).context, LETTERS)
+    b = oracle.truth(ask("answer", [], question=q, seen=seen, answer_key=room_b).context, LETTERS)
+    assert a.index == b.index == 1 and a.strength == pytest.approx(b.strength)
+    more = oracle.truth(ask("answer", [table], question=q, seen=seen, answer_key=room_b).context, LETTERS)
+    assert more.strength == pytest.approx(b.strength * 1.5**2)  # coverage 3/4 against 2/4, squared
 
 
 def test_other_kinds_follow_ground_truth(oracle: OracleBackend) -> None:

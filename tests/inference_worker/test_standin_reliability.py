@@ -77,7 +77,7 @@ def world() -> tuple[Scene, list[Question], list[list[ObjectInfo]], NavGrid]:
 @pytest.fixture(scope="module")
 def probe(world: tuple[Scene, list[Question], list[list[ObjectInfo]], NavGrid]) -> AnswerProbe:
     scene, questions, views, _ = world
-    return probe_views(OracleBackend(), scene.scene_id, questions, views, PIXELS)
+    return probe_views(OracleBackend(), scene, questions, views, PIXELS)
 
 
 def test_binning_by_hand() -> None:

@@ -26,7 +26,6 @@ QUESTIONS = (
         text="Is there a tv?",
         choices=("yes", "no"),
         target_categories=("tv",),
-        evidence_ids=(1,),
         attribute="exists",
         room="living room",
     ),

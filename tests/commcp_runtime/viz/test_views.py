@@ -47,7 +47,6 @@ def test_question_table_is_narrow_and_keeps_the_text() -> None:
             text="Is there a table lamp in the bedroom, next to the bed by the window? " * 2,
             choices=("yes", "no"),
             target_categories=("table lamp",),
-            evidence_ids=(3,),
             attribute="exists",
             room="bedroom",
         )
