@@ -160,7 +160,7 @@ class AgentProcess:
             spec,
             self.cfg.agent,
             m,
-            VisionModel(vlm, seed, models.vlm.send_image),
+            VisionModel(vlm, seed, models.vlm.send_image, spec.scene_id),
             judge,
             self.thresholds if self.thresholds is not None else load_thresholds(self.cfg, m),
             rng,

@@ -40,11 +40,14 @@ class View:
 
 
 class VisionModel:
-    def __init__(self, client: InferenceClient, seed: int, send_image: bool = False) -> None:
-        self.client, self.seed, self.send_image = client, seed, send_image
+    """The VLM's prompts; ``scene_id`` (the episode spec's) names the scene in every context."""
+
+    def __init__(self, client: InferenceClient, seed: int, send_image: bool = False, scene_id: str = "") -> None:
+        self.client, self.seed, self.send_image, self.scene_id = client, seed, send_image, scene_id
 
     def _context(self, kind: str, q: QuestionSpec, visible: Sequence[ObjectInfo], **extra: Any) -> dict[str, Any]:
-        return {"kind": kind, "question": to_json(q), "visible": [to_json(o) for o in visible], **extra}
+        context = {"kind": kind, "question": to_json(q), "visible": [to_json(o) for o in visible], **extra}
+        return {**context, "scene_id": self.scene_id} if self.scene_id else context
 
     def _answer_context(self, kind: str, q: QuestionSpec, view: View) -> dict[str, Any]:
         return self._context(

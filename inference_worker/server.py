@@ -102,7 +102,8 @@ class WorkerServer:
         """``context`` with the run's answer key, for a backend that wants it (a stand-in)."""
         if self.answer_keys is None or context.get("kind") not in self.key_kinds:
             return context
-        return {**context, "answer_key": await self.answer_keys.context(run)}
+        key = await self.answer_keys.context(run, str(context.get("scene_id", "")))
+        return {**context, "answer_key": key}
 
     async def on_choice(self, _key: str, payload: bytes) -> bytes:
         query = ChoiceQuery.from_bytes(payload)

@@ -7,7 +7,8 @@ answer key, which no agent reads): Q (question, as worded) = {"qid", "owner", "q
 context is {"question": Q, "visible": [O] (this view), "seen": [O] (the robot's best
 sighting so far of each instance it has detected of the question's target categories or
 in the question's room; optional), "image_pixels": int (optional, default 320 x 240),
-"answer_key": {"rooms": {room: [instance ids]}} (added by the worker,
+"scene_id": the episode's scene (optional; the worker checks the key against it),
+"answer_key": {"scene_id", "rooms": {room: [instance ids]}} (added by the worker,
 :mod:`inference_worker.answer_keys`)}. The evidence ids of a question are nowhere in it.
 
 Per question type (quality ``q`` in [0, 1]; see :func:`standin.sighting_quality`):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 
 import pytest
 
@@ -72,3 +73,18 @@ def test_only_the_latest_runs_are_kept() -> None:
 
     asyncio.run(main())
     assert [k.split("/")[1] for k in bus.asked] == ["x", "y", "z", "x"]
+
+
+def test_a_run_id_reused_for_another_scene_gets_that_scenes_key() -> None:
+    bus = SimHostBus({"d": key_of("d")})  # scene "s"
+    store = AnswerKeys(bus)
+
+    async def main() -> None:
+        assert (await store.context("d", "s"))["scene_id"] == "s"
+        bus.served["d"] = dataclasses.replace(key_of("d"), scene_id="t")  # the run id's next episode
+        assert (await store.context("d", "t"))["scene_id"] == "t"
+        with pytest.raises(CommCPError, match="of scene 't', not 'u'"):
+            await store.context("d", "u")
+
+    asyncio.run(main())
+    assert len(bus.asked) == 3
