@@ -11,7 +11,8 @@ reason in ``error``. A :class:`~commcp_runtime.schema.ChoiceBatch` (``choice-bat
 all its prompts into the batcher at once and answers them in one reply; a bad prompt fails
 in its own outcome. A stand-in backend that plays its model with the scene's truth
 (``answer_key_kinds``) gets each run's answer key from the sim host
-(:mod:`inference_worker.answer_keys`), added to every query's context.
+(:mod:`inference_worker.answer_keys`), added to the context of the queries of those kinds;
+a query whose key cannot be had fails with the reason in ``error``.
 """
 
 from __future__ import annotations

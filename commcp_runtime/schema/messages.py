@@ -64,7 +64,7 @@ from commcp_runtime.schema.records import (
 
 @dataclass(frozen=True, kw_only=True)
 class EpisodeSpec(Envelope):
-    SCHEMA: ClassVar[str] = "commcp.EpisodeSpec/1"
+    SCHEMA: ClassVar[str] = "commcp.EpisodeSpec/2"  # /2: questions without evidence_ids (issue 28)
     scene_id: str = txt(128)
     area_m2: float = num(0.0, 1e6)
     bounds: tuple[float, float, float, float] = num(-BIG, BIG)
