@@ -40,6 +40,8 @@ class RobotState:
     views: list[PastView] = field(default_factory=list)  # one per observation served, for a rejoin
     rejoins: int = 0
     events: list[RobotEvent] = field(default_factory=list)
+    stop_reason: str = ""  # see RobotResult.stop_reason
+    coverage: float = -1.0  # share of its reachable floor seen when it stopped (sim_host.coverage)
 
     def event(self, kind: str, reason: str) -> RobotEvent:
         """Record a fault event at the robot's current simulated time."""
@@ -97,12 +99,37 @@ class Episode:
             if self.questions[qid].owner == rid
         )
 
+    def retire(self, rid: str, lost: bool, coverage: float) -> None:
+        """``rid`` stops (or is lost) now, having seen ``coverage`` of its reachable floor."""
+        robot = self.robots[rid]
+        robot.finished, robot.lost = not lost, lost
+        robot.stop_reason = "lost" if lost else self.stop_reason(rid)
+        robot.coverage = coverage
+
+    def stop_reason(self, rid: str) -> str:
+        """Why ``rid`` stops now: T_max reached, else forced answers to its own questions
+        (it gave up: no frontier left), else every own question answered."""
+        robot = self.robots[rid]
+        if robot.time >= self.t_max:
+            return "time_out"
+        own = [a for qid, a in self.answers.items() if self.questions[qid].owner == rid]
+        return "gave_up" if any(a.forced for a in own) else "answered"
+
     @property
     def finished(self) -> bool:
         return all(r.finished or r.lost for r in self.robots.values())
 
     def result(
-        self, run: str, seq: int, scene_id: str, area: float, method: str, seed: int, wall_time_s: float, backend: str
+        self,
+        run: str,
+        seq: int,
+        scene_id: str,
+        area: float,
+        method: str,
+        seed: int,
+        wall_time_s: float,
+        backend: str,
+        team_coverage: float = -1.0,
     ) -> EpisodeResult:
         qres = tuple(self._question_result(q) for q in self.questions.values())
         completion = max((r.time for r in self.robots.values()), default=0.0)
@@ -127,6 +154,7 @@ class Episode:
             wall_time_s=wall_time_s,
             backend=backend,
             note=note,
+            team_coverage=team_coverage,
         )
 
     def _question_result(self, q: QuestionSpec) -> QuestionResult:
@@ -156,6 +184,8 @@ class Episode:
             lost=r.lost,
             rejoins=r.rejoins,
             events=tuple(r.events),
+            stop_reason=r.stop_reason,
+            coverage=r.coverage,
         )
 
 
@@ -176,9 +206,10 @@ def results_table(result: EpisodeResult) -> str:
         )
     for r in result.robots:
         rejoined = f", rejoined {r.rejoins}x" if r.rejoins else ""
+        stopped = f" ({r.stop_reason}, {r.coverage:.0%} of its reachable floor seen)" if r.coverage >= 0 else ""
         lines.append(
             f"robot {r.rid}: path {r.path_length:.1f} m, {r.messages_sent} messages sent, "
-            f"{r.answers_shared} answers shared, {r.steps} steps, finished at {r.finish_time:.1f} s{rejoined}"
+            f"{r.answers_shared} answers shared, {r.steps} steps, finished at {r.finish_time:.1f} s{stopped}{rejoined}"
             + (" (LOST)" if r.lost else "")
         )
         for ev in r.events:

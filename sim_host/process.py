@@ -32,6 +32,7 @@ from commcp_runtime.schema import Action, Observation, PastView, Rejoin, SenderM
 from commcp_runtime.schema.codec import to_json
 from commcp_runtime.schema.publications import history_for, pack_history, parse_span, unpack_history
 from sim_host.clock import Scheduler
+from sim_host.coverage import FloorCoverage
 from sim_host.episode import Episode, action_duration, results_table
 from sim_host.faults import PublicationRecord
 from sim_host.loading import World, load_world
@@ -56,6 +57,7 @@ class SimHost:
         self.t_max = cfg.time.horizon(world.area_m2)
         self.episode = Episode(world.questions, world.starts, self.t_max)
         self.sensors = Sensors.of_world(world.model, camera_of(cfg.camera))
+        self.coverage = FloorCoverage(world.model.nav, self.sensors.camera, world.starts)
         self.scheduler = Scheduler(list(world.starts), cfg.time.message_rate, cfg.time.mode == "realtime")
         self.spec = episode_spec(cfg, world, self.t_max)
         self._steps: dict[tuple[str, int], asyncio.Task[bytes]] = {}
@@ -312,6 +314,7 @@ class SimHost:
         robot = self.episode.robots[rid]
         sensing = self.sensors.sense(Pose2D(*view.pose))
         frame = sensing.frame
+        self.coverage.observe(rid, Pose2D(*view.pose), frame.depth)
         return Observation(
             run=self.cfg.run,
             sender="sim",
@@ -332,8 +335,7 @@ class SimHost:
         )
 
     def _retire(self, rid: str, lost: bool) -> None:
-        robot = self.episode.robots[rid]
-        robot.finished, robot.lost = not lost, lost
+        self.episode.retire(rid, lost, self.coverage.robot(rid))
         self.scheduler.retire(rid)
         if self.episode.finished and not self.done.is_set():
             self._finish()
@@ -348,6 +350,7 @@ class SimHost:
             self.cfg.seed,
             time.perf_counter() - self._started,
             backend_label(self.cfg),
+            self.coverage.team(),
         )
         self.bus.publish(keys.results(self.cfg.run), result.to_bytes())
         self.viz.result(result)

@@ -8,8 +8,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from commcp_apps.evaluation import analysis as a
+from commcp_apps.evaluation import exploration, plots
 from commcp_apps.evaluation import metrics as m
-from commcp_apps.evaluation import plots
 from commcp_apps.evaluation.records import OK, RECORDS_FILE, EpisodeRecord, Provenance, RecordFile, succeeded
 
 DEFINITIONS = """\
@@ -322,6 +322,10 @@ def main_section(
         *summary_table(with_tour),
         "",
         *qtype_table(groups),
+        "",
+        "Exploration stops (robots' coverage of their reachable floor; see `commcp_apps/evaluation/exploration.py`):",
+        "",
+        *exploration.stop_table(groups),
         "",
         *paired_section(groups),
         "",

@@ -221,6 +221,9 @@ class EpisodeResult(Envelope):
     wall_time_s: float = num(0.0, BIG)
     backend: str = txt(128)
     note: str = txt(1024)
+    # The share of the robots' reachable floor (union) any of them had seen by the end
+    # (sim_host.coverage); -1 where not recorded.
+    team_coverage: float = dataclasses.field(default=-1.0, metadata={"lo": -1.0, "hi": 1.0, "finite": True})
 
 
 __all__ = [

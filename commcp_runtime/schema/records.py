@@ -167,6 +167,9 @@ class RobotEvent(Record):
     reason: str = txt(256)
 
 
+STOP_REASONS = ("", "answered", "gave_up", "time_out", "lost")
+
+
 @dataclass(frozen=True, kw_only=True)
 class RobotResult(Record):
     rid: str = txt(ident=True)
@@ -178,6 +181,13 @@ class RobotResult(Record):
     lost: bool = False
     rejoins: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**31})
     events: tuple[RobotEvent, ...] = items(256, empty=True)
+    # Why it stopped exploring (at ``finish_time``): "answered" (every own question),
+    # "gave_up" (no frontier left: forced answers before T_max), "time_out" (T_max) or
+    # "lost"; "" in records from before it was recorded.
+    stop_reason: str = dataclasses.field(default="", metadata={"max_len": 16, "choices": STOP_REASONS})
+    # The share of its reachable floor its frames had seen when it stopped (sim_host.coverage);
+    # -1 where not recorded.
+    coverage: float = dataclasses.field(default=-1.0, metadata={"lo": -1.0, "hi": 1.0, "finite": True})
 
 
 @dataclass(frozen=True, kw_only=True)
