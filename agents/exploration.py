@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agents.mapping.frontiers import Frontier, detect_frontiers
-from agents.mapping.grids import FloorGrids, depth_points
+from agents.mapping.frontiers import Frontier, FrontierParams, detect_frontiers
+from agents.mapping.grids import FloorGrids, depth_points, explored_band
 from agents.mapping.selection import (
     Choice,
     FrontierRule,
@@ -40,22 +40,41 @@ class Decision:
     choice: Choice | None = None
 
 
+@dataclass(frozen=True)
+class Suspended:
+    """A frontier given up at ``xy``, with the number of known cells around it then."""
+
+    xy: tuple[float, float]
+    known: int
+
+
 class Explorer:
     """One robot's map state for a whole episode (see agents.mapping).
 
     ``frontier_rule``: ``"sample"`` (EUC's weighted sampling, drawing from ``rng``) or
     ``"best"`` (plain FBE's fixed rule: the best-scored frontier, no random draws).
 
-    Both rules give up on a frontier the robot has stood at for ``give_up_steps``
-    steps without it clearing (a frontier its camera cannot resolve from where it can
-    stand), as frontier explorers do: frontiers within ``give_up_radius_m`` of it are not
-    chosen again. Without this, a deterministic explorer picks the same frontier forever,
-    and the sampled rule does too whenever the value map makes one frontier dominate
-    (measured: 727 consecutive steps standing still at p = 0.98, docs/architecture.md).
+    A frontier's viewpoint backs off from it by at most the middle of the floor band the
+    narrowed view explores (:func:`explored_band`; 0.2-1.5 m ahead with the default
+    camera), so that standing there explores past the frontier. Backing off EUC's full
+    1.5 m put the frontier at the band's far edge: it could never clear from its own
+    viewpoint (docs/architecture.md, "Deviations from the paper").
+
+    Both rules suspend a frontier the robot has stood at for ``give_up_steps`` steps
+    without it clearing (its camera cannot resolve it from where it can stand): frontiers
+    within ``give_up_radius_m`` of it are not chosen while the map around it
+    (``give_up_radius_m`` + ``reopen_margin_m``) stays as it was, and come back once a
+    cell there is newly explored or seen occupied. Without suspending, a deterministic
+    explorer picks the same frontier forever, and the sampled rule does too whenever the
+    value map makes one frontier dominate (measured: 727 consecutive steps standing still
+    at p = 0.98, docs/architecture.md). The map only grows, so a robot gives up
+    ("exhausted") only when every frontier left has been tried since the map near it last
+    changed.
     """
 
     give_up_steps = 3
     give_up_radius_m = 1.0
+    reopen_margin_m = 0.5
 
     def __init__(
         self,
@@ -83,7 +102,11 @@ class Explorer:
         self.frontier_rule: FrontierRule = check_rule(frontier_rule)
         self.frontiers: list[Frontier] = []
         self._turns = 0
-        self._given_up: list[tuple[float, float]] = []
+        self._given_up: list[Suspended] = []
+        near, far = explored_band(
+            self.grids.params, camera.width, camera.height, camera.hfov_deg, camera.height_m, camera.tilt_deg
+        )
+        self.frontier_params = FrontierParams(backoff_m=min(FrontierParams.backoff_m, (near + far) / 2))
         self._last: tuple[tuple[float, float], tuple[float, float], int] | None = None  # goal, robot, repeats
 
     def c2w(self, pose: Pose2D) -> np.ndarray:
@@ -117,8 +140,20 @@ class Explorer:
             chosen.append(cand[best])
         return [(round(float(c[0]), 2), round(float(c[1]), 2)) for c in chosen]
 
-    def _near_given_up(self, xy: tuple[float, float]) -> bool:
-        return any(math.hypot(xy[0] - g[0], xy[1] - g[1]) <= self.give_up_radius_m for g in self._given_up)
+    def _known_near(self, xy: tuple[float, float]) -> int:
+        """How many cells around ``xy`` are explored or seen occupied (what reopens a frontier)."""
+        i, j = self.spec.index_xy(*xy)
+        r = self.spec.whole_cells(self.give_up_radius_m + self.reopen_margin_m)
+        window = (slice(max(0, i - r), i + r + 1), slice(max(0, j - r), j + r + 1))
+        return int((self.grids.explored[window] | self.grids.occupied[window]).sum())
+
+    def _reopen(self) -> None:
+        """Forget the frontiers given up whose surroundings have changed since."""
+        self._given_up = [g for g in self._given_up if self._known_near(g.xy) == g.known]
+
+    def _suspended(self, xy: tuple[float, float]) -> bool:
+        """Whether ``xy`` lies near a frontier given up (and not reopened)."""
+        return any(math.hypot(xy[0] - g.xy[0], xy[1] - g.xy[1]) <= self.give_up_radius_m for g in self._given_up)
 
     def _track(self, goal: tuple[float, float], robot: tuple[float, float]) -> None:
         """Count the steps the same frontier is chosen with the robot standing still."""
@@ -130,16 +165,18 @@ class Explorer:
             repeats = last_repeats + 1 if same_goal and still else 0
         self._last = (goal, robot, repeats)
         if repeats + 1 >= self.give_up_steps:
-            self._given_up.append(goal)
+            self._given_up.append(Suspended(goal, self._known_near(goal)))
             self._last = None
 
     def decide(self, pose: Pose2D, step: int, open_questions: list[str], use_values: bool) -> Decision:
         robot = (pose.x, pose.y)
         island = self.grids.island(robot)
-        self.frontiers = detect_frontiers(self.spec, island, self.grids.explored, self.grids.unexplored(), robot)
-        self.frontiers = [f for f in self.frontiers if not self._near_given_up(f.xy)]
+        unexplored = self.grids.unexplored()
+        found = detect_frontiers(self.spec, island, self.grids.explored, unexplored, robot, self.frontier_params)
+        self._reopen()
+        self.frontiers = [f for f in found if not self._suspended(f.xy)]
         values = self.values.final(open_questions) if use_values else None
-        view = MapView(self.spec, self.grids.unexplored(), self.grids.occupied, values)
+        view = MapView(self.spec, unexplored, self.grids.occupied, values)
         choice = select_frontier(
             view, self.frontiers, robot, pose.yaw, step, self.rng, self.selection, rule=self.frontier_rule
         )

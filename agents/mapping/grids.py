@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from agents.mapping.grid import disc_mask
+from commcp_runtime.geometry import intrinsics
 from commcp_runtime.grid import BoolArray, FloatArray, GridSpec
 
 _FOUR_CONNECTED = ndimage.generate_binary_structure(2, 1)
@@ -54,6 +55,24 @@ class GridParams:
     # How far from the robot's cell the island seed may be searched when the robot
     # stands on a cell not (yet) known to be navigable.
     seed_search_m: float = 1.0
+
+
+def explored_band(
+    params: GridParams, width: int, height: int, hfov_deg: float, height_m: float, tilt_deg: float
+) -> tuple[float, float]:
+    """How far ahead (m) the floor the narrowed view explores begins and ends, along the
+    image's centre column: the floor seen by the bottom row and by the top row kept
+    (``explored_drop_top``), at most ``explored_range_m`` (a row that never meets the floor
+    reaches that far)."""
+    k = intrinsics(width, height, hfov_deg)
+
+    def reach(row: int) -> float:
+        down = math.atan((row - k[1, 2]) / k[1, 1]) - math.radians(tilt_deg)  # below the horizon
+        if down <= 0.0:
+            return params.explored_range_m
+        return min(params.explored_range_m, height_m / math.tan(down))
+
+    return reach(height - 1), reach(int(height * params.explored_drop_top))
 
 
 def depth_points(
