@@ -87,7 +87,8 @@ def test_agent_brain_explores_by_its_methods_rule() -> None:
 
 def test_fixed_rule_gives_up_a_frontier_it_cannot_clear() -> None:
     """Standing still while the same frontier stays best: after ``give_up_steps`` steps the
-    explorer moves on, and never picks a frontier within ``give_up_radius_m`` of it again."""
+    explorer moves on, and picks no frontier within ``give_up_radius_m`` of it while the map
+    near it stays as it was (here: it never changes)."""
     spec = episode()
     ex = Explorer(spec.bounds, Pose2D(5.0, 5.0, 0.0), spec.camera, np.random.default_rng(0), frontier_rule="best")
     seen = disc_mask(ex.spec, 4.0, 5.0, 3.0) | disc_mask(ex.spec, 6.5, 5.0, 2.0)
