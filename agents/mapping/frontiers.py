@@ -9,10 +9,15 @@ Readings of EUC's wording, where it leaves room:
   "Unexplored" is :meth:`FloorGrids.unexplored` (not explored and not known occupied);
   cells outside the grid count as explored (nothing to reach there).
 * Clustering: EUC runs DBSCAN (eps 1 voxel, min 2) when there are more than 10 frontier
-  cells, and otherwise takes every cell as a frontier. Here the clusters are the
-  8-connected components with at least 2 cells, i.e. DBSCAN with eps = √2 cells. With eps
-  exactly 1 cell a 45° frontier line (whose cells touch only diagonally) would fall apart
-  into noise; 8-connectivity keeps it whole. Components of one cell are noise, dropped.
+  cells, and otherwise takes every cell as a frontier. Here the clusters are the chains of
+  cells at most √5 cells apart (``cluster_reach2`` = 5: offsets such as (2, 1)) with at
+  least 2 cells, i.e. DBSCAN with eps = √5 cells. With eps 1 cell a 45° frontier line
+  (whose cells touch only diagonally) falls apart into noise; with eps √2 (8-connectivity)
+  so does a straight edge at most other angles: along it the cells with 3-4 unexplored
+  neighbours alternate with cells that have 2, so they lie up to √5 cells apart and are
+  each alone (measured: 130 of 181 edge angles 0-90° in 0.5° steps; the edges of the
+  camera's explored wedge are such lines). With √5 every straight edge is one cluster.
+  Components of one cell are noise, dropped.
 * The representative point is the cluster cell nearest the cluster mean.
 * The normal points from explored to unexplored space: the sum, over the cluster, of the
   offsets to unexplored cells within ``normal_radius_cells``.
@@ -27,11 +32,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from commcp_runtime.grid import BoolArray, FloatArray, GridSpec
-
-_EIGHT_CONNECTED = np.ones((3, 3), dtype=bool)
 
 
 @dataclass(frozen=True)
@@ -40,6 +44,7 @@ class FrontierParams:
     max_unexplored: int = 4
     cluster_when_more_than: int = 10
     min_cluster_cells: int = 2
+    cluster_reach2: int = 5  # cells at most sqrt(5) apart (squared, in cells) join a cluster
     normal_radius_cells: int = 3
     backoff_m: float = 1.5
 
@@ -95,17 +100,46 @@ class Clusters:
         return np.split(self.cells, np.cumsum(self.sizes)[:-1])
 
 
+def chain_labels(cells: NDArray[np.int64], reach2: int) -> NDArray[np.int64]:
+    """Per cell of ``cells`` (N x 2, row-major order), its component: cells whose squared
+    distance is at most ``reach2`` are linked (2: 8-connectivity). Components are numbered
+    by their first cell, as ``ndimage.label`` numbers them in raster order."""
+    local = cells - cells.min(axis=0)
+    nx, ny = (int(v) + 1 for v in local.max(axis=0))
+    index = np.full((nx, ny), -1, dtype=np.int64)
+    index[local[:, 0], local[:, 1]] = np.arange(len(cells))
+    src, dst = [], []
+    for dx, dy in _forward_offsets(reach2):  # each pair once
+        tx, ty = local[:, 0] + dx, local[:, 1] + dy
+        ok = np.flatnonzero((tx < nx) & (ty >= 0) & (ty < ny))
+        other = index[tx[ok], ty[ok]]
+        src.append(ok[other >= 0])
+        dst.append(other[other >= 0])
+    a, b = np.concatenate(src), np.concatenate(dst)
+    graph = coo_matrix((np.ones(len(a), dtype=np.int8), (a, b)), shape=(len(cells), len(cells)))
+    _, labels = connected_components(graph, directed=False)
+    _, first = np.unique(labels, return_index=True)
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first)] = np.arange(len(first))
+    return np.asarray(rank[labels], dtype=np.int64)
+
+
+def _forward_offsets(reach2: int) -> list[tuple[int, int]]:
+    """The offsets (dx, dy) with 0 < dx² + dy² <= ``reach2`` and (dx, dy) after (0, 0) in
+    row-major order (half of them: each pair of cells is linked once)."""
+    r = math.isqrt(reach2)
+    return [
+        (dx, dy) for dx in range(r + 1) for dy in range(-r, r + 1) if (dx > 0 or dy > 0) and dx * dx + dy * dy <= reach2
+    ]
+
+
 def find_clusters(mask: BoolArray, params: FrontierParams) -> Clusters:
     """Frontier clusters ordered by their first cell (row-major), each cell its own
     cluster when there are at most ``cluster_when_more_than`` frontier cells."""
     cells = np.argwhere(mask)
     if len(cells) <= params.cluster_when_more_than:
         return Clusters(cells, np.ones(len(cells), dtype=np.int64))
-    # Label only the window holding the frontier cells: the components, and their order
-    # by first cell (ndimage numbers them in raster order), are those of the whole grid.
-    lo, hi = cells.min(axis=0), cells.max(axis=0) + 1
-    labels, _ = ndimage.label(mask[lo[0] : hi[0], lo[1] : hi[1]], structure=_EIGHT_CONNECTED)
-    lab = labels[cells[:, 0] - lo[0], cells[:, 1] - lo[1]]
+    lab = chain_labels(cells, params.cluster_reach2)
     # argwhere walks the grid in row-major order, so a stable sort by label groups the
     # cells with each group still in row-major order.
     order = np.argsort(lab, kind="stable")

@@ -9,6 +9,8 @@ import numpy as np
 
 from agents.agent import AgentBrain
 from agents.communication import RelevanceJudge
+from agents.exploration import Explorer
+from agents.mapping.grid import disc_mask
 from agents.methods import METHODS
 from agents.vision import VisionModel
 from commcp_runtime.config import AgentConfig
@@ -85,3 +87,17 @@ class RecordingClient:
     async def generate(self, messages: tuple[ChatMessage, ...], context: dict[str, Any] | None = None, **_: Any) -> Any:
         self._keep(messages, context)
         return type("Result", (), {"text": "an analysis"})()
+
+
+def patchy_map(ex: Explorer) -> None:
+    """A partly seen map with many frontiers: two overlapping seen discs (one frontier
+    along their rim) with small unexplored holes on a 1 m lattice inside them (a few
+    frontiers around each: 81 in all)."""
+    seen = disc_mask(ex.spec, 4.0, 5.0, 3.0) | disc_mask(ex.spec, 6.5, 5.0, 2.0)
+    ex.grids.floor_seen |= seen
+    ex.grids.explored |= seen
+    for x in np.arange(1.5, 8.5, 1.0):
+        for y in np.arange(2.5, 8.0, 1.0):
+            around = disc_mask(ex.spec, float(x), float(y), 0.6)
+            if (seen & around).sum() == around.sum():  # well inside the discs
+                ex.grids.explored &= ~disc_mask(ex.spec, float(x), float(y), 0.25)

@@ -14,7 +14,7 @@ from commcp_runtime.config import AgentConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.geometry import Pose2D
 
-from .helpers import episode
+from .helpers import episode, patchy_map
 
 
 def test_no_frontier_means_turning_then_stopping_never_stalling() -> None:
@@ -36,9 +36,7 @@ def goals(rule: FrontierRule, seed: int, steps: int = 4) -> tuple[tuple[float, f
     spec = episode()
     rng = np.random.default_rng(seed)
     ex = Explorer(spec.bounds, Pose2D(5.0, 5.0, 0.0), spec.camera, rng, frontier_rule=rule)
-    seen = disc_mask(ex.spec, 4.0, 5.0, 3.0) | disc_mask(ex.spec, 6.5, 5.0, 2.0)
-    ex.grids.floor_seen |= seen
-    ex.grids.explored |= seen
+    patchy_map(ex)
     before = rng.bit_generator.state
     out = []
     for step in range(steps):

@@ -21,6 +21,7 @@ from sim_host.episode import action_duration
 from sim_host.render import Camera
 from sim_host.sources import WorldModel, box_world
 from sim_host.world.generate import generate_scene
+from tests.agents.helpers import patchy_map
 from tests.sim_host.conftest import two_rooms
 
 CAMERA = Camera(160, 120, 120.0)
@@ -79,9 +80,7 @@ def test_a_frontiers_viewpoint_lies_inside_the_floor_band_the_camera_explores() 
 
 def test_a_given_up_frontier_comes_back_once_the_map_near_it_changes() -> None:
     ex = Explorer((0.0, 0.0, 10.0, 10.0), Pose2D(5.0, 5.0, 0.0), SPEC, np.random.default_rng(0), frontier_rule="best")
-    seen = disc_mask(ex.spec, 5.0, 5.0, 2.0)
-    ex.grids.floor_seen |= seen
-    ex.grids.explored |= seen
+    patchy_map(ex)
     pose = Pose2D(5.0, 5.0, 0.0)
     first = ex.decide(pose, 0, ["q0"], use_values=False)
     for step in range(1, Explorer.give_up_steps):  # standing still at the same frontier

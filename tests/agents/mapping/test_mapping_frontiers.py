@@ -103,3 +103,17 @@ def test_viewpoint_stays_on_the_island() -> None:
     np.testing.assert_allclose(views[0], spec.centres_xy(np.array([10, 20])))  # corridor end
     np.testing.assert_allclose(views[1], spec.centres_xy(np.array([27, 20])))  # full 1.5 m
     np.testing.assert_allclose(views[2], points[2])  # off the corridor at once: stays put
+
+
+def test_a_straight_edge_at_any_angle_is_one_frontier() -> None:
+    """Along an edge between the axis and the diagonal the cells with 3-4 unexplored
+    neighbours alternate with cells that have 2, up to √5 cells apart: clustered at √2
+    (8-connectivity) each is alone and dropped as noise, and the edge has no frontier."""
+    spec = GridSpec.from_bounds(0.0, 0.0, 8.0, 8.0)
+    ii, jj = np.meshgrid(np.arange(spec.nx), np.arange(spec.ny), indexing="ij")
+    island = np.ones(spec.shape_xy, dtype=bool)
+    for deg in (0.0, 10.0, 26.6, 45.0, 63.4, 80.0):
+        a = np.radians(deg)
+        explored = (ii - spec.nx / 2) * np.cos(a) + (jj - spec.ny / 2) * np.sin(a) + 0.3 <= 0
+        frontiers = detect_frontiers(spec, island, explored, ~explored, (2.0, 2.0))
+        assert len(frontiers) == 1 and frontiers[0].size > 20, (deg, [f.size for f in frontiers])

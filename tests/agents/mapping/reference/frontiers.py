@@ -9,10 +9,11 @@ Readings of EUC's wording, where it leaves room:
   "Unexplored" is :meth:`FloorGrids.unexplored` (not explored and not known occupied);
   cells outside the grid count as explored (nothing to reach there).
 * Clustering: EUC runs DBSCAN (eps 1 voxel, min 2) when there are more than 10 frontier
-  cells, and otherwise takes every cell as a frontier. Here the clusters are the
-  8-connected components with at least 2 cells, i.e. DBSCAN with eps = √2 cells. With eps
+  cells, and otherwise takes every cell as a frontier. Here the clusters are the chains
+  of cells at most √5 cells apart with at least 2 cells, i.e. DBSCAN with eps = √5 cells
+  (see agents/mapping/frontiers.py for why not √2). With eps
   exactly 1 cell a 45° frontier line (whose cells touch only diagonally) would fall apart
-  into noise; 8-connectivity keeps it whole. Components of one cell are noise, dropped.
+  into noise. Components of one cell are noise, dropped.
 * The representative point is the cluster cell nearest the cluster mean.
 * The normal points from explored to unexplored space: the sum, over the cluster, of the
   offsets to unexplored cells within ``normal_radius_cells``.
@@ -27,10 +28,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 
 from commcp_runtime.grid import BoolArray, FloatArray, GridSpec
-
-_EIGHT_CONNECTED = np.ones((3, 3), dtype=bool)
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,7 @@ class FrontierParams:
     max_unexplored: int = 4
     cluster_when_more_than: int = 10
     min_cluster_cells: int = 2
+    cluster_reach2: int = 5
     normal_radius_cells: int = 3
     backoff_m: float = 1.5
 
@@ -69,10 +71,15 @@ def cluster_cells(mask: BoolArray, params: FrontierParams) -> list[np.ndarray]:
     cells = np.argwhere(mask)
     if len(cells) <= params.cluster_when_more_than:
         return [c[None, :] for c in cells]
-    labels, _ = ndimage.label(mask, structure=_EIGHT_CONNECTED)
-    # argwhere and boolean indexing both walk the grid in row-major order, so a stable
-    # sort by label groups the cells without one full-grid pass per label.
-    lab = labels[mask]
+    # Cells at most sqrt(cluster_reach2) apart are linked: all pairwise squared distances.
+    d2 = ((cells[:, None, :] - cells[None, :, :]) ** 2).sum(axis=2)
+    _, labels = connected_components(csr_matrix(d2 <= params.cluster_reach2), directed=False)
+    _, first = np.unique(labels, return_index=True)  # number components by their first cell
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first)] = np.arange(len(first))
+    # argwhere walks the grid in row-major order, so a stable sort by label groups the
+    # cells without one full-grid pass per label.
+    lab = rank[labels]
     order = np.argsort(lab, kind="stable")
     _, starts = np.unique(lab[order], return_index=True)
     groups = np.split(cells[order], starts[1:])
