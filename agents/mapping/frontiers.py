@@ -14,9 +14,11 @@ Readings of EUC's wording, where it leaves room:
   least 2 cells, i.e. DBSCAN with eps = √5 cells. With eps 1 cell a 45° frontier line
   (whose cells touch only diagonally) falls apart into noise; with eps √2 (8-connectivity)
   so does a straight edge at most other angles: along it the cells with 3-4 unexplored
-  neighbours alternate with cells that have 2, so they lie up to √5 cells apart and are
-  each alone (measured: 130 of 181 edge angles 0-90° in 0.5° steps; the edges of the
-  camera's explored wedge are such lines). With √5 every straight edge is one cluster.
+  neighbours alternate with cells that have 2, so they lie up to √5 cells apart. Measured
+  on an 8 m straight edge at 181 angles (0-90° in 0.5° steps): with √2 it is one frontier
+  at 3 angles, up to 26 pieces elsewhere, 16 % of its cells dropped as lone noise on
+  average and all of them at 2 angles; with √5 it is one frontier at every angle, no cell
+  dropped. The edges of the camera's explored wedge are such lines.
   Components of one cell are noise, dropped.
 * The representative point is the cluster cell nearest the cluster mean.
 * The normal points from explored to unexplored space: the sum, over the cluster, of the

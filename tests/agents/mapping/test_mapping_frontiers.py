@@ -108,7 +108,7 @@ def test_viewpoint_stays_on_the_island() -> None:
 def test_a_straight_edge_at_any_angle_is_one_frontier() -> None:
     """Along an edge between the axis and the diagonal the cells with 3-4 unexplored
     neighbours alternate with cells that have 2, up to √5 cells apart: clustered at √2
-    (8-connectivity) each is alone and dropped as noise, and the edge has no frontier."""
+    (8-connectivity) the edge falls apart into pieces and lone cells dropped as noise."""
     spec = GridSpec.from_bounds(0.0, 0.0, 8.0, 8.0)
     ii, jj = np.meshgrid(np.arange(spec.nx), np.arange(spec.ny), indexing="ij")
     island = np.ones(spec.shape_xy, dtype=bool)
