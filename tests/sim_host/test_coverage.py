@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from commcp_runtime.geometry import Pose2D
-from commcp_runtime.schema import AnswerRecord
+from commcp_runtime.schema import AnswerRecord, GroundedQuestion
 from sim_host.coverage import FloorCoverage
 from sim_host.episode import Episode
 from sim_host.render import Camera
@@ -48,7 +49,11 @@ def test_the_team_is_the_union_of_the_robots() -> None:
 
 def test_stop_reasons_follow_forced_answers_and_the_time_budget() -> None:
     starts = {"r0": Pose2D(0.0, 0.0, 0.0), "r1": Pose2D(1.0, 0.0, 0.0)}
-    ep = Episode([(question("q0", "r0"), "A"), (question("q1", "r1"), "A")], starts, 10.0)
+    grounded = [
+        GroundedQuestion(**dataclasses.asdict(question(q, r)), evidence_ids=(1,))
+        for q, r in (("q0", "r0"), ("q1", "r1"))
+    ]
+    ep = Episode([(g, "A") for g in grounded], starts, 10.0)
     forced = AnswerRecord(qid="q0", letter="A", answered_by="r0", confidence=1.0, forced=True)
     assert ep.record_answers("r0", (forced,), 3.0) == []
     ep.robots["r0"].time = 3.0
