@@ -12,9 +12,8 @@ from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from agents.communication import (
+    Draws,
     Judgment,
     PartnerRequest,
     RelevanceJudge,
@@ -29,6 +28,7 @@ from agents.exploration import Decision, Explorer
 from agents.methods import Method
 from agents.perception import Perceiver
 from agents.prompts import message_text
+from agents.seeds import Streams
 from agents.state import Accepted, Detections, QuestionBook
 from agents.vision import View, VisionModel
 from commcp_runtime.config import AgentConfig
@@ -71,22 +71,24 @@ class AgentBrain:
         vision: VisionModel,
         judge: RelevanceJudge | None,
         thresholds: Thresholds | None,
-        rng: np.random.Generator,
+        streams: Streams,
         use_tsdf: bool | None = None,
         perceiver: Perceiver | None = None,
     ) -> None:
         """``use_tsdf`` overrides ``cfg.fuse_tsdf`` (tests); ``perceiver``: the VLM's perception
-        (``agent.perception = "vlm"``), else the sim's semantic sensor (``obs.visible``)."""
+        (``agent.perception = "vlm"``), else the sim's semantic sensor (``obs.visible``);
+        ``streams``: every random draw of the robot (frontier sampling, No-CP's choices,
+        Com-Control's objects), keyed by (scene, seed, robot, step or object)."""
         self.rid, self.spec, self.cfg, self.method = rid, spec, cfg, method
         self.perceiver = perceiver
-        self.vision, self.judge, self.thresholds, self.rng = vision, judge, thresholds, rng
+        self.vision, self.judge, self.thresholds, self.streams = vision, judge, thresholds, streams
         self.book = QuestionBook.from_episode(spec, rid)
         start = next(r.start for r in spec.robots if r.rid == rid)
         self.explorer = Explorer(
             spec.bounds,
             Pose2D(*start),
             spec.camera,
-            rng,
+            streams,
             use_tsdf=cfg.fuse_tsdf if use_tsdf is None else use_tsdf,
             value_warmup_steps=cfg.value_warmup_steps,
             frontier_rule=method.frontier_rule,
@@ -256,7 +258,9 @@ class AgentBrain:
         self._accept_own(own, checks[: len(own)], t)
         charged += self._partner_answers(partners, checks[len(own) :], t)
         charged += [
-            msg for req, js in zip(requests, judged, strict=True) if (msg := self._message_for(req, js, t)) is not None
+            msg
+            for req, js in zip(requests, judged, strict=True)
+            if (msg := self._message_for(req, js, t, step)) is not None
         ]
         if self.method.semantic_values:
             await self._own_values(visible, obs, t, step)
@@ -335,11 +339,12 @@ class AgentBrain:
         return list(zip(fresh, judgments, strict=True))
 
     def _message_for(
-        self, req: PartnerRequest, judged: list[tuple[ObjectInfo, Judgment]], t: float
+        self, req: PartnerRequest, judged: list[tuple[ObjectInfo, Judgment]], t: float, step: int
     ) -> CalibratedMessage | None:
         if not judged:
             return None
-        sel = select_objects(judged, self.method.message_filter, self.thresholds, self.rng)
+        draws = Draws(self.streams, req.qid, step)
+        sel = select_objects(judged, self.method.message_filter, self.thresholds, draws)
         kept = [*sel.relevant, *sel.targets]
         if not kept:
             return None

@@ -4,23 +4,30 @@
   the paper's two-stage question (analysis, then one letter A–D) and keeps the option
   probabilities. Judgments depend on the object and the request, not on the view, so
   each (instance, request) pair is judged once per episode (``judge_once``).
-* :func:`select_objects` applies the message filter: conformal thresholds, the raw LLM
-  choice (no-cp) or random objects in the conformal filter's numbers of A and B
-  (com-control).
+  The worker returns the option probabilities at temperature 1 (a softmax over the option
+  tokens); the judge tempers them to the LLM's temperature T (:func:`temper`, p^(1/T)
+  renormalised), so calibration, the conformal filter and No-CP's choice see one set of
+  numbers.
+* :func:`select_objects` applies the message filter: conformal thresholds, the LLM's choice
+  sampled from those probabilities (no-cp, :func:`sampled_option`) or random objects in the
+  conformal filter's numbers of A and B (com-control). Every draw comes from the robot's
+  :class:`~agents.seeds.Streams`, keyed by the object and the request (no-cp) or by the
+  request and the step (com-control).
 * :func:`message_value` is SV_com = log(tau1 * #relevant + tau2 * #target).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
 from agents import prompts
 from agents.conformal import Thresholds
-from agents.seeds import derive_seed
+from agents.seeds import Streams, derive_seed
 from commcp_runtime.config_sections import AgentConfig
 from commcp_runtime.inference import InferenceClient, chat
 from commcp_runtime.schema import LETTERS, ObjectInfo, SeenObject
@@ -51,6 +58,20 @@ class Judgment:
         return self.probabilities.get(option, 0.0)
 
 
+def temper(probabilities: dict[str, float], temperature: float) -> dict[str, float]:
+    """Option probabilities at ``temperature``: p_i^(1/T) / sum_j p_j^(1/T) (the softmax of
+    the option logits divided by T). T = 1 leaves them as they are; all-zero stays zero."""
+    if temperature <= 0:
+        raise ValueError(f"temperature must be > 0, got {temperature}")
+    if temperature == 1.0:
+        return dict(probabilities)
+    powered = {o: max(p, 0.0) ** (1.0 / temperature) for o, p in probabilities.items()}
+    total = sum(powered.values())
+    if total <= 0:
+        return dict(probabilities)
+    return {o: v / total for o, v in powered.items()}
+
+
 def object_text(obj: ObjectInfo) -> str:
     """An observed object as the relevance prompts name it: its category (what a detector
     reports; its colour is a ground-truth attribute the LLM role is not given)."""
@@ -76,9 +97,17 @@ class RelevanceJudge:
         self._cache: dict[tuple[int, str], Judgment] = {}
 
     @classmethod
-    def for_agent(cls, llm: InferenceClient, seed: int, agent: AgentConfig) -> RelevanceJudge:
-        """A judge with the ``[agent]`` section's switches (analysis, judge once, prompt order)."""
-        return cls(llm, seed, agent.skip_analysis, agent.judge_once, prompt_order=agent.relevance_prompt)
+    def for_agent(cls, llm: InferenceClient, seed: int, agent: AgentConfig, judge_once: bool = True) -> RelevanceJudge:
+        """A judge with the ``[agent]`` section's switches (analysis, judge once, temperature,
+        prompt order); ``judge_once=False`` overrides the section (calibration judges every pair)."""
+        return cls(
+            llm,
+            seed,
+            agent.skip_analysis,
+            agent.judge_once and judge_once,
+            temperature=agent.llm_temperature,
+            prompt_order=agent.relevance_prompt,
+        )
 
     async def judge(self, obj: ObjectInfo, request: PartnerRequest, t: float) -> Judgment:
         key = (obj.instance_id, request.qid)
@@ -111,7 +140,7 @@ class RelevanceJudge:
             seed=seed,
             sim_time=t,
         )
-        judgment = Judgment(result.probabilities)
+        judgment = Judgment(temper(result.probabilities, self.temperature))
         self._cache[key] = judgment
         return judgment
 
@@ -129,12 +158,48 @@ def conformal_option(j: Judgment, th: Thresholds) -> str | None:
     return max(kept, key=j.p) if kept else None
 
 
-def filter_option(j: Judgment, filter_kind: str, thresholds: Thresholds | None) -> str | None:
+def sampled_option(j: Judgment, rng: np.random.Generator) -> str:
+    """The LLM's letter drawn from its (tempered) probabilities: one uniform, inverse CDF
+    over A, B, C, D in that order (the uniform probabilities when all are zero)."""
+    weights = [max(j.p(o), 0.0) for o in LETTERS]
+    total = sum(weights)
+    if total <= 0:
+        weights, total = [1.0] * len(LETTERS), float(len(LETTERS))
+    u = float(rng.random()) * total
+    acc = 0.0
+    for option, w in zip(LETTERS, weights, strict=True):
+        acc += w
+        if u < acc:
+            return option
+    return [o for o, w in zip(LETTERS, weights, strict=True) if w > 0][-1]  # u rounded up to the total
+
+
+@dataclass(frozen=True)
+class Draws:
+    """Where one message's random draws come from: the robot's streams, the request, the step."""
+
+    streams: Streams
+    qid: str
+    step: int
+
+    def no_cp(self, obj: ObjectInfo) -> np.random.Generator:
+        """No-CP's draw for one (robot, object, question): the same at every step."""
+        return self.streams.rng("no-cp", obj.instance_id, self.qid)
+
+    def com_control(self) -> np.random.Generator:
+        return self.streams.rng("com-control", self.qid, self.step)
+
+
+def filter_option(
+    j: Judgment, filter_kind: str, thresholds: Thresholds | None, rng: Callable[[], np.random.Generator]
+) -> str | None:
     """The option (A or B) one judgment is kept as, or None: the conformal prediction set
-    (``conformal`` and ``random``) or the LLM's own choice (``none``, or no thresholds)."""
+    (``conformal`` and ``random``), or the LLM's choice sampled from the generator ``rng``
+    gives (``none``; also ``conformal`` without thresholds)."""
     if filter_kind != "none" and thresholds is not None:
         return conformal_option(j, thresholds)
-    return j.option if j.option in ("A", "B") else None
+    option = sampled_option(j, rng())
+    return option if option in ("A", "B") else None
 
 
 Kept = tuple[ObjectInfo, str, float]  # object, option (A or B), its judged probability
@@ -161,16 +226,16 @@ def select_objects(
     judged: Sequence[tuple[ObjectInfo, Judgment]],
     filter_kind: str,
     thresholds: Thresholds | None,
-    rng: np.random.Generator,
+    draws: Draws,
 ) -> Selection:
     """Objects for one message: A = possible targets, B = relevant."""
     chosen: list[Kept] = []
     for obj, j in judged:
-        option = filter_option(j, filter_kind, thresholds)
+        option = filter_option(j, filter_kind, thresholds, partial(draws.no_cp, obj))
         if option is not None:
             chosen.append((obj, option, j.p(option)))
     if filter_kind == "random":
-        chosen = random_like(judged, chosen, rng)
+        chosen = random_like(judged, chosen, draws.com_control())
     return Selection(
         relevant=tuple(o for o, opt, _ in chosen if opt == "B"),
         targets=tuple(o for o, opt, _ in chosen if opt == "A"),

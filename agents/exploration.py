@@ -19,6 +19,7 @@ from agents.mapping.selection import (
     select_frontier,
 )
 from agents.mapping.values import ValueMaps
+from agents.seeds import Streams
 from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics, wrap_angle
 from commcp_runtime.grid import GridSpec
 from commcp_runtime.schema import CameraSpec, Observation
@@ -38,13 +39,23 @@ class Decision:
     yaw: float
     reason: str
     choice: Choice | None = None
+    # The frontier was chosen on a value map holding partners' messages (``with_messages``),
+    # and the same draw on the map without them chose another frontier (``changed``).
+    with_messages: bool = False
+    changed: bool = False
 
 
 class Explorer:
     """One robot's map state for a whole episode (see agents.mapping).
 
-    ``frontier_rule``: ``"sample"`` (EUC's weighted sampling, drawing from ``rng``) or
-    ``"best"`` (plain FBE's fixed rule: the best-scored frontier, no random draws).
+    ``frontier_rule``: ``"sample"`` (EUC's weighted sampling) or ``"best"`` (plain FBE's
+    fixed rule: the best-scored frontier, no random draws). The sample at step k comes from
+    its own generator, ``streams.rng("frontier", k)``: the same numbers for every method at
+    the same step, however many draws came before.
+
+    When the value map holds partners' messages, the step's draw is made again on the map
+    without them (the same generator, so the same uniform): :class:`Decision` says whether
+    messages changed the chosen frontier.
 
     Both rules give up on a frontier the robot has stood at for ``give_up_steps``
     steps without it clearing (a frontier its camera cannot resolve from where it can
@@ -62,7 +73,7 @@ class Explorer:
         bounds: tuple[float, float, float, float],
         start: Pose2D,
         camera: CameraSpec,
-        rng: np.random.Generator,
+        streams: Streams,
         voxel: float = 0.1,
         use_tsdf: bool = False,
         value_warmup_steps: int = 2,
@@ -78,7 +89,7 @@ class Explorer:
         self.values = ValueMaps(self.spec)
         self.camera = camera
         self.k = intrinsics(camera.width, camera.height, camera.hfov_deg)
-        self.rng = rng
+        self.streams = streams
         self.selection = SelectionParams(value_free_steps=value_warmup_steps)
         self.frontier_rule: FrontierRule = check_rule(frontier_rule)
         self.frontiers: list[Frontier] = []
@@ -133,19 +144,31 @@ class Explorer:
             self._given_up.append(goal)
             self._last = None
 
+    def _select(self, values: np.ndarray | None, pose: Pose2D, step: int) -> Choice | None:
+        """This step's choice on ``values`` (a fresh generator for the step: one draw)."""
+        view = MapView(self.spec, self.grids.unexplored(), self.grids.occupied, values)
+        rng = self.streams.rng("frontier", step)
+        return select_frontier(
+            view, self.frontiers, (pose.x, pose.y), pose.yaw, step, rng, self.selection, rule=self.frontier_rule
+        )
+
+    def _without_messages(self, open_questions: list[str], pose: Pose2D, step: int) -> int | None:
+        """The frontier the same draw picks on the value map without partners' messages."""
+        alt = self._select(self.values.final_own(open_questions), pose, step)
+        return alt.index if alt is not None else None
+
     def decide(self, pose: Pose2D, step: int, open_questions: list[str], use_values: bool) -> Decision:
         robot = (pose.x, pose.y)
         island = self.grids.island(robot)
         self.frontiers = detect_frontiers(self.spec, island, self.grids.explored, self.grids.unexplored(), robot)
         self.frontiers = [f for f in self.frontiers if not self._near_given_up(f.xy)]
         values = self.values.final(open_questions) if use_values else None
-        view = MapView(self.spec, self.grids.unexplored(), self.grids.occupied, values)
-        choice = select_frontier(
-            view, self.frontiers, robot, pose.yaw, step, self.rng, self.selection, rule=self.frontier_rule
-        )
+        choice = self._select(values, pose, step)
         if choice is not None:
             self._turns = 0
             self._track(choice.frontier.xy, robot)
+            with_messages = use_values and self.values.has_com(open_questions)
+            changed = with_messages and self._without_messages(open_questions, pose, step) != choice.index
             return Decision(
                 "frontier",
                 choice.viewpoint,
@@ -154,6 +177,8 @@ class Explorer:
                 f"({choice.frontier.xy[0]:.1f}, {choice.frontier.xy[1]:.1f}), "
                 f"p={choice.probabilities[choice.index]:.2f}",
                 choice,
+                with_messages,
+                changed,
             )
         if self._turns < 3:
             self._turns += 1

@@ -16,8 +16,6 @@ import contextlib
 import dataclasses
 import logging
 
-import numpy as np
-
 from agents.agent import AgentBrain, Outgoing
 from agents.communication import RelevanceJudge
 from agents.conformal import Thresholds
@@ -27,7 +25,7 @@ from agents.links import Addressing, addressee
 from agents.methods import Method, method
 from agents.perception import Perceiver
 from agents.rejoin import log_rejoined, orphans, recover_everything, restore_publications, resume_action
-from agents.seeds import derive_seed
+from agents.seeds import Streams
 from agents.sim_link import SimLink
 from agents.threshold_files import load_thresholds
 from agents.vision import VisionModel
@@ -51,6 +49,12 @@ from commcp_runtime.schema.codec import Message
 from commcp_runtime.schema.publications import Published, history_for, parse_span, unpack_history_skips
 
 log = logging.getLogger("agent")
+
+
+def agent_streams(spec: EpisodeSpec, cfg: RunConfig, rid: str) -> Streams:
+    """A robot's random numbers, keyed by (scene, seed, robot) and never by the method, so
+    that methods on the same scene and seed share their randomness (common random numbers)."""
+    return Streams(spec.scene_id, cfg.seed, rid)
 
 
 class AgentProcess:
@@ -129,7 +133,8 @@ class AgentProcess:
         return spec, rejoin, await self._brain(spec, m)
 
     async def _brain(self, spec: EpisodeSpec, m: Method) -> AgentBrain:
-        models, seed = self.cfg.models, derive_seed(self.cfg.seed, self.rid)
+        streams = agent_streams(spec, self.cfg, self.rid)
+        models, seed = self.cfg.models, streams.seed_for("models")
         vlm = InferenceClient(
             self.bus,
             models.vlm.name,
@@ -153,7 +158,6 @@ class AgentProcess:
             await llm.wait_ready()
             judge = RelevanceJudge.for_agent(llm, seed, self.cfg.agent)
         await vlm.wait_ready()
-        rng = np.random.default_rng(seed)
         perceiver = Perceiver(vlm, seed) if self.cfg.agent.perception == "vlm" else None
         return AgentBrain(
             self.rid,
@@ -163,7 +167,7 @@ class AgentProcess:
             VisionModel(vlm, seed, models.vlm.send_image),
             judge,
             self.thresholds if self.thresholds is not None else load_thresholds(self.cfg, m),
-            rng,
+            streams,
             perceiver=perceiver,
         )
 
@@ -178,6 +182,8 @@ class AgentProcess:
         comm_seq: int,
     ) -> Action:
         goal = decision.goal if decision else (0.0, 0.0)
+        with_messages = decision.with_messages if decision else False
+        changed = decision.changed if decision else False
         yaw = decision.yaw if decision else 0.0
         charged, self._carry = sorted({*self._carry, *charged}), []
         return Action(
@@ -192,6 +198,8 @@ class AgentProcess:
             message_seqs=tuple(charged),
             comm_seq=comm_seq,
             answer_seqs=tuple(s for s in charged if s in self._answer_seqs),
+            frontier_with_messages=with_messages,
+            frontier_changed=changed,
         )
 
     def send(self, out: Outgoing) -> list[int]:

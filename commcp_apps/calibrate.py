@@ -2,7 +2,8 @@
 
 Runs the agents' own two-stage relevance reasoning (:class:`RelevanceJudge`, through an
 inference worker) over the calibration pairs of the calibration scenes, then takes the
-split-conformal thresholds of the true-option probabilities: one set for pairs whose
+split-conformal thresholds of the true-option probabilities (tempered to
+``agent.llm_temperature``, as the agents see them): one set for pairs whose
 true option is A (same object), one for B (highly relevant), each at its own miscoverage
 (``conformal.eps1_a``, ``conformal.eps1_b``). True options come from the household
 taxonomy and the scene geometry (sim_host.benchmark.calibration). ``--check`` calibrates
@@ -188,9 +189,9 @@ async def calibrate_main(cfg: RunConfig, args: argparse.Namespace) -> int:
         )
         llm = InferenceClient(bus, cfg.models.llm.name, cfg.run, "calibrate", cfg.models.llm.timeout_s)
         await llm.wait_ready(timeout=180)
-        judge = RelevanceJudge(
-            llm, cfg.seed, cfg.agent.skip_analysis, judge_once=False, prompt_order=cfg.agent.relevance_prompt
-        )
+        # The agents' own judge (analysis, prompt order, temperature): the thresholds are
+        # taken on the tempered probabilities the filter will see.
+        judge = RelevanceJudge.for_agent(llm, cfg.seed, cfg.agent, judge_once=False)
         return await run_calibration(cfg, args, judge)
     return 1
 

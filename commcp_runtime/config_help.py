@@ -53,6 +53,7 @@ MEANING: dict[str, str] = {
     "agent.max_prompt_points": "frontier points marked on a semantic-value prompt (1..4)",
     "agent.log_decisions": "log every message and answer decision",
     "agent.fuse_tsdf": "also fuse depth into a 3D TSDF volume (nothing reads it; costs ~3 ms/step)",
+    "agent.llm_temperature": "LLM temperature: analysis decoding and the tempering of option probabilities (0.7)",
     "agent.relevance_prompt": "paper (the paper's relevance prompt) | request-first (shared part first; recalibrate)",
     "agent.perception": "sim (the sim's object list) or vlm (the VLM's PERCEIVE answer on the RGB frame)",
     "models.llm.name": "model name of the LLM role (relevance reasoning); key infer/<name>/...",

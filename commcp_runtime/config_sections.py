@@ -167,6 +167,10 @@ class AgentConfig:
     # (the same sentences, the part a step's prompts share first, so that prefix KV reuse
     # covers most of it; a deviation that needs its own calibration, docs/architecture.md).
     relevance_prompt: str = "paper"
+    # The LLM's temperature (the paper's 0.7): the analysis is decoded at it, the choice's
+    # option probabilities are tempered by it (p^(1/T), renormalised) before calibration,
+    # the conformal filter and No-CP's sampled choice see them (docs/architecture.md).
+    llm_temperature: float = 0.7
 
     def __post_init__(self) -> None:
         need(
@@ -179,6 +183,7 @@ class AgentConfig:
             "agent.perception",
             f"sim or vlm, got {self.perception!r}",
         )
+        need(0.0 < self.llm_temperature <= 10.0, "agent.llm_temperature", f"in (0, 10], got {self.llm_temperature}")
         need(0.0 < self.eps2 < 1.0, "agent.eps2", f"in (0, 1), got {self.eps2}")
         need(self.tau1 >= 0 and self.tau2 >= 0, "agent.tau1/tau2", "must be >= 0")
         need(self.value_warmup_steps >= 0, "agent.value_warmup_steps", "must be >= 0")

@@ -34,6 +34,8 @@ class RobotState:
     path_length: float = 0.0
     messages_sent: int = 0  # calibrated messages; shared answers (charged too) are counted apart
     answers_shared: int = 0
+    frontier_with_messages: int = 0  # frontier choices on a value map holding messages
+    frontier_changed: int = 0  # ... where the messages changed the chosen frontier
     finished: bool = False
     lost: bool = False
     trajectory: list[tuple[float, float, float]] = field(default_factory=list)
@@ -156,6 +158,8 @@ class Episode:
             lost=r.lost,
             rejoins=r.rejoins,
             events=tuple(r.events),
+            frontier_with_messages=r.frontier_with_messages,
+            frontier_changed=r.frontier_changed,
         )
 
 

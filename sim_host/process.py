@@ -279,6 +279,8 @@ class SimHost:
             self._spawn(self._fill_record(rid, action.comm_seq))
         robot.answers_shared += len(action.answer_seqs)
         robot.messages_sent += len(action.message_seqs) - len(action.answer_seqs)
+        robot.frontier_with_messages += int(action.frontier_with_messages)
+        robot.frontier_changed += int(action.frontier_changed)
         if action.kind == "stop":
             robot.time = min(t, self.t_max)
             self._retire(rid, lost=False)

@@ -111,6 +111,10 @@ class MaxLayer:
     def values(self) -> FloatArray:
         return self._max.copy()
 
+    @property
+    def written_any(self) -> bool:
+        return bool(self._written.any())
+
     def values_in(self, window: Window) -> FloatArray:
         return np.array(self._max[window], dtype=np.float64)
 
@@ -201,6 +205,21 @@ class ValueMaps:
         elif cached.pending:
             self._refresh(ids, cached)
         return cached.smoothed.copy()
+
+    def has_com(self, open_questions: Iterable[str]) -> bool:
+        """Whether a partner's message was written into any of these questions' maps."""
+        return any(q in self._questions and self._questions[q].com.written_any for q in open_questions)
+
+    def final_own(self, open_questions: Iterable[str]) -> FloatArray:
+        """:meth:`final` as it would be without partners' messages (own layers only;
+        computed whole, not cached: asked only on steps whose map holds messages)."""
+        ids = tuple(open_questions)
+        if not ids:
+            return self.spec.zeros_xy(np.float64)
+        total = self.spec.zeros_xy(np.float64)
+        for qid in ids:
+            total += self.question(qid).own.values()
+        return smooth(total / len(ids), self.sigma_cells)
 
     def _mean(self, ids: tuple[str, ...], window: Window) -> FloatArray:
         """Mean over ``ids`` of SV in ``window`` (summed in the order of ``ids``)."""

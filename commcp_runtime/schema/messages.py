@@ -98,6 +98,10 @@ class Action(Envelope):
     comm_seq: int = num(-1, 2**53)
     # Which of ``message_seqs`` are shared answers (charged like messages, counted apart).
     answer_seqs: tuple[int, ...] = items(256, lo=0, hi=2**53, empty=True)
+    # The frontier this step chose was chosen on a value map holding partners' messages,
+    # and whether the same draw without them chose another one (counted into RobotResult).
+    frontier_with_messages: bool = False
+    frontier_changed: bool = False
 
     def check(self) -> None:
         if not set(self.answer_seqs) <= set(self.message_seqs):

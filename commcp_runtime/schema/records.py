@@ -178,6 +178,10 @@ class RobotResult(Record):
     lost: bool = False
     rejoins: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**31})
     events: tuple[RobotEvent, ...] = items(256, empty=True)
+    # Frontier choices made on a value map holding partners' messages, and those of them
+    # where the same draw without the messages chose another frontier.
+    frontier_with_messages: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**31})
+    frontier_changed: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**31})
 
 
 @dataclass(frozen=True, kw_only=True)

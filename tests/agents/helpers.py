@@ -5,11 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from agents.agent import AgentBrain
 from agents.communication import RelevanceJudge
 from agents.methods import METHODS
+from agents.seeds import Streams
 from agents.vision import VisionModel
 from commcp_runtime.config import AgentConfig
 from commcp_runtime.schema import CameraSpec, ChatMessage, EpisodeSpec, QuestionSpec, RobotSpec, TimeModel
@@ -56,7 +55,7 @@ def commcp_brain(client: Any, spec: EpisodeSpec | None = None, seed: int = 1) ->
         VisionModel(client, seed),
         RelevanceJudge(client, seed),
         None,
-        np.random.default_rng(0),
+        Streams("tiny", 0, "r0"),
         use_tsdf=False,
     )
 

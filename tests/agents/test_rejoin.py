@@ -12,6 +12,7 @@ from agents.agent import AgentBrain
 from agents.inbox import Inbox, Recovered, seq_ranges
 from agents.methods import METHODS
 from agents.process import AgentProcess
+from agents.seeds import Streams
 from commcp_runtime.config import AgentConfig, RunConfig
 from commcp_runtime.schema import (
     AnswerRecord,
@@ -35,7 +36,7 @@ def brain() -> AgentBrain:
         vision=None,  # type: ignore[arg-type]
         judge=None,
         thresholds=None,
-        rng=np.random.default_rng(0),
+        streams=Streams("tiny", 0, "r0"),
         use_tsdf=False,
     )
 
