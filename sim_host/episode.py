@@ -20,6 +20,7 @@ from commcp_runtime.schema import (
     RobotEvent,
     RobotResult,
 )
+from sim_host.message_precision import MessagePrecision
 
 TURN_RATE = math.pi / 2
 MIN_ACTION_S = 0.5
@@ -104,7 +105,16 @@ class Episode:
         return all(r.finished or r.lost for r in self.robots.values())
 
     def result(
-        self, run: str, seq: int, scene_id: str, area: float, method: str, seed: int, wall_time_s: float, backend: str
+        self,
+        run: str,
+        seq: int,
+        scene_id: str,
+        area: float,
+        method: str,
+        seed: int,
+        wall_time_s: float,
+        backend: str,
+        precision: MessagePrecision | None = None,
     ) -> EpisodeResult:
         qres = tuple(self._question_result(q) for q in self.questions.values())
         completion = max((r.time for r in self.robots.values()), default=0.0)
@@ -129,6 +139,8 @@ class Episode:
             wall_time_s=wall_time_s,
             backend=backend,
             note=note,
+            message_objects=precision.objects if precision else 0,
+            message_objects_in_evidence_room=precision.in_evidence_room if precision else 0,
         )
 
     def _question_result(self, q: QuestionSpec) -> QuestionResult:

@@ -35,6 +35,7 @@ from sim_host.clock import Scheduler
 from sim_host.episode import Episode, action_duration, results_table
 from sim_host.faults import PublicationRecord
 from sim_host.loading import World, load_world
+from sim_host.message_precision import record_precision
 from sim_host.navigation import MoveResult
 from sim_host.rejoin import rejoin_reply, rejoin_state
 from sim_host.sensors import Sensors, camera_of
@@ -350,6 +351,7 @@ class SimHost:
             self.cfg.seed,
             time.perf_counter() - self._started,
             backend_label(self.cfg),
+            record_precision(self.world, self.record),  # messages against the answer key
         )
         self.bus.publish(keys.results(self.cfg.run), result.to_bytes())
         self.viz.result(result)

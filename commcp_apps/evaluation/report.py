@@ -10,6 +10,7 @@ from pathlib import Path
 from commcp_apps.evaluation import analysis as a
 from commcp_apps.evaluation import metrics as m
 from commcp_apps.evaluation import plots
+from commcp_apps.evaluation.messages import message_effect_table
 from commcp_apps.evaluation.records import OK, RECORDS_FILE, EpisodeRecord, Provenance, RecordFile, succeeded
 
 DEFINITIONS = """\
@@ -324,6 +325,8 @@ def main_section(
         *qtype_table(groups),
         "",
         *paired_section(groups),
+        "",
+        *message_effect_table(groups),
         "",
         *seed_spread(main_records),
         "",

@@ -225,6 +225,10 @@ class EpisodeResult(Envelope):
     wall_time_s: float = num(0.0, BIG)
     backend: str = txt(128)
     note: str = txt(1024)
+    # Objects the episode's messages kept, and those standing in a room that holds their
+    # question's evidence (the sim's answer key; sim_host.message_precision).
+    message_objects: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**31})
+    message_objects_in_evidence_room: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**31})
 
 
 __all__ = [
