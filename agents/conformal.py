@@ -66,6 +66,9 @@ class Thresholds:
     backend: str
     command: str = ""
     pairs_hash: str = ""
+    # The LLM temperature the scores were tempered to (agent.llm_temperature); files made
+    # before it was recorded were calibrated on the untempered probabilities, T = 1.
+    temperature: float = 1.0
 
     def keeps(self, option: str, probability: float) -> bool:
         if option == "A":
@@ -90,14 +93,7 @@ class Thresholds:
         if missing or unknown:
             what = f"missing {', '.join(missing)}" if missing else f"unknown field(s) {', '.join(unknown)}"
             raise CommCPError(f"{path}: {what}")
-        for name, kinds in _FIELD_TYPES.items():
-            value = data.get(name, "")
-            if (
-                not isinstance(value, kinds)
-                or isinstance(value, bool)
-                or (isinstance(value, float) and not math.isfinite(value))
-            ):
-                raise CommCPError(f"{path}: {name} must be {_FIELD_NAMES[kinds]}, got {value!r}")
+        _check_types(path, data)
         out = cls(**data)
         if not (0.0 <= out.a <= 1.0 and 0.0 <= out.b <= 1.0):
             raise CommCPError(f"{path}: thresholds must lie in [0, 1]")
@@ -105,6 +101,8 @@ class Thresholds:
             raise CommCPError(f"{path}: eps1_a and eps1_b must lie in (0, 1)")
         if out.n_a < 0 or out.n_b < 0:
             raise CommCPError(f"{path}: n_a and n_b must be >= 0")
+        if out.temperature <= 0:
+            raise CommCPError(f"{path}: temperature must be > 0")
         return out
 
     def digest(self) -> str:
@@ -122,8 +120,23 @@ _FIELD_TYPES: dict[str, type | tuple[type, ...]] = {
     "backend": str,
     "command": str,
     "pairs_hash": str,
+    "temperature": (int, float),
 }
 _FIELD_NAMES: dict[type | tuple[type, ...], str] = {(int, float): "a number", int: "an integer", str: "a string"}
+
+
+def _check_types(path: str | Path, data: dict[str, Any]) -> None:
+    """Every field of a thresholds file has its type (CommCPError naming the first that has not)."""
+    for name, kinds in _FIELD_TYPES.items():
+        if name == "temperature" and name not in data:
+            continue  # made before temperatures were recorded: the default, 1
+        value = data.get(name, "")
+        if (
+            not isinstance(value, kinds)
+            or isinstance(value, bool)
+            or (isinstance(value, float) and not math.isfinite(value))
+        ):
+            raise CommCPError(f"{path}: {name} must be {_FIELD_NAMES[kinds]}, got {value!r}")
 
 
 def _read_format(path: str | Path) -> dict[str, Any]:
@@ -152,9 +165,10 @@ def calibrate(
     backend: str,
     command: str = "",
     pairs_hash: str = "",
+    temperature: float = 1.0,
 ) -> Thresholds:
-    """Thresholds from the true-option probabilities of the A and B calibration sets, each
-    at its own miscoverage."""
+    """Thresholds from the true-option probabilities of the A and B calibration sets (tempered
+    to ``temperature``), each at its own miscoverage."""
     return Thresholds(
         a=probability_threshold(probs_a, eps1_a),
         b=probability_threshold(probs_b, eps1_b),
@@ -166,6 +180,7 @@ def calibrate(
         backend=backend,
         command=command,
         pairs_hash=pairs_hash,
+        temperature=temperature,
     )
 
 

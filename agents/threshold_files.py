@@ -38,6 +38,22 @@ def load_thresholds(cfg: RunConfig, m: Method) -> Thresholds | None:
             f"--out {path}"
         )
     th = Thresholds.load(path)
+    warn_mismatch(path, th, cfg)
+    log.info(
+        "conformal thresholds A >= %.3f (eps1_a %.2f, n %d), B >= %.3f (eps1_b %.2f, n %d) from %s",
+        th.a,
+        th.eps1_a,
+        th.n_a,
+        th.b,
+        th.eps1_b,
+        th.n_b,
+        path.name,
+    )
+    return th
+
+
+def warn_mismatch(path: Path, th: Thresholds, cfg: RunConfig) -> None:
+    """Log a warning for each way the file's calibration differs from the run's configuration."""
     if th.model != cfg.models.llm.name:
         log.warning("thresholds in %s were calibrated for %r, the LLM is %r", path, th.model, cfg.models.llm.name)
     if (th.eps1_a, th.eps1_b) != (cfg.conformal.eps1_a, cfg.conformal.eps1_b):
@@ -50,14 +66,11 @@ def load_thresholds(cfg: RunConfig, m: Method) -> Thresholds | None:
             cfg.conformal.eps1_a,
             cfg.conformal.eps1_b,
         )
-    log.info(
-        "conformal thresholds A >= %.3f (eps1_a %.2f, n %d), B >= %.3f (eps1_b %.2f, n %d) from %s",
-        th.a,
-        th.eps1_a,
-        th.n_a,
-        th.b,
-        th.eps1_b,
-        th.n_b,
-        path.name,
-    )
-    return th
+    if th.temperature != cfg.agent.llm_temperature:
+        log.warning(
+            "thresholds in %s were calibrated on probabilities at temperature %g; the LLM's is %g "
+            "(re-run `commcp calibrate` to match)",
+            path,
+            th.temperature,
+            cfg.agent.llm_temperature,
+        )

@@ -104,7 +104,7 @@ def cap(pairs: list[CalibrationPair], max_pairs: int) -> list[CalibrationPair]:
 def report(th: Thresholds) -> str:
     return (
         f"model {th.model} ({th.backend}): threshold A {th.a:.4f} (eps1_a {th.eps1_a}, n={th.n_a}), "
-        f"threshold B {th.b:.4f} (eps1_b {th.eps1_b}, n={th.n_b})"
+        f"threshold B {th.b:.4f} (eps1_b {th.eps1_b}, n={th.n_b}), temperature {th.temperature:g}"
     )
 
 
@@ -139,6 +139,7 @@ async def run_calibration(cfg: RunConfig, args: argparse.Namespace, judge: Relev
         cfg.models.llm.backend,
         command,
         pairs_digest(cal),
+        cfg.agent.llm_temperature,
     )
     print(report(th))
     if args.check:

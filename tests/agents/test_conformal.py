@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 from pathlib import Path
 
@@ -14,6 +15,9 @@ from agents.conformal import (
     coverage,
     probability_threshold,
 )
+from agents.methods import METHODS
+from agents.threshold_files import load_thresholds
+from commcp_runtime.config import AgentConfig, ConformalConfig, RunConfig
 from commcp_runtime.errors import CommCPError
 
 
@@ -99,3 +103,34 @@ def test_shipped_thresholds_files_load_and_record_their_calibration() -> None:
     for f in files:
         th = Thresholds.load(f)
         assert 0.0 < th.eps1_a < 1.0 and 0.0 < th.eps1_b < 1.0 and th.command.startswith("commcp calibrate")
+
+
+def test_a_file_records_its_temperature_and_one_without_reads_as_1(tmp_path: Path) -> None:
+    th = calibrate([0.9] * 10, [0.8] * 10, 0.4, 0.18, "oracle", "oracle", temperature=0.7)
+    path = th.save(tmp_path / "t.json")
+    assert Thresholds.load(path).temperature == 0.7
+    data = json.loads(path.read_text())
+    del data["temperature"]
+    (tmp_path / "old.json").write_text(json.dumps(data))
+    assert Thresholds.load(tmp_path / "old.json").temperature == 1.0
+
+
+def test_an_agent_warns_of_thresholds_made_at_another_temperature(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    path = calibrate([0.9] * 10, [0.8] * 10, 0.4, 0.18, "oracle", "oracle", temperature=1.0).save(tmp_path / "t.json")
+    cfg = RunConfig(conformal=ConformalConfig(thresholds=str(path)))
+    with caplog.at_level(logging.WARNING, logger="agent"):
+        load_thresholds(cfg, METHODS["commcp"])
+    assert "temperature 1; the LLM's is 0.7" in caplog.text
+    caplog.clear()
+    cfg.agent.llm_temperature = 1.0
+    with caplog.at_level(logging.WARNING, logger="agent"):
+        load_thresholds(cfg, METHODS["commcp"])
+    assert "temperature" not in caplog.text
+
+
+def test_the_shipped_oracle_files_are_calibrated_at_the_default_temperature() -> None:
+    folder = Path(__file__).resolve().parents[2] / "agents" / "thresholds"
+    for f in sorted(folder.glob("oracle*.json")):
+        assert Thresholds.load(f).temperature == AgentConfig().llm_temperature, f.name
