@@ -14,9 +14,9 @@ class Method:
 
     ``semantic_values``: EUC's VLM-driven value map guides frontier choice (else plain FBE).
     ``communicate``: send relevance messages to partners' requests and use received ones.
-    ``message_filter``: ``conformal`` (calibrated thresholds), ``none`` (the LLM's own
-    A/B choice, Ours-No-CP) or ``random`` (random observed objects, as many labelled A and as
-    many labelled B as the conformal filter kept: Ours-Com-Control).
+    ``message_filter``: ``conformal`` (calibrated thresholds), ``none`` (the LLM's letter
+    sampled at its temperature, Ours-No-CP) or ``random`` (random observed objects, as many
+    labelled A and as many labelled B as the conformal filter kept: Ours-Com-Control).
     ``answer_sharing``: answer partners' questions when confident, accept partners' answers.
     ``frontier_rule``: ``sample`` (EUC's weighted sampling) or ``best`` (FBE's fixed rule:
     the best-scored frontier, no random draws; the paper's MMFBE is deterministic).
