@@ -7,11 +7,14 @@ costs at least ``MIN_ACTION_S`` so a robot that only turns still advances the cl
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from commcp_runtime.geometry import Pose2D, wrap_angle
 from commcp_runtime.schema import (
+    Action,
     AnswerRecord,
     EpisodeResult,
     GroundedQuestion,
@@ -20,6 +23,8 @@ from commcp_runtime.schema import (
     RobotEvent,
     RobotResult,
 )
+from commcp_runtime.schema.codec import to_json
+from sim_host.message_precision import MessagePrecision
 
 TURN_RATE = math.pi / 2
 MIN_ACTION_S = 0.5
@@ -34,6 +39,8 @@ class RobotState:
     path_length: float = 0.0
     messages_sent: int = 0  # calibrated messages; shared answers (charged too) are counted apart
     answers_shared: int = 0
+    frontier_with_messages: int = 0  # frontier choices on a value map holding messages
+    frontier_changed: int = 0  # ... where the messages changed the chosen frontier
     finished: bool = False
     lost: bool = False
     trajectory: list[tuple[float, float, float]] = field(default_factory=list)
@@ -99,6 +106,14 @@ class Episode:
             if self.questions[qid].owner == rid
         )
 
+    def count_publications(self, rid: str, action: Action) -> None:
+        """Add up what ``action`` says ``rid`` published and how messages steered it."""
+        robot = self.robots[rid]
+        robot.answers_shared += len(action.answer_seqs)
+        robot.messages_sent += len(action.message_seqs) - len(action.answer_seqs)
+        robot.frontier_with_messages += int(action.frontier_with_messages)
+        robot.frontier_changed += int(action.frontier_changed)
+
     def retire(self, rid: str, lost: bool, coverage: float) -> None:
         """``rid`` stops (or is lost) now, having seen ``coverage`` of its reachable floor."""
         robot = self.robots[rid]
@@ -130,6 +145,7 @@ class Episode:
         wall_time_s: float,
         backend: str,
         team_coverage: float = -1.0,
+        precision: MessagePrecision | None = None,
     ) -> EpisodeResult:
         qres = tuple(self._question_result(q) for q in self.questions.values())
         completion = max((r.time for r in self.robots.values()), default=0.0)
@@ -155,6 +171,8 @@ class Episode:
             backend=backend,
             note=note,
             team_coverage=team_coverage,
+            message_objects=precision.objects if precision else 0,
+            message_objects_in_evidence_room=precision.in_evidence_room if precision else 0,
         )
 
     def _question_result(self, q: GroundedQuestion) -> QuestionResult:
@@ -186,7 +204,15 @@ class Episode:
             events=tuple(r.events),
             stop_reason=r.stop_reason,
             coverage=r.coverage,
+            frontier_with_messages=r.frontier_with_messages,
+            frontier_changed=r.frontier_changed,
         )
+
+
+def write_result(path: Path, result: EpisodeResult) -> None:
+    """The scored episode as JSON (``output.results``)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(to_json(result), indent=1) + "\n")
 
 
 def results_table(result: EpisodeResult) -> str:

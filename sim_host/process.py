@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import logging
 import time
 from pathlib import Path
@@ -29,13 +28,13 @@ from commcp_runtime.geometry import Pose2D
 from commcp_runtime.process import run_async
 from commcp_runtime.ratelimit import Throttled
 from commcp_runtime.schema import Action, Observation, PastView, Rejoin, SenderMark
-from commcp_runtime.schema.codec import to_json
 from commcp_runtime.schema.publications import history_for, pack_history, parse_span, unpack_history
 from sim_host.clock import Scheduler
 from sim_host.coverage import FloorCoverage
-from sim_host.episode import Episode, action_duration, results_table
+from sim_host.episode import Episode, action_duration, results_table, write_result
 from sim_host.faults import PublicationRecord
 from sim_host.loading import World, load_world
+from sim_host.message_precision import record_precision
 from sim_host.navigation import MoveResult
 from sim_host.rejoin import rejoin_reply, rejoin_state
 from sim_host.sensors import Sensors, camera_of
@@ -283,8 +282,7 @@ class SimHost:
         self._comm_seq[rid] = max(self._comm_seq[rid], action.comm_seq)
         if self.record.contiguous(rid) < action.comm_seq:
             self._spawn(self._fill_record(rid, action.comm_seq))
-        robot.answers_shared += len(action.answer_seqs)
-        robot.messages_sent += len(action.message_seqs) - len(action.answer_seqs)
+        self.episode.count_publications(rid, action)
         if action.kind == "stop":
             robot.time = min(t, self.t_max)
             self._retire(rid, lost=False)
@@ -355,14 +353,13 @@ class SimHost:
             time.perf_counter() - self._started,
             backend_label(self.cfg),
             self.coverage.team(),
+            record_precision(self.world, self.record),  # messages against the answer key
         )
         self.bus.publish(keys.results(self.cfg.run), result.to_bytes())
         self.viz.result(result)
         print(results_table(result), flush=True)
         if self.cfg.output.results:
-            path = Path(self.cfg.output.results)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(to_json(result), indent=1) + "\n")
+            write_result(Path(self.cfg.output.results), result)
         self.done.set()
 
 

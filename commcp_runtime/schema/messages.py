@@ -100,6 +100,10 @@ class Action(Envelope):
     comm_seq: int = num(-1, 2**53)
     # Which of ``message_seqs`` are shared answers (charged like messages, counted apart).
     answer_seqs: tuple[int, ...] = items(256, lo=0, hi=2**53, empty=True)
+    # The frontier this step chose was chosen on a value map holding partners' messages,
+    # and whether the same draw without them chose another one (counted into RobotResult).
+    frontier_with_messages: bool = False
+    frontier_changed: bool = False
 
     def check(self) -> None:
         if not set(self.answer_seqs) <= set(self.message_seqs):
@@ -237,6 +241,10 @@ class EpisodeResult(Envelope):
     # The share of the robots' reachable floor (union) any of them had seen by the end
     # (sim_host.coverage); -1 where not recorded.
     team_coverage: float = dataclasses.field(default=-1.0, metadata={"lo": -1.0, "hi": 1.0, "finite": True})
+    # Objects the episode's messages kept, and those standing in a room that holds their
+    # question's evidence (the sim's answer key; sim_host.message_precision).
+    message_objects: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**31})
+    message_objects_in_evidence_room: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**31})
 
 
 __all__ = [

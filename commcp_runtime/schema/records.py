@@ -210,6 +210,10 @@ class RobotResult(Record):
     # The share of its reachable floor its frames had seen when it stopped (sim_host.coverage);
     # -1 where not recorded.
     coverage: float = dataclasses.field(default=-1.0, metadata={"lo": -1.0, "hi": 1.0, "finite": True})
+    # Frontier choices made on a value map holding partners' messages, and those of them
+    # where the same draw without the messages chose another frontier.
+    frontier_with_messages: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**31})
+    frontier_changed: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**31})
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -12,6 +12,7 @@ from agents.communication import RelevanceJudge
 from agents.exploration import Explorer
 from agents.mapping.grid import disc_mask
 from agents.methods import METHODS
+from agents.seeds import Streams
 from agents.vision import VisionModel
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus
@@ -79,7 +80,7 @@ def commcp_brain(client: Any, spec: EpisodeSpec | None = None, seed: int = 1) ->
         VisionModel(client, seed),
         RelevanceJudge(client, seed),
         None,
-        np.random.default_rng(0),
+        Streams("tiny", 0, "r0"),
         use_tsdf=False,
     )
 

@@ -14,6 +14,7 @@ from agents.mapping.frontiers import FrontierParams
 from agents.mapping.grid import disc_mask
 from agents.mapping.grids import GridParams, explored_band
 from agents.mapping.selection import FrontierRule
+from agents.seeds import Streams
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.schema import CameraSpec
 from sim_host.coverage import FloorCoverage
@@ -38,7 +39,7 @@ class Stop:
 def explore(world: WorldModel, start: Pose2D, rule: FrontierRule, t_max: float) -> Stop:
     """Sense, map, decide and move (1 m/s, 3 m steps) until the explorer is exhausted or
     ``t_max`` has passed, as the sim host and an agent would, without the bus."""
-    ex = Explorer(world.scene.bounds, start, SPEC, np.random.default_rng(3), frontier_rule=rule)
+    ex = Explorer(world.scene.bounds, start, SPEC, Streams("cov", 3, "r0"), frontier_rule=rule)
     coverage = FloorCoverage(world.nav, CAMERA, {"r0": start})
     pose, t, step, kind = start, 0.0, 0, "frontier"
     while t < t_max:
@@ -73,13 +74,13 @@ def test_the_explorer_sees_a_procedural_house_before_it_gives_up() -> None:
 def test_a_frontiers_viewpoint_lies_inside_the_floor_band_the_camera_explores() -> None:
     near, far = explored_band(GridParams(), 320, 240, 120.0, 1.5, -30.0)
     assert 0.15 < near < 0.25 and 1.45 < far < 1.55  # the default camera
-    ex = Explorer((0.0, 0.0, 10.0, 10.0), Pose2D(5.0, 5.0, 0.0), SPEC, np.random.default_rng(0))
+    ex = Explorer((0.0, 0.0, 10.0, 10.0), Pose2D(5.0, 5.0, 0.0), SPEC, Streams("cov", 0, "r0"))
     assert near < ex.frontier_params.backoff_m < far
     assert ex.frontier_params.backoff_m < FrontierParams.backoff_m  # EUC's 1.5 m is the band's edge
 
 
 def test_a_given_up_frontier_comes_back_once_the_map_near_it_changes() -> None:
-    ex = Explorer((0.0, 0.0, 10.0, 10.0), Pose2D(5.0, 5.0, 0.0), SPEC, np.random.default_rng(0), frontier_rule="best")
+    ex = Explorer((0.0, 0.0, 10.0, 10.0), Pose2D(5.0, 5.0, 0.0), SPEC, Streams("cov", 0, "r0"), frontier_rule="best")
     patchy_map(ex)
     pose = Pose2D(5.0, 5.0, 0.0)
     first = ex.decide(pose, 0, ["q0"], use_values=False)
