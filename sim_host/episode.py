@@ -225,7 +225,7 @@ def results_table(result: EpisodeResult) -> str:
     for q in result.questions:
         t = f"{q.time_answered:7.1f}" if q.time_answered >= 0 else "      -"
         mark = "yes" if q.correct else "no"
-        letter = (q.letter or "-") + ("*" if q.forced else "")
+        letter = (q.letter or "-") + forced_mark(q, result.t_max)
         lines.append(
             f"{q.qid:<8} {q.owner:<5} {q.qtype:<14} {letter:<6} {q.correct_letter:<5} "
             f"{q.answered_by or '-':<5} {t} {mark:<3}"
@@ -242,7 +242,20 @@ def results_table(result: EpisodeResult) -> str:
             lines.append(f"  {ev.kind:<8} at {ev.sim_time:7.1f} s: {ev.reason}")
     lines.append(
         f"SR {result.success_rate:.2f}  completion {result.completion_time:.1f} s  "
-        f"NTC {result.ntc:.2f}  T_max {result.t_max:.0f} s  wall {result.wall_time_s:.1f} s"
-        + ("   (* forced answer at T_max)" if any(q.forced for q in result.questions) else "")
+        f"NTC {result.ntc:.2f}  T_max {result.t_max:.0f} s  wall {result.wall_time_s:.1f} s" + forced_legend(result)
     )
     return "\n".join(lines)
+
+
+def forced_mark(q: QuestionResult, t_max: float) -> str:
+    """``*``: an answer forced at T_max; ``+``: forced earlier, when its robot gave up
+    exploring (no frontier left); ``""``: not forced."""
+    if not q.forced:
+        return ""
+    return "+" if q.time_answered < t_max - 1e-6 else "*"
+
+
+def forced_legend(result: EpisodeResult) -> str:
+    marks = {forced_mark(q, result.t_max) for q in result.questions} - {""}
+    says = {"*": "* forced answer at T_max", "+": "+ forced answer when its robot gave up exploring"}
+    return f"   ({'; '.join(says[m] for m in sorted(marks))})" if marks else ""

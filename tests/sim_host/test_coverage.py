@@ -8,7 +8,7 @@ import math
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.schema import AnswerRecord, GroundedQuestion
 from sim_host.coverage import FloorCoverage
-from sim_host.episode import Episode
+from sim_host.episode import Episode, results_table
 from sim_host.render import Camera
 from sim_host.sources import Renderer, box_world
 from tests.agents.helpers import question
@@ -65,3 +65,25 @@ def test_stop_reasons_follow_forced_answers_and_the_time_budget() -> None:
     result = ep.result("t", 1, "s", 40.0, "mmfbe", 0, 1.0, "b", team_coverage=0.6)
     assert [(r.stop_reason, r.coverage) for r in result.robots] == [("gave_up", 0.25), ("time_out", 0.5)]
     assert result.team_coverage == 0.6
+
+
+def test_the_results_table_says_which_forced_answers_came_from_giving_up() -> None:
+    """``+``: forced when the robot gave up exploring; ``*``: forced at T_max; the legend
+    names only the marks the table uses."""
+    starts = {"r0": Pose2D(0.0, 0.0, 0.0), "r1": Pose2D(1.0, 0.0, 0.0)}
+    grounded = [
+        GroundedQuestion(**dataclasses.asdict(question(q, r)), evidence_ids=(1,))
+        for q, r in (("q0", "r0"), ("q1", "r1"))
+    ]
+    ep = Episode([(g, "A") for g in grounded], starts, 10.0)
+    for rid, qid, t in (("r0", "q0", 3.0), ("r1", "q1", 10.0)):
+        ep.record_answers(rid, (AnswerRecord(qid=qid, letter="B", answered_by=rid, confidence=0.1, forced=True),), t)
+    table = results_table(ep.result("t", 1, "s", 40.0, "mmfbe", 0, 1.0, "b"))
+    rows = {ln.split()[0]: ln.split()[3] for ln in table.splitlines()[2:] if ln.startswith("q")}
+    assert rows == {"q0": "B+", "q1": "B*"}
+    assert "+ forced answer when its robot gave up exploring" in table and "* forced answer at T_max" in table
+    only_early = Episode([(grounded[0], "A")], {"r0": starts["r0"]}, 10.0)
+    only_early.record_answers(
+        "r0", (AnswerRecord(qid="q0", letter="B", answered_by="r0", confidence=0.1, forced=True),), 3.0
+    )
+    assert "T_max)" not in results_table(only_early.result("t", 1, "s", 40.0, "mmfbe", 0, 1.0, "b"))
