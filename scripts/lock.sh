@@ -25,7 +25,8 @@ NODEPS=$("$PY" -c 'import sys; sys.path.insert(0, "."); from commcp_apps.lockfil
 if [ -n "$NODEPS" ]; then
     echo "[lock] pinning the no-deps packages: $NODEPS"
     # shellcheck disable=SC2086
-    "$TOOLS/bin/python" -m pip download -q --no-deps --only-binary=:all: -d "$WHEELS" $NODEPS
+    "$TOOLS/bin/python" -m pip download -q --no-deps --only-binary=:all: -d "$WHEELS" $NODEPS \
+        2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
 fi
 "$PY" -c 'import sys; sys.path.insert(0, "."); from commcp_apps.lockfile import main; raise SystemExit(main(sys.argv[1:]))' no-deps "$WHEELS"
 "$PY" -c 'import sys; sys.path.insert(0, "."); from commcp_apps.lockfile import main; raise SystemExit(main(sys.argv[1:]))' stamp
