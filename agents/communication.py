@@ -131,12 +131,15 @@ class RelevanceJudge:
                 sim_time=t,
             )
             analysis = gen.text.strip()
+        # The choice reads the analysis, sampled at the LLM's temperature with ``seed``: a
+        # stand-in lets part of its belief change with that sample ("analysis").
+        sampled = not self.skip_analysis and self.temperature > 0
         result = await self.llm.choice(
             chat(
                 prompts.ONE_LETTER_SYSTEM, prompts.relevance_choice_user(observed, target, analysis, self.prompt_order)
             ),
             LETTERS,
-            context=context,
+            context={**context, "analysis": sampled},
             seed=seed,
             sim_time=t,
         )

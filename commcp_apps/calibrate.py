@@ -6,9 +6,13 @@ split-conformal thresholds of the true-option probabilities (tempered to
 ``agent.llm_temperature``, as the agents see them): one set for pairs whose
 true option is A (same object), one for B (highly relevant), each at its own miscoverage
 (``conformal.eps1_a``, ``conformal.eps1_b``). True options come from the household
-taxonomy and the scene geometry (sim_host.benchmark.calibration). ``--check`` calibrates
-on half of the calibration scenes and reports, on the other half, each option's coverage
-against its target (1 - eps1 of that option) and the mean prediction-set size.
+taxonomy and the scene geometry (sim_host.benchmark.calibration).
+
+``--check`` judges the pairs of ``--data`` and reports the configured thresholds file's
+coverage on them, per option against its target (1 - eps1 of that option), with a
+scene-clustered bootstrap interval, and the mean prediction-set size: run it on a
+benchmark made with another generator seed to see the coverage on unseen scenes.
+``--split`` calibrates on half of the calibration scenes and checks on the other half.
 
 Without ``--connect`` a worker for the configured LLM is started as a child process and
 stopped at the end.
@@ -28,8 +32,9 @@ import time
 from pathlib import Path
 
 from agents.communication import Judgment, PartnerRequest, RelevanceJudge
-from agents.conformal import CoverageReport, Thresholds, calibrate, coverage
-from agents.threshold_files import thresholds_path
+from agents.conformal import Thresholds, calibrate
+from agents.threshold_files import thresholds_path, warn_mismatch
+from commcp_apps.calibration_check import Labelled, check, mean_set_size
 from commcp_apps.launcher import local_hub, socket_dir, worker_argv
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.config import RunConfig
@@ -63,7 +68,9 @@ async def judge_pairs(judge: RelevanceJudge, pairs: list[CalibrationPair], jobs:
     async def one(i: int, pair: CalibrationPair) -> Judgment:
         nonlocal done, last
         async with sem:
-            req = PartnerRequest("partner", f"cal{i}", "", (pair.target_category,))
+            # The request names the pair's scene, so the LLM's sampled analysis (its seed
+            # follows the qid) differs between pair sets of other generator seeds.
+            req = PartnerRequest("partner", f"cal-{pair.scene_id}-{i}", "", (pair.target_category,))
             j = await judge.judge(pair_object(i, pair), req, 0.0)
         done += 1
         now = time.perf_counter()
@@ -108,19 +115,36 @@ def report(th: Thresholds) -> str:
     )
 
 
-def coverage_report(th: Thresholds, rep: CoverageReport) -> str:
-    """The held-out coverage of each option against its own target, 1 - eps1 of the option."""
-    return (
-        f"held-out coverage: A {rep.coverage_a:.3f} (target >= {1 - th.eps1_a:.2f}), "
-        f"B {rep.coverage_b:.3f} (target >= {1 - th.eps1_b:.2f}), overall {rep.coverage:.3f}; "
-        f"mean set size {rep.mean_set_size:.2f}; n={rep.n}"
-    )
+def print_check(th: Thresholds, pairs: list[CalibrationPair], judged: list[Judgment], seed: int) -> None:
+    """Each option's coverage against its own target (1 - eps1 of the option), with a
+    scene-clustered bootstrap interval, and the mean prediction-set size."""
+    rows = [Labelled(p.scene_id, p.option, j.probabilities) for p, j in zip(pairs, judged, strict=True)]
+    for line in check(th, rows, seed):
+        print(line.line())
+    print(f"mean prediction-set size {mean_set_size(th, rows):.2f} over {len(rows)} pairs")
+
+
+async def check_thresholds(cfg: RunConfig, judge: RelevanceJudge, pairs: list[CalibrationPair]) -> int:
+    """The configured thresholds file's coverage on these pairs (fitted elsewhere)."""
+    path = thresholds_path(cfg)
+    if not path.exists():
+        raise CommCPError(f"no thresholds file {path} to check; make one with `commcp calibrate` first")
+    th = Thresholds.load(path)
+    warn_mismatch(path, th, cfg)
+    print(f"checking {path.name}: {report(th)}")
+    if pairs_digest(pairs) == th.pairs_hash:
+        log.warning("these are the pairs %s was fitted on: the coverage below is in-sample", path.name)
+    log.info("judging %d pairs with %s", len(pairs), cfg.models.llm.name)
+    print_check(th, pairs, await judge_pairs(judge, pairs), cfg.seed)
+    return 0
 
 
 async def run_calibration(cfg: RunConfig, args: argparse.Namespace, judge: RelevanceJudge) -> int:
     pairs = cap(load_pairs(Path(args.data) / "calibration" / "pairs.json"), args.max_pairs)
     used = [p for p in pairs if p.option in ("A", "B")]  # only true-A and true-B scores calibrate
-    cal, held = split_by_scene(used) if args.check else (used, [])
+    if args.check and not args.split:
+        return await check_thresholds(cfg, judge, used)
+    cal, held = split_by_scene(used) if args.split else (used, [])
     log.info(
         "judging %d calibration pairs%s with %s",
         len(cal) + len(held),
@@ -142,9 +166,9 @@ async def run_calibration(cfg: RunConfig, args: argparse.Namespace, judge: Relev
         cfg.agent.llm_temperature,
     )
     print(report(th))
-    if args.check:
-        rep = coverage(th, [(p.option, j.probabilities) for p, j in zip(held, held_j, strict=True)])
-        print(coverage_report(th, rep))
+    if args.split:
+        print("held-out scenes:")
+        print_check(th, held, held_j, cfg.seed)
         return 0
     out = Path(args.out) if args.out else thresholds_path(cfg)
     th.save(out)

@@ -80,7 +80,7 @@ def _dataset_flags(dataset: argparse.ArgumentParser) -> None:
         "--test-scenes", type=int, default=None, help="default 70; with --source mesh: all but the calibration scenes"
     )
     dataset.add_argument(
-        "--calibration-scenes", type=int, default=None, help="default 20; with --source mesh: a fifth of the scenes"
+        "--calibration-scenes", type=int, default=None, help="default 40; with --source mesh: a fifth of the scenes"
     )
     dataset.add_argument(
         "--questions",
@@ -95,7 +95,14 @@ def _dataset_flags(dataset: argparse.ArgumentParser) -> None:
 def _calibrate_flags(cal: argparse.ArgumentParser) -> None:
     cal.add_argument("--data", default="data/mmeqa", help="benchmark directory (calibration split)")
     cal.add_argument("--out", default="", help="thresholds file to write")
-    cal.add_argument("--check", action="store_true", help="report coverage and set size on held-out scenes")
+    cal.add_argument(
+        "--check",
+        action="store_true",
+        help="report the thresholds file's coverage on the pairs of --data (e.g. a benchmark of another --seed)",
+    )
+    cal.add_argument(
+        "--split", action="store_true", help="calibrate on half of the calibration scenes, check on the other half"
+    )
     cal.add_argument("--max-pairs", type=int, default=0, help="cap the number of calibration pairs (0: all)")
 
 

@@ -64,7 +64,7 @@ def main(args: argparse.Namespace, overrides: list[str]) -> int:
             elapsed = generate_from_meshes(out, Path(args.scenes), test, cal, seed)
         else:
             questions = int(getattr(args, "questions", None) or QUESTIONS_PER_SCENE)
-            elapsed = generate(out, 70 if test is None else int(test), 20 if cal is None else int(cal), seed, questions)
+            elapsed = generate(out, 70 if test is None else int(test), 40 if cal is None else int(cal), seed, questions)
         print(render_markdown(summarize(out)))
         print(f"written to {out} in {elapsed:.1f} s (seed {seed})")
         return 0

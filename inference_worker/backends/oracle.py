@@ -80,6 +80,7 @@ class Truth:
     bias: float = 0.0
     overconfidence: float = 1.0
     fixed: tuple[float, ...] | None = None  # a report given directly (view relevance)
+    sample_share: float = 0.0  # share of the noise drawn from the query's sampling seed
 
 
 def choice_index(choices: list[Any], value: str) -> int | None:
@@ -177,14 +178,19 @@ class OracleBackend:
 
     def _choice(self, item: ChoiceItem) -> list[float]:
         validate_choice_item(item)
-        return self.report(self.truth(item.context, item.options), len(item.options))
+        return self.report(self.truth(item.context, item.options), len(item.options), item.seed)
 
     @staticmethod
-    def report(truth: Truth, n: int) -> list[float]:
-        """The reported probabilities for one query (see :func:`standin.observe`)."""
+    def report(truth: Truth, n: int, sample_seed: int = 0) -> list[float]:
+        """The reported probabilities for one query (see :func:`standin.observe`); a truth
+        with a ``sample_share`` draws that share of its noise from ``sample_seed`` too."""
         if truth.fixed is not None:
             return list(truth.fixed)
-        return observe(n, truth.index, truth.strength, truth.seed, truth.confuser, truth.bias, truth.overconfidence)
+        fresh = content_seed(truth.seed, sample_seed) if truth.sample_share > 0 else None
+        return observe(
+            n, truth.index, truth.strength, truth.seed, truth.confuser, truth.bias, truth.overconfidence,
+            sample_seed=fresh, sample_share=truth.sample_share,
+        )  # fmt: skip
 
     # ---- kinds ---------------------------------------------------------------------
 
@@ -299,6 +305,7 @@ class OracleBackend:
             confuser=over,
             bias=p.llm_relevance_bias,
             overconfidence=p.llm_overconfidence,
+            sample_share=p.llm_analysis_share if context.get("analysis") is True else 0.0,
         )
 
 

@@ -62,6 +62,7 @@ class StandInParams:
     llm_signal: float = 2.5
     llm_overconfidence: float = 1.0
     llm_relevance_bias: float = 0.8  # pull of an unrelated ("C") object towards "relevant" (B)
+    llm_analysis_share: float = 0.5  # share of the choice noise that comes from the sampled analysis
     # Semantic value prompts.
     direction_radius: float = 2.5
     target_weight: float = 10.0
@@ -73,8 +74,9 @@ class StandInParams:
         for name in positive:
             if not float(getattr(self, name)) > 0:
                 raise CommCPError(f"stand-in parameter {name} must be > 0, got {getattr(self, name)}")
-        if not 0.0 <= self.room_recognition <= 1.0:
-            raise CommCPError(f"stand-in parameter room_recognition must be in [0, 1], got {self.room_recognition}")
+        for name in ("room_recognition", "llm_analysis_share"):
+            if not 0.0 <= float(getattr(self, name)) <= 1.0:
+                raise CommCPError(f"stand-in parameter {name} must be in [0, 1], got {getattr(self, name)}")
         if not 0.0 < self.absence_weight <= 1.0:
             raise CommCPError(f"stand-in parameter absence_weight must be in (0, 1], got {self.absence_weight}")
         for name in ("vlm_confusion_bias", "existence_yes_bias", "llm_relevance_bias", "target_weight"):
@@ -147,13 +149,21 @@ def observe(
     confuser: int | None = None,
     bias: float = 0.0,
     overconfidence: float = 1.0,
+    sample_seed: int | None = None,
+    sample_share: float = 0.0,
 ) -> list[float]:
     """The reported probabilities of the observer model (see the module docstring).
 
     ``strength`` is ``signal · q``; with ``strength == 0`` (or no true option) the report
-    is uniform, whatever the bias."""
+    is uniform, whatever the bias. With a ``sample_seed``, a share ``sample_share`` of the
+    noise's variance comes from that seed's generator instead of the content's (the noise
+    stays standard normal): the part of a reasoning model's belief that changes with its
+    sampled reasoning."""
     rng = np.random.default_rng(seed)
     z = rng.standard_normal(n)
+    if sample_seed is not None and sample_share > 0:
+        fresh = np.random.default_rng(sample_seed).standard_normal(n)
+        z = math.sqrt(1.0 - sample_share) * z + math.sqrt(sample_share) * fresh
     if true_index is None or strength <= 0:
         return [1.0 / n] * n
     z[true_index] += strength

@@ -78,7 +78,7 @@ def _candidates(scene: Scene, target: str) -> dict[str, list[CalibrationPair]]:
 
 
 def scene_pairs(
-    scene: Scene, questions: list[tuple[GroundedQuestion, str]], rng: np.random.Generator, per_option: int = 2
+    scene: Scene, questions: list[tuple[GroundedQuestion, str]], rng: np.random.Generator, per_option: int = 3
 ) -> list[CalibrationPair]:
     """Up to ``per_option`` pairs per option for each question target present in the scene."""
     present = {o.category for o in scene.objects}

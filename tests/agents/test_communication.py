@@ -170,6 +170,23 @@ def test_the_judge_tempers_the_workers_probabilities() -> None:
     assert RelevanceJudge.for_agent(cast(Any, Worker()), 0, AgentConfig(llm_temperature=0.3)).temperature == 0.3
 
 
+def test_the_choice_says_whether_it_reads_a_sampled_analysis() -> None:
+    seen: list[object] = []
+
+    class Worker:
+        async def generate(self, *args: object, **kwargs: object) -> object:
+            return type("G", (), {"text": "an analysis"})()
+
+        async def choice(self, *args: object, **kwargs: object) -> object:
+            seen.append(cast(dict[str, Any], kwargs["context"])["analysis"])
+            return type("R", (), {"probabilities": {"A": 0.6, "B": 0.4, "C": 0.0, "D": 0.0}})()
+
+    req = PartnerRequest("r1", "q1", "where is the pillow?", ("pillow",))
+    for skip in (False, True):
+        asyncio.run(RelevanceJudge(cast(Any, Worker()), 0, skip_analysis=skip).judge(obj(1, "pillow"), req, 0.0))
+    assert seen == [True, False]
+
+
 def no_cp_choices(seed: int, judged: list[tuple[ObjectInfo, Judgment]]) -> tuple[tuple[int, ...], tuple[int, ...]]:
     sel = select_objects(judged, "none", None, draws(seed))
     return tuple(o.instance_id for o in sel.targets), tuple(o.instance_id for o in sel.relevant)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -251,6 +252,28 @@ def test_object_relevance_is_one_judgment_per_category_pair(oracle: OracleBacken
     other = oracle.choice_batch([ChoiceItem((("user", "y"),), LETTERS, seed=5,
                                             context=relevance_context("pillow", iid=99))])  # fmt: skip
     assert first == other
+
+
+def test_a_sampled_analysis_moves_part_of_the_judgment(oracle: OracleBackend) -> None:
+    """With an analysis sampled under the query's seed, the same category pair gets a
+    different judgment per seed, the seed's share of the noise is the profile's, and the
+    same seed gives the same judgment."""
+    sampled = {**relevance_context("pillow"), "analysis": True}
+
+    def probs(seed: int, context: dict[str, Any] = sampled) -> list[float]:
+        return oracle.choice_batch([ChoiceItem((("user", "x"),), LETTERS, seed=seed, context=context)])[0]
+
+    assert probs(1) == probs(1) and probs(1) != probs(2)
+    assert probs(1, relevance_context("pillow")) == probs(2, relevance_context("pillow"))
+    truth = oracle.truth(sampled, LETTERS)
+    assert truth.sample_share == oracle.params.llm_analysis_share == 0.5
+    # The noise stays standard normal: share 0.5 mixes the content's draw and the seed's.
+    z = [np.log(probs(s)) for s in range(400)]
+    spread = np.std([v - v.mean() for v in z], axis=0)
+    fixed = OracleBackend("oracle", params=replace(oracle.params, llm_analysis_share=1.0))
+    full = [np.log(fixed.choice_batch([ChoiceItem((("user", "x"),), LETTERS, seed=s, context=sampled)])[0])
+            for s in range(400)]  # fmt: skip
+    assert 0.5 < float(np.mean(spread / np.std([v - v.mean() for v in full], axis=0))) < 1.0
 
 
 def test_llm_over_assigns_relevance_to_unrelated_objects() -> None:
