@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from agents.conformal import Thresholds
 from commcp_apps.calibrate import report
@@ -54,3 +58,31 @@ def test_the_check_is_reproducible_and_handles_a_missing_option() -> None:
     b = check(TH, data)[1]
     assert b.n == 0 and math.isnan(b.coverage)
     assert mean_set_size(TH, data) == np.mean([r.probabilities["A"] >= 0.7 for r in data])
+
+
+def commcp(*argv: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "commcp_apps", *argv], cwd=cwd, capture_output=True, text=True, timeout=240
+    )
+
+
+@pytest.mark.slow
+def test_thresholds_fitted_on_one_seed_are_checked_on_another(tmp_path: Path) -> None:
+    """The oracle calibrated on 3 scenes of one generator seed, checked on 3 of another."""
+    for seed, name in ((2024, "fit"), (7, "fresh")):
+        done = commcp("dataset", "generate", "--seed", str(seed), "--test-scenes", "0", "--calibration-scenes", "3",
+                      "--out", str(tmp_path / name), cwd=tmp_path)  # fmt: skip
+        assert done.returncode == 0, done.stderr
+    th = tmp_path / "th.json"
+    llm = ("--models.llm.name=oracle", "--models.llm.backend=oracle", f"--conformal.thresholds={th}")
+    done = commcp("calibrate", "--data", str(tmp_path / "fit"), *llm, "--out", str(th), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    fitted = Thresholds.load(th)
+    assert fitted.n_a > 10 and fitted.temperature == 0.7
+    fresh = commcp("calibrate", "--check", "--data", str(tmp_path / "fresh"), *llm, cwd=tmp_path)
+    assert fresh.returncode == 0, fresh.stderr
+    lines = [ln for ln in fresh.stdout.splitlines() if "scene-bootstrap interval" in ln]
+    assert [ln[:2] for ln in lines] == ["A:", "B:"] and all("in 3 scenes" in ln for ln in lines)
+    assert "in-sample" not in fresh.stderr
+    same = commcp("calibrate", "--check", "--data", str(tmp_path / "fit"), *llm, cwd=tmp_path)
+    assert same.returncode == 0 and "in-sample" in same.stderr
