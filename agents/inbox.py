@@ -27,6 +27,11 @@ one, is no conflict); a :class:`SharedAnswer` must name a question of the episod
 that question's owner and one of its choices' letters (checked once :meth:`Inbox.expect`
 has the episode's questions). Each kind is counted in :attr:`Inbox.counts` and warned of
 at a bounded rate.
+
+What one sender can make a receiver keep is bounded (:mod:`agents.seqranges`): seqs
+beyond its window are dropped (``beyond-window``), held publications past the budget
+(``over-budget``), and publications on the key of a robot that is not in the episode
+(``stranger``; before the episode is known, past ``MAX_SENDERS`` senders).
 """
 
 from __future__ import annotations
@@ -35,9 +40,9 @@ import asyncio
 import contextlib
 import logging
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, field
 
-from agents.links import MAX_SKIP, addressee, prev_for
+from agents.links import addressee, prev_for
+from agents.seqranges import SEQ_WINDOW, SenderRecord
 from commcp_runtime import keys
 from commcp_runtime.bus import Sample
 from commcp_runtime.errors import CommCPError, SchemaError
@@ -50,6 +55,7 @@ log = logging.getLogger(__name__)
 RECOVER_AFTER_S = 1.0
 RECOVER_MAX_S = 5.0  # recovery attempts back off from RECOVER_AFTER_S to this
 INFO_EVERY_S = 10.0
+MAX_SENDERS = 64  # senders an inbox keeps records of before it knows the episode's robots
 Recovered = tuple[list[bytes], list[int]]  # a sender's publications for this robot, and the seqs not for it
 Recover = Callable[[str, int, int], Awaitable[Recovered]]
 
@@ -67,31 +73,11 @@ def seq_ranges(seqs: list[int]) -> str:
     return ", ".join(str(a) if a == b else f"{a}..{b}" for a, b in runs)
 
 
-@dataclass
-class _Sender:
-    received: dict[int, Envelope] = field(default_factory=dict)
-    raw: dict[int, bytes] = field(default_factory=dict)  # the payload each seq came as
-    skipped: set[int] = field(default_factory=set)  # seqs known not to be for this robot
-    used_up_to: int = -1
-
-    def contiguous(self) -> int:
-        seq = self.used_up_to
-        while seq + 1 in self.received or seq + 1 in self.skipped:
-            seq += 1
-        return seq
-
-    def skip(self, first: int, end: int) -> None:
-        """Seqs ``first..end-1`` were not for this robot (those received stay received)."""
-        first = max(first, self.used_up_to + 1)
-        if end - first > MAX_SKIP:
-            return
-        self.skipped.update(s for s in range(first, end) if s not in self.received)
-
-
 class Inbox:
     def __init__(self, me: str, run: str, recover: Recover | None = None) -> None:
         self.me, self.run, self.recover = me, run, recover
-        self._senders: dict[str, _Sender] = {}
+        self._senders: dict[str, SenderRecord] = {}
+        self._robots: frozenset[str] | None = None
         self._arrived = asyncio.Event()
         self._questions: dict[str, QuestionSpec] | None = None
         self.warnings = Throttled(log)
@@ -107,14 +93,32 @@ class Inbox:
         """Malformed publications dropped."""
         return self.warnings.count("malformed")
 
-    def expect(self, questions: tuple[QuestionSpec, ...]) -> None:
-        """The episode's questions: shared answers are checked against them from now on
-        (and those received before are checked now)."""
+    def expect(self, questions: tuple[QuestionSpec, ...], robots: list[str] | None = None) -> None:
+        """The episode's questions (and robots): shared answers are checked against them from
+        now on, and only the robots' publications kept (those received before are checked now)."""
         self._questions = {q.qid: q for q in questions}
+        if robots is not None:
+            self._robots = frozenset(robots)
+            self._senders = {name: r for name, r in self._senders.items() if name in self._robots}
         for sender in self._senders.values():
             for seq, msg in list(sender.received.items()):
                 if not self._valid(msg):
-                    del sender.received[seq], sender.raw[seq]
+                    sender.forget(seq)
+            sender.reset()
+
+    def _record(self, sender: str) -> SenderRecord | None:
+        """``sender``'s record; None (counted) for a robot that is not in the episode."""
+        record = self._senders.get(sender)
+        if record is not None:
+            return record
+        if (self._robots is not None and sender not in self._robots) or len(self._senders) >= MAX_SENDERS:
+            self.warnings.warn("stranger", "dropped a publication of %s, which is not a robot of the episode", sender)
+            return None
+        return self._senders.setdefault(sender, SenderRecord())
+
+    def sender(self, name: str) -> SenderRecord:
+        """``name``'s record (a name the caller trusts: an observation's or a history's)."""
+        return self._senders.setdefault(name, SenderRecord())
 
     def on_sample(self, sample: Sample) -> None:
         try:
@@ -134,39 +138,51 @@ class Inbox:
         """A publication that came from ``sender``'s key (or ``sender``'s history); ``prev``:
         the sender's publication for this robot before it, read from the sample's meta."""
         where = where or f"{sender}/history"
-        try:
-            msg = decode_any(payload)
-        except SchemaError as exc:
-            self.warnings.warn("malformed", "dropped a malformed publication on %s: %s", where, exc)
+        msg = self._decoded(payload, sender, where)
+        record = self._record(sender) if msg is not None else None
+        if msg is None or record is None or msg.seq <= record.used_up_to:
             return
-        if not isinstance(msg, Envelope) or msg.run != self.run or sender == self.me:
-            return
-        if msg.sender != sender:
+        if not record.in_window(msg.seq):
             self.warnings.warn(
-                "forged", "dropped a publication on %s that claims to be from %s (forged?)", where, msg.sender
-            )
-            return
-        if not self._valid(msg):
-            return
-        record = self._senders.setdefault(sender, _Sender())
-        if msg.seq <= record.used_up_to:
+                "beyond-window", "dropped %s's seq %d on %s: beyond %d seqs past the last one accounted for",
+                sender, msg.seq, where, SEQ_WINDOW,
+            )  # fmt: skip
             return
         if addressee(msg) not in (None, self.me):  # recovered from a history: not for this robot
             if msg.seq not in record.received:
-                record.skipped.add(msg.seq)
+                record.skip(msg.seq, msg.seq + 1)
                 self._arrived.set()
             return
-        kept = record.raw.setdefault(msg.seq, payload)
-        if kept != payload:
+        if record.over_budget(msg.seq, len(payload)):
+            self.warnings.warn(
+                "over-budget", "dropped %s's seq %d on %s: %d publications (%d bytes) of it are held already",
+                sender, msg.seq, where, len(record.received), record.held_bytes,
+            )  # fmt: skip
+            return
+        if not record.keep(msg.seq, payload, msg):
             self.warnings.warn(
                 "conflict", "dropped %s's seq %d on %s: it differs from the one received first", sender, msg.seq, where
             )
             return
-        record.received.setdefault(msg.seq, msg)
-        record.skipped.discard(msg.seq)
         if prev is not None:
             record.skip(prev + 1, msg.seq)
         self._arrived.set()
+
+    def _decoded(self, payload: bytes, sender: str, where: str) -> Envelope | None:
+        """The publication of ``sender`` (of this run, valid); None (counted) when it is not."""
+        try:
+            msg = decode_any(payload)
+        except SchemaError as exc:
+            self.warnings.warn("malformed", "dropped a malformed publication on %s: %s", where, exc)
+            return None
+        if not isinstance(msg, Envelope) or msg.run != self.run or sender == self.me:
+            return None
+        if msg.sender != sender:
+            self.warnings.warn(
+                "forged", "dropped a publication on %s that claims to be from %s (forged?)", where, msg.sender
+            )
+            return None
+        return msg if self._valid(msg) else None
 
     def _valid(self, msg: Envelope) -> bool:
         """False (warned, counted) for a shared answer that does not fit the question it names."""
@@ -185,15 +201,14 @@ class Inbox:
         return False
 
     def _missing(self, marks: dict[str, int]) -> dict[str, int]:
-        return {s: m for s, m in marks.items() if self._senders.setdefault(s, _Sender()).contiguous() < m}
+        return {s: m for s, m in marks.items() if self.sender(s).contiguous() < m}
 
     def missing_seqs(self, marks: dict[str, int]) -> dict[str, list[int]]:
         """Per sender, the seqs up to its mark that have not arrived."""
         out = {}
         for name, mark in self._missing(marks).items():
             sender = self._senders[name]
-            known = sender.received.keys() | sender.skipped
-            out[name] = [s for s in range(sender.used_up_to + 1, mark + 1) if s not in known]
+            out[name] = [s for s in range(sender.frontier + 1, mark + 1) if not sender.known(s)]
         return out
 
     def describe(self, marks: dict[str, int]) -> str:
@@ -264,10 +279,9 @@ class Inbox:
 
     def on_skipped(self, sender: str, seqs: list[int]) -> None:
         """Seqs of ``sender`` that a history reply names as not for this robot: accounted for."""
-        record = self._senders.setdefault(sender, _Sender())
-        fresh = [s for s in seqs if s > record.used_up_to and s not in record.received]
-        if fresh:
-            record.skipped.update(fresh)
+        record = self.sender(sender)
+        record.skip_seqs(s for s in seqs if s not in record.received)
+        if seqs:
             self._arrived.set()
 
     def take(self, marks: dict[str, int] | None) -> list[Envelope]:
@@ -276,9 +290,5 @@ class Inbox:
         for name in sorted(self._senders):
             sender = self._senders[name]
             limit = max(sender.received, default=-1) if marks is None else marks.get(name, sender.used_up_to)
-            for seq in sorted(s for s in sender.received if s <= limit):
-                out.append(sender.received.pop(seq))
-                sender.raw.pop(seq, None)
-            sender.used_up_to = max(sender.used_up_to, limit)
-            sender.skipped = {s for s in sender.skipped if s > sender.used_up_to}
+            out.extend(sender.used(limit))
         return out

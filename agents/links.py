@@ -23,8 +23,6 @@ from __future__ import annotations
 from commcp_runtime.schema import Envelope
 from commcp_runtime.schema.publications import addressee as addressee
 
-MAX_SKIP = 1 << 16  # a meta that claims a longer run of seqs is ignored (its gaps are recovered instead)
-
 
 class Addressing:
     """A sender's previous publication for each receiver, to stamp on the next one."""

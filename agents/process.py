@@ -127,7 +127,7 @@ class AgentProcess:
         spec = EpisodeSpec.from_bytes(await self.bus.query_one(keys.sim_episode(run), timeout=30))
         if self.rid not in [r.rid for r in spec.robots]:
             raise CommCPError(f"robot {self.rid} is not in episode {run} (robots: {[r.rid for r in spec.robots]})")
-        self.inbox.expect(spec.questions)
+        self.inbox.expect(spec.questions, [r.rid for r in spec.robots])
         rejoin = Rejoin.from_bytes(await self.sim.ask(keys.sim_rejoin(run, self.rid), b"", "the rejoin query"))
         m = method(self.cfg.agent.method)
         return spec, rejoin, await self._brain(spec, m)

@@ -4,6 +4,12 @@
 arrives (request, message, answer, status), by sender and seq, so a restarted agent gets
 its own back (``Rejoin.publications``) and goes on numbering after them, and its
 ``history`` queryable can serve partners what they missed.
+
+What one robot (or a holder of its certificate) can make the record keep is bounded: a
+publication beyond ``RECORD_WINDOW`` seqs past the robot's contiguous record is dropped
+(counted ``beyond-window``), and so is one past ``MAX_RECORD`` publications or
+``MAX_RECORD_BYTES`` of payload of that robot (``over-budget``); an episode's robot
+publishes a few thousand at most, of a few kB each (docs/security.md, "Bounds").
 """
 
 from __future__ import annotations
@@ -20,6 +26,9 @@ from commcp_runtime.schema import Envelope
 from commcp_runtime.schema.publications import Published, decode_any, history_entry
 
 log = logging.getLogger("sim")
+RECORD_WINDOW = 1 << 14  # seqs past a robot's contiguous record that are kept
+MAX_RECORD = 1 << 16  # publications kept per robot
+MAX_RECORD_BYTES = 64 << 20  # their payloads' bytes, per robot
 
 
 class PublicationRecord:
@@ -28,6 +37,8 @@ class PublicationRecord:
     def __init__(self, run: str, robots: list[str]) -> None:
         self.run = run
         self._by_robot: dict[str, dict[int, Published]] = {rid: {} for rid in robots}
+        self._top = dict.fromkeys(robots, -1)  # contiguous record, as far as last computed
+        self._bytes = dict.fromkeys(robots, 0)
         self._changed = asyncio.Event()
         self.warnings = Throttled(log)
 
@@ -52,9 +63,21 @@ class PublicationRecord:
         if msg.sender != rid:
             self.warnings.warn("forged", "dropped a publication on %s that claims to be from %s", key, msg.sender)
             return
-        if msg.seq not in record:
-            record[msg.seq] = history_entry(payload, msg)
+        if msg.seq in record:
+            return
+        if msg.seq > self.contiguous(rid) + RECORD_WINDOW:
+            self.warnings.warn("beyond-window", "dropped %s's seq %d: beyond the record's window", rid, msg.seq)
+            return
+        if len(record) >= MAX_RECORD or self._bytes[rid] + len(payload) > MAX_RECORD_BYTES:
+            self.warnings.warn("over-budget", "dropped %s's seq %d: the record of %s is full", rid, msg.seq, rid)
+            return
+        record[msg.seq] = history_entry(payload, msg)
+        self._bytes[rid] += len(payload)
         self._changed.set()
+
+    def size(self, rid: str) -> tuple[int, int]:
+        """Publications and payload bytes of ``rid`` in the record."""
+        return len(self._by_robot[rid]), self._bytes[rid]
 
     @property
     def rejected(self) -> int:
@@ -63,9 +86,10 @@ class PublicationRecord:
 
     def contiguous(self, rid: str) -> int:
         """The highest seq up to which every publication of ``rid`` is here (-1: none)."""
-        record, seq = self._by_robot[rid], -1
+        record, seq = self._by_robot[rid], self._top[rid]
         while seq + 1 in record:
             seq += 1
+        self._top[rid] = seq
         return seq
 
     def payloads(self, rid: str) -> list[bytes]:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import asyncio
 
 from agents.inbox import Inbox, Recovered, pack_history
-from agents.links import MAX_SKIP, Addressing, addressee, prev_for
+from agents.links import Addressing, addressee, prev_for
+from agents.seqranges import SEQ_WINDOW
 from commcp_runtime import keys
 from commcp_runtime.bus import Sample
 from commcp_runtime.schema import CalibratedMessage, Envelope, Request, SeenObject, Status
@@ -109,7 +110,7 @@ def test_a_publication_received_after_a_false_skip_is_kept() -> None:
 
 def test_a_meta_claiming_a_huge_gap_is_ignored() -> None:
     inbox = Inbox("r0", "t")
-    inbox.on_sample(sample(status(MAX_SKIP + 10), b"-1;"))
+    inbox.on_sample(sample(status(SEQ_WINDOW + 10), b"-1;"))
     assert inbox.missing_seqs({"r1": 3}) == {"r1": [0, 1, 2, 3]}
 
 
