@@ -15,6 +15,7 @@ import asyncio
 import contextlib
 import dataclasses
 import logging
+import secrets
 
 from agents.agent import AgentBrain, Outgoing
 from agents.communication import RelevanceJudge
@@ -61,6 +62,7 @@ class AgentProcess:
     def __init__(self, cfg: RunConfig, rid: str, bus: Bus, thresholds: Thresholds | None = None) -> None:
         self.cfg, self.rid, self.bus = cfg, rid, bus
         self.seq = 0
+        self.instance = secrets.token_hex(8)  # this process, for the sim to tell a restart (sim_host.rejoin)
         self.sent: dict[int, Published] = {}  # every publication, by seq, for partners that missed one
         self.addressing = Addressing()  # each receiver's previous publication (agents.links)
         self.inbox = Inbox(rid, cfg.run, self.recover)
@@ -128,7 +130,9 @@ class AgentProcess:
         if self.rid not in [r.rid for r in spec.robots]:
             raise CommCPError(f"robot {self.rid} is not in episode {run} (robots: {[r.rid for r in spec.robots]})")
         self.inbox.expect(spec.questions, [r.rid for r in spec.robots])
-        rejoin = Rejoin.from_bytes(await self.sim.ask(keys.sim_rejoin(run, self.rid), b"", "the rejoin query"))
+        rejoin = Rejoin.from_bytes(
+            await self.sim.ask(keys.sim_rejoin(run, self.rid), self.instance.encode(), "the rejoin query")
+        )
         m = method(self.cfg.agent.method)
         return spec, rejoin, await self._brain(spec, m)
 

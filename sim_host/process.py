@@ -36,7 +36,7 @@ from sim_host.faults import PublicationRecord
 from sim_host.loading import World, load_world
 from sim_host.message_precision import record_precision
 from sim_host.navigation import MoveResult
-from sim_host.rejoin import rejoin_reply, rejoin_state
+from sim_host.rejoin import REJOIN_REFUSED, Instances, instance_of, rejoin_reply, rejoin_state, taken_over
 from sim_host.sensors import Sensors, camera_of
 from sim_host.spec import answer_key, episode_spec
 from sim_host.viz import SimViz
@@ -63,9 +63,10 @@ class SimHost:
         self._next_seq = {rid: 0 for rid in world.starts}
         self._comm_seq = {rid: -1 for rid in world.starts}  # highest publication seq its actions reported
         self.record = PublicationRecord(cfg.run, list(world.starts))
+        self.instances = Instances(list(world.starts))  # which process speaks for each robot
         self._grace: dict[str, asyncio.Task[None]] = {}
         self._contact: dict[str, float] = {}  # loop time of a robot's last step or rejoin query
-        self._refused = Throttled(log)  # refused step queries, counted by kind
+        self._refused = Throttled(log)  # refused step and rejoin queries, counted by kind
         self._members: set[str] = set()
         self._tasks: set[asyncio.Task[None]] = set()
         self.done = asyncio.Event()
@@ -146,6 +147,7 @@ class SimHost:
     def _vanished(self, rid: str) -> None:
         """A robot's liveliness token vanished: keep its place for the grace, then retire it."""
         robot, grace = self.episode.robots[rid], self.cfg.robots.rejoin_grace_s
+        self.instances.vanished(rid)
         if rid in self._grace:
             return
         robot.event("vanished", f"liveliness token vanished; its place is kept {grace:g} s for it to rejoin")
@@ -183,26 +185,30 @@ class SimHost:
     # --- rejoining --------------------------------------------------------------------------
 
     def _make_rejoin_handler(self, rid: str):  # type: ignore[no-untyped-def]
-        async def handler(_key: str, _payload: bytes) -> bytes:
-            return (await self._rejoin(rid)).to_bytes()
+        async def handler(_key: str, payload: bytes) -> bytes:
+            return (await self._rejoin(rid, instance_of(payload))).to_bytes()
 
         return handler
 
-    async def _rejoin(self, rid: str) -> Rejoin:
-        """What a (re)started agent of ``rid`` needs: its progress, answers and publications.
+    async def _rejoin(self, rid: str, instance: str = "") -> Rejoin:
+        """What a (re)started agent of ``rid`` (process ``instance``) needs: its progress,
+        answers and publications; refused unless it proves a restart (sim_host.rejoin).
 
         A step in flight is waited for, so ``views[-1]`` is the observation the agent gets
         again by re-sending its last action (steps are idempotent per seq).
         """
-        robot = self.episode.robots[rid]
-        self._contact[rid] = asyncio.get_running_loop().time()
-        next_seq = self._next_seq[rid]
+        robot, next_seq = self.episode.robots[rid], self._next_seq[rid]
         in_flight = self._steps.get((rid, next_seq - 1))
         if in_flight is not None:
             await asyncio.shield(in_flight)
         state = rejoin_state(robot, next_seq)
-        if state[0] == "rejoin":
-            self._taken_over(rid, next_seq)
+        verdict = await self.instances.verdict(rid, instance, state[0])
+        if verdict == "refused":
+            self._refused.warn("rejoin", "refused a rejoin of %s: no restart of it was seen (spurious?)", rid)
+            raise CommCPError(REJOIN_REFUSED)
+        self._contact[rid] = asyncio.get_running_loop().time()
+        if verdict == "new":
+            taken_over(robot, self._grace.pop(rid, None), next_seq)
         if not await self.record.wait_contiguous(rid, self._comm_seq[rid], RECORD_WAIT_S):
             log.warning(
                 "robot %s rejoins with publications up to %d of %d recorded: its later seqs are renumbered",
@@ -213,21 +219,6 @@ class SimHost:
         blob = pack_history(self.record.payloads(rid))
         return rejoin_reply(
             self.cfg.run, robot, state, next_seq, self._comm_seq[rid], self.episode.committed(rid), blob
-        )
-
-    def _taken_over(self, rid: str, next_seq: int) -> None:
-        """A restarted agent takes ``rid`` over at action ``next_seq``: its grace ends."""
-        robot = self.episode.robots[rid]
-        grace = self._grace.pop(rid, None)
-        if grace is not None:
-            grace.cancel()
-        robot.event("rejoined", f"a restarted agent took over at action {next_seq}")
-        log.warning(
-            "robot %s rejoins at %.1f s (action %d, %d observations to re-render)",
-            rid,
-            robot.time,
-            next_seq,
-            len(robot.views) - 1,
         )
 
     def _make_view_handler(self, rid: str):  # type: ignore[no-untyped-def]

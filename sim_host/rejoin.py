@@ -1,11 +1,84 @@
-"""What the sim host tells a (re)started agent about its robot (the ``rejoin`` reply)."""
+"""What the sim host tells a (re)started agent about its robot (the ``rejoin`` reply), and
+whether a rejoin proves a restart.
+
+Every agent process draws an instance nonce at start and sends it with its ``rejoin``
+query. A rejoin (a robot that has acted, taken over by a new process) is accepted only
+from an instance other than the one the sim last saw for the robot, and only after the
+sim saw the robot's liveliness token vanish since then (it waits ``PROOF_WAIT_S`` for
+that); it is counted once. The same instance asking again (a retry) gets its reply and
+counts nothing; any other query is refused and counted (``rejoin`` in the sim's refused
+steps), and changes nothing: no ``rejoined`` event, no grace cancelled, no contact.
+"""
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
+import logging
+import string
+
 import numpy as np
 
+from commcp_runtime.errors import CommCPError
 from commcp_runtime.schema import AnswerRecord, Rejoin
 from sim_host.episode import RobotState
+
+log = logging.getLogger("sim")
+PROOF_WAIT_S = 10.0  # how long a rejoin from a new instance waits to see the old one vanish
+REJOIN_REFUSED = "rejoin refused (the sim host's log says why)"
+MAX_NONCE = 64
+
+
+def instance_of(payload: bytes) -> str:
+    """The instance nonce a rejoin query carries (hex; empty for none)."""
+    text = payload.decode("ascii", "replace")
+    if len(text) > MAX_NONCE or not set(text) <= set(string.hexdigits):
+        raise CommCPError(REJOIN_REFUSED)
+    return text
+
+
+class Instances:
+    """Per robot, the process instance the sim last accepted, and whether it was seen to vanish."""
+
+    def __init__(self, robots: list[str]) -> None:
+        self._current: dict[str, str] = dict.fromkeys(robots, "")
+        self._died = {rid: asyncio.Event() for rid in robots}
+
+    def vanished(self, rid: str) -> None:
+        self._died[rid].set()
+
+    async def verdict(self, rid: str, nonce: str, state: str, wait: float = PROOF_WAIT_S) -> str:
+        """``new`` (a restart: count it), ``same`` (the current instance again), ``refused``,
+        or ``as-is`` for a robot with nothing to take over (its instance is recorded when fresh)."""
+        if state != "rejoin":
+            if state == "fresh" and nonce:
+                self._current[rid] = nonce
+            return "as-is"
+        if nonce and nonce == self._current[rid]:
+            return "same"
+        died = self._died[rid]
+        if not died.is_set():
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(died.wait(), wait)
+        if not died.is_set():
+            return "refused"
+        self._current[rid] = nonce
+        died.clear()
+        return "new"
+
+
+def taken_over(robot: RobotState, grace: asyncio.Task[None] | None, next_seq: int) -> None:
+    """A restarted agent takes ``robot`` over at action ``next_seq``: its grace ends."""
+    if grace is not None:
+        grace.cancel()
+    robot.event("rejoined", f"a restarted agent took over at action {next_seq}")
+    log.warning(
+        "robot %s rejoins at %.1f s (action %d, %d observations to re-render)",
+        robot.rid,
+        robot.time,
+        next_seq,
+        len(robot.views) - 1,
+    )
 
 
 def rejoin_state(robot: RobotState, next_seq: int) -> tuple[str, str]:

@@ -17,6 +17,7 @@ from commcp_runtime.config import load_config
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.schema import Action, AnswerRecord, Observation, Rejoin, Request, Status
 from commcp_runtime.schema.publications import unpack_history
+from sim_host import rejoin
 from sim_host.faults import PublicationRecord
 from sim_host.loading import load_world
 from sim_host.process import SimHost
@@ -109,7 +110,7 @@ def test_a_vanished_robot_keeps_its_place_for_the_grace_then_is_lost() -> None:
         try:
             await both_observe(steps)  # both think at t = 0
             host._vanished("r1")
-            x, y, _ = (await asyncio.wait_for(host._rejoin("r0"), 5)).pose
+            x, y = host.episode.robots["r0"].pose.x, host.episode.robots["r0"].pose.y
             r0 = asyncio.ensure_future(steps["r0"]("k", action("r0", 1, "move", (x + 1.0, y))))
             await asyncio.sleep(0.3)
             assert not r0.done()  # r1 may still come back and act at t = 0: r0 waits
@@ -174,6 +175,43 @@ def test_a_view_out_of_range_is_refused_with_a_clear_error(bad: bytes) -> None:
             await both_observe(steps)
             with pytest.raises(CommCPError, match=r"view query of r1 wants an index 0\.\.0"):
                 await host._make_view_handler("r1")("k", bad)
+        finally:
+            await bus.close()
+
+    asyncio.run(scenario())
+
+
+def test_a_rejoin_is_believed_only_from_a_new_instance_after_the_old_one_vanished(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """r1 asks its rejoin key again without ever crashing (issue 30): refused, counted, and
+    ``rejoins`` stays 0; a retry of the live instance gets its reply and counts nothing; a new
+    instance after the old one vanished is counted once."""
+    monkeypatch.setattr(rejoin, "PROOF_WAIT_S", 0.1)
+
+    async def scenario() -> None:
+        host, bus, steps = await started_host(grace=30.0)
+        ask = host._make_rejoin_handler("r1")
+        try:
+            assert Rejoin.from_bytes(await ask("k", b"a1")).state == "fresh"
+            await both_observe(steps)
+            assert Rejoin.from_bytes(await ask("k", b"a1")).state == "rejoin"  # the same process asks again
+            for nonce in (b"b1", b"b2", b""):
+                with pytest.raises(CommCPError, match="rejoin refused"):
+                    await ask("k", nonce)
+            with pytest.raises(CommCPError, match="rejoin refused"):
+                await ask("k", b"not hex!")
+            r1 = host.episode.robots["r1"]
+            assert r1.rejoins == 0 and r1.events == [] and host._refused.count("rejoin") == 3
+            result = host.episode.result(RUN, 1, "s", 1.0, "commcp", 0, 0.0, "b")
+            assert [r.rejoins for r in result.robots] == [0, 0]
+            host._vanished("r1")
+            assert Rejoin.from_bytes(await ask("k", b"c1")).state == "rejoin"
+            assert Rejoin.from_bytes(await ask("k", b"c1")).state == "rejoin"  # its retry
+            with pytest.raises(CommCPError, match="rejoin refused"):
+                await ask("k", b"d1")
+            assert r1.rejoins == 1 and [e.kind for e in r1.events] == ["vanished", "rejoined"]
+            assert "r1" not in host._grace
         finally:
             await bus.close()
 
