@@ -31,6 +31,7 @@ from agents.communication import Judgment, PartnerRequest, RelevanceJudge
 from agents.conformal import CoverageReport, Thresholds, calibrate, coverage
 from agents.threshold_files import thresholds_path
 from commcp_apps.launcher import local_hub, socket_dir, worker_argv
+from commcp_apps.orphans import child_hook
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import CommCPError
@@ -159,7 +160,7 @@ async def worker_for(cfg: RunConfig):  # type: ignore[no-untyped-def]
     with socket_dir() as sockets:
         endpoint = local_hub(sockets, "calibrate")
         argv = worker_argv(llm, "calibrate", "--listen", endpoint)
-        proc = await asyncio.create_subprocess_exec(*argv, start_new_session=True)
+        proc = await asyncio.create_subprocess_exec(*argv, start_new_session=True, preexec_fn=child_hook())
         try:
             yield endpoint
         finally:

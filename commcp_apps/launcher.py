@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol, TextIO
 
+from commcp_apps.orphans import child_hook
 from commcp_runtime.config import ModelConfig
 from commcp_runtime.errors import CommCPError
 
@@ -238,6 +239,7 @@ class Supervisor:
             stdin=asyncio.subprocess.DEVNULL,
             env=env,
             start_new_session=True,
+            preexec_fn=child_hook(),  # dies with this supervisor, even on SIGKILL (commcp_apps.orphans)
         )
         return proc, proc.stdout
 

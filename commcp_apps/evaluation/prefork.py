@@ -25,13 +25,14 @@ import resource
 import signal
 import sys
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from multiprocessing.context import ForkServerContext
 from typing import Any
 
 from commcp_apps.launcher import ProcSpec, module_argv
+from commcp_apps.orphans import die_with_parent
 
 PRELOAD = ["commcp_apps.cli", "commcp_runtime.bus", "agents.process", "sim_host.process"]
 _MODULE_ARGV = module_argv("commcp_apps")
@@ -49,8 +50,10 @@ def _child_main(args: list[str], env: dict[str, str], out: Connection) -> None:
 
 
 def _child_body(args: list[str], env: dict[str, str], out: Connection) -> None:
-    """Own session, output into the pipe, then the CLI."""
+    """Own session, dying with the fork server (commcp_apps.orphans), output into the pipe, then the CLI."""
     os.setsid()
+    _release_fork_server()
+    die_with_parent(os.getppid())
     fd = out.fileno()
     os.dup2(fd, 1)
     os.dup2(fd, 2)
@@ -66,6 +69,18 @@ def _child_body(args: list[str], env: dict[str, str], out: Connection) -> None:
     usage = resource.getrusage(resource.RUSAGE_SELF)
     print(f"process cpu: user {usage.ru_utime:.2f} s, system {usage.ru_stime:.2f} s, exit code {code}", flush=True)
     sys.exit(code)
+
+
+def _release_fork_server() -> None:
+    """Close this child's copy of the fork server's ``alive`` pipe (multiprocessing hands
+    every child one): the server then exits when the bench does, even on SIGKILL, and every
+    forked child with it, by :func:`~commcp_apps.orphans.die_with_parent`."""
+    server = getattr(multiprocessing.forkserver, "_forkserver", None)
+    fd = getattr(server, "_forkserver_alive_fd", None)
+    if isinstance(fd, int):
+        with suppress(OSError):
+            os.close(fd)
+        server._forkserver_alive_fd = None  # type: ignore[union-attr]
 
 
 @contextmanager
