@@ -98,6 +98,7 @@ def up_config(args: argparse.Namespace, overrides: list[str]) -> RunConfig:
 
     extra = list(overrides)
     if getattr(args, "robots", None) is not None:
+        config_from_args(args, extra)  # a robots.count the file or an override gives is checked too
         extra.append(f"robots.count={args.robots}")
     if getattr(args, "method", None):
         extra.append(f"agent.method={args.method}")

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -58,3 +59,18 @@ def test_an_unknown_method_is_one_line_naming_the_methods(capsys: pytest.Capture
     assert main(["up", "--method", "best"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "unknown method 'best'" in err and "mmfbe" in err
+
+
+@pytest.mark.parametrize("bad", ["--robots.count=abc", "--robots.count=1e23", "FILE"])
+def test_a_bad_robot_count_is_refused_even_beside_robots(
+    bad: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--robots 2`` used to hide a bad ``robots.count`` (issue 30): one line, exit 2, nothing started."""
+    args = ["up", "--robots", "2", bad]
+    if bad == "FILE":
+        path = tmp_path / "two.toml"
+        path.write_text('[robots]\ncount = "two"\n')
+        args = ["up", "--robots", "2", "--config", str(path)]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "robots.count" in err
