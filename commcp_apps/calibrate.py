@@ -36,6 +36,7 @@ from agents.conformal import Thresholds, calibrate
 from agents.threshold_files import thresholds_path, warn_mismatch
 from commcp_apps.calibration_check import Labelled, check, mean_set_size
 from commcp_apps.launcher import local_hub, socket_dir, worker_argv
+from commcp_apps.orphans import child_hook
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import CommCPError
@@ -183,7 +184,7 @@ async def worker_for(cfg: RunConfig):  # type: ignore[no-untyped-def]
     with socket_dir() as sockets:
         endpoint = local_hub(sockets, "calibrate")
         argv = worker_argv(llm, "calibrate", "--listen", endpoint)
-        proc = await asyncio.create_subprocess_exec(*argv, start_new_session=True)
+        proc = await asyncio.create_subprocess_exec(*argv, start_new_session=True, preexec_fn=child_hook())
         try:
             yield endpoint
         finally:
