@@ -149,11 +149,19 @@ def value_image(values: NDArray[np.float64]) -> NDArray[np.uint8]:
     return np.asarray(np.clip(scaled * 255.0, 0, 255), dtype=np.uint8)
 
 
+def gridmap_rows(cells: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """A grid indexed [ix, iy] in GridMap data order: Rerun draws the first row at the top
+    (the largest y) and places ``translation`` at the lower-left corner, so row ``r`` is
+    ``iy = ny - 1 - r`` (north first) and column ``c`` is ``ix`` (see docs/rerun.md,
+    "Orientation")."""
+    return np.ascontiguousarray(cells.T[::-1])
+
+
 def grid_map(spec: GridSpec, cells: NDArray[np.uint8], colormap: Colormap) -> GridMap:
     """A grid indexed [ix, iy] as a GridMap whose lower-left corner is the grid origin."""
     import rerun as rr
 
-    rows = np.ascontiguousarray(cells.T)  # row iy, column ix; row 0 is the lowest y
+    rows = gridmap_rows(cells)
     fmt = rr.components.ImageFormat(width=spec.nx, height=spec.ny, color_model="L", channel_datatype="U8")
     return rr.GridMap(
         data=rows.tobytes(),
