@@ -1,15 +1,20 @@
 """Screenshot of the Rerun web viewer showing a recording, in headless Chromium.
 
-    python scripts/rerun_screenshot.py run.rrd docs/rerun-live.png [--wait 150]
+    python scripts/rerun_screenshot.py run.rrd docs/rerun-live.png
     python scripts/rerun_screenshot.py 'http://127.0.0.1:9090/?url=...' out.png   # a live viewer
 
 Serves ``run.rrd`` with ``rerun --serve-web`` (gRPC 19876, web 19090 on loopback), or takes
-the URL of a running web viewer (what ``commcp up --rerun serve`` prints), opens
-the viewer in headless Chromium with software WebGL (SwiftShader), waits ``--wait`` real
-seconds (the viewer must load, then ingest the recording; ``--screenshot`` alone fires
-before the WebAssembly app has drawn anything) and captures the page over the DevTools
-protocol. Needs ``chromium`` on PATH (``apt-get install chromium``); not part of the
-install. Standard library only (a minimal WebSocket client for the one request).
+the URL of a running web viewer (what ``commcp up --rerun serve`` prints), opens the viewer
+in headless Chromium with software WebGL (SwiftShader) and captures the page over the
+DevTools protocol once the recording is loaded and shown at its end: the script polls the
+viewer's own state (``viewer_state()`` of the page's viewer handle, the Viewer Control
+API's state message) until the ``--timeline`` (default ``sim``) has data, its end has not
+moved for ``--settle`` seconds and the time cursor stands at that end (the project's
+blueprint follows the newest data), at most ``--wait`` seconds; then it waits two more
+seconds for the frame to be painted. ``--trace FILE`` writes each poll (wall seconds since
+the page opened, timeline end and cursor in seconds) as CSV: how far a live viewer lags.
+Needs ``chromium`` on PATH (``apt-get install chromium``); not part of the install.
+Standard library only (a minimal WebSocket client and protobuf reader).
 """
 
 from __future__ import annotations
@@ -27,7 +32,9 @@ import tempfile
 import time
 import urllib.parse
 import urllib.request
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 FLAGS = [
     "--headless",
@@ -119,7 +126,112 @@ def rerun_cli() -> str:
     return found
 
 
-def shoot(source: str, out: Path, wait_s: float, size: str) -> None:
+def _varint(data: bytes, i: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        byte = data[i]
+        i += 1
+        value |= (byte & 0x7F) << shift
+        shift += 7
+        if byte < 0x80:
+            return value, i
+
+
+def fields(data: bytes) -> list[tuple[int, int | bytes]]:
+    """The (field number, value) pairs of one protobuf message: varints and fixed ints as
+    ints, length-delimited fields as bytes (to be read as a message or a string)."""
+    out: list[tuple[int, int | bytes]] = []
+    i = 0
+    while i < len(data):
+        key, i = _varint(data, i)
+        number, wire = key >> 3, key & 7
+        if wire == 0:
+            value, i = _varint(data, i)
+            out.append((number, value))
+        elif wire == 2:
+            n, i = _varint(data, i)
+            out.append((number, data[i : i + n]))
+            i += n
+        elif wire in (1, 5):
+            n = 8 if wire == 1 else 4
+            out.append((number, int.from_bytes(data[i : i + n], "little", signed=True)))
+            i += n
+        else:
+            raise ValueError(f"protobuf wire type {wire}")
+    return out
+
+
+def _sub(data: bytes, number: int) -> list[bytes]:
+    return [v for n, v in fields(data) if n == number and isinstance(v, bytes)]
+
+
+def _int(data: bytes, number: int) -> int:
+    return next((v for n, v in fields(data) if n == number and isinstance(v, int)), 0)
+
+
+@dataclass(frozen=True)
+class Shown:
+    """One recording's ``timeline`` in the viewer: its data's end and the time cursor (ns)."""
+
+    end: int | None
+    cursor: int | None
+
+
+def shown(state: bytes, timeline: str) -> Shown:
+    """Read ``GetStateResponse`` (rerun 0.41: recordings = 3; a recording's timelines = 2,
+    each a name (1.1) and a time range (3: start 1, end 2); its cursor = 3, a timeline name
+    (1.1) and a time (3.1))."""
+    for recording in _sub(state, 3):
+        end = cursor = None
+        for line in _sub(recording, 2):
+            if any(_sub(name, 1) == [timeline.encode()] for name in _sub(line, 1)):
+                end = next((_int(r, 2) for r in _sub(line, 3)), None)
+        for cur in _sub(recording, 3):
+            if any(_sub(name, 1) == [timeline.encode()] for name in _sub(cur, 1)):
+                cursor = next((_int(t, 1) for t in _sub(cur, 3)), None)
+        if end is not None:
+            return Shown(end, cursor)
+    return Shown(None, None)
+
+
+class Viewer:
+    """The viewer in the page: its state, polled until the recording is loaded and shown at its end."""
+
+    def __init__(self, page: DevTools, timeline: str, trace: Path | None) -> None:
+        self.page, self.timeline, self.ident = page, timeline, 100
+        self.start = time.monotonic()
+        self.trace = trace.open("w") if trace else None
+        if self.trace:
+            self.trace.write("wall_s,end_s,cursor_s\n")
+
+    def state(self) -> Shown:
+        self.ident += 1
+        expr = "window._handle ? Array.from(window._handle.viewer_state()).join(',') : ''"
+        reply = self.page.call(self.ident, "Runtime.evaluate", {"expression": expr, "returnByValue": True})
+        result = reply.get("result")
+        value = result.get("result", {}).get("value", "") if isinstance(result, dict) else ""
+        now = shown(bytes(int(b) for b in value.split(",")), self.timeline) if value else Shown(None, None)
+        if self.trace:
+            sec = [f"{t / 1e9:.3f}" if t is not None else "" for t in (now.end, now.cursor)]
+            self.trace.write(f"{time.monotonic() - self.start:.2f},{sec[0]},{sec[1]}\n")
+            self.trace.flush()
+        return now
+
+    def settle(self, wait_s: float, settle_s: float, poll_s: float = 1.0) -> Shown:
+        """Poll until the timeline's end has not moved for ``settle_s`` and the cursor is
+        there, or ``wait_s`` passed; the last state."""
+        last, since = Shown(None, None), time.monotonic()
+        while True:
+            now = self.state()
+            if now.end != last.end:
+                last, since = now, time.monotonic()
+            steady = now.end is not None and time.monotonic() - since >= settle_s
+            if (steady and now.cursor == now.end) or time.monotonic() - self.start >= wait_s:
+                return now
+            time.sleep(poll_s)
+
+
+def shoot(source: str, out: Path, wait_s: float, size: str, settle_s: float = 8.0, **opts: Any) -> Shown:
     grpc, web, devtools = 19876, 19090, 19222
     server = None
     url = source
@@ -130,7 +242,7 @@ def shoot(source: str, out: Path, wait_s: float, size: str) -> None:
             stderr=subprocess.DEVNULL,
         )
         url = f"http://127.0.0.1:{web}/?url=" + urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
-        time.sleep(5)
+        time.sleep(3)
     profile = tempfile.mkdtemp()
     browser = None
     try:
@@ -140,13 +252,17 @@ def shoot(source: str, out: Path, wait_s: float, size: str) -> None:
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )  # fmt: skip
-        page = DevTools(devtools)
-        time.sleep(wait_s)
-        reply = page.call(1, "Page.captureScreenshot", {"format": "png"})
+        viewer = Viewer(DevTools(devtools), opts.get("timeline", "sim"), opts.get("trace"))
+        last = viewer.settle(wait_s, settle_s)
+        time.sleep(2.0)  # the frame of the last state painted
+        seconds = [f"{t / 1e9:.1f} s" if t is not None else "-" for t in (last.cursor, last.end)]
+        print(f"shown: {seconds[0]} of {seconds[1]} after {time.monotonic() - viewer.start:.0f} s", flush=True)
+        reply = viewer.page.call(1, "Page.captureScreenshot", {"format": "png"})
         result = reply["result"]
         assert isinstance(result, dict)
         out.write_bytes(base64.b64decode(result["data"]))
         print(f"wrote {out}")
+        return last
     finally:
         for proc in (browser, server):
             if proc is not None:
@@ -159,12 +275,15 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("source", help="a .rrd file, or the URL of a running web viewer")
     p.add_argument("out", type=Path)
-    p.add_argument("--wait", type=float, default=150.0, help="real seconds before the capture")
+    p.add_argument("--wait", type=float, default=300.0, help="most real seconds before the capture")
+    p.add_argument("--settle", type=float, default=8.0, help="seconds the timeline's end must stay put")
+    p.add_argument("--timeline", default="sim", help="the timeline to wait on")
+    p.add_argument("--trace", type=Path, help="CSV of each poll: wall_s, end_s, cursor_s")
     p.add_argument("--size", default="1600,1000", help="window size, W,H")
     args = p.parse_args()
     if not args.source.startswith("http") and not Path(args.source).is_file():
         raise SystemExit(f"error: no recording at {args.source}")
-    shoot(args.source, args.out, args.wait, args.size)
+    shoot(args.source, args.out, args.wait, args.size, args.settle, timeline=args.timeline, trace=args.trace)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,9 @@
-"""The default layout: per robot a top-down map of what that robot knows (floor plan, its
-grid, detections, frontiers, path, messages; the ground truth one tab away) and its value
-map over its camera (RGB / instances, depth); on the right the questions table and the
-text log of messages, answers and question states.
+"""The default layout: one column per robot (a grid beyond three), each a large top-down
+map of what that robot knows (floor plan, its grid, detections, frontiers, path, messages;
+the ground truth one tab away) over two equal panels, its value map and its camera (RGB /
+instances / depth tabs); on the right, a quarter of the width, the questions table and the
+text log of messages, answers and question states. The time panel follows the ``sim``
+timeline, so a live viewer and a loaded file both show the newest step.
 
 Every view is first described as a :class:`ViewSpec` (kind, origin, contents), so that a
 test can check that each view of the default blueprint gets data in a recording."""
@@ -18,6 +20,8 @@ if TYPE_CHECKING:
 
 Bounds = tuple[float, float, float, float] | None  # None: the viewer frames the scene itself
 FLOOR = (paths.ROOMS, paths.WALLS, paths.DOORS)
+MAP_BACKGROUND = (40, 42, 46)  # dark grey: white free cells and grey-green unknown ones both stand out
+MAP_ROWS = (3, 2)  # height shares in a robot's column: its map, then its value map and camera
 
 
 @dataclass(frozen=True)
@@ -90,6 +94,7 @@ def view(spec: ViewSpec, bounds: Bounds) -> rrb.View:
             origin=spec.origin,
             contents=contents,
             eye_controls=top_down(bounds),
+            background=MAP_BACKGROUND,
             line_grid=rrb.LineGrid3D(visible=False),
             overrides={p: rrb.EntityBehavior(visible=False) for p in spec.hidden},
         )
@@ -106,8 +111,8 @@ def robot_column(rid: str, bounds: Bounds) -> rrb.Vertical:
     own, truth, values, rgb, instances, depth = (view(s, bounds) for s in robot_specs(rid))
     return rrb.Vertical(
         rrb.Tabs(own, truth, active_tab=0),
-        rrb.Horizontal(values, rrb.Tabs(rgb, instances, active_tab=0), depth),
-        row_shares=[2, 1],
+        rrb.Horizontal(values, rrb.Tabs(rgb, instances, depth, active_tab=0), column_shares=[1, 1]),
+        row_shares=list(MAP_ROWS),
     )
 
 
@@ -124,8 +129,16 @@ def build(robots: list[str], bounds: Bounds) -> rrb.Blueprint:
 
     columns = [robot_column(rid, bounds) for rid in robots]
     team = rrb.Horizontal(*columns) if len(columns) <= 3 else rrb.Grid(*columns)
-    share = 3 * max(1, min(3, len(robots)))
-    layout = rrb.Horizontal(team, side_column(robots), column_shares=[share, max(2, share // 2)])
+    layout = rrb.Horizontal(team, side_column(robots), column_shares=list(side_shares(len(robots))))
     return rrb.Blueprint(
-        layout, rrb.BlueprintPanel(state="hidden"), rrb.SelectionPanel(state="hidden"), rrb.TimePanel(state="collapsed")
+        layout,
+        rrb.BlueprintPanel(state="hidden"),
+        rrb.SelectionPanel(state="hidden"),
+        rrb.TimePanel(state="collapsed", timeline="sim", play_state="following"),
     )
+
+
+def side_shares(robots: int) -> tuple[int, int]:
+    """Width shares of the robots' columns and of the text column: text takes a third of
+    the width beside one robot, a quarter beside two or more."""
+    return (2, 1) if robots <= 1 else (3, 1)
