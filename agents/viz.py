@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import atexit
 import logging
+import math
 import time
 import zlib
 from dataclasses import dataclass
@@ -35,6 +36,8 @@ MARK_Z = 0.15
 LABEL_GAP = (1.6, 0.5)  # metres (x, y) a detection label keeps from another
 LABEL_WEIGHT = 0.1  # frontiers below this sampling weight get no label (less clutter)
 SENT, RECEIVED = (255, 150, 40), (60, 200, 255)
+JPEG_QUALITY = 80
+DECIMATE = 2  # depth and instance images: every 2nd pixel of each row and column
 # Detections coloured by category (a stable hash into a colour-blind-safe palette).
 PALETTE = ((0, 114, 178), (230, 159, 0), (0, 158, 115), (204, 121, 167), (86, 180, 233), (213, 94, 0), (240, 228, 66))
 Detection = tuple[str, tuple[float, float, float]]  # category, position where it was detected
@@ -173,13 +176,14 @@ def grid_map(spec: GridSpec, cells: NDArray[np.uint8], colormap: Colormap) -> Gr
 
 
 def log_camera(rec: RecordingStream, rid: str, obs: Observation) -> None:
-    """RGB (raw, live too: a busy web viewer showed JPEG frames as a spinner while it
-    decoded them), depth in metres as float16, instance ids."""
+    """RGB as JPEG (a 320x240 frame about 15 kB instead of 230 kB raw), depth in metres as
+    float16 and instance ids, both at every ``DECIMATE``-th pixel of each row and column."""
     import rerun as rr
 
-    rec.log(paths.robot(rid, "camera/rgb"), rr.Image(obs.rgb))
-    rec.log(paths.robot(rid, "camera/depth"), rr.DepthImage(obs.depth.astype(np.float16), meter=1.0))
-    ids = obs.instance
+    rec.log(paths.robot(rid, "camera/rgb"), rr.Image(obs.rgb).compress(jpeg_quality=JPEG_QUALITY))
+    depth = obs.depth[::DECIMATE, ::DECIMATE]
+    rec.log(paths.robot(rid, "camera/depth"), rr.DepthImage(depth.astype(np.float16), meter=1.0))
+    ids = obs.instance[::DECIMATE, ::DECIMATE]
     seg = ids.astype(np.uint16) if ids.size == 0 or (ids.min() >= 0 and ids.max() < 65536) else ids.astype(np.uint32)
     rec.log(paths.robot(rid, "camera/instance"), rr.SegmentationImage(seg))
 
@@ -252,20 +256,34 @@ class AgentViz:
         self.marks = _Marks([], [], [])
         self.status: tuple[tuple[str, ...], tuple[str, ...]] | None = None
         self.steps, self.spent_s = 0, 0.0
+        live = cfg.rerun.mode in ("serve", "connect")
+        self.camera_pace = Pacer(cfg.rerun.camera_hz if live else 0.0)
+        self.map_pace = Pacer(cfg.rerun.map_hz if live else 0.0)
+        self.pending: tuple[Observation, AgentBrain, Decision | None] | None = None
         if self.sink.enabled:
             atexit.register(self.report)
 
     def step(self, obs: Observation, brain: AgentBrain, decision: Decision | None) -> None:
-        """After a decision: camera, map, frontiers, goal, pose and path, status changes."""
+        """After a decision: camera, map, frontiers, goal, pose and path, status changes
+        (live, each at its bounded rate; a step left out is sent at exit if it was the last)."""
         if not self.sink.enabled:
             return
         start = time.perf_counter()
         self.path.append((obs.pose[0], obs.pose[1]))
-        snap = snapshot(brain, obs, decision, self.path)
-        self.sink.submit(lambda rec: _step_job(rec, self.rid, obs, snap), obs.sim_time, obs.step)
+        now = time.monotonic()
+        camera, maps = self.camera_pace.due(now), self.map_pace.due(now)
+        self._submit(obs, brain, decision, camera, maps)
+        self.pending = None if camera and maps else (obs, brain, decision)
         self._status(brain, obs)
         self.steps += 1
         self.spent_s += time.perf_counter() - start
+
+    def _submit(self, obs: Observation, brain: AgentBrain, decision: Decision | None, camera: bool, maps: bool) -> None:
+        snap = snapshot(brain, obs, decision, self.path) if maps else None
+        if camera or snap is not None:
+            self.sink.submit(
+                lambda rec: _step_job(rec, self.rid, obs if camera else None, snap), obs.sim_time, obs.step
+            )
 
     def _status(self, brain: AgentBrain, obs: Observation) -> None:
         answered = tuple(sorted(q for q in brain.book.accepted if brain.book.questions[q].owner == self.rid))
@@ -300,6 +318,10 @@ class AgentViz:
         self.spent_s += time.perf_counter() - start
 
     def report(self) -> None:
+        """At exit (before the sink drains): the last step if it was left out, then the cost."""
+        if self.pending is not None:
+            self._submit(*self.pending, camera=True, maps=True)
+            self.pending = None
         if self.steps:
             log.info(
                 "rerun: %s logged %d steps, %.2f ms per step on the event loop",
@@ -312,9 +334,25 @@ class AgentViz:
         self.sink.close()
 
 
-def _step_job(rec: RecordingStream, rid: str, obs: Observation, snap: MapSnapshot) -> None:
-    log_camera(rec, rid, obs)
-    snap.log(rec, rid)
+def _step_job(rec: RecordingStream, rid: str, obs: Observation | None, snap: MapSnapshot | None) -> None:
+    if obs is not None:
+        log_camera(rec, rid, obs)
+    if snap is not None:
+        snap.log(rec, rid)
+
+
+class Pacer:
+    """At most ``hz`` events per wall second (``hz`` = 0: every one)."""
+
+    def __init__(self, hz: float) -> None:
+        self.interval = 1.0 / hz if hz > 0 else 0.0
+        self.last = -math.inf
+
+    def due(self, now: float) -> bool:
+        if now - self.last < self.interval:
+            return False
+        self.last = now
+        return True
 
 
 def _text(rec: RecordingStream, path: str, text: str) -> None:

@@ -89,6 +89,8 @@ MEANING: dict[str, str] = {
     "rerun.target": "the .rrd path (save) or viewer URL (connect)",
     "rerun.grpc_port": "gRPC port of the served viewer",
     "rerun.web_port": "web port of the served viewer",
+    "rerun.camera_hz": "live (serve/connect): camera frames a robot sends per wall second at most (0: every step)",
+    "rerun.map_hz": "live (serve/connect): map updates a robot sends per wall second at most (0: every step)",
     "supervise.workers": "restart policy of inference workers: never | on-failure",
     "supervise.agents": "restart policy of agents: never | on-failure (a restarted robot rejoins)",
     "supervise.max_restarts": "at most this many restarts per process in any 60 s",

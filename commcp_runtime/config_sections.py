@@ -254,16 +254,22 @@ class ConformalConfig:
 @dataclass
 class RerunConfig:
     """``serve``: the viewer process listens on ``grpc_port`` and ``web_port`` (Rerun's own
-    defaults; choose others when those are taken, the viewer says so)."""
+    defaults; choose others when those are taken, the viewer says so). Live (``serve``,
+    ``connect``) a robot sends at most ``camera_hz`` camera frames and ``map_hz`` map
+    updates per wall second (0: every step), its last state at exit; ``save`` keeps every step."""
 
     mode: str = "off"
     target: str = ""
     grpc_port: int = 9876
     web_port: int = 9090
+    camera_hz: float = 2.0
+    map_hz: float = 4.0
 
     def __post_init__(self) -> None:
         for name in ("grpc_port", "web_port"):
             need(1 <= getattr(self, name) <= 65535, f"rerun.{name}", f"1..65535, got {getattr(self, name)}")
+        for name in ("camera_hz", "map_hz"):
+            need(getattr(self, name) >= 0, f"rerun.{name}", f">= 0, got {getattr(self, name)}")
         need(
             self.mode in ("off", "serve", "save", "connect"),
             "rerun.mode",

@@ -8,10 +8,11 @@ the URL of a running web viewer (what ``commcp up --rerun serve`` prints), opens
 in headless Chromium with software WebGL (SwiftShader) and captures the page over the
 DevTools protocol once the recording is loaded and shown at its end: the script polls the
 viewer's own state (``viewer_state()`` of the page's viewer handle, the Viewer Control
-API's state message) until the ``--timeline`` (default ``sim``) has data, its end has not
-moved for ``--settle`` seconds and the time cursor stands at that end (the project's
-blueprint follows the newest data), at most ``--wait`` seconds; then it waits two more
-seconds for the frame to be painted. ``--trace FILE`` writes each poll (wall seconds since
+API's state message) until the ``--timeline`` (default ``sim``) has reached the file's own
+last time (read with rerun's reader; live: until its end has not moved for ``--settle``
+seconds) and the time cursor stands at that end (the project's blueprint follows the
+newest data), at most ``--wait`` seconds; then it waits two more seconds for the frame to
+be painted. ``--trace FILE`` writes each poll (wall seconds since
 the page opened, timeline end and cursor in seconds) as CSV: how far a live viewer lags.
 Needs ``chromium`` on PATH (``apt-get install chromium``); not part of the install.
 Standard library only (a minimal WebSocket client and protobuf reader).
@@ -202,7 +203,7 @@ class Viewer:
         self.start = time.monotonic()
         self.trace = trace.open("w") if trace else None
         if self.trace:
-            self.trace.write("wall_s,end_s,cursor_s\n")
+            self.trace.write("epoch_s,wall_s,end_s,cursor_s\n")
 
     def state(self) -> Shown:
         self.ident += 1
@@ -213,22 +214,40 @@ class Viewer:
         now = shown(bytes(int(b) for b in value.split(",")), self.timeline) if value else Shown(None, None)
         if self.trace:
             sec = [f"{t / 1e9:.3f}" if t is not None else "" for t in (now.end, now.cursor)]
-            self.trace.write(f"{time.monotonic() - self.start:.2f},{sec[0]},{sec[1]}\n")
+            self.trace.write(f"{time.time():.2f},{time.monotonic() - self.start:.2f},{sec[0]},{sec[1]}\n")
             self.trace.flush()
         return now
 
-    def settle(self, wait_s: float, settle_s: float, poll_s: float = 1.0) -> Shown:
-        """Poll until the timeline's end has not moved for ``settle_s`` and the cursor is
-        there, or ``wait_s`` passed; the last state."""
+    def settle(self, wait_s: float, settle_s: float, expect: int | None = None, poll_s: float = 1.0) -> Shown:
+        """Poll until the timeline's end reached ``expect`` (a file's own end) or, live, has
+        not moved for ``settle_s``, and the cursor is there, or ``wait_s`` passed; the last state."""
         last, since = Shown(None, None), time.monotonic()
         while True:
             now = self.state()
             if now.end != last.end:
                 last, since = now, time.monotonic()
-            steady = now.end is not None and time.monotonic() - since >= settle_s
-            if (steady and now.cursor == now.end) or time.monotonic() - self.start >= wait_s:
+            if expect is not None:
+                loaded = now.end is not None and now.end >= expect
+            else:
+                loaded = now.end is not None and time.monotonic() - since >= settle_s
+            if (loaded and now.cursor == now.end) or time.monotonic() - self.start >= wait_s:
                 return now
             time.sleep(poll_s)
+
+
+def recording_end(path: str, timeline: str) -> int | None:
+    """The last time (ns) on ``timeline`` in a saved recording, read with rerun's own
+    reader (None without the rerun package or data on that timeline)."""
+    try:
+        from rerun.chunk import RrdReader
+    except ImportError:
+        return None
+    ends = []
+    for chunk in RrdReader(path).stream().to_chunks():
+        if timeline in chunk.timeline_names:
+            batch = chunk.to_record_batch()
+            ends += [v for v in batch.column(timeline).cast("int64").to_pylist() if v is not None]
+    return max(ends) if ends else None
 
 
 def shoot(source: str, out: Path, wait_s: float, size: str, settle_s: float = 8.0, **opts: Any) -> Shown:
@@ -253,7 +272,8 @@ def shoot(source: str, out: Path, wait_s: float, size: str, settle_s: float = 8.
             stderr=subprocess.DEVNULL,
         )  # fmt: skip
         viewer = Viewer(DevTools(devtools), opts.get("timeline", "sim"), opts.get("trace"))
-        last = viewer.settle(wait_s, settle_s)
+        expect = None if source.startswith("http") else recording_end(source, viewer.timeline)
+        last = viewer.settle(wait_s, settle_s, expect)
         time.sleep(2.0)  # the frame of the last state painted
         seconds = [f"{t / 1e9:.1f} s" if t is not None else "-" for t in (last.cursor, last.end)]
         print(f"shown: {seconds[0]} of {seconds[1]} after {time.monotonic() - viewer.start:.0f} s", flush=True)
