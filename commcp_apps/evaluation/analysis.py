@@ -1,4 +1,5 @@
-"""The report's record selections: main setting, message-rate sweep, team size, oracle tour."""
+"""The report's record selections: main setting, message-rate sweep, team size, oracle tour; the
+small-sample warning."""
 
 from __future__ import annotations
 
@@ -168,4 +169,20 @@ def tour_records(tours: Sequence[dict[str, Any]], like: Sequence[EpisodeRecord])
     return [
         EpisodeRecord(f"oracle-{r.run_id}", OK, config=r.config, provenance=r.provenance, result=t)
         for t, r in zip(tours, like, strict=True)
+    ]
+
+
+SMALL_SAMPLE = 10
+
+
+def small_sample_warning(n: int) -> list[str]:
+    """A warning under a comparison of fewer than ``SMALL_SAMPLE`` pairs (none otherwise)."""
+    if n >= SMALL_SAMPLE:
+        return []
+    width = f"± {m.t95(n):.2f} standard errors" if n >= 2 else "undefined"
+    return [
+        "",
+        f"**Small sample: {n} pair(s), fewer than {SMALL_SAMPLE}.** A standard error over so few pairs is "
+        f"itself uncertain (a 0.000 may only mean the pairs agreed), and the 95 % interval is {width}: "
+        "read no difference from this table; run more scenes or seeds.",
     ]

@@ -4,8 +4,9 @@ Definitions (stated in the report):
 
 - ``SR(τ)`` of an episode: the fraction of its questions answered correctly at a time
   ``<= τ · T_max`` (``time_answered / t_max`` of the correct answers; forced answers
-  count at the time they were given). A method's curve is the mean over its episodes;
-  the band is its 95 % confidence interval (± 1.96 standard errors over episodes).
+  count at the time they were given). A method's curve is the mean over its n episodes;
+  the band is its 95 % confidence interval from Student's t at n − 1 degrees of freedom
+  (± t₀.₉₇₅,ₙ₋₁ standard errors: 4.30 at n = 3, 2.09 at n = 20, → 1.96).
 - final SR: the episode's ``success_rate``; completion: ``completion_time`` (s); NTC:
   ``completion_time / t_max``; messages: the charged publications (calibrated messages + shared answers).
 - NTC advantage over MMFBE in a size bucket: mean over the (scene, seed) pairs both
@@ -16,6 +17,7 @@ Definitions (stated in the report):
 
 from __future__ import annotations
 
+import functools
 import math
 import statistics
 from collections import defaultdict
@@ -75,28 +77,46 @@ def sr_curve(results: Sequence[ResultSummary], taus: Sequence[float] = DEFAULT_T
     return [statistics.fmean(sr_at(r, t) for r in results) for t in taus]
 
 
-Z95 = 1.959964  # two-sided 95 % normal quantile
+Z95 = 1.959964  # two-sided 95 % normal quantile, the limit of t95 for large n
+
+
+@functools.cache
+def t95(n: int) -> float:
+    """The two-sided 95 % quantile of Student's t for the mean of ``n`` values (n − 1 degrees
+    of freedom): the half-width of a 95 % interval in standard errors (nan for n < 2)."""
+    if n < 2:
+        return math.nan
+    from scipy.stats import t
+
+    return float(t.ppf(0.975, n - 1))
+
+
+def ci95(se: float, n: int) -> float:
+    """The half-width of the 95 % t-interval of a mean with standard error ``se`` over ``n`` values."""
+    return t95(n) * se
 
 
 @dataclass(frozen=True)
 class Band:
-    """A mean curve and its 95 % confidence band (mean ± 1.96 standard errors)."""
+    """A mean curve over ``n`` episodes and its 95 % t-interval band."""
 
     mean: list[float]
     low: list[float]
     high: list[float]
+    n: int = 0
 
 
 def sr_band(records: Sequence[EpisodeRecord], taus: Sequence[float] = DEFAULT_TAUS) -> Band:
-    """The mean SR(τ) over episodes and its 95 % confidence band: ± 1.96 standard errors of
-    the mean over the episodes at each τ (no band for a single episode)."""
+    """The mean SR(τ) over the n episodes and its 95 % confidence band at each τ: ± t95(n)
+    standard errors of the mean (no band for a single episode)."""
     results = [r.summary for r in records]
     mean = sr_curve(results, taus)
-    if len(results) < 2:
-        return Band(mean, mean, mean)
-    half = [Z95 * statistics.stdev(sr_at(r, t) for r in results) / math.sqrt(len(results)) for t in taus]
+    n = len(results)
+    if n < 2:
+        return Band(mean, mean, mean, n)
+    half = [ci95(statistics.stdev(sr_at(r, t) for r in results) / math.sqrt(n), n) for t in taus]
     pairs = list(zip(mean, half, strict=True))
-    return Band(mean, [x - h for x, h in pairs], [x + h for x, h in pairs])
+    return Band(mean, [x - h for x, h in pairs], [x + h for x, h in pairs], n)
 
 
 def mean_se(values: Sequence[float]) -> tuple[float, float]:

@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.axes import Axes
 
-from commcp_apps.evaluation.metrics import DEFAULT_TAUS, Band
+from commcp_apps.evaluation.metrics import DEFAULT_TAUS, Band, ci95
 from commcp_apps.evaluation.reliability import Reliability
 
 # Okabe & Ito's colour-blind-safe palette, and one marker per series so that the lines
@@ -22,15 +22,17 @@ from commcp_apps.evaluation.reliability import Reliability
 SAFE_COLOURS = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#D55E00", "#56B4E9", "#F0E442", "#000000")
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 
-# Okabe & Ito's colour-blind-safe palette, one line style (and marker) per method, so the
-# curves stay apart in grey-scale too; the oracle tour is a thin black dotted bound.
+# One colour and one line style (and marker) per method. The colours differ in hue and in
+# lightness (grey levels 0.10 to 0.75, at least 0.09 apart: tests/commcp_apps/evaluation/
+# test_plots.py), the dash patterns differ too, so the curves stay apart printed in grey;
+# the oracle tour is a thin black dotted bound.
 STYLES: dict[str, tuple[str, str, str]] = {  # method: (colour, line style, marker)
-    "commcp": ("#D55E00", "-", "o"),
-    "no-cp": ("#E69F00", "--", "s"),
-    "com-control": ("#CC79A7", "-.", "^"),
-    "no-answer-sharing": ("#56B4E9", (0, (1, 1)), "D"),  # type: ignore[dict-item]
-    "mmeuc": ("#0072B2", (0, (5, 1, 1, 1, 1, 1)), "v"),  # type: ignore[dict-item]
-    "mmfbe": ("#009E73", (0, (8, 2)), "P"),  # type: ignore[dict-item]
+    "commcp": ("#D55E00", "-", "o"),  # vermillion, solid
+    "no-cp": ("#0072B2", "--", "s"),  # blue, dashed
+    "com-control": ("#CC79A7", "-.", "^"),  # reddish purple, dash-dot
+    "no-answer-sharing": ("#8CCFF2", (0, (1, 1)), "D"),  # type: ignore[dict-item]  # light sky blue, dotted
+    "mmeuc": ("#240850", (0, (5, 1, 1, 1, 1, 1)), "v"),  # type: ignore[dict-item]  # dark violet, dash-dot-dot
+    "mmfbe": ("#00573F", (0, (8, 2)), "P"),  # type: ignore[dict-item]  # dark green, long dashes
     "oracle-tour": ("#000000", ":", "x"),
 }
 COLOURS = {name: style[0] for name, style in STYLES.items()}
@@ -70,9 +72,10 @@ def _axes_sr(ax: Axes, panel: Panel) -> None:
     for k, (name, band) in enumerate(panel.bands.items()):
         colour, style, _ = _style(name, k)
         width = 1.2 if name == TOUR else 1.7
-        ax.plot(DEFAULT_TAUS, band.mean, linestyle=style, color=colour, label=name, linewidth=width)
+        label = f"{name} (n={band.n})" if band.n else name
+        ax.plot(DEFAULT_TAUS, band.mean, linestyle=style, color=colour, label=label, linewidth=width)
         if band.low != band.high:
-            ax.fill_between(DEFAULT_TAUS, band.low, band.high, color=colour, alpha=0.15, linewidth=0)
+            ax.fill_between(DEFAULT_TAUS, band.low, band.high, color=colour, alpha=0.1, linewidth=0)
     low, high = _y_range(panel)
     tour = panel.bands.get(TOUR)
     if tour is not None and max(tour.mean) > high:
@@ -101,7 +104,7 @@ def sr_panels(panels: Sequence[Panel], backend: str, path: Path) -> Path:
     for ax, panel in zip(axes[0], panels, strict=True):
         _axes_sr(ax, panel)
     axes[0][-1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
-    title = f"SR vs NTC (band: 95 % confidence interval of the mean over episodes) — backend: {backend}"
+    title = f"SR vs NTC (band: 95 % t-interval of the mean over the n episodes) — backend: {backend}"
     if len(panels) == 1:  # one panel is too narrow for the title on one line
         title = title.replace(" — ", "\n")
     fig.suptitle(title, fontsize=10)
@@ -111,8 +114,32 @@ def sr_panels(panels: Sequence[Panel], backend: str, path: Path) -> Path:
     return path
 
 
-def bars(groups: dict[str, dict[str, tuple[float, float]]], ylabel: str, title: str, backend: str, path: Path) -> Path:
-    """Grouped bars with ±1 SE error bars: ``groups[x_label][series] = (mean, se)``."""
+def grey(colour: str) -> float:
+    """A colour's grey level (0 black .. 1 white) as a grey-scale print renders it (ITU-R 601 luma)."""
+    r, g, b = (int(colour[i : i + 2], 16) / 255 for i in (1, 3, 5))
+    return 0.299 * r + 0.587 * g + 0.114 * b
+
+
+NO_DATA = "no data"
+
+
+def _bar_marks(ax: Axes, cells: list[tuple[float, tuple[float, float, int] | None]], errs: list[float]) -> None:
+    """``n=`` beyond each bar's error bar, "no data" where a series has no bar."""
+    shown = [(x, c) for x, c in cells if c is not None]
+    for (x, (mean, _, n)), err in zip(shown, errs, strict=True):
+        y = mean + err if mean >= 0 else mean - err
+        ax.annotate(f"n={n}", (x, y), ha="center", va="bottom" if mean >= 0 else "top", fontsize=6.5)
+    for x, c in cells:
+        if c is None:
+            ax.text(x, 0.0, NO_DATA, rotation=90, ha="center", va="bottom", fontsize=6.5, color="grey")
+
+
+def bars(
+    groups: dict[str, dict[str, tuple[float, float, int]]], ylabel: str, title: str, backend: str, path: Path
+) -> Path:
+    """Grouped bars with 95 % t-interval error bars, ``n`` under each bar:
+    ``groups[x_label][series] = (mean, se, n)``; a series without data in a group is a
+    "no data" mark, never a bar of height zero."""
     labels = list(groups)
     present = {s for g in groups.values() for s in g}
     series = [s for s in STYLES if s in present] + sorted(present - set(STYLES))
@@ -121,26 +148,21 @@ def bars(groups: dict[str, dict[str, tuple[float, float]]], ylabel: str, title: 
     hatches = ("", "//", "..", "xx", "\\\\", "++", "oo", "--")
     for k, name in enumerate(series):
         xs = [i + (k - (len(series) - 1) / 2) * width for i in range(len(labels))]
-        values = [groups[label].get(name, (0.0, math.nan)) for label in labels]
-        errs = [0.0 if math.isnan(se) else se for _, se in values]
-        ax.bar(
-            xs,
-            [v for v, _ in values],
-            width,
-            yerr=errs,
-            capsize=3,
-            label=name,
-            color=_style(name, k)[0],
-            hatch=hatches[k % len(hatches)],
-            edgecolor="white",
-            linewidth=0.3,
-            error_kw={"elinewidth": 1.0},
-        )
+        cells = [(x, groups[label].get(name)) for x, label in zip(xs, labels, strict=True)]
+        shown = [(x, c) for x, c in cells if c is not None]
+        errs = [0.0 if math.isnan(ci95(se, n)) else ci95(se, n) for _, (_, se, n) in shown]
+        look: dict[str, Any] = {"color": _style(name, k)[0], "hatch": hatches[k % len(hatches)], "edgecolor": "white"}
+        ax.bar([x for x, _ in shown], [c[0] for _, c in shown], width, yerr=errs, capsize=3, label=name, **look,
+               linewidth=0.3, error_kw={"elinewidth": 1.0})  # fmt: skip
+        _bar_marks(ax, cells, errs)
     ax.set_xticks(range(len(labels)), labels)
     ax.set_ylabel(ylabel)
     ax.axhline(0.0, color="grey", linewidth=0.8)
-    ax.set_title(f"{title}\nbars: mean ± 1 SE over the pairs — backend: {backend}", fontsize=10)
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, never over them
+    ax.set_title(
+        f"{title}\nbars: mean and 95 % t-interval over the n pairs (n at each bar)\nbackend: {backend}", fontsize=10
+    )
+    if series:
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, never over them
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -150,28 +172,29 @@ def bars(groups: dict[str, dict[str, tuple[float, float]]], ylabel: str, title: 
 
 def lines(
     xs: Sequence[float],
-    series: dict[str, list[tuple[float, float]]],
+    series: dict[str, list[tuple[float, float, int]]],
     xlabel: str,
     ylabel: str,
     title: str,
     backend: str,
     path: Path,
 ) -> Path:
-    """One line per series through ``(mean, se)`` points with ±1 SE error bars."""
+    """One line per series through ``(mean, se, n)`` points with 95 % t-interval error bars."""
     fig, ax = plt.subplots(figsize=(6.8, 4.0))
     shift = 1.0 + 0.015 * (len(series) - 1)  # multiplicative offsets on the log axis keep bars apart
     for k, (name, points) in enumerate(series.items()):
         colour, style, marker = _style(name, k)
         at = [x * shift ** (k - (len(series) - 1) / 2) for x in xs]
-        errs = [0.0 if math.isnan(se) else se for _, se in points]
-        ax.errorbar(
-            at, [v for v, _ in points], yerr=errs, color=colour, linestyle=style, marker=marker, capsize=3, label=name
-        )
+        errs = [0.0 if math.isnan(ci95(se, n)) else ci95(se, n) for _, se, n in points]
+        counts = sorted({n for _, _, n in points})
+        label = f"{name} (n={'/'.join(map(str, counts))})"
+        ys = [v for v, _, _ in points]
+        ax.errorbar(at, ys, yerr=errs, color=colour, linestyle=style, marker=marker, capsize=3, label=label)
     ax.set_xscale("log", base=2)
     ax.set_xticks(list(xs), [f"{x:g}" for x in xs])
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(f"{title}\nerror bars: ± 1 SE over episodes — backend: {backend}", fontsize=10)
+    ax.set_title(f"{title}\nerror bars: 95 % t-interval over the n episodes — backend: {backend}", fontsize=10)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -242,14 +265,14 @@ CB_SAFE = tuple(zip(SAFE_COLOURS, MARKERS, strict=True))
 
 
 def _axes_paired(ax: Axes, levels: Sequence[str], series: dict[str, list[tuple[float, float]]], ylabel: str) -> None:
-    """Points ``(mean, se)`` per level for each series (unjoined: the levels are categories), ±1 SE bars, a zero
-    line."""
+    """Points ``(mean, half-width)`` per level for each series (unjoined: the levels are categories), error bars
+    of that half-width, a zero line."""
     shift = 0.08
     for k, (name, points) in enumerate(series.items()):
         colour, marker = CB_SAFE[k % len(CB_SAFE)]
         xs = [i + (k - (len(series) - 1) / 2) * shift for i in range(len(levels))]
         ys = [p[0] for p in points]
-        errs = [0.0 if math.isnan(p[1]) else p[1] for p in points]  # no bar where the SE is undefined (nan)
+        errs = [0.0 if math.isnan(p[1]) else p[1] for p in points]  # no bar where it is undefined (nan)
         ax.errorbar(
             xs, ys, yerr=errs, color=colour, marker=marker, markersize=7, linestyle="none", capsize=4, label=name
         )
@@ -267,7 +290,7 @@ def paired_levels(
     backend: str,
     path: Path,
 ) -> Path:
-    """One axes per panel ``(y label, {series: [(mean, se) per level]})`` over categorical levels."""
+    """One axes per panel ``(y label, {series: [(mean, half-width) per level]})`` over categorical levels."""
     fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), 4.4), squeeze=False)
     for ax, (ylabel, series) in zip(axes[0], panels, strict=True):
         _axes_paired(ax, levels, series, ylabel)

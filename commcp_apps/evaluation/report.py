@@ -11,13 +11,15 @@ from commcp_apps.evaluation import analysis as a
 from commcp_apps.evaluation import exploration, plots
 from commcp_apps.evaluation import metrics as m
 from commcp_apps.evaluation.messages import message_effect_table
+from commcp_apps.evaluation.plots import NO_DATA
 from commcp_apps.evaluation.records import OK, RECORDS_FILE, EpisodeRecord, Provenance, RecordFile, succeeded
 
 DEFINITIONS = """\
 - **SR(τ)**: per episode, the fraction of its questions answered *correctly* at a time ≤ τ·T_max
   (`time_answered / t_max` of correct answers; forced end-of-episode answers count at their time);
-  averaged over episodes. Curves: mean over all episodes; band: its 95 % confidence interval
-  (± 1.96 standard errors over episodes); a zoom panel shows NTC up to where every method's
+  averaged over episodes. Curves: mean over all n episodes (n in the legend); band: its 95 %
+  confidence interval from Student's t at n − 1 degrees of freedom (± t·SE: t = 4.30 at n = 3,
+  2.26 at 10, 2.09 at 20, → 1.96); a zoom panel shows NTC up to where every method's
   curve reaches 95 % of its value before the answers forced at T_max (at most 0.5), its SR
   axis fitted to the methods (the oracle tour may run off its top). **SR@0.4 / SR@0.8** are SR(0.4), SR(0.8).
 - **final SR**: the episode's `success_rate` (all answers, forced included); **completion**: the
@@ -29,7 +31,8 @@ DEFINITIONS = """\
   were counted apart, whose `messages_sent` counted both).
 - **NTC advantage over MMFBE** in a size bucket: mean ± standard error over the (scene, seed)
   pairs both ran of NTC(MMFBE) − NTC(method) (number of pairs in brackets); positive = the
-  method completes earlier than MMFBE. Error bars in the figures: ± 1 SE.
+  method completes earlier than MMFBE. Error bars in the figures: the 95 % t-interval over
+  the n pairs (n printed at each bar); a bucket a method has no pair in is marked "no data".
 - **oracle tour** (upper bound): each robot, from its start pose, walks a greedy + 2-opt tour to the
   nearest reachable cell of every evidence object of its own questions (NavGrid 8-connected
   shortest paths, 1 m/s); a question counts as correctly answered when its last evidence object is
@@ -111,14 +114,14 @@ def size_section(groups: dict[str, list[EpisodeRecord]], backend: str, out: Path
     names = [b[0] for b in m.BUCKETS]
     head = " | ".join(f"{b}: NTC adv. ± SE (pairs)" for b in names)
     rows = [f"| method | {head} |", "|---|" + "---:|" * len(names)]
-    bars: dict[str, dict[str, tuple[float, float]]] = {b: {} for b in names}
+    bars: dict[str, dict[str, tuple[float, float, int]]] = {b: {} for b in names}
     for name, recs in groups.items():
         if name == "mmfbe":
             continue
         adv = m.ntc_advantage(recs, base)
-        rows.append(f"| {name} | " + " | ".join(_paired_cell(adv[b]) if b in adv else "–" for b in names) + " |")
+        rows.append(f"| {name} | " + " | ".join(_paired_cell(adv[b]) if b in adv else NO_DATA for b in names) + " |")
         for b in adv:
-            bars[b][name] = (adv[b].mean, adv[b].se)
+            bars[b][name] = (adv[b].mean, adv[b].se, adv[b].n)
     plots.bars(
         bars, "NTC(MMFBE) − NTC(method)", "NTC advantage over MMFBE per scene size", backend, out / "size_advantage.png"
     )
@@ -126,7 +129,7 @@ def size_section(groups: dict[str, list[EpisodeRecord]], backend: str, out: Path
     for name, recs in groups.items():
         per = m.group(recs, lambda r: m.bucket_of(r.summary.area_m2))
         mean_ntc.append(
-            f"| {name} | " + " | ".join(fmt(m.summarize(per[b]).ntc, 3) if b in per else "–" for b in names) + " |"
+            f"| {name} | " + " | ".join(fmt(m.summarize(per[b]).ntc, 3) if b in per else NO_DATA for b in names) + " |"
         )
     return [*rows, "", *mean_ntc, "", "![NTC advantage over MMFBE](size_advantage.png)"]
 
@@ -142,12 +145,14 @@ def rate_section(records: Sequence[EpisodeRecord], backend: str, out: Path) -> l
     if not sweep:
         return ["(no message-rate sweep in these results)"]
     lines_out: list[str] = []
-    series: dict[str, list[tuple[float, float]]] = {}
+    series: dict[str, list[tuple[float, float, int]]] = {}
     rates: list[float] = []
     for name, per_rate in sweep.items():
         lines_out += [f"**{name}**", "", *summary_table({f"{k:g}/s": v for k, v in per_rate.items()}, "rate"), ""]
         rates = sorted(set(rates) | set(per_rate))
-        series[name] = [m.mean_se([x.summary.success_rate for x in per_rate.get(r, [])]) for r in rates]
+        series[name] = [
+            (*m.mean_se([x.summary.success_rate for x in per_rate.get(r, [])]), len(per_rate.get(r, []))) for r in rates
+        ]
     if all(len(v) == len(rates) for v in series.values()):
         plots.lines(
             rates,
@@ -279,11 +284,13 @@ def paired_section(groups: dict[str, list[EpisodeRecord]], base: str = "commcp")
         diffs = [m.paired_difference(groups[base], recs, value) for _, value in values]
         cells = " | ".join(f"{d.mean:+.3f} ± {d.se:.3f}" if d.n > 1 else "–" for d in diffs)
         rows.append(f"| {name} | {diffs[0].n} | {cells} |")
+    counts = [m.paired_difference(groups[base], recs, m.ntc_of).n for name, recs in groups.items() if name != base]
     return [
         "Paired differences (mean ± standard error over the (scene, seed) pairs; positive SR and "
         "negative NTC favour CommCP):",
         "",
         *rows,
+        *a.small_sample_warning(min(counts, default=0)),
     ]
 
 

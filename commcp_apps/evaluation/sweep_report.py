@@ -183,8 +183,8 @@ def sweep_figure(levels: Sequence[LevelData], backend: str, out: Path) -> list[s
     panels = []
     for label, fn in VALUES:
         diffs = {f"{LABELS[x]} − {LABELS[y]}": [lv.diff(x, y, fn) for lv in levels] for x, y in COMPARISONS}
-        series = {k: [(d.mean, d.se) for d in v] for k, v in diffs.items() if any(d.n for d in v)}
-        panels.append((f"paired Δ{label} (mean ± 1 SE)", series))
+        series = {k: [(d.mean, m.ci95(d.se, d.n)) for d in v] for k, v in diffs.items() if any(d.n for d in v)}
+        panels.append((f"paired Δ{label} (mean, 95 % t-interval)", series))
     plots.paired_levels(
         names, panels, "LLM sensitivity sweep: CommCP's paired differences per level", backend, out / "sweep.png"
     )

@@ -74,10 +74,30 @@ def test_curve_is_the_mean_and_band_its_95_percent_confidence_interval() -> None
     assert metrics.sr_curve([a.summary, b.summary], taus) == [0.0, 0.5, 0.75]
     band = metrics.sr_band([a, b], taus)
     assert band.mean == [0.0, 0.5, 0.75]
-    half = 1.959964 * statistics.stdev([0.5, 1.0]) / math.sqrt(2)  # SR(0.25) is 0.5 and 1.0
-    assert band.low == pytest.approx([0.0, 0.5, 0.75 - half])
-    assert band.high == pytest.approx([0.0, 0.5, 0.75 + half])
+    half = 12.7062 * statistics.stdev([0.5, 1.0]) / math.sqrt(2)  # SR(0.25) is 0.5 and 1.0; t at 1 d.o.f.
+    assert band.low == pytest.approx([0.0, 0.5, 0.75 - half], rel=1e-4)
+    assert band.high == pytest.approx([0.0, 0.5, 0.75 + half], rel=1e-4)
+    assert band.n == 2
     assert metrics.sr_band([a], taus).low == metrics.sr_curve([a.summary], taus)  # one episode: no band
+
+
+def test_t_quantile_matches_the_tables() -> None:
+    # Student's t, two-sided 95 %, at n - 1 degrees of freedom (any statistics table).
+    table = {2: 12.706, 3: 4.303, 4: 3.182, 5: 2.776, 10: 2.262, 20: 2.093, 31: 2.042, 121: 1.980}
+    for n, quantile in table.items():
+        assert metrics.t95(n) == pytest.approx(quantile, abs=5e-4)
+    assert math.isnan(metrics.t95(1))
+    assert metrics.t95(100_000) == pytest.approx(metrics.Z95, abs=1e-4)
+
+
+def test_band_at_three_episodes_is_the_t_interval() -> None:
+    """At n = 3 the band is 4.303 / 1.96 (2.2 times) wider than the normal interval."""
+    runs = [rec("commcp", "a", s, [(10.0, ok), (20.0, True)]) for s, ok in enumerate((True, False, False))]
+    band = metrics.sr_band(runs, (0.15,))
+    se = statistics.stdev([1.0, 0.5, 0.5]) / math.sqrt(3)
+    assert band.high[0] - band.mean[0] == pytest.approx(4.3027 * se, rel=1e-4)
+    assert (band.high[0] - band.mean[0]) / (metrics.Z95 * se) == pytest.approx(4.3027 / 1.96, rel=1e-3)
+    assert band.n == 3
 
 
 def test_buckets_follow_the_paper() -> None:

@@ -275,8 +275,8 @@ def test_sweep_report_tables_and_figure(swept: Path, monkeypatch: pytest.MonkeyP
     assert levels == ["oracle-llm-weak", "oracle", "oracle-llm-strong"]  # sweep order, not directory order
     assert "oracle" in backend and "vlm=oracle:oracle" in backend
     ntc_panel = panels[1][1]
-    assert ntc_panel["CommCP − No-CP"][:2] == [
-        pytest.approx((-0.116667, 0.044096), abs=1e-6),
-        pytest.approx((0.1, 0.2)),
+    assert ntc_panel["CommCP − No-CP"][:2] == [  # (mean, 95 % t-interval half-width: SE 0.044096 x t95(3))
+        pytest.approx((-0.116667, 0.044096 * 4.302653), abs=1e-6),
+        pytest.approx((0.1, 0.2 * 12.706205)),  # SE 0.2 over 2 pairs
     ]
     assert all(math.isnan(x) for x in ntc_panel["CommCP − No-CP"][2])  # one level without pairs
