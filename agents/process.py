@@ -47,6 +47,7 @@ from commcp_runtime.schema import (
 )
 from commcp_runtime.schema.codec import Message
 from commcp_runtime.schema.publications import Published, history_for, parse_span, unpack_history_skips
+from commcp_runtime.wording import counted
 
 log = logging.getLogger("agent")
 
@@ -250,12 +251,12 @@ class AgentProcess:
             seq += 1
             if kind == "stop":
                 log.info(
-                    "%s stopped at %.1f s after %d steps, %d messages sent, %d answers shared",
+                    "%s stopped at %.1f s after %s, %s sent, %s shared",
                     self.rid,
                     obs.sim_time,
-                    seq - 1,
-                    brain.messages_sent,
-                    brain.answers_shared,
+                    counted(seq - 1, "step"),
+                    counted(brain.messages_sent, "message"),
+                    counted(brain.answers_shared, "answer"),
                 )
                 self._log_figures()
                 return 0

@@ -115,9 +115,10 @@ def relevance_choice_user(observed: str, request: str, analysis: str, order: str
 
 
 def message_text(relevant: Sequence[str], target: str, possible: Sequence[str], position: tuple[float, float]) -> str:
-    """The paper's message template (§IV-B)."""
-    rel = ", ".join(relevant) if relevant else "nothing"
-    pos = ", ".join(possible) if possible else "nothing"
+    """The paper's message template (§IV-B), each object category named once ("plate,
+    plate" is "plate": the message's structured fields keep every object)."""
+    rel = ", ".join(dict.fromkeys(relevant)) if relevant else "nothing"
+    pos = ", ".join(dict.fromkeys(possible)) if possible else "nothing"
     return (
         f"I see {rel} that may be relevant to your target {target}, and {pos} may be your target "
         f"at ({position[0]:.1f}, {position[1]:.1f})."

@@ -147,20 +147,40 @@ DEMO_DEFAULTS = [
 ]
 
 
-def demo_main(args: argparse.Namespace, overrides: list[str]) -> int:
-    defaults = list(DEMO_DEFAULTS)
-    if getattr(args, "oracle_llm", False):
-        defaults += ["models.llm.name=oracle", "models.llm.backend=oracle"]
-    cfg = up_config(args, defaults + list(overrides))
-    print(
+# What the shipped LLM's relevance judgments are worth, measured (docs/standin/smollm2-pairs.md:
+# `python bench/bench_llm_pairs.py --pairs 200`, the demo's one-stage prompt).
+SMOLLM2_PAIRS = (
+    "SmolLM2-135M's relevance judgments are worth little: on 200 calibration pairs it answers "
+    '"A: the same object" to every pair, accuracy 0.285, no better than always saying A '
+    "(docs/standin/smollm2-pairs.md), so its calibrated thresholds let nearly every object into a message "
+    'and most objects a message offers as "may be your target" are not. For judgments worth reading, '
+    "pass --oracle-llm (the simulated LLM), or run a larger model on a GPU host (its worker picks CUDA by "
+    "itself): calibrate it once, `commcp calibrate --models.llm.name=NAME --models.llm.backend=transformers "
+    "--models.llm.path=MODEL_DIR`, then `commcp demo --models.llm.name=NAME --models.llm.path=MODEL_DIR "
+    '--models.llm.dtype=bfloat16` (docs/vlm.md, "A real model on a GPU host").'
+)
+
+
+def demo_banner(cfg: RunConfig) -> str:
+    text = (
         "[demo] CommCP on a small procedural household with 2 robots. Relevance reasoning (messages) "
         f"uses the LLM {cfg.models.llm.backend}:{cfg.models.llm.name}; the VLM role (answers, view "
         "relevance, semantic values) is the ORACLE backend, a simulated VLM driven by the sim's ground "
         "truth, because no VLM weights ship offline. To finish in minutes on a CPU the relevance "
         "reasoning is one-stage (agent.skip_analysis=true, a documented deviation from the paper's "
-        "analysis-then-letter prompts; pass --agent.skip_analysis=false for the paper's two stages).",
-        flush=True,
+        "analysis-then-letter prompts; pass --agent.skip_analysis=false for the paper's two stages)."
     )
+    if cfg.models.llm.name == "smollm2" and cfg.models.llm.backend == "transformers" and not cfg.models.llm.path:
+        text += "\n[demo] " + SMOLLM2_PAIRS
+    return text
+
+
+def demo_main(args: argparse.Namespace, overrides: list[str]) -> int:
+    defaults = list(DEMO_DEFAULTS)
+    if getattr(args, "oracle_llm", False):
+        defaults += ["models.llm.name=oracle", "models.llm.backend=oracle"]
+    cfg = up_config(args, defaults + list(overrides))
+    print(demo_banner(cfg), flush=True)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     sys.stdout.flush()
     return run_up(cfg)

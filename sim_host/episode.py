@@ -24,6 +24,7 @@ from commcp_runtime.schema import (
     RobotResult,
 )
 from commcp_runtime.schema.codec import to_json
+from commcp_runtime.wording import counted
 from sim_host.message_precision import MessagePrecision
 
 TURN_RATE = math.pi / 2
@@ -234,9 +235,9 @@ def results_table(result: EpisodeResult) -> str:
         rejoined = f", rejoined {r.rejoins}x" if r.rejoins else ""
         stopped = f" ({r.stop_reason}, {r.coverage:.0%} of its reachable floor seen)" if r.coverage >= 0 else ""
         lines.append(
-            f"robot {r.rid}: path {r.path_length:.1f} m, {r.messages_sent} messages sent, "
-            f"{r.answers_shared} answers shared, {r.steps} steps, finished at {r.finish_time:.1f} s{stopped}{rejoined}"
-            + (" (LOST)" if r.lost else "")
+            f"robot {r.rid}: path {r.path_length:.1f} m, {counted(r.messages_sent, 'message')} sent, "
+            f"{counted(r.answers_shared, 'answer')} shared, {counted(r.steps, 'step')}, "
+            f"finished at {r.finish_time:.1f} s{stopped}{rejoined}" + (" (LOST)" if r.lost else "")
         )
         for ev in r.events:
             lines.append(f"  {ev.kind:<8} at {ev.sim_time:7.1f} s: {ev.reason}")

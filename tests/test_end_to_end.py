@@ -68,7 +68,7 @@ def test_every_method_runs_an_episode(tmp_path: Path, method: str) -> None:
         assert r["stop_reason"] in ("answered", "gave_up", "time_out") and 0.0 < r["coverage"] <= 1.0, r
     assert 0.0 < result["team_coverage"] <= 1.0
     for r in result["robots"]:  # the agent and the sim count messages and shared answers alike
-        said = re.search(rf"{r['rid']} stopped at .* (\d+) messages sent, (\d+) answers shared", stdout)
+        said = re.search(rf"{r['rid']} stopped at .* (\d+) messages? sent, (\d+) answers? shared", stdout)
         assert said and (int(said[1]), int(said[2])) == (r["messages_sent"], r["answers_shared"]), r
 
 

@@ -33,8 +33,22 @@ def plural(category: str) -> str:
     return f"{head} {word}" if head else word
 
 
+# Nouns with no singular ("clothes") and mass nouns ("soap"): "any", never "a".
+PLURAL_ONLY = frozenset({"clothes", "shoes", "keys"})
+MASS = frozenset({"soap", "detergent", "toilet paper"})
+
+
 def article(word: str) -> str:
+    """ "a" / "an", or "any" for a noun that has no singular or is uncountable."""
+    if word in PLURAL_ONLY or word in MASS:
+        return "any"
     return "an" if word[:1] in "aeiou" else "a"
+
+
+def there_is(category: str) -> str:
+    """ "Is there a lamp", "Is there any soap", "Are there any clothes"."""
+    verb = "Are" if category in PLURAL_ONLY else "Is"
+    return f"{verb} there {article(category)} {category}"
 
 
 def room_phrase(room: str) -> str:

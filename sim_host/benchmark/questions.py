@@ -47,7 +47,7 @@ from commcp_runtime import household as hh
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.schema import GroundedQuestion
 from commcp_runtime.schema.messages import LETTERS, QUESTION_TYPES
-from sim_host.benchmark.phrases import article, plural, room_phrase, subject_phrase
+from sim_host.benchmark.phrases import plural, room_phrase, subject_phrase, there_is
 from sim_host.world.model import Scene, SceneObject
 
 QUESTIONS_PER_SCENE = 12
@@ -173,7 +173,7 @@ def _existence(scene: Scene, rng: np.random.Generator) -> list[Draft]:
 
 
 def _exists_draft(category: str, room: str, answer: int, evidence: tuple[int, ...]) -> Draft:
-    text = f"Is there {article(category)} {category} in {room_phrase(room)}?"
+    text = f"{there_is(category)} in {room_phrase(room)}?"
     return Draft("existence", text, YES_NO, answer, (category,), evidence, room)
 
 

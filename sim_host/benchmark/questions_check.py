@@ -17,7 +17,7 @@ from sim_host.world.model import Scene, SceneObject
 _LOCATION = re.compile(r"^Where is the (?P<subject>[a-z ]+)\?$")
 _IDENTIFY = re.compile(r"^What colour is the (?P<subject>[a-z ]+) in (?P<room>[a-z0-9 ]+)\?$")
 _COUNT = re.compile(r"^How many (?P<plural>[a-z ]+) are there in (?P<room>[a-z0-9 ]+)\?$")
-_EXISTS = re.compile(r"^Is there an? (?P<category>[a-z ]+) in (?P<room>[a-z0-9 ]+)\?$")
+_EXISTS = re.compile(r"^(?:Is there an?|Is there any|Are there any) (?P<category>[a-z ]+) in (?P<room>[a-z0-9 ]+)\?$")
 _STATE = re.compile(
     r"^Is the (?P<subject>[a-z ]+) in (?P<room>[a-z0-9 ]+) "
     r"(?P<first>[a-z]+) or (?P<second>[a-z]+)\?$"

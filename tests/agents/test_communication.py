@@ -64,6 +64,11 @@ def test_template_is_filled_as_specified() -> None:
     )
 
 
+def test_the_message_names_each_object_once() -> None:
+    text = message_text(["fridge", "plate", "fridge"], "table lamp", ["plate", "plate", "lamp"], (1.0, 2.0))
+    assert text.startswith("I see fridge, plate that may be relevant to your target table lamp, and plate, lamp may")
+
+
 def test_message_value_formula() -> None:
     assert message_value(2, 1, 1.0, 10.0) == pytest.approx(math.log(12.0))
     assert message_value(1, 0, 1.0, 10.0) == pytest.approx(0.0)

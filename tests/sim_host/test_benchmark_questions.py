@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from commcp_runtime.schema.messages import QUESTION_TYPES
-from sim_host.benchmark.phrases import plural, room_phrase
+from sim_host.benchmark.phrases import article, plural, room_phrase, there_is
 from sim_host.benchmark.questions import Question, generate_questions
 from sim_host.benchmark.questions_check import CheckFailure, check_question
 from sim_host.world import Scene, generate_scene
@@ -97,3 +97,17 @@ def test_phrases() -> None:
     assert plural("shoes") == "shoes"
     assert room_phrase("bedroom 2") == "bedroom 2"
     assert room_phrase("kitchen") == "the kitchen"
+
+
+def test_articles_fit_plural_only_and_mass_nouns() -> None:
+    assert [article(w) for w in ("lamp", "oven", "clothes", "soap")] == ["a", "an", "any", "any"]
+    assert there_is("clothes") == "Are there any clothes"
+    assert there_is("toilet paper") == "Is there any toilet paper"
+    assert there_is("apple") == "Is there an apple"
+
+
+def test_no_question_asks_for_a_plural_only_or_mass_noun_with_a(generated: Generated) -> None:
+    texts = [spec.text for _, questions in generated for spec, _ in questions]
+    nouns = ("clothes", "shoes", "keys", "soap", "detergent", "toilet paper")
+    assert not [t for t in texts if any(f" a {w} " in t for w in nouns)]
+    assert [t for t in texts if t.startswith(("Are there any", "Is there any"))]  # and the checker reads them
