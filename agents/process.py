@@ -50,6 +50,10 @@ from commcp_runtime.schema.publications import Published, history_for, parse_spa
 from commcp_runtime.wording import counted
 
 log = logging.getLogger("agent")
+# What a quiet run still prints (`commcp up` without -v runs agents at --log-level=WARNING):
+# progress after 25, 50, 100, ... steps, and where the robot stopped.
+progress = logging.getLogger("agent.progress")
+PROGRESS_STEPS = frozenset(25 * 2**k for k in range(16))
 
 
 def agent_streams(spec: EpisodeSpec, cfg: RunConfig, rid: str) -> Streams:
@@ -225,6 +229,8 @@ class AgentProcess:
                 task.cancel()
 
     async def _episode(self) -> int:
+        if logging.getLogger().level == logging.WARNING:  # quiet, not silent: progress still shows
+            progress.setLevel(logging.INFO)
         _spec, rejoin, brain = await self.setup()
         own = self._restore_publications(rejoin)
         if rejoin.state == "finished":
@@ -249,17 +255,31 @@ class AgentProcess:
             self.publish("status", self._status(obs, brain, kind == "stop"))
             obs = await self.sim.step(self.action(seq, kind, obs.sim_time, decision, brain, charged, self.seq - 1))
             seq += 1
+            if kind == "stop" or seq - 1 in PROGRESS_STEPS:
+                self._progress(obs, brain, seq - 1, kind == "stop")
             if kind == "stop":
-                log.info(
-                    "%s stopped at %.1f s after %s, %s sent, %s shared",
-                    self.rid,
-                    obs.sim_time,
-                    counted(seq - 1, "step"),
-                    counted(brain.messages_sent, "message"),
-                    counted(brain.answers_shared, "answer"),
-                )
                 self._log_figures()
                 return 0
+
+    def _progress(self, obs: Observation, brain: AgentBrain, steps: int, stopped: bool) -> None:
+        """The line a quiet run prints: how far the robot is, or where it stopped."""
+        if stopped:
+            progress.info(
+                "%s stopped at %.1f s after %s, %s sent, %s shared",
+                self.rid,
+                obs.sim_time,
+                counted(steps, "step"),
+                counted(brain.messages_sent, "message"),
+                counted(brain.answers_shared, "answer"),
+            )
+            return
+        own = brain.book.own()
+        done = len(own) - len(brain.book.own_open())
+        messages = counted(brain.messages_sent, "message")
+        progress.info(
+            "%s at %.1f s, step %d: %d/%d own questions answered, %s sent", self.rid, obs.sim_time, steps, done,
+            len(own), messages,
+        )  # fmt: skip
 
     def _log_figures(self) -> None:
         """Where time went: the bus latency of partners' publications, each model's queue and

@@ -57,11 +57,17 @@ def _up_flags(up: argparse.ArgumentParser) -> None:
         metavar="ENDPOINT",
         help="use inference workers already running behind this endpoint instead of starting them",
     )
+    up.add_argument(
+        "-v", "--verbose", action="store_true", help="every process' per-step lines (default: progress and results)"
+    )
 
 
 def _demo_flags(demo: argparse.ArgumentParser) -> None:
     demo.add_argument("--rerun", nargs="+", metavar=("MODE", "TARGET"), help="off | serve | save PATH | connect URL")
     demo.add_argument("--oracle-llm", action="store_true", help="use the oracle LLM instead of SmolLM2 (fast)")
+    demo.add_argument(
+        "-v", "--verbose", action="store_true", help="every process' per-step lines (default: progress and results)"
+    )
 
 
 def _dataset_flags(dataset: argparse.ArgumentParser) -> None:

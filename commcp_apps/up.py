@@ -50,9 +50,17 @@ def restart_policy(cfg: RunConfig, mode: str) -> RestartPolicy:
 LOCAL_CONNECT_TIMEOUT_S = 120.0
 
 
-def process_specs(cfg: RunConfig, hub: str, worker_endpoints: tuple[str, ...] = ()) -> list[ProcSpec]:
+# A quiet run (``commcp up`` without -v): agents log their progress and stop lines only, no
+# per-step lines, and model loaders draw no progress bars.
+QUIET_AGENT = ("--log-level=WARNING",)
+QUIET_ENV = {"TQDM_DISABLE": "1", "HF_HUB_DISABLE_PROGRESS_BARS": "1", "TRANSFORMERS_VERBOSITY": "error"}
+
+
+def process_specs(
+    cfg: RunConfig, hub: str, worker_endpoints: tuple[str, ...] = (), quiet: bool = False
+) -> list[ProcSpec]:
     """The run's processes: the sim listens on ``hub``; workers (unless ``worker_endpoints``
-    lead to running ones) and agents connect to it."""
+    lead to running ones) and agents connect to it (``quiet``: see ``QUIET_AGENT``)."""
     zenoh = [f"bus.zenoh_config={cfg.bus.zenoh_config}"] if cfg.bus.zenoh_config else []
     base = [o for o in to_overrides(cfg) if not o.startswith("bus.")] + zenoh
     endpoints = [*worker_endpoints, hub]
@@ -67,12 +75,12 @@ def process_specs(cfg: RunConfig, hub: str, worker_endpoints: tuple[str, ...] = 
         )
     ]
     if not worker_endpoints:
-        specs += worker_specs(cfg, hub, wait)
+        specs += worker_specs(cfg, hub, wait, QUIET_ENV if quiet else {})
     for i in range(cfg.robots.count):
         specs.append(
             ProcSpec(
                 f"r{i}",
-                module_argv("commcp_apps", "agent", "--robot", f"r{i}", *peer),
+                module_argv("commcp_apps", "agent", "--robot", f"r{i}", *peer, *(QUIET_AGENT if quiet else ())),
                 env=SMALL_PROCESS_ENV,
                 restart=restart_policy(cfg, cfg.supervise.agents),
             )
@@ -80,7 +88,7 @@ def process_specs(cfg: RunConfig, hub: str, worker_endpoints: tuple[str, ...] = 
     return specs
 
 
-def worker_specs(cfg: RunConfig, hub: str, wait: str) -> list[ProcSpec]:
+def worker_specs(cfg: RunConfig, hub: str, wait: str, env: dict[str, str] | None = None) -> list[ProcSpec]:
     """The run's own inference workers: ``models.replicas`` per model its method needs,
     connecting to ``hub`` (``wait``: their connect-timeout flag)."""
     specs: list[ProcSpec] = []
@@ -89,7 +97,7 @@ def worker_specs(cfg: RunConfig, hub: str, wait: str) -> list[ProcSpec]:
             name = f"worker-{keys.model_chunk(model.name)}" + (f"-{i}" if cfg.models.replicas > 1 else "")
             zenoh = ("--zenoh-config", cfg.bus.zenoh_config) if cfg.bus.zenoh_config else ()
             argv = worker_argv(model, f"{cfg.run}-{i}", "--connect", hub, wait, *zenoh)
-            specs.append(ProcSpec(name, argv, restart=restart_policy(cfg, cfg.supervise.workers)))
+            specs.append(ProcSpec(name, argv, restart=restart_policy(cfg, cfg.supervise.workers), env=dict(env or {})))
     return specs
 
 
@@ -107,10 +115,10 @@ def up_config(args: argparse.Namespace, overrides: list[str]) -> RunConfig:
 
 def main(args: argparse.Namespace, overrides: list[str]) -> int:
     cfg = up_config(args, overrides)
-    return run_up(cfg, getattr(args, "worker_connect", None))
+    return run_up(cfg, getattr(args, "worker_connect", None), verbose=getattr(args, "verbose", False))
 
 
-def run_up(cfg: RunConfig, worker_endpoint: str | None = None) -> int:
+def run_up(cfg: RunConfig, worker_endpoint: str | None = None, verbose: bool = True) -> int:
     from commcp_apps.preflight import check_run_inputs
     from commcp_apps.viz import launch as viz_launch
 
@@ -118,7 +126,7 @@ def run_up(cfg: RunConfig, worker_endpoint: str | None = None) -> int:
     run_cfg, viewers = viz_launch.prepare(cfg)  # rerun: serve adds the viewer, save clears old parts
     with socket_dir() as sockets:
         hub = local_hub(sockets)
-        specs = viewers + process_specs(run_cfg, hub, (worker_endpoint,) if worker_endpoint else ())
+        specs = viewers + process_specs(run_cfg, hub, (worker_endpoint,) if worker_endpoint else (), quiet=not verbose)
         names = ", ".join(s.name for s in specs)
         llm, vlm = cfg.models.llm, cfg.models.vlm
         print(
@@ -183,4 +191,4 @@ def demo_main(args: argparse.Namespace, overrides: list[str]) -> int:
     print(demo_banner(cfg), flush=True)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     sys.stdout.flush()
-    return run_up(cfg)
+    return run_up(cfg, verbose=getattr(args, "verbose", False))

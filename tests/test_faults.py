@@ -75,6 +75,7 @@ def start_up(children: Children, run: str, out: Path, *args: str) -> tuple[subpr
         "-m",
         "commcp_apps",
         "up",
+        "-v",  # the per-step lines the tests wait for
         "--run",
         run,
         "--robots",

@@ -24,7 +24,7 @@ from .test_end_to_end import up
 def test_an_episode_with_vlm_perception_against_the_tiny_vlm(tmp_path: Path, tiny_vlm: Path) -> None:
     result, stdout = up(
         tmp_path,
-        "--robots", "2", "--method", "commcp", "--scene.seed=4", "--time.t_max=60",
+        "-v", "--robots", "2", "--method", "commcp", "--scene.seed=4", "--time.t_max=60",
         "--camera.width=160", "--camera.height=120",
         "--agent.perception=vlm",
         "--models.vlm.name=tiny-vlm", "--models.vlm.backend=transformers", f"--models.vlm.path={tiny_vlm}",
