@@ -107,6 +107,7 @@ def _calibrate_flags(cal: argparse.ArgumentParser) -> None:
 
 def _config_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("action", choices=("show",), help="show: print the effective configuration as TOML")
+    _up_flags(parser)  # every flag of `up`: show prints what that `up` would run with
 
 
 def _eval_plan_flags(ev: argparse.ArgumentParser) -> None:

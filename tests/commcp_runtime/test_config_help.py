@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -62,6 +63,13 @@ def test_config_show_round_trips_through_config(tmp_path: Path) -> None:
     cfg = load_config(saved)
     assert cfg.agent.tau2 == 3.5 and cfg.seed == 7 and cfg.bus.connect == ("tcp/127.0.0.1:7447", "tcp/127.0.0.1:7448")
     assert load_config(None, [o[2:] for o in overrides] + ["seed=7"]) == cfg
+
+
+def test_config_show_takes_the_flags_of_up() -> None:
+    shown = _commcp("config", "show", "--robots=3", "--method", "mmfbe", "--rerun", "save", "x.rrd", "-v")
+    assert shown.returncode == 0, shown.stderr
+    cfg = tomllib.loads(shown.stdout)
+    assert cfg["robots"]["count"] == 3 and cfg["agent"]["method"] == "mmfbe" and cfg["rerun"]["target"] == "x.rrd"
 
 
 def test_the_default_configuration_dumps_and_loads_back_equal(tmp_path: Path) -> None:
