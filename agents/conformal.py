@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.files import write_atomic
 from commcp_runtime.inputs import read_json_file
 
 FORMAT = "commcp.Thresholds/2"
@@ -79,8 +80,7 @@ class Thresholds:
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({"format": FORMAT, **asdict(self)}, indent=2, sort_keys=True) + "\n")
+        write_atomic(path, json.dumps({"format": FORMAT, **asdict(self)}, indent=2, sort_keys=True) + "\n")
         return path
 
     @classmethod

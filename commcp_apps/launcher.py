@@ -35,6 +35,7 @@ from typing import Protocol, TextIO
 from commcp_apps.orphans import child_hook
 from commcp_runtime.config import ModelConfig
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.files import write_log_line
 
 GRACE_S = 5.0
 NEVER, ON_FAILURE = "never", "on-failure"
@@ -175,8 +176,7 @@ def log_sink(log: TextIO) -> Sink:
     """``[name] line`` into ``log``, flushed line by line (the bench's episode and worker logs)."""
 
     def write(name: str, line: str) -> None:
-        log.write(f"[{name}] {line}\n")
-        log.flush()
+        write_log_line(log, f"[{name}] {line}\n")  # a full disk: the line is lost, the error kept
 
     return write
 
@@ -347,7 +347,7 @@ async def launch(specs: list[ProcSpec]) -> int:
     """``commcp up``: run ``specs`` until the primary exits or the launcher is signalled.
 
     A child that fails for good does not end the run (the sim host goes on without a lost
-    robot), but the exit code is then non-zero.
+    robot), but the exit code is then non-zero (2 where the sim exits 2: bad input, a full disk).
     """
     width = max(len(s.name) for s in specs)
     sup = Supervisor(specs, stdout_sink(width), notify=lambda line: print(f"[up] {line}", flush=True))
@@ -394,4 +394,5 @@ def _summary(sup: Supervisor, interrupted: bool) -> int:
         print(f"[up] {child.spec.name} failed with exit code {child.proc.returncode}", flush=True)
     if interrupted:
         print("[up] interrupted; all processes stopped", flush=True)
-    return 1 if failed else (130 if interrupted else 0)
+    bad_input = any(c.spec.primary and c.proc.returncode == 2 for c in failed)  # said in one line by the sim
+    return (2 if bad_input else 1) if failed else (130 if interrupted else 0)

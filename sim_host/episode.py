@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from commcp_runtime.files import write_atomic
 from commcp_runtime.geometry import Pose2D, wrap_angle
 from commcp_runtime.schema import (
     Action,
@@ -210,9 +211,8 @@ class Episode:
 
 
 def write_result(path: Path, result: EpisodeResult) -> None:
-    """The scored episode as JSON (``output.results``)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(to_json(result), indent=1) + "\n")
+    """The scored episode as JSON (``output.results``); a disk error is a CommCPError naming the path."""
+    write_atomic(path, json.dumps(to_json(result), indent=1) + "\n")  # never a 0-byte file
 
 
 def results_table(result: EpisodeResult) -> str:

@@ -27,7 +27,7 @@ from commcp_runtime.errors import CommCPError
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.process import run_async
 from commcp_runtime.ratelimit import Throttled
-from commcp_runtime.schema import Action, Observation, PastView, Rejoin, SenderMark
+from commcp_runtime.schema import Action, EpisodeResult, Observation, PastView, Rejoin, SenderMark
 from commcp_runtime.schema.publications import history_for, pack_history, parse_span, unpack_history
 from sim_host.clock import Scheduler
 from sim_host.coverage import FloorCoverage
@@ -70,6 +70,7 @@ class SimHost:
         self._members: set[str] = set()
         self._tasks: set[asyncio.Task[None]] = set()
         self.done = asyncio.Event()
+        self.result: EpisodeResult | None = None
         self._started = time.perf_counter()
         self.viz = SimViz(cfg, world.model, list(world.starts), [q for q, _ in world.questions])
 
@@ -349,8 +350,7 @@ class SimHost:
         self.bus.publish(keys.results(self.cfg.run), result.to_bytes())
         self.viz.result(result)
         print(results_table(result), flush=True)
-        if self.cfg.output.results:
-            write_result(Path(self.cfg.output.results), result)
+        self.result = result  # written by serve_sim, where a disk error ends the process: one line, exit 2
         self.done.set()
 
 
@@ -377,6 +377,8 @@ async def serve_sim(cfg: RunConfig, linger_s: float = 1.0) -> int:
             cfg.time.mode,
         )
         await host.done.wait()
+        if cfg.output.results and host.result is not None:
+            write_result(Path(cfg.output.results), host.result)
         await asyncio.sleep(linger_s)  # let the result reach subscribers before the session closes
     if all(r.lost for r in host.episode.robots.values()):
         log.error("every robot of run %s was lost: exit code %d", cfg.run, EXIT_ALL_LOST)

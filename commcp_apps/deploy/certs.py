@@ -29,6 +29,7 @@ from typing import Any
 
 from commcp_apps.deploy.acl import SERVICES, access_control
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.files import write_atomic
 from commcp_runtime.keys import check_chunk
 
 DAYS = 365
@@ -132,7 +133,7 @@ def router_config(robots: list[str], listen: list[str], run: str = "*") -> dict[
 
 
 def write_json5(path: Path, data: dict[str, Any], what: str) -> None:
-    path.write_text(f"// {what}, written by commcp deploy\n{json.dumps(data, indent=2)}\n")
+    write_atomic(path, f"// {what}, written by commcp deploy\n{json.dumps(data, indent=2)}\n")
 
 
 def make_all(

@@ -55,7 +55,9 @@ def main(args: argparse.Namespace, _overrides: list[str]) -> int:
 
         text = json.dumps({"access_control": access_control([f"r{i}" for i in range(args.robots)], args.run)}, indent=2)
         if args.out:
-            Path(args.out).write_text(f"// the router's access control, written by commcp deploy acl\n{text}\n")
+            from commcp_runtime.files import write_atomic
+
+            write_atomic(args.out, f"// the router's access control, written by commcp deploy acl\n{text}\n")
         else:
             sys.stdout.write(text + "\n")
         return 0

@@ -13,6 +13,7 @@ from typing import Any
 from commcp_apps.evaluation import metrics as m
 from commcp_apps.evaluation.records import OK, EpisodeRecord
 from commcp_runtime.config import load_config, to_dict
+from commcp_runtime.files import write_atomic
 
 METHOD_ORDER = ("commcp", "no-cp", "com-control", "no-answer-sharing", "mmeuc", "mmfbe")
 TOUR_CACHE = "oracle_tour.json"
@@ -137,7 +138,7 @@ class TourCache:
                 cache[key], changed = _tour(rec), True
             out.append(cache[key])
         if changed:
-            self.path.write_text(json.dumps(cache, indent=0, sort_keys=True))
+            write_atomic(self.path, json.dumps(cache, indent=0, sort_keys=True))
         return out
 
 

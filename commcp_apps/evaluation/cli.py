@@ -20,6 +20,7 @@ from commcp_apps.evaluation.sweep import SWEEP_METHODS, check_levels, run_levels
 from commcp_apps.up import SMALL_PROCESS_ENV
 from commcp_runtime.config import RunConfig, load_config
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.files import append_text, disk_errors
 
 
 def results_dir(args: argparse.Namespace) -> Path:
@@ -58,9 +59,7 @@ def plan_spec(args: argparse.Namespace, overrides: list[str]) -> PlanSpec:
 
 def log_command(out: Path) -> None:
     """Append this invocation's command line to ``<results>/commands.txt`` (the report quotes it)."""
-    out.mkdir(parents=True, exist_ok=True)
-    with (out / "commands.txt").open("a", encoding="utf-8") as fh:
-        fh.write("commcp " + shlex.join(sys.argv[1:]) + "\n")
+    append_text(out / "commands.txt", "commcp " + shlex.join(sys.argv[1:]) + "\n")
 
 
 def run_main(args: argparse.Namespace, overrides: list[str]) -> int:
@@ -179,7 +178,8 @@ def report_main(args: argparse.Namespace, overrides: list[str]) -> int:
     sweep = is_sweep(out)
     if not sweep and not (out / RECORDS_FILE).is_file():
         raise CommCPError(f"{out}: no {RECORDS_FILE} (run `commcp eval run {out}` first, or merge shards into it)")
-    path = write_sweep_report(out) if sweep else write_report(out)
+    with disk_errors(out, "write the report into"):  # a full disk: one line, exit 2
+        path = write_sweep_report(out) if sweep else write_report(out)
     print(f"[bench] report written to {path}")
     return 0
 
@@ -188,7 +188,8 @@ def merge_main(args: argparse.Namespace, overrides: list[str]) -> int:
     if overrides or not args.shards:
         raise CommCPError("usage: commcp eval merge OUT SHARD_DIR [SHARD_DIR ...] (no overrides)")
     out = results_dir(args)
-    summary = merge(out, [Path(p) for p in args.shards])
+    with disk_errors(out, "merge into"):
+        summary = merge(out, [Path(p) for p in args.shards])
     print(summary.line(out), flush=True)
     print(f"[bench] next: commcp eval report {out}", flush=True)
     return 0 if not summary.missing else 1

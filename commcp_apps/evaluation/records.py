@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from commcp_runtime.config import RunConfig, to_dict
+from commcp_runtime.files import append_text
 
 RECORDS_FILE = "episodes.jsonl"
 OK, FAILED = "ok", "failed"
@@ -318,10 +319,8 @@ class RecordFile:
     path: Path
 
     def append(self, record: EpisodeRecord) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         torn = self.path.exists() and self.path.stat().st_size > 0 and not self.path.read_bytes().endswith(b"\n")
-        with self.path.open("a", encoding="utf-8") as fh:
-            fh.write(("\n" if torn else "") + json.dumps(record.to_json(), sort_keys=True) + "\n")
+        append_text(self.path, ("\n" if torn else "") + json.dumps(record.to_json(), sort_keys=True) + "\n")
 
     def latest(self) -> dict[str, EpisodeRecord]:
         """The last record of every run id (unreadable lines, e.g. a torn last line, skipped)."""
@@ -372,6 +371,4 @@ class ChaosKill:
 
 
 def append_kill(path: Path, kill: ChaosKill) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("a", encoding="utf-8") as fh:
-        fh.write(json.dumps(kill.to_json()) + "\n")
+    append_text(path, json.dumps(kill.to_json()) + "\n")

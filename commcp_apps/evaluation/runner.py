@@ -32,6 +32,7 @@ from commcp_apps.evaluation.workers import ExternalWorkers, SharedWorkers, share
 from commcp_apps.launcher import RestartPolicy, Supervisor, local_hub, socket_dir
 from commcp_runtime.config import ModelConfig
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.files import close_log, disk_errors, log_error
 
 _HUBS = itertools.count()
 
@@ -56,7 +57,8 @@ async def run_episode(
     out_json, log_path = _episode_paths(ep, opts.results_dir)
     cfg = ep.config(out_json)
     start = time.monotonic()
-    log = log_path.open("w", encoding="utf-8")
+    with disk_errors(log_path):
+        log = log_path.open("w", encoding="utf-8")
     hub = local_hub(opts.sockets, f"e{next(_HUBS)}")  # bound by the episode's sim host itself
     group = Supervisor.logging_to(process_specs(cfg, hub, worker_endpoints), log, opts.prefork)
     error = await _run_until_result(ep, opts, group, log, out_json)
@@ -64,6 +66,8 @@ async def run_episode(
     if not error and result is None:
         error = f"the sim wrote no result file {out_json.name}"
     await _wind_down(group, log, error, cleanup)
+    if (disk := log_error(log)) is not None:
+        raise disk  # the disk is full: the bench stops here, one line, exit 2
     code = opts.prefork.code if opts.prefork is not None else None
     record = await asyncio.to_thread(
         make_record, cfg, result if not error else None, error, time.monotonic() - start, code
@@ -109,9 +113,10 @@ def _episode_paths(ep: Episode, results_dir: Path) -> tuple[Path, Path]:
     """The episode's result file (removed: a stale one must not count) and its log file."""
     out_json = results_dir / "episodes" / f"{ep.run_id}.json"
     log_path = results_dir / "logs" / f"{ep.run_id}.log"
-    for path in (out_json, log_path):
-        path.parent.mkdir(parents=True, exist_ok=True)
-    out_json.unlink(missing_ok=True)
+    with disk_errors(out_json.parent):
+        for path in (out_json, log_path):
+            path.parent.mkdir(parents=True, exist_ok=True)
+        out_json.unlink(missing_ok=True)
     return out_json, log_path
 
 
@@ -119,7 +124,7 @@ async def _stop_and_close(group: Supervisor, log: TextIO) -> None:
     try:
         await group.stop()
     finally:
-        log.close()
+        close_log(log)
 
 
 async def _until_result(group: Supervisor, out_json: Path) -> str:

@@ -26,6 +26,7 @@ from pathlib import Path
 from commcp_apps.evaluation.plan import Episode
 from commcp_apps.evaluation.records import OK, RECORDS_FILE, EpisodeRecord, RecordFile
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.files import write_atomic
 
 MANIFEST = "shard.json"
 COPIED = ("episodes", "logs")  # per-episode files a merge brings along
@@ -74,7 +75,7 @@ def write_manifest(out: Path, shard: Shard, plan: list[Episode]) -> None:
                 f"{path}: this directory holds shard {old['index']}/{old['count']}, not "
                 f"{shard.index}/{shard.count}; give each shard its own results directory"
             )
-    path.write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
+    write_atomic(path, json.dumps(manifest, indent=1) + "\n")
 
 
 def _read_manifest(path: Path) -> dict[str, object]:
@@ -180,4 +181,4 @@ def _merge_commands(out: Path, sources: list[Path]) -> None:
         if path.is_file():
             lines += path.read_text(encoding="utf-8").splitlines()
     if lines:
-        (out / "commands.txt").write_text("\n".join(dict.fromkeys(lines)) + "\n", encoding="utf-8")
+        write_atomic(out / "commands.txt", "\n".join(dict.fromkeys(lines)) + "\n")

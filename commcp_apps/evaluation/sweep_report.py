@@ -30,6 +30,7 @@ from commcp_apps.evaluation.records import (
 )
 from commcp_apps.evaluation.report import code_versions, commands, fmt, sr_at, summary_table
 from commcp_apps.evaluation.sweep import LLM_LEVELS
+from commcp_runtime.files import write_atomic
 
 COMPARISONS = (("commcp", "no-cp"), ("commcp", "com-control"))
 LABELS = {"commcp": "CommCP", "no-cp": "No-CP", "com-control": "Com-Control"}
@@ -223,5 +224,5 @@ def write_sweep_report(results_dir: Path, level_reports: bool = True) -> Path:
         body += level_section(lv, level_reports and bool(lv.groups))
     body += commands(results_dir)
     path = results_dir / "report.md"
-    path.write_text("\n".join(body) + "\n", encoding="utf-8")
+    write_atomic(path, "\n".join(body) + "\n")
     return path

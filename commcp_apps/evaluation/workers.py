@@ -12,6 +12,7 @@ from pathlib import Path
 from commcp_apps.launcher import ProcSpec, RestartPolicy, Supervisor, local_hub, worker_argv
 from commcp_runtime.config import ModelConfig, RunConfig
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.files import close_log, disk_errors, log_error
 
 READY_TEXT = "serving "
 READY_TIMEOUT_S = 300.0
@@ -70,8 +71,10 @@ class SharedWorkers:
         specs, self.endpoints = worker_specs(
             self.models, self.replicas, self.sockets, f"bench{os.getpid()}", self.policy
         )
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        log = self._stack.enter_context(self.log_path.open("w", encoding="utf-8"))
+        with disk_errors(self.log_path):
+            self.log_path.parent.mkdir(parents=True, exist_ok=True)
+            self._log = log = self.log_path.open("w", encoding="utf-8")
+        self._stack.callback(close_log, log)
         self.group = Supervisor.logging_to(specs, log)
         try:
             await self.group.start()
@@ -84,6 +87,8 @@ class SharedWorkers:
     async def _ready(self, count: int) -> None:
         deadline = time.monotonic() + READY_TIMEOUT_S
         while self.log_path.read_text(encoding="utf-8", errors="replace").count(READY_TEXT) < count:
+            if (disk := log_error(self._log)) is not None:
+                raise disk  # the ready lines cannot reach the log: a full disk
             if self.failed():
                 raise CommCPError(f"inference worker failed at start: {self.failed()} (see {self.log_path})")
             if time.monotonic() > deadline:

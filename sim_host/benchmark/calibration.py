@@ -30,6 +30,7 @@ import numpy as np
 
 from commcp_runtime import household as hh
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.files import write_atomic
 from commcp_runtime.schema import GroundedQuestion
 from sim_host.world.model import Scene
 
@@ -109,7 +110,7 @@ def save_pairs(pairs: list[CalibrationPair], path: Path) -> None:
         "counts": dict(sorted(Counter(p.option for p in pairs).items())),
         "pairs": [asdict(p) for p in pairs],
     }
-    path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+    write_atomic(path, json.dumps(data, indent=1) + "\n")
 
 
 def _pair_from(item: Any, where: str) -> CalibrationPair:

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.files import write_atomic
 from commcp_runtime.inputs import read_json_file
 from commcp_runtime.schema import GroundedQuestion
 from sim_host.benchmark.calibration import balance, save_pairs, scene_pairs
@@ -97,7 +98,7 @@ def save_questions(path: Path, scene: Scene, questions: list[Question]) -> None:
         "scene_file": path.name.replace(".questions.json", ".json"),
         "questions": [question_to_dict(s, a) for s, a in questions],
     }
-    path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+    write_atomic(path, json.dumps(data, indent=1) + "\n")
 
 
 def _question_from(item: Any, where: str) -> Question:

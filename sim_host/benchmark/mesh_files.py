@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.files import write_atomic
 from sim_host.benchmark.calibration import CalibrationPair, balance, save_pairs, scene_pairs
 from sim_host.benchmark.files import BALANCE_STREAM, PAIR_STREAM, QUESTION_STREAM, Progress, save_questions
 from sim_host.benchmark.questions import generate_questions
@@ -87,7 +88,7 @@ def _scene_files(
         "rooms": len(scene.rooms),
         "objects": len(scene.objects),
     }
-    (folder / f"{name}.mesh.json").write_text(json.dumps(pointer, indent=1) + "\n", encoding="utf-8")
+    write_atomic(folder / f"{name}.mesh.json", json.dumps(pointer, indent=1) + "\n")
     save_questions(folder / f"{name}.mesh.questions.json", scene, questions)
     progress(
         f"[{split}] {name} {scene.scene_id} {model.area_m2:.1f} m2 navigable floor, "

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.files import write_atomic
 from commcp_runtime.schema.messages import LETTERS, QUESTION_TYPES
 from sim_host.benchmark.calibration import OPTIONS, load_pairs
 from sim_host.benchmark.files import SPLITS, load_questions
@@ -109,6 +110,6 @@ def render_markdown(summary: dict[str, Any]) -> str:
 
 def write_summary(out: Path, extra: dict[str, Any]) -> dict[str, Any]:
     summary = {**summarize(out), **extra}
-    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
-    (out / "summary.md").write_text(render_markdown(summary) + "\n", encoding="utf-8")
+    write_atomic(out / "summary.json", json.dumps(summary, indent=1) + "\n")
+    write_atomic(out / "summary.md", render_markdown(summary) + "\n")
     return summary

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from commcp_runtime.files import write_atomic
 from sim_host.world.model import Door, Room, Scene, SceneObject, Wall
 
 FORMAT = "commcp-scene/1"
@@ -107,8 +108,7 @@ def loads_scene(text: str) -> Scene:
 
 def save_scene(scene: Scene, path: str | Path) -> Path:
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(dumps_scene(scene), encoding="utf-8")
+    write_atomic(out, dumps_scene(scene))
     return out
 
 
