@@ -13,6 +13,7 @@ from commcp_apps.evaluation import metrics as m
 from commcp_apps.evaluation.messages import message_effect_table
 from commcp_apps.evaluation.plots import NO_DATA
 from commcp_apps.evaluation.records import OK, RECORDS_FILE, EpisodeRecord, Provenance, RecordFile, succeeded
+from commcp_runtime.files import write_atomic
 
 DEFINITIONS = """\
 - **SR(τ)**: per episode, the fraction of its questions answered *correctly* at a time ≤ τ·T_max
@@ -381,5 +382,5 @@ def write_report(results_dir: Path) -> Path:
         *commands(results_dir),
     ]
     path = results_dir / "report.md"
-    path.write_text("\n".join(body) + "\n", encoding="utf-8")
+    write_atomic(path, "\n".join(body) + "\n")
     return path
