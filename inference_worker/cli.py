@@ -38,6 +38,12 @@ def add_arguments(worker: argparse.ArgumentParser) -> None:
     worker.add_argument(
         "--max-pending", type=int, default=256, help="queue bound; beyond it queries get an overload error"
     )
+    worker.add_argument(
+        "--max-pending-each",
+        type=int,
+        default=0,
+        help="one requester's (run and robot's) share of the queue (0: half of --max-pending)",
+    )
 
 
 COMMAND = Command(

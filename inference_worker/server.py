@@ -4,8 +4,10 @@ Queryables (docs/architecture.md, "Key expressions"): ``commcp/infer/<model>/{ch
 (the per-replica keys the agents' client uses) and the same keys without ``/<replica>``;
 liveliness token ``commcp/alive/infer/<model>/<replica>``, declared once the model is
 loaded. Each query is decoded (schema-validated), turned into a backend item and sent
-through a :class:`~inference_worker.batching.Batcher`; the reply carries the timing and
-batch size. A full queue answers with an error starting ``overload:`` so the client
+through a :class:`~inference_worker.batching.Batcher`, queued under its requester (the
+query's run and sender) and served round-robin over the requesters, so one robot's flood
+delays another's prompt by at most one prompt of each other requester; the reply carries
+the timing and batch size. A full queue answers with an error starting ``overload:`` so the client
 retries another replica; a bad query (e.g. a multi-token option) fails alone with its
 reason in ``error``. A :class:`~commcp_runtime.schema.ChoiceBatch` (``choice-batch``) puts
 all its prompts into the batcher at once and answers them in one reply; a bad prompt fails
@@ -48,6 +50,7 @@ from inference_worker.backends.base import Backend, ChoiceItem, GenerateItem, cr
 from inference_worker.batching import Batcher, OverloadError, Timed
 
 log = logging.getLogger(__name__)
+Requester = tuple[str, str]  # (run, sender) of a query: the batcher's round-robin unit
 
 
 def default_replica_id() -> str:
@@ -69,8 +72,11 @@ class WorkerServer:
         max_batch_size: int = 16,
         window_s: float = 0.005,
         max_pending: int = 256,
+        max_pending_each: int | None = None,
         backend_label: str = "",
     ) -> None:
+        """``max_pending_each``: one requester's (run and sender's) share of the queue,
+        by default half of ``max_pending`` (so a flood from one robot never fills it)."""
         self.bus, self.backend, self.model = bus, backend, model
         self.backend_label = (backend_label or backend.name)[:64]
         self.replica = keys.check_chunk(replica, "replica id")
@@ -78,6 +84,7 @@ class WorkerServer:
             "max_batch_size": max_batch_size,
             "window_s": window_s,
             "max_pending": max_pending,
+            "max_pending_each": max(1, max_pending // 2) if max_pending_each is None else max_pending_each,
         }
         self.choices: Batcher[ChoiceItem, list[float]] = Batcher(backend.choice_batch, **batching)
         self.generations: Batcher[GenerateItem, str] = Batcher(backend.generate_batch, **batching)
@@ -110,7 +117,7 @@ class WorkerServer:
         query = ChoiceQuery.from_bytes(payload)
         try:
             item = _choice_item(query, query.image, await self._keyed(query.run, dict(query.context)))
-            timed, error = await self._run(self.choices, item, query.model)
+            timed, error = await self._run(self.choices, item, query.model, (query.run, query.sender))
         except CommCPError as exc:
             timed, error = None, str(exc)[:2000]
         reply = ChoiceReply(
@@ -128,7 +135,7 @@ class WorkerServer:
                 _choice_item(p, batch.image if p.with_image else None, c)
                 for p, c in zip(batch.prompts, contexts, strict=True)
             ]
-            timed, outcomes, error = await self._run_many(self.choices, items, batch.model)
+            timed, outcomes, error = await self._run_many(self.choices, items, batch.model, (batch.run, batch.sender))
         except CommCPError as exc:
             timed, outcomes, error = None, (), str(exc)[:2000]
         reply = ChoiceBatchReply(
@@ -138,13 +145,13 @@ class WorkerServer:
         return reply.to_bytes()
 
     async def _run_many(
-        self, batcher: Batcher[ChoiceItem, list[float]], items: list[ChoiceItem], model: str
+        self, batcher: Batcher[ChoiceItem, list[float]], items: list[ChoiceItem], model: str, requester: Requester
     ) -> tuple[Timed[Any] | None, tuple[ChoiceOutcome, ...], str]:
         """(the slowest prompt's timing, one outcome per prompt, "") or (None, (), reason)."""
         if wrong := self._wrong_model(model):
             return None, (), wrong
         try:
-            futures = batcher.submit_many(items)
+            futures = batcher.submit_many(items, requester)
         except OverloadError as exc:
             return None, (), f"overload: {exc}"
         results = await asyncio.gather(*futures, return_exceptions=True)
@@ -179,19 +186,21 @@ class WorkerServer:
         )
         timed: Timed[Any] | None = None
         if not error:
-            timed, error = await self._run(self.generations, item, query.model)
+            timed, error = await self._run(self.generations, item, query.model, (query.run, query.sender))
         reply = GenerateReply(
             **self._envelope(query.run, query.sim_time, query.model, timed, error),
             text=timed.value if timed else "",
         )
         return reply.to_bytes()
 
-    async def _run(self, batcher: Batcher[Any, Any], item: Any, model: str) -> tuple[Timed[Any] | None, str]:
+    async def _run(
+        self, batcher: Batcher[Any, Any], item: Any, model: str, requester: Requester
+    ) -> tuple[Timed[Any] | None, str]:
         """(result, "") or (None, reason) — reasons go back in the reply's ``error``."""
         if wrong := self._wrong_model(model):
             return None, wrong
         try:
-            return await batcher.submit(item), ""
+            return await batcher.submit(item, requester), ""
         except OverloadError as exc:
             return None, f"overload: {exc}"
         except CommCPError as exc:
@@ -262,7 +271,8 @@ async def serve_worker(args: argparse.Namespace, bus_config: BusConfig) -> int:
         server = WorkerServer(
             bus, backend, args.model, args.replica or default_replica_id(),
             max_batch_size=args.max_batch, window_s=args.batch_window_ms / 1000.0,
-            max_pending=args.max_pending, backend_label=args.backend,
+            max_pending=args.max_pending, max_pending_each=getattr(args, "max_pending_each", None) or None,
+            backend_label=args.backend,
         )  # fmt: skip
         server.serve()
         try:
