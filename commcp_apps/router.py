@@ -4,13 +4,22 @@
 and mutual TLS, user/password authentication, access control (``commcp deploy acl`` writes
 one; docs/security.md). Its ``listen`` / ``connect`` endpoints are used unless ``--listen``
 / ``--connect`` are given; without either, the router listens on ``tcp/127.0.0.1:7447``.
+
+Its own certificate is checked at start (:mod:`commcp_runtime.certcheck`: expired, or not
+signed by the CA it trusts: one line, exit 2). A client refused at the TLS handshake (an
+expired certificate, one another CA signed) is logged by Zenoh's TLS link, one uncoloured
+line per attempt on stderr, e.g. ``WARN ... zenoh_link_tls::unicast: invalid peer
+certificate: certificate expired: verification time ... (UNIX), but certificate is not
+valid after 1609459200 ...`` (``RUST_LOG`` replaces that filter).
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import logging
+import os
 
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.bus_config import file_endpoints
@@ -37,6 +46,16 @@ async def serve_router(config: BusConfig) -> int:
     return 0
 
 
+def tls_warnings() -> None:
+    """Zenoh's TLS link warnings (why a client's handshake was refused) on stderr, uncoloured."""
+    import zenoh
+
+    os.environ.setdefault("NO_COLOR", "1")
+    with contextlib.suppress(Exception):  # already set up in this process
+        zenoh.init_log_from_env_or("zenoh_link_tls=warn")
+
+
 def main(args: argparse.Namespace, _overrides: list[str]) -> int:
     config = router_config(args)
+    tls_warnings()
     return run_async(lambda: serve_router(config))

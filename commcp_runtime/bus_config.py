@@ -14,6 +14,7 @@ import os
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from commcp_runtime.certcheck import check_tls
 from commcp_runtime.config_sections import SESSION_ONLY, need
 from commcp_runtime.errors import CommCPError
 
@@ -134,6 +135,15 @@ def load_zenoh_config(path: str) -> zenoh.Config:
             continue
         if isinstance(value, str) and value and not os.path.isabs(value):
             conf.insert_json5(key, json.dumps(os.path.join(base, value)))
+    try:
+        tls = json.loads(conf.get_json("transport/link/tls"))
+    except Exception:
+        tls = None
+    if isinstance(tls, dict):
+        try:
+            check_tls(tls)  # an expired or foreign certificate: one line now, not a silent refusal later
+        except CommCPError as exc:
+            raise CommCPError(f"{exc} (in {path})") from None
     return conf
 
 
