@@ -15,7 +15,7 @@ import sys
 from collections.abc import Sequence
 
 from agents.cli import COMMAND as AGENT
-from commcp_apps.evaluation.sweep import LLM_LEVELS, SWEEPS
+from commcp_apps.evaluation.flags import add_eval_arguments
 from commcp_runtime.command import Command, add_zenoh_config, run
 from commcp_runtime.command import build_parser as _build
 from inference_worker.cli import COMMAND as WORKER
@@ -117,91 +117,6 @@ def _config_flags(parser: argparse.ArgumentParser) -> None:
     _up_flags(parser)  # every flag of `up`: show prints what that `up` would run with
 
 
-def _eval_plan_flags(ev: argparse.ArgumentParser) -> None:
-    """What to run: the action, where the results go, the methods, scenes and seeds."""
-    ev.add_argument("action", choices=("run", "report", "merge"))
-    ev.add_argument("results", nargs="?", default="results/bench", help="results directory (merge: the target)")
-    ev.add_argument("shards", nargs="*", metavar="SHARD_DIR", help="merge: the shards' results directories")
-    ev.add_argument(
-        "--methods", help="comma-separated methods (default: all six; commcp,no-cp,com-control with --sweep)"
-    )
-    ev.add_argument("--split", default="test", help="benchmark split: test or calibration (default test)")
-    ev.add_argument("--robots", type=int, default=2, help="robots per episode (default 2)")
-    ev.add_argument("--out", help="results directory (same as the positional RESULTS)")
-    ev.add_argument("--seeds", type=int, help="seeds per (method, scene) (default 3; 1 with --quick)")
-    ev.add_argument("--scenes", type=int, help="first N scenes of the split (default all; 3 with --quick)")
-    ev.add_argument("--data", default="data/mmeqa", help="benchmark directory (generated when missing)")
-
-
-def _eval_run_flags(ev: argparse.ArgumentParser) -> None:
-    """How it runs: limits, parallelism, the smoke preset, a sweep over levels."""
-    ev.add_argument("--timeout", type=float, default=300.0, help="hard per-episode wall-clock limit (s)")
-    ev.add_argument(
-        "--jobs", type=int, default=3, help="episodes run side by side (default 3: fastest measured on 2 cores)"
-    )
-    ev.add_argument("--quick", action="store_true", help="3 scenes, 1 seed (smoke preset)")
-    ev.add_argument(
-        "--worker-connect",
-        action="append",
-        metavar="ENDPOINT",
-        help="use the inference workers reachable at this Zenoh endpoint (e.g. a router, tcp/HOST:7447; "
-        "repeatable) instead of starting them; the shards of a multi-machine bench share them so",
-    )
-    ev.add_argument(
-        "--shard",
-        metavar="K/N",
-        help="run only shard K (0-based) of N: a disjoint, deterministic share of the plan, into its own "
-        "results directory; join the shards with `eval merge OUT SHARD_DIR...`",
-    )
-    ev.add_argument(
-        "--sweep",
-        choices=tuple(SWEEPS),
-        help="run: the bench once per level into RESULTS/<level>/; llm: the oracle stand-in's LLM "
-        f"profiles {', '.join(LLM_LEVELS)} (models.llm.name=<level>; each needs its thresholds "
-        "file; {level} in an override becomes the level). report detects a sweep directory",
-    )
-
-
-def _eval_chaos_flags(ev: argparse.ArgumentParser) -> None:
-    """Fault injection (``--chaos-every``) and what it may kill."""
-    ev.add_argument(
-        "--chaos-every",
-        type=float,
-        default=0.0,
-        metavar="SECONDS",
-        help="fault injection: SIGKILL a random inference worker or agent every SECONDS (0: off); "
-        "pair with --models.replicas=2 --supervise.agents=on-failure",
-    )
-    ev.add_argument("--chaos-seed", type=int, default=0, help="seed of the chaos choices")
-    ev.add_argument(
-        "--chaos-min-uptime",
-        type=float,
-        default=-1.0,
-        metavar="SECONDS",
-        help="a process is a chaos target once it has been up this long (default max(3 x every, 20 s))",
-    )
-    ev.add_argument(
-        "--chaos-max-per-process",
-        type=int,
-        default=3,
-        metavar="N",
-        help="kill one process (an episode's agent, a worker) at most N times",
-    )
-    ev.add_argument("--chaos-targets", default="workers,agents", help="what chaos kills: workers, agents or both")
-
-
-def _eval_flags(ev: argparse.ArgumentParser) -> None:
-    _eval_plan_flags(ev)
-    _eval_run_flags(ev)
-    _eval_chaos_flags(ev)
-    ev.add_argument(
-        "--fresh-processes",
-        action="store_true",
-        help="start each episode's sim and agents as fresh interpreters instead of forking them "
-        "from a pre-imported server (slower: about 1.8 s of imports per process)",
-    )
-
-
 COMMANDS: tuple[Command, ...] = (
     SIM,
     AGENT,
@@ -255,8 +170,8 @@ COMMANDS: tuple[Command, ...] = (
         "eval",
         "evaluation: run the benchmark at scale and report",
         "commcp_apps.evaluation.cli:main",
-        _eval_flags,
-        bus=False,
+        add_eval_arguments,
+        common=False,  # each subcommand takes its own (`eval run --help` lists the configuration keys)
         aliases=("bench",),
     ),
 )

@@ -24,7 +24,7 @@ from commcp_runtime.files import append_text, disk_errors
 
 
 def results_dir(args: argparse.Namespace) -> Path:
-    return Path(args.out or args.results)
+    return Path(getattr(args, "out", None) or args.results)
 
 
 def ensure_benchmark(data: Path, split: str) -> Path:
@@ -67,8 +67,6 @@ def run_main(args: argparse.Namespace, overrides: list[str]) -> int:
         raise CommCPError("bench sets the run id and seed per episode and takes overrides, not --seed/--run/--config")
     if args.jobs < 1 or args.timeout <= 0:
         raise CommCPError("--jobs must be >= 1 and --timeout > 0")
-    if args.shards:
-        raise CommCPError(f"eval run takes one results directory, got also {' '.join(args.shards)}")
     if args.sweep:
         return sweep_main(args, overrides)
     out = results_dir(args)
@@ -167,8 +165,8 @@ def sweep_main(args: argparse.Namespace, overrides: list[str]) -> int:
 
 
 def report_main(args: argparse.Namespace, overrides: list[str]) -> int:
-    if overrides or args.shards:
-        raise CommCPError(f"eval report takes one results directory and no overrides, got {overrides + args.shards}")
+    if overrides:
+        raise CommCPError(f"eval report takes one results directory and no overrides, got {' '.join(overrides)}")
     out = results_dir(args)
     if not out.is_dir():
         raise CommCPError(f"{out}: no such results directory")
