@@ -11,7 +11,16 @@ from pathlib import Path
 
 from agents.methods import METHODS
 from commcp_apps.evaluation.chaos import ChaosMonkey, parse_targets
-from commcp_apps.evaluation.plan import DEFAULT_SEEDS, QUICK_SCENES, Episode, PlanSpec, build_plan, parse_methods
+from commcp_apps.evaluation.plan import (
+    DEFAULT_SEEDS,
+    QUICK_SCENES,
+    Episode,
+    PlanSpec,
+    build_plan,
+    check_overrides,
+    parse_methods,
+    scene_files,
+)
 from commcp_apps.evaluation.prefork import Prefork
 from commcp_apps.evaluation.records import RECORDS_FILE
 from commcp_apps.evaluation.runner import BenchOptions, run_bench
@@ -34,7 +43,9 @@ def ensure_benchmark(data: Path, split: str) -> Path:
         from commcp_apps.dataset import generate
         from sim_host.benchmark.files import DEFAULT_SEED
 
-        print(f"[bench] {split_dir} has no scenes: generating the benchmark into {data}", flush=True)
+        print(
+            f"[bench] {split_dir.resolve()} has no scenes: generating the benchmark into {data.resolve()}", flush=True
+        )
         generate(data, 70, 20, DEFAULT_SEED)
     if not split_dir.is_dir():
         raise CommCPError(f"no split {split!r} in {data}")
@@ -51,7 +62,8 @@ def plan_spec(args: argparse.Namespace, overrides: list[str]) -> PlanSpec:
     seeds = args.seeds if args.seeds is not None else (1 if args.quick else DEFAULT_SEEDS)
     if seeds < 1 or (scenes is not None and scenes < 1) or args.robots < 1:
         raise CommCPError("--seeds, --scenes and --robots must be >= 1")
-    load_config(None, overrides)  # reject bad overrides before anything starts
+    load_config(None, overrides)  # reject bad overrides before anything starts or is written
+    check_overrides(overrides)
     return PlanSpec(
         method_list(args), ensure_benchmark(Path(args.data), args.split), args.robots, seeds, scenes, tuple(overrides)
     )
@@ -70,8 +82,17 @@ def run_main(args: argparse.Namespace, overrides: list[str]) -> int:
     if args.sweep:
         return sweep_main(args, overrides)
     out = results_dir(args)
-    plan = sharded(build_plan(plan_spec(args, overrides)), out, args)
+    spec = plan_spec(args, overrides)
+    print_paths(spec.split_dir, out)
+    plan = sharded(build_plan(spec), out, args)
     return run_plan(plan, out, args, overrides, new_prefork(args))
+
+
+def print_paths(split_dir: Path, out: Path) -> None:
+    """Where the bench reads its scenes and writes its results, as absolute paths."""
+    scenes = len(scene_files(split_dir, None))
+    print(f"[bench] benchmark: {split_dir.resolve()} ({scenes} scenes; --data sets it)", flush=True)
+    print(f"[bench] results: {out.resolve()} (episodes.jsonl, logs/; rerun to resume)", flush=True)
 
 
 def sharded(plan: list[Episode], out: Path, args: argparse.Namespace) -> list[Episode]:
@@ -148,7 +169,9 @@ def sweep_main(args: argparse.Namespace, overrides: list[str]) -> int:
     out = results_dir(args)
     levels = sweep_levels(args.sweep, out, overrides)
     check_levels(levels, method_list(args), Path(args.data))
-    plans = [sharded(build_plan(plan_spec(args, list(level.overrides))), level.results_dir, args) for level in levels]
+    specs = [plan_spec(args, list(level.overrides)) for level in levels]
+    print_paths(specs[0].split_dir, out)
+    plans = [sharded(build_plan(spec), level.results_dir, args) for spec, level in zip(specs, levels, strict=True)]
     note = shared_file_note(overrides)
     if note:
         print(note, flush=True)

@@ -84,10 +84,15 @@ def run_suffix(robots: int, overrides: tuple[str, ...]) -> str:
     return suffix
 
 
-def build_plan(spec: PlanSpec) -> list[Episode]:
-    clash = [o for o in spec.overrides if o.partition("=")[0] in _PER_EPISODE]
+def check_overrides(overrides: tuple[str, ...] | list[str]) -> None:
+    """Refuse the overrides that each episode sets itself."""
+    clash = [o for o in overrides if o.partition("=")[0] in _PER_EPISODE]
     if clash:
         raise CommCPError(f"bench sets {', '.join(clash)} per episode; drop them (use --robots, --methods)")
+
+
+def build_plan(spec: PlanSpec) -> list[Episode]:
+    check_overrides(spec.overrides)
     overrides = (*spec.overrides, f"robots.count={spec.robots}")
     suffix = run_suffix(spec.robots, spec.overrides)
     out = []

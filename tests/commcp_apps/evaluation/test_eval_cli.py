@@ -57,7 +57,7 @@ def documented_commands() -> list[tuple[str, str]]:
 def _argv(command: str) -> list[str]:
     words = shlex.split(PLACEHOLDER.sub(" ", command), comments=True)
     cut = next((i for i, w in enumerate(words) if w in ENDS), len(words))
-    argv = [w for w in words[1:cut] if w != "..."]
+    argv = [w for w in words[1:cut] if w not in ("...", "--help")]
     return ["eval" if argv[0] == "bench" else argv[0], *argv[1:]]
 
 
@@ -137,3 +137,34 @@ def test_refused_flags_of_run_still_say_why(capsys: pytest.CaptureFixture[str]) 
 def test_the_data_default_is_documented(capsys: pytest.CaptureFixture[str]) -> None:
     assert "default data/mmeqa" in " ".join(_help(capsys, "run").split())
     assert Path(parse("run")[0]["data"]) == Path("data/mmeqa")  # type: ignore[arg-type]
+
+
+def _fake_benchmark(root: Path, scenes: int = 2) -> Path:
+    split = root / "bench" / "test"
+    split.mkdir(parents=True)
+    for i in range(scenes):
+        (split / f"scene_00{i}.json").write_text("{}")
+        (split / f"scene_00{i}.questions.json").write_text("{}")
+    return root / "bench"
+
+
+def test_run_prints_where_it_reads_and_writes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import commcp_apps.evaluation.cli as eval_cli
+
+    monkeypatch.setattr(eval_cli, "run_plan", lambda plan, out, *_: 0 if len(plan) == 2 else 1)
+    monkeypatch.chdir(tmp_path)
+    data = _fake_benchmark(tmp_path)
+    assert main(["eval", "run", "res", "--data", "bench", "--methods", "commcp", "--seeds", "1"]) == 0
+    out = capsys.readouterr().out
+    assert f"benchmark: {data / 'test'} (2 scenes" in out and f"results: {tmp_path / 'res'} " in out
+
+
+def test_a_refused_override_writes_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The per-episode check comes before the default benchmark is generated into ./data/mmeqa."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["eval", "run", "res", "--agent.method=mmfbe"]) == 2
+    assert "per episode" in capsys.readouterr().err and not list(tmp_path.iterdir())
