@@ -141,18 +141,36 @@ def check_inputs(cfg: RunConfig) -> None:
 
 
 def _question_pool(cfg: RunConfig, scene: Scene) -> list[tuple[GroundedQuestion, str]]:
-    from sim_host.benchmark.questions import QUESTIONS_PER_SCENE, generate_questions
+    from sim_host.benchmark.questions import TooFewQuestions, generate_questions
 
     if cfg.scene.source in ("file", "mesh"):  # a mesh benchmark's pointer has its questions beside it
         path = questions_path(cfg.scene.path)
         if path.is_file():
             return read_questions_file(path, scene)
-    # As many as the team needs (at least the default 12; the first ones never depend on the count).
-    count = max(QUESTIONS_PER_SCENE, cfg.robots.count * cfg.robots.questions_per_robot)
+    # Exactly the questions the team asks (picking is greedy: the first k never depend on the count).
     try:
-        return generate_questions(scene, np.random.default_rng([cfg.scene.seed, 7]), count)
-    except CommCPError as exc:
-        raise CommCPError(f"{exc}: use a larger house (--scene.size=large) or fewer questions_per_robot") from None
+        return generate_questions(scene, np.random.default_rng([cfg.scene.seed, 7]), _team_questions(cfg))
+    except TooFewQuestions as exc:
+        raise CommCPError(f"{exc}: {_what_fits(cfg, exc.available)}") from None
+
+
+def _team_questions(cfg: RunConfig) -> int:
+    return cfg.robots.count * cfg.robots.questions_per_robot
+
+
+def _what_fits(cfg: RunConfig, available: int) -> str:
+    """The changes that make a team fit a scene with ``available`` questions."""
+    robots, per = cfg.robots.count, cfg.robots.questions_per_robot
+    fits = [f"{robots} robots x {per} questions need {robots * per}; what fits:"]
+    if available // robots >= 1:
+        fits.append(f"--robots.questions_per_robot={available // robots} ({robots} robots),")
+    if available // per >= 1:
+        fits.append(f"--robots.count={available // per} (x {per} questions),")
+    if cfg.scene.source == "procedural":
+        fits.append("a larger house (--scene.size=large)")
+    else:
+        fits.append(f"a questions file {questions_path(cfg.scene.path)}")
+    return " ".join(fits)
 
 
 def assign_owners(

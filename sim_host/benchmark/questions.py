@@ -235,13 +235,23 @@ def _pick(pools: dict[str, list[Draft]], order: list[str], count: int) -> list[D
     return picked
 
 
+class TooFewQuestions(CommCPError):
+    """The scene cannot be asked ``wanted`` distinct questions; ``available`` it can."""
+
+    def __init__(self, scene_id: str, available: int, wanted: int) -> None:
+        super().__init__(f"scene {scene_id}: only {available} distinct questions can be asked, {wanted} wanted")
+        self.available, self.wanted = available, wanted
+
+
 def generate_questions(scene: Scene, rng: np.random.Generator, count: int = QUESTIONS_PER_SCENE) -> list[Question]:
-    """``count`` questions about ``scene`` with their correct letters (see module doc)."""
+    """``count`` questions about ``scene`` with their correct letters (see module doc).
+
+    Picking is greedy, so the first ``k`` questions are the same for every ``count >= k``."""
     pools = _pools(scene, rng)
     order = [QUESTION_TYPES[i] for i in rng.permutation(len(QUESTION_TYPES))]
     drafts = _pick(pools, order, count)
     if len(drafts) < count:
-        raise CommCPError(f"scene {scene.scene_id}: only {len(drafts)} distinct questions can be asked, {count} wanted")
+        raise TooFewQuestions(scene.scene_id, len(drafts), count)
     return [_finish(scene, i, d) for i, d in enumerate(drafts)]
 
 

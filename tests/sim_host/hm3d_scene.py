@@ -98,10 +98,10 @@ def _box(part: Part, rgb: tuple[int, int, int], subdivide: int = 0) -> o3d.geome
     return box
 
 
-def z_up_meshes() -> tuple[o3d.geometry.TriangleMesh, o3d.geometry.TriangleMesh]:
-    """(semantic, appearance) meshes in the z-up frame."""
+def z_up_meshes(drop: frozenset[int] = frozenset()) -> tuple[o3d.geometry.TriangleMesh, o3d.geometry.TriangleMesh]:
+    """(semantic, appearance) meshes in the z-up frame, without the instances in ``drop``."""
     semantic, look = o3d.geometry.TriangleMesh(), o3d.geometry.TriangleMesh()
-    for part in parts():
+    for part in (p for p in parts() if p.instance not in drop):
         semantic += _box(part, semantic_colour(part.instance))
         look += _box(part, part.appearance, subdivide=1)
     return semantic, look
@@ -154,16 +154,22 @@ def write_glb(path: Path, mesh: o3d.geometry.TriangleMesh) -> None:
     path.write_bytes(struct.pack("<III", 0x46546C67, 2, 12 + len(chunks)) + chunks)
 
 
-def write_scene_dir(folder: Path, appearance: bool = True, scene_id: str = SCENE_ID, number: int = 42) -> Path:
-    """Write the scene directory ``folder/00042-TEST0rotwall`` and return it."""
+def write_scene_dir(
+    folder: Path,
+    appearance: bool = True,
+    scene_id: str = SCENE_ID,
+    number: int = 42,
+    drop: frozenset[int] = frozenset(),
+) -> Path:
+    """Write the scene directory ``folder/00042-TEST0rotwall`` and return it (``drop``: instances left out)."""
     scene_dir = folder / f"{number:05d}-{scene_id}"
     scene_dir.mkdir(parents=True, exist_ok=True)
-    semantic, look = z_up_meshes()
+    semantic, look = z_up_meshes(drop)
     write_glb(scene_dir / f"{scene_id}.semantic.glb", to_y_up(semantic))
     if appearance:
         write_glb(scene_dir / f"{scene_id}.basis.glb", to_y_up(look))
     lines = [HM3D_HEADER]
-    for p in parts():
+    for p in (p for p in parts() if p.instance not in drop):
         r, g, b = semantic_colour(p.instance)
         lines.append(f'{p.instance},{r:02X}{g:02X}{b:02X},"{p.category}",{p.region}')
     (scene_dir / f"{scene_id}.semantic.txt").write_text("\n".join(lines) + "\n")

@@ -90,6 +90,13 @@ def test_deterministic() -> None:
     assert a == b
 
 
+def test_fewer_questions_are_a_prefix_of_more(generated: Generated) -> None:
+    """The sim asks exactly robots x per robot questions: the same first ones as the default 12."""
+    for i, (scene, questions) in enumerate(generated):
+        for count in (1, 2, 3, 6, 9):
+            assert generate_questions(scene, np.random.default_rng(i), count) == questions[:count]
+
+
 def test_phrases() -> None:
     assert plural("dining chair") == "dining chairs"
     assert plural("knife") == "knives"

@@ -221,3 +221,55 @@ def test_commcp_up_on_the_scene_directory(scene_dir: Path, tmp_path: Path) -> No
     assert all(q["correct_letter"] in "ABCD" for q in result["questions"])
     assert 0.0 <= result["success_rate"] <= 1.0 and sum(r["steps"] for r in result["robots"]) > 2
     assert "colours from appearance mesh" in proc.stdout + proc.stderr
+
+
+SMALL_DROP = frozenset(range(17, 24))  # 7 objects in two regions: 7 distinct questions
+
+
+@pytest.fixture(scope="module")
+def small_scene_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return hs.write_scene_dir(tmp_path_factory.mktemp("hm3d-small"), drop=SMALL_DROP)
+
+
+def test_a_seven_question_scene_asks_exactly_what_the_team_needs(small_scene_dir: Path) -> None:
+    """No questions file: robots x per robot questions, not the benchmark's 12 (issue 32)."""
+    for per, robots in ((1, 2), (3, 2), (7, 1)):
+        cfg = mesh_config(small_scene_dir, f"robots.questions_per_robot={per}", f"robots.count={robots}")
+        questions = load_world(cfg).questions
+        assert len(questions) == per * robots
+        assert [q.owner for q, _ in questions] == [f"r{i % robots}" for i in range(per * robots)]
+    first = load_world(mesh_config(small_scene_dir, "robots.questions_per_robot=1")).questions
+    assert [q.text for q, _ in first] == [q.text for q, _ in questions[:2]]  # a prefix of the longer list
+
+
+def test_too_many_questions_for_the_scene_names_what_fits(small_scene_dir: Path) -> None:
+    from commcp_runtime.errors import CommCPError
+
+    with pytest.raises(CommCPError) as exc:
+        load_world(mesh_config(small_scene_dir, "robots.questions_per_robot=4"))
+    text = str(exc.value)
+    assert "only 7 distinct questions can be asked, 8 wanted" in text and "2 robots x 4 questions need 8" in text
+    assert "--robots.questions_per_robot=3 (2 robots)" in text and "--robots.count=1 (x 4 questions)" in text
+    assert f"{small_scene_dir}.questions.json" in text  # a mesh scene's questions file
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_commcp_up_runs_the_seven_question_scene_with_two_robots_one_question_each(
+    small_scene_dir: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "result.json"
+    argv = ["up", "--robots", "2", "--scene.source=mesh", f"--scene.path={small_scene_dir}"]
+    argv += ["--robots.questions_per_robot=1", "--time.t_max=150", f"--output.results={out}"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "commcp_apps", *argv],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=280,
+        env={**os.environ, "RERUN": "off"},
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    result = json.loads(out.read_text())
+    assert result["scene_id"] == SCENE_ID and len(result["questions"]) == 2
+    assert sorted(q["owner"] for q in result["questions"]) == ["r0", "r1"]
