@@ -18,7 +18,22 @@ so that the commands stay the user's:
 * the site's address ``192.168.1.10`` is ``127.0.0.1`` and its port ``7447`` a free port, in
   the commands and in the copied manifests; ``commcp deploy certs`` also gets
   ``--router-listen tls/127.0.0.1:PORT``, so the router listens on loopback only;
-* ``commcp sim`` and ``commcp agent`` get ``--time.t_max=5``: a short episode.
+* ``commcp sim``, ``commcp agent``, ``commcp up`` and ``commcp demo`` get ``--time.t_max=5``: a
+  short episode;
+* ``commcp eval run`` gets ``--scenes 1 --seeds 1 --methods commcp --time.t_max=5`` (the last
+  of a repeated flag wins): one short episode per plan (per level of a ``--sweep``), so the
+  hours-long benchmark runs as the same commands into the same directories in seconds; its
+  benchmark is generated into the scratch directory's ``data/mmeqa`` as for a user;
+* Rerun's ports are free ports: ``--rerun serve`` also gets ``--rerun.grpc_port=P
+  --rerun.web_port=Q``, and the viewer port ``9876`` of a ``--rerun connect`` URL is a free
+  port no viewer listens on (a run must not need its viewer).
+
+Every process a block starts is in a session of its own and stopped (SIGTERM, then SIGKILL)
+when its command ends, fails or outlives its timeout.
+
+Each fenced block of a shell language (or of none) in these documents that runs a command
+and is not marked is named in ``EXCLUDED`` (its file and first command) with why; a new one
+that is neither fails ``test_every_command_block_is_run_or_excluded``.
 """
 
 from __future__ import annotations
@@ -43,6 +58,40 @@ FENCE = re.compile(r"^```")
 PROMPT = re.compile(r"^\w+\$\s+")
 SITE_ADDRESS, SITE_PORT = "192.168.1.10", "7447"
 T_MAX = "--time.t_max=5"
+EVAL_RUN = ("--scenes", "1", "--seeds", "1", "--methods", "commcp", T_MAX)
+RERUN_VIEWER_PORT = "9876"
+SHELL = ("", "bash", "sh", "shell", "console")
+COMMAND = re.compile(
+    r"^(\w+\$\s+)?(#!|\.venv/|(commcp|python|bash|rerun|huggingface-cli|sudo|ssh|scp|apt-get|export|cd)(\s|$))"
+)
+# The command blocks no test runs, by (file, first command), and why.
+EXCLUDED: dict[tuple[str, str], str] = {
+    ("README.md", "bash scripts/install.sh      # system packages (libusb-1.0-0, libgomp1, libgl1, libegl1) + "
+     "Python packages into .venv"): "install and test are what .ci/run runs (not run recursively from a test); "
+     "the demo line is `commcp demo`, run by the rerun block below (`commcp demo --rerun serve --oracle-llm`) "
+     "and by the demo's own tests",
+    ("README.md", "apt-get download libusb-1.0-0 && dpkg -x libusb-1.0-0_*.deb ~/.local/sysroot"): "needs apt, "
+     "the network and a host without libusb; it ends in scripts/install.sh, which .ci/run runs",
+    ("docs/cluster.md", "commcp eval run results/shard-0 --shard 0/4 [same plan options on every shard]"): "a "
+     "pattern with placeholders (`[same plan options ...]`, `...`), not a command line",
+    ("docs/cluster.md", "commcp router --listen tcp/0.0.0.0:7447"): "one line per host with placeholders "
+     "(ROUTER, $K, $N) and a SmolLM2 transformers worker on a GPU host",
+    ("docs/cluster.md", "#!/bin/bash"): "a Slurm batch script: sbatch directives, $SLURM_* set by the "
+     "scheduler, cd $HOME/commcp; its one command is `eval run --shard`, which tests/ runs on its own",
+    ("docs/rerun.md", "rerun --port 19877 --save /tmp/live.rrd &"): "the maintainers' recipe that remakes "
+     "docs/rerun-live.png: a 250 s episode and a screenshot that waits up to 540 s, writing into docs/",
+    ("docs/vlm.md", "huggingface-cli download HuggingFaceTB/SmolVLM-256M-Instruct --local-dir "
+     "/models/smolvlm-256m"): "downloads model weights from the network",
+    ("docs/vlm.md", "commcp up --robots 2 --method commcp \\"): "needs the SmolVLM weights in "
+     "/models/smolvlm-256m (the download above)",
+    ("docs/vlm.md", "commcp worker --model smolvlm --backend transformers --path /models/smolvlm-256m \\"): "a "
+     "CUDA worker on a GPU host and `commcp up ...`, an elided command line",
+    ("deploy/README.md", "ssh b mkdir -p commcp/deploy/certs"): "copies to a second host over ssh",
+    ("deploy/README.md", "b$ commcp deploy up deploy/site.toml --host b     # worker(s) and r1, client mode, "
+     "mTLS"): "two hosts; test_deploy_by_hand_starts_what_deploy_up_starts checks that its --dry-run "
+     "starts what the marked by-hand block runs",
+    ("deploy/README.md", "sudo systemctl daemon-reload"): "needs root and systemd units installed on the hosts",
+}  # fmt: skip
 DOCUMENTS = ("README.md", "deploy/README.md", *(f"docs/{p.name}" for p in sorted((ROOT / "docs").glob("*.md"))))
 
 
@@ -85,6 +134,26 @@ def marked_blocks(path: str, text: str) -> list[Block]:
     return blocks
 
 
+def command_blocks(path: str, text: str) -> list[tuple[int, str, bool]]:
+    """(line of the opening fence, first line, marked) of each fenced block of a shell language
+    (or none) in ``text`` that runs a command."""
+    lines = text.splitlines()
+    found = []
+    i = 0
+    while i < len(lines):
+        if not FENCE.match(lines[i]):
+            i += 1
+            continue
+        language = lines[i].strip().strip("`").strip()
+        end = next((j for j in range(i + 1, len(lines)) if FENCE.match(lines[j])), len(lines))
+        body = [row.strip() for row in lines[i + 1 : end] if row.strip() and not re.match(r"\s*#(\s|$)", row)]
+        if language in SHELL and any(COMMAND.match(row) for row in body):
+            marked = i > 0 and MARKER.match(lines[i - 1]) is not None
+            found.append((i + 1, body[0], marked))
+        i = end + 1
+    return found
+
+
 def all_blocks() -> list[Block]:
     return [b for doc in DOCUMENTS for b in marked_blocks(doc, (ROOT / doc).read_text())]
 
@@ -101,14 +170,19 @@ def localize(text: str, port: int) -> str:
 
 def argv(command: str, port: int) -> list[str]:
     """One documented command line as the test runs it (the rewrites of the module docstring)."""
-    words = shlex.split(localize(command, port), comments=True)
+    text = localize(command, port).replace(f"127.0.0.1:{RERUN_VIEWER_PORT}/", f"127.0.0.1:{free_port()}/")
+    words = shlex.split(text, comments=True)
     if words[:1] == ["commcp"]:
         words = [sys.executable, "-m", "commcp_apps", *words[1:]]
         sub = words[3:5]
         if sub == ["deploy", "certs"]:
             words += ["--router-listen", f"tls/127.0.0.1:{port}"]
-        elif sub[:1] in (["sim"], ["agent"]):
+        elif sub == ["eval", "run"]:
+            words += EVAL_RUN
+        elif sub[:1] in (["sim"], ["agent"], ["up"], ["demo"]):
             words.append(T_MAX)
+        if any(a == "--rerun" and b == "serve" for a, b in zip(words, words[1:], strict=False)):
+            words += [f"--rerun.grpc_port={free_port()}", f"--rerun.web_port={free_port()}"]
     return words
 
 
@@ -137,11 +211,17 @@ def run_block(block: Block, cwd: Path, port: int, timeout_s: float) -> None:
         for n, command in enumerate(block.commands):
             log = logs / f"{block.line}-{n}.log"
             with log.open("wb") as written:
-                done = subprocess.run(
+                proc = subprocess.Popen(
                     argv(command, port), cwd=cwd, env=environment(), stdout=written, stderr=subprocess.STDOUT,
-                    timeout=timeout_s, check=False,
+                    start_new_session=True,
                 )  # fmt: skip
-            assert done.returncode == 0, f"{block.name}: `{command}` exited {done.returncode}\n{tail(log)}"
+                try:
+                    code: int | str = proc.wait(timeout=timeout_s)
+                except subprocess.TimeoutExpired:
+                    code = f"still running after {timeout_s} s"
+                finally:
+                    stop_process_groups([proc], grace_s=10.0)
+            assert code == 0, f"{block.name}: `{command}` exited {code}\n{tail(log)}"
         return
     procs: list[subprocess.Popen[bytes]] = []
     names: list[tuple[str, Path]] = []
@@ -193,7 +273,23 @@ def test_the_marker_parser_reads_modes_prompts_and_comments() -> None:
 
 def test_the_documents_mark_their_recipes() -> None:
     marked = {b.path for b in all_blocks()}
-    assert "deploy/README.md" in marked
+    assert {"README.md", "deploy/README.md", "docs/rerun.md", "docs/architecture.md"} <= marked
+
+
+def test_every_command_block_is_run_or_excluded() -> None:
+    """Each command block of the documents is marked (run by a test) or named in EXCLUDED
+    with why; an EXCLUDED entry that no longer names an unmarked block is stale."""
+    unmarked = {
+        (doc, first): line
+        for doc in DOCUMENTS
+        for line, first, marked in command_blocks(doc, (ROOT / doc).read_text())
+        if not marked
+    }
+    new = [f"{doc}:{line}: {first}" for (doc, first), line in unmarked.items() if (doc, first) not in EXCLUDED]
+    assert not new, "command blocks neither marked `<!-- doc-test: ... -->` nor in EXCLUDED:\n" + "\n".join(new)
+    stale = [key for key in EXCLUDED if key not in unmarked]
+    assert not stale, f"EXCLUDED names blocks that are gone or now marked: {stale}"
+    assert all(why.strip() for why in EXCLUDED.values())
 
 
 def processes(commands: list[list[str]]) -> set[tuple[str, str]]:
