@@ -38,6 +38,7 @@ that is neither fails ``test_every_command_block_is_run_or_excluded``.
 
 from __future__ import annotations
 
+import itertools
 import os
 import re
 import shlex
@@ -181,7 +182,7 @@ def argv(command: str, port: int) -> list[str]:
             words += EVAL_RUN
         elif sub[:1] in (["sim"], ["agent"], ["up"], ["demo"]):
             words.append(T_MAX)
-        if any(a == "--rerun" and b == "serve" for a, b in zip(words, words[1:], strict=False)):
+        if any(a == "--rerun" and b == "serve" for a, b in itertools.pairwise(words)):
             words += [f"--rerun.grpc_port={free_port()}", f"--rerun.web_port={free_port()}"]
     return words
 
