@@ -95,10 +95,14 @@ BENCH = [
 
 def killed_after_it_stopped(log: str, rid: str) -> bool:
     """Whether ``rid``'s last kill came after its robot had stopped (its work done, the
-    episode ending: the supervisor's restart is cancelled by the episode's stop)."""
-    stopped = log.find(f"{rid} stopped at ")
+    episode ending: the supervisor's restart is cancelled by the episode's stop).
+
+    A robot has stopped once it says so, or once the sim has written its result line (a
+    robot that ran out of time can be killed between the two: seen in CI)."""
+    marks = [log.find(f"{rid} stopped at "), log.find(f"[sim] robot {rid}: path ")]
+    found = [m for m in marks if m >= 0]
     killed = log.rfind(f"[supervisor] {rid} exited with code -9")
-    return 0 <= stopped < killed
+    return bool(found) and min(found) < killed
 
 
 def test_a_kill_after_the_robot_stopped_is_told_apart() -> None:
@@ -106,6 +110,11 @@ def test_a_kill_after_the_robot_stopped_is_told_apart() -> None:
     assert killed_after_it_stopped(log, "r1")
     early = "[supervisor] r1 exited with code -9; restarting\n[r1] 23:27:51 I r1 agent: r1 stopped at 200.0 s\n"
     assert not killed_after_it_stopped(early, "r1") and not killed_after_it_stopped(log, "r0")
+    timed_out = (
+        "[sim] robot r0: path 122.1 m, 18 messages sent, 74 steps, finished at 200.0 s (time_out)\n"
+        "[supervisor] r0 exited with code -9; restarting in 0.5 s\n"
+    )
+    assert killed_after_it_stopped(timed_out, "r0") and not killed_after_it_stopped(timed_out, "r1")
 
 
 def _records(results: Path) -> dict[str, dict[str, Any]]:
