@@ -33,6 +33,7 @@ from commcp_runtime.config_sections import (
     RerunConfig,
     RobotsConfig,
     SceneConfig,
+    SimConfig,
     SuperviseConfig,
     TimeConfig,
     config_fields,
@@ -49,6 +50,7 @@ class RunConfig:
     scene: SceneConfig = field(default_factory=SceneConfig)
     robots: RobotsConfig = field(default_factory=RobotsConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
     time: TimeConfig = field(default_factory=TimeConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     models: ModelsConfig = field(default_factory=ModelsConfig)
@@ -258,6 +260,7 @@ __all__ = [
     "RobotsConfig",
     "RunConfig",
     "SceneConfig",
+    "SimConfig",
     "SuperviseConfig",
     "TimeConfig",
     "build",

@@ -108,6 +108,19 @@ class CameraConfig:
 
 
 @dataclass
+class SimConfig:
+    """The sim host's rendering: ``renderer`` finds the triangle each pixel sees, by OpenGL
+    rasterization (``raster``: headless EGL, Mesa's llvmpipe on a CPU) or by open3d's ray
+    caster (``raycast``); depth, colour and instance ids then come from that triangle the
+    same way (docs/architecture.md, Rendering)."""
+
+    renderer: str = "raster"
+
+    def __post_init__(self) -> None:
+        need(self.renderer in ("raster", "raycast"), "sim.renderer", f"raster or raycast, got {self.renderer!r}")
+
+
+@dataclass
 class TimeConfig:
     """The time model (docs/architecture.md, Time). ``t_max`` = 0 means ``t_max_per_sqrt_m2 * sqrt(area)``."""
 
@@ -256,7 +269,9 @@ class RerunConfig:
     """``serve``: the viewer process listens on ``grpc_port`` and ``web_port`` (Rerun's own
     defaults; choose others when those are taken, the viewer says so). Live (``serve``,
     ``connect``) a robot sends at most ``camera_hz`` camera frames and ``map_hz`` map
-    updates per wall second (0: every step), its last state at exit; ``save`` keeps every step."""
+    updates per wall second (0: every step), its last state at exit; ``save`` keeps every step.
+    Live, the sim also runs at most ``pace`` sim seconds per wall second (0: unpaced), so a
+    viewer keeps up and a person can follow; results do not depend on it."""
 
     mode: str = "off"
     target: str = ""
@@ -264,11 +279,17 @@ class RerunConfig:
     web_port: int = 9090
     camera_hz: float = 2.0
     map_hz: float = 4.0
+    pace: float = 5.0
+
+    @property
+    def live_pace(self) -> float:
+        """The pace the sim keeps: ``pace`` when a viewer watches live, else 0 (unpaced)."""
+        return self.pace if self.mode in ("serve", "connect") else 0.0
 
     def __post_init__(self) -> None:
         for name in ("grpc_port", "web_port"):
             need(1 <= getattr(self, name) <= 65535, f"rerun.{name}", f"1..65535, got {getattr(self, name)}")
-        for name in ("camera_hz", "map_hz"):
+        for name in ("camera_hz", "map_hz", "pace"):
             need(getattr(self, name) >= 0, f"rerun.{name}", f">= 0, got {getattr(self, name)}")
         need(
             self.mode in ("off", "serve", "save", "connect"),

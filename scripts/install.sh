@@ -7,11 +7,13 @@ if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
     echo "[install] system packages (apt-get)"
     export DEBIAN_FRONTEND=noninteractive
     apt-get update -qq
-    # libusb-1.0-0: open3d's import; libgomp1: open3d / torch OpenMP; libgl1 + libegl1: open3d's rendering module import
-    apt-get install -y -qq --no-install-recommends libusb-1.0-0 libgomp1 libgl1 libegl1 >/dev/null
+    # libusb-1.0-0: open3d's import; libgomp1: open3d / torch OpenMP; libgl1 + libegl1: open3d's rendering module import;
+    # libegl-mesa0 + libgl1-mesa-dri: Mesa's EGL and llvmpipe, the OpenGL of the sim's raster renderer (no GPU, no display)
+    apt-get install -y -qq --no-install-recommends libusb-1.0-0 libgomp1 libgl1 libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null
 else
     echo "[install] not root or no apt-get: skipping system packages; open3d needs libusb-1.0-0, libgomp1,"
-    echo "[install] libgl1 and libegl1 (ask an administrator: apt-get install libusb-1.0-0 libgomp1 libgl1 libegl1)"
+    echo "[install] libgl1 and libegl1, the sim's raster renderer libegl-mesa0 and libgl1-mesa-dri"
+    echo "[install] (ask an administrator: apt-get install libusb-1.0-0 libgomp1 libgl1 libegl1 libegl-mesa0 libgl1-mesa-dri)"
 fi
 if [ ! -x .venv/bin/python ]; then
     echo "[install] creating .venv with $($PY --version)"

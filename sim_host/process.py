@@ -36,6 +36,7 @@ from sim_host.faults import PublicationRecord
 from sim_host.loading import World, load_world
 from sim_host.message_precision import record_precision
 from sim_host.navigation import MoveResult
+from sim_host.pacing import Pacer
 from sim_host.rejoin import REJOIN_REFUSED, Instances, instance_of, rejoin_reply, rejoin_state, taken_over
 from sim_host.sensors import Sensors, camera_of
 from sim_host.spec import answer_key, episode_spec
@@ -55,9 +56,10 @@ class SimHost:
         self.cfg, self.world, self.bus = cfg, world, bus
         self.t_max = cfg.time.horizon(world.area_m2)
         self.episode = Episode(world.questions, world.starts, self.t_max)
-        self.sensors = Sensors.of_world(world.model, camera_of(cfg.camera))
+        self.sensors = Sensors.of_world(world.model, camera_of(cfg.camera), cfg.sim.renderer)
         self.coverage = FloorCoverage(world.model.nav, self.sensors.camera, world.starts)
         self.scheduler = Scheduler(list(world.starts), cfg.time.message_rate, cfg.time.mode == "realtime")
+        self.pacer = Pacer(cfg.rerun.live_pace)
         self.spec = episode_spec(cfg, world, self.t_max)
         self._steps: dict[tuple[str, int], asyncio.Task[bytes]] = {}
         self._next_seq = {rid: 0 for rid in world.starts}
@@ -289,6 +291,7 @@ class SimHost:
         done = t >= self.t_max
         robot.time, robot.step = min(t, self.t_max), robot.step + 1
         marks = await self.scheduler.advance(rid, robot.time)
+        await self.pacer.wait(robot.time)
         reason = "time budget T_max reached" if done else ""
         return (await asyncio.to_thread(self._observation, rid, marks, moved, done, reason)).to_bytes()
 
@@ -363,23 +366,28 @@ async def serve_sim(cfg: RunConfig, linger_s: float = 1.0) -> int:
     world = await asyncio.to_thread(load_world, cfg)
     async with await Bus.open(cfg.bus) as bus:
         host = SimHost(cfg, world, bus)
-        host.serve()
-        for note in world.model.notes:
-            log.info("%s", note)
-        log.info(
-            "scene %s (%.0f m², %d objects), %d robots, %d questions, T_max %.0f s, %s mode",
-            world.scene.scene_id,
-            world.area_m2,
-            len(world.scene.objects),
-            len(world.starts),
-            len(world.questions),
-            host.t_max,
-            cfg.time.mode,
-        )
-        await host.done.wait()
-        if cfg.output.results and host.result is not None:
-            write_result(Path(cfg.output.results), host.result)
-        await asyncio.sleep(linger_s)  # let the result reach subscribers before the session closes
+        try:
+            drawing = await asyncio.to_thread(host.sensors.start)
+            host.serve()
+            for note in world.model.notes:
+                log.info("%s", note)
+            log.info(
+                "scene %s (%.0f m², %d objects), %d robots, %d questions, T_max %.0f s, %s mode, %s",
+                world.scene.scene_id,
+                world.area_m2,
+                len(world.scene.objects),
+                len(world.starts),
+                len(world.questions),
+                host.t_max,
+                cfg.time.mode,
+                drawing,
+            )
+            await host.done.wait()
+            if cfg.output.results and host.result is not None:
+                write_result(Path(cfg.output.results), host.result)
+            await asyncio.sleep(linger_s)  # let the result reach subscribers before the session closes
+        finally:
+            await asyncio.to_thread(host.sensors.close)
     if all(r.lost for r in host.episode.robots.values()):
         log.error("every robot of run %s was lost: exit code %d", cfg.run, EXIT_ALL_LOST)
         return EXIT_ALL_LOST

@@ -11,6 +11,7 @@ exactly: pixel ``(u, v)`` looks along ``((u - cx) / f, (v - cy) / f, 1)``.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -18,7 +19,8 @@ import numpy as np
 import open3d as o3d
 from numpy.typing import NDArray
 
-from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics
+from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics, world_to_camera
+from sim_host.raster import RasterPicker
 from sim_host.triangles import SURFACE_FLOOR as SURFACE_FLOOR
 from sim_host.triangles import SURFACE_NONE as SURFACE_NONE
 from sim_host.triangles import SURFACE_OBJECT as SURFACE_OBJECT
@@ -26,6 +28,10 @@ from sim_host.triangles import SURFACE_WALL as SURFACE_WALL
 from sim_host.triangles import Triangles, box_triangles
 from sim_host.world.model import Scene
 
+log = logging.getLogger(__name__)
+
+PICKERS = ("raycast", "raster")  # what finds the triangle of each pixel (docs/architecture.md, Rendering)
+SOFTWARE_RASTER_TRIANGLES = 200_000  # above this a software rasterizer is slower than the ray caster (bench_render)
 _AMBIENT = 0.35
 _LIGHT = np.array([0.3, 0.5, 1.0]) / np.linalg.norm([0.3, 0.5, 1.0])
 
@@ -101,11 +107,13 @@ class TriangleRenderer:
     Box scenes come through :meth:`from_scene`; a mesh scene passes its own triangles.
     """
 
-    def __init__(self, mesh: Triangles) -> None:
-        self._raycaster = o3d.t.geometry.RaycastingScene()
-        self._raycaster.add_triangles(
-            o3d.core.Tensor.from_numpy(mesh.vertices), o3d.core.Tensor.from_numpy(mesh.triangles)
-        )
+    def __init__(self, mesh: Triangles, picker: str = "raycast") -> None:
+        if picker not in PICKERS:
+            raise ValueError(f"picker must be one of {', '.join(PICKERS)}, got {picker!r}")
+        self.picker = picker
+        self._mesh = mesh
+        self._raycaster: o3d.t.geometry.RaycastingScene | None = None
+        self._raster: RasterPicker | None = None
         # Tables indexed by triangle id; the row after the last triangle stands for "no hit".
         self._tri_instance = np.append(mesh.instance, 0).astype(np.int32)
         self._tri_surface = np.append(mesh.surface, SURFACE_NONE).astype(np.int8)
@@ -119,23 +127,64 @@ class TriangleRenderer:
         self._plane_n, self._plane_c = triangle_planes(mesh.vertices, mesh.triangles)
 
     @classmethod
-    def from_scene(cls, scene: Scene) -> TriangleRenderer:
+    def from_scene(cls, scene: Scene, picker: str = "raycast") -> TriangleRenderer:
         """The renderer of a box scene (floor slab, walls, lintels, object boxes)."""
-        return cls(box_triangles(scene))
+        return cls(box_triangles(scene), picker)
+
+    def with_picker(self, picker: str) -> TriangleRenderer:
+        """The same mesh rendered with ``picker`` (``raycast`` or ``raster``), sharing its tables."""
+        return self if picker == self.picker else TriangleRenderer(self._mesh, picker)
+
+    def start(self) -> str:
+        """Set the picker up now (a raster context is made and checked); what draws."""
+        if self.picker == "raster":
+            name = self._raster_picker().start()
+            if "llvmpipe" in name and self.triangle_count > SOFTWARE_RASTER_TRIANGLES:
+                log.warning(
+                    "%d triangles drawn by Mesa's llvmpipe (no GPU): the ray caster is faster on a CPU for a mesh "
+                    "this dense (a 1 M-triangle mesh: 210 against 31 ms a frame); pass --sim.renderer=raycast",
+                    self.triangle_count,
+                )
+            return f"raster ({name})"
+        self._scene()
+        return "raycast (open3d)"
+
+    def close(self) -> None:
+        """Release a raster picker's GL context and thread (a raycaster needs nothing)."""
+        if self._raster is not None:
+            self._raster.close()
+            self._raster = None
 
     def render(self, pose: Pose2D, camera: Camera) -> Frame:
         """RGB, depth, instance ids and surface kinds seen from ``pose``."""
         c2w = camera_to_world(pose, camera.height_m, camera.tilt_deg)
+        if self.picker == "raster":
+            dirs = _world_dirs(c2w[:3, :3], _camera_rays(camera.width, camera.height, camera.hfov_deg))
+            tri = self._raster_picker().pick(world_to_camera(pose, camera.height_m, camera.tilt_deg), camera)
+            return self.frame(tri, c2w, dirs, camera)
         dirs, rays = pose_rays(c2w, camera)
         return self.frame(self.hit_triangles(rays), c2w, dirs, camera)
 
     def hit_triangles(self, rays: NDArray[np.float32]) -> NDArray[np.int64]:
         """The triangle each ray (N x 6, origin and direction) hits; the miss row if none."""
         # One thread per cast: the sim serves its robots from a thread pool and episodes run side by side.
-        hits = self._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=1)
+        hits = self._scene().cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=1)
         tri = hits["primitive_ids"].numpy().astype(np.int64)
         tri[~np.isfinite(hits["t_hit"].numpy())] = self._miss_row
         return np.asarray(tri, dtype=np.int64)
+
+    def _scene(self) -> o3d.t.geometry.RaycastingScene:
+        if self._raycaster is None:
+            self._raycaster = o3d.t.geometry.RaycastingScene()
+            self._raycaster.add_triangles(
+                o3d.core.Tensor.from_numpy(self._mesh.vertices), o3d.core.Tensor.from_numpy(self._mesh.triangles)
+            )
+        return self._raycaster
+
+    def _raster_picker(self) -> RasterPicker:
+        if self._raster is None:
+            self._raster = RasterPicker(self._mesh.vertices, self._mesh.triangles, self._miss_row)
+        return self._raster
 
     def frame(
         self, tri: NDArray[np.int64], c2w: NDArray[np.float64], dirs: NDArray[np.float64], camera: Camera

@@ -58,8 +58,21 @@ class Sensors:
         self._objects = {o.instance_id: o for o in scene.objects if o.instance_id in allowed}
 
     @classmethod
-    def of_world(cls, world: WorldModel, camera: Camera) -> Sensors:
-        return cls(world.scene, camera, renderer=world.renderer, listed=world.listed)
+    def of_world(cls, world: WorldModel, camera: Camera, picker: str | None = None) -> Sensors:
+        """The world's sensors; ``picker`` (``raster`` / ``raycast``) re-picks a triangle
+        renderer's method (a source's own renderer is used as it is)."""
+        renderer = world.renderer
+        if picker is not None and isinstance(renderer, TriangleRenderer):
+            renderer = renderer.with_picker(picker)
+        return cls(world.scene, camera, renderer=renderer, listed=world.listed)
+
+    def start(self) -> str:
+        """Set the renderer up now (so a missing OpenGL fails before the episode); what draws."""
+        return self.renderer.start() if isinstance(self.renderer, TriangleRenderer) else type(self.renderer).__name__
+
+    def close(self) -> None:
+        if isinstance(self.renderer, TriangleRenderer):
+            self.renderer.close()
 
     def sense(self, pose: Pose2D) -> Sensing:
         frame = self.renderer.render(pose, self.camera)

@@ -1,0 +1,212 @@
+"""How far a live Rerun web viewer lags behind the episode it shows, in sim seconds.
+
+    python bench/bench_rerun_lag.py                       # 2-robot demo, pace 5 and unpaced
+    python bench/bench_rerun_lag.py --robots 8 --pace 5   # 8 robots (commcp up, CommCP)
+
+Starts a Rerun server with its web viewer on loopback (``rerun --serve-web``), opens the
+viewer in headless Chromium (software WebGL, as ``scripts/rerun_screenshot.py`` does) and
+waits until the page's viewer is up; then runs the episode with ``--rerun connect`` to that
+server (``commcp demo --oracle-llm`` for 2 robots, ``commcp up --robots N --method commcp
+--models.llm.backend=oracle`` otherwise) and every half second compares:
+
+* **sent**: the newest sim time any robot has stepped to (the agents' per-step lines,
+  timestamped as they arrive), and
+* **shown**: the viewer's time cursor on the ``sim`` timeline (the default blueprint
+  follows the newest data), read from the viewer's own state.
+
+The lag is sent minus shown, from the first step until the run exits; "catch-up" is how
+long after the run's exit the viewer shows the episode's last step. Needs ``chromium`` on
+PATH. Each configuration runs once, one after the other, on the same machine: keep the
+machine quiet, and read the load average it prints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import urllib.parse
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from rerun_screenshot import FLAGS, DevTools, Viewer, rerun_cli  # noqa: E402
+
+VERBOSE = bool(os.environ.get("BENCH_VERBOSE"))
+STEP = re.compile(r" step \d+ t=([\d.]+) ")
+STOPPED = re.compile(r" stopped at ([\d.]+) s")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class Sent:
+    """The newest sim time the run has stepped to, by wall time (fed from its output)."""
+
+    times: list[tuple[float, float]] = field(default_factory=list)
+    lines: list[str] = field(default_factory=list)
+
+    def feed(self, stream: object) -> None:
+        for line in stream:  # type: ignore[attr-defined]
+            self.lines.append(line)
+            match = STEP.search(line) or STOPPED.search(line)
+            if match:
+                self.times.append((time.time(), float(match.group(1))))
+
+    def at(self, wall: float) -> float | None:
+        seen = [t for w, t in self.times if w <= wall]
+        return max(seen) if seen else None
+
+
+def run_command(robots: int, pace: float, t_max: float, url: str) -> list[str]:
+    common = [f"--time.t_max={t_max}", "--agent.log_decisions=true", f"--rerun.pace={pace}", "-v"]
+    common += ["--rerun", "connect", url]
+    if robots == 2:
+        return [sys.executable, "-m", "commcp_apps", "demo", "--oracle-llm", *common]
+    oracle = ["--models.llm.name=oracle", "--models.llm.backend=oracle"]
+    return [sys.executable, "-m", "commcp_apps", "up", "--robots", str(robots), "--method", "commcp", *oracle, *common]
+
+
+@dataclass
+class Outcome:
+    robots: int
+    pace: float
+    episode_s: float
+    sim_end: float
+    lags: list[float]
+    catch_up_s: float | None
+    load: str
+
+
+def wait_for_page(viewer: Viewer, timeout_s: float = 120.0) -> float:
+    start = time.monotonic()
+    while time.monotonic() - start < timeout_s:
+        reply = viewer.page.call(7, "Runtime.evaluate", {"expression": "!!window._handle", "returnByValue": True})
+        result = reply.get("result")
+        if isinstance(result, dict) and result.get("result", {}).get("value") is True:
+            return time.monotonic() - start
+        time.sleep(0.5)
+    raise SystemExit("the web viewer never came up in chromium")
+
+
+def cursor_s(viewer: Viewer) -> float | None:
+    shown = viewer.state()
+    value = shown.cursor if shown.cursor is not None else shown.end
+    return value / 1e9 if value is not None else None
+
+
+def measure(robots: int, pace: float, t_max: float, settle_s: float) -> Outcome:
+    grpc, web, devtools = free_port(), free_port(), free_port()
+    proxy = f"rerun+http://127.0.0.1:{grpc}/proxy"
+    url = f"http://127.0.0.1:{web}/?url=" + urllib.parse.quote(proxy, safe="")
+    server_argv = [rerun_cli(), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc)]
+    server = subprocess.Popen(
+        [*server_argv, "--web-viewer-port", str(web)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    profile = tempfile.mkdtemp()
+    procs: list[Any] = [server]
+    try:
+        time.sleep(2.0)
+        browser_argv = ["chromium", *FLAGS, f"--user-data-dir={profile}", "--window-size=1600,1000"]
+        procs.append(
+            subprocess.Popen(
+                [*browser_argv, f"--remote-debugging-port={devtools}", url],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
+        viewer = Viewer(DevTools(devtools), "sim", None)
+        print(f"  viewer up after {wait_for_page(viewer):.0f} s; starting the run", flush=True)
+        time.sleep(3.0)
+        return _episode(viewer, robots, pace, t_max, settle_s, proxy, procs)
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+def _episode(
+    viewer: Viewer, robots: int, pace: float, t_max: float, settle_s: float, proxy: str, procs: list[Any]
+) -> Outcome:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    run = subprocess.Popen(run_command(robots, pace, t_max, proxy), cwd=ROOT, env=env, text=True,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # fmt: skip
+    procs.append(run)
+    sent = Sent()
+    reader = threading.Thread(target=sent.feed, args=(run.stdout,), daemon=True)
+    reader.start()
+    start, lags = time.time(), []
+    while run.poll() is None:
+        time.sleep(0.5)
+        now, shown = time.time(), cursor_s(viewer)
+        newest = sent.at(now)
+        if newest is not None:
+            lags.append(newest - (shown or 0.0))
+            if VERBOSE:
+                print(f"    {now - start:5.1f} s: sent {newest:6.1f}, shown {shown}", flush=True)
+    ended = time.time()
+    reader.join(5)
+    if run.returncode != 0:
+        print("".join(sent.lines[-20:]))
+        raise SystemExit(f"the run exited with code {run.returncode}")
+    sim_end = max((t for _, t in sent.times), default=0.0)
+    catch_up = None
+    while time.time() - ended < settle_s:
+        shown = cursor_s(viewer)
+        if shown is not None and shown >= sim_end - 1e-6:
+            catch_up = time.time() - ended
+            break
+        time.sleep(0.5)
+    load = " ".join(f"{x:.1f}" for x in os.getloadavg())
+    return Outcome(robots, pace, ended - start, sim_end, lags, catch_up, load)
+
+
+def row(o: Outcome) -> str:
+    lags = sorted(o.lags) or [float("nan")]
+    p95 = lags[min(len(lags) - 1, int(0.95 * len(lags)))]
+    catch = f"{o.catch_up_s:.1f}" if o.catch_up_s is not None else "not in time"
+    pace = f"{o.pace:g}" if o.pace > 0 else "unpaced"
+    return (f"| {o.robots} | {pace} | {o.episode_s:.0f} | {o.sim_end:.0f} | {statistics.median(lags):.1f} | {p95:.1f} "
+            f"| {max(lags):.1f} | {catch} | {o.load} |")  # fmt: skip
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--robots", type=int, default=2)
+    p.add_argument("--pace", type=float, nargs="+", default=[5.0, 0.0], help="sim s per wall s; 0 = unpaced")
+    p.add_argument("--t-max", type=float, default=250.0)
+    p.add_argument("--settle", type=float, default=120.0, help="most seconds to wait for the viewer after the run")
+    args = p.parse_args()
+    if shutil.which("chromium") is None:
+        raise SystemExit("error: chromium is not on PATH (apt-get install chromium)")
+    outcomes = []
+    for pace in args.pace:
+        print(f"{args.robots} robots, pace {pace:g}:", flush=True)
+        outcomes.append(measure(args.robots, pace, args.t_max, args.settle))
+    print("\n| robots | pace | run wall s | sim end | lag p50 | lag p95 | lag max | catch-up s | load 1/5/15 |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for o in outcomes:
+        print(row(o))
+
+
+if __name__ == "__main__":
+    main()
