@@ -14,8 +14,9 @@ scene-clustered bootstrap interval, and the mean prediction-set size: run it on 
 benchmark made with another generator seed to see the coverage on unseen scenes.
 ``--split`` calibrates on half of the calibration scenes and checks on the other half.
 
-Without ``--connect`` a worker for the configured LLM is started as a child process and
-stopped at the end.
+Without ``--bus.connect`` a worker for the configured LLM is started as a child process
+(listening on a Unix socket in a private directory) and stopped at the end. The
+calibrating process itself listens on nothing unless ``bus.listen`` is set.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from commcp_apps.calibration_check import Labelled, check, mean_set_size
 from commcp_apps.launcher import local_hub, socket_dir, worker_argv
 from commcp_apps.orphans import child_hook
 from commcp_runtime.bus import Bus, BusConfig
+from commcp_runtime.bus_config import DEFAULT_LISTEN
 from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.inference import InferenceClient
@@ -202,17 +204,22 @@ async def _stop_worker(proc: asyncio.subprocess.Process) -> None:
         os.killpg(proc.pid, signal.SIGKILL)
 
 
+def calibrate_bus(cfg: RunConfig, connect: tuple[str, ...], timeout_s: float) -> BusConfig:
+    """The calibrating process' session: it only asks the workers at ``connect`` (or those
+    gossip names), so it listens on nothing unless ``bus.listen`` says where."""
+    listen = cfg.bus.listen if cfg.bus.listen != DEFAULT_LISTEN else ()
+    return BusConfig(listen=listen, connect=connect, connect_timeout_s=timeout_s)
+
+
 async def calibrate_main(cfg: RunConfig, args: argparse.Namespace) -> int:
     if not (Path(args.data) / "calibration" / "pairs.json").exists():
         raise CommCPError(f"no calibration pairs under {args.data}; run `commcp dataset generate --out {args.data}`")
     async with contextlib.AsyncExitStack() as stack:
         connect = cfg.bus.connect or (await stack.enter_async_context(worker_for(cfg)),)
         # A worker started here listens only once its model is loaded: no connect limit
-        # then (wait_ready below bounds the wait); an endpoint given with --connect has one.
+        # then (wait_ready below bounds the wait); an endpoint given with --bus.connect has one.
         timeout = cfg.bus.connect_timeout_s if cfg.bus.connect else 0.0
-        bus = await stack.enter_async_context(
-            await Bus.open(BusConfig(connect=tuple(connect), connect_timeout_s=timeout))
-        )
+        bus = await stack.enter_async_context(await Bus.open(calibrate_bus(cfg, tuple(connect), timeout)))
         llm = InferenceClient(bus, cfg.models.llm.name, cfg.run, "calibrate", cfg.models.llm.timeout_s)
         await llm.wait_ready(timeout=180)
         # The agents' own judge (analysis, prompt order, temperature): the thresholds are

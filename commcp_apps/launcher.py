@@ -13,8 +13,10 @@ argv, after a backoff that doubles from ``backoff_s`` up to ``backoff_max_s``, a
 cannot change) is never restarted. Every loss and restart is kept in
 :attr:`Supervisor.events`.
 
-Local runs need no TCP port picked in advance: :func:`local_hub` is a Unix socket path in
-a directory the launcher made, which the listening process binds itself.
+Local runs need no TCP port picked in advance and open none: :func:`local_hub` is a Unix
+socket path in a private (0700) directory the launcher made, which the listening process
+binds itself, and every other process of the run listens on a socket of its own beside it
+(:func:`local_peer`), so no other local user can join the run's Zenoh network.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from pathlib import Path
 from typing import Protocol, TextIO
 
 from commcp_apps.orphans import child_hook
+from commcp_runtime.bus_config import UNIX_PATH_MAX, UNIXSOCK, unix_socket_path
 from commcp_runtime.config import ModelConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.files import write_log_line
@@ -145,10 +148,28 @@ def worker_argv(model: ModelConfig, replica: str, *bus: str) -> list[str]:
 
 def local_hub(directory: Path, name: str = "hub") -> str:
     """A Unix-socket Zenoh endpoint in ``directory`` (bound by whoever listens on it)."""
-    path = directory / f"{name}.sock"
-    if len(str(path)) > 100:
-        raise CommCPError(f"socket path {path} is too long for a Unix socket (at most 100 characters here)")
-    return f"unixsock-stream/{path}"
+    return unix_endpoint(directory / f"{name}.sock")
+
+
+def local_peer(hub: str, name: str) -> str:
+    """The endpoint the local run's process ``name`` listens on: a Unix socket beside the
+    run's ``hub`` (``<dir>/<hub>-<name>.sock``), so only the directory's owner can connect."""
+    path = unix_socket_path(hub)
+    if path is None:
+        raise CommCPError(f"{hub} is not a unixsock-stream/ endpoint: a local run's processes listen beside it")
+    hub_path = Path(path)
+    return unix_endpoint(hub_path.with_name(f"{hub_path.stem}-{name}.sock"))
+
+
+def unix_endpoint(path: Path) -> str:
+    """``unixsock-stream/<path>``; CommCPError when ``path`` is too long for a Unix socket."""
+    size = len(os.fsencode(path))
+    if size > UNIX_PATH_MAX:
+        raise CommCPError(
+            f"socket path {path} is too long for a Unix socket ({size} bytes, at most {UNIX_PATH_MAX}); "
+            "set TMPDIR to a shorter directory"
+        )
+    return f"{UNIXSOCK}{path}"
 
 
 @contextlib.contextmanager

@@ -7,7 +7,16 @@ import asyncio
 import os
 import sys
 
-from commcp_apps.launcher import ProcSpec, RestartPolicy, launch, local_hub, module_argv, socket_dir, worker_argv
+from commcp_apps.launcher import (
+    ProcSpec,
+    RestartPolicy,
+    launch,
+    local_hub,
+    local_peer,
+    module_argv,
+    socket_dir,
+    worker_argv,
+)
 from commcp_runtime import keys
 from commcp_runtime.config import ModelConfig, RunConfig, to_overrides
 from commcp_runtime.errors import CommCPError
@@ -60,7 +69,9 @@ def process_specs(
     cfg: RunConfig, hub: str, worker_endpoints: tuple[str, ...] = (), quiet: bool = False
 ) -> list[ProcSpec]:
     """The run's processes: the sim listens on ``hub``; workers (unless ``worker_endpoints``
-    lead to running ones) and agents connect to it (``quiet``: see ``QUIET_AGENT``)."""
+    lead to running ones) and agents connect to it (``quiet``: see ``QUIET_AGENT``). Each of
+    them listens on a Unix socket of its own beside ``hub`` (:func:`local_peer`) and on no
+    TCP port: Zenoh's peers reach each other directly, through the sockets gossip names."""
     zenoh = [f"bus.zenoh_config={cfg.bus.zenoh_config}"] if cfg.bus.zenoh_config else []
     base = [o for o in to_overrides(cfg) if not o.startswith("bus.")] + zenoh
     endpoints = [*worker_endpoints, hub]
@@ -76,27 +87,26 @@ def process_specs(
     ]
     if not worker_endpoints:
         specs += worker_specs(cfg, hub, wait, QUIET_ENV if quiet else {})
-    for i in range(cfg.robots.count):
-        specs.append(
-            ProcSpec(
-                f"r{i}",
-                module_argv("commcp_apps", "agent", "--robot", f"r{i}", *peer, *(QUIET_AGENT if quiet else ())),
-                env=SMALL_PROCESS_ENV,
-                restart=restart_policy(cfg, cfg.supervise.agents),
-            )
-        )
-    return specs
+    return specs + [agent_spec(cfg, f"r{i}", hub, peer, quiet) for i in range(cfg.robots.count)]
+
+
+def agent_spec(cfg: RunConfig, rid: str, hub: str, peer: list[str], quiet: bool) -> ProcSpec:
+    """Robot ``rid``'s agent: ``peer`` (its overrides and connect flags), listening beside ``hub``."""
+    listen = ("--listen", local_peer(hub, rid))
+    argv = module_argv("commcp_apps", "agent", "--robot", rid, *peer, *listen, *(QUIET_AGENT if quiet else ()))
+    return ProcSpec(rid, argv, env=SMALL_PROCESS_ENV, restart=restart_policy(cfg, cfg.supervise.agents))
 
 
 def worker_specs(cfg: RunConfig, hub: str, wait: str, env: dict[str, str] | None = None) -> list[ProcSpec]:
     """The run's own inference workers: ``models.replicas`` per model its method needs,
-    connecting to ``hub`` (``wait``: their connect-timeout flag)."""
+    connecting to ``hub`` and listening beside it (``wait``: their connect-timeout flag)."""
     specs: list[ProcSpec] = []
     for model in worker_models(cfg):
         for i in range(cfg.models.replicas):
             name = f"worker-{keys.model_chunk(model.name)}" + (f"-{i}" if cfg.models.replicas > 1 else "")
             zenoh = ("--zenoh-config", cfg.bus.zenoh_config) if cfg.bus.zenoh_config else ()
-            argv = worker_argv(model, f"{cfg.run}-{i}", "--connect", hub, wait, *zenoh)
+            listen = ("--listen", local_peer(hub, f"w{len(specs)}"))  # model names may be long: w0, w1, ...
+            argv = worker_argv(model, f"{cfg.run}-{i}", "--connect", hub, *listen, wait, *zenoh)
             specs.append(ProcSpec(name, argv, restart=restart_policy(cfg, cfg.supervise.workers), env=dict(env or {})))
     return specs
 

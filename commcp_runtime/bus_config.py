@@ -26,6 +26,9 @@ if TYPE_CHECKING:
 CONNECT_RETRY = "{period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2}"
 UNIXSOCK = "unixsock-stream/"
 UNIX_PATH_MAX = 107  # bytes of a unix socket path (sun_path holds 108 with the final NUL)
+# What a process listens on unless asked otherwise (``commcp up`` gives each of its children
+# a unix socket in the run's private directory instead; ``commcp calibrate`` listens on none).
+DEFAULT_LISTEN = ("tcp/127.0.0.1:0",)
 
 
 @dataclass(frozen=True)
@@ -33,7 +36,10 @@ class BusConfig:
     """How a process joins the Zenoh network.
 
     Default: peer mode, listening on a free loopback port, multicast scouting off; peers
-    find each other through the endpoints in ``connect`` (and Zenoh's gossip).
+    find each other through the endpoints in ``connect`` (and Zenoh's gossip). ``listen=()``
+    listens on nothing: such a peer reaches the others only through links it opens itself
+    (its ``connect`` endpoints, and the listening peers gossip tells it of); two peers that
+    both listen on nothing never reach each other, Zenoh's peers do not route between peers.
 
     ``connect_timeout_s``: a peer or client with ``connect`` endpoints waits in
     :meth:`Bus.open` until it reaches every one of them, and fails after this long with a
@@ -54,7 +60,7 @@ class BusConfig:
     """
 
     mode: str = "peer"
-    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
+    listen: tuple[str, ...] = DEFAULT_LISTEN
     connect: tuple[str, ...] = ()
     multicast: bool = field(default=False, metadata=SESSION_ONLY)
     connect_timeout_s: float = 10.0

@@ -20,6 +20,7 @@ def _worker_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     parser.add_argument("--connect", action="append")
+    parser.add_argument("--listen", action="append")
     parser.add_argument("--connect-timeout-s")
     start = argv.index("worker") + 1
     return parser.parse_args(argv[start:])
