@@ -59,6 +59,14 @@ class World:
     def area_m2(self) -> float:
         return self.model.area_m2
 
+    def summary(self) -> str:
+        """``scene ID (AREA m², N objects), R robots, Q questions``: the sim's first line."""
+        scene = self.scene
+        return (
+            f"scene {scene.scene_id} ({self.area_m2:.0f} m², {len(scene.objects)} objects), "
+            f"{len(self.starts)} robots, {len(self.questions)} questions"
+        )
+
 
 def robot_ids(count: int) -> list[str]:
     return [f"r{i}" for i in range(count)]

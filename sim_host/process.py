@@ -371,17 +371,7 @@ async def serve_sim(cfg: RunConfig, linger_s: float = 1.0) -> int:
             host.serve()
             for note in world.model.notes:
                 log.info("%s", note)
-            log.info(
-                "scene %s (%.0f m², %d objects), %d robots, %d questions, T_max %.0f s, %s mode, %s",
-                world.scene.scene_id,
-                world.area_m2,
-                len(world.scene.objects),
-                len(world.starts),
-                len(world.questions),
-                host.t_max,
-                cfg.time.mode,
-                drawing,
-            )
+            log.info("%s, T_max %.0f s, %s mode, %s", world.summary(), host.t_max, cfg.time.mode, drawing)
             await host.done.wait()
             if cfg.output.results and host.result is not None:
                 write_result(Path(cfg.output.results), host.result)

@@ -34,7 +34,7 @@ def test_every_config_key_has_one_line_of_meaning_and_no_line_is_stale() -> None
         (["up"], None),
         (["eval", "run"], None),
         (["agent"], ("agent", "time", "models", "conformal", "rerun", "bus")),
-        (["sim"], ("scene", "robots", "camera", "time", "agent", "models", "rerun", "output", "bus")),
+        (["sim"], ("scene", "robots", "camera", "sim", "time", "agent", "models", "rerun", "output", "bus")),
         (["worker"], ("bus",)),
     ],
 )

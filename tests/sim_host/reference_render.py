@@ -27,7 +27,7 @@ def _camera_rays(width: int, height: int, hfov_deg: float) -> NDArray[np.float32
 def render(r: TriangleRenderer, pose: Pose2D, camera: Camera) -> Frame:
     c2w = camera_to_world(pose, camera.height_m, camera.tilt_deg)
     dirs, rays = pose_rays(c2w, camera)
-    hits = r._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=1)
+    hits = r._scene().cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=1)
     tri = hits["primitive_ids"].numpy().astype(np.int64)
     tri[~np.isfinite(hits["t_hit"].numpy())] = r._miss_row
     return frame(r, tri, c2w, dirs, camera)
