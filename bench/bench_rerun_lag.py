@@ -2,6 +2,7 @@
 
     python bench/bench_rerun_lag.py                       # 2-robot demo, pace 5 and unpaced
     python bench/bench_rerun_lag.py --robots 8 --pace 5   # 8 robots (commcp up, CommCP)
+    python bench/bench_rerun_lag.py --pace 5 --shot docs/rerun-live.png   # the README's screenshot
 
 Starts a Rerun server with its web viewer on loopback (``rerun --serve-web``), opens the
 viewer in headless Chromium (software WebGL, as ``scripts/rerun_screenshot.py`` does) and
@@ -23,6 +24,7 @@ machine quiet, and read the load average it prints.
 from __future__ import annotations
 
 import argparse
+import base64
 import os
 import re
 import shutil
@@ -44,6 +46,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from rerun_screenshot import FLAGS, DevTools, Viewer, rerun_cli  # noqa: E402
 
 VERBOSE = bool(os.environ.get("BENCH_VERBOSE"))
+SHOT: Path | None = None  # --shot: a screenshot of the viewer once it shows the end
 STEP = re.compile(r" step \d+ t=([\d.]+) ")
 STOPPED = re.compile(r" stopped at ([\d.]+) s")
 
@@ -177,7 +180,18 @@ def _episode(
             break
         time.sleep(0.5)
     load = " ".join(f"{x:.1f}" for x in os.getloadavg())
+    if SHOT is not None:
+        shoot(viewer, SHOT, sim_end)
     return Outcome(robots, pace, ended - start, sim_end, lags, catch_up, load)
+
+
+def shoot(viewer: Viewer, out: Path, sim_end: float) -> None:
+    time.sleep(2.0)  # the frame of the last state painted
+    reply = viewer.page.call(1, "Page.captureScreenshot", {"format": "png"})
+    result = reply["result"]
+    assert isinstance(result, dict)
+    out.write_bytes(base64.b64decode(result["data"]))
+    print(f"  wrote {out} (the viewer at {cursor_s(viewer) or 0:.1f} s of {sim_end:.1f} s)", flush=True)
 
 
 def row(o: Outcome) -> str:
@@ -195,7 +209,10 @@ def main() -> None:
     p.add_argument("--pace", type=float, nargs="+", default=[5.0, 0.0], help="sim s per wall s; 0 = unpaced")
     p.add_argument("--t-max", type=float, default=250.0)
     p.add_argument("--settle", type=float, default=120.0, help="most seconds to wait for the viewer after the run")
+    p.add_argument("--shot", type=Path, help="write a PNG of the viewer at the end of the last run")
     args = p.parse_args()
+    global SHOT
+    SHOT = args.shot
     if shutil.which("chromium") is None:
         raise SystemExit("error: chromium is not on PATH (apt-get install chromium)")
     outcomes = []

@@ -13,10 +13,7 @@ argv, after a backoff that doubles from ``backoff_s`` up to ``backoff_max_s``, a
 cannot change) is never restarted. Every loss and restart is kept in
 :attr:`Supervisor.events`.
 
-Local runs need no TCP port picked in advance and open none: :func:`local_hub` is a Unix
-socket path in a private (0700) directory the launcher made, which the listening process
-binds itself, and every other process of the run listens on a socket of its own beside it
-(:func:`local_peer`), so no other local user can join the run's Zenoh network.
+Local runs need no TCP port picked in advance and open none (:mod:`commcp_apps.local_endpoints`).
 """
 
 from __future__ import annotations
@@ -24,18 +21,18 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import os
-import shutil
 import signal
 import sys
-import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Protocol, TextIO
 
+from commcp_apps.local_endpoints import local_hub as local_hub
+from commcp_apps.local_endpoints import local_peer as local_peer
+from commcp_apps.local_endpoints import socket_dir as socket_dir
+from commcp_apps.local_endpoints import unix_endpoint as unix_endpoint
 from commcp_apps.orphans import child_hook
-from commcp_runtime.bus_config import UNIX_PATH_MAX, UNIXSOCK, unix_socket_path
 from commcp_runtime.config import ModelConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.files import write_log_line
@@ -144,42 +141,6 @@ def worker_argv(model: ModelConfig, replica: str, *bus: str) -> list[str]:
     return module_argv(
         "commcp_apps", "worker", "--model", model.name, "--backend", model.backend, "--replica", replica, *bus, *path
     )
-
-
-def local_hub(directory: Path, name: str = "hub") -> str:
-    """A Unix-socket Zenoh endpoint in ``directory`` (bound by whoever listens on it)."""
-    return unix_endpoint(directory / f"{name}.sock")
-
-
-def local_peer(hub: str, name: str) -> str:
-    """The endpoint the local run's process ``name`` listens on: a Unix socket beside the
-    run's ``hub`` (``<dir>/<hub>-<name>.sock``), so only the directory's owner can connect."""
-    path = unix_socket_path(hub)
-    if path is None:
-        raise CommCPError(f"{hub} is not a unixsock-stream/ endpoint: a local run's processes listen beside it")
-    hub_path = Path(path)
-    return unix_endpoint(hub_path.with_name(f"{hub_path.stem}-{name}.sock"))
-
-
-def unix_endpoint(path: Path) -> str:
-    """``unixsock-stream/<path>``; CommCPError when ``path`` is too long for a Unix socket."""
-    size = len(os.fsencode(path))
-    if size > UNIX_PATH_MAX:
-        raise CommCPError(
-            f"socket path {path} is too long for a Unix socket ({size} bytes, at most {UNIX_PATH_MAX}); "
-            "set TMPDIR to a shorter directory"
-        )
-    return f"{UNIXSOCK}{path}"
-
-
-@contextlib.contextmanager
-def socket_dir() -> Iterator[Path]:
-    """A short private directory for a run's Unix sockets, removed afterwards."""
-    path = Path(tempfile.mkdtemp(prefix="commcp-"))
-    try:
-        yield path
-    finally:
-        shutil.rmtree(path, ignore_errors=True)
 
 
 Sink = Callable[[str, str], None]  # (child name, line)

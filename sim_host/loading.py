@@ -27,8 +27,6 @@ from commcp_runtime.geometry import Pose2D
 from commcp_runtime.inputs import read_json_file
 from commcp_runtime.schema import GroundedQuestion
 from sim_host.hm3d import mesh_paths as mesh_paths
-from sim_host.mesh import read_annotations
-from sim_host.mesh_world import mesh_world
 from sim_host.sources import Navigation, WorldModel, box_world
 from sim_host.world import Scene, generate_scene
 from sim_host.world.io import FORMAT as SCENE_FORMAT
@@ -102,6 +100,8 @@ def _file(source: SceneConfig) -> WorldModel:
 
 
 def _mesh(source: SceneConfig) -> WorldModel:
+    from sim_host.mesh_world import mesh_world  # open3d (1.4 s to import) only for mesh scenes
+
     model = mesh_world(source.path)
     problem = _scene_problem(model.scene)
     if problem:
@@ -139,6 +139,8 @@ def check_inputs(cfg: RunConfig) -> None:
         if questions.exists():
             read_questions_file(questions, scene)
     elif source.source == "mesh":
+        from sim_host.mesh import read_annotations
+
         _, notes = mesh_paths(source.path)
         read_annotations(notes)
         questions = questions_path(source.path)

@@ -24,6 +24,7 @@ import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,9 +34,11 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 
 from commcp_runtime.geometry import Pose2D, wrap_angle
 from commcp_runtime.grid import GridSpec
-from sim_host.mesh_space import FreeSpace
 from sim_host.world import grid
 from sim_host.world.model import Scene
+
+if TYPE_CHECKING:
+    from sim_host.mesh_space import FreeSpace
 
 XY = tuple[float, float]
 

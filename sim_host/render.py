@@ -14,9 +14,9 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
-import open3d as o3d
 from numpy.typing import NDArray
 
 from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics, world_to_camera
@@ -27,6 +27,9 @@ from sim_host.triangles import SURFACE_OBJECT as SURFACE_OBJECT
 from sim_host.triangles import SURFACE_WALL as SURFACE_WALL
 from sim_host.triangles import Triangles, box_triangles
 from sim_host.world.model import Scene
+
+if TYPE_CHECKING:
+    import open3d as o3d
 
 log = logging.getLogger(__name__)
 
@@ -168,12 +171,16 @@ class TriangleRenderer:
     def hit_triangles(self, rays: NDArray[np.float32]) -> NDArray[np.int64]:
         """The triangle each ray (N x 6, origin and direction) hits; the miss row if none."""
         # One thread per cast: the sim serves its robots from a thread pool and episodes run side by side.
+        import open3d as o3d
+
         hits = self._scene().cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=1)
         tri = hits["primitive_ids"].numpy().astype(np.int64)
         tri[~np.isfinite(hits["t_hit"].numpy())] = self._miss_row
         return np.asarray(tri, dtype=np.int64)
 
     def _scene(self) -> o3d.t.geometry.RaycastingScene:
+        import open3d as o3d  # only the ray caster needs it (about 1.4 s to import)
+
         if self._raycaster is None:
             self._raycaster = o3d.t.geometry.RaycastingScene()
             self._raycaster.add_triangles(
