@@ -31,7 +31,12 @@ at a bounded rate.
 What one sender can make a receiver keep is bounded (:mod:`agents.seqranges`): seqs
 beyond its window are dropped (``beyond-window``), held publications past the budget
 (``over-budget``), and publications on the key of a robot that is not in the episode
-(``stranger``; before the episode is known, past ``MAX_SENDERS`` senders).
+(``stranger``; before the episode is known, past ``MAX_SENDERS`` senders); a full budget
+makes room for a lower seq by dropping the highest held ones above it. A publication whose
+header names a seq already used, beyond the window, held already with the same bytes, or
+past a full budget is done with before it is decoded
+(:func:`~commcp_runtime.schema.publications.peek`), so that what such a flood costs does
+not grow with the publications' size.
 """
 
 from __future__ import annotations
@@ -42,13 +47,13 @@ import logging
 from collections.abc import Awaitable, Callable
 
 from agents.links import addressee, prev_for
-from agents.seqranges import SEQ_WINDOW, SenderRecord
+from agents.seqranges import SEQ_WINDOW, SenderRecord, digest
 from commcp_runtime import keys
 from commcp_runtime.bus import Sample
 from commcp_runtime.errors import CommCPError, SchemaError
 from commcp_runtime.ratelimit import Throttled
 from commcp_runtime.schema import Envelope, QuestionSpec, SharedAnswer
-from commcp_runtime.schema.publications import decode_any, pack_history, unpack_history
+from commcp_runtime.schema.publications import decode_any, pack_history, peek, unpack_history
 from commcp_runtime.stats import Timings
 
 log = logging.getLogger(__name__)
@@ -137,16 +142,15 @@ class Inbox:
     def on_payload(self, payload: bytes, sender: str, where: str = "", prev: int | None = None) -> None:
         """A publication that came from ``sender``'s key (or ``sender``'s history); ``prev``:
         the sender's publication for this robot before it, read from the sample's meta."""
-        where = where or f"{sender}/history"
+        live, where = bool(where), where or f"{sender}/history"
+        if self._dropped_early(payload, sender, where, live, prev):
+            return
         msg = self._decoded(payload, sender, where)
         record = self._record(sender) if msg is not None else None
         if msg is None or record is None or msg.seq <= record.used_up_to:
             return
         if not record.in_window(msg.seq):
-            self.warnings.warn(
-                "beyond-window", "dropped %s's seq %d on %s: beyond %d seqs past the last one accounted for",
-                sender, msg.seq, where, SEQ_WINDOW,
-            )  # fmt: skip
+            self._beyond_window(sender, msg.seq, where)
             return
         if addressee(msg) not in (None, self.me):  # recovered from a history: not for this robot
             if msg.seq not in record.received:
@@ -154,11 +158,11 @@ class Inbox:
                 self._arrived.set()
             return
         if record.over_budget(msg.seq, len(payload)):
-            self.warnings.warn(
-                "over-budget", "dropped %s's seq %d on %s: %d publications (%d bytes) of it are held already",
-                sender, msg.seq, where, len(record.received), record.held_bytes,
-            )  # fmt: skip
-            return
+            for seq in record.make_room(msg.seq, len(payload)):
+                self.warnings.warn("over-budget", "dropped %s's held seq %d for its seq %d", sender, seq, msg.seq)
+            if record.over_budget(msg.seq, len(payload)):
+                self._over_budget(sender, msg.seq, where, record)
+                return
         if not record.keep(msg.seq, payload, msg):
             self.warnings.warn(
                 "conflict", "dropped %s's seq %d on %s: it differs from the one received first", sender, msg.seq, where
@@ -167,6 +171,45 @@ class Inbox:
         if prev is not None:
             record.skip(prev + 1, msg.seq)
         self._arrived.set()
+
+    def _dropped_early(self, payload: bytes, sender: str, where: str, live: bool, prev: int | None) -> bool:
+        """Whether ``payload`` is done with for its seq alone, read from its header before it
+        is decoded: used already, beyond the window, held already with these very bytes (a
+        replay: only its meta's claim is taken, as it would be after decoding), or, ``live``
+        (a sample, not a history's), past the held budget with nothing to make room. So a
+        flood of large publications at such seqs costs microseconds each, not a decode of
+        milliseconds each."""
+        head = peek(payload)
+        record = self._senders.get(sender)
+        if head is None or record is None or head[:2] != (self.run, sender) or sender == self.me:
+            return False
+        seq = head[2]
+        if seq <= record.used_up_to:
+            return True
+        if not record.in_window(seq):
+            self._beyond_window(sender, seq, where)
+            return True
+        if seq in record.received and record.digests.get(seq) == digest(payload):
+            if prev is not None:
+                record.skip(prev + 1, seq)
+            self._arrived.set()
+            return True
+        if live and record.over_budget(seq, len(payload)) and not record.can_make_room(seq):
+            self._over_budget(sender, seq, where, record)
+            return True
+        return False
+
+    def _beyond_window(self, sender: str, seq: int, where: str) -> None:
+        self.warnings.warn(
+            "beyond-window", "dropped %s's seq %d on %s: beyond %d seqs past the last one accounted for",
+            sender, seq, where, SEQ_WINDOW,
+        )  # fmt: skip
+
+    def _over_budget(self, sender: str, seq: int, where: str, record: SenderRecord) -> None:
+        self.warnings.warn(
+            "over-budget", "dropped %s's seq %d on %s: %d publications (%d bytes) of it are held already",
+            sender, seq, where, len(record.received), record.held_bytes,
+        )  # fmt: skip
 
     def _decoded(self, payload: bytes, sender: str, where: str) -> Envelope | None:
         """The publication of ``sender`` (of this run, valid); None (counted) when it is not."""

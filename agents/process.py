@@ -263,6 +263,7 @@ class AgentProcess:
                 self._progress(obs, brain, seq - 1, kind == "stop")
             if kind == "stop":
                 self._log_figures()
+                self._log_drops()
                 return 0
 
     def _progress(self, obs: Observation, brain: AgentBrain, steps: int, stopped: bool) -> None:
@@ -290,6 +291,16 @@ class AgentProcess:
         round trip (one line, read by ``bench/bench_scale.py``)."""
         models = "; ".join(f"{role} {client.figures()}" for role, client in sorted(self._clients.items()))
         log.info("%s figures: bus latency %s; %s", self.rid, self.inbox.latency.summary_ms(), models)
+
+    def _log_drops(self) -> None:
+        """What the inbox dropped of partners' publications, by kind (docs/security.md), and
+        the samples the bus dropped with the loop too far behind (``overrun``): one line, in a
+        quiet run too, when any were (read by ``bench/bench_hostile.py``)."""
+        counts = {**self.inbox.counts, **({"overrun": self.bus.overrun} if self.bus.overrun else {})}
+        if counts:
+            kinds = ", ".join(f"{kind} {n}" for kind, n in sorted(counts.items()))
+            dropped = counted(sum(counts.values()), "publication")
+            progress.info("%s dropped %s of partners: %s", self.rid, dropped, kinds)
 
     # --- rejoining ------------------------------------------------------------------------
 

@@ -11,7 +11,10 @@ publication costs is O(its size), whatever its seq and its meta claim:
   ``beyond-window``): a publication that was genuinely for the receiver comes back from a
   history once the frontier has moved up to it;
 * at most ``MAX_HELD`` publications and ``MAX_HELD_BYTES`` of payload are held (received,
-  not yet used); one more is dropped (counted ``over-budget``);
+  not yet used); one more is dropped (counted ``over-budget``), unless higher seqs above the
+  frontier are held: the highest of those are dropped for it (lower seqs win, so a flood at
+  seqs the sender has not reached cannot keep its real publications out; one dropped so
+  comes back from a history like any other);
 * a conflict is detected against a 16-byte digest of the first payload of a seq, not a
   copy of it.
 
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import bisect
 import hashlib
+import heapq
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -97,6 +101,7 @@ class SenderRecord:
     skipped: SeqRanges = field(default_factory=SeqRanges)  # seqs known not to be for this robot
     used_up_to: int = -1
     frontier: int = -1  # every seq up to here is received, skipped or used
+    high: list[int] = field(default_factory=list)  # held seqs negated, a max-heap (used ones pruned when on top)
 
     def contiguous(self) -> int:
         seq = max(self.frontier, self.used_up_to)
@@ -121,6 +126,26 @@ class SenderRecord:
             return False
         return len(self.received) >= MAX_HELD or self.held_bytes + size > MAX_HELD_BYTES
 
+    def highest_held(self) -> int:
+        """The highest seq held (-1: none)."""
+        while self.high and -self.high[0] not in self.received:
+            heapq.heappop(self.high)
+        return -self.high[0] if self.high else -1
+
+    def can_make_room(self, seq: int) -> bool:
+        """Whether publications held above ``seq`` and above the frontier could be dropped for it."""
+        return self.highest_held() > max(seq, self.contiguous())
+
+    def make_room(self, seq: int, size: int) -> list[int]:
+        """Forget the highest held publications above ``seq`` and the frontier until one of
+        ``size`` bytes at ``seq`` fits the budget, or none is left; the seqs forgotten."""
+        out = []
+        while self.over_budget(seq, size) and self.can_make_room(seq):
+            top = self.highest_held()
+            self.forget(top)
+            out.append(top)
+        return out
+
     def keep(self, seq: int, payload: bytes, msg: Envelope) -> bool:
         """Hold ``msg`` (first arrival of its seq); False when ``payload`` differs from that first one."""
         kept = self.digests.setdefault(seq, digest(payload))
@@ -128,6 +153,10 @@ class SenderRecord:
             return kept == digest(payload)
         self.received[seq], self.sizes[seq] = msg, len(payload)
         self.held_bytes += len(payload)
+        heapq.heappush(self.high, -seq)
+        if len(self.high) > 2 * len(self.received) + 64:  # mostly used seqs: rebuilt from the held ones
+            self.high = [-s for s in self.received]
+            heapq.heapify(self.high)
         return True
 
     def forget(self, seq: int) -> Envelope:

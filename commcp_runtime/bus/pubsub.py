@@ -1,6 +1,8 @@
 """Publish and subscribe. Subscriptions have bounded queues; when one is full the **oldest**
 sample is dropped and counted (``Subscription.dropped``): a slow consumer sees the newest
-data, the network and the other subscribers never wait for it.
+data, the network and the other subscribers never wait for it. What Zenoh's threads hand
+a subscription and the loop has not taken yet is bounded too (``core.HandOver``: past it a
+new sample is dropped, counted in ``Bus.overrun``).
 
 Every publication carries its sender's wall-clock send time (nanoseconds since the epoch,
 8 bytes little-endian) as the Zenoh attachment, and a :class:`Sample` says how long it took
@@ -103,17 +105,12 @@ class PubSub(BusCore):
 
     def subscribe(self, key: str, maxsize: int = 1024) -> Subscription:
         sub = Subscription(self, maxsize)
-
-        def on_sample(sample: Any) -> None:
-            self._deliver(lambda raw: sub._push(_sample(raw)), sample)
-
+        on_sample = self._handover(lambda raw: sub._push(_sample(raw)))
         sub._handle = self._track(self.session.declare_subscriber(key, on_sample))
         return sub
 
     def subscribe_callback(self, key: str, callback: Callable[[Sample], None]) -> Any:
-        """Call ``callback(sample)`` on the loop for each sample; returns a handle to close."""
-
-        def on_sample(sample: Any) -> None:
-            self._deliver(lambda raw: callback(_sample(raw)), sample)
-
+        """Call ``callback(sample)`` on the loop for each sample; returns a handle to close.
+        A sample that finds the loop too far behind is dropped (``Bus.overrun``, :class:`HandOver`)."""
+        on_sample = self._handover(lambda raw: callback(_sample(raw)))
         return self._track(self.session.declare_subscriber(key, on_sample))

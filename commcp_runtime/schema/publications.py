@@ -12,6 +12,7 @@ followed by the ``u64`` seq (:func:`history_for`, :func:`unpack_history_skips`).
 from __future__ import annotations
 
 import json
+import re
 import struct
 from collections.abc import Iterable
 
@@ -93,6 +94,26 @@ def unpack_history_skips(blob: bytes) -> tuple[list[bytes], list[int]]:
         out.append(blob[i + 4 : i + 4 + n])
         i += 4 + n
     return out, skipped
+
+
+# How the codec starts every envelope's header (fields in their order: run, sender, seq).
+_ENVELOPE_HEAD = re.compile(
+    rb'CCP1.{4}\{"schema":"[A-Za-z0-9_./-]{1,128}","fields":\{"run":"([A-Za-z0-9][A-Za-z0-9_.-]{0,63})",'
+    rb'"sender":"([A-Za-z0-9][A-Za-z0-9_.-]{0,63})","seq":(0|[1-9][0-9]{0,15})[,}]',
+    re.DOTALL,
+)
+HEAD_BYTES = 512  # the header's start that :func:`peek` reads
+
+
+def peek(payload: bytes) -> tuple[str, str, int] | None:
+    """The run, sender and seq at the start of a publication's header, read without decoding
+    it: a few microseconds whatever its size (decoding a 41 kB message takes milliseconds).
+    None when the header does not start as the codec writes one. Only for dropping a
+    publication early, for its seq: what a publication holds is what :func:`decode_any` says."""
+    head = _ENVELOPE_HEAD.match(payload, 0, HEAD_BYTES)
+    if head is None:
+        return None
+    return head[1].decode(), head[2].decode(), int(head[3])
 
 
 def decode_any(payload: bytes) -> Message:

@@ -8,13 +8,15 @@ import tracemalloc
 
 import pytest
 
+from agents import inbox as inbox_module
 from agents import seqranges
 from agents.inbox import MAX_SENDERS, Inbox
 from agents.links import addressee
 from agents.seqranges import SeqRanges
 from commcp_runtime import keys
 from commcp_runtime.bus import Sample
-from commcp_runtime.schema import CalibratedMessage, Envelope, SeenObject, Status
+from commcp_runtime.schema import CalibratedMessage, Envelope, Request, SeenObject, SharedAnswer, Status
+from commcp_runtime.schema.publications import decode_any, peek
 
 from .test_links import sample, stream
 
@@ -140,3 +142,62 @@ def test_seq_ranges_merge_and_forget() -> None:
     assert list(zip(r.starts, r.ends, strict=True)) == [(1, 4), (5, 6), (7, 8), (10, 45), (46, 47)]
     r.drop_below(12)
     assert list(zip(r.starts, r.ends, strict=True)) == [(12, 45), (46, 47)]
+
+
+@pytest.mark.usefixtures("small_bounds")
+def test_a_full_budget_makes_room_for_lower_seqs() -> None:
+    """A flood at seqs the sender has not reached fills the held budget; the sender's own
+    publications, at lower seqs, still get in (the highest held are dropped for them)."""
+    inbox = Inbox("r0", "t")
+    key = keys.robot_topic("t", "r2", "message", "r0")
+    n = seqranges.MAX_HELD_BYTES // len(big(0).to_bytes())
+    for s in range(1000, 1000 + 2 * n):
+        inbox.on_sample(Sample(key, big(s).to_bytes(), None, b""))
+    record = inbox.sender("r2")
+    assert sorted(record.received) == list(range(1000, 1000 + n)) and inbox.counts["over-budget"] == n
+    for s in range(5):
+        inbox.on_sample(Sample(key, big(s).to_bytes(), None, str(s - 1).encode()))
+    assert [p.seq for p in inbox.take({"r2": 4})] == [0, 1, 2, 3, 4]
+    assert sorted(record.received) == list(range(1000, 1000 + n - 5)) and inbox.counts["over-budget"] == n + 5
+
+
+def no_decoding(payload: bytes) -> None:
+    raise AssertionError("decoded")
+
+
+@pytest.mark.usefixtures("small_bounds")
+def test_what_is_dropped_for_its_seq_is_never_decoded(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A large message beyond the window, at a seq already used, held already (the same bytes
+    again) or past the held budget is done with from its header (``peek``): what a flood of
+    them costs does not grow with their size."""
+    inbox = Inbox("r0", "t")
+    inbox.expect((), ["r0", "r1", "r2"])
+    key = keys.robot_topic("t", "r2", "message", "r0")
+    n = seqranges.MAX_HELD_BYTES // len(big(1).to_bytes())
+    for s in range(1, n + 1):
+        inbox.on_sample(Sample(key, big(s).to_bytes(), None, b""))
+    assert [p.seq for p in inbox.take({"r2": 1})] == [1]
+    inbox.on_sample(Sample(key, big(n + 1).to_bytes(), None, b""))  # the budget full again
+    payloads = [big(10**9).to_bytes(), big(1).to_bytes(), big(2).to_bytes(), big(n + 5).to_bytes()]
+    monkeypatch.setattr(inbox_module, "decode_any", no_decoding)
+    for payload in payloads:
+        inbox.on_sample(Sample(key, payload, None, b""))
+    assert inbox.counts == {"beyond-window": 1, "over-budget": 1}
+    assert sorted(inbox.sender("r2").received) == list(range(2, n + 2))
+
+
+def test_peek_reads_what_decoding_reads() -> None:
+    pubs: list[Envelope] = [
+        status(7, "r1"),
+        big(2**40),
+        Request(run="run-1.a", sender="r_2", seq=0, sim_time=1.0, qid="q1", question="where?",
+                target_categories=("tv",)),
+        SharedAnswer(run="t", sender="r1", seq=12, sim_time=0.0, owner="r0", qid="q0", letter="A",
+                     confidence=0.9, probabilities=(0.9, 0.1), relevance=0.5),
+    ]  # fmt: skip
+    for pub in pubs:
+        payload = pub.to_bytes()
+        msg = decode_any(payload)
+        assert isinstance(msg, Envelope) and peek(payload) == (msg.run, msg.sender, msg.seq)
+    assert peek(b'CCP1\x10\x00\x00\x00{"fields":{}}') is None  # not as the codec writes a header
+    assert peek(status(1).to_bytes().replace(b'"seq":1', b'"seq":01')) is None

@@ -8,7 +8,8 @@ import time
 
 import pytest
 
-from commcp_runtime.bus import Bus, BusConfig
+from commcp_runtime.bus import Bus, BusConfig, core
+from commcp_runtime.bus.core import HandOver
 from commcp_runtime.errors import BusError, CommCPError
 from tests.conftest import Children
 
@@ -107,6 +108,37 @@ def test_subscription_drops_oldest_when_full() -> None:
             assert got == [16, 17, 18, 19] and sub.dropped == 16
 
     asyncio.run(scenario())
+
+
+def test_a_loop_too_far_behind_drops_new_samples_and_counts_them(monkeypatch: pytest.MonkeyPatch) -> None:
+    """What Zenoh's threads hand a callback subscription and the loop has not run yet is
+    bounded (``HandOver``): past it a sample is dropped and counted (``Bus.overrun``)."""
+    monkeypatch.setattr(core, "MAX_PENDING", 8)
+
+    async def scenario() -> None:
+        async with await Bus.open() as bus:
+            got: list[int] = []
+            bus.subscribe_callback("t/flood", lambda s: got.append(s.payload[0]))
+            await asyncio.sleep(0.1)
+            for i in range(20):
+                bus.publish("t/flood", bytes([i]))
+            time.sleep(0.3)  # the loop is busy: every sample finds it behind
+            await asyncio.sleep(0.3)
+            assert got == list(range(8)) and bus.overrun == 12
+            bus.publish("t/flood", bytes([20]))
+            await asyncio.sleep(0.3)
+            assert got[-1] == 20 and bus.overrun == 12  # caught up: handed over again
+
+    asyncio.run(scenario())
+
+
+def test_the_hand_over_bounds_bytes_and_always_lets_one_sample_through(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(core, "MAX_PENDING_BYTES", 100)
+    gate = HandOver()
+    assert gate.admit(1000) and not gate.admit(1)
+    gate.release(1000)
+    assert gate.admit(60) and not gate.admit(50) and gate.admit(40)
+    assert gate.dropped == 2 and (gate.samples, gate.bytes) == (2, 100)
 
 
 def test_closed_bus_refuses_work_and_close_is_idempotent() -> None:
