@@ -55,6 +55,7 @@ from commcp_runtime.ratelimit import Throttled
 from commcp_runtime.schema import Envelope, QuestionSpec, SharedAnswer
 from commcp_runtime.schema.publications import decode_any, pack_history, peek, unpack_history
 from commcp_runtime.stats import Timings
+from commcp_runtime.wording import counted
 
 log = logging.getLogger(__name__)
 RECOVER_AFTER_S = 1.0
@@ -335,3 +336,13 @@ class Inbox:
             limit = max(sender.received, default=-1) if marks is None else marks.get(name, sender.used_up_to)
             out.extend(sender.used(limit))
         return out
+
+
+def dropped_line(counts: dict[str, int], overrun: int) -> str:
+    """What an inbox dropped of partners' publications, by kind (docs/security.md), and the
+    samples the bus dropped with the loop too far behind (``overrun``); "" when nothing was."""
+    every = {**counts, **({"overrun": overrun} if overrun else {})}
+    if not every:
+        return ""
+    kinds = ", ".join(f"{kind} {n}" for kind, n in sorted(every.items()))
+    return f"{counted(sum(every.values()), 'publication')} of partners: {kinds}"

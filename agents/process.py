@@ -21,7 +21,7 @@ from agents.agent import AgentBrain, Outgoing
 from agents.communication import RelevanceJudge
 from agents.conformal import Thresholds
 from agents.exploration import Decision
-from agents.inbox import Inbox, Recovered
+from agents.inbox import Inbox, Recovered, dropped_line
 from agents.links import Addressing, addressee
 from agents.methods import Method, method
 from agents.perception import Perceiver
@@ -269,14 +269,9 @@ class AgentProcess:
     def _progress(self, obs: Observation, brain: AgentBrain, steps: int, stopped: bool) -> None:
         """The line a quiet run prints: how far the robot is, or where it stopped."""
         if stopped:
-            progress.info(
-                "%s stopped at %.1f s after %s, %s sent, %s shared",
-                self.rid,
-                obs.sim_time,
-                counted(steps, "step"),
-                counted(brain.messages_sent, "message"),
-                counted(brain.answers_shared, "answer"),
-            )
+            sent, shared = counted(brain.messages_sent, "message"), counted(brain.answers_shared, "answer")
+            progress.info("%s stopped at %.1f s after %s, %s sent, %s shared", self.rid, obs.sim_time,
+                          counted(steps, "step"), sent, shared)  # fmt: skip
             return
         own = brain.book.own()
         done = len(own) - len(brain.book.own_open())
@@ -293,14 +288,10 @@ class AgentProcess:
         log.info("%s figures: bus latency %s; %s", self.rid, self.inbox.latency.summary_ms(), models)
 
     def _log_drops(self) -> None:
-        """What the inbox dropped of partners' publications, by kind (docs/security.md), and
-        the samples the bus dropped with the loop too far behind (``overrun``): one line, in a
-        quiet run too, when any were (read by ``bench/bench_hostile.py``)."""
-        counts = {**self.inbox.counts, **({"overrun": self.bus.overrun} if self.bus.overrun else {})}
-        if counts:
-            kinds = ", ".join(f"{kind} {n}" for kind, n in sorted(counts.items()))
-            dropped = counted(sum(counts.values()), "publication")
-            progress.info("%s dropped %s of partners: %s", self.rid, dropped, kinds)
+        """One line, in a quiet run too, when anything was dropped (read by bench_hostile)."""
+        line = dropped_line(self.inbox.counts, self.bus.overrun)
+        if line:
+            progress.info("%s dropped %s", self.rid, line)
 
     # --- rejoining ------------------------------------------------------------------------
 

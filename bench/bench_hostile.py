@@ -31,155 +31,20 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Protocol
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from bench.hostile_procs import Drain, Processes, Sampler, Starter, Usage, argv_of, children_of, command_of, flag  # noqa: E402
+
 ATTACKS = ("skip", "future", "window", "replay")
-TICK_S = 0.1
-CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+
 DROPS = re.compile(r"\br0 dropped \S+ publications? of partners: (.*)$")
-
-
-class Starter(Protocol):
-    """Starts ``python ARGS...`` with piped output (``tests.conftest.Children.start``, :class:`Processes`)."""
-
-    def start(self, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen[bytes]: ...
-
-
-class Processes:
-    """Children started in sessions of their own, every one stopped (SIGTERM, then SIGKILL) by :meth:`stop_all`."""
-
-    def __init__(self) -> None:
-        self.procs: list[subprocess.Popen[bytes]] = []
-
-    def start(self, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
-        proc = subprocess.Popen(
-            [sys.executable, *args],
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
-            start_new_session=True,
-        )
-        self.procs.append(proc)
-        return proc
-
-    def stop_all(self) -> None:
-        for proc in self.procs:
-            if proc.poll() is None:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(proc.pid, signal.SIGTERM)
-        for proc in self.procs:
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=10)
-
-
-class Drain:
-    """A child's output lines, read on a thread (a full pipe would block the child)."""
-
-    def __init__(self, stream: IO[bytes] | None) -> None:
-        self.lines: list[str] = []
-        self._thread = threading.Thread(target=self._read, args=(stream,), daemon=True)
-        self._thread.start()
-
-    def _read(self, stream: IO[bytes] | None) -> None:
-        if stream is not None:
-            for raw in stream:
-                self.lines.append(raw.decode(errors="replace").rstrip("\n"))
-
-    def text(self, join_s: float = 10.0) -> str:
-        self._thread.join(join_s)
-        return "\n".join(self.lines)
-
-
-# --- /proc --------------------------------------------------------------------------------
-
-
-def argv_of(pid: int) -> list[str]:
-    try:
-        return [a.decode(errors="replace") for a in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0") if a]
-    except OSError:
-        return []
-
-
-def children_of(pid: int) -> list[int]:
-    out = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rpartition(")")[2].split()[1]) == pid:
-                out.append(int(entry.name))
-    return out
-
-
-def command_of(argv: list[str]) -> tuple[str, str]:
-    """(``sim`` / ``agent`` / ..., the robot) of a ``python -m commcp_apps CMD ...`` command line."""
-    if len(argv) < 4 or argv[1:3] != ["-m", "commcp_apps"]:
-        return "", ""
-    robot = argv[argv.index("--robot") + 1] if "--robot" in argv[:-1] else ""
-    return argv[3], robot
-
-
-def flag(argv: list[str], name: str) -> str:
-    return argv[argv.index(name) + 1] if name in argv[:-1] else ""
-
-
-@dataclass
-class Usage:
-    """A process' peak resident memory and CPU seconds, as last sampled."""
-
-    peak_kb: int = 0
-    cpu_s: float = 0.0
-
-
-def sample(pid: int, usage: Usage) -> bool:
-    """Update ``usage`` from /proc; False once the process is gone."""
-    try:
-        status = Path(f"/proc/{pid}/status").read_text()
-        stat = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
-    except OSError:
-        return False
-    for line in status.splitlines():
-        if line.startswith("VmHWM:"):
-            usage.peak_kb = max(usage.peak_kb, int(line.split()[1]))
-    usage.cpu_s = (int(stat[11]) + int(stat[12])) / CLOCK_TICKS  # utime, stime (fields 14, 15)
-    return True
-
-
-class Sampler:
-    """Samples processes every ``TICK_S`` on a thread until they are gone."""
-
-    def __init__(self, pids: dict[str, int]) -> None:
-        self.usage = {name: Usage() for name in pids}
-        self._pids = pids
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        alive = dict(self._pids)
-        while alive and not self._stop.is_set():
-            for name, pid in list(alive.items()):
-                if not sample(pid, self.usage[name]):
-                    del alive[name]
-            time.sleep(TICK_S)
-
-    def stop(self) -> dict[str, Usage]:
-        self._stop.set()
-        self._thread.join(5)
-        return self.usage
 
 
 # --- one episode ----------------------------------------------------------------------------
@@ -304,31 +169,44 @@ def run_episode(
         flooder = kids.start(str(ROOT / "bench" / "flooder.py"), "--endpoint", endpoint, "--run", run,
                              "--attack", attack, "--rate", f"{rate:g}", "--out", str(report))  # fmt: skip
         flood_out, flood_err = Drain(flooder.stdout), Drain(flooder.stderr)
-    try:
-        code = up.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        code = None
+    code = wait_for(up, timeout)
     wall = time.monotonic() - started
     if flooder is not None:
         stop_child(flooder)
     usage = sampler.stop()
     log = up_out.text() + "\n" + up_err.text()
     if logs is not None:
-        logs.mkdir(parents=True, exist_ok=True)
-        (logs / f"{run}.log").write_text(log)
-        if out.exists():
-            (logs / f"{run}.json").write_text(out.read_text())
+        keep_logs(logs, run, log, out)
     if code != 0:
         raise RuntimeError(f"episode {run} ended with {code} after {wall:.0f} s:\n" + "\n".join(log.splitlines()[-30:]))
-    flood: dict[str, Any] = {}
-    if flooder is not None:
-        if not report.exists():
-            raise RuntimeError(f"the {attack} flooder wrote no report:\n{flood_out.text()}\n{flood_err.text()}")
-        flood = json.loads(report.read_text())
-        if not flood.get("published"):
-            raise RuntimeError(f"the {attack} flooder published nothing: {flood}\n{flood_err.text()}")
+    flood = flood_report(attack, report, flood_out.text() + flood_err.text()) if flooder is not None else {}
     result = json.loads(out.read_text())
     return Episode(attack, result, usage["r0"], usage["sim"], wall, drops_of(log), flood, log)
+
+
+def wait_for(proc: subprocess.Popen[bytes], timeout: float) -> int | None:
+    """Its exit code, or None when it runs past ``timeout``."""
+    try:
+        return proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return None
+
+
+def keep_logs(logs: Path, run: str, log: str, out: Path) -> None:
+    logs.mkdir(parents=True, exist_ok=True)
+    (logs / f"{run}.log").write_text(log)
+    if out.exists():
+        (logs / f"{run}.json").write_text(out.read_text())
+
+
+def flood_report(attack: str, report: Path, output: str) -> dict[str, Any]:
+    """The flooder's own count of what it published (an error when it published nothing)."""
+    if not report.exists():
+        raise RuntimeError(f"the {attack} flooder wrote no report:\n{output}")
+    flood: dict[str, Any] = json.loads(report.read_text())
+    if not flood.get("published"):
+        raise RuntimeError(f"the {attack} flooder published nothing: {flood}\n{output}")
+    return flood
 
 
 # --- the table ------------------------------------------------------------------------------

@@ -47,6 +47,8 @@ from rerun_screenshot import FLAGS, DevTools, Viewer, rerun_cli  # noqa: E402
 
 VERBOSE = bool(os.environ.get("BENCH_VERBOSE"))
 SHOT: Path | None = None  # --shot: a screenshot of the viewer once it shows the end
+EXTRA: list[str] = []  # --set KEY=VALUE: more overrides for the run
+SIZE = "1600,1000"  # --size: chromium's window (software WebGL draws every pixel on the CPU)
 STEP = re.compile(r" step \d+ t=([\d.]+) ")
 STOPPED = re.compile(r" stopped at ([\d.]+) s")
 
@@ -77,7 +79,7 @@ class Sent:
 
 
 def run_command(robots: int, pace: float, t_max: float, url: str) -> list[str]:
-    common = [f"--time.t_max={t_max}", "--agent.log_decisions=true", f"--rerun.pace={pace}", "-v"]
+    common = [f"--time.t_max={t_max}", "--agent.log_decisions=true", f"--rerun.pace={pace}", "-v", *EXTRA]
     common += ["--rerun", "connect", url]
     if robots == 2:
         return [sys.executable, "-m", "commcp_apps", "demo", "--oracle-llm", *common]
@@ -91,7 +93,8 @@ class Outcome:
     pace: float
     episode_s: float
     sim_end: float
-    lags: list[float]
+    lags: list[tuple[float, float, bool]]  # (wall s since the run started, sent - shown, anything shown)
+    size: str
     catch_up_s: float | None
     load: str
 
@@ -125,7 +128,7 @@ def measure(robots: int, pace: float, t_max: float, settle_s: float) -> Outcome:
     procs: list[Any] = [server]
     try:
         time.sleep(2.0)
-        browser_argv = ["chromium", *FLAGS, f"--user-data-dir={profile}", "--window-size=1600,1000"]
+        browser_argv = ["chromium", *FLAGS, f"--user-data-dir={profile}", f"--window-size={SIZE}"]
         procs.append(
             subprocess.Popen(
                 [*browser_argv, f"--remote-debugging-port={devtools}", url],
@@ -163,7 +166,7 @@ def _episode(
         now, shown = time.time(), cursor_s(viewer)
         newest = sent.at(now)
         if newest is not None:
-            lags.append(newest - (shown or 0.0))
+            lags.append((now - start, newest - (shown or 0.0), shown is not None))
             if VERBOSE:
                 print(f"    {now - start:5.1f} s: sent {newest:6.1f}, shown {shown}", flush=True)
     ended = time.time()
@@ -182,7 +185,7 @@ def _episode(
     load = " ".join(f"{x:.1f}" for x in os.getloadavg())
     if SHOT is not None:
         shoot(viewer, SHOT, sim_end)
-    return Outcome(robots, pace, ended - start, sim_end, lags, catch_up, load)
+    return Outcome(robots, pace, ended - start, sim_end, lags, SIZE, catch_up, load)
 
 
 def shoot(viewer: Viewer, out: Path, sim_end: float) -> None:
@@ -195,32 +198,46 @@ def shoot(viewer: Viewer, out: Path, sim_end: float) -> None:
 
 
 def row(o: Outcome) -> str:
-    lags = sorted(o.lags) or [float("nan")]
-    p95 = lags[min(len(lags) - 1, int(0.95 * len(lags)))]
+    """Lag over the whole run, and once the viewer first caught up (within 5 sim s: its own
+    start-up, the WebAssembly viewer's first frames, is behind it)."""
+    whole = sorted(lag for _, lag, _ in o.lags) or [float("nan")]
+    caught = next((w for w, lag, drawn in o.lags if drawn and lag <= 5.0), float("inf"))
+    live = [(w, lag) for w, lag, _ in o.lags if w >= caught]
+    after = sorted(lag for _, lag in live) or [float("nan")]
+    since = f"{live[0][0]:.0f}" if live else "never"
     catch = f"{o.catch_up_s:.1f}" if o.catch_up_s is not None else "not in time"
     pace = f"{o.pace:g}" if o.pace > 0 else "unpaced"
-    return (f"| {o.robots} | {pace} | {o.episode_s:.0f} | {o.sim_end:.0f} | {statistics.median(lags):.1f} | {p95:.1f} "
-            f"| {max(lags):.1f} | {catch} | {o.load} |")  # fmt: skip
+    head = f"| {o.robots} | {pace} | {o.size} | {o.episode_s:.0f} | {o.sim_end:.0f} | {max(whole):.1f} | {since} "
+    return f"{head}| {statistics.median(after):.1f} | {_p95(after):.1f} | {max(after):.1f} | {catch} | {o.load} |"
+
+
+def _p95(values: list[float]) -> float:
+    return values[min(len(values) - 1, int(0.95 * len(values)))]
 
 
 def main() -> None:
+    global SHOT, SIZE
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--robots", type=int, default=2)
     p.add_argument("--pace", type=float, nargs="+", default=[5.0, 0.0], help="sim s per wall s; 0 = unpaced")
     p.add_argument("--t-max", type=float, default=250.0)
     p.add_argument("--settle", type=float, default=120.0, help="most seconds to wait for the viewer after the run")
+    p.add_argument("--size", default=SIZE, help="chromium's window, W,H (the screenshots' 1600,1000)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="an override for the run")
     p.add_argument("--shot", type=Path, help="write a PNG of the viewer at the end of the last run")
     args = p.parse_args()
-    global SHOT
     SHOT = args.shot
+    EXTRA.extend(f"--{kv}" for kv in args.set)
+    SIZE = args.size
     if shutil.which("chromium") is None:
         raise SystemExit("error: chromium is not on PATH (apt-get install chromium)")
     outcomes = []
     for pace in args.pace:
         print(f"{args.robots} robots, pace {pace:g}:", flush=True)
         outcomes.append(measure(args.robots, pace, args.t_max, args.settle))
-    print("\n| robots | pace | run wall s | sim end | lag p50 | lag p95 | lag max | catch-up s | load 1/5/15 |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("\n| robots | pace | window | run wall s | sim end | lag max | live after s | live lag p50 | p95 | max "
+          "| catch-up s | load 1/5/15 |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for o in outcomes:
         print(row(o))
 

@@ -5,7 +5,7 @@
 Pairs the episodes of ``BEFORE/episodes.jsonl`` and ``AFTER/episodes.jsonl`` by (method,
 scene, seed) (run ids carry a hash of the overrides, so a changed key changes them) and
 compares each pair's result without its wall-clock fields (``wall_time_s``, a robot's
-``events`` and ``rejoins``). Prints the count of identical pairs, each changed pair with
+``events`` and ``rejoins``) and its run id. Prints the count of identical pairs, each changed pair with
 the fields that changed, and per method and overall the paired difference AFTER - BEFORE
 of the success rate with its Student-t 95 % interval over the pairs.
 """
@@ -36,8 +36,8 @@ def records(results: Path) -> dict[Key, dict[str, Any]]:
 
 
 def outcome(result: dict[str, Any]) -> dict[str, Any]:
-    """The result without what depends on the wall clock."""
-    kept = {k: v for k, v in result.items() if k != "wall_time_s"}
+    """The result without what depends on the wall clock or names the run."""
+    kept = {k: v for k, v in result.items() if k not in ("wall_time_s", "run")}
     kept["robots"] = [{k: v for k, v in r.items() if k not in ("rejoins", "events")} for r in result["robots"]]
     return kept
 
