@@ -67,8 +67,8 @@ COMMAND = re.compile(
 )
 # The command blocks no test runs, by (file, first command), and why.
 EXCLUDED: dict[tuple[str, str], str] = {
-    ("README.md", "bash scripts/install.sh      # system packages (libusb-1.0-0, libgomp1, libgl1, libegl1) + "
-     "Python packages into .venv"): "install and test are what .ci/run runs (not run recursively from a test); "
+    ("README.md", "bash scripts/install.sh      # system packages (libusb-1.0-0, libgomp1, libgl1, libegl1, Mesa's "
+     "EGL) + Python packages into .venv"): "install and test are what .ci/run runs (not run recursively from a test); "
      "the demo line is `commcp demo`, run by the rerun block below (`commcp demo --rerun serve --oracle-llm`) "
      "and by the demo's own tests",
     ("README.md", "apt-get download libusb-1.0-0 && dpkg -x libusb-1.0-0_*.deb ~/.local/sysroot"): "needs apt, "
@@ -79,8 +79,8 @@ EXCLUDED: dict[tuple[str, str], str] = {
      "(ROUTER, $K, $N) and a SmolLM2 transformers worker on a GPU host",
     ("docs/cluster.md", "#!/bin/bash"): "a Slurm batch script: sbatch directives, $SLURM_* set by the "
      "scheduler, cd $HOME/commcp; its one command is `eval run --shard`, which tests/ runs on its own",
-    ("docs/rerun.md", "rerun --port 19877 --save /tmp/live.rrd &"): "the maintainers' recipe that remakes "
-     "docs/rerun-live.png: a 250 s episode and a screenshot that waits up to 540 s, writing into docs/",
+    ("docs/rerun.md", "python bench/bench_rerun_lag.py --pace 5 --settle 240 --shot docs/rerun-live.png"): "the "
+     "maintainers' recipe that remakes docs/rerun-live.png (writes into docs/; needs chromium, a paced 250 s episode)",
     ("docs/vlm.md", "huggingface-cli download HuggingFaceTB/SmolVLM-256M-Instruct --local-dir "
      "/models/smolvlm-256m"): "downloads model weights from the network",
     ("docs/vlm.md", "commcp up --robots 2 --method commcp \\"): "needs the SmolVLM weights in "
