@@ -275,7 +275,7 @@ class AgentBrain:
     ) -> asyncio.Future[tuple[dict[str, float], float]]:
         """The VLM's answer probabilities and view relevance for one question, asked now
         about the detections as they stand now."""
-        view = View(visible, self.detections.for_question(q), int(obs.rgb.shape[0] * obs.rgb.shape[1]))
+        view = View(visible, self.detections.for_question(q), int(obs.depth.shape[0] * obs.depth.shape[1]))
         return asyncio.gather(
             self.vision.answer(q, view, obs.rgb, t),
             self.vision.relevance(q, view, obs.rgb, t),

@@ -43,6 +43,7 @@ import numpy as np
 
 from agents import prompts
 from agents.seeds import derive_seed
+from commcp_runtime.config import RunConfig
 from commcp_runtime.geometry import backproject
 from commcp_runtime.household import COLOURS, canonical_category, is_structural, rooms_of_category
 from commcp_runtime.inference import InferenceClient, chat
@@ -234,3 +235,10 @@ class Perceiver:
             reply.text[:200],
         )
         return objects
+
+
+def needs_images(cfg: RunConfig) -> bool:
+    """Whether a robot reads its frames' RGB and instance images: perception by a VLM, an
+    image sent to a model, or a Rerun sink (depth and the visible list are always sent)."""
+    models = (cfg.models.llm, cfg.models.vlm)
+    return cfg.agent.perception == "vlm" or any(m.send_image for m in models) or cfg.rerun.mode != "off"

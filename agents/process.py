@@ -24,7 +24,7 @@ from agents.exploration import Decision
 from agents.inbox import Inbox, Recovered, dropped_line
 from agents.links import Addressing, addressee
 from agents.methods import Method, method
-from agents.perception import Perceiver
+from agents.perception import Perceiver, needs_images
 from agents.rejoin import log_rejoined, orphans, recover_everything, restore_publications, resume_action
 from agents.seeds import Streams
 from agents.sim_link import SimLink
@@ -66,6 +66,7 @@ def agent_streams(spec: EpisodeSpec, cfg: RunConfig, rid: str) -> Streams:
 class AgentProcess:
     def __init__(self, cfg: RunConfig, rid: str, bus: Bus, thresholds: Thresholds | None = None) -> None:
         self.cfg, self.rid, self.bus = cfg, rid, bus
+        self._images = needs_images(cfg)  # ask the sim for RGB and instance images only if read
         self.seq = 0
         self.instance = secrets.token_hex(8)  # this process, for the sim to tell a restart (sim_host.rejoin)
         self.sent: dict[int, Published] = {}  # every publication, by seq, for partners that missed one
@@ -209,6 +210,7 @@ class AgentProcess:
             answer_seqs=tuple(s for s in charged if s in self._answer_seqs),
             frontier_with_messages=with_messages,
             frontier_changed=changed,
+            images=self._images,
         )
 
     def send(self, out: Outgoing) -> list[int]:

@@ -293,7 +293,8 @@ class SimHost:
         marks = await self.scheduler.advance(rid, robot.time)
         await self.pacer.wait(robot.time)
         reason = "time budget T_max reached" if done else ""
-        return (await asyncio.to_thread(self._observation, rid, marks, moved, done, reason)).to_bytes()
+        obs = await asyncio.to_thread(self._observation, rid, marks, moved, done, reason)
+        return (obs if action.images else obs.without_images()).to_bytes()
 
     def _observation(
         self, rid: str, marks: dict[str, int], moved: MoveResult | None, done: bool, reason: str

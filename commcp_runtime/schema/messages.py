@@ -104,6 +104,9 @@ class Action(Envelope):
     # and whether the same draw without them chose another one (counted into RobotResult).
     frontier_with_messages: bool = False
     frontier_changed: bool = False
+    # Whether the next observation carries the RGB and instance images (only perception by
+    # a VLM, an image sent to a model and Rerun read them; depth and the visible list always come).
+    images: bool = True
 
     def check(self) -> None:
         if not set(self.answer_seqs) <= set(self.message_seqs):
@@ -130,10 +133,16 @@ class Observation(Envelope):
 
     def check(self) -> None:
         h, w = self.depth.shape
+        if self.rgb.size == 0 and self.instance.size == 0:
+            return  # the images were not asked for (Action.images)
         if self.rgb.shape != (h, w, 3):
             raise SchemaError(f"rgb: shape {self.rgb.shape} does not match depth {(h, w)} x 3")
         if self.instance.shape != (h, w):
             raise SchemaError(f"instance: shape {self.instance.shape} does not match depth {(h, w)}")
+
+    def without_images(self) -> Observation:
+        """The observation without its RGB and instance images (``Action.images`` false)."""
+        return dataclasses.replace(self, rgb=np.zeros((0, 0, 3), np.uint8), instance=np.zeros((0, 0), np.int32))
 
 
 REJOIN_STATES = ("fresh", "rejoin", "finished", "lost")
