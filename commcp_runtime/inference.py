@@ -6,10 +6,13 @@ The client sends each query to the live replica with the fewest queries in fligh
 retries on another replica after a timeout, an overload reply or a vanished replica; when
 none is left it fails with a clear :class:`~commcp_runtime.errors.CommCPError`.
 
-Choice queries issued in the same event-loop turn (e.g. under ``asyncio.gather``) travel
-together as one :class:`~commcp_runtime.schema.ChoiceBatch` on ``choice-batch`` (at most
-:data:`BATCH_CHUNK` prompts each, one image per batch); a lone query goes as a plain
-``ChoiceQuery``. Each prompt still gets its own result or its own error.
+Choice and generate queries issued in the same event-loop turn (e.g. under
+``asyncio.gather``) travel together (:mod:`commcp_runtime.inference_coalesce`): as one
+:class:`~commcp_runtime.schema.ChoiceBatch` on ``choice-batch`` or one
+:class:`~commcp_runtime.schema.GenerateBatch` on ``generate-batch`` (at most
+:data:`~commcp_runtime.inference_coalesce.BATCH_CHUNK` prompts each, one image per batch);
+a lone query goes as a plain ``ChoiceQuery`` / ``GenerateQuery``. Each prompt still gets
+its own result or its own error.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import numpy as np
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, MembershipWatcher
 from commcp_runtime.errors import BusError, CommCPError
+from commcp_runtime.inference_coalesce import Coalescer, Queued
 from commcp_runtime.inference_results import ChoiceResult, GenerateResult
 from commcp_runtime.schema import (
     ChatMessage,
@@ -34,6 +38,9 @@ from commcp_runtime.schema import (
     ChoicePrompt,
     ChoiceQuery,
     ChoiceReply,
+    GenerateBatch,
+    GenerateBatchReply,
+    GeneratePrompt,
     GenerateQuery,
     GenerateReply,
 )
@@ -50,7 +57,6 @@ class _Reply(Protocol):
 R = TypeVar("R", bound=_Reply)
 OVERLOAD_MARK = "overload"
 _VANISHED = "no reply (the replica went away)"
-BATCH_CHUNK = 64  # prompts per ChoiceBatch message
 
 
 @dataclass
@@ -63,16 +69,6 @@ class _AskState:
     failures: int = 0
     waiting_since: float | None = None
     delay: float = 0.05
-
-
-@dataclass
-class _Queued:
-    """A choice prompt waiting for the end of the event-loop turn."""
-
-    prompt: ChoicePrompt
-    image: np.ndarray | None
-    sim_time: float
-    future: asyncio.Future[ChoiceResult]
 
 
 def chat(system: str | None, user: str) -> tuple[ChatMessage, ...]:
@@ -96,14 +92,15 @@ class InferenceClient:
         overload_wait_s: float = 30.0,
         replica_wait_s: float = 60.0,
     ) -> None:
-        """``coalesce=False`` sends every choice query on its own; ``replica_wait_s``: how long
+        """``coalesce=False`` sends every query on its own; ``replica_wait_s``: how long
         a query waits for a live replica when none is left (one being restarted, say)."""
         self.bus, self.model, self.run, self.sender = bus, model, run, sender
         self.timeout, self.attempts, self.coalesce = timeout, attempts, coalesce
         self.overload_wait_s, self.replica_wait_s = overload_wait_s, replica_wait_s
-        self._queued: list[_Queued] = []
-        self._flush_scheduled = False
-        self._sending: set[asyncio.Task[None]] = set()
+        self._choices: Coalescer[ChoicePrompt, ChoiceResult] = Coalescer(self._choice_queued, self._choice_batch)
+        self._generations: Coalescer[GeneratePrompt, GenerateResult] = Coalescer(
+            self._generate_queued, self._generate_batch
+        )
         self._seq = itertools.count()
         self._in_flight: dict[str, int] = {}
         self._watcher: MembershipWatcher = bus.watch_members(keys.alive_infer_all(model))
@@ -136,13 +133,7 @@ class InferenceClient:
         prompt = ChoicePrompt(
             messages=messages, options=options, context=context or {}, seed=seed, with_image=image is not None
         )  # validated here, in the caller
-        loop = asyncio.get_running_loop()
-        future: asyncio.Future[ChoiceResult] = loop.create_future()
-        self._queued.append(_Queued(prompt, image, sim_time, future))
-        if not self._flush_scheduled:
-            self._flush_scheduled = True
-            loop.call_soon(self._flush)
-        return await future
+        return await self._choices.ask(prompt, image, sim_time)
 
     async def _choice_one(
         self,
@@ -176,42 +167,11 @@ class InferenceClient:
             reply.batch_size,
         )
 
-    def _flush(self) -> None:
-        """Send what this turn queued: one message per image, :data:`BATCH_CHUNK` prompts at most."""
-        self._flush_scheduled = False
-        queued = [q for q in self._queued if not q.future.done()]  # a cancelled caller drops out
-        self._queued = []
-        for group in _by_image(queued):
-            for start in range(0, len(group), BATCH_CHUNK):
-                task = asyncio.get_running_loop().create_task(self._send(group[start : start + BATCH_CHUNK]))
-                self._sending.add(task)
-                task.add_done_callback(self._sending.discard)
+    async def _choice_queued(self, q: Queued[ChoicePrompt, ChoiceResult]) -> ChoiceResult:
+        p = q.prompt
+        return await self._choice_one(p.messages, p.options, p.context, q.image, p.seed, q.sim_time)
 
-    async def _send(self, group: list[_Queued]) -> None:
-        results: list[ChoiceResult | CommCPError]
-        try:
-            if len(group) == 1:
-                q = group[0]
-                p = q.prompt
-                results = [await self._choice_one(p.messages, p.options, p.context, q.image, p.seed, q.sim_time)]
-            else:
-                results = await self._choice_batch(group)
-        except BaseException as exc:  # every waiting caller hears why
-            for q in group:
-                if not q.future.done():
-                    q.future.set_exception(exc if isinstance(exc, Exception) else CommCPError("query cancelled"))
-            if not isinstance(exc, Exception):
-                raise
-            return
-        for q, result in zip(group, results, strict=True):
-            if q.future.done():
-                continue
-            if isinstance(result, ChoiceResult):
-                q.future.set_result(result)
-            else:
-                q.future.set_exception(result)
-
-    async def _choice_batch(self, group: list[_Queued]) -> list[ChoiceResult | CommCPError]:
+    async def _choice_batch(self, group: list[Queued[ChoicePrompt, ChoiceResult]]) -> list[ChoiceResult | CommCPError]:
         image = next((q.image for q in group if q.image is not None), None)
         batch = ChoiceBatch(
             run=self.run,
@@ -256,21 +216,61 @@ class InferenceClient:
         sim_time: float = 0.0,
         image: np.ndarray | None = None,
     ) -> GenerateResult:
+        prompt = GeneratePrompt(
+            messages=messages,
+            max_new_tokens=max_new_tokens,
+            temperature=temperature,
+            context=context or {},
+            seed=seed,
+            with_image=image is not None,
+        )  # validated here, in the caller
+        if not self.coalesce:
+            return await self._generate_one(prompt, image, sim_time)
+        return await self._generations.ask(prompt, image, sim_time)
+
+    async def _generate_queued(self, q: Queued[GeneratePrompt, GenerateResult]) -> GenerateResult:
+        return await self._generate_one(q.prompt, q.image, q.sim_time)
+
+    async def _generate_one(self, p: GeneratePrompt, image: np.ndarray | None, sim_time: float) -> GenerateResult:
         query = GenerateQuery(
             run=self.run,
             sender=self.sender,
             seq=next(self._seq),
             sim_time=sim_time,
             model=self.model,
-            messages=messages,
-            max_new_tokens=max_new_tokens,
-            temperature=temperature,
+            messages=p.messages,
+            max_new_tokens=p.max_new_tokens,
+            temperature=p.temperature,
             image=image,
-            context=context or {},
-            seed=seed,
+            context=p.context,
+            seed=p.seed,
         )
         reply = await self._ask("generate", query.to_bytes(), GenerateReply.from_bytes)
         return GenerateResult(reply.text, reply.model, reply.backend, reply.oracle, reply.compute_s)
+
+    async def _generate_batch(
+        self, group: list[Queued[GeneratePrompt, GenerateResult]]
+    ) -> list[GenerateResult | CommCPError]:
+        batch = GenerateBatch(
+            run=self.run,
+            sender=self.sender,
+            seq=next(self._seq),
+            sim_time=max(q.sim_time for q in group),
+            model=self.model,
+            prompts=tuple(q.prompt for q in group),
+            image=next((q.image for q in group if q.image is not None), None),
+        )
+        reply = await self._ask("generate-batch", batch.to_bytes(), GenerateBatchReply.from_bytes)
+        if len(reply.outcomes) != len(group):
+            raise CommCPError(
+                f"generate-batch on {self.model!r}: {len(reply.outcomes)} outcomes for {len(group)} prompts"
+            )
+        return [
+            CommCPError(f"generate on {self.model!r} (replica {reply.replica}): {o.error}")
+            if o.error
+            else GenerateResult(o.text, reply.model, reply.backend, reply.oracle, reply.compute_s)
+            for o in reply.outcomes
+        ]
 
     def _queued_for(self, queue_s: float) -> float:
         self.queue.add(queue_s)
@@ -375,19 +375,3 @@ class InferenceClient:
         if not live:
             return None
         return min(live, key=lambda r: (self._in_flight.get(r, 0), r))
-
-
-def _by_image(queued: list[_Queued]) -> list[list[_Queued]]:
-    """One group per distinct image (by identity); prompts without one join the first group."""
-    groups: dict[int, list[_Queued]] = {}
-    plain: list[_Queued] = []
-    for q in queued:
-        if q.image is None:
-            plain.append(q)
-        else:
-            groups.setdefault(id(q.image), []).append(q)
-    ordered = list(groups.values())
-    if not ordered:
-        return [plain] if plain else []
-    ordered[0].extend(plain)
-    return ordered

@@ -153,7 +153,7 @@ def results(run: str) -> str:
     return f"{run_prefix(run)}/results"
 
 
-INFER_KINDS = ("choice", "choice-batch", "generate")
+INFER_KINDS = ("choice", "choice-batch", "generate", "generate-batch")
 
 
 def infer(model: str, kind: str) -> str:

@@ -1,6 +1,7 @@
 """The inference worker process: one model replica served over the bus.
 
-Queryables (docs/architecture.md, "Key expressions"): ``commcp/infer/<model>/{choice,choice-batch,generate}/<replica>``
+Queryables (docs/architecture.md, "Key expressions"):
+``commcp/infer/<model>/{choice,choice-batch,generate,generate-batch}/<replica>``
 (the per-replica keys the agents' client uses) and the same keys without ``/<replica>``;
 liveliness token ``commcp/alive/infer/<model>/<replica>``, declared once the model is
 loaded. Each query is decoded (schema-validated), turned into a backend item and sent
@@ -11,7 +12,8 @@ the timing and batch size. A full queue answers with an error starting ``overloa
 retries another replica; a bad query (e.g. a multi-token option) fails alone with its
 reason in ``error``. A :class:`~commcp_runtime.schema.ChoiceBatch` (``choice-batch``) puts
 all its prompts into the batcher at once and answers them in one reply; a bad prompt fails
-in its own outcome. A stand-in backend that plays its model with the scene's truth
+in its own outcome; a :class:`~commcp_runtime.schema.GenerateBatch` (``generate-batch``)
+likewise for generation. A stand-in backend that plays its model with the scene's truth
 (``answer_key_kinds``) gets each run's answer key from the sim host
 (:mod:`inference_worker.answer_keys`), added to the context of the queries of those kinds;
 a query whose key cannot be had fails with the reason in ``error``.
@@ -42,6 +44,10 @@ from commcp_runtime.schema import (
     ChoicePrompt,
     ChoiceQuery,
     ChoiceReply,
+    GenerateBatch,
+    GenerateBatchReply,
+    GenerateOutcome,
+    GeneratePrompt,
     GenerateQuery,
     GenerateReply,
 )
@@ -51,6 +57,13 @@ from inference_worker.batching import Batcher, OverloadError, Timed
 
 log = logging.getLogger(__name__)
 Requester = tuple[str, str]  # (run, sender) of a query: the batcher's round-robin unit
+
+
+@dataclasses.dataclass(frozen=True)
+class Failed:
+    """One prompt of a batch that failed alone, with its reason."""
+
+    reason: str
 
 
 def default_replica_id() -> str:
@@ -94,7 +107,12 @@ class WorkerServer:
 
     def serve(self) -> None:
         """Declare the queryables, then the liveliness token."""
-        handlers = (("choice", self.on_choice), ("choice-batch", self.on_choice_batch), ("generate", self.on_generate))
+        handlers = (
+            ("choice", self.on_choice),
+            ("choice-batch", self.on_choice_batch),
+            ("generate", self.on_generate),
+            ("generate-batch", self.on_generate_batch),
+        )
         for kind, handler in handlers:
             self.bus.queryable(keys.infer_replica(self.model, kind, self.replica), handler)
             self.bus.queryable(keys.infer(self.model, kind), handler)
@@ -135,38 +153,67 @@ class WorkerServer:
                 _choice_item(p, batch.image if p.with_image else None, c)
                 for p, c in zip(batch.prompts, contexts, strict=True)
             ]
-            timed, outcomes, error = await self._run_many(self.choices, items, batch.model, (batch.run, batch.sender))
+            timed, results, error = await self._run_many(self.choices, items, batch.model, (batch.run, batch.sender))
         except CommCPError as exc:
-            timed, outcomes, error = None, (), str(exc)[:2000]
+            timed, results, error = None, [], str(exc)[:2000]
+        outcomes = tuple(
+            ChoiceOutcome(probabilities=(), error=r.reason)
+            if isinstance(r, Failed)
+            else ChoiceOutcome(probabilities=tuple(r), error="")
+            for r in results
+        )
         reply = ChoiceBatchReply(
             **self._envelope(batch.run, batch.sim_time, batch.model, timed, error),
             outcomes=outcomes,
         )
         return reply.to_bytes()
 
+    async def on_generate_batch(self, _key: str, payload: bytes) -> bytes:
+        batch = GenerateBatch.from_bytes(payload)
+        try:
+            contexts = [await self._keyed(batch.run, dict(p.context)) for p in batch.prompts]
+            items = [
+                _generate_item(p, batch.image if p.with_image else None, c)
+                for p, c in zip(batch.prompts, contexts, strict=True)
+            ]
+            timed, results, error = await self._run_many(
+                self.generations, items, batch.model, (batch.run, batch.sender)
+            )
+        except CommCPError as exc:
+            timed, results, error = None, [], str(exc)[:2000]
+        outcomes = tuple(
+            GenerateOutcome(text="", error=r.reason) if isinstance(r, Failed) else GenerateOutcome(text=r, error="")
+            for r in results
+        )
+        reply = GenerateBatchReply(
+            **self._envelope(batch.run, batch.sim_time, batch.model, timed, error),
+            outcomes=outcomes,
+        )
+        return reply.to_bytes()
+
     async def _run_many(
-        self, batcher: Batcher[ChoiceItem, list[float]], items: list[ChoiceItem], model: str, requester: Requester
-    ) -> tuple[Timed[Any] | None, tuple[ChoiceOutcome, ...], str]:
-        """(the slowest prompt's timing, one outcome per prompt, "") or (None, (), reason)."""
+        self, batcher: Batcher[Any, Any], items: list[Any], model: str, requester: Requester
+    ) -> tuple[Timed[Any] | None, list[Any], str]:
+        """(the slowest prompt's timing, each prompt's value or :class:`Failed`, "") or (None, [], reason)."""
         if wrong := self._wrong_model(model):
-            return None, (), wrong
+            return None, [], wrong
         try:
             futures = batcher.submit_many(items, requester)
         except OverloadError as exc:
-            return None, (), f"overload: {exc}"
+            return None, [], f"overload: {exc}"
         results = await asyncio.gather(*futures, return_exceptions=True)
-        outcomes: list[ChoiceOutcome] = []
+        values: list[Any] = []
         timings: list[Timed[Any]] = []
         for result in results:
             if isinstance(result, Timed):
                 timings.append(result)
-                outcomes.append(ChoiceOutcome(probabilities=tuple(result.value), error=""))
+                values.append(result.value)
             elif isinstance(result, CommCPError):
-                outcomes.append(ChoiceOutcome(probabilities=(), error=str(result)[:2000]))
+                values.append(Failed(str(result)[:2000]))
             else:
                 raise result
         slowest = max(timings, key=lambda t: t.queue_s + t.compute_s, default=None)
-        return slowest, tuple(outcomes), ""
+        return slowest, values, ""
 
     async def on_generate(self, _key: str, payload: bytes) -> bytes:
         query = GenerateQuery.from_bytes(payload)
@@ -176,14 +223,7 @@ class WorkerServer:
             context, error = {}, str(exc)[:2000]
         else:
             error = ""
-        item = GenerateItem(
-            messages=tuple((m.role, m.content) for m in query.messages),
-            max_new_tokens=query.max_new_tokens,
-            temperature=query.temperature,
-            image=query.image,
-            context=context,
-            seed=query.seed,
-        )
+        item = _generate_item(query, query.image, context)
         timed: Timed[Any] | None = None
         if not error:
             timed, error = await self._run(self.generations, item, query.model, (query.run, query.sender))
@@ -234,6 +274,20 @@ def _choice_item(prompt: ChoiceQuery | ChoicePrompt, image: np.ndarray | None, c
     return ChoiceItem(
         messages=tuple((m.role, m.content) for m in prompt.messages),
         options=tuple(prompt.options),
+        image=image,
+        context=context,
+        seed=prompt.seed,
+    )
+
+
+def _generate_item(
+    prompt: GenerateQuery | GeneratePrompt, image: np.ndarray | None, context: dict[str, Any]
+) -> GenerateItem:
+    """The backend's item for one generation prompt (a whole query, or one prompt of a batch)."""
+    return GenerateItem(
+        messages=tuple((m.role, m.content) for m in prompt.messages),
+        max_new_tokens=prompt.max_new_tokens,
+        temperature=prompt.temperature,
         image=image,
         context=context,
         seed=prompt.seed,

@@ -112,3 +112,49 @@ class GenerateQuery(Envelope):
 class GenerateReply(InferenceReply):
     SCHEMA: ClassVar[str] = "commcp.GenerateReply/1"
     text: str = txt(MAX_PROMPT)
+
+
+@dataclass(frozen=True, kw_only=True)
+class GeneratePrompt(Record):
+    """One prompt of a :class:`GenerateBatch`; ``with_image`` attaches the batch's image."""
+
+    messages: tuple[ChatMessage, ...] = items(64, min_items=1)
+    max_new_tokens: int = num(1, 4096)
+    temperature: float = num(0.0, 10.0)
+    context: dict[str, Any] = json_object()
+    seed: int = dataclasses.field(default=0, metadata={"lo": 0, "hi": 2**63})
+    with_image: bool = False
+
+
+@dataclass(frozen=True, kw_only=True)
+class GenerateBatch(Envelope):
+    """Several generation prompts in one query (an agent step's relevance analyses).
+
+    Served on ``generate-batch``; answered by a :class:`GenerateBatchReply` with one
+    outcome per prompt, in order. Each prompt is generated as if asked alone (its own seed).
+    """
+
+    SCHEMA: ClassVar[str] = "commcp.GenerateBatch/1"
+    model: str = txt(128)
+    prompts: tuple[GeneratePrompt, ...] = items(MAX_BATCH_ITEMS, min_items=1)
+    image: np.ndarray | None = array("uint8", 3, optional=True)
+
+    def check(self) -> None:
+        if self.image is None and any(p.with_image for p in self.prompts):
+            raise SchemaError("image: required by a prompt with with_image")
+
+
+@dataclass(frozen=True, kw_only=True)
+class GenerateOutcome(Record):
+    """One prompt's generated text, or why it failed."""
+
+    text: str = txt(MAX_PROMPT)
+    error: str = txt(2048)
+
+
+@dataclass(frozen=True, kw_only=True)
+class GenerateBatchReply(InferenceReply):
+    """``error`` fails the whole batch (e.g. ``overload: ...``); a prompt fails in its outcome."""
+
+    SCHEMA: ClassVar[str] = "commcp.GenerateBatchReply/1"
+    outcomes: tuple[GenerateOutcome, ...] = items(MAX_BATCH_ITEMS, empty=True)

@@ -69,7 +69,7 @@ def observation(step: int) -> Observation:
 
 def counting(monkeypatch: pytest.MonkeyPatch) -> dict[str, int]:
     """Count the queries the worker serves, per kind."""
-    seen = {"choice": 0, "choice-batch": 0, "generate": 0}
+    seen = {"choice": 0, "choice-batch": 0, "generate": 0, "generate-batch": 0}
 
     Handler = Callable[[WorkerServer, str, bytes], Awaitable[bytes]]
 
@@ -80,7 +80,8 @@ def counting(monkeypatch: pytest.MonkeyPatch) -> dict[str, int]:
 
         return handler
 
-    for kind, name in (("choice", "on_choice"), ("choice-batch", "on_choice_batch"), ("generate", "on_generate")):
+    for kind in seen:
+        name = "on_" + kind.replace("-", "_")
         monkeypatch.setattr(WorkerServer, name, wrap(kind, getattr(WorkerServer, name)))
     return seen
 
@@ -150,8 +151,10 @@ def test_a_step_asks_its_prompts_in_a_few_batches_with_the_same_outcome(
     assert batched == single
     # one by one, 3 steps ask 20 prompts: answer and view relevance of q0 and q1, the
     # judgments of the 2 objects (first step), explore worth and direction of q0
-    assert seen == {"choice": 20, "choice-batch": 0, "generate": 2}
+    assert seen == {"choice": 20, "choice-batch": 0, "generate": 2, "generate-batch": 0}
     # batched: per step one batch for the questions and the objects, one for the values,
     # plus the judges' second stage after their generations in the first step
     assert batched_counts["choice-batch"] >= 2 * 3
     assert batched_counts["choice-batch"] + batched_counts["choice"] <= 2 * 3 + 2
+    # the judges' two analyses (first step) go out as one generation batch
+    assert (batched_counts["generate-batch"], batched_counts["generate"]) == (1, 0)

@@ -26,6 +26,10 @@ from commcp_runtime.schema import (
     ChoiceReply,
     EpisodeResult,
     EpisodeSpec,
+    GenerateBatch,
+    GenerateBatchReply,
+    GenerateOutcome,
+    GeneratePrompt,
     GenerateQuery,
     GenerateReply,
     Message,
@@ -223,6 +227,34 @@ def samples() -> dict[type[Message], Message]:
             batch_size=1,
             replica="w0",
         ),
+        GenerateBatch(
+            **ENV,
+            model="smollm2",
+            image=rgb,
+            prompts=(
+                GeneratePrompt(
+                    messages=(ChatMessage(role="user", content="Describe it."),),
+                    max_new_tokens=16,
+                    temperature=0.7,
+                    context={"kind": "object_relevance"},
+                    seed=4,
+                    with_image=True,
+                ),
+                GeneratePrompt(messages=(ChatMessage(role="user", content="Why?"),), max_new_tokens=8, temperature=0.0),
+            ),
+        ),
+        GenerateBatchReply(
+            **ENV,
+            model="smollm2",
+            backend="oracle",
+            oracle=True,
+            outcomes=(GenerateOutcome(text="a bed", error=""), GenerateOutcome(text="", error="bad image")),
+            error="",
+            queue_s=0.001,
+            compute_s=0.02,
+            batch_size=2,
+            replica="w0",
+        ),
         AnswerKey(**ENV, scene_id="s1", rooms=(RoomObjects(room="kitchen", objects=(1, 2)),)),
         EpisodeResult(
             **ENV,
@@ -360,9 +392,10 @@ def test_unknown_fields_are_rejected() -> None:
         Status.from_bytes(payload)
 
 
-def test_choice_batch_needs_its_image_when_a_prompt_asks_for_it() -> None:
-    batch = sample(ChoiceBatch)
-    assert isinstance(batch, ChoiceBatch)
+@pytest.mark.parametrize("cls", [ChoiceBatch, GenerateBatch])
+def test_a_batch_needs_its_image_when_a_prompt_asks_for_it(cls: type[ChoiceBatch | GenerateBatch]) -> None:
+    assert isinstance(sample(cls), cls)
+    batch: Any = sample(cls)
     with pytest.raises(SchemaError, match="image"):
         dataclasses.replace(batch, image=None)
     plain = tuple(dataclasses.replace(p, with_image=False) for p in batch.prompts)

@@ -13,7 +13,7 @@ import pytest
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.inference import InferenceClient, chat
-from commcp_runtime.schema import ChoiceBatch
+from commcp_runtime.schema import ChoiceBatch, GenerateBatch
 from inference_worker.backends.base import ChoiceItem
 from inference_worker.backends.oracle import OracleBackend
 from inference_worker.batching import Batcher
@@ -111,6 +111,41 @@ def test_gathered_choices_travel_as_one_batch_with_their_own_results(
         assert [r.probabilities for r in results] == [r.probabilities for r in alone]  # type: ignore[union-attr]
         lone = await batched.choice(prompt, ("A", "B", "C", "D"), CONTEXT, seed=0)
         assert lone.probabilities == alone[0].probabilities and sizes == [6]  # a lone query goes plain
+
+    with_worker(endpoint, scenario)
+
+
+def test_gathered_generations_travel_as_one_batch_with_their_own_results(
+    endpoint: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sizes: list[int] = []
+    original = WorkerServer.on_generate_batch
+
+    async def on_generate_batch(self: WorkerServer, key: str, payload: bytes) -> bytes:
+        sizes.append(len(GenerateBatch.from_bytes(payload).prompts))
+        return await original(self, key, payload)
+
+    monkeypatch.setattr(WorkerServer, "on_generate_batch", on_generate_batch)
+
+    async def scenario(bus: Bus, _server: WorkerServer) -> None:
+        batched = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5)
+        single = InferenceClient(bus, "oracle", run="t", sender="r1", timeout=5, coalesce=False)
+        await batched.wait_ready(5)
+        await single.wait_ready(5)
+        await asyncio.sleep(0.2)
+        prompts = [chat(None, f"Is a {c} relevant to a bed?") for c in ("pillow", "sofa", "lamp", "sink")]
+        contexts = [{**CONTEXT, "observed": {"category": c}} for c in ("pillow", "sofa", "lamp", "sink")]
+        calls = [batched.generate(p, context=c, seed=i) for i, (p, c) in enumerate(zip(prompts, contexts, strict=True))]
+        calls.insert(1, batched.generate(prompts[0], context={"kind": "no such kind"}))  # fails alone
+        results = await asyncio.gather(*calls, return_exceptions=True)
+        assert sizes == [5]
+        bad = results.pop(1)
+        assert isinstance(bad, CommCPError) and "no such kind" in str(bad)
+        alone = [
+            await single.generate(p, context=c, seed=i) for i, (p, c) in enumerate(zip(prompts, contexts, strict=True))
+        ]
+        assert [r.text for r in results] == [r.text for r in alone]  # type: ignore[union-attr]
+        assert len({r.text for r in alone}) == 4
 
     with_worker(endpoint, scenario)
 
