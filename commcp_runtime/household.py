@@ -295,6 +295,16 @@ def canonical_category(name: str) -> str:
 
     Generic names ("lamp") and unknown names are returned normalized but unchanged.
     """
+    return _canonical(name)
+
+
+# Category names reach these caches from query contexts, so a long-lived inference worker
+# would otherwise keep every name a client ever sent; the taxonomy itself has about 120.
+CATEGORY_CACHE_SIZE = 1024
+
+
+@lru_cache(maxsize=CATEGORY_CACHE_SIZE)
+def _canonical(name: str) -> str:
     norm = normalize(name)
     candidates = [norm]
     if norm.endswith("es"):
@@ -305,11 +315,6 @@ def canonical_category(name: str) -> str:
         if _known(cand):
             return SYNONYMS.get(cand, cand)
     return norm
-
-
-# Category names reach these caches from query contexts, so a long-lived inference worker
-# would otherwise keep every name a client ever sent; the taxonomy itself has about 120.
-CATEGORY_CACHE_SIZE = 1024
 
 
 def _kinds(name: str) -> frozenset[str]:
