@@ -9,6 +9,7 @@ import logging
 import os
 import signal
 import sys
+import time
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
@@ -37,7 +38,9 @@ def run_async(main: Callable[[], Awaitable[int]]) -> int:
     # ``$COMMCP_PROFILE/<argv0>-<pid>.prof`` (read it with ``python -m pstats``).
     import cProfile
 
-    profiler = cProfile.Profile()
+    # Timed by the loop thread's CPU clock: on a loaded machine wall time would charge the
+    # time other processes ran to whatever function was running here.
+    profiler = cProfile.Profile(time.thread_time)
     try:
         return profiler.runcall(asyncio.run, _supervise(main))
     finally:
