@@ -39,7 +39,9 @@ def run_async(main: Callable[[], Awaitable[int]]) -> int:
     import cProfile
 
     # Timed by the loop thread's CPU clock: on a loaded machine wall time would charge the
-    # time other processes ran to whatever function was running here.
+    # time other processes ran to whatever function was running here. Each read of that
+    # clock is a system call, so functions that make many small calls look heavier than
+    # they are: confirm a hot spot with a timed micro-benchmark before optimising it.
     profiler = cProfile.Profile(time.thread_time)
     try:
         return profiler.runcall(asyncio.run, _supervise(main))
