@@ -74,7 +74,7 @@ class CpuSampler:
         for p in procs:
             try:
                 times = p.cpu_times()
-                kind = self.last[p.pid][0] if p.pid in self.last else kind_of(p.cmdline())
+                kind = kind_of(p.cmdline())  # read each time: a child forked but not yet exec'd shows its parent's
             except psutil.Error:
                 continue
             self.last[p.pid] = (kind, times.user + times.system)
