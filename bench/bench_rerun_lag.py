@@ -46,14 +46,22 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from rerun_screenshot import FLAGS, DevTools, Viewer, rerun_cli  # noqa: E402
 
 VERBOSE = bool(os.environ.get("BENCH_VERBOSE"))
-SHOT: Path | None = None  # --shot: a screenshot of the viewer once it shows the end
-EXTRA: list[str] = []  # --set KEY=VALUE: more overrides for the run
-SIZE = "1600,1000"  # --size: chromium's window (software WebGL draws every pixel on the CPU)
 STEP = re.compile(r" step \d+ t=([\d.]+) ")
 STOPPED = re.compile(r" stopped at ([\d.]+) s")
 
 
+@dataclass(frozen=True)
+class Options:
+    """What the command line sets for every run."""
+
+    shot: Path | None = None  # --shot: a screenshot of the viewer once it shows the end
+    extra: tuple[str, ...] = ()  # --set KEY=VALUE: more overrides for the run
+    size: str = "1600,1000"  # --size: chromium's window (software WebGL draws every pixel on the CPU)
+
+
 def free_port() -> int:
+    """A free loopback port (the server and the browser bind it a moment later: a bench, so
+    a rare race just fails the run)."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
@@ -78,8 +86,8 @@ class Sent:
         return max(seen) if seen else None
 
 
-def run_command(robots: int, pace: float, t_max: float, url: str) -> list[str]:
-    common = [f"--time.t_max={t_max}", "--agent.log_decisions=true", f"--rerun.pace={pace}", "-v", *EXTRA]
+def run_command(robots: int, pace: float, t_max: float, url: str, extra: tuple[str, ...] = ()) -> list[str]:
+    common = [f"--time.t_max={t_max}", "--agent.log_decisions=true", f"--rerun.pace={pace}", "-v", *extra]
     common += ["--rerun", "connect", url]
     if robots == 2:
         return [sys.executable, "-m", "commcp_apps", "demo", "--oracle-llm", *common]
@@ -116,7 +124,7 @@ def cursor_s(viewer: Viewer) -> float | None:
     return value / 1e9 if value is not None else None
 
 
-def measure(robots: int, pace: float, t_max: float, settle_s: float) -> Outcome:
+def measure(robots: int, pace: float, t_max: float, settle_s: float, opts: Options) -> Outcome:
     grpc, web, devtools = free_port(), free_port(), free_port()
     proxy = f"rerun+http://127.0.0.1:{grpc}/proxy"
     url = f"http://127.0.0.1:{web}/?url=" + urllib.parse.quote(proxy, safe="")
@@ -128,7 +136,7 @@ def measure(robots: int, pace: float, t_max: float, settle_s: float) -> Outcome:
     procs: list[Any] = [server]
     try:
         time.sleep(2.0)
-        browser_argv = ["chromium", *FLAGS, f"--user-data-dir={profile}", f"--window-size={SIZE}"]
+        browser_argv = ["chromium", *FLAGS, f"--user-data-dir={profile}", f"--window-size={opts.size}"]
         procs.append(
             subprocess.Popen(
                 [*browser_argv, f"--remote-debugging-port={devtools}", url],
@@ -139,7 +147,7 @@ def measure(robots: int, pace: float, t_max: float, settle_s: float) -> Outcome:
         viewer = Viewer(DevTools(devtools), "sim", None)
         print(f"  viewer up after {wait_for_page(viewer):.0f} s; starting the run", flush=True)
         time.sleep(3.0)
-        return _episode(viewer, robots, pace, t_max, settle_s, proxy, procs)
+        return _episode(viewer, (robots, pace, t_max, settle_s), proxy, procs, opts)
     finally:
         for proc in reversed(procs):
             proc.terminate()
@@ -151,10 +159,11 @@ def measure(robots: int, pace: float, t_max: float, settle_s: float) -> Outcome:
 
 
 def _episode(
-    viewer: Viewer, robots: int, pace: float, t_max: float, settle_s: float, proxy: str, procs: list[Any]
+    viewer: Viewer, plan: tuple[int, float, float, float], proxy: str, procs: list[Any], opts: Options
 ) -> Outcome:
+    robots, pace, t_max, settle_s = plan
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    run = subprocess.Popen(run_command(robots, pace, t_max, proxy), cwd=ROOT, env=env, text=True,
+    run = subprocess.Popen(run_command(robots, pace, t_max, proxy, opts.extra), cwd=ROOT, env=env, text=True,
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # fmt: skip
     procs.append(run)
     sent = Sent()
@@ -183,9 +192,9 @@ def _episode(
             break
         time.sleep(0.5)
     load = " ".join(f"{x:.1f}" for x in os.getloadavg())
-    if SHOT is not None:
-        shoot(viewer, SHOT, sim_end)
-    return Outcome(robots, pace, ended - start, sim_end, lags, SIZE, catch_up, load)
+    if opts.shot is not None:
+        shoot(viewer, opts.shot, sim_end)
+    return Outcome(robots, pace, ended - start, sim_end, lags, opts.size, catch_up, load)
 
 
 def shoot(viewer: Viewer, out: Path, sim_end: float) -> None:
@@ -216,25 +225,22 @@ def _p95(values: list[float]) -> float:
 
 
 def main() -> None:
-    global SHOT, SIZE
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--robots", type=int, default=2)
     p.add_argument("--pace", type=float, nargs="+", default=[5.0, 0.0], help="sim s per wall s; 0 = unpaced")
     p.add_argument("--t-max", type=float, default=250.0)
     p.add_argument("--settle", type=float, default=120.0, help="most seconds to wait for the viewer after the run")
-    p.add_argument("--size", default=SIZE, help="chromium's window, W,H (the screenshots' 1600,1000)")
+    p.add_argument("--size", default=Options.size, help="chromium's window, W,H (the screenshots' 1600,1000)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="an override for the run")
     p.add_argument("--shot", type=Path, help="write a PNG of the viewer at the end of the last run")
     args = p.parse_args()
-    SHOT = args.shot
-    EXTRA.extend(f"--{kv}" for kv in args.set)
-    SIZE = args.size
+    opts = Options(args.shot, tuple(f"--{kv}" for kv in args.set), args.size)
     if shutil.which("chromium") is None:
         raise SystemExit("error: chromium is not on PATH (apt-get install chromium)")
     outcomes = []
     for pace in args.pace:
         print(f"{args.robots} robots, pace {pace:g}:", flush=True)
-        outcomes.append(measure(args.robots, pace, args.t_max, args.settle))
+        outcomes.append(measure(args.robots, pace, args.t_max, args.settle, opts))
     print("\n| robots | pace | window | run wall s | sim end | lag max | live after s | live lag p50 | p95 | max "
           "| catch-up s | load 1/5/15 |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
