@@ -40,7 +40,8 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.hostile_procs import Drain, Processes, Sampler, Starter, Usage, argv_of, children_of, command_of, flag  # noqa: E402
+from bench.hostile_procs import Drain, Sampler, Starter, Usage, argv_of, children_of, command_of, flag  # noqa: E402
+from tests.conftest import Children  # noqa: E402
 
 ATTACKS = ("skip", "future", "window", "replay")
 
@@ -267,8 +268,8 @@ def on_sigterm(_signum: int, _frame: object) -> None:
 
 
 @contextlib.contextmanager
-def processes() -> Iterator[Processes]:
-    kids = Processes()
+def processes() -> Iterator[Children]:
+    kids = Children()
     try:
         yield kids
     finally:

@@ -3,11 +3,8 @@ draining their output, sampling their RSS and CPU (``bench/bench_hostile.py``)."
 
 from __future__ import annotations
 
-import contextlib
 import os
-import signal
 import subprocess
-import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -20,41 +17,9 @@ CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 
 
 class Starter(Protocol):
-    """Starts ``python ARGS...`` with piped output (``tests.conftest.Children.start``, :class:`Processes`)."""
+    """Starts ``python ARGS...`` with piped output (``tests.conftest.Children.start``)."""
 
     def start(self, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen[bytes]: ...
-
-
-class Processes:
-    """Children started in sessions of their own, every one stopped (SIGTERM, then SIGKILL) by :meth:`stop_all`."""
-
-    def __init__(self) -> None:
-        self.procs: list[subprocess.Popen[bytes]] = []
-
-    def start(self, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
-        proc = subprocess.Popen(
-            [sys.executable, *args],
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
-            start_new_session=True,
-        )
-        self.procs.append(proc)
-        return proc
-
-    def stop_all(self) -> None:
-        for proc in self.procs:
-            if proc.poll() is None:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(proc.pid, signal.SIGTERM)
-        for proc in self.procs:
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=10)
 
 
 class Drain:

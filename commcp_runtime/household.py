@@ -290,21 +290,15 @@ def _known(name: str) -> bool:
     )
 
 
+CATEGORY_CACHE_SIZE = 1024  # names come from query contexts: bounded (the taxonomy has about 120)
+
+
+@lru_cache(maxsize=CATEGORY_CACHE_SIZE)
 def canonical_category(name: str) -> str:
     """The canonical category for ``name`` (synonyms and simple plurals resolved).
 
     Generic names ("lamp") and unknown names are returned normalized but unchanged.
     """
-    return _canonical(name)
-
-
-# Category names reach these caches from query contexts, so a long-lived inference worker
-# would otherwise keep every name a client ever sent; the taxonomy itself has about 120.
-CATEGORY_CACHE_SIZE = 1024
-
-
-@lru_cache(maxsize=CATEGORY_CACHE_SIZE)
-def _canonical(name: str) -> str:
     norm = normalize(name)
     candidates = [norm]
     if norm.endswith("es"):

@@ -90,14 +90,14 @@ def test_category_names_from_queries_fill_bounded_caches_only() -> None:
     oracle = OracleBackend()
     household.rooms_of_category.cache_clear()
     household.hosts_of_category.cache_clear()
-    household._canonical.cache_clear()
+    household.canonical_category.cache_clear()
     bound = household.CATEGORY_CACHE_SIZE
     items = [ChoiceItem(messages=(("user", "?"),), options=("A", "B", "C", "D"),
                         context={"kind": "object_relevance", "observed": {"category": f"gadget {i}"},
                                  "request": {"qid": "q0", "target_categories": ["bed"]}})
              for i in range(bound + 200)]  # fmt: skip
     assert len(oracle.choice_batch(items)) == bound + 200
-    for cached in (household.rooms_of_category, household.hosts_of_category, household._canonical):
+    for cached in (household.rooms_of_category, household.hosts_of_category, household.canonical_category):
         info = cached.cache_info()
         assert info.maxsize == bound and info.currsize == bound
     assert household.rooms_of_category("bed") == household.rooms_of_category("beds")  # still right after eviction
