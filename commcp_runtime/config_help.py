@@ -93,6 +93,7 @@ MEANING: dict[str, str] = {
     "rerun.camera_hz": "live (serve/connect): camera frames a robot sends per wall second at most (0: every step)",
     "rerun.map_hz": "live (serve/connect): map updates a robot sends per wall second at most (0: every step)",
     "rerun.pace": "live (serve/connect): sim seconds per wall second at most, so the viewer keeps up (0: unpaced)",
+    "rerun.warmup_s": "live, paced: wall seconds the clock holds after the first frames (the viewer builds its views)",
     "supervise.workers": "restart policy of inference workers: never | on-failure",
     "supervise.agents": "restart policy of agents: never | on-failure (a restarted robot rejoins)",
     "supervise.max_restarts": "at most this many restarts per process in any 60 s",

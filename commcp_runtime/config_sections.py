@@ -271,7 +271,9 @@ class RerunConfig:
     ``connect``) a robot sends at most ``camera_hz`` camera frames and ``map_hz`` map
     updates per wall second (0: every step), its last state at exit; ``save`` keeps every step.
     Live, the sim also runs at most ``pace`` sim seconds per wall second (0: unpaced), so a
-    viewer keeps up and a person can follow; results do not depend on it."""
+    viewer keeps up and a person can follow, after holding the clock ``warmup_s`` once the
+    robots' first observations are out (the viewer builds its views); results do not depend
+    on either."""
 
     mode: str = "off"
     target: str = ""
@@ -280,16 +282,22 @@ class RerunConfig:
     camera_hz: float = 2.0
     map_hz: float = 4.0
     pace: float = 5.0
+    warmup_s: float = 10.0
 
     @property
     def live_pace(self) -> float:
         """The pace the sim keeps: ``pace`` when a viewer watches live, else 0 (unpaced)."""
         return self.pace if self.mode in ("serve", "connect") else 0.0
 
+    @property
+    def live_warmup_s(self) -> float:
+        """The clock's hold after the first observations: ``warmup_s`` when paced, else 0."""
+        return self.warmup_s if self.live_pace > 0 else 0.0
+
     def __post_init__(self) -> None:
         for name in ("grpc_port", "web_port"):
             need(1 <= getattr(self, name) <= 65535, f"rerun.{name}", f"1..65535, got {getattr(self, name)}")
-        for name in ("camera_hz", "map_hz", "pace"):
+        for name in ("camera_hz", "map_hz", "pace", "warmup_s"):
             need(getattr(self, name) >= 0, f"rerun.{name}", f">= 0, got {getattr(self, name)}")
         need(
             self.mode in ("off", "serve", "save", "connect"),

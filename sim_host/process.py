@@ -59,7 +59,7 @@ class SimHost:
         self.sensors = Sensors.of_world(world.model, camera_of(cfg.camera), cfg.sim.renderer)
         self.coverage = FloorCoverage(world.model.nav, self.sensors.camera, world.starts)
         self.scheduler = Scheduler(list(world.starts), cfg.time.message_rate, cfg.time.mode == "realtime")
-        self.pacer = Pacer(cfg.rerun.live_pace)
+        self.pacer = Pacer(cfg.rerun.live_pace, cfg.rerun.live_warmup_s)
         self.spec = episode_spec(cfg, world, self.t_max)
         self._steps: dict[tuple[str, int], asyncio.Task[bytes]] = {}
         self._next_seq = {rid: 0 for rid in world.starts}

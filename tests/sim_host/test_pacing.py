@@ -45,3 +45,18 @@ def test_only_a_live_viewer_paces_the_sim() -> None:
         == 5.0
     )
     assert load_config(None, ["rerun.mode=serve", "rerun.pace=0"]).rerun.live_pace == 0.0
+
+
+def test_a_warmup_holds_everything_after_the_first_observations() -> None:
+    pacer = Pacer(5.0, warmup_s=10.0)
+    assert pacer.delay(0.0, now=100.0) == 0.0  # the first frames go at once
+    assert pacer.delay(0.0, now=100.5) == 0.0  # so do the other robots' first frames
+    assert pacer.delay(2.0, now=100.5) == pytest.approx(9.9)  # due at 100 + 10 + 2 / 5
+    assert pacer.delay(2.0, now=111.0) == 0.0
+
+
+def test_the_warmup_is_only_for_a_paced_live_viewer() -> None:
+    assert load_config(None, ["rerun.mode=serve"]).rerun.live_warmup_s == 10.0
+    assert load_config(None, ["rerun.mode=serve", "rerun.pace=0"]).rerun.live_warmup_s == 0.0
+    assert load_config(None, ["rerun.mode=save", "rerun.target=x.rrd"]).rerun.live_warmup_s == 0.0
+    assert load_config(None, ["rerun.mode=serve", "rerun.warmup_s=0"]).rerun.live_warmup_s == 0.0
