@@ -80,3 +80,19 @@ def tiny_vlm(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from tests.tiny_vlm import build_tiny_vlm
 
     return build_tiny_vlm(tmp_path_factory.mktemp("tiny-vlm"))
+
+
+@pytest.fixture(scope="session")
+def benchmark_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The default benchmark (``data/mmeqa`` of the checkout when it has one), else generated
+    once per session as ``eval run`` would generate it (70 test + 20 calibration scenes, the
+    default seed): tests that only read it need not generate it each. ``eval run``'s own
+    generation of a missing benchmark is run by tests/test_doc_commands.py's README block."""
+    data = ROOT / "data" / "mmeqa"
+    if (data / "test").is_dir():
+        return data
+    from commcp_apps.evaluation.cli import ensure_benchmark
+
+    data = tmp_path_factory.mktemp("benchmark") / "mmeqa"
+    ensure_benchmark(data, "test")
+    return data

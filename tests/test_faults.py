@@ -8,7 +8,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -154,24 +153,14 @@ render.TriangleRenderer.__init__ = _nudged_init
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)
-def test_scene_003_does_not_depend_on_the_ray_casters_last_bit(tmp_path: Path) -> None:
+def test_scene_003_does_not_depend_on_the_ray_casters_last_bit(tmp_path: Path, benchmark_data: Path) -> None:
     """The two committed scene_003 records that no rerun reproduced came from a machine
     whose ray caster returned hit distances one float32 ULP longer (nudging them so here
     reproduced those records bit for bit). A sim host whose ray caster is made to do the
     same (a sitecustomize in its environment) must now give the same episode."""
-    data = ROOT / "data" / "mmeqa"
-    if not (data / "test" / "scene_003.json").exists():
-        data = tmp_path / "mmeqa"
-        subprocess.run(
-            [sys.executable, "-m", "commcp_apps", "dataset", "generate", "--out", str(data)],
-            cwd=ROOT,
-            check=True,
-            capture_output=True,
-            timeout=300,
-        )
     scene = [
         "--scene.source=file",
-        f"--scene.path={data / 'test' / 'scene_003.json'}",
+        f"--scene.path={benchmark_data / 'test' / 'scene_003.json'}",
         "--seed",
         "0",
         "--robots",

@@ -90,13 +90,13 @@ def test_commcp_up_into_a_full_disk(full_tmpfs: Path, children: Children) -> Non
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)
-def test_eval_run_into_a_full_disk(full_tmpfs: Path, tmp_path: Path, children: Children) -> None:
+def test_eval_run_into_a_full_disk(full_tmpfs: Path, tmp_path: Path, children: Children, benchmark_data: Path) -> None:
     """One page left: the command line fits in ``commands.txt``, nothing else does; the bench
     stops on the first file it cannot write (the workers' log, as they start), kills what it
     started, and the only 0-byte file is that log."""
     leave_page(full_tmpfs)
     results = full_tmpfs / "results"
-    data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
+    data = benchmark_data
     args = ["eval", "run", str(results), "--quick", "--scenes", "1", "--methods", "commcp", "--jobs", "1",
             "--data", str(data), "--timeout", "600"]  # fmt: skip
     code, out, err = run(children, args, timeout=800)

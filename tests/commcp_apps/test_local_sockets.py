@@ -177,10 +177,12 @@ def test_commcp_up_listens_only_on_unix_sockets_in_its_private_directory(tmp_pat
 
 
 @pytest.mark.slow
-def test_an_eval_run_listens_only_on_unix_sockets_in_its_private_directory(tmp_path: Path) -> None:
+def test_an_eval_run_listens_only_on_unix_sockets_in_its_private_directory(
+    tmp_path: Path, benchmark_data: Path
+) -> None:
     """The shared worker, and the episode's sim host and agents forked from the fork server."""
     args = ["--quick", "--scenes", "1", "--seeds", "1", "--methods", "commcp", "--jobs", "1", "--time.t_max=5"]
-    seen, _output = watch(tmp_path, "eval", "run", "results", *args, "--data", str(dataset(tmp_path)))
+    seen, _output = watch(tmp_path, "eval", "run", "results", *args, "--data", str(benchmark_data))
     directories = seen.check()  # the bench's sockets, and multiprocessing's fork server's own (pymp-*)
     assert len(seen.zenoh_directories()) == 1 and all(
         d in seen.zenoh_directories() or d.name.startswith("pymp-") for d in directories

@@ -77,9 +77,9 @@ def test_kill_9_of_commcp_up_leaves_no_process_of_its_run(tmp_path: Path) -> Non
 
 
 @pytest.mark.slow
-def test_kill_9_of_eval_run_leaves_no_process_of_its_bench(tmp_path: Path) -> None:
+def test_kill_9_of_eval_run_leaves_no_process_of_its_bench(tmp_path: Path, benchmark_data: Path) -> None:
     """The bench's worker, its fork server and the episode processes forked from it all go."""
-    data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
+    data = benchmark_data
     argv = [sys.executable, "-m", "commcp_apps", "eval", "run", str(tmp_path / "results"), "--quick",
             "--scenes", "1", "--methods", "commcp", "--jobs", "1", "--data", str(data), "--timeout", "300"]  # fmt: skip
     assert kill_and_count_survivors(argv, 6, tmp_path, start_s=240.0) == set()  # worker, server, sim, r0, r1

@@ -46,8 +46,8 @@ def _check_records(results: Path, records: list[dict[str, Any]]) -> None:
 
 @pytest.mark.slow
 @pytest.mark.timeout(2400)  # three benches and a report on 2 shared cores
-def test_quick_bench_runs_resumes_and_reports(tmp_path: Path, children: Children) -> None:
-    data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
+def test_quick_bench_runs_resumes_and_reports(tmp_path: Path, children: Children, benchmark_data: Path) -> None:
+    data = benchmark_data
     results = tmp_path / "results"
     args = quick_args(results, data, "commcp,mmfbe", 2)
     bench(children, *args)
@@ -86,8 +86,10 @@ def test_bench_rejects_per_episode_overrides(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_episode_timeout_kills_the_episode_and_records_the_failure(tmp_path: Path, children: Children) -> None:
-    data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
+def test_episode_timeout_kills_the_episode_and_records_the_failure(
+    tmp_path: Path, children: Children, benchmark_data: Path
+) -> None:
+    data = benchmark_data
     results = tmp_path / "results"
     mark = f"bench-timeout-{uuid.uuid4().hex}"
     proc = children.start(

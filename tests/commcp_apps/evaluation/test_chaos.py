@@ -21,7 +21,7 @@ from commcp_apps.evaluation.chaos import ChaosMonkey, parse_targets
 from commcp_apps.evaluation.records import ChaosKill
 from commcp_apps.launcher import ProcSpec, Supervisor
 from commcp_runtime.errors import CommCPError
-from tests.conftest import ROOT, Children
+from tests.conftest import Children
 
 from .test_bench import bench
 
@@ -133,8 +133,10 @@ def _outcome(record: dict[str, Any]) -> dict[str, Any]:
 
 @pytest.mark.slow
 @pytest.mark.timeout(2400)
-def test_bench_survives_chaos_and_undisturbed_episodes_are_unchanged(tmp_path: Path, children: Children) -> None:
-    data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
+def test_bench_survives_chaos_and_undisturbed_episodes_are_unchanged(
+    tmp_path: Path, children: Children, benchmark_data: Path
+) -> None:
+    data = benchmark_data
     calm, chaos = tmp_path / "calm", tmp_path / "chaos"
     bench(children, "run", str(calm), "--data", str(data), "--jobs", "6", *BENCH, timeout=1200)
     out = bench(

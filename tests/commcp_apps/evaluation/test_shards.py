@@ -13,7 +13,7 @@ from commcp_apps.evaluation.records import OK, RECORDS_FILE, EpisodeRecord, Reco
 from commcp_apps.evaluation.shards import MANIFEST, Shard, merge, write_manifest
 from commcp_runtime.errors import CommCPError
 from tests.commcp_apps.evaluation.test_bench import bench
-from tests.conftest import ROOT, Children
+from tests.conftest import Children
 
 
 def _plan(n: int) -> list[Episode]:
@@ -100,8 +100,10 @@ def _comparable(report: str, *dirs: Path) -> str:
 
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
-def test_two_merged_shards_report_what_one_unsharded_run_reports(tmp_path: Path, children: Children) -> None:
-    data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
+def test_two_merged_shards_report_what_one_unsharded_run_reports(
+    tmp_path: Path, children: Children, benchmark_data: Path
+) -> None:
+    data = benchmark_data
     common = ["--quick", "--scenes", "2", "--methods", "mmfbe,mmeuc", "--data", str(data), "--timeout", "900"]
     whole = tmp_path / "whole"
     bench(children, "run", str(whole), *common)
@@ -121,9 +123,11 @@ def test_two_merged_shards_report_what_one_unsharded_run_reports(tmp_path: Path,
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)
-def test_a_shard_uses_workers_someone_else_runs(tmp_path: Path, children: Children, endpoint: str) -> None:
+def test_a_shard_uses_workers_someone_else_runs(
+    tmp_path: Path, children: Children, endpoint: str, benchmark_data: Path
+) -> None:
     """``--worker-connect ENDPOINT``: the bench starts no worker and its episodes use the given one."""
-    data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
+    data = benchmark_data
     worker = children.start(
         "-m", "commcp_apps", "worker", "--model", "oracle", "--backend", "oracle", "--listen", endpoint
     )
