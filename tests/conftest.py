@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import os
 import signal
 import subprocess
@@ -96,3 +97,26 @@ def benchmark_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
     data = tmp_path_factory.mktemp("benchmark") / "mmeqa"
     ensure_benchmark(data, "test")
     return data
+
+
+class Episodes:
+    """``commcp up`` episodes that tests share: each distinct argument list runs once a
+    session (an episode is a function of its arguments: tests/test_end_to_end.py checks
+    that), and every test gets its own copy of the result."""
+
+    def __init__(self, factory: pytest.TempPathFactory) -> None:
+        self._factory = factory
+        self._runs: dict[tuple[str, ...], tuple[dict[str, Any], str]] = {}
+
+    def up(self, *args: str) -> tuple[dict[str, Any], str]:
+        from tests.test_end_to_end import up
+
+        if args not in self._runs:
+            self._runs[args] = up(self._factory.mktemp("episode"), *args)
+        result, log = self._runs[args]
+        return copy.deepcopy(result), log
+
+
+@pytest.fixture(scope="session")
+def episodes(tmp_path_factory: pytest.TempPathFactory) -> Episodes:
+    return Episodes(tmp_path_factory)

@@ -16,7 +16,7 @@ import pytest
 
 from agents.methods import METHODS
 
-from .conftest import ROOT, Children
+from .conftest import ROOT, Children, Episodes
 
 SHORT = ["--scene.seed=4", "--time.t_max=120"]
 
@@ -56,8 +56,8 @@ def without_wall_time(result: dict[str, Any]) -> dict[str, Any]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("method", sorted(METHODS))
-def test_every_method_runs_an_episode(tmp_path: Path, method: str) -> None:
-    result, stdout = up(tmp_path, "--robots", "2", "--method", method, *SHORT)
+def test_every_method_runs_an_episode(episodes: Episodes, method: str) -> None:
+    result, stdout = episodes.up("--robots", "2", "--method", method, *SHORT)
     assert result["method"] == method and len(result["questions"]) == 6
     assert "SR " in stdout and "completion" in stdout
     for q in result["questions"]:
@@ -73,9 +73,10 @@ def test_every_method_runs_an_episode(tmp_path: Path, method: str) -> None:
 
 
 @pytest.mark.slow
-def test_same_seed_gives_the_same_episode(tmp_path: Path) -> None:
-    first, log1 = up(tmp_path, "--robots", "2", "--method", "commcp", "--seed", "11", *SHORT)
-    second, log2 = up(tmp_path, "--robots", "2", "--method", "commcp", "--seed", "11", *SHORT)
+def test_same_seed_gives_the_same_episode(tmp_path: Path, episodes: Episodes) -> None:
+    """A second run of test_every_method_runs_an_episode[commcp]'s episode (seed 0) is the same."""
+    first, log1 = episodes.up("--robots", "2", "--method", "commcp", *SHORT)
+    second, log2 = up(tmp_path, "--robots", "2", "--method", "commcp", *SHORT)
     warnings = [line for line in (log1 + log2).splitlines() if " W " in line]
     diff = [(a, b) for a, b in zip(first["questions"], second["questions"], strict=True) if a != b]
     assert without_wall_time(first) == without_wall_time(second), (diff, warnings)
@@ -85,9 +86,10 @@ SEED_FREE = ("run", "seed", "wall_time_s", "sender", "seq")
 
 
 @pytest.mark.slow
-def test_mmfbe_is_the_same_for_every_seed(tmp_path: Path) -> None:
-    """FBE is a fixed rule and start poses belong to the scene: the seed changes nothing."""
-    first, _ = up(tmp_path, "--robots", "2", "--method", "mmfbe", "--seed", "1", *SHORT)
+def test_mmfbe_is_the_same_for_every_seed(tmp_path: Path, episodes: Episodes) -> None:
+    """FBE is a fixed rule and start poses belong to the scene: the seed changes nothing (the
+    default seed 0, test_every_method_runs_an_episode[mmfbe]'s episode, against seed 2)."""
+    first, _ = episodes.up("--robots", "2", "--method", "mmfbe", *SHORT)
     second, _ = up(tmp_path, "--robots", "2", "--method", "mmfbe", "--seed", "2", *SHORT)
     assert {k: v for k, v in first.items() if k not in SEED_FREE} == {
         k: v for k, v in second.items() if k not in SEED_FREE

@@ -15,7 +15,7 @@ from typing import Any
 
 import pytest
 
-from .conftest import ROOT, Children
+from .conftest import ROOT, Children, Episodes
 from .test_end_to_end import SHORT, up, without_wall_time
 
 ORACLE_LLM = ["--models.llm.name=oracle", "--models.llm.backend=oracle", "--agent.log_decisions=true"]
@@ -92,8 +92,12 @@ def start_up(children: Children, run: str, out: Path, *args: str) -> tuple[subpr
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)
-def test_a_killed_worker_is_restarted_and_the_episode_is_unchanged(tmp_path: Path, children: Children) -> None:
-    calm, _ = up(tmp_path, "--run", "calm", "--robots", "2", "--method", "commcp", *SHORT, *ORACLE_LLM)
+def test_a_killed_worker_is_restarted_and_the_episode_is_unchanged(
+    tmp_path: Path, children: Children, episodes: Episodes
+) -> None:
+    """The undisturbed twin is test_every_method_runs_an_episode[commcp]'s episode: ORACLE_LLM
+    are the defaults, and neither the run's name nor -v changes an episode."""
+    calm, _ = episodes.up("--robots", "2", "--method", "commcp", *SHORT)
     out = tmp_path / "killed.json"
     proc, lines = start_up(children, "killed", out)
     lines.wait_for("r0 step 3 ", 180)
@@ -104,7 +108,7 @@ def test_a_killed_worker_is_restarted_and_the_episode_is_unchanged(tmp_path: Pat
     assert "worker-oracle exited with code -9; restarting in" in text
     assert "worker-oracle was restarted 1 time" in text
     disturbed: dict[str, Any] = json.loads(out.read_text())
-    assert disturbed.pop("run") == "killed" and calm.pop("run") == "calm"
+    assert disturbed.pop("run") == "killed" and calm.pop("run") != "killed"
     assert without_wall_time(disturbed) == without_wall_time(calm)
 
 
