@@ -19,7 +19,9 @@ so that the commands stay the user's:
   the commands and in the copied manifests; ``commcp deploy certs`` also gets
   ``--router-listen tls/127.0.0.1:PORT``, so the router listens on loopback only;
 * ``commcp sim``, ``commcp agent``, ``commcp up`` and ``commcp demo`` get ``--time.t_max=5``: a
-  short episode;
+  short episode; in a block that starts a transformers worker (SmolLM2 on a CPU: a robot's
+  LLM calls take tens of seconds a step) ``--time.t_max=1``: one step a robot, its LLM calls
+  and messages included;
 * ``commcp eval run`` gets ``--scenes 1 --seeds 1 --methods commcp --time.t_max=5`` (the last
   of a repeated flag wins): one short episode per plan (per level of a ``--sweep``), so the
   hours-long benchmark runs as the same commands into the same directories in seconds; its
@@ -59,6 +61,7 @@ FENCE = re.compile(r"^```")
 PROMPT = re.compile(r"^\w+\$\s+")
 SITE_ADDRESS, SITE_PORT = "192.168.1.10", "7447"
 T_MAX = "--time.t_max=5"
+T_MAX_LLM = "--time.t_max=2"  # a block with a transformers worker: steps at t=0 and 1.8 s (the first LLM calls)
 EVAL_RUN = ("--scenes", "1", "--seeds", "1", "--methods", "commcp", T_MAX)
 RERUN_VIEWER_PORT = "9876"
 SHELL = ("", "bash", "sh", "shell", "console")
@@ -169,7 +172,12 @@ def localize(text: str, port: int) -> str:
     return text.replace(f"{SITE_ADDRESS}:{SITE_PORT}", f"127.0.0.1:{port}").replace(SITE_ADDRESS, "127.0.0.1")
 
 
-def argv(command: str, port: int) -> list[str]:
+def block_t_max(block: Block) -> str:
+    """The T_max a block's episodes get (the module docstring)."""
+    return T_MAX_LLM if any("--backend transformers" in c for c in block.commands) else T_MAX
+
+
+def argv(command: str, port: int, t_max: str = T_MAX) -> list[str]:
     """One documented command line as the test runs it (the rewrites of the module docstring)."""
     text = localize(command, port).replace(f"127.0.0.1:{RERUN_VIEWER_PORT}/", f"127.0.0.1:{free_port()}/")
     words = shlex.split(text, comments=True)
@@ -181,7 +189,7 @@ def argv(command: str, port: int) -> list[str]:
         elif sub == ["eval", "run"]:
             words += EVAL_RUN
         elif sub[:1] in (["sim"], ["agent"], ["up"], ["demo"]):
-            words.append(T_MAX)
+            words.append(t_max)
         if any(a == "--rerun" and b == "serve" for a, b in itertools.pairwise(words)):
             words += [f"--rerun.grpc_port={free_port()}", f"--rerun.web_port={free_port()}"]
     return words
@@ -213,8 +221,8 @@ def run_block(block: Block, cwd: Path, port: int, timeout_s: float) -> None:
             log = logs / f"{block.line}-{n}.log"
             with log.open("wb") as written:
                 proc = subprocess.Popen(
-                    argv(command, port), cwd=cwd, env=environment(), stdout=written, stderr=subprocess.STDOUT,
-                    start_new_session=True,
+                    argv(command, port, block_t_max(block)), cwd=cwd, env=environment(), stdout=written,
+                    stderr=subprocess.STDOUT, start_new_session=True,
                 )  # fmt: skip
                 try:
                     code: int | str = proc.wait(timeout=timeout_s)
@@ -233,7 +241,7 @@ def run_block(block: Block, cwd: Path, port: int, timeout_s: float) -> None:
             log = logs / f"{block.line}-{n}.log"
             out = log.open("wb")
             files.append(out)
-            words = argv(command, port)
+            words = argv(command, port, block_t_max(block))
             proc = subprocess.Popen(
                 words, cwd=cwd, env=environment(), stdout=out, stderr=subprocess.STDOUT, start_new_session=True
             )
