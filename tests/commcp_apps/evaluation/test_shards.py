@@ -15,6 +15,10 @@ from commcp_runtime.errors import CommCPError
 from tests.commcp_apps.evaluation.test_bench import bench
 from tests.conftest import Children
 
+# What sharding and merging are checked for does not need a benchmark episode's whole T_max
+# (about 1,200 s: 20 to 60 s of wall time an episode); the override is part of every run id.
+T_MAX = "--time.t_max=120"
+
 
 def _plan(n: int) -> list[Episode]:
     return [Episode(f"b-m{i % 3}-scene{i:03d}-s0", f"m{i % 3}", Path(f"s{i}.json"), 0, ()) for i in range(n)]
@@ -104,7 +108,7 @@ def test_two_merged_shards_report_what_one_unsharded_run_reports(
     tmp_path: Path, children: Children, benchmark_data: Path
 ) -> None:
     data = benchmark_data
-    common = ["--quick", "--scenes", "2", "--methods", "mmfbe,mmeuc", "--data", str(data), "--timeout", "900"]
+    common = ["--quick", "--scenes", "2", "--methods", "mmfbe,mmeuc", "--data", str(data), "--timeout", "900", T_MAX]
     whole = tmp_path / "whole"
     bench(children, "run", str(whole), *common)
     shards = [tmp_path / f"shard{k}" for k in range(2)]
@@ -132,7 +136,7 @@ def test_a_shard_uses_workers_someone_else_runs(
         "-m", "commcp_apps", "worker", "--model", "oracle", "--backend", "oracle", "--listen", endpoint
     )
     out = tmp_path / "shard"
-    args = ["--scenes", "1", "--seeds", "1", "--methods", "mmfbe", "--data", str(data), "--timeout", "600"]
+    args = ["--scenes", "1", "--seeds", "1", "--methods", "mmfbe", "--data", str(data), "--timeout", "600", T_MAX]
     text = bench(children, "run", str(out), *args, "--worker-connect", endpoint, "--shard", "0/1")
     assert f"using the inference workers at {endpoint}" in text
     [record] = RecordFile(out / RECORDS_FILE).latest().values()
