@@ -47,9 +47,10 @@ class Instances:
     def vanished(self, rid: str) -> None:
         self._died[rid].set()
 
-    async def verdict(self, rid: str, nonce: str, state: str, wait: float = PROOF_WAIT_S) -> str:
+    async def verdict(self, rid: str, nonce: str, state: str, wait: float | None = None) -> str:
         """``new`` (a restart: count it), ``same`` (the current instance again), ``refused``,
-        or ``as-is`` for a robot with nothing to take over (its instance is recorded when fresh)."""
+        or ``as-is`` for a robot with nothing to take over (its instance is recorded when fresh).
+        ``wait`` defaults to ``PROOF_WAIT_S`` as it is at the call (a test may shorten it)."""
         if state != "rejoin":
             if state == "fresh" and nonce:
                 self._current[rid] = nonce
@@ -59,7 +60,7 @@ class Instances:
         died = self._died[rid]
         if not died.is_set():
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(died.wait(), wait)
+                await asyncio.wait_for(died.wait(), PROOF_WAIT_S if wait is None else wait)
         if not died.is_set():
             return "refused"
         self._current[rid] = nonce
