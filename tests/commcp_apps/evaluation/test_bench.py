@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 
+from commcp_apps.evaluation.plan import run_suffix
 from tests.conftest import ROOT, Children
 
 
@@ -25,17 +26,25 @@ def bench(children: Children, *args: str, timeout: float = 1000) -> str:
     return text
 
 
+# What the quick bench test checks (records, provenance, fork against exec, resume, the report)
+# does not need a benchmark episode's whole T_max (about 1,200 s: up to 60 s of wall time); the
+# override is part of the run ids (``-x`` and its hash).
+T_MAX = "time.t_max=120"
+SUFFIX = run_suffix(2, (T_MAX,))
+
+
 def quick_args(results: Path, data: Path, methods: str, jobs: int, *extra: str) -> list[str]:
-    """``eval run`` of the quick preset on one scene. The per-episode wall-clock limit is
-    generous: a CommCP episode takes about 60 s alone, but over 240 s beside other work on
-    2 cores (it failed so once), and the limit is a safety net, not what is tested."""
-    limits = ["--jobs", str(jobs), "--data", str(data), "--timeout", "900"]
+    """``eval run`` of the quick preset on one scene, its episodes cut at T_MAX. The
+    per-episode wall-clock limit is generous: a CommCP episode took about 60 s alone, but
+    over 240 s beside other work on 2 cores (it failed so once), and the limit is a safety
+    net, not what is tested."""
+    limits = ["--jobs", str(jobs), "--data", str(data), "--timeout", "900", f"--{T_MAX}"]
     return ["run", str(results), "--quick", "--scenes", "1", "--methods", methods, *limits, *extra]
 
 
 def _check_records(results: Path, records: list[dict[str, Any]]) -> None:
     """Both episodes finished, each with its method, provenance and log."""
-    assert sorted(r["run_id"] for r in records) == ["b-commcp-scene000-s0", "b-mmfbe-scene000-s0"]
+    assert sorted(r["run_id"] for r in records) == [f"b-commcp-scene000-s0{SUFFIX}", f"b-mmfbe-scene000-s0{SUFFIX}"]
     for r in records:
         assert r["status"] == "ok", r["error"]
         assert r["result"]["method"] == r["config"]["agent"]["method"]
@@ -57,7 +66,7 @@ def test_quick_bench_runs_resumes_and_reports(tmp_path: Path, children: Children
     fresh = tmp_path / "fresh"
     bench(children, *quick_args(fresh, data, "commcp", 1, "--fresh-processes"))
     [exec_record] = [json.loads(line) for line in (fresh / "episodes.jsonl").read_text().splitlines()]
-    [fork_record] = [r for r in records if r["run_id"] == "b-commcp-scene000-s0"]
+    [fork_record] = [r for r in records if r["run_id"] == f"b-commcp-scene000-s0{SUFFIX}"]
     assert _outcome(exec_record) == _outcome(fork_record)  # forked or exec'd: the same episode
     again = bench(children, *args)
     assert "2/2 done" in again
