@@ -107,7 +107,8 @@ def test_run_survives_a_robot_dying(tmp_path: Path, children: Children, endpoint
     hub = endpoint  # bound by the sim host below
     out = tmp_path / "result.json"
     common = ["--run", "lost", "--time.t_max=300", "--scene.seed=4", "--agent.log_decisions=false"]
-    sim = children.start("-m", "commcp_apps", "sim", *common, "--listen", hub, f"--output.results={out}")
+    grace = "--robots.rejoin_grace_s=5"  # lost 5 s after it vanished, not the default 30 s
+    sim = children.start("-m", "commcp_apps", "sim", *common, grace, "--listen", hub, f"--output.results={out}")
     children.start("-m", "commcp_apps", "worker", "--connect", hub)
     children.start("-m", "commcp_apps", "agent", "--robot", "r0", *common, "--connect", hub)
     victim = children.start(
