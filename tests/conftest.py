@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 import os
 import signal
 import subprocess
@@ -83,3 +84,42 @@ def tiny_vlm(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from tests.tiny_vlm import build_tiny_vlm
 
     return build_tiny_vlm(tmp_path_factory.mktemp("tiny-vlm"))
+
+
+@pytest.fixture(scope="session")
+def benchmark_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The default benchmark (``data/mmeqa`` of the checkout when it has one), else generated
+    once per session as ``eval run`` would generate it (70 test + 20 calibration scenes, the
+    default seed): tests that only read it need not generate it each. ``eval run``'s own
+    generation of a missing benchmark is run by tests/test_doc_commands.py's README block."""
+    data = ROOT / "data" / "mmeqa"
+    if (data / "test").is_dir():
+        return data
+    from commcp_apps.evaluation.cli import ensure_benchmark
+
+    data = tmp_path_factory.mktemp("benchmark") / "mmeqa"
+    ensure_benchmark(data, "test")
+    return data
+
+
+class Episodes:
+    """``commcp up`` episodes that tests share: each distinct argument list runs once a
+    session (an episode is a function of its arguments: tests/test_end_to_end.py checks
+    that), and every test gets its own copy of the result."""
+
+    def __init__(self, factory: pytest.TempPathFactory) -> None:
+        self._factory = factory
+        self._runs: dict[tuple[str, ...], tuple[dict[str, Any], str]] = {}
+
+    def up(self, *args: str) -> tuple[dict[str, Any], str]:
+        from tests.test_end_to_end import up
+
+        if args not in self._runs:
+            self._runs[args] = up(self._factory.mktemp("episode"), *args)
+        result, log = self._runs[args]
+        return copy.deepcopy(result), log
+
+
+@pytest.fixture(scope="session")
+def episodes(tmp_path_factory: pytest.TempPathFactory) -> Episodes:
+    return Episodes(tmp_path_factory)

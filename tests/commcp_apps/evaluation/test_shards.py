@@ -13,7 +13,11 @@ from commcp_apps.evaluation.records import OK, RECORDS_FILE, EpisodeRecord, Reco
 from commcp_apps.evaluation.shards import MANIFEST, Shard, merge, write_manifest
 from commcp_runtime.errors import CommCPError
 from tests.commcp_apps.evaluation.test_bench import bench
-from tests.conftest import ROOT, Children
+from tests.conftest import Children
+
+# What sharding and merging are checked for does not need a benchmark episode's whole T_max
+# (about 1,200 s: 20 to 60 s of wall time an episode); the override is part of every run id.
+T_MAX = "--time.t_max=120"
 
 
 def _plan(n: int) -> list[Episode]:
@@ -100,9 +104,11 @@ def _comparable(report: str, *dirs: Path) -> str:
 
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
-def test_two_merged_shards_report_what_one_unsharded_run_reports(tmp_path: Path, children: Children) -> None:
-    data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
-    common = ["--quick", "--scenes", "2", "--methods", "mmfbe,mmeuc", "--data", str(data), "--timeout", "900"]
+def test_two_merged_shards_report_what_one_unsharded_run_reports(
+    tmp_path: Path, children: Children, benchmark_data: Path
+) -> None:
+    data = benchmark_data
+    common = ["--quick", "--scenes", "2", "--methods", "mmfbe,mmeuc", "--data", str(data), "--timeout", "900", T_MAX]
     whole = tmp_path / "whole"
     bench(children, "run", str(whole), *common)
     shards = [tmp_path / f"shard{k}" for k in range(2)]
@@ -121,14 +127,16 @@ def test_two_merged_shards_report_what_one_unsharded_run_reports(tmp_path: Path,
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)
-def test_a_shard_uses_workers_someone_else_runs(tmp_path: Path, children: Children, endpoint: str) -> None:
+def test_a_shard_uses_workers_someone_else_runs(
+    tmp_path: Path, children: Children, endpoint: str, benchmark_data: Path
+) -> None:
     """``--worker-connect ENDPOINT``: the bench starts no worker and its episodes use the given one."""
-    data = ROOT / "data" / "mmeqa" if (ROOT / "data" / "mmeqa" / "test").is_dir() else tmp_path / "mmeqa"
+    data = benchmark_data
     worker = children.start(
         "-m", "commcp_apps", "worker", "--model", "oracle", "--backend", "oracle", "--listen", endpoint
     )
     out = tmp_path / "shard"
-    args = ["--scenes", "1", "--seeds", "1", "--methods", "mmfbe", "--data", str(data), "--timeout", "600"]
+    args = ["--scenes", "1", "--seeds", "1", "--methods", "mmfbe", "--data", str(data), "--timeout", "600", T_MAX]
     text = bench(children, "run", str(out), *args, "--worker-connect", endpoint, "--shard", "0/1")
     assert f"using the inference workers at {endpoint}" in text
     [record] = RecordFile(out / RECORDS_FILE).latest().values()
