@@ -6,9 +6,9 @@ import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
-from agents.methods import METHODS
 from commcp_runtime.config import RunConfig, load_config
 from commcp_runtime.errors import CommCPError
+from commcp_runtime.schema import METHODS  # the names; agents.methods (scipy) is not needed to check them
 
 QUICK_SCENES = 3
 DEFAULT_SEEDS = 3
