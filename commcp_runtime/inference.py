@@ -172,21 +172,9 @@ class InferenceClient:
         return await self._choice_one(p.messages, p.options, p.context, q.image, p.seed, q.sim_time)
 
     async def _choice_batch(self, group: list[Queued[ChoicePrompt, ChoiceResult]]) -> list[ChoiceResult | CommCPError]:
-        image = next((q.image for q in group if q.image is not None), None)
-        batch = ChoiceBatch(
-            run=self.run,
-            sender=self.sender,
-            seq=next(self._seq),
-            sim_time=max(q.sim_time for q in group),
-            model=self.model,
-            prompts=tuple(q.prompt for q in group),
-            image=image,
-        )
+        batch = ChoiceBatch(**self._batch_fields(group))
         reply = await self._ask("choice-batch", batch.to_bytes(), ChoiceBatchReply.from_bytes)
-        if len(reply.outcomes) != len(group):
-            raise CommCPError(
-                f"choice-batch on {self.model!r}: {len(reply.outcomes)} outcomes for {len(group)} prompts"
-            )
+        self._check_outcomes("choice-batch", len(reply.outcomes), len(group))
         results: list[ChoiceResult | CommCPError] = []
         for q, outcome in zip(group, reply.outcomes, strict=True):
             if outcome.error or len(outcome.probabilities) != len(q.prompt.options):
@@ -251,26 +239,31 @@ class InferenceClient:
     async def _generate_batch(
         self, group: list[Queued[GeneratePrompt, GenerateResult]]
     ) -> list[GenerateResult | CommCPError]:
-        batch = GenerateBatch(
-            run=self.run,
-            sender=self.sender,
-            seq=next(self._seq),
-            sim_time=max(q.sim_time for q in group),
-            model=self.model,
-            prompts=tuple(q.prompt for q in group),
-            image=next((q.image for q in group if q.image is not None), None),
-        )
+        batch = GenerateBatch(**self._batch_fields(group))
         reply = await self._ask("generate-batch", batch.to_bytes(), GenerateBatchReply.from_bytes)
-        if len(reply.outcomes) != len(group):
-            raise CommCPError(
-                f"generate-batch on {self.model!r}: {len(reply.outcomes)} outcomes for {len(group)} prompts"
-            )
+        self._check_outcomes("generate-batch", len(reply.outcomes), len(group))
         return [
             CommCPError(f"generate on {self.model!r} (replica {reply.replica}): {o.error}")
             if o.error
             else GenerateResult(o.text, reply.model, reply.backend, reply.oracle, reply.compute_s)
             for o in reply.outcomes
         ]
+
+    def _batch_fields(self, group: list[Queued[Any, Any]]) -> dict[str, Any]:
+        """A batch message's fields: the envelope, the prompts, the group's one image."""
+        return {
+            "run": self.run,
+            "sender": self.sender,
+            "seq": next(self._seq),
+            "sim_time": max(q.sim_time for q in group),
+            "model": self.model,
+            "prompts": tuple(q.prompt for q in group),
+            "image": next((q.image for q in group if q.image is not None), None),
+        }
+
+    def _check_outcomes(self, kind: str, got: int, asked: int) -> None:
+        if got != asked:
+            raise CommCPError(f"{kind} on {self.model!r}: {got} outcomes for {asked} prompts")
 
     def _queued_for(self, queue_s: float) -> float:
         self.queue.add(queue_s)

@@ -29,6 +29,7 @@ import logging
 import os
 import re
 import socket
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -148,11 +149,7 @@ class WorkerServer:
     async def on_choice_batch(self, _key: str, payload: bytes) -> bytes:
         batch = ChoiceBatch.from_bytes(payload)
         try:
-            contexts = [await self._keyed(batch.run, dict(p.context)) for p in batch.prompts]
-            items = [
-                _choice_item(p, batch.image if p.with_image else None, c)
-                for p, c in zip(batch.prompts, contexts, strict=True)
-            ]
+            items = await self._batch_items(batch, _choice_item)
             timed, results, error = await self._run_many(self.choices, items, batch.model, (batch.run, batch.sender))
         except CommCPError as exc:
             timed, results, error = None, [], str(exc)[:2000]
@@ -171,11 +168,7 @@ class WorkerServer:
     async def on_generate_batch(self, _key: str, payload: bytes) -> bytes:
         batch = GenerateBatch.from_bytes(payload)
         try:
-            contexts = [await self._keyed(batch.run, dict(p.context)) for p in batch.prompts]
-            items = [
-                _generate_item(p, batch.image if p.with_image else None, c)
-                for p, c in zip(batch.prompts, contexts, strict=True)
-            ]
+            items = await self._batch_items(batch, _generate_item)
             timed, results, error = await self._run_many(
                 self.generations, items, batch.model, (batch.run, batch.sender)
             )
@@ -190,6 +183,13 @@ class WorkerServer:
             outcomes=outcomes,
         )
         return reply.to_bytes()
+
+    async def _batch_items(self, batch: ChoiceBatch | GenerateBatch, make: Callable[..., Any]) -> list[Any]:
+        """The backend's item for each prompt of ``batch``: its context keyed, the batch's
+        image attached where the prompt asks for it."""
+        prompts: tuple[ChoicePrompt | GeneratePrompt, ...] = batch.prompts
+        contexts = [await self._keyed(batch.run, dict(p.context)) for p in prompts]
+        return [make(p, batch.image if p.with_image else None, c) for p, c in zip(prompts, contexts, strict=True)]
 
     async def _run_many(
         self, batcher: Batcher[Any, Any], items: list[Any], model: str, requester: Requester

@@ -76,16 +76,17 @@ def test_full_queue_answers_overload(endpoint: str) -> None:
     with_worker(endpoint, scenario)
 
 
-def counting(monkeypatch: pytest.MonkeyPatch) -> list[int]:
-    """Patch the server's batch handler to record each batch's prompt count."""
+def counting(monkeypatch: pytest.MonkeyPatch, batch: type[ChoiceBatch | GenerateBatch] = ChoiceBatch) -> list[int]:
+    """Patch the server's handler of ``batch`` messages to record each batch's prompt count."""
     sizes: list[int] = []
-    original = WorkerServer.on_choice_batch
+    name = "on_choice_batch" if batch is ChoiceBatch else "on_generate_batch"
+    original = getattr(WorkerServer, name)
 
-    async def on_choice_batch(self: WorkerServer, key: str, payload: bytes) -> bytes:
-        sizes.append(len(ChoiceBatch.from_bytes(payload).prompts))
-        return await original(self, key, payload)
+    async def handler(self: WorkerServer, key: str, payload: bytes) -> bytes:
+        sizes.append(len(batch.from_bytes(payload).prompts))
+        return await original(self, key, payload)  # type: ignore[no-any-return]
 
-    monkeypatch.setattr(WorkerServer, "on_choice_batch", on_choice_batch)
+    monkeypatch.setattr(WorkerServer, name, handler)
     return sizes
 
 
@@ -118,14 +119,7 @@ def test_gathered_choices_travel_as_one_batch_with_their_own_results(
 def test_gathered_generations_travel_as_one_batch_with_their_own_results(
     endpoint: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    sizes: list[int] = []
-    original = WorkerServer.on_generate_batch
-
-    async def on_generate_batch(self: WorkerServer, key: str, payload: bytes) -> bytes:
-        sizes.append(len(GenerateBatch.from_bytes(payload).prompts))
-        return await original(self, key, payload)
-
-    monkeypatch.setattr(WorkerServer, "on_generate_batch", on_generate_batch)
+    sizes = counting(monkeypatch, GenerateBatch)
 
     async def scenario(bus: Bus, _server: WorkerServer) -> None:
         batched = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5)
