@@ -12,7 +12,7 @@ from typing import Any
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus
 from commcp_runtime.config import RunConfig
-from commcp_runtime.errors import BusError, CommCPError
+from commcp_runtime.errors import BusError, BusTimeout, CommCPError, NoResponder
 from commcp_runtime.schema import Action, Observation
 
 log = logging.getLogger("agent")
@@ -80,10 +80,8 @@ class SimLink:
             asked = loop.time()
             try:
                 return await self.bus.query_one(key, payload, timeout=timeout)
-            except BusError as exc:
-                text = str(exc)  # Zenoh's own query timeout arrives as an error reply "Timeout"
-                if "no reply" not in text and "completion" not in text and not text.endswith(": Timeout"):
-                    raise
+            except (BusTimeout, NoResponder):
+                pass  # no reply: ask again (a RemoteError, the sim's refusal, is raised)
             if self.gone.is_set() or not self._present:
                 raise self.error()
             waited = loop.time() - asked

@@ -22,13 +22,13 @@ import itertools
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol, TypeVar
+from typing import Any, Literal, Protocol, TypeVar
 
 import numpy as np
 
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, MembershipWatcher
-from commcp_runtime.errors import BusError, CommCPError
+from commcp_runtime.errors import BusError, BusTimeout, CommCPError, Overloaded
 from commcp_runtime.inference_coalesce import Coalescer, Queued
 from commcp_runtime.inference_results import ChoiceResult, GenerateResult
 from commcp_runtime.schema import (
@@ -53,10 +53,19 @@ class _Reply(Protocol):
     @property
     def error(self) -> str: ...
 
+    @property
+    def error_kind(self) -> str: ...
+
 
 R = TypeVar("R", bound=_Reply)
-OVERLOAD_MARK = "overload"
-_VANISHED = "no reply (the replica went away)"
+
+
+@dataclass(frozen=True)
+class _Retry:
+    """Why another replica should be asked: it vanished, timed out or is overloaded."""
+
+    why: Literal["vanished", "timeout", "overloaded"]
+    reason: str
 
 
 @dataclass
@@ -66,9 +75,15 @@ class _AskState:
     tried: list[str] = field(default_factory=list)
     asked: list[str] = field(default_factory=list)
     last_error: str = ""
+    last_failure: _Retry | None = None
     failures: int = 0
     waiting_since: float | None = None
     delay: float = 0.05
+
+    @property
+    def overloaded(self) -> bool:
+        """Whether the last replica asked answered that its queue is full."""
+        return self.last_failure is not None and self.last_failure.why == "overloaded"
 
 
 def chat(system: str | None, user: str) -> tuple[ChatMessage, ...]:
@@ -296,23 +311,23 @@ class InferenceClient:
             if replica not in state.asked:
                 state.asked.append(replica)
             started = loop.time()
-            reply, error = await self._ask_replica(kind, replica, payload, decode)
-            if reply is not None:
+            reply = await self._ask_replica(kind, replica, payload, decode)
+            if not isinstance(reply, _Retry):
                 self.round_trip.add(loop.time() - started)
                 return reply
-            self._note_failure(state, kind, replica, error, loop.time() - started)
+            self._note_failure(state, replica, reply, loop.time() - started)
         raise self._ask_failed(kind, state)
 
-    def _note_failure(self, state: _AskState, kind: str, replica: str, error: str, elapsed: float) -> None:
+    def _note_failure(self, state: _AskState, replica: str, failure: _Retry, elapsed: float) -> None:
         """Note a replica's failed answer: a replica that vanished before the timeout and an
-        ``overload`` reply do not count against ``attempts``."""
-        state.last_error = error
-        if error == _VANISHED and elapsed < self.timeout:
-            log.info("replica %s of %s went away during a %s query; asking another", replica, self.model, kind)
+        ``overloaded`` reply do not count against ``attempts``."""
+        state.last_error, state.last_failure, error = failure.reason, failure, failure.reason
+        if failure.why == "vanished" and elapsed < self.timeout:
+            log.info("replica %s of %s went away during a query; asking another", replica, self.model)
             return
-        if error == _VANISHED:
+        if failure.why == "vanished":
             state.last_error = error = f"no reply within {self.timeout:.0f} s"
-        if OVERLOAD_MARK not in error.lower():
+        if failure.why != "overloaded":
             state.failures += 1
             log.warning("replica %s of %s: %s; retrying elsewhere", replica, self.model, error)
 
@@ -323,11 +338,12 @@ class InferenceClient:
                 f"no live inference replica for model {self.model!r} within {self.replica_wait_s:.0f} s "
                 f"(is a `commcp worker --model {self.model}` running on this bus?)"
             )
-        return CommCPError(f"{kind} on {self.model!r} failed on replicas {', '.join(state.asked)}: {state.last_error}")
+        failed = Overloaded if state.overloaded else CommCPError
+        return failed(f"{kind} on {self.model!r} failed on replicas {', '.join(state.asked)}: {state.last_error}")
 
     async def _wait_for_replica(self, state: _AskState, now: float) -> bool:
         """Every live replica was tried: wait a little and try them all again (False: give up)."""
-        overloaded = OVERLOAD_MARK in state.last_error.lower()
+        overloaded = state.overloaded
         limit = self.overload_wait_s if overloaded else self.replica_wait_s
         if state.waiting_since is None:
             state.waiting_since = now
@@ -340,10 +356,8 @@ class InferenceClient:
         state.delay, state.tried = min(2 * state.delay, 1.0), []
         return True
 
-    async def _ask_replica(
-        self, kind: str, replica: str, payload: bytes, decode: Callable[[bytes], R]
-    ) -> tuple[R | None, str]:
-        """(reply, "") on success; (None, reason) when another replica should be tried."""
+    async def _ask_replica(self, kind: str, replica: str, payload: bytes, decode: Callable[[bytes], R]) -> R | _Retry:
+        """The reply, or why another replica should be tried; raises when the query itself failed."""
         key = keys.infer_replica(self.model, kind, replica)
         self._in_flight[replica] = self._in_flight.get(replica, 0) + 1
         try:
@@ -351,17 +365,18 @@ class InferenceClient:
         finally:
             self._in_flight[replica] -= 1
         if not replies:
-            return None, _VANISHED
+            return _Retry("vanished", "no reply (the replica went away)")
         if not replies[0].ok:
-            error = replies[0].error
-        else:
-            reply = decode(replies[0].payload)
-            error = reply.error
-            if not error:
-                return reply, ""
-        if OVERLOAD_MARK in error.lower() or error.strip().lower() == "timeout":
-            return None, error  # Zenoh's own query timeout arrives as an error reply "Timeout"
-        raise CommCPError(f"{kind} on {self.model!r} (replica {replica}): {error}")
+            failed = replies[0].failure(key)
+            if isinstance(failed, BusTimeout):
+                return _Retry("timeout", str(failed))
+            raise CommCPError(f"{kind} on {self.model!r} (replica {replica}): {failed}")
+        reply = decode(replies[0].payload)
+        if reply.error_kind == "overloaded":
+            return _Retry("overloaded", reply.error)
+        if reply.error or reply.error_kind:
+            raise CommCPError(f"{kind} on {self.model!r} (replica {replica}): {reply.error}")
+        return reply
 
     def _pick(self, exclude: list[str]) -> str | None:
         live = [r for r in self.replicas() if r not in exclude]

@@ -33,13 +33,13 @@ from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
-from commcp_runtime.errors import CommCPError
+from commcp_runtime.errors import CommCPError, Overloaded
 
 I = TypeVar("I")  # noqa: E741
 R = TypeVar("R")
 
 
-class OverloadError(CommCPError):
+class OverloadError(Overloaded):
     """The worker's queue is full; retry later or on another replica."""
 
 

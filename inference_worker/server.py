@@ -8,7 +8,7 @@ loaded. Each query is decoded (schema-validated), turned into a backend item and
 through a :class:`~inference_worker.batching.Batcher`, queued under its requester (the
 query's run and sender) and served round-robin over the requesters, so one robot's flood
 delays another's prompt by at most one prompt of each other requester; the reply carries
-the timing and batch size. A full queue answers with an error starting ``overload:`` so the client
+the timing and batch size. A full queue answers with ``error_kind`` "overloaded" so the client
 retries another replica; a bad query (e.g. a multi-token option) fails alone with its
 reason in ``error``. A :class:`~commcp_runtime.schema.ChoiceBatch` (``choice-batch``) puts
 all its prompts into the batcher at once and answers them in one reply; a bad prompt fails
@@ -36,7 +36,7 @@ import numpy as np
 
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig
-from commcp_runtime.errors import CommCPError
+from commcp_runtime.errors import CommCPError, Overloaded
 from commcp_runtime.process import run_async
 from commcp_runtime.schema import (
     ChoiceBatch,
@@ -54,7 +54,7 @@ from commcp_runtime.schema import (
 )
 from inference_worker.answer_keys import AnswerKeys
 from inference_worker.backends.base import Backend, ChoiceItem, GenerateItem, create_backend
-from inference_worker.batching import Batcher, OverloadError, Timed
+from inference_worker.batching import Batcher, Timed
 
 log = logging.getLogger(__name__)
 Requester = tuple[str, str]  # (run, sender) of a query: the batcher's round-robin unit
@@ -62,9 +62,15 @@ Requester = tuple[str, str]  # (run, sender) of a query: the batcher's round-rob
 
 @dataclasses.dataclass(frozen=True)
 class Failed:
-    """One prompt of a batch that failed alone, with its reason."""
+    """A query, or one prompt of a batch, that failed, with its reason; ``overloaded``: the
+    queue was full (the reply's ``error_kind`` tells the client to ask another replica)."""
 
     reason: str
+    overloaded: bool = False
+
+    @property
+    def kind(self) -> str:
+        return "overloaded" if self.overloaded else "failed"
 
 
 def default_replica_id() -> str:
@@ -136,11 +142,11 @@ class WorkerServer:
         query = ChoiceQuery.from_bytes(payload)
         try:
             item = _choice_item(query, query.image, await self._keyed(query.run, dict(query.context)))
-            timed, error = await self._run(self.choices, item, query.model, (query.run, query.sender))
+            timed, failed = await self._run(self.choices, item, query.model, (query.run, query.sender))
         except CommCPError as exc:
-            timed, error = None, str(exc)[:2000]
+            timed, failed = None, Failed(str(exc)[:2000])
         reply = ChoiceReply(
-            **self._envelope(query.run, query.sim_time, query.model, timed, error),
+            **self._envelope(query.run, query.sim_time, query.model, timed, failed),
             options=tuple(query.options),
             probabilities=tuple(timed.value) if timed else (),
         )
@@ -150,9 +156,9 @@ class WorkerServer:
         batch = ChoiceBatch.from_bytes(payload)
         try:
             items = await self._batch_items(batch, _choice_item)
-            timed, results, error = await self._run_many(self.choices, items, batch.model, (batch.run, batch.sender))
+            timed, results, failed = await self._run_many(self.choices, items, batch.model, (batch.run, batch.sender))
         except CommCPError as exc:
-            timed, results, error = None, [], str(exc)[:2000]
+            timed, results, failed = None, [], Failed(str(exc)[:2000])
         outcomes = tuple(
             ChoiceOutcome(probabilities=(), error=r.reason)
             if isinstance(r, Failed)
@@ -160,7 +166,7 @@ class WorkerServer:
             for r in results
         )
         reply = ChoiceBatchReply(
-            **self._envelope(batch.run, batch.sim_time, batch.model, timed, error),
+            **self._envelope(batch.run, batch.sim_time, batch.model, timed, failed),
             outcomes=outcomes,
         )
         return reply.to_bytes()
@@ -169,17 +175,17 @@ class WorkerServer:
         batch = GenerateBatch.from_bytes(payload)
         try:
             items = await self._batch_items(batch, _generate_item)
-            timed, results, error = await self._run_many(
+            timed, results, failed = await self._run_many(
                 self.generations, items, batch.model, (batch.run, batch.sender)
             )
         except CommCPError as exc:
-            timed, results, error = None, [], str(exc)[:2000]
+            timed, results, failed = None, [], Failed(str(exc)[:2000])
         outcomes = tuple(
             GenerateOutcome(text="", error=r.reason) if isinstance(r, Failed) else GenerateOutcome(text=r, error="")
             for r in results
         )
         reply = GenerateBatchReply(
-            **self._envelope(batch.run, batch.sim_time, batch.model, timed, error),
+            **self._envelope(batch.run, batch.sim_time, batch.model, timed, failed),
             outcomes=outcomes,
         )
         return reply.to_bytes()
@@ -193,14 +199,14 @@ class WorkerServer:
 
     async def _run_many(
         self, batcher: Batcher[Any, Any], items: list[Any], model: str, requester: Requester
-    ) -> tuple[Timed[Any] | None, list[Any], str]:
-        """(the slowest prompt's timing, each prompt's value or :class:`Failed`, "") or (None, [], reason)."""
+    ) -> tuple[Timed[Any] | None, list[Any], Failed | None]:
+        """(the slowest prompt's timing, each prompt's value or :class:`Failed`, None) or (None, [], why)."""
         if wrong := self._wrong_model(model):
-            return None, [], wrong
+            return None, [], Failed(wrong)
         try:
             futures = batcher.submit_many(items, requester)
-        except OverloadError as exc:
-            return None, [], f"overload: {exc}"
+        except Overloaded as exc:
+            return None, [], Failed(f"overload: {exc}", overloaded=True)
         results = await asyncio.gather(*futures, return_exceptions=True)
         values: list[Any] = []
         timings: list[Timed[Any]] = []
@@ -213,38 +219,37 @@ class WorkerServer:
             else:
                 raise result
         slowest = max(timings, key=lambda t: t.queue_s + t.compute_s, default=None)
-        return slowest, values, ""
+        return slowest, values, None
 
     async def on_generate(self, _key: str, payload: bytes) -> bytes:
         query = GenerateQuery.from_bytes(payload)
+        failed: Failed | None = None
         try:
             context = await self._keyed(query.run, dict(query.context))
         except CommCPError as exc:
-            context, error = {}, str(exc)[:2000]
-        else:
-            error = ""
+            context, failed = {}, Failed(str(exc)[:2000])
         item = _generate_item(query, query.image, context)
         timed: Timed[Any] | None = None
-        if not error:
-            timed, error = await self._run(self.generations, item, query.model, (query.run, query.sender))
+        if failed is None:
+            timed, failed = await self._run(self.generations, item, query.model, (query.run, query.sender))
         reply = GenerateReply(
-            **self._envelope(query.run, query.sim_time, query.model, timed, error),
+            **self._envelope(query.run, query.sim_time, query.model, timed, failed),
             text=timed.value if timed else "",
         )
         return reply.to_bytes()
 
     async def _run(
         self, batcher: Batcher[Any, Any], item: Any, model: str, requester: Requester
-    ) -> tuple[Timed[Any] | None, str]:
-        """(result, "") or (None, reason) — reasons go back in the reply's ``error``."""
+    ) -> tuple[Timed[Any] | None, Failed | None]:
+        """(result, None) or (None, why) — the reason goes back in the reply's ``error``."""
         if wrong := self._wrong_model(model):
-            return None, wrong
+            return None, Failed(wrong)
         try:
-            return await batcher.submit(item, requester), ""
-        except OverloadError as exc:
-            return None, f"overload: {exc}"
+            return await batcher.submit(item, requester), None
+        except Overloaded as exc:
+            return None, Failed(f"overload: {exc}", overloaded=True)
         except CommCPError as exc:
-            return None, str(exc)[:2000]
+            return None, Failed(str(exc)[:2000])
 
     def _wrong_model(self, model: str) -> str:
         """Why this replica cannot serve ``model`` ("" when it can)."""
@@ -252,7 +257,9 @@ class WorkerServer:
             return f"this replica serves {self.model!r}, not {model!r}"
         return ""
 
-    def _envelope(self, run: str, sim_time: float, model: str, timed: Timed[Any] | None, error: str) -> dict[str, Any]:
+    def _envelope(
+        self, run: str, sim_time: float, model: str, timed: Timed[Any] | None, failed: Failed | None
+    ) -> dict[str, Any]:
         return {
             "run": run,
             "sender": self.replica,
@@ -261,7 +268,8 @@ class WorkerServer:
             "model": model,
             "backend": self.backend_label,
             "oracle": self.backend.is_oracle,
-            "error": error,
+            "error": failed.reason if failed else "",
+            "error_kind": failed.kind if failed else "",
             "queue_s": timed.queue_s if timed else 0.0,
             "compute_s": timed.compute_s if timed else 0.0,
             "batch_size": timed.batch_size if timed else 0,

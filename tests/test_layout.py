@@ -174,3 +174,109 @@ def test_no_function_over_40_lines() -> None:
                 if size > MAX_FUNCTION_LINES:
                     long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}: {size} lines")
     assert not long, "\n".join(long)
+
+
+# --- control flow never reads an error's text -----------------------------------------------
+
+TEXT_METHODS = frozenset({"startswith", "endswith", "find", "index", "count", "__contains__"})
+ERROR_TEXT_FIELDS = frozenset({"error", "last_error", "reason"})  # attributes that hold an error's message
+TEXT_WRAPPERS = frozenset({"lower", "upper", "strip", "casefold"})
+
+
+class _ErrorText(ast.NodeVisitor):
+    """Finds tests of an error's text: ``"x" in str(exc)``, ``str(exc).startswith(...)``,
+    ``reply.error == "..."``, ``re.search(..., str(exc))``, also through an alias
+    (``text = str(exc)``). An exception's type, or a field holding a kind, is what to test."""
+
+    def __init__(self, constants: set[str]) -> None:
+        self.caught: set[str] = set()
+        self.constants = constants  # the module's names bound to a string
+        self.found: list[int] = []
+
+    def visit_ExceptHandler(self, node: ast.ExceptHandler) -> None:
+        if node.name:
+            self.caught.add(node.name)
+        self.generic_visit(node)
+
+    def visit_Assign(self, node: ast.Assign) -> None:
+        if self._is_text(node.value):
+            self.caught.update(t.id for t in node.targets if isinstance(t, ast.Name))
+        self.generic_visit(node)
+
+    def _is_text(self, node: ast.expr) -> bool:
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr in TEXT_WRAPPERS:
+            return self._is_text(node.func.value)
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "str" and node.args:
+            return isinstance(node.args[0], ast.Name) and node.args[0].id in self.caught
+        if isinstance(node, ast.Attribute):
+            return node.attr in ERROR_TEXT_FIELDS or (node.attr == "args" and self._is_text(node.value))
+        return isinstance(node, ast.Name) and (node.id in self.caught or node.id in ERROR_TEXT_FIELDS)
+
+    def _is_constant_text(self, node: ast.expr) -> bool:
+        if isinstance(node, ast.Name):
+            return node.id in self.constants
+        return isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value != ""
+
+    def visit_Compare(self, node: ast.Compare) -> None:
+        sides = [node.left, *node.comparators]
+        if any(self._is_constant_text(s) for s in sides) and any(self._is_text(s) for s in sides):
+            self.found.append(node.lineno)
+        self.generic_visit(node)
+
+    def visit_Call(self, node: ast.Call) -> None:
+        func = node.func
+        method = isinstance(func, ast.Attribute) and func.attr in TEXT_METHODS and self._is_text(func.value)
+        regex = isinstance(func, ast.Attribute) and isinstance(func.value, ast.Name) and func.value.id == "re"
+        if method or (regex and any(self._is_text(a) for a in node.args[1:2])):
+            self.found.append(node.lineno)
+        self.generic_visit(node)
+
+
+def _string_constants(tree: ast.Module) -> set[str]:
+    """The module-level names bound to a string (``MARK = "overload"``)."""
+    return {
+        t.id
+        for node in tree.body
+        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Constant) and isinstance(node.value.value, str)
+        for t in node.targets
+        if isinstance(t, ast.Name)
+    }
+
+
+def error_text_tests(source: str) -> list[int]:
+    """The lines of ``source`` whose control flow tests an error's text."""
+    tree = ast.parse(source)
+    finder = _ErrorText(_string_constants(tree))
+    finder.visit(tree)
+    return sorted(set(finder.found))
+
+
+def test_no_control_flow_on_an_errors_text() -> None:
+    wrong = [
+        f"{path.relative_to(ROOT)}:{line}" for path in modules().values() for line in error_text_tests(path.read_text())
+    ]
+    assert not wrong, "control flow on an error's text (test its type or kind instead):\n" + "\n".join(wrong)
+
+
+PLANTED_ERROR_TEXT = {
+    "in str": 'try:\n    f()\nexcept E as exc:\n    if "no reply" not in str(exc):\n        raise\n',
+    "alias": 'try:\n    f()\nexcept E as exc:\n    text = str(exc)\n    if text.endswith(": Timeout"):\n        g()\n',
+    "field": 'if "overload" in reply.error.lower():\n    retry()\n',
+    "equal": 'if state.last_error == "timeout":\n    retry()\n',
+    "constant": 'MARK = "overload"\nif MARK not in error.lower():\n    count()\n',
+    "regex": 'import re\ntry:\n    f()\nexcept E as exc:\n    if re.search("busy", str(exc)):\n        g()\n',
+}
+
+
+@pytest.mark.parametrize("case", sorted(PLANTED_ERROR_TEXT))
+def test_the_error_text_check_fails_on_a_planted_case(case: str) -> None:
+    assert error_text_tests(PLANTED_ERROR_TEXT[case])
+
+
+def test_the_error_text_check_passes_a_test_of_type_or_kind() -> None:
+    clean = (
+        "try:\n    f()\nexcept (BusTimeout, NoResponder) as exc:\n    log.info('%s', exc)\n"
+        'if reply.error_kind == "overloaded" or not reply.error:\n    retry()\n'
+        'message = f"failed: {reply.error}"\n'
+    )
+    assert error_text_tests(clean) == []

@@ -1,5 +1,12 @@
 """Queries and queryables: a served key answers each query with the bytes its handler
-returns, or with an error reply carrying the handler's CommCPError."""
+returns, or with an error reply carrying the handler's CommCPError as an
+:class:`~commcp_runtime.schema.ErrorReply` (its type and message).
+
+A failed query raises a typed error, so callers branch on the type, never on the text:
+:class:`~commcp_runtime.errors.NoResponder` (nothing serves the key now),
+:class:`~commcp_runtime.errors.BusTimeout` (no reply in time; Zenoh's own timeout reply is
+recognised by having no replier) and :class:`~commcp_runtime.errors.RemoteError` (the
+server answered with an error; ``kind`` is its error type)."""
 
 from __future__ import annotations
 
@@ -12,32 +19,51 @@ from typing import Any
 import zenoh
 
 from commcp_runtime.bus.core import BusCore
-from commcp_runtime.errors import BusError, CommCPError
+from commcp_runtime.errors import BusError, BusTimeout, CommCPError, NoResponder, RemoteError, SchemaError
+from commcp_runtime.schema.records import ErrorReply
 
 log = logging.getLogger("commcp_runtime.bus")
 
 QueryHandler = Callable[[str, bytes], Awaitable[bytes]]
 
 
+TIMEOUT_KIND = "timeout"  # a Reply's ``kind`` for Zenoh's own reply at the query's timeout
+FOREIGN_KIND = "foreign"  # for an error reply that is not an ErrorReply (a peer of another make)
+
+
 @dataclass(frozen=True)
 class Reply:
-    """One reply to a query: ``payload`` on success, ``error`` text otherwise."""
+    """One reply to a query: ``payload`` on success; otherwise ``error`` (text, for a
+    person) and ``kind`` (the server's error type, or ``TIMEOUT_KIND`` / ``FOREIGN_KIND``)."""
 
     key: str
     payload: bytes
     error: str = ""
+    kind: str = ""
 
     @property
     def ok(self) -> bool:
         return not self.error
+
+    def failure(self, key: str) -> BusError:
+        """The typed error of a failed reply to a query of ``key``."""
+        if self.kind == TIMEOUT_KIND:
+            return BusTimeout(f"query {key}: no reply in time (Zenoh: {self.error})")
+        return RemoteError(f"query {key}: {self.kind}: {self.error}", kind=self.kind)
 
 
 def _convert_reply(reply: Any) -> Reply:
     if reply.ok is not None:
         return Reply(str(reply.ok.key_expr), reply.ok.payload.to_bytes())
     err = reply.err
-    text = err.payload.to_bytes().decode("utf-8", "replace") if err is not None else "error"
-    return Reply("", b"", text or "error")
+    raw = err.payload.to_bytes() if err is not None else b""
+    if getattr(reply, "replier_id", None) is None:  # no peer sent it: Zenoh's own, at the timeout
+        return Reply("", b"", raw.decode("utf-8", "replace") or "timeout", TIMEOUT_KIND)
+    try:
+        sent = ErrorReply.from_bytes(raw)
+    except SchemaError:
+        return Reply("", b"", raw[:4096].decode("utf-8", "replace") or "error", FOREIGN_KIND)
+    return Reply("", b"", sent.message or "error", sent.kind)
 
 
 class _Replies:
@@ -90,11 +116,12 @@ class Queries(BusCore):
                 query.reply(str(query.key_expr), reply)
         except CommCPError as exc:
             if not self._closed:
-                query.reply_err(f"{type(exc).__name__}: {exc}".encode())
+                query.reply_err(ErrorReply(kind=type(exc).__name__, message=str(exc)[:4096]).to_bytes())
         except Exception as exc:
             log.exception("queryable %s failed", key)
             if not self._closed:
-                query.reply_err(f"internal error: {type(exc).__name__}: {exc}".encode())
+                message = f"internal error: {type(exc).__name__}: {exc}"[:4096]
+                query.reply_err(ErrorReply(kind="InternalError", message=message).to_bytes())
         finally:
             query.drop()
 
@@ -116,7 +143,7 @@ class Queries(BusCore):
         try:
             await asyncio.wait_for(replies.done, timeout + 1.0)
         except TimeoutError:
-            raise BusError(f"query {key}: no completion within {timeout + 1.0:.1f} s") from None
+            raise BusTimeout(f"query {key}: no completion within {timeout + 1.0:.1f} s") from None
         await asyncio.sleep(0)  # let replies scheduled before completion land
         return replies.replies
 
@@ -136,14 +163,14 @@ class Queries(BusCore):
         return zenoh.handlers.Callback(on_reply, on_done, indirect=False)
 
     async def query_one(self, key: str, payload: bytes = b"", timeout: float = 10.0) -> bytes:
-        """A query expecting one successful reply; raises BusError otherwise."""
+        """A query expecting one successful reply; raises NoResponder, BusTimeout or RemoteError otherwise."""
         started = self.loop.time()
         replies = await self.query(key, payload, timeout)
         for reply in replies:
             if reply.ok:
                 return reply.payload
         if replies:
-            raise BusError(f"query {key}: {replies[0].error}")
+            raise replies[0].failure(key)
         if self.loop.time() - started < 0.9 * timeout:  # the query ended early: nothing serves the key
-            raise BusError(f"query {key}: no reply (nothing serves it now; is its server running?)")
-        raise BusError(f"query {key}: no reply within {timeout:.1f} s (is its server running?)")
+            raise NoResponder(f"query {key}: no reply (nothing serves it now; is its server running?)")
+        raise BusTimeout(f"query {key}: no reply within {timeout:.1f} s (is its server running?)")

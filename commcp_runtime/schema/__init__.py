@@ -45,6 +45,7 @@ from commcp_runtime.schema.messages import (
     Status,
     TimeModel,
 )
+from commcp_runtime.schema.records import ErrorReply
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     EpisodeSpec,
@@ -65,6 +66,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     EpisodeResult,
     Rejoin,
     AnswerKey,
+    ErrorReply,
 )
 BY_SCHEMA: dict[str, type[Message]] = {cls.SCHEMA: cls for cls in MESSAGE_TYPES}
 
@@ -90,6 +92,7 @@ __all__ = [
     "Envelope",
     "EpisodeResult",
     "EpisodeSpec",
+    "ErrorReply",
     "GenerateBatch",
     "GenerateBatchReply",
     "GenerateOutcome",

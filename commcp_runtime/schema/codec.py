@@ -39,9 +39,9 @@ def num(lo: float | None = None, hi: float | None = None, finite: bool = True) -
     return dataclasses.field(metadata={"lo": lo, "hi": hi, "finite": finite})
 
 
-def text(max_len: int = DEFAULT_MAX_TEXT, choices: tuple[str, ...] = (), ident: bool = False) -> Any:
-    """A string field: bounded length, optionally one of ``choices`` or an id."""
-    return dataclasses.field(metadata={"max_len": max_len, "choices": choices, "ident": ident})
+def text(max_len: int = DEFAULT_MAX_TEXT, choices: tuple[str, ...] = (), ident: bool = False, **default: str) -> Any:
+    """A string field: bounded length, optionally one of ``choices`` or an id (``default=`` optional)."""
+    return dataclasses.field(**default, metadata={"max_len": max_len, "choices": choices, "ident": ident})  # type: ignore[call-overload]
 
 
 def items(max_items: int = DEFAULT_MAX_ITEMS, min_items: int = 0, empty: bool = False, **inner: Any) -> Any:

@@ -14,6 +14,10 @@ from commcp_runtime.schema.codec import Record, array, items, json_object, num
 from commcp_runtime.schema.codec import text as txt
 from commcp_runtime.schema.records import BIG, MAX_BATCH_ITEMS, MAX_PROMPT, ChatMessage, Envelope
 
+ERROR_KINDS = ("", "overloaded", "failed")
+"""A reply's ``error_kind``: "" (answered), "overloaded" (the replica's queue is full: ask
+another or later) or "failed" (the query itself failed: asking again will not help)."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class ChoiceQuery(Envelope):
@@ -34,6 +38,7 @@ class InferenceReply(Envelope):
     backend: str = txt(64)
     oracle: bool = False
     error: str = txt(2048)
+    error_kind: str = txt(16, choices=ERROR_KINDS, default="")  # a new field with a default: same version
     queue_s: float = num(0.0, BIG)
     compute_s: float = num(0.0, BIG)
     batch_size: int = num(0, 1 << 20)
@@ -90,7 +95,7 @@ class ChoiceOutcome(Record):
 
 @dataclass(frozen=True, kw_only=True)
 class ChoiceBatchReply(InferenceReply):
-    """``error`` fails the whole batch (e.g. ``overload: ...``); a prompt fails in its outcome."""
+    """``error`` fails the whole batch (``error_kind`` says how); a prompt fails in its outcome."""
 
     SCHEMA: ClassVar[str] = "commcp.ChoiceBatchReply/1"
     outcomes: tuple[ChoiceOutcome, ...] = items(MAX_BATCH_ITEMS, empty=True)
@@ -154,7 +159,7 @@ class GenerateOutcome(Record):
 
 @dataclass(frozen=True, kw_only=True)
 class GenerateBatchReply(InferenceReply):
-    """``error`` fails the whole batch (e.g. ``overload: ...``); a prompt fails in its outcome."""
+    """``error`` fails the whole batch (``error_kind`` says how); a prompt fails in its outcome."""
 
     SCHEMA: ClassVar[str] = "commcp.GenerateBatchReply/1"
     outcomes: tuple[GenerateOutcome, ...] = items(MAX_BATCH_ITEMS, empty=True)

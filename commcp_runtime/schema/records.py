@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import ClassVar
 
 from commcp_runtime.errors import SchemaError
 from commcp_runtime.schema.codec import Message, Record, items, num
@@ -29,6 +30,17 @@ class Envelope(Message):
     sender: str = txt(ident=True)
     seq: int = num(0, 2**53)
     sim_time: float = num(0.0, BIG)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ErrorReply(Message):
+    """A queryable's error reply: the type of the handler's error (``kind``) and its message.
+    A receiver branches on ``kind`` (:class:`~commcp_runtime.errors.RemoteError`), never on
+    ``message``, which is for a person."""
+
+    SCHEMA: ClassVar[str] = "commcp.ErrorReply/1"
+    kind: str = txt(64)
+    message: str = txt(4096)
 
 
 # --- nested records ---------------------------------------------------------------------

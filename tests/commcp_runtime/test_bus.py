@@ -10,7 +10,7 @@ import pytest
 
 from commcp_runtime.bus import Bus, BusConfig, core
 from commcp_runtime.bus.core import HandOver
-from commcp_runtime.errors import BusError, CommCPError
+from commcp_runtime.errors import BusError, BusTimeout, CommCPError, NoResponder, RemoteError
 from tests.conftest import Children
 
 
@@ -71,7 +71,7 @@ def test_sigterm_exits_within_two_seconds(children: Children, endpoint: str) -> 
 def test_query_without_server_is_a_clear_error() -> None:
     async def scenario() -> None:
         async with await Bus.open() as bus:
-            with pytest.raises(BusError, match="no reply"):
+            with pytest.raises(NoResponder, match="no reply"):
                 await bus.query_one("t/nobody", b"", timeout=0.3)
 
     asyncio.run(scenario())
@@ -87,9 +87,30 @@ def test_queryable_error_reply_keeps_serving() -> None:
                 return b"ok"
 
             bus.queryable("t/q", handler)
-            with pytest.raises(BusError, match="bad request"):
+            with pytest.raises(RemoteError, match="bad request") as raised:
                 await bus.query_one("t/q", b"bad", timeout=2)
+            assert raised.value.kind == "CommCPError"
             assert await bus.query_one("t/q", b"good", timeout=2) == b"ok"
+
+    asyncio.run(scenario())
+
+
+def test_a_handler_that_never_answers_is_a_timeout() -> None:
+    """Zenoh's own reply at the query's timeout (no replier) becomes a BusTimeout, while a
+    server's error reply stays a RemoteError: a caller retries on the type alone."""
+
+    async def scenario() -> None:
+        async with await Bus.open() as bus:
+            stalled = asyncio.Event()
+
+            async def handler(_key: str, _payload: bytes) -> bytes:
+                await stalled.wait()
+                return b"late"
+
+            bus.queryable("t/stall", handler)
+            with pytest.raises(BusTimeout):
+                await bus.query_one("t/stall", b"", timeout=0.3)
+            stalled.set()
 
     asyncio.run(scenario())
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from commcp_runtime.bus import Bus, BusConfig
-from commcp_runtime.errors import CommCPError
+from commcp_runtime.errors import CommCPError, Overloaded
 from commcp_runtime.inference import InferenceClient, chat
 from commcp_runtime.schema import ChoiceBatch, GenerateBatch
 from inference_worker.backends.base import ChoiceItem
@@ -65,7 +65,7 @@ def test_full_queue_answers_overload(endpoint: str) -> None:
         calls = [impatient.choice(chat(None, "x"), ("A", "B"), CONTEXT) for _ in range(4)]
         results = await asyncio.gather(*calls, return_exceptions=True)
         errors = [r for r in results if isinstance(r, BaseException)]
-        assert errors and all("overload" in str(e) for e in errors)
+        assert errors and all(isinstance(e, Overloaded) for e in errors)
         assert any(not isinstance(r, BaseException) for r in results)
         patient = InferenceClient(bus, "oracle", run="t", sender="r1", timeout=5, coalesce=False)
         await patient.wait_ready(5)
@@ -155,7 +155,7 @@ def test_a_batch_goes_whole_or_answers_overload(endpoint: str, monkeypatch: pyte
         results = await asyncio.gather(
             *(llm.choice(chat(None, "x"), ("A", "B"), CONTEXT, seed=s) for s in range(4)), return_exceptions=True
         )
-        assert all(isinstance(r, CommCPError) and "overload" in str(r) for r in results)
+        assert all(isinstance(r, Overloaded) for r in results)
         ok = await asyncio.gather(*(llm.choice(chat(None, "x"), ("A", "B"), CONTEXT, seed=s) for s in range(3)))
         assert len(ok) == 3 and sizes[-1] == 3
         await server.choices.close()
