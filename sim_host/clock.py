@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import bisect
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 THINKING, PENDING, OUT = "thinking", "pending", "out"
@@ -62,19 +63,23 @@ class _Outbox:
 class Scheduler:
     """Conservative discrete-event release of the robots' observations."""
 
-    def __init__(self, robots: list[str], message_rate: float, realtime: bool = False) -> None:
+    def __init__(
+        self,
+        robots: list[str],
+        message_rate: float,
+        realtime: bool = False,
+        on_release: Callable[[float, str], None] | None = None,
+    ) -> None:
+        """``on_release(t, rid)`` is called at each release (a test's record of the order)."""
         self.message_rate = message_rate
         self.realtime = realtime
         self._robots = {rid: _Robot() for rid in robots}
         self._outboxes: dict[str, _Outbox] = {rid: _Outbox() for rid in robots}
-        self.release_log: list[tuple[float, str]] = []
+        self._on_release = on_release
 
     @property
     def live(self) -> list[str]:
         return [rid for rid, r in self._robots.items() if r.state != OUT]
-
-    def time_of(self, rid: str) -> float:
-        return self._robots[rid].time
 
     def record_messages(self, rid: str, start: float, seqs: tuple[int, ...], comm_seq: int) -> float:
         """Charge ``seqs`` (sent back to back from ``start``); return the time after sending.
@@ -142,7 +147,8 @@ class Scheduler:
                 self._wake(rid, t)
 
     def _wake(self, rid: str, t: float) -> None:
-        self.release_log.append((t, rid))
+        if self._on_release is not None:
+            self._on_release(t, rid)
         robot = self._robots[rid]
         robot.marks = self.marks(rid, t)
         robot.state = THINKING

@@ -352,11 +352,6 @@ def succeeded(records: Iterable[EpisodeRecord]) -> list[EpisodeRecord]:
     return [r for r in records if r.succeeded]
 
 
-def ok_records(results_dir: Path) -> list[EpisodeRecord]:
-    """The latest successful record per run id in ``results_dir``."""
-    return succeeded(RecordFile(results_dir / RECORDS_FILE).latest().values())
-
-
 @dataclass(frozen=True)
 class ChaosKill:
     """One kill of ``--chaos-every``: a line of ``chaos.jsonl``."""

@@ -34,7 +34,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -99,9 +99,6 @@ class StandInParams:
             raise CommCPError(f"stand-in parameter file {path}: unknown keys {unknown}; known: {sorted(known)}")
         cast: dict[str, Any] = {k: (int(v) if k in INTEGER_PARAMS else float(v)) for k, v in data.items()}
         return replace(self, **cast)
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 INTEGER_PARAMS = ("min_pixels",)

@@ -37,7 +37,6 @@ sim may reassign owners (``dataclasses.replace``).
 
 from __future__ import annotations
 
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -268,7 +267,3 @@ def _finish(scene: Scene, index: int, draft: Draft) -> Question:
         room=draft.room,
     )
     return spec, LETTERS[draft.answer]
-
-
-def type_counts(questions: list[Question]) -> Counter[str]:
-    return Counter(spec.qtype for spec, _ in questions)

@@ -23,14 +23,15 @@ async def robot(sched: Scheduler, rid: str, rng: np.random.Generator, steps: int
 def test_observations_are_released_in_time_order(n_robots: int, seed: int) -> None:
     async def scenario() -> list[tuple[float, str]]:
         rids = [f"r{i}" for i in range(n_robots)]
-        sched = Scheduler(rids, message_rate=1.0)
+        released: list[tuple[float, str]] = []
+        sched = Scheduler(rids, message_rate=1.0, on_release=lambda t, rid: released.append((t, rid)))
         rngs = [np.random.default_rng([seed, i]) for i in range(n_robots)]
         log: list[tuple[float, str]] = []
         await asyncio.wait_for(
             asyncio.gather(*(robot(sched, r, g, 25, log) for r, g in zip(rids, rngs, strict=True))), 10
         )
-        assert sched.release_log == sorted(sched.release_log, key=lambda x: x[0])
-        return sched.release_log
+        assert released == sorted(released, key=lambda x: x[0])
+        return released
 
     log = asyncio.run(scenario())
     times = [t for t, _ in log]
