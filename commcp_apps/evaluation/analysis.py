@@ -15,8 +15,9 @@ from commcp_apps.evaluation import metrics as m
 from commcp_apps.evaluation.records import OK, EpisodeRecord
 from commcp_runtime.config import load_config, to_dict
 from commcp_runtime.files import write_atomic
+from commcp_runtime.schema import METHODS
 
-METHOD_ORDER = ("commcp", "no-cp", "com-control", "no-answer-sharing", "mmeuc", "mmfbe")
+METHOD_ORDER = METHODS  # the schema's order: the method, its ablations, then the baselines
 TOUR_CACHE = "oracle_tour.json"
 
 
