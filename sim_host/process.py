@@ -17,30 +17,23 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
-import time
+from collections.abc import Coroutine
 from pathlib import Path
+from typing import Any
 
 from commcp_runtime import keys
-from commcp_runtime.bus import Bus
+from commcp_runtime.bus import Bus, MembershipWatcher, QueryHandler
 from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import CommCPError
-from commcp_runtime.geometry import Pose2D
 from commcp_runtime.process import run_async
 from commcp_runtime.ratelimit import Throttled
-from commcp_runtime.schema import Action, EpisodeResult, Observation, PastView, Rejoin, SenderMark
+from commcp_runtime.schema import Action, EpisodeResult, Rejoin
 from commcp_runtime.schema.publications import history_for, pack_history, parse_span, unpack_history
-from sim_host.clock import Scheduler
-from sim_host.coverage import FloorCoverage
-from sim_host.episode import Episode, action_duration, results_table, write_result
-from sim_host.faults import PublicationRecord
+from sim_host.episode import write_result
 from sim_host.loading import World, load_world
-from sim_host.message_precision import record_precision
-from sim_host.navigation import MoveResult
-from sim_host.pacing import Pacer
 from sim_host.rejoin import REJOIN_REFUSED, Instances, instance_of, rejoin_reply, rejoin_state, taken_over
-from sim_host.sensors import Sensors, camera_of
-from sim_host.spec import answer_key, episode_spec
-from sim_host.viz import SimViz
+from sim_host.sim_world import SimWorld
+from sim_host.spec import answer_key
 
 log = logging.getLogger("sim")
 EXIT_ALL_LOST = 3
@@ -52,19 +45,18 @@ STEP_REFUSED = "step refused (the sim host's log says why)"
 
 
 class SimHost:
+    """A :class:`SimWorld` on the bus: its queryables, the robots' liveliness, rejoins."""
+
     def __init__(self, cfg: RunConfig, world: World, bus: Bus) -> None:
         self.cfg, self.world, self.bus = cfg, world, bus
-        self.t_max = cfg.time.horizon(world.area_m2)
-        self.episode = Episode(world.questions, world.starts, self.t_max)
-        self.sensors = Sensors.of_world(world.model, camera_of(cfg.camera), cfg.sim.renderer)
-        self.coverage = FloorCoverage(world.model.nav, self.sensors.camera, world.starts)
-        self.scheduler = Scheduler(list(world.starts), cfg.time.message_rate, cfg.time.mode == "realtime")
-        self.pacer = Pacer(cfg.rerun.live_pace, cfg.rerun.live_warmup_s)
-        self.spec = episode_spec(cfg, world, self.t_max)
+        self.sim = SimWorld(cfg, world)
+        self.sim.on_gap = self._on_gap
+        self.sim.on_result = self._publish_result
+        # the parts of the world the handlers (and tests) read
+        self.t_max, self.episode, self.sensors = self.sim.t_max, self.sim.episode, self.sim.sensors
+        self.spec, self.record = self.sim.spec, self.sim.record
         self._steps: dict[tuple[str, int], asyncio.Task[bytes]] = {}
         self._next_seq = {rid: 0 for rid in world.starts}
-        self._comm_seq = {rid: -1 for rid in world.starts}  # highest publication seq its actions reported
-        self.record = PublicationRecord(cfg.run, list(world.starts))
         self.instances = Instances(list(world.starts))  # which process speaks for each robot
         self._grace: dict[str, asyncio.Task[None]] = {}
         self._contact: dict[str, float] = {}  # loop time of a robot's last step or rejoin query
@@ -72,9 +64,10 @@ class SimHost:
         self._members: set[str] = set()
         self._tasks: set[asyncio.Task[None]] = set()
         self.done = asyncio.Event()
-        self.result: EpisodeResult | None = None
-        self._started = time.perf_counter()
-        self.viz = SimViz(cfg, world.model, list(world.starts), [q for q, _ in world.questions])
+
+    @property
+    def result(self) -> EpisodeResult | None:
+        return self.sim.result
 
     # --- bus handlers -----------------------------------------------------------------------
 
@@ -93,7 +86,7 @@ class SimHost:
         self._spawn(self._join_deadline())
         self.bus.declare_token(keys.alive_sim(run))
 
-    def _spawn(self, coro) -> asyncio.Task[None]:  # type: ignore[no-untyped-def]
+    def _spawn(self, coro: Coroutine[Any, Any, None]) -> asyncio.Task[None]:
         task = asyncio.get_running_loop().create_task(coro)
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
@@ -105,7 +98,7 @@ class SimHost:
     async def _on_answer_key(self, _key: str, _payload: bytes) -> bytes:
         return answer_key(self.cfg, self.world).to_bytes()
 
-    def _make_step_handler(self, rid: str):  # type: ignore[no-untyped-def]
+    def _make_step_handler(self, rid: str) -> QueryHandler:
         async def handler(_key: str, payload: bytes) -> bytes:
             action = Action.from_bytes(payload)
             if action.run != self.cfg.run or action.sender != rid:
@@ -128,7 +121,7 @@ class SimHost:
 
         return handler
 
-    async def _watch_robots(self, watcher) -> None:  # type: ignore[no-untyped-def]
+    async def _watch_robots(self, watcher: MembershipWatcher) -> None:
         while True:
             event = await watcher.events.get()
             rid = keys.last_chunk(event.key)
@@ -173,7 +166,7 @@ class SimHost:
         reason = f"did not rejoin within {grace:g} s after its process vanished"
         robot.event("lost", reason)
         log.warning("robot %s %s: it leaves the schedule, its questions stay open", rid, reason)
-        self._retire(rid, lost=True)
+        self.sim.retire(rid, lost=True)
 
     async def _join_deadline(self) -> None:
         timeout = self.cfg.robots.join_timeout_s
@@ -183,11 +176,11 @@ class SimHost:
                 reason = f"did not start within {timeout:g} s (robots.join_timeout_s)"
                 robot.event("lost", reason)
                 log.warning("robot %s %s: run goes on without it", rid, reason)
-                self._retire(rid, lost=True)
+                self.sim.retire(rid, lost=True)
 
     # --- rejoining --------------------------------------------------------------------------
 
-    def _make_rejoin_handler(self, rid: str):  # type: ignore[no-untyped-def]
+    def _make_rejoin_handler(self, rid: str) -> QueryHandler:
         async def handler(_key: str, payload: bytes) -> bytes:
             return (await self._rejoin(rid, instance_of(payload))).to_bytes()
 
@@ -212,19 +205,19 @@ class SimHost:
         self._contact[rid] = asyncio.get_running_loop().time()
         if verdict == "new":
             taken_over(robot, self._grace.pop(rid, None), next_seq)
-        if not await self.record.wait_contiguous(rid, self._comm_seq[rid], RECORD_WAIT_S):
+        if not await self.record.wait_contiguous(rid, self.sim.comm_seq[rid], RECORD_WAIT_S):
             log.warning(
                 "robot %s rejoins with publications up to %d of %d recorded: its later seqs are renumbered",
                 rid,
                 self.record.contiguous(rid),
-                self._comm_seq[rid],
+                self.sim.comm_seq[rid],
             )
         blob = pack_history(self.record.payloads(rid))
         return rejoin_reply(
-            self.cfg.run, robot, state, next_seq, self._comm_seq[rid], self.episode.committed(rid), blob
+            self.cfg.run, robot, state, next_seq, self.sim.comm_seq[rid], self.episode.committed(rid), blob
         )
 
-    def _make_view_handler(self, rid: str):  # type: ignore[no-untyped-def]
+    def _make_view_handler(self, rid: str) -> QueryHandler:
         async def handler(_key: str, payload: bytes) -> bytes:
             self._contact[rid] = asyncio.get_running_loop().time()
             views = self.episode.robots[rid].views
@@ -235,11 +228,11 @@ class SimHost:
                 raise CommCPError(
                     f"view query of {rid} wants an index 0..{len(views) - 1}, got {payload[:20]!r}"
                 ) from None
-            return (await asyncio.to_thread(self._render, rid, view, {}, False, False, "re-rendered")).to_bytes()
+            return (await asyncio.to_thread(self.sim.render, rid, view, {}, False, False, "re-rendered")).to_bytes()
 
         return handler
 
-    def _make_history_handler(self, rid: str):  # type: ignore[no-untyped-def]
+    def _make_history_handler(self, rid: str) -> QueryHandler:
         async def handler(key: str, payload: bytes) -> bytes:
             first, last = parse_span(payload)
             recorded = self.record.entries(rid)
@@ -266,101 +259,16 @@ class SimHost:
     # --- stepping ---------------------------------------------------------------------------
 
     async def _step(self, rid: str, action: Action) -> bytes:
-        robot = self.episode.robots[rid]
-        if robot.finished or robot.lost:
-            return self._observation(rid, {}, None, done=True, reason="robot already stopped").to_bytes()
-        for problem in self.episode.record_answers(rid, action.answers, robot.time):
-            log.warning("%s", problem)
-        self.viz.answers(self.episode, rid, robot.time, robot.step)
-        t = self.scheduler.record_messages(rid, robot.time, action.message_seqs, action.comm_seq)
-        self._comm_seq[rid] = max(self._comm_seq[rid], action.comm_seq)
-        if self.record.contiguous(rid) < action.comm_seq:
-            self._spawn(self._fill_record(rid, action.comm_seq))
-        self.episode.count_publications(rid, action)
-        if action.kind == "stop":
-            robot.time = min(t, self.t_max)
-            self._retire(rid, lost=False)
-            return self._observation(rid, {}, None, done=True, reason="stopped").to_bytes()
-        moved = None
-        if action.kind == "move":
-            moved = await asyncio.to_thread(
-                self.world.nav.move, robot.pose, action.goal, action.goal_yaw, self.cfg.time.step_length
-            )
-            t += action_duration(robot.pose, moved.pose, moved.path_length, self.cfg.time.speed)
-            robot.pose, robot.path_length = moved.pose, robot.path_length + moved.path_length
-        done = t >= self.t_max
-        robot.time, robot.step = min(t, self.t_max), robot.step + 1
-        marks = await self.scheduler.advance(rid, robot.time)
-        await self.pacer.wait(robot.time)
-        reason = "time budget T_max reached" if done else ""
-        obs = await asyncio.to_thread(self._observation, rid, marks, moved, done, reason)
-        return (obs if action.images else obs.without_images()).to_bytes()
+        return (await self.sim.step(rid, action)).to_bytes()
 
-    def _observation(
-        self, rid: str, marks: dict[str, int], moved: MoveResult | None, done: bool, reason: str
-    ) -> Observation:
-        robot = self.episode.robots[rid]
-        robot.trajectory.append((robot.pose.x, robot.pose.y, robot.time))
-        view = PastView(step=robot.step, sim_time=robot.time, pose=(robot.pose.x, robot.pose.y, robot.pose.yaw))
-        robot.views.append(view)
-        return self._render(rid, view, marks, bool(moved is not None and moved.blocked), done, reason)
+    def _on_gap(self, rid: str, seq: int) -> None:
+        self._spawn(self._fill_record(rid, seq))
 
-    def _render(
-        self, rid: str, view: PastView, marks: dict[str, int], blocked: bool, done: bool, reason: str
-    ) -> Observation:
-        """The observation of ``rid`` at ``view`` (rendering is a pure function of the pose)."""
-        robot = self.episode.robots[rid]
-        sensing = self.sensors.sense(Pose2D(*view.pose))
-        frame = sensing.frame
-        self.coverage.observe(rid, Pose2D(*view.pose), frame.depth)
-        return Observation(
-            run=self.cfg.run,
-            sender="sim",
-            seq=view.step,
-            sim_time=view.sim_time,
-            robot=rid,
-            step=view.step,
-            pose=view.pose,
-            rgb=frame.rgb,
-            depth=frame.depth,
-            instance=frame.instance_ids,
-            visible=sensing.visible,
-            marks=tuple(SenderMark(sender=s, seq=q) for s, q in sorted(marks.items())),
-            path_length=robot.path_length,
-            blocked=blocked,
-            done=done,
-            reason=reason,
-        )
-
-    def _retire(self, rid: str, lost: bool) -> None:
-        self.episode.retire(rid, lost, self.coverage.robot(rid))
-        self.scheduler.retire(rid)
-        if self.episode.finished and not self.done.is_set():
-            self._finish()
-
-    def _finish(self) -> None:
-        result = self.episode.result(
-            self.cfg.run,
-            1,
-            self.world.scene.scene_id,
-            self.world.area_m2,
-            self.cfg.agent.method,
-            self.cfg.seed,
-            time.perf_counter() - self._started,
-            backend_label(self.cfg),
-            self.coverage.team(),
-            record_precision(self.world, self.record),  # messages against the answer key
-        )
+    def _publish_result(self, result: EpisodeResult) -> None:
+        """The episode ended: the result goes on the bus (written by serve_sim, where a disk
+        error ends the process: one line, exit 2)."""
         self.bus.publish(keys.results(self.cfg.run), result.to_bytes())
-        self.viz.result(result)
-        print(results_table(result), flush=True)
-        self.result = result  # written by serve_sim, where a disk error ends the process: one line, exit 2
         self.done.set()
-
-
-def backend_label(cfg: RunConfig) -> str:
-    llm, vlm = cfg.models.llm, cfg.models.vlm
-    return f"llm={llm.backend}:{llm.name} vlm={vlm.backend}:{vlm.name}"
 
 
 async def serve_sim(cfg: RunConfig, linger_s: float = 1.0) -> int:
