@@ -7,10 +7,12 @@ for it from one that was lost, every publication carries, after its send stamp
 (:attr:`commcp_runtime.bus.Sample.meta`), the seq of the sender's previous publication
 for that receiver ("prev"): the seqs between are not for it.
 
-* An addressed publication (one receiver): ``b"<prev>"``.
-* A publication for every robot (request, status): ``b"<base>;<rid>=<seq>,..."`` where
-  ``base`` is the previous publication for every robot and each ``rid=seq`` names a
-  robot sent an addressed one since (its prev is that seq instead).
+The meta is a :class:`~commcp_runtime.schema.PublicationMeta`:
+
+* on an addressed publication (one receiver), ``prev`` is the receiver's;
+* on a publication for every robot (request, status), ``prev`` is the previous publication
+  for every robot, and ``sent_to`` / ``sent_seqs`` name each robot sent an addressed one
+  since and the last one's seq (its prev instead).
 
 Every observation's mark of a sender is at most the seq of a status or request that sender
 published before the action behind the mark, so the prev it carries proves the gaps
@@ -20,7 +22,8 @@ holds every seq of the span, and those addressed to another robot count as not s
 
 from __future__ import annotations
 
-from commcp_runtime.schema import Envelope
+from commcp_runtime.errors import SchemaError
+from commcp_runtime.schema import Envelope, PublicationMeta
 from commcp_runtime.schema.publications import addressee as addressee
 
 
@@ -37,13 +40,15 @@ class Addressing:
     def meta(self, seq: int, to: str | None) -> bytes:
         """The meta of publication ``seq`` (for ``to``, or every robot when None); records it."""
         if to is not None:
-            out = str(self.prev(to)).encode()
+            out = PublicationMeta(prev=self.prev(to))
             self.last_to[to] = seq
-            return out
+            return out.to_bytes()
         since = sorted((rid, s) for rid, s in self.last_to.items() if s > self.last_all)
-        out = f"{self.last_all};{','.join(f'{rid}={s}' for rid, s in since)}".encode()
+        out = PublicationMeta(
+            prev=self.last_all, sent_to=tuple(r for r, _ in since), sent_seqs=tuple(s for _, s in since)
+        )
         self.last_all = seq
-        return out
+        return out.to_bytes()
 
     def restore(self, own: list[tuple[int, Envelope]]) -> None:
         """Take over a predecessor's bookkeeping from its publications (a restarted agent)."""
@@ -58,13 +63,6 @@ class Addressing:
 def prev_for(meta: bytes, me: str) -> int | None:
     """The sender's publication for ``me`` before this one, from a sample's meta; None if there is none to read."""
     try:
-        text = meta.decode("ascii")
-        base, _, rest = text.partition(";")
-        prev = int(base)
-        for item in filter(None, rest.split(",")):
-            rid, _, seq = item.partition("=")
-            if rid == me:
-                prev = int(seq)
-    except (UnicodeDecodeError, ValueError):
+        return PublicationMeta.from_bytes(meta).prev_for(me)
+    except SchemaError:
         return None
-    return prev if prev >= -1 else None

@@ -34,7 +34,7 @@ from agents.viz import AgentViz
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus
 from commcp_runtime.config import RunConfig
-from commcp_runtime.errors import BusError, CommCPError
+from commcp_runtime.errors import BusError, CommCPError, SchemaError
 from commcp_runtime.inference import InferenceClient
 from commcp_runtime.process import run_async
 from commcp_runtime.schema import (
@@ -47,7 +47,8 @@ from commcp_runtime.schema import (
     Status,
 )
 from commcp_runtime.schema.codec import Message
-from commcp_runtime.schema.publications import Published, history_for, parse_span, unpack_history_skips
+from commcp_runtime.schema.publications import Published, history_for, unpack_history_skips
+from commcp_runtime.schema.transport import HistoryQuery, RejoinQuery
 from commcp_runtime.wording import counted
 
 log = logging.getLogger("agent")
@@ -94,9 +95,9 @@ class AgentProcess:
     async def serve_history(self, key: str, payload: bytes) -> bytes:
         """Own publications ``first..last`` for the robot the query's key names: what was
         published for it (everything for the sim's record), the other seqs named as left out."""
-        first, last = parse_span(payload)
-        top = min(last, self.seq - 1)
-        span = (self.sent[s] for s in range(max(first, 0), top + 1) if s in self.sent)
+        query = HistoryQuery.from_bytes(payload)
+        top = min(query.last, self.seq - 1)
+        span = (self.sent[s] for s in range(query.first, top + 1) if s in self.sent)
         return history_for(keys.history_asker(key), span)
 
     async def recover(self, sender: str, first: int, last: int) -> Recovered:
@@ -105,14 +106,14 @@ class AgentProcess:
         them. The partner may be gone (finished, being restarted), or restarted and still
         waiting for its rejoin reply: then its history is empty, while its step in flight,
         which the rejoin waits for, may wait for us."""
-        span = f"{first},{last}".encode()
+        span = HistoryQuery(first=first, last=last).to_bytes()
         payloads: list[bytes] = []
         skipped: list[int] = []
         try:
             payloads, skipped = unpack_history_skips(
                 await self.bus.query_one(keys.robot_history(self.cfg.run, sender, self.rid), span, timeout=5.0)
             )
-        except BusError as exc:
+        except (BusError, SchemaError) as exc:  # none, or no History: the record has them
             log.info("%s's history did not answer (%s); asking the sim host's record", sender, exc)
         if len(payloads) + len(skipped) > last - first:
             return payloads, skipped
@@ -136,9 +137,8 @@ class AgentProcess:
         if self.rid not in [r.rid for r in spec.robots]:
             raise CommCPError(f"robot {self.rid} is not in episode {run} (robots: {[r.rid for r in spec.robots]})")
         self.inbox.expect(spec.questions, [r.rid for r in spec.robots])
-        rejoin = Rejoin.from_bytes(
-            await self.sim.ask(keys.sim_rejoin(run, self.rid), self.instance.encode(), "the rejoin query")
-        )
+        asked = RejoinQuery(instance=self.instance).to_bytes()
+        rejoin = Rejoin.from_bytes(await self.sim.ask(keys.sim_rejoin(run, self.rid), asked, "the rejoin query"))
         m = method(self.cfg.agent.method)
         return spec, rejoin, await self._brain(spec, m)
 

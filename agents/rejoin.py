@@ -7,7 +7,7 @@ from __future__ import annotations
 import contextlib
 import logging
 
-from agents.inbox import Inbox, Recover, decode_any, unpack_history
+from agents.inbox import Inbox, Recover, decode_any
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.schema import (
     Action,
@@ -26,9 +26,8 @@ log = logging.getLogger("agent")
 def restore_publications(rejoin: Rejoin, rid: str, sent: dict[int, Published]) -> list[tuple[int, Envelope]]:
     """``rid``'s own publications in the sim's record, by seq in record order, put back into
     ``sent`` (what its ``history`` serves)."""
-    blob = rejoin.publications.tobytes() if rejoin.publications is not None else b""
     own: list[tuple[int, Envelope]] = []
-    for payload in unpack_history(blob):
+    for payload in rejoin.own_publications():
         msg = decode_any(payload)
         if isinstance(msg, Envelope) and msg.sender == rid:
             sent[msg.seq] = history_entry(payload, msg)

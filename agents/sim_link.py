@@ -13,7 +13,7 @@ from commcp_runtime import keys
 from commcp_runtime.bus import Bus
 from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import BusError, CommCPError
-from commcp_runtime.schema import Action, Observation
+from commcp_runtime.schema import Action, Observation, ViewQuery
 
 log = logging.getLogger("agent")
 STEP_ATTEMPTS = 20
@@ -115,7 +115,7 @@ class SimLink:
         key = keys.sim_view(self.cfg.run, self.rid)
 
         def ask(i: int) -> asyncio.Task[bytes]:
-            return asyncio.ensure_future(self.ask(key, str(i).encode(), f"view {i}"))
+            return asyncio.ensure_future(self.ask(key, ViewQuery(index=i).to_bytes(), f"view {i}"))
 
         pending = deque(ask(i) for i in range(min(ahead, count)))
         asked, started = len(pending), asyncio.get_running_loop().time()

@@ -11,8 +11,8 @@ or any peer of a run without the secure profile, can send), at most ``--rate`` p
 second until ``--count`` are out or it is stopped (SIGINT / SIGTERM):
 
 * ``skip``: ``Status`` publications on ``robot/<as>/status`` at seq ``1e9 + k x 70,000``,
-  whose meta (the send stamp's suffix, ``b"<base>;"``) claims the 65,536 seqs below each
-  were not for the receiver;
+  whose meta (the send stamp's suffix, a ``PublicationMeta`` whose ``prev`` is 65,537 below)
+  claims the 65,536 seqs below each were not for the receiver;
 * ``future``: valid ``CalibratedMessage`` publications of about ``--message-bytes`` (186
   objects twice and a 4 kB text: 41 kB) on ``robot/<as>/message/<to>`` at seq ``1e9 + k``;
 * ``window``: the same messages at seqs inside every receiver's window (10,000 to 16,383,
@@ -44,7 +44,7 @@ from commcp_runtime import keys  # noqa: E402
 from commcp_runtime.bus import Bus, BusConfig, Sample  # noqa: E402
 from commcp_runtime.errors import CommCPError  # noqa: E402
 from commcp_runtime.process import run_async, setup_logging  # noqa: E402
-from commcp_runtime.schema import CalibratedMessage, SeenObject, Status  # noqa: E402
+from commcp_runtime.schema import CalibratedMessage, PublicationMeta, SeenObject, Status  # noqa: E402
 
 ATTACKS = ("skip", "future", "window", "replay")
 FAR = 10**9  # far beyond any receiver's window
@@ -127,7 +127,7 @@ class Flooder:
             k = 0
             while True:
                 seq = FAR + k * SKIP_STRIDE
-                yield key, template.at(seq), f"{seq - SKIP_CLAIM - 1};".encode(), seq
+                yield key, template.at(seq), PublicationMeta(prev=seq - SKIP_CLAIM - 1).to_bytes(), seq
                 k += 1
         elif attack in ("future", "window"):
             first, end = (FAR, 10 * FAR) if attack == "future" else WINDOW_SEQS
@@ -136,7 +136,7 @@ class Flooder:
             k = 0
             while True:
                 seq = first + k % (end - first)
-                yield key, template.at(seq), str(seq - 1).encode(), seq
+                yield key, template.at(seq), PublicationMeta(prev=seq - 1).to_bytes(), seq
                 k += 1
         else:
             k = 0

@@ -49,7 +49,8 @@ def sim_step(run: str, rid: str) -> str:
 
 
 def sim_rejoin(run: str, rid: str) -> str:
-    """What the sim knows of a robot's progress, for a restarted agent (``Rejoin``)."""
+    """What the sim knows of a robot's progress, for a restarted agent (``RejoinQuery`` in,
+    ``Rejoin`` out)."""
     return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/rejoin"
 
 
@@ -58,9 +59,9 @@ RECORD_ASKER = "sim"  # the asker a history serves everything to: the sim host's
 
 def sim_history(run: str, rid: str, asker: str) -> str:
     """The sim host's record of a robot's publications, served like the robot's own
-    ``history`` (payload ``first,last``): for partners once the robot itself is gone. The
-    key ends in the asking robot (the access control lets a robot ask only as itself);
-    the reply holds only what was published for the asker."""
+    ``history`` (``HistoryQuery`` in, ``History`` out): for partners once the robot itself
+    is gone. The key ends in the asking robot (the access control lets a robot ask only as
+    itself); the reply holds only what was published for the asker."""
     return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/history/{_asker(asker)}"
 
 
@@ -80,7 +81,7 @@ def _asker(asker: str) -> str:
 
 
 def sim_view(run: str, rid: str) -> str:
-    """A robot's past observation ``i`` re-rendered (payload ``i``), to rebuild its maps."""
+    """A robot's past observation ``i`` re-rendered (``ViewQuery`` in, ``Observation`` out), to rebuild its maps."""
     return f"{run_prefix(run)}/sim/robot/{check_chunk(rid, 'robot id')}/view"
 
 
@@ -139,8 +140,9 @@ def robot_of_key(key: str) -> str:
 
 def robot_history(run: str, rid: str, asker: str) -> str:
     """A robot's queryable that re-serves its past publications (recovery of lost samples),
-    asked as ``asker``: the reply holds what was published for ``asker`` (everything for
-    :data:`RECORD_ASKER`) and names the seqs it leaves out."""
+    asked as ``asker`` (``HistoryQuery`` in, ``History`` out): the reply holds what was
+    published for ``asker`` (everything for :data:`RECORD_ASKER`) and names the seqs it
+    leaves out."""
     return f"{run_prefix(run)}/robot/{check_chunk(rid, 'robot id')}/history/{_asker(asker)}"
 
 

@@ -28,7 +28,8 @@ from commcp_runtime.geometry import Pose2D
 from commcp_runtime.process import run_async
 from commcp_runtime.ratelimit import Throttled
 from commcp_runtime.schema import Action, EpisodeResult, Observation, PastView, Rejoin, SenderMark
-from commcp_runtime.schema.publications import history_for, pack_history, parse_span, unpack_history
+from commcp_runtime.schema.publications import history_for, unpack_history
+from commcp_runtime.schema.transport import HistoryQuery
 from sim_host.clock import Scheduler
 from sim_host.coverage import FloorCoverage
 from sim_host.episode import Episode, action_duration, results_table, write_result
@@ -37,7 +38,7 @@ from sim_host.loading import World, load_world
 from sim_host.message_precision import record_precision
 from sim_host.navigation import MoveResult
 from sim_host.pacing import Pacer
-from sim_host.rejoin import REJOIN_REFUSED, Instances, instance_of, rejoin_reply, rejoin_state, taken_over
+from sim_host.rejoin import REJOIN_REFUSED, Instances, instance_of, rejoin_reply, rejoin_state, taken_over, view_index
 from sim_host.sensors import Sensors, camera_of
 from sim_host.spec import answer_key, episode_spec
 from sim_host.viz import SimViz
@@ -219,31 +220,23 @@ class SimHost:
                 self.record.contiguous(rid),
                 self._comm_seq[rid],
             )
-        blob = pack_history(self.record.payloads(rid))
-        return rejoin_reply(
-            self.cfg.run, robot, state, next_seq, self._comm_seq[rid], self.episode.committed(rid), blob
-        )
+        own = self.record.payloads(rid)
+        return rejoin_reply(self.cfg.run, robot, state, next_seq, self._comm_seq[rid], self.episode.committed(rid), own)
 
     def _make_view_handler(self, rid: str):  # type: ignore[no-untyped-def]
         async def handler(_key: str, payload: bytes) -> bytes:
             self._contact[rid] = asyncio.get_running_loop().time()
             views = self.episode.robots[rid].views
-            try:
-                i = int(payload.decode())
-                view = views[i]
-            except (ValueError, IndexError):
-                raise CommCPError(
-                    f"view query of {rid} wants an index 0..{len(views) - 1}, got {payload[:20]!r}"
-                ) from None
+            view = views[view_index(payload, len(views), rid)]
             return (await asyncio.to_thread(self._render, rid, view, {}, False, False, "re-rendered")).to_bytes()
 
         return handler
 
     def _make_history_handler(self, rid: str):  # type: ignore[no-untyped-def]
         async def handler(key: str, payload: bytes) -> bytes:
-            first, last = parse_span(payload)
+            span = HistoryQuery.from_bytes(payload)
             recorded = self.record.entries(rid)
-            return history_for(keys.history_asker(key), recorded[max(first, 0) : max(last + 1, 0)])
+            return history_for(keys.history_asker(key), recorded[span.first : max(span.last + 1, 0)])
 
         return handler
 
@@ -254,13 +247,13 @@ class SimHost:
         if first > seq:
             return
         try:
-            blob = await self.bus.query_one(
-                keys.robot_history(self.cfg.run, rid, keys.RECORD_ASKER), f"{first},{seq}".encode(), timeout=5.0
-            )
+            span = HistoryQuery(first=first, last=seq).to_bytes()
+            blob = await self.bus.query_one(keys.robot_history(self.cfg.run, rid, keys.RECORD_ASKER), span, timeout=5.0)
+            payloads = unpack_history(blob)
         except CommCPError as exc:
             log.info("could not fill %s's publications %d..%d into the record: %s", rid, first, seq, exc)
             return
-        for payload in unpack_history(blob):
+        for payload in payloads:
             self.record.add(keys.robot_topic(self.cfg.run, rid, "status"), payload)
 
     # --- stepping ---------------------------------------------------------------------------

@@ -2,12 +2,13 @@
 whether a rejoin proves a restart.
 
 Every agent process draws an instance nonce at start and sends it with its ``rejoin``
-query. A rejoin (a robot that has acted, taken over by a new process) is accepted only
-from an instance other than the one the sim last saw for the robot, and only after the
-sim saw the robot's liveliness token vanish since then (it waits ``PROOF_WAIT_S`` for
-that); it is counted once. The same instance asking again (a retry) gets its reply and
-counts nothing; any other query is refused and counted (``rejoin`` in the sim's refused
-steps), and changes nothing: no ``rejoined`` event, no grace cancelled, no contact.
+query (a :class:`~commcp_runtime.schema.RejoinQuery`). A rejoin (a robot that has acted,
+taken over by a new process) is accepted only from an instance other than the one the sim
+last saw for the robot, and only after the sim saw the robot's liveliness token vanish
+since then (it waits ``PROOF_WAIT_S`` for that); it is counted once. The same instance
+asking again (a retry) gets its reply and counts nothing; any other query is refused and
+counted (``rejoin`` in the sim's refused steps), and changes nothing: no ``rejoined``
+event, no grace cancelled, no contact.
 """
 
 from __future__ import annotations
@@ -15,26 +16,36 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import string
 
-import numpy as np
-
-from commcp_runtime.errors import CommCPError
-from commcp_runtime.schema import AnswerRecord, Rejoin
+from commcp_runtime.errors import SchemaError
+from commcp_runtime.schema import AnswerRecord, Rejoin, RejoinQuery, ViewQuery
+from commcp_runtime.schema.transport import packed
 from sim_host.episode import RobotState
 
 log = logging.getLogger("sim")
 PROOF_WAIT_S = 10.0  # how long a rejoin from a new instance waits to see the old one vanish
 REJOIN_REFUSED = "rejoin refused (the sim host's log says why)"
-MAX_NONCE = 64
 
 
 def instance_of(payload: bytes) -> str:
-    """The instance nonce a rejoin query carries (hex; empty for none)."""
-    text = payload.decode("ascii", "replace")
-    if len(text) > MAX_NONCE or not set(text) <= set(string.hexdigits):
-        raise CommCPError(REJOIN_REFUSED)
-    return text
+    """The instance nonce a rejoin query carries (hex; empty for none); a SchemaError
+    that says the rejoin is refused when ``payload`` is no :class:`RejoinQuery`."""
+    try:
+        return RejoinQuery.from_bytes(payload).instance
+    except SchemaError as exc:
+        raise SchemaError(f"rejoin refused: {exc}") from None
+
+
+def view_index(payload: bytes, count: int, rid: str) -> int:
+    """The past observation a ``view`` query of ``rid`` asks for (a :class:`ViewQuery`);
+    a SchemaError unless it is one of the ``count`` there are."""
+    try:
+        index = ViewQuery.from_bytes(payload).index
+    except SchemaError as exc:
+        raise SchemaError(f"view query of {rid} wants an index 0..{count - 1}: {exc}") from None
+    if index >= count:
+        raise SchemaError(f"view query of {rid} wants an index 0..{count - 1}, got {index}")
+    return index
 
 
 class Instances:
@@ -100,10 +111,11 @@ def rejoin_reply(
     next_seq: int,
     comm_seq: int,
     answers: tuple[AnswerRecord, ...],
-    publications: bytes,
+    publications: list[bytes],
 ) -> Rejoin:
     """The reply: the robot's progress (``state`` and its reason), committed answers, past
-    views and its publications as the record holds them (packed)."""
+    views and its publications as the record holds them."""
+    data, sizes = packed(publications)
     return Rejoin(
         run=run,
         sender="sim",
@@ -116,6 +128,7 @@ def rejoin_reply(
         pose=(robot.pose.x, robot.pose.y, robot.pose.yaw),
         answers=answers,
         views=tuple(robot.views),
-        publications=np.frombuffer(publications, dtype=np.uint8),
+        publications=data,
+        publication_sizes=sizes,
         reason=state[1],
     )

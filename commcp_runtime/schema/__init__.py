@@ -45,6 +45,7 @@ from commcp_runtime.schema.messages import (
     Status,
     TimeModel,
 )
+from commcp_runtime.schema.transport import History, HistoryQuery, PublicationMeta, RejoinQuery, ViewQuery
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     EpisodeSpec,
@@ -65,6 +66,11 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     EpisodeResult,
     Rejoin,
     AnswerKey,
+    HistoryQuery,
+    History,
+    ViewQuery,
+    RejoinQuery,
+    PublicationMeta,
 )
 BY_SCHEMA: dict[str, type[Message]] = {cls.SCHEMA: cls for cls in MESSAGE_TYPES}
 
@@ -97,14 +103,18 @@ __all__ = [
     "GenerateQuery",
     "GenerateReply",
     "GroundedQuestion",
+    "History",
+    "HistoryQuery",
     "Message",
     "ObjectInfo",
     "Observation",
     "PastView",
+    "PublicationMeta",
     "QuestionResult",
     "QuestionSpec",
     "Record",
     "Rejoin",
+    "RejoinQuery",
     "Request",
     "RobotEvent",
     "RobotResult",
@@ -115,4 +125,5 @@ __all__ = [
     "SharedAnswer",
     "Status",
     "TimeModel",
+    "ViewQuery",
 ]

@@ -64,6 +64,7 @@ from commcp_runtime.schema.records import (
     SenderMark,
     TimeModel,
 )
+from commcp_runtime.schema.transport import check_packed, unpacked
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -159,13 +160,13 @@ class Rejoin(Envelope):
     ``state``: ``fresh`` (no action yet: start from scratch), ``rejoin`` (take over at
     ``next_seq``), ``finished`` or ``lost`` (nothing left to do). ``comm_seq``: the highest
     publication seq the robot's actions have reported; ``publications``: every publication
-    of the robot the sim received, seqs 0.. in order, length-prefixed
-    (:func:`~commcp_runtime.schema.publications.pack_history`); ``answers``: the answers to
-    its own questions the sim has committed; ``views``: the poses of its observations so
-    far, the last being the latest one (re-rendered on ``sim/robot/<rid>/view``).
+    of the robot the sim received, seqs 0.. in order, back to back, ``publication_sizes``
+    their lengths (:meth:`own_publications`); ``answers``: the answers to its own questions
+    the sim has committed; ``views``: the poses of its observations so far, the last being
+    the latest one (re-rendered on ``sim/robot/<rid>/view``).
     """
 
-    SCHEMA: ClassVar[str] = "commcp.Rejoin/1"
+    SCHEMA: ClassVar[str] = "commcp.Rejoin/2"  # /2: publications back to back and their sizes (issue 33)
     robot: str = txt(ident=True)
     state: str = txt(16, choices=REJOIN_STATES)
     next_seq: int = num(0, 2**31)
@@ -174,7 +175,20 @@ class Rejoin(Envelope):
     answers: tuple[AnswerRecord, ...] = items(1024, empty=True)
     views: tuple[PastView, ...] = items(1 << 20, empty=True)
     publications: np.ndarray | None = array("uint8", 1, optional=True)
+    publication_sizes: np.ndarray | None = array("uint32", 1, optional=True)
     reason: str = txt(256)
+
+    def check(self) -> None:
+        if (self.publications is None) != (self.publication_sizes is None):
+            raise SchemaError("publication_sizes: needed with publications, and only with them")
+        if self.publications is not None and self.publication_sizes is not None:
+            check_packed(self.publications, self.publication_sizes, "publication_sizes")
+
+    def own_publications(self) -> list[bytes]:
+        """The robot's publications the sim received, in seq order."""
+        if self.publications is None or self.publication_sizes is None:
+            return []
+        return unpacked(self.publications, self.publication_sizes)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,12 +1,13 @@
 """A robot's publications as raw payloads: decoding any of them, and packing many into one.
 
-Partners recover missed publications from a robot's ``history`` queryable and a restarted
-agent gets its own back from the sim (``Rejoin.publications``); both carry a list of
-payloads as ``u32 length | payload`` records (:func:`pack_history` / :func:`unpack_history`).
-A history reply holds only what was published for the robot that asked (its key ends in
-the asker, :func:`commcp_runtime.keys.robot_history`): each publication addressed to
-another robot is left out and named instead, as a record of the ``u32`` :data:`SKIPPED`
-followed by the ``u64`` seq (:func:`history_for`, :func:`unpack_history_skips`).
+Partners recover missed publications from a robot's ``history`` queryable, asked with a
+:class:`~commcp_runtime.schema.transport.HistoryQuery`; the reply is a
+:class:`~commcp_runtime.schema.transport.History` (:func:`pack_history` /
+:func:`unpack_history`). It holds only what was published for the robot that asked (its
+key ends in the asker, :func:`commcp_runtime.keys.robot_history`): each publication
+addressed to another robot is left out and its seq named instead (:func:`history_for`,
+:func:`unpack_history_skips`). A restarted agent gets its own back from the sim in
+``Rejoin.publications`` (:meth:`~commcp_runtime.schema.messages.Rejoin.own_publications`).
 """
 
 from __future__ import annotations
@@ -20,14 +21,12 @@ from commcp_runtime.errors import SchemaError
 from commcp_runtime.keys import RECORD_ASKER
 from commcp_runtime.schema import BY_SCHEMA, CalibratedMessage, Envelope, SharedAnswer
 from commcp_runtime.schema.codec import Message
-
-SKIPPED = 0xFFFFFFFF  # a record "length" that is no length: a u64 seq left out follows
+from commcp_runtime.schema.transport import History
 
 
 def pack_history(payloads: list[bytes], skipped: Iterable[int] = ()) -> bytes:
-    """Payloads as length-prefixed records, then the ``skipped`` seqs (not for the asker)."""
-    body = b"".join(struct.pack("<I", len(p)) + p for p in payloads)
-    return body + b"".join(struct.pack("<IQ", SKIPPED, s) for s in skipped)
+    """A history reply: ``payloads``, and the ``skipped`` seqs (not for the asker)."""
+    return History.of(payloads, skipped).to_bytes()
 
 
 def addressee(msg: object) -> str | None:
@@ -64,36 +63,16 @@ def history_for(asker: str, entries: Iterable[Published]) -> bytes:
     return pack_history(kept, skipped)
 
 
-def parse_span(payload: bytes) -> tuple[int, int]:
-    """A history query's ``first,last`` seqs (both ``history`` queryables take it)."""
-    try:
-        first, last = (int(v) for v in payload.decode().split(","))
-    except ValueError:
-        raise SchemaError(f"history query wants 'first,last' seqs, got {payload[:40]!r}") from None
-    return first, last
-
-
 def unpack_history(blob: bytes) -> list[bytes]:
-    """The payloads of a packed history (any seqs it names as left out are ignored)."""
+    """The payloads of a history reply (any seqs it names as left out are ignored)."""
     return unpack_history_skips(blob)[0]
 
 
 def unpack_history_skips(blob: bytes) -> tuple[list[bytes], list[int]]:
-    """The payloads of a packed history and the seqs it names as left out (not for the asker)."""
-    out: list[bytes] = []
-    skipped: list[int] = []
-    i = 0
-    while i + 4 <= len(blob):
-        (n,) = struct.unpack_from("<I", blob, i)
-        if n == SKIPPED:
-            if i + 12 > len(blob):
-                break
-            skipped.append(struct.unpack_from("<Q", blob, i + 4)[0])
-            i += 12
-            continue
-        out.append(blob[i + 4 : i + 4 + n])
-        i += 4 + n
-    return out, skipped
+    """The payloads of a history reply and the seqs it names as left out (not for the
+    asker); SchemaError when ``blob`` is no :class:`History`."""
+    history = History.from_bytes(blob)
+    return history.publications(), history.skipped_seqs()
 
 
 # How the codec starts every envelope's header (fields in their order: run, sender, seq).

@@ -18,7 +18,7 @@ from commcp_runtime.bus import Sample
 from commcp_runtime.schema import CalibratedMessage, Envelope, Request, SeenObject, SharedAnswer, Status
 from commcp_runtime.schema.publications import decode_any, peek
 
-from .test_links import sample, stream
+from .test_links import meta, sample, stream
 
 MB = 1 << 20
 
@@ -62,7 +62,7 @@ def test_the_skip_flood_of_the_issue_costs_nothing_and_changes_nothing() -> None
     """Statuses at seq 1e9 + k x 70,000 whose metas claim 65,536 skipped seqs each: before,
     4.7 MB per publication; now each is dropped as beyond the window."""
     key = keys.robot_topic("t", "r2", "status")
-    floods = [Sample(key, status(10**9 + k * 70_000).to_bytes(), None, f"{10**9 + k * 70_000 - 65_537};".encode())
+    floods = [Sample(key, status(10**9 + k * 70_000).to_bytes(), None, meta(10**9 + k * 70_000 - 65_537))
               for k in range(5_000)]  # fmt: skip
     inbox, held, got = flooded(floods)
     assert [p.seq for p in got] == [0, 1, 4, 6]
@@ -83,7 +83,7 @@ def small_bounds(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_a_skip_flood_inside_the_window_keeps_one_range_per_claim_at_most() -> None:
     """Every other seq, each claiming the 65,536 below it: ranges, not sets of seqs."""
     key = keys.robot_topic("t", "r2", "status")
-    floods = [Sample(key, status(s).to_bytes(), None, f"{max(s - 65_537, -1)};".encode())
+    floods = [Sample(key, status(s).to_bytes(), None, meta(max(s - 65_537, -1)))
               for s in range(1, 4 * seqranges.SEQ_WINDOW, 2)]  # fmt: skip
     inbox, held, got = flooded(floods)
     assert [p.seq for p in got] == [0, 1, 4, 6]
@@ -115,9 +115,9 @@ def test_used_publications_free_the_budget() -> None:
     key = keys.robot_topic("t", "r2", "message", "r0")
     n = seqranges.MAX_HELD_BYTES // len(big(0).to_bytes())
     for s in range(n + 1):
-        inbox.on_sample(Sample(key, big(s).to_bytes(), None, str(s - 1).encode()))
+        inbox.on_sample(Sample(key, big(s).to_bytes(), None, meta(s - 1)))
     assert inbox.counts["over-budget"] == 1 and len(inbox.take({"r2": n - 1})) == n
-    inbox.on_sample(Sample(key, big(n).to_bytes(), None, str(n - 1).encode()))
+    inbox.on_sample(Sample(key, big(n).to_bytes(), None, meta(n - 1)))
     assert [p.seq for p in inbox.take({"r2": n})] == [n]
 
 
@@ -156,7 +156,7 @@ def test_a_full_budget_makes_room_for_lower_seqs() -> None:
     record = inbox.sender("r2")
     assert sorted(record.received) == list(range(1000, 1000 + n)) and inbox.counts["over-budget"] == n
     for s in range(5):
-        inbox.on_sample(Sample(key, big(s).to_bytes(), None, str(s - 1).encode()))
+        inbox.on_sample(Sample(key, big(s).to_bytes(), None, meta(s - 1)))
     assert [p.seq for p in inbox.take({"r2": 4})] == [0, 1, 2, 3, 4]
     assert sorted(record.received) == list(range(1000, 1000 + n - 5)) and inbox.counts["over-budget"] == n + 5
 

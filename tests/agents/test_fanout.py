@@ -12,7 +12,7 @@ from agents.process import AgentProcess
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig, Sample
 from commcp_runtime.config import RunConfig
-from commcp_runtime.schema import CalibratedMessage, Request, SeenObject, SharedAnswer, Status
+from commcp_runtime.schema import CalibratedMessage, PublicationMeta, Request, SeenObject, SharedAnswer, Status
 
 RUN = "fan"
 ROBOTS = [f"r{i}" for i in range(4)]
@@ -119,6 +119,8 @@ def test_a_live_sample_addressed_to_another_is_dropped() -> None:
     """Whatever the routing, the inbox never keeps a message whose key names another receiver."""
     proc = AgentProcess(RunConfig(run=RUN), "r1", None)  # type: ignore[arg-type]
     stray = message("r3", 0).to_bytes()  # r3's message is for r0
-    proc.inbox.on_sample(Sample(keys.robot_topic(RUN, "r3", "message", "r0"), stray, None, b"-1"))
+    proc.inbox.on_sample(
+        Sample(keys.robot_topic(RUN, "r3", "message", "r0"), stray, None, PublicationMeta(prev=-1).to_bytes())
+    )
     assert proc.inbox.counts.get("misrouted") == 1
     assert proc.inbox.take(None) == []

@@ -23,7 +23,7 @@ from commcp_runtime.schema.publications import (
     unpack_history_skips,
 )
 from sim_host.faults import PublicationRecord
-from tests.agents.test_rejoin import NoBus, answer, message
+from tests.agents.test_rejoin import NoBus, answer, message, span
 
 
 def to(msg: CalibratedMessage, recipient: str, seq: int) -> bytes:
@@ -80,8 +80,10 @@ def test_a_robot_serves_its_history_to_each_asker_filtered() -> None:
         proc = AgentProcess(RunConfig(run="t"), "r0", NoBus())  # type: ignore[arg-type]
         proc.sent = {entry[0]: entry for entry in entries(published())}
         proc.seq = 5
-        r1 = unpack_history_skips(await proc.serve_history(keys.robot_history("t", "r0", "r1"), b"1,9"))
-        sim = unpack_history_skips(await proc.serve_history(keys.robot_history("t", "r0", keys.RECORD_ASKER), b"0,4"))
+        r1 = unpack_history_skips(await proc.serve_history(keys.robot_history("t", "r0", "r1"), span(1, 9)))
+        sim = unpack_history_skips(
+            await proc.serve_history(keys.robot_history("t", "r0", keys.RECORD_ASKER), span(0, 4))
+        )
         return r1, sim
 
     (r1_payloads, r1_skipped), (sim_payloads, sim_skipped) = asyncio.run(scenario())

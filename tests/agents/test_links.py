@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import asyncio
 
+import pytest
+
 from agents.inbox import Inbox, Recovered, pack_history
 from agents.links import Addressing, addressee, prev_for
 from agents.seqranges import SEQ_WINDOW
 from commcp_runtime import keys
 from commcp_runtime.bus import Sample
-from commcp_runtime.schema import CalibratedMessage, Envelope, Request, SeenObject, Status
+from commcp_runtime.errors import SchemaError
+from commcp_runtime.schema import CalibratedMessage, Envelope, PublicationMeta, Request, SeenObject, Status
 from commcp_runtime.schema.publications import unpack_history_skips
 
 
@@ -44,6 +47,11 @@ def stream() -> list[tuple[Envelope, bytes]]:
     return [(p, addressing.meta(p.seq, addressee(p))) for p in pubs]
 
 
+def meta(prev: int, **sent: int) -> bytes:
+    """The meta of a publication: ``prev``, and for one for every robot, ``rid=seq`` of those sent one since."""
+    return PublicationMeta(prev=prev, sent_to=tuple(sent), sent_seqs=tuple(sent.values())).to_bytes()
+
+
 def sample(pub: Envelope, meta: bytes) -> Sample:
     return Sample(keys.robot_topic("t", pub.sender, _topic(pub), addressee(pub)), pub.to_bytes(), None, meta)
 
@@ -53,11 +61,15 @@ def _topic(pub: Envelope) -> str:
 
 
 def test_the_metas_name_each_receivers_previous_publication() -> None:
-    metas = [meta for _, meta in stream()]
-    assert metas == [b"-1;", b"0", b"0", b"2", b"0;r0=1,r2=3", b"4", b"4;r2=5"]
+    metas = [m for _, m in stream()]
+    assert metas == [meta(-1), meta(0), meta(0), meta(2), meta(0, r0=1, r2=3), meta(4), meta(4, r2=5)]
     assert [prev_for(m, "r0") for m in metas] == [-1, 0, 0, 2, 1, 4, 4]
     assert [prev_for(m, "r2") for m in metas] == [-1, 0, 0, 2, 3, 4, 5]
-    assert prev_for(b"", "r0") is None and prev_for(b"x;r0=1", "r0") is None and prev_for(b"-7", "r0") is None
+    assert prev_for(b"", "r0") is None and prev_for(b"0;r0=1", "r0") is None and prev_for(b"-1", "r0") is None
+    below = meta(10).replace(b'"prev":10', b'"prev":-7')  # a well-formed header, out of range
+    with pytest.raises(SchemaError, match="prev: must be >= -1"):
+        PublicationMeta.from_bytes(below)
+    assert prev_for(below, "r0") is None
 
 
 def test_a_receiver_accounts_for_the_seqs_sent_to_others_without_asking() -> None:
@@ -103,14 +115,14 @@ def test_a_history_reply_fills_the_gaps_and_keeps_only_what_is_for_the_receiver(
 
 def test_a_publication_received_after_a_false_skip_is_kept() -> None:
     inbox = Inbox("r0", "t")
-    inbox.on_sample(sample(status(4), b"0;"))  # claims 1..3 were not for r0
-    inbox.on_sample(sample(message(1, "r0"), b"0"))
+    inbox.on_sample(sample(status(4), meta(0)))  # claims 1..3 were not for r0
+    inbox.on_sample(sample(message(1, "r0"), meta(0)))
     assert [p.seq for p in inbox.take(None)] == [1, 4]
 
 
 def test_a_meta_claiming_a_huge_gap_is_ignored() -> None:
     inbox = Inbox("r0", "t")
-    inbox.on_sample(sample(status(SEQ_WINDOW + 10), b"-1;"))
+    inbox.on_sample(sample(status(SEQ_WINDOW + 10), meta(-1)))
     assert inbox.missing_seqs({"r1": 3}) == {"r1": [0, 1, 2, 3]}
 
 
@@ -119,7 +131,7 @@ def test_a_restarted_sender_goes_on_with_its_predecessors_bookkeeping() -> None:
     restored = Addressing()
     restored.restore(own)
     assert restored.prev("r0") == 6 and restored.prev("r2") == 6
-    assert restored.meta(7, "r2") == b"6" and restored.meta(8, None) == b"6;r2=7"
+    assert restored.meta(7, "r2") == meta(6) and restored.meta(8, None) == meta(6, r2=7)
     half = Addressing()
     half.restore(own[:4])  # up to message 3 to r2
-    assert half.meta(4, None) == b"0;r0=1,r2=3"
+    assert half.meta(4, None) == meta(0, r0=1, r2=3)

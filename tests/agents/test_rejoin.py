@@ -17,6 +17,7 @@ from commcp_runtime.config import AgentConfig, RunConfig
 from commcp_runtime.schema import (
     AnswerRecord,
     CalibratedMessage,
+    HistoryQuery,
     Rejoin,
     Request,
     SeenObject,
@@ -25,6 +26,11 @@ from commcp_runtime.schema import (
 from commcp_runtime.schema.publications import pack_history, unpack_history
 
 from .helpers import episode
+
+
+def span(first: int, last: int) -> bytes:
+    """A history query for the seqs ``first..last``."""
+    return HistoryQuery(first=first, last=last).to_bytes()
 
 
 def brain() -> AgentBrain:
@@ -102,7 +108,8 @@ def test_a_restarted_process_serves_its_restored_publications_and_numbers_on() -
         next_seq=3,
         comm_seq=1,
         pose=(1.0, 1.0, 0.0),
-        publications=np.frombuffer(pack_history(payloads), dtype=np.uint8),
+        publications=np.frombuffer(b"".join(payloads), dtype=np.uint8),
+        publication_sizes=np.array([len(p) for p in payloads], dtype=np.uint32),
         reason="",
     )
 
@@ -110,7 +117,7 @@ def test_a_restarted_process_serves_its_restored_publications_and_numbers_on() -
         proc = AgentProcess(RunConfig(run="t"), "r0", NoBus())  # type: ignore[arg-type]
         own = proc._restore_publications(rejoin)
         assert proc.seq == 3 and [s for s, _ in own] == [0, 1, 2]
-        assert unpack_history(await proc.serve_history("commcp/t/robot/r0/history/sim", b"1,5")) == payloads[1:]
+        assert unpack_history(await proc.serve_history("commcp/t/robot/r0/history/sim", span(1, 5))) == payloads[1:]
         assert proc.publish("status", req) == 3
         b = brain()
         b.restore((), [m for _, m in own], 3.0)
@@ -156,8 +163,8 @@ def recover_from(
     from commcp_runtime.bus import Bus, BusConfig
 
     async def record(_key: str, wanted: bytes) -> bytes:
-        first, last = (int(v) for v in wanted.decode().split(","))
-        return pack_history(payloads[first : last + 1])
+        span = HistoryQuery.from_bytes(wanted)
+        return pack_history(payloads[span.first : span.last + 1])
 
     async def own_history(_key: str, _wanted: bytes) -> bytes:
         return pack_history(history or [])

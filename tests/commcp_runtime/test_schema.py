@@ -32,13 +32,17 @@ from commcp_runtime.schema import (
     GeneratePrompt,
     GenerateQuery,
     GenerateReply,
+    History,
+    HistoryQuery,
     Message,
     ObjectInfo,
     Observation,
     PastView,
+    PublicationMeta,
     QuestionResult,
     QuestionSpec,
     Rejoin,
+    RejoinQuery,
     Request,
     RobotEvent,
     RobotResult,
@@ -49,6 +53,7 @@ from commcp_runtime.schema import (
     SharedAnswer,
     Status,
     TimeModel,
+    ViewQuery,
 )
 
 M = TypeVar("M", bound=Message)
@@ -308,9 +313,15 @@ def samples() -> dict[type[Message], Message]:
                 PastView(step=0, sim_time=0.0, pose=(1.0, 1.0, 0.0)),
                 PastView(step=1, sim_time=3.5, pose=(1.0, 2.0, 0.5)),
             ),
-            publications=np.frombuffer(b"\x03\x00\x00\x00abc", dtype=np.uint8),
+            publications=np.frombuffer(b"abcde", dtype=np.uint8),
+            publication_sizes=np.array([3, 0, 2], dtype=np.uint32),
             reason="takes over",
         ),
+        HistoryQuery(first=2, last=9),
+        History.of([b"abc", b"", b"de"], [4, 2**40]),
+        ViewQuery(index=3),
+        RejoinQuery(instance="0f3a9c"),
+        PublicationMeta(prev=4, sent_to=("r1", "r2"), sent_seqs=(5, 7)),
     ]
     return {type(m): m for m in out}
 

@@ -14,9 +14,18 @@ import pytest
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.config import load_config
-from commcp_runtime.errors import CommCPError
-from commcp_runtime.schema import Action, AnswerRecord, Observation, Rejoin, Request, Status
-from commcp_runtime.schema.publications import unpack_history
+from commcp_runtime.errors import CommCPError, SchemaError
+from commcp_runtime.schema import (
+    Action,
+    AnswerRecord,
+    HistoryQuery,
+    Observation,
+    Rejoin,
+    RejoinQuery,
+    Request,
+    Status,
+    ViewQuery,
+)
 from sim_host import rejoin
 from sim_host.faults import PublicationRecord
 from sim_host.loading import load_world
@@ -29,6 +38,11 @@ def request(seq: int, sender: str = "r1", run: str = RUN) -> bytes:
     return Request(
         run=run, sender=sender, seq=seq, sim_time=0.0, qid=f"q{seq}", question="?", target_categories=("tv",)
     ).to_bytes()
+
+
+def asked(instance: str) -> bytes:
+    """A rejoin query from the agent process ``instance``."""
+    return RejoinQuery(instance=instance).to_bytes()
 
 
 def status(seq: int, sender: str = "r1") -> bytes:
@@ -120,7 +134,7 @@ def test_a_vanished_robot_keeps_its_place_for_the_grace_then_is_lost() -> None:
             r1 = host.episode.robots["r1"]
             assert r1.lost and [e.kind for e in r1.events] == ["vanished", "lost"]
             assert "did not rejoin within 0.6 s" in r1.events[-1].reason
-            rejoin = Rejoin.from_bytes(await host._make_rejoin_handler("r1")("k", b""))
+            rejoin = Rejoin.from_bytes(await host._make_rejoin_handler("r1")("k", asked("")))
             assert rejoin.state == "lost" and "did not rejoin" in rejoin.reason
         finally:
             await bus.close()
@@ -150,11 +164,10 @@ def test_a_rejoining_robot_gets_its_progress_answers_and_publications() -> None:
             assert rejoin.state == "rejoin" and rejoin.next_seq == 2 and rejoin.comm_seq == 2
             assert rejoin.answers == (answer,)
             assert [v.step for v in rejoin.views] == [1, 2] and rejoin.views[-1].pose == latest.pose
-            assert rejoin.publications is not None
-            assert unpack_history(rejoin.publications.tobytes()) == [request(s) for s in range(3)]
+            assert rejoin.own_publications() == [request(s) for s in range(3)]
             again = Observation.from_bytes(await steps["r1"]("k", action("r1", 1, "observe")))
             assert again.sim_time == latest.sim_time  # the last action, re-sent, gets the same observation
-            view = Observation.from_bytes(await host._make_view_handler("r1")("k", b"1"))
+            view = Observation.from_bytes(await host._make_view_handler("r1")("k", ViewQuery(index=1).to_bytes()))
             assert view.step == 2 and np.array_equal(view.depth, latest.depth)
             await asyncio.sleep(1.2)  # past the grace: it rejoined, so it is not lost
             r1 = host.episode.robots["r1"]
@@ -167,14 +180,23 @@ def test_a_rejoining_robot_gets_its_progress_answers_and_publications() -> None:
     asyncio.run(scenario())
 
 
-@pytest.mark.parametrize("bad", [b"9", b"x"])
-def test_a_view_out_of_range_is_refused_with_a_clear_error(bad: bytes) -> None:
+@pytest.mark.parametrize(
+    "bad,why",
+    [
+        (ViewQuery(index=9).to_bytes(), "got 9"),
+        (b"1", "payload: too short"),
+        (HistoryQuery(first=0, last=0).to_bytes(), "schema: expected commcp.ViewQuery/1, got 'commcp.HistoryQuery/1'"),
+        (ViewQuery(index=10).to_bytes().replace(b'"index":10', b'"index":-1'), "index: must be >= 0"),
+    ],
+)
+def test_a_view_out_of_range_is_refused_with_a_clear_error(bad: bytes, why: str) -> None:
     async def scenario() -> None:
         host, bus, steps = await started_host(grace=1.0)
         try:
             await both_observe(steps)
-            with pytest.raises(CommCPError, match=r"view query of r1 wants an index 0\.\.0"):
+            with pytest.raises(SchemaError, match=r"view query of r1 wants an index 0\.\.0") as raised:
                 await host._make_view_handler("r1")("k", bad)
+            assert why in str(raised.value)
         finally:
             await bus.close()
 
@@ -193,23 +215,25 @@ def test_a_rejoin_is_believed_only_from_a_new_instance_after_the_old_one_vanishe
         host, bus, steps = await started_host(grace=30.0)
         ask = host._make_rejoin_handler("r1")
         try:
-            assert Rejoin.from_bytes(await ask("k", b"a1")).state == "fresh"
+            assert Rejoin.from_bytes(await ask("k", asked("a1"))).state == "fresh"
             await both_observe(steps)
-            assert Rejoin.from_bytes(await ask("k", b"a1")).state == "rejoin"  # the same process asks again
-            for nonce in (b"b1", b"b2", b""):
+            assert Rejoin.from_bytes(await ask("k", asked("a1"))).state == "rejoin"  # the same process asks again
+            for nonce in ("b1", "b2", ""):
                 with pytest.raises(CommCPError, match="rejoin refused"):
-                    await ask("k", nonce)
-            with pytest.raises(CommCPError, match="rejoin refused"):
-                await ask("k", b"not hex!")
+                    await ask("k", asked(nonce))
+            not_hex = asked("abcdefab").replace(b"abcdefab", b"not hex!")
+            for bad in (b"a1", not_hex):  # not a rejoin query; not a hex nonce
+                with pytest.raises(SchemaError, match="rejoin refused: "):
+                    await ask("k", bad)
             r1 = host.episode.robots["r1"]
             assert r1.rejoins == 0 and r1.events == [] and host._refused.count("rejoin") == 3
             result = host.episode.result(RUN, 1, "s", 1.0, "commcp", 0, 0.0, "b")
             assert [r.rejoins for r in result.robots] == [0, 0]
             host._vanished("r1")
-            assert Rejoin.from_bytes(await ask("k", b"c1")).state == "rejoin"
-            assert Rejoin.from_bytes(await ask("k", b"c1")).state == "rejoin"  # its retry
+            assert Rejoin.from_bytes(await ask("k", asked("c1"))).state == "rejoin"
+            assert Rejoin.from_bytes(await ask("k", asked("c1"))).state == "rejoin"  # its retry
             with pytest.raises(CommCPError, match="rejoin refused"):
-                await ask("k", b"d1")
+                await ask("k", asked("d1"))
             assert r1.rejoins == 1 and [e.kind for e in r1.events] == ["vanished", "rejoined"]
             assert "r1" not in host._grace
         finally:
