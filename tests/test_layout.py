@@ -174,3 +174,152 @@ def test_no_function_over_40_lines() -> None:
                 if size > MAX_FUNCTION_LINES:
                     long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}: {size} lines")
     assert not long, "\n".join(long)
+
+
+# --- every payload a schema Message (issue 33) -------------------------------------------
+#
+# What goes on the bus is a schema ``Message`` (commcp_runtime/schema/), encoded and checked
+# by its codec. Bytes made by hand anywhere else in the packages would be a wire format
+# outside the schema, with no name, version or bounds: text encoded (``str(...).encode()``,
+# an f-string, a join, ``json.dumps(...)``), ``struct.pack``, ``int.to_bytes``. A hash's input
+# (``hashlib``, ``zlib``, ``hmac``) never leaves the process; the rest that may stay is below,
+# each entry with its reason (an entry that matches nothing any more fails too). A tokenizer's
+# ``encode(text)`` (an argument that is not an encoding name) and ``Message.to_bytes()`` (no
+# argument) are not hand-made bytes; numpy's ``tobytes()`` feeds GPU buffers and Rerun only.
+
+WIRE_SCHEMA = "commcp_runtime/schema/"
+HASH_MODULES = frozenset({"hashlib", "zlib", "hmac"})
+HAND_MADE_ALLOWED: dict[tuple[str, str], str] = {
+    ("commcp_runtime/bus/pubsub.py", "_stamp"): "the bus' own framing below every payload: the 8-byte send "
+    "stamp the Zenoh attachment starts with (a PublicationMeta follows it), as schema/wire.py frames a payload",
+    ("commcp_runtime/bus/queries.py", "Queries._answer"): "the text of a Zenoh error reply, which the asker "
+    "reads as its error's message; never decoded as a payload",
+    ("commcp_runtime/files.py", "write_atomic"): "a file's text written to disk",
+    ("commcp_runtime/files.py", "append_text"): "a file's text written to disk",
+}
+
+
+class HandMade(ast.NodeVisitor):
+    """Each call in a module that makes bytes by hand, with its enclosing function's name."""
+
+    def __init__(self) -> None:
+        self.scope: list[str] = []
+        self.packs: set[str] = set()  # the names ``from struct import ...`` binds
+        self.hashed: set[int] = set()  # the ids of the arguments of hash calls
+        self.found: list[tuple[str, int, str]] = []  # scope, line, what
+
+    def visit_FunctionDef(self, node: ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef) -> None:
+        self.scope.append(node.name)
+        self.generic_visit(node)
+        self.scope.pop()
+
+    visit_AsyncFunctionDef = visit_ClassDef = visit_FunctionDef
+
+    def visit_ImportFrom(self, node: ast.ImportFrom) -> None:
+        if node.module == "struct":
+            self.packs.update(a.asname or a.name for a in node.names if a.name in ("pack", "pack_into"))
+
+    def visit_Call(self, node: ast.Call) -> None:
+        func = node.func
+        if isinstance(func, ast.Attribute) and isinstance(func.value, ast.Name) and func.value.id in HASH_MODULES:
+            self.hashed.update(id(a) for a in node.args)
+        what = hand_made(node, self.packs)
+        if what and id(node) not in self.hashed:
+            self.found.append((".".join(self.scope) or "<module>", node.lineno, what))
+        self.generic_visit(node)
+
+
+def hand_made(node: ast.Call, packs: set[str]) -> str | None:
+    """What bytes ``node`` makes by hand (``str.encode``, ``struct.pack``, ``int.to_bytes``), or
+    None; ``packs``: the names the module imported ``struct.pack`` / ``pack_into`` as."""
+    func = node.func
+    if not isinstance(func, ast.Attribute):
+        return "struct.pack" if isinstance(func, ast.Name) and func.id in packs else None
+    texts = all(isinstance(a, ast.Constant) and isinstance(a.value, str) for a in node.args)
+    if func.attr == "encode" and texts and all(k.arg in ("encoding", "errors") for k in node.keywords):
+        return "str.encode"
+    if func.attr in ("pack", "pack_into") and isinstance(func.value, ast.Name) and func.value.id == "struct":
+        return "struct.pack"
+    if func.attr == "to_bytes" and (node.args or node.keywords):
+        return "int.to_bytes"
+    return None
+
+
+def hand_made_bytes(source: str, path: str = "<planted>") -> list[tuple[str, str, int, str]]:
+    """(path, scope, line, what) of each call in ``source`` that makes bytes by hand."""
+    finder = HandMade()
+    finder.visit(ast.parse(source, path))
+    return [(path, scope, line, what) for scope, line, what in finder.found]
+
+
+def unexplained(found: list[tuple[str, str, int, str]]) -> list[str]:
+    return [f"{p}:{line} in {scope}: {what}" for p, scope, line, what in found if (p, scope) not in HAND_MADE_ALLOWED]
+
+
+def _wire_modules() -> list[tuple[str, str]]:
+    return [
+        (rel, path.read_text())
+        for path in modules().values()
+        if not (rel := path.relative_to(ROOT).as_posix()).startswith(WIRE_SCHEMA)
+    ]
+
+
+def test_every_payload_is_made_by_the_schema() -> None:
+    found = [hit for rel, source in _wire_modules() for hit in hand_made_bytes(source, rel)]
+    wrong = unexplained(found)
+    assert not wrong, "bytes made by hand outside commcp_runtime/schema/ (make the payload a schema Message):\n" + (
+        "\n".join(wrong)
+    )
+    stale = sorted(set(HAND_MADE_ALLOWED) - {(p, scope) for p, scope, _, _ in found})
+    assert not stale, f"HAND_MADE_ALLOWED entries that match nothing any more (remove them): {stale}"
+
+
+PLANTED = """
+import json
+import struct
+from struct import pack
+
+
+def publish_view(bus, key, i):
+    bus.publish(key, str(i).encode())
+
+
+class Link:
+    async def span(self, first, last):
+        return await self.bus.query_one(self.key, f"{first},{last}".encode("ascii"))
+
+
+def meta(items, doc, n):
+    return ";".join(items).encode(), json.dumps(doc).encode(encoding="utf-8"), pack("<I", n)
+
+
+def blob(n):
+    return struct.pack("<I", n) + n.to_bytes(8, "little")
+"""
+
+CLEAN = """
+import hashlib
+import zlib
+
+
+def publish(bus, key, msg, tokenizer, text, raw):
+    bus.publish(key, msg.to_bytes())
+    ids = tokenizer.encode(text)
+    digest = hashlib.sha256(json.dumps(text).encode()).hexdigest(), zlib.crc32(f"{text}".encode())
+    return ids, digest, raw.payload.to_bytes(), np.zeros(3).tobytes(), pack(ids)  # a pack() of its own
+"""
+
+
+def test_the_payload_checker_flags_bytes_made_by_hand() -> None:
+    assert [(scope, what) for _, scope, _, what in hand_made_bytes(PLANTED)] == [
+        ("publish_view", "str.encode"),
+        ("Link.span", "str.encode"),
+        ("meta", "str.encode"),
+        ("meta", "str.encode"),
+        ("meta", "struct.pack"),
+        ("blob", "struct.pack"),
+        ("blob", "int.to_bytes"),
+    ]
+    assert hand_made_bytes(CLEAN) == []
+    planted = hand_made_bytes(PLANTED, "agents/sim_link.py") + hand_made_bytes(PLANTED, "commcp_runtime/bus/pubsub.py")
+    assert len(unexplained(planted)) == 14  # an allowed module's other functions are not allowed
