@@ -1,15 +1,18 @@
 """Every payload as a frozen, validated dataclass (**contract**).
 
 Envelope: every :class:`Message` carries ``run``, ``sender``, ``seq`` (per sender, from 0)
-and ``sim_time``. Nested records (objects, questions, chat turns...) are :class:`Record`.
-Bump a message's ``SCHEMA`` version when its fields change incompatibly. A new field
-with a default is compatible (a payload written without it still decodes), so it keeps
-the version: ``RobotResult.rejoins`` / ``events`` were added this way.
+and ``sim_time``, but the runtime's own queries, history replies and publication metas
+(:mod:`~commcp_runtime.schema.transport`), whose key says whose they are. Nested records
+(objects, questions, chat turns...) are :class:`Record`. Bump a message's ``SCHEMA``
+version when its fields change incompatibly. A new field with a default is compatible (a
+payload written without it still decodes), so it keeps the version:
+``RobotResult.rejoins`` / ``events`` were added this way.
 
 This module holds the episode's messages (the sim host's and the robots'); the envelope
 and the nested records are in :mod:`~commcp_runtime.schema.records`, the inference
-workers' queries and replies in :mod:`~commcp_runtime.schema.inference`. All are
-importable from here (and from :mod:`commcp_runtime.schema`).
+workers' queries and replies in :mod:`~commcp_runtime.schema.inference`: all importable
+from here. Every message, the runtime's own in :mod:`~commcp_runtime.schema.transport` too,
+is importable from :mod:`commcp_runtime.schema`.
 """
 
 from __future__ import annotations

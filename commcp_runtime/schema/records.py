@@ -2,7 +2,7 @@
 chat turns, results...), with the vocabularies they share (**contract**).
 
 Envelope: every :class:`~commcp_runtime.schema.codec.Message` carries ``run``, ``sender``,
-``seq`` (per sender, from 0) and ``sim_time``.
+``seq`` (per sender, from 0) and ``sim_time``, but those of :mod:`~commcp_runtime.schema.transport`.
 """
 
 from __future__ import annotations
