@@ -155,10 +155,11 @@ def test_waiting_for_publications_says_what_it_waits_for_and_gives_up_at_the_lim
 
 
 def recover_from(
-    endpoint: str, payloads: list[bytes], span: tuple[int, int], history: list[bytes] | None
+    endpoint: str, payloads: list[bytes], span: tuple[int, int], history: list[bytes] | bytes | None
 ) -> list[bytes]:
     """r1 recovers r0's publications ``span``: the sim's record holds ``payloads``; r0's own
-    ``history`` is absent (``None``) or answers with ``history`` whatever it is asked."""
+    ``history`` is absent (``None``) or answers with ``history`` whatever it is asked (given
+    as bytes: that reply as it is)."""
     from commcp_runtime import keys
     from commcp_runtime.bus import Bus, BusConfig
 
@@ -167,7 +168,7 @@ def recover_from(
         return pack_history(payloads[span.first : span.last + 1])
 
     async def own_history(_key: str, _wanted: bytes) -> bytes:
-        return pack_history(history or [])
+        return history if isinstance(history, bytes) else pack_history(history or [])
 
     async def main() -> list[bytes]:
         async with await Bus.open(BusConfig(listen=(endpoint,))) as sim_bus:
@@ -188,6 +189,13 @@ def test_a_gone_partners_publications_come_from_the_sims_record(endpoint: str) -
     publications from the sim host's record instead."""
     payloads = [message(s).to_bytes() for s in range(3)]
     assert recover_from(endpoint, payloads, (1, 2), history=None) == payloads[1:]
+
+
+def test_a_partners_history_reply_that_is_no_history_counts_as_none(endpoint: str) -> None:
+    """r0's history answers in the old text form, no ``History``: a SchemaError, so r1
+    asks the sim's record as if r0's history had not answered."""
+    payloads = [message(s).to_bytes() for s in range(3)]
+    assert recover_from(endpoint, payloads, (1, 2), history=b"\x02\x00\x00\x00ab") == payloads[1:]
 
 
 def test_a_restarted_partner_not_yet_rejoined_is_completed_from_the_sims_record(endpoint: str) -> None:
