@@ -46,6 +46,7 @@ from commcp_runtime.schema.messages import (
     TimeModel,
 )
 from commcp_runtime.schema.records import ErrorReply
+from commcp_runtime.schema.transport import History, HistoryQuery, PublicationMeta, RejoinQuery, ViewQuery
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     EpisodeSpec,
@@ -67,6 +68,11 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     Rejoin,
     AnswerKey,
     ErrorReply,
+    HistoryQuery,
+    History,
+    ViewQuery,
+    RejoinQuery,
+    PublicationMeta,
 )
 BY_SCHEMA: dict[str, type[Message]] = {cls.SCHEMA: cls for cls in MESSAGE_TYPES}
 
@@ -100,14 +106,18 @@ __all__ = [
     "GenerateQuery",
     "GenerateReply",
     "GroundedQuestion",
+    "History",
+    "HistoryQuery",
     "Message",
     "ObjectInfo",
     "Observation",
     "PastView",
+    "PublicationMeta",
     "QuestionResult",
     "QuestionSpec",
     "Record",
     "Rejoin",
+    "RejoinQuery",
     "Request",
     "RobotEvent",
     "RobotResult",
@@ -118,4 +128,5 @@ __all__ = [
     "SharedAnswer",
     "Status",
     "TimeModel",
+    "ViewQuery",
 ]

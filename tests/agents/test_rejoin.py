@@ -17,6 +17,7 @@ from commcp_runtime.config import AgentConfig, RunConfig
 from commcp_runtime.schema import (
     AnswerRecord,
     CalibratedMessage,
+    HistoryQuery,
     Rejoin,
     Request,
     SeenObject,
@@ -25,6 +26,11 @@ from commcp_runtime.schema import (
 from commcp_runtime.schema.publications import pack_history, unpack_history
 
 from .helpers import episode
+
+
+def span(first: int, last: int) -> bytes:
+    """A history query for the seqs ``first..last``."""
+    return HistoryQuery(first=first, last=last).to_bytes()
 
 
 def brain() -> AgentBrain:
@@ -102,7 +108,8 @@ def test_a_restarted_process_serves_its_restored_publications_and_numbers_on() -
         next_seq=3,
         comm_seq=1,
         pose=(1.0, 1.0, 0.0),
-        publications=np.frombuffer(pack_history(payloads), dtype=np.uint8),
+        publications=np.frombuffer(b"".join(payloads), dtype=np.uint8),
+        publication_sizes=np.array([len(p) for p in payloads], dtype=np.uint32),
         reason="",
     )
 
@@ -110,7 +117,7 @@ def test_a_restarted_process_serves_its_restored_publications_and_numbers_on() -
         proc = AgentProcess(RunConfig(run="t"), "r0", NoBus())  # type: ignore[arg-type]
         own = proc._restore_publications(rejoin)
         assert proc.seq == 3 and [s for s, _ in own] == [0, 1, 2]
-        assert unpack_history(await proc.serve_history("commcp/t/robot/r0/history/sim", b"1,5")) == payloads[1:]
+        assert unpack_history(await proc.serve_history("commcp/t/robot/r0/history/sim", span(1, 5))) == payloads[1:]
         assert proc.publish("status", req) == 3
         b = brain()
         b.restore((), [m for _, m in own], 3.0)
@@ -148,19 +155,20 @@ def test_waiting_for_publications_says_what_it_waits_for_and_gives_up_at_the_lim
 
 
 def recover_from(
-    endpoint: str, payloads: list[bytes], span: tuple[int, int], history: list[bytes] | None
+    endpoint: str, payloads: list[bytes], span: tuple[int, int], history: list[bytes] | bytes | None
 ) -> list[bytes]:
     """r1 recovers r0's publications ``span``: the sim's record holds ``payloads``; r0's own
-    ``history`` is absent (``None``) or answers with ``history`` whatever it is asked."""
+    ``history`` is absent (``None``) or answers with ``history`` whatever it is asked (given
+    as bytes: that reply as it is)."""
     from commcp_runtime import keys
     from commcp_runtime.bus import Bus, BusConfig
 
     async def record(_key: str, wanted: bytes) -> bytes:
-        first, last = (int(v) for v in wanted.decode().split(","))
-        return pack_history(payloads[first : last + 1])
+        span = HistoryQuery.from_bytes(wanted)
+        return pack_history(payloads[span.first : span.last + 1])
 
     async def own_history(_key: str, _wanted: bytes) -> bytes:
-        return pack_history(history or [])
+        return history if isinstance(history, bytes) else pack_history(history or [])
 
     async def main() -> list[bytes]:
         async with await Bus.open(BusConfig(listen=(endpoint,))) as sim_bus:
@@ -181,6 +189,13 @@ def test_a_gone_partners_publications_come_from_the_sims_record(endpoint: str) -
     publications from the sim host's record instead."""
     payloads = [message(s).to_bytes() for s in range(3)]
     assert recover_from(endpoint, payloads, (1, 2), history=None) == payloads[1:]
+
+
+def test_a_partners_history_reply_that_is_no_history_counts_as_none(endpoint: str) -> None:
+    """r0's history answers in the old text form, no ``History``: a SchemaError, so r1
+    asks the sim's record as if r0's history had not answered."""
+    payloads = [message(s).to_bytes() for s in range(3)]
+    assert recover_from(endpoint, payloads, (1, 2), history=b"\x02\x00\x00\x00ab") == payloads[1:]
 
 
 def test_a_restarted_partner_not_yet_rejoined_is_completed_from_the_sims_record(endpoint: str) -> None:
