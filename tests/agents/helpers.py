@@ -19,14 +19,17 @@ from commcp_runtime.bus import Bus
 from commcp_runtime.config import AgentConfig
 from commcp_runtime.schema import (
     AnswerKey,
+    CalibratedMessage,
     CameraSpec,
     ChatMessage,
     EpisodeSpec,
     QuestionSpec,
     RobotSpec,
     RoomObjects,
+    SharedAnswer,
     TimeModel,
 )
+from tests.fakes import messages
 
 
 def question(qid: str, owner: str, target: str = "pillow") -> QuestionSpec:
@@ -57,6 +60,17 @@ def episode(run: str = "t") -> EpisodeSpec:
         time=TimeModel(mode="sim", speed=1.0, message_rate=1.0, t_max=750.0, step_length=3.0),
         camera=CameraSpec(width=64, height=48, hfov_deg=120.0, height_m=1.5, tilt_deg=-30.0, max_depth_m=10.0),
     )
+
+
+def r0_message(seq: int) -> CalibratedMessage:
+    """r0's message to r1 about q1: a black tv (instance 7) it may be."""
+    tv = messages.seen(7, colour="black")
+    return messages.message(seq, "r0", "r1", possible_targets=(tv,), text="I see tv", sim_time=3.0)
+
+
+def r0_answer(seq: int) -> SharedAnswer:
+    """r0's answer B (confidence 0.95) to r1's q1."""
+    return messages.answer(seq, "r0", "r1", sim_time=3.0)
 
 
 def serve_answer_key(bus: Bus, spec: EpisodeSpec, objects: dict[str, tuple[int, ...]]) -> None:

@@ -1,5 +1,6 @@
-"""Addressed messages over real Zenoh sessions: each robot receives what is sent to it and
-never a message or answer addressed to another, while a wildcard subscriber (the sim
+"""Addressed messages between robots' buses (in memory: tests.fakes.MemoryBus, whose key
+expressions match as Zenoh's do): each robot receives what is sent to it and never a
+message or answer addressed to another, while a wildcard subscriber (the sim
 host's record) sees every publication; the receivers' inboxes still account for every seq
 of each sender without asking any history (docs/architecture.md, "Key expressions")."""
 
@@ -10,9 +11,10 @@ from collections.abc import Callable
 
 from agents.process import AgentProcess
 from commcp_runtime import keys
-from commcp_runtime.bus import Bus, BusConfig, Sample
+from commcp_runtime.bus import Sample
 from commcp_runtime.config import RunConfig
-from commcp_runtime.schema import CalibratedMessage, Request, SeenObject, SharedAnswer, Status
+from commcp_runtime.schema import CalibratedMessage, Request, SharedAnswer, Status
+from tests.fakes import MemoryNetwork, messages
 
 RUN = "fan"
 ROBOTS = [f"r{i}" for i in range(4)]
@@ -28,26 +30,20 @@ def owner(rid: str) -> str:
 
 
 def message(rid: str, i: int) -> CalibratedMessage:
-    obj = SeenObject(category="chair", colour="red", position=(1.0, 2.0), probability=0.9, instance_id=i + 1)
-    return CalibratedMessage(
-        run=RUN, sender=rid, seq=0, sim_time=0.0, recipient=partner(rid), qid="q1", target="chair",
-        relevant=(obj,), possible_targets=(), position=(1.0, 2.0), text=f"{rid} #{i}", filter="conformal",
-    )  # fmt: skip
+    chair = messages.seen(i + 1, "chair")
+    return messages.message(0, rid, partner(rid), run=RUN, target="chair", relevant=(chair,), text=f"{rid} #{i}")
 
 
 def answer(rid: str) -> SharedAnswer:
-    return SharedAnswer(
-        run=RUN, sender=rid, seq=0, sim_time=0.0, owner=owner(rid), qid="q2", letter="A",
-        confidence=0.95, probabilities=(0.95, 0.05), relevance=0.9,
-    )  # fmt: skip
+    return messages.answer(0, rid, owner(rid), run=RUN, qid="q2", letter="A", probabilities=(0.95, 0.05), relevance=0.9)
 
 
 def status(rid: str) -> Status:
-    return Status(run=RUN, sender=rid, seq=0, sim_time=0.0, step=1, answered=(), open=(), done=False, note="")
+    return messages.status(0, rid, run=RUN, step=1)
 
 
 def request(rid: str) -> Request:
-    return Request(run=RUN, sender=rid, seq=0, sim_time=0.0, qid="q1", question="?", target_categories=("chair",))
+    return messages.request(0, rid, run=RUN, target="chair")
 
 
 def tap(on_sample: Callable[[Sample], None], keys_heard: list[str]) -> Callable[[Sample], None]:
@@ -58,21 +54,23 @@ def tap(on_sample: Callable[[Sample], None], keys_heard: list[str]) -> Callable[
     return seen
 
 
-async def exchange(endpoint: str) -> tuple[dict[str, list[str]], list[str], dict[str, AgentProcess], dict[str, int]]:
+async def exchange() -> tuple[dict[str, list[str]], list[str], dict[str, AgentProcess], dict[str, int]]:
     """Every robot: a request, M messages to its partner interleaved with an answer to another, a status."""
     heard: dict[str, list[str]] = {rid: [] for rid in ROBOTS}
     record: list[str] = []
-    async with await Bus.open(BusConfig(listen=(endpoint,))) as hub:
+    network = MemoryNetwork()
+    async with network.open() as hub:
         hub.subscribe_callback(keys.robot_everything(RUN), lambda s: record.append(s.key))
-        buses = [await Bus.open(BusConfig(connect=(endpoint,))) for _ in ROBOTS]
+        buses = [network.open() for _ in ROBOTS]
         try:
-            procs = {rid: AgentProcess(RunConfig(run=RUN), rid, bus) for rid, bus in zip(ROBOTS, buses, strict=True)}
+            procs = {
+                rid: AgentProcess(RunConfig(run=RUN), rid, bus.as_bus()) for rid, bus in zip(ROBOTS, buses, strict=True)
+            }
             for rid, proc in procs.items():
                 proc.inbox.recover = None  # nothing may be asked of a history: the metas must do
                 # mypy checks this instance attribute against the unbound def (self, sample): hence [assignment]
                 proc.inbox.on_sample = tap(proc.inbox.on_sample, heard[rid])  # type: ignore[method-assign, assignment]
                 proc.listen()  # the agent's own subscriptions
-            await asyncio.sleep(0.5)  # the subscriptions reach every session
             for rid, proc in procs.items():
                 proc.publish("request", request(rid))
                 for i in range(M):
@@ -87,15 +85,15 @@ async def exchange(endpoint: str) -> tuple[dict[str, list[str]], list[str], dict
             ]
             missing = await asyncio.gather(*waits)
             assert all(not m for m in missing), missing
-            await asyncio.sleep(0.3)
+            await asyncio.sleep(0.05)  # anything misrouted would land meanwhile
             return heard, record, procs, marks
         finally:
             for bus in buses:
                 await bus.close()
 
 
-def test_each_robot_receives_only_what_is_addressed_to_it(endpoint: str) -> None:
-    heard, record, procs, marks = asyncio.run(exchange(endpoint))
+def test_each_robot_receives_only_what_is_addressed_to_it() -> None:
+    heard, record, procs, marks = asyncio.run(exchange())
     n = len(ROBOTS)
     for rid, got in heard.items():
         addressed = [k for k in got if keys.receiver_of_key(k) is not None]

@@ -13,7 +13,7 @@ from agents.process import AgentProcess
 from commcp_runtime import keys
 from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import CommCPError
-from commcp_runtime.schema import CalibratedMessage, Envelope, Request
+from commcp_runtime.schema import CalibratedMessage, Envelope
 from commcp_runtime.schema.publications import (
     Published,
     decode_any,
@@ -23,7 +23,10 @@ from commcp_runtime.schema.publications import (
     unpack_history_skips,
 )
 from sim_host.faults import PublicationRecord
-from tests.agents.test_rejoin import NoBus, answer, message
+from tests.agents.helpers import r0_answer as answer
+from tests.agents.helpers import r0_message as message
+from tests.fakes import MemoryNetwork
+from tests.fakes.messages import request as make_request
 
 
 def to(msg: CalibratedMessage, recipient: str, seq: int) -> bytes:
@@ -31,9 +34,7 @@ def to(msg: CalibratedMessage, recipient: str, seq: int) -> bytes:
 
 
 def request(seq: int) -> bytes:
-    return Request(
-        run="t", sender="r0", seq=seq, sim_time=0.0, qid="q0", question="?", target_categories=("tv",)
-    ).to_bytes()
+    return make_request(seq, "r0", qid="q0").to_bytes()
 
 
 def published() -> list[tuple[int, bytes]]:
@@ -77,7 +78,7 @@ def test_the_asker_is_the_last_chunk_of_the_key_and_must_be_a_robot_id() -> None
 
 def test_a_robot_serves_its_history_to_each_asker_filtered() -> None:
     async def scenario() -> tuple[Recovered, Recovered]:
-        proc = AgentProcess(RunConfig(run="t"), "r0", NoBus())  # type: ignore[arg-type]
+        proc = AgentProcess(RunConfig(run="t"), "r0", MemoryNetwork().open().as_bus())
         proc.sent = {entry[0]: entry for entry in entries(published())}
         proc.seq = 5
         r1 = unpack_history_skips(await proc.serve_history(keys.robot_history("t", "r0", "r1"), b"1,9"))

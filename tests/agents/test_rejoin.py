@@ -13,18 +13,16 @@ from agents.inbox import Inbox, Recovered, seq_ranges
 from agents.methods import METHODS
 from agents.process import AgentProcess
 from agents.seeds import Streams
+from commcp_runtime import keys
 from commcp_runtime.config import AgentConfig, RunConfig
-from commcp_runtime.schema import (
-    AnswerRecord,
-    CalibratedMessage,
-    Rejoin,
-    Request,
-    SeenObject,
-    SharedAnswer,
-)
+from commcp_runtime.schema import AnswerRecord, CalibratedMessage, Rejoin, SharedAnswer
 from commcp_runtime.schema.publications import pack_history, unpack_history
+from tests.fakes import MemoryNetwork
+from tests.fakes.messages import request
 
 from .helpers import episode
+from .helpers import r0_answer as answer
+from .helpers import r0_message as message
 
 
 def brain() -> AgentBrain:
@@ -41,39 +39,6 @@ def brain() -> AgentBrain:
     )
 
 
-def message(seq: int) -> CalibratedMessage:
-    seen = SeenObject(category="tv", colour="black", position=(1.0, 2.0), probability=0.9, instance_id=7)
-    return CalibratedMessage(
-        run="t",
-        sender="r0",
-        seq=seq,
-        sim_time=3.0,
-        recipient="r1",
-        qid="q1",
-        target="tv",
-        relevant=(),
-        possible_targets=(seen,),
-        position=(1.0, 2.0),
-        text="I see tv",
-        filter="conformal",
-    )
-
-
-def answer(seq: int) -> SharedAnswer:
-    return SharedAnswer(
-        run="t",
-        sender="r0",
-        seq=seq,
-        sim_time=3.0,
-        owner="r1",
-        qid="q1",
-        letter="B",
-        confidence=0.95,
-        probabilities=(),
-        relevance=0.0,
-    )
-
-
 def test_restore_takes_back_committed_answers_and_what_was_sent() -> None:
     b = brain()
     b.restore((AnswerRecord(qid="q0", letter="C", answered_by="r1", confidence=0.93),), [message(1), answer(2)], 9.0)
@@ -84,13 +49,8 @@ def test_restore_takes_back_committed_answers_and_what_was_sent() -> None:
     assert "q1" in b.book.shared  # the partner's question already answered
 
 
-class NoBus:
-    def publish(self, *_args: object, **_kw: object) -> None:
-        pass
-
-
 def test_a_restarted_process_serves_its_restored_publications_and_numbers_on() -> None:
-    req = Request(run="t", sender="r0", seq=0, sim_time=0.0, qid="q0", question="?", target_categories=("pillow",))
+    req = request(0, "r0", qid="q0", target="pillow")
     payloads = [req.to_bytes(), message(1).to_bytes(), answer(2).to_bytes()]
     rejoin = Rejoin(
         run="t",
@@ -107,7 +67,7 @@ def test_a_restarted_process_serves_its_restored_publications_and_numbers_on() -
     )
 
     async def scenario() -> None:
-        proc = AgentProcess(RunConfig(run="t"), "r0", NoBus())  # type: ignore[arg-type]
+        proc = AgentProcess(RunConfig(run="t"), "r0", MemoryNetwork().open().as_bus())
         own = proc._restore_publications(rejoin)
         assert proc.seq == 3 and [s for s, _ in own] == [0, 1, 2]
         assert unpack_history(await proc.serve_history("commcp/t/robot/r0/history/sim", b"1,5")) == payloads[1:]
@@ -132,12 +92,7 @@ def test_waiting_for_publications_says_what_it_waits_for_and_gives_up_at_the_lim
 
     async def scenario() -> tuple[dict[str, int], str]:
         inbox = Inbox("r0", "t", recover)
-        inbox.on_payload(
-            Request(
-                run="t", sender="r1", seq=0, sim_time=0.0, qid="q1", question="?", target_categories=("tv",)
-            ).to_bytes(),
-            "r1",
-        )
+        inbox.on_payload(request(0, "r1").to_bytes(), "r1")
         missing = await inbox.wait_for({"r1": 3}, timeout=0.5, info_every=0.2)
         return missing, inbox.describe({"r1": 3})
 
@@ -147,13 +102,9 @@ def test_waiting_for_publications_says_what_it_waits_for_and_gives_up_at_the_lim
     assert any("r0 waits for r1's seqs 1..3" in r.message for r in caplog.records)
 
 
-def recover_from(
-    endpoint: str, payloads: list[bytes], span: tuple[int, int], history: list[bytes] | None
-) -> list[bytes]:
+def recover_from(payloads: list[bytes], span: tuple[int, int], history: list[bytes] | None) -> list[bytes]:
     """r1 recovers r0's publications ``span``: the sim's record holds ``payloads``; r0's own
     ``history`` is absent (``None``) or answers with ``history`` whatever it is asked."""
-    from commcp_runtime import keys
-    from commcp_runtime.bus import Bus, BusConfig
 
     async def record(_key: str, wanted: bytes) -> bytes:
         first, last = (int(v) for v in wanted.decode().split(","))
@@ -163,30 +114,30 @@ def recover_from(
         return pack_history(history or [])
 
     async def main() -> list[bytes]:
-        async with await Bus.open(BusConfig(listen=(endpoint,))) as sim_bus:
+        network = MemoryNetwork()
+        async with network.open() as sim_bus:
             sim_bus.queryable(keys.sim_history_all("t", "r0"), record)
             if history is not None:
                 sim_bus.queryable(keys.robot_history_all("t", "r0"), own_history)
-            async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
-                await asyncio.sleep(0.3)
-                payloads, skipped = await AgentProcess(RunConfig(run="t"), "r1", bus).recover("r0", *span)
+            async with network.open() as bus:
+                payloads, skipped = await AgentProcess(RunConfig(run="t"), "r1", bus.as_bus()).recover("r0", *span)
                 assert skipped == []
                 return payloads
 
     return asyncio.run(main())
 
 
-def test_a_gone_partners_publications_come_from_the_sims_record(endpoint: str) -> None:
+def test_a_gone_partners_publications_come_from_the_sims_record() -> None:
     """r0 finished and exited (no ``history`` queryable): r1, rejoining, gets r0's
     publications from the sim host's record instead."""
     payloads = [message(s).to_bytes() for s in range(3)]
-    assert recover_from(endpoint, payloads, (1, 2), history=None) == payloads[1:]
+    assert recover_from(payloads, (1, 2), history=None) == payloads[1:]
 
 
-def test_a_restarted_partner_not_yet_rejoined_is_completed_from_the_sims_record(endpoint: str) -> None:
+def test_a_restarted_partner_not_yet_rejoined_is_completed_from_the_sims_record() -> None:
     """r0 was restarted and waits for its rejoin reply: its ``history`` answers, but with
     only what it has (seq 1). r1 must not wait for it (r0's rejoin waits for r0's step in
     flight, which may wait for r1): what the history lacks comes from the sim's record."""
     payloads = [message(s).to_bytes() for s in range(4)]
-    got = recover_from(endpoint, payloads, (1, 3), history=payloads[1:2])
+    got = recover_from(payloads, (1, 3), history=payloads[1:2])
     assert sorted(set(got)) == sorted(payloads[1:])

@@ -9,11 +9,11 @@ from collections.abc import AsyncIterator
 
 import numpy as np
 
-from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.inference import InferenceClient
 from commcp_runtime.schema import EpisodeSpec, ObjectInfo, Observation
 from inference_worker.backends.oracle import OracleBackend
 from inference_worker.server import WorkerServer
+from tests.fakes import MemoryNetwork
 
 from .helpers import commcp_brain, episode, serve_answer_key
 
@@ -79,14 +79,15 @@ async def views(count: int) -> AsyncIterator[Observation]:
         yield view(step)
 
 
-def relive(endpoint: str, window: int, count: int = 12) -> tuple[object, ...]:
+def relive(window: int, count: int = 12) -> tuple[object, ...]:
     async def main() -> tuple[object, ...]:
-        async with await Bus.open(BusConfig(listen=(endpoint,))) as worker_bus:
-            server = WorkerServer(worker_bus, OracleBackend(), "oracle", "w0")
+        network = MemoryNetwork()
+        async with network.open() as worker_bus:
+            server = WorkerServer(worker_bus.as_bus(), OracleBackend(), "oracle", "w0")
             server.serve()
-            serve_answer_key(worker_bus, episode(), {"bedroom 1": (7, 8, 21, 22)})
-            async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
-                client = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=10)
+            serve_answer_key(worker_bus.as_bus(), episode(), {"bedroom 1": (7, 8, 21, 22)})
+            async with network.open() as bus:
+                client = InferenceClient(bus.as_bus(), "oracle", run="t", sender="r0", timeout=10)
                 await client.wait_ready(5)
                 brain = commcp_brain(client, counting_episode())
                 assert await brain.replay(views(count), window=window) == count
@@ -103,9 +104,9 @@ def relive(endpoint: str, window: int, count: int = 12) -> tuple[object, ...]:
     return asyncio.run(main())
 
 
-def test_pipelined_replay_rebuilds_the_same_state_as_one_view_at_a_time(endpoint: str) -> None:
-    one_by_one = relive(endpoint, window=1)
-    pipelined = relive(endpoint, window=8)
+def test_pipelined_replay_rebuilds_the_same_state_as_one_view_at_a_time() -> None:
+    one_by_one = relive(window=1)
+    pipelined = relive(window=8)
     history = one_by_one[0]
     assert isinstance(history, list) and len(history) == 12  # every view asked q0 again, in order
     assert [t for t, _, _ in history] == [3.0 * s for s in range(12)]

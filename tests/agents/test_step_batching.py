@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from agents.agent import AgentBrain
-from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.inference import InferenceClient
 from commcp_runtime.schema import ObjectInfo, Observation, Request
 from inference_worker.backends.oracle import OracleBackend
 from inference_worker.server import WorkerServer
+from tests.fakes import MemoryNetwork
 
 from .helpers import commcp_brain, episode, serve_answer_key
 
@@ -122,16 +122,16 @@ async def think(brain: AgentBrain, steps: int) -> list[tuple[object, ...]]:
     return out
 
 
-def run_steps(endpoint: str, coalesce: bool, steps: int = 3) -> list[tuple[object, ...]]:
+def run_steps(coalesce: bool, steps: int = 3) -> list[tuple[object, ...]]:
     async def main() -> list[tuple[object, ...]]:
-        async with await Bus.open(BusConfig(listen=(endpoint,))) as worker_bus:
-            server = WorkerServer(worker_bus, OracleBackend(), "oracle", "w0")
+        network = MemoryNetwork()
+        async with network.open() as worker_bus:
+            server = WorkerServer(worker_bus.as_bus(), OracleBackend(), "oracle", "w0")
             server.serve()
-            serve_answer_key(worker_bus, episode(), {"bedroom 1": (11, 12)})
-            async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
-                client = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=10, coalesce=coalesce)
+            serve_answer_key(worker_bus.as_bus(), episode(), {"bedroom 1": (11, 12)})
+            async with network.open() as bus:
+                client = InferenceClient(bus.as_bus(), "oracle", run="t", sender="r0", timeout=10, coalesce=coalesce)
                 await client.wait_ready(5)
-                await asyncio.sleep(0.2)
                 out = await think(brain_asked_about_q1(client), steps)
             await server.close()
         return out
@@ -140,14 +140,14 @@ def run_steps(endpoint: str, coalesce: bool, steps: int = 3) -> list[tuple[objec
 
 
 def test_a_step_asks_its_prompts_in_a_few_batches_with_the_same_outcome(
-    endpoint: str, monkeypatch: pytest.MonkeyPatch
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     seen = counting(monkeypatch)
-    batched = run_steps(endpoint, coalesce=True)
+    batched = run_steps(coalesce=True)
     batched_counts = dict(seen)
     for kind in seen:
         seen[kind] = 0
-    single = run_steps(endpoint, coalesce=False)
+    single = run_steps(coalesce=False)
     assert batched == single
     # one by one, 3 steps ask 20 prompts: answer and view relevance of q0 and q1, the
     # judgments of the 2 objects (first step), explore worth and direction of q0

@@ -146,7 +146,7 @@ def test_oracle_results_do_not_depend_on_the_batch_or_the_requesters() -> None:
     assert asyncio.run(main(["r0", "r1", "r1", "r2"], 5)) == alone
 
 
-def test_the_worker_serves_requesters_by_run_and_sender(endpoint: str) -> None:
+def test_the_worker_serves_requesters_by_run_and_sender() -> None:
     run = Gated()
 
     def choice_batch(items: list[ChoiceItem]) -> list[list[float]]:
@@ -158,7 +158,6 @@ def test_the_worker_serves_requesters_by_run_and_sender(endpoint: str) -> None:
         greedy = InferenceClient(bus, "oracle", run="t", sender="r1", timeout=30, overload_wait_s=0.0)
         partner = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=30)
         await greedy.wait_ready(10)
-        await asyncio.sleep(0.2)  # queryable declarations spread after the token
         flood = [greedy.choice(chat(None, "x"), ("A", "B"), CONTEXT, seed=100 + s) for s in range(20)]
         flooding = asyncio.gather(*flood)
         await started(run.started)
@@ -172,4 +171,4 @@ def test_the_worker_serves_requesters_by_run_and_sender(endpoint: str) -> None:
         assert where(run.batches, ("7", 2))[0] == 1  # in the batch after the one computing
         await server.choices.close()
 
-    with_worker(endpoint, scenario)
+    with_worker(scenario)

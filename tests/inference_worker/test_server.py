@@ -1,4 +1,5 @@
-"""The worker over Zenoh: the agents' client against an oracle replica (one process)."""
+"""The worker and the agents' client against an oracle replica: in one process over the
+in-memory bus (tests.fakes), and as an OS process over Zenoh."""
 
 from __future__ import annotations
 
@@ -19,28 +20,31 @@ from inference_worker.backends.oracle import OracleBackend
 from inference_worker.batching import Batcher
 from inference_worker.server import WorkerServer
 from tests.conftest import Children
+from tests.fakes import MemoryNetwork
 
 CONTEXT = {"kind": "object_relevance", "observed": {"category": "pillow"},
            "request": {"qid": "q0", "target_categories": ["bed"]}}  # fmt: skip
 
 
-def with_worker(endpoint: str, scenario: Callable[[Bus, WorkerServer], Awaitable[None]]) -> None:
+def with_worker(scenario: Callable[[Bus, WorkerServer], Awaitable[None]]) -> None:
+    """Run ``scenario`` with a client's bus and an oracle worker on another bus of the network."""
+
     async def main() -> None:
-        async with await Bus.open(BusConfig(listen=(endpoint,))) as worker_bus:
-            server = WorkerServer(worker_bus, OracleBackend(), "oracle", "w0")
+        network = MemoryNetwork()
+        async with network.open() as worker_bus:
+            server = WorkerServer(worker_bus.as_bus(), OracleBackend(), "oracle", "w0")
             server.serve()
-            async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
-                await scenario(bus, server)
+            async with network.open() as bus:
+                await scenario(bus.as_bus(), server)
             await server.close()
 
     asyncio.run(main())
 
 
-def test_choice_and_generate_through_the_client(endpoint: str) -> None:
+def test_choice_and_generate_through_the_client() -> None:
     async def scenario(bus: Bus, _server: WorkerServer) -> None:
         llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5)
         await llm.wait_ready(5)
-        await asyncio.sleep(0.2)  # queryable declarations spread after the token
         prompt = chat(None, "Is a pillow relevant to a bed?")
         results = await asyncio.gather(*(llm.choice(prompt, ("A", "B", "C", "D"), CONTEXT, seed=s) for s in range(6)))
         assert all(r.oracle and sum(r.probabilities.values()) == pytest.approx(1) for r in results)
@@ -49,10 +53,10 @@ def test_choice_and_generate_through_the_client(endpoint: str) -> None:
         with pytest.raises(CommCPError, match="'kind'"):
             await llm.choice(prompt, ("A", "B"), {})
 
-    with_worker(endpoint, scenario)
+    with_worker(scenario)
 
 
-def test_full_queue_answers_overload(endpoint: str) -> None:
+def test_full_queue_answers_overload() -> None:
     def slow(items: list[ChoiceItem]) -> list[list[float]]:
         time.sleep(0.3)
         return [[0.5, 0.5] for _ in items]
@@ -61,7 +65,6 @@ def test_full_queue_answers_overload(endpoint: str) -> None:
         server.choices = Batcher(slow, max_batch_size=1, max_pending=1)
         impatient = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5, coalesce=False, overload_wait_s=0.0)
         await impatient.wait_ready(5)
-        await asyncio.sleep(0.2)
         calls = [impatient.choice(chat(None, "x"), ("A", "B"), CONTEXT) for _ in range(4)]
         results = await asyncio.gather(*calls, return_exceptions=True)
         errors = [r for r in results if isinstance(r, BaseException)]
@@ -73,7 +76,7 @@ def test_full_queue_answers_overload(endpoint: str) -> None:
         assert len(await asyncio.gather(*calls)) == 4  # it waited for the queue, and every one got through
         await server.choices.close()
 
-    with_worker(endpoint, scenario)
+    with_worker(scenario)
 
 
 def counting(monkeypatch: pytest.MonkeyPatch, batch: type[ChoiceBatch | GenerateBatch] = ChoiceBatch) -> list[int]:
@@ -91,7 +94,7 @@ def counting(monkeypatch: pytest.MonkeyPatch, batch: type[ChoiceBatch | Generate
 
 
 def test_gathered_choices_travel_as_one_batch_with_their_own_results(
-    endpoint: str, monkeypatch: pytest.MonkeyPatch
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     sizes = counting(monkeypatch)
 
@@ -100,7 +103,6 @@ def test_gathered_choices_travel_as_one_batch_with_their_own_results(
         single = InferenceClient(bus, "oracle", run="t", sender="r1", timeout=5, coalesce=False)
         await batched.wait_ready(5)
         await single.wait_ready(5)
-        await asyncio.sleep(0.2)
         prompt = chat(None, "Is a pillow relevant to a bed?")
         calls = [batched.choice(prompt, ("A", "B", "C", "D"), CONTEXT, seed=s, sim_time=3.0) for s in range(5)]
         calls.insert(2, batched.choice(prompt, ("A", "B"), {}))  # fails alone
@@ -113,11 +115,11 @@ def test_gathered_choices_travel_as_one_batch_with_their_own_results(
         lone = await batched.choice(prompt, ("A", "B", "C", "D"), CONTEXT, seed=0)
         assert lone.probabilities == alone[0].probabilities and sizes == [6]  # a lone query goes plain
 
-    with_worker(endpoint, scenario)
+    with_worker(scenario)
 
 
 def test_gathered_generations_travel_as_one_batch_with_their_own_results(
-    endpoint: str, monkeypatch: pytest.MonkeyPatch
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     sizes = counting(monkeypatch, GenerateBatch)
 
@@ -126,7 +128,6 @@ def test_gathered_generations_travel_as_one_batch_with_their_own_results(
         single = InferenceClient(bus, "oracle", run="t", sender="r1", timeout=5, coalesce=False)
         await batched.wait_ready(5)
         await single.wait_ready(5)
-        await asyncio.sleep(0.2)
         prompts = [chat(None, f"Is a {c} relevant to a bed?") for c in ("pillow", "sofa", "lamp", "sink")]
         contexts = [{**CONTEXT, "observed": {"category": c}} for c in ("pillow", "sofa", "lamp", "sink")]
         calls = [batched.generate(p, context=c, seed=i) for i, (p, c) in enumerate(zip(prompts, contexts, strict=True))]
@@ -141,17 +142,16 @@ def test_gathered_generations_travel_as_one_batch_with_their_own_results(
         assert [r.text for r in results] == [r.text for r in alone]  # type: ignore[union-attr]
         assert len({r.text for r in alone}) == 4
 
-    with_worker(endpoint, scenario)
+    with_worker(scenario)
 
 
-def test_a_batch_goes_whole_or_answers_overload(endpoint: str, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_batch_goes_whole_or_answers_overload(monkeypatch: pytest.MonkeyPatch) -> None:
     sizes = counting(monkeypatch)
 
     async def scenario(bus: Bus, server: WorkerServer) -> None:
         server.choices = Batcher(OracleBackend().choice_batch, max_pending=3)
         llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5, overload_wait_s=0.0)
         await llm.wait_ready(5)
-        await asyncio.sleep(0.2)
         results = await asyncio.gather(
             *(llm.choice(chat(None, "x"), ("A", "B"), CONTEXT, seed=s) for s in range(4)), return_exceptions=True
         )
@@ -160,10 +160,10 @@ def test_a_batch_goes_whole_or_answers_overload(endpoint: str, monkeypatch: pyte
         assert len(ok) == 3 and sizes[-1] == 3
         await server.choices.close()
 
-    with_worker(endpoint, scenario)
+    with_worker(scenario)
 
 
-def test_each_image_gets_its_own_batch_and_reaches_the_backend(endpoint: str, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_each_image_gets_its_own_batch_and_reaches_the_backend(monkeypatch: pytest.MonkeyPatch) -> None:
     sizes = counting(monkeypatch)
 
     def sees(items: list[ChoiceItem]) -> list[list[float]]:
@@ -178,7 +178,6 @@ def test_each_image_gets_its_own_batch_and_reaches_the_backend(endpoint: str, mo
         server.choices = Batcher(sees)
         vlm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5)
         await vlm.wait_ready(5)
-        await asyncio.sleep(0.2)
         dark, light = np.zeros((2, 2, 3), np.uint8), np.full((2, 2, 3), 255, np.uint8)
         results = await asyncio.gather(
             vlm.choice(chat(None, "a"), ("Yes", "No"), image=dark),
@@ -190,7 +189,7 @@ def test_each_image_gets_its_own_batch_and_reaches_the_backend(endpoint: str, mo
         assert sizes == [3]  # the light image's lone prompt goes as a plain query
         await server.choices.close()
 
-    with_worker(endpoint, scenario)
+    with_worker(scenario)
 
 
 def test_worker_process_serves_and_stops_on_sigterm(children: Children, endpoint: str) -> None:
@@ -211,20 +210,21 @@ def test_worker_process_serves_and_stops_on_sigterm(children: Children, endpoint
     assert proc.wait(timeout=5) == 0
 
 
-def test_a_query_waits_for_a_replica_that_comes_back(endpoint: str) -> None:
+def test_a_query_waits_for_a_replica_that_comes_back() -> None:
     """No live replica: the query waits (here 0.8 s) until one serves, then gets its answer."""
 
     async def main() -> float:
-        async with await Bus.open(BusConfig(listen=(endpoint,))) as bus:
-            llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5, replica_wait_s=20)
+        network = MemoryNetwork()
+        async with network.open() as bus:
+            llm = InferenceClient(bus.as_bus(), "oracle", run="t", sender="r0", timeout=5, replica_wait_s=20)
             prompt = chat(None, "Is a pillow relevant to a bed?")
             loop = asyncio.get_running_loop()
             start = loop.time()
             pending = asyncio.ensure_future(llm.choice(prompt, ("A", "B", "C", "D"), CONTEXT))
             await asyncio.sleep(0.8)
             assert not pending.done()
-            async with await Bus.open(BusConfig(connect=(endpoint,))) as worker_bus:
-                server = WorkerServer(worker_bus, OracleBackend(), "oracle", "w-late")
+            async with network.open() as worker_bus:
+                server = WorkerServer(worker_bus.as_bus(), OracleBackend(), "oracle", "w-late")
                 server.serve()
                 result = await asyncio.wait_for(pending, 20)
                 await server.close()
@@ -234,10 +234,10 @@ def test_a_query_waits_for_a_replica_that_comes_back(endpoint: str) -> None:
     assert asyncio.run(main()) >= 0.8
 
 
-def test_no_replica_within_the_wait_is_one_clear_error(endpoint: str) -> None:
+def test_no_replica_within_the_wait_is_one_clear_error() -> None:
     async def main() -> None:
-        async with await Bus.open(BusConfig(listen=(endpoint,))) as bus:
-            llm = InferenceClient(bus, "oracle", run="t", sender="r0", timeout=5, replica_wait_s=0.5)
+        async with MemoryNetwork().open() as bus:
+            llm = InferenceClient(bus.as_bus(), "oracle", run="t", sender="r0", timeout=5, replica_wait_s=0.5)
             with pytest.raises(CommCPError, match="no live inference replica for model 'oracle' within 0 s"):
                 await asyncio.wait_for(llm.choice(chat(None, "x"), ("A", "B"), CONTEXT), 10)
 

@@ -1,0 +1,106 @@
+"""Message factories the tests share: robots' publications with the fields a test cares
+about as arguments and the rest fixed (run ``t``, sim time 0, a question about a tv)."""
+
+from __future__ import annotations
+
+from commcp_runtime.schema import Action, AnswerRecord, CalibratedMessage, Request, SeenObject, SharedAnswer, Status
+
+
+def request(seq: int = 0, sender: str = "r1", run: str = "t", qid: str = "q1", target: str = "tv") -> Request:
+    """A help request for ``target``."""
+    return Request(run=run, sender=sender, seq=seq, sim_time=0.0, qid=qid, question="?", target_categories=(target,))
+
+
+def status(seq: int = 0, sender: str = "r1", run: str = "t", step: int = 0, note: str = "") -> Status:
+    """A status with nothing answered and nothing open."""
+    return Status(run=run, sender=sender, seq=seq, sim_time=0.0, step=step, answered=(), open=(), note=note)
+
+
+def seen(
+    instance_id: int, category: str = "tv", colour: str = "red", position: tuple[float, float] = (1.0, 2.0)
+) -> SeenObject:
+    return SeenObject(category=category, colour=colour, position=position, probability=0.9, instance_id=instance_id)
+
+
+def message(
+    seq: int = 0,
+    sender: str = "r1",
+    recipient: str = "r0",
+    *,
+    run: str = "t",
+    target: str = "tv",
+    relevant: tuple[SeenObject, ...] = (),
+    possible_targets: tuple[SeenObject, ...] = (),
+    position: tuple[float, float] = (1.0, 2.0),
+    text: str = "",
+    sim_time: float = 0.0,
+) -> CalibratedMessage:
+    """A conformal message about q1 from ``sender`` to ``recipient``."""
+    return CalibratedMessage(
+        run=run,
+        sender=sender,
+        seq=seq,
+        sim_time=sim_time,
+        recipient=recipient,
+        qid="q1",
+        target=target,
+        relevant=relevant,
+        possible_targets=possible_targets,
+        position=position,
+        text=text,
+        filter="conformal",
+    )
+
+
+def answer(
+    seq: int = 0,
+    sender: str = "r0",
+    owner: str = "r1",
+    *,
+    run: str = "t",
+    qid: str = "q1",
+    letter: str = "B",
+    confidence: float = 0.95,
+    probabilities: tuple[float, ...] = (),
+    relevance: float = 0.0,
+    sim_time: float = 0.0,
+) -> SharedAnswer:
+    """``sender``'s answer to ``owner``'s question ``qid``."""
+    return SharedAnswer(
+        run=run,
+        sender=sender,
+        seq=seq,
+        sim_time=sim_time,
+        owner=owner,
+        qid=qid,
+        letter=letter,
+        confidence=confidence,
+        probabilities=probabilities,
+        relevance=relevance,
+    )
+
+
+def action(
+    seq: int,
+    kind: str,
+    sender: str = "r0",
+    *,
+    run: str = "t",
+    goal: tuple[float, float] = (0.0, 0.0),
+    yaw: float = 0.0,
+    answers: tuple[AnswerRecord, ...] = (),
+    comm_seq: int = -1,
+) -> bytes:
+    """A robot's step (``observe``, ``move``, ``stop``), encoded as the sim host receives it."""
+    return Action(
+        run=run,
+        sender=sender,
+        seq=seq,
+        sim_time=0.0,
+        kind=kind,
+        goal=goal,
+        goal_yaw=yaw,
+        answers=answers,
+        message_seqs=(),
+        comm_seq=comm_seq,
+    ).to_bytes()
