@@ -17,6 +17,7 @@ from commcp_runtime import keys
 from commcp_runtime.bus import Sample
 from commcp_runtime.schema import CalibratedMessage, Envelope, Request, SeenObject, SharedAnswer, Status
 from commcp_runtime.schema.publications import decode_any, peek
+from tests.fakes import messages
 
 from .test_links import sample, stream
 
@@ -24,7 +25,7 @@ MB = 1 << 20
 
 
 def status(seq: int, sender: str = "r2") -> Status:
-    return Status(run="t", sender=sender, seq=seq, sim_time=0.0, step=0, answered=(), open=(), note="")
+    return messages.status(seq, sender)
 
 
 def big(seq: int, sender: str = "r2") -> CalibratedMessage:

@@ -6,14 +6,12 @@ import asyncio
 
 from agents.inbox import Inbox, Recovered, pack_history
 from commcp_runtime.bus import Sample
-from commcp_runtime.schema import Request, Status
 from commcp_runtime.schema.publications import unpack_history_skips
+from tests.fakes import messages
 
 
 def request(seq: int, sender: str = "r1") -> bytes:
-    return Request(
-        run="t", sender=sender, seq=seq, sim_time=0.0, qid=f"q{seq}", question="?", target_categories=("tv",)
-    ).to_bytes()
+    return messages.request(seq, sender, qid=f"q{seq}").to_bytes()
 
 
 def test_take_respects_marks_and_keeps_later_publications() -> None:
@@ -31,7 +29,7 @@ def test_own_and_foreign_run_publications_are_ignored() -> None:
     inbox.on_sample(
         Sample(
             "commcp/other/robot/r1/status",
-            Status(run="other", sender="r1", seq=0, sim_time=0.0, step=0, answered=(), open=(), note="").to_bytes(),
+            messages.status(0, "r1", run="other").to_bytes(),
         )
     )
     inbox.on_sample(Sample("commcp/t/robot/r1/request", b"garbage"))

@@ -9,24 +9,16 @@ from agents.links import Addressing, addressee, prev_for
 from agents.seqranges import SEQ_WINDOW
 from commcp_runtime import keys
 from commcp_runtime.bus import Sample
-from commcp_runtime.schema import CalibratedMessage, Envelope, Request, SeenObject, Status
+from commcp_runtime.schema import CalibratedMessage, Envelope, Request, Status
 from commcp_runtime.schema.publications import unpack_history_skips
+from tests.fakes import messages
+from tests.fakes.messages import request, status
 
 
 def message(seq: int, to: str, sender: str = "r1") -> CalibratedMessage:
-    obj = SeenObject(category="tv", colour="red", position=(0.0, 0.0), probability=0.9, instance_id=seq + 1)
-    return CalibratedMessage(
-        run="t", sender=sender, seq=seq, sim_time=0.0, recipient=to, qid="q1", target="tv",
-        relevant=(obj,), possible_targets=(), position=(0.0, 0.0), text="", filter="conformal",
-    )  # fmt: skip
-
-
-def status(seq: int, sender: str = "r1") -> Status:
-    return Status(run="t", sender=sender, seq=seq, sim_time=0.0, step=0, answered=(), open=(), note="")
-
-
-def request(seq: int, sender: str = "r1") -> Request:
-    return Request(run="t", sender=sender, seq=seq, sim_time=0.0, qid="q1", question="?", target_categories=("tv",))
+    """``sender``'s message ``seq`` to ``to``: a tv (instance ``seq + 1``) relevant to q1."""
+    tv = messages.seen(seq + 1, position=(0.0, 0.0))
+    return messages.message(seq, sender, to, relevant=(tv,), position=(0.0, 0.0))
 
 
 def stream() -> list[tuple[Envelope, bytes]]:

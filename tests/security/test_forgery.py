@@ -13,8 +13,9 @@ from agents.inbox import Inbox
 from commcp_runtime.bus import Sample
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.ratelimit import Throttled
-from commcp_runtime.schema import QuestionSpec, Request, SharedAnswer
+from commcp_runtime.schema import QuestionSpec, SharedAnswer
 from sim_host.process import STEP_REFUSED
+from tests.fakes import messages
 from tests.sim_host.test_rejoin_host import action, both_observe, started_host
 
 RUN = "t"
@@ -33,17 +34,17 @@ QUESTIONS = (
 
 
 def answer(letter: str, seq: int, sender: str = "r1", owner: str = "r0", qid: str = "q0", conf: float = 0.99) -> bytes:
-    return SharedAnswer(
+    return messages.answer(
+        seq,
+        sender,
+        owner,
         run=RUN,
-        sender=sender,
-        seq=seq,
-        sim_time=1.0,
-        owner=owner,
         qid=qid,
         letter=letter,
         confidence=conf,
         probabilities=(conf, 1 - conf),
         relevance=0.9,
+        sim_time=1.0,
     ).to_bytes()
 
 
@@ -125,7 +126,7 @@ def test_throttled_logs_again_after_its_interval_naming_what_it_left_out(caplog:
 
 def test_other_publications_still_flow_in_order() -> None:
     box = inbox()
-    req = Request(run=RUN, sender="r1", seq=0, sim_time=0.0, qid="q1", question="?", target_categories=("tv",))
+    req = messages.request(0, "r1", run=RUN)
     box.on_sample(Sample(key("r1", "request"), req.to_bytes()))
     box.on_sample(Sample(key("r1"), answer("B", 1)))
     assert [m.seq for m in box.take({"r1": 1})] == [0, 1] and box.counts == {}

@@ -6,13 +6,13 @@ from __future__ import annotations
 import pytest
 
 from commcp_runtime import keys
-from commcp_runtime.schema import Status
 from sim_host import faults
 from sim_host.faults import PublicationRecord
+from tests.fakes import messages
 
 
 def status(seq: int, sender: str = "r1", note: str = "") -> bytes:
-    return Status(run="t", sender=sender, seq=seq, sim_time=0.0, step=0, answered=(), open=(), note=note).to_bytes()
+    return messages.status(seq, sender, note=note).to_bytes()
 
 
 KEY = keys.robot_topic("t", "r1", "status")

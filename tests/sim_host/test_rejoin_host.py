@@ -1,6 +1,6 @@
 """The sim host's side of a robot's restart: publication record, rejoin reply, grace.
 
-In-process: a real :class:`SimHost` on a loopback bus, driven through its handlers.
+In-process: a real :class:`SimHost` on an in-memory bus (tests.fakes), driven through its handlers.
 """
 
 from __future__ import annotations
@@ -12,27 +12,26 @@ import numpy as np
 import pytest
 
 from commcp_runtime import keys
-from commcp_runtime.bus import Bus, BusConfig
+from commcp_runtime.bus import Bus
 from commcp_runtime.config import load_config
 from commcp_runtime.errors import CommCPError
-from commcp_runtime.schema import Action, AnswerRecord, Observation, Rejoin, Request, Status
+from commcp_runtime.schema import AnswerRecord, Observation, Rejoin
 from commcp_runtime.schema.publications import unpack_history
 from sim_host import rejoin
 from sim_host.faults import PublicationRecord
 from sim_host.loading import load_world
 from sim_host.process import SimHost
+from tests.fakes import MemoryNetwork, messages
 
 RUN = "rj"
 
 
 def request(seq: int, sender: str = "r1", run: str = RUN) -> bytes:
-    return Request(
-        run=run, sender=sender, seq=seq, sim_time=0.0, qid=f"q{seq}", question="?", target_categories=("tv",)
-    ).to_bytes()
+    return messages.request(seq, sender, run=run, qid=f"q{seq}").to_bytes()
 
 
 def status(seq: int, sender: str = "r1") -> bytes:
-    return Status(run=RUN, sender=sender, seq=seq, sim_time=0.0, step=0, answered=(), open=(), note="").to_bytes()
+    return messages.status(seq, sender, run=RUN).to_bytes()
 
 
 def test_the_record_keeps_each_robots_publications_by_seq() -> None:
@@ -64,18 +63,7 @@ def action(
     answers: tuple[AnswerRecord, ...] = (),
     comm_seq: int = -1,
 ) -> bytes:
-    return Action(
-        run=RUN,
-        sender=rid,
-        seq=seq,
-        sim_time=0.0,
-        kind=kind,
-        goal=goal,
-        goal_yaw=0.0,
-        answers=answers,
-        message_seqs=(),
-        comm_seq=comm_seq,
-    ).to_bytes()
+    return messages.action(seq, kind, rid, run=RUN, goal=goal, answers=answers, comm_seq=comm_seq)
 
 
 Step = Callable[[str, bytes], Awaitable[bytes]]
@@ -93,7 +81,7 @@ async def started_host(grace: float) -> tuple[SimHost, Bus, dict[str, Step]]:
         ]
     )
     world = await asyncio.to_thread(load_world, cfg)
-    bus = await Bus.open(BusConfig(listen=("tcp/127.0.0.1:0",)))
+    bus = MemoryNetwork().open().as_bus()
     host = SimHost(cfg, world, bus)
     host.serve()
     steps = {rid: host._make_step_handler(rid) for rid in world.starts}

@@ -9,9 +9,10 @@ import pytest
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.geometry import Pose2D
-from commcp_runtime.schema import Action, AnswerRecord, EpisodeResult, EpisodeSpec, Observation
+from commcp_runtime.schema import AnswerRecord, EpisodeResult, EpisodeSpec, Observation
 from sim_host.episode import action_duration
 from tests.conftest import Children
+from tests.fakes import messages
 
 RUN = "simtest"
 
@@ -23,18 +24,7 @@ def action(
     yaw: float = 0.0,
     answers: tuple[AnswerRecord, ...] = (),
 ) -> bytes:
-    return Action(
-        run=RUN,
-        sender="r0",
-        seq=seq,
-        sim_time=0.0,
-        kind=kind,
-        goal=goal,
-        goal_yaw=yaw,
-        answers=answers,
-        message_seqs=(),
-        comm_seq=-1,
-    ).to_bytes()
+    return messages.action(seq, kind, "r0", run=RUN, goal=goal, yaw=yaw, answers=answers)
 
 
 async def drive(endpoint: str) -> tuple[EpisodeSpec, list[Observation], EpisodeResult]:
