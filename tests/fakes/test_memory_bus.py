@@ -9,7 +9,7 @@ import pytest
 
 from commcp_runtime.errors import BusError, NoResponder, SchemaError
 from tests.fakes import MemoryNetwork
-from tests.fakes.memory_queries import remote_kind
+from tests.fakes.memory_bus import remote_kind
 
 
 async def echo(_key: str, payload: bytes) -> bytes:
