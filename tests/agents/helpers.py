@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -21,7 +20,6 @@ from commcp_runtime.schema import (
     AnswerKey,
     CalibratedMessage,
     CameraSpec,
-    ChatMessage,
     EpisodeSpec,
     QuestionSpec,
     RobotSpec,
@@ -97,32 +95,6 @@ def commcp_brain(client: Any, spec: EpisodeSpec | None = None, seed: int = 1) ->
         Streams("tiny", 0, "r0"),
         use_tsdf=False,
     )
-
-
-@dataclass
-class RecordingClient:
-    """Stands in for the inference client: answers uniformly, keeps every prompt and context."""
-
-    prompts: list[str] = field(default_factory=list)
-    contexts: list[dict[str, Any]] = field(default_factory=list)
-
-    def _keep(self, messages: tuple[ChatMessage, ...], context: dict[str, Any] | None) -> None:
-        self.prompts += [m.content for m in messages]
-        self.contexts.append(context or {})
-
-    async def choice(
-        self,
-        messages: tuple[ChatMessage, ...],
-        options: tuple[str, ...],
-        context: dict[str, Any] | None = None,
-        **_: Any,
-    ) -> Any:
-        self._keep(messages, context)
-        return type("Result", (), {"probabilities": {o: 1.0 / len(options) for o in options}})()
-
-    async def generate(self, messages: tuple[ChatMessage, ...], context: dict[str, Any] | None = None, **_: Any) -> Any:
-        self._keep(messages, context)
-        return type("Result", (), {"text": "an analysis"})()
 
 
 def patchy_map(ex: Explorer) -> None:

@@ -26,6 +26,7 @@ from agents.prompts import message_text
 from agents.seeds import Streams
 from commcp_runtime.config import AgentConfig
 from commcp_runtime.schema import CalibratedMessage, ObjectInfo, Request, SeenObject, SharedAnswer
+from tests.fakes.models import choice_result, generate_result
 
 from .helpers import episode
 
@@ -166,7 +167,7 @@ def test_the_judge_tempers_the_workers_probabilities() -> None:
             raise AssertionError("skip_analysis: no analysis asked")
 
         async def choice(self, *args: object, **kwargs: object) -> object:
-            return type("R", (), {"probabilities": {"A": 0.6, "B": 0.4, "C": 0.0, "D": 0.0}})()
+            return choice_result({"A": 0.6, "B": 0.4, "C": 0.0, "D": 0.0})
 
     judge = RelevanceJudge(cast(Any, Worker()), 0, skip_analysis=True, temperature=0.5)
     req = PartnerRequest("r1", "q1", "where is the pillow?", ("pillow",))
@@ -180,11 +181,11 @@ def test_the_choice_says_whether_it_reads_a_sampled_analysis() -> None:
 
     class Worker:
         async def generate(self, *args: object, **kwargs: object) -> object:
-            return type("G", (), {"text": "an analysis"})()
+            return generate_result("an analysis")
 
         async def choice(self, *args: object, **kwargs: object) -> object:
             seen.append(cast(dict[str, Any], kwargs["context"])["analysis"])
-            return type("R", (), {"probabilities": {"A": 0.6, "B": 0.4, "C": 0.0, "D": 0.0}})()
+            return choice_result({"A": 0.6, "B": 0.4, "C": 0.0, "D": 0.0})
 
     req = PartnerRequest("r1", "q1", "where is the pillow?", ("pillow",))
     for skip in (False, True):

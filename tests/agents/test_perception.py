@@ -17,8 +17,9 @@ from commcp_runtime.errors import ConfigError
 from commcp_runtime.geometry import Pose2D, backproject, camera_to_world, intrinsics
 from commcp_runtime.household import COLOURS
 from commcp_runtime.schema import ChatMessage, ObjectInfo, Observation
+from tests.fakes.models import RecordingClient, generate_result
 
-from .helpers import RecordingClient, commcp_brain, episode
+from .helpers import commcp_brain, episode
 
 
 @pytest.mark.parametrize(
@@ -93,7 +94,7 @@ class PerceivingClient(RecordingClient):
         self._keep(messages, context)
         self.images.append(kw.get("image"))
         text = self.answer if messages[-1].content == prompts.PERCEIVE else "an analysis"
-        return type("Result", (), {"text": text})()
+        return generate_result(text)
 
 
 def test_the_brain_prompts_about_what_it_perceived_only() -> None:

@@ -13,8 +13,9 @@ from typing import Any, cast
 import numpy as np
 
 from commcp_runtime.schema import ObjectInfo, Observation, Request
+from tests.fakes.models import RecordingClient
 
-from .helpers import RecordingClient, commcp_brain, episode
+from .helpers import commcp_brain, episode
 
 COLOUR, ROOM, STATE = "vermilion", "scullery seven", "closed"
 

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import re
-from types import SimpleNamespace
-from typing import Any
 
 import pytest
 
@@ -16,6 +14,7 @@ from commcp_runtime.config import load_config
 from commcp_runtime.config_sections import AgentConfig
 from commcp_runtime.errors import ConfigError
 from commcp_runtime.schema import ObjectInfo
+from tests.fakes.models import RecordingClient
 
 PAPER = (
     "Your observe a chair now. Your partner wants to find a towel. Since you are in different "
@@ -70,20 +69,9 @@ def test_the_key_is_validated_and_has_its_own_thresholds() -> None:
     assert thresholds_path(first).name == "smollm2-request-first.json"
 
 
-class _Recorder:
-    """An LLM client that records the choice prompts it is asked (uniform answers)."""
-
-    def __init__(self) -> None:
-        self.users: list[str] = []
-
-    async def choice(self, messages: Any, options: Any, **_: Any) -> Any:
-        self.users.append(messages[-1].content)
-        return SimpleNamespace(probabilities=dict.fromkeys(options, 0.25))
-
-
 @pytest.mark.parametrize("order", ["paper", "request-first"])
 def test_the_agents_judge_asks_in_the_configured_order(order: str) -> None:
-    llm = _Recorder()
+    llm = RecordingClient()
     agent = AgentConfig(skip_analysis=True, relevance_prompt=order)
     judge = RelevanceJudge.for_agent(llm, 7, agent)  # type: ignore[arg-type]
     obj = ObjectInfo(
@@ -91,4 +79,4 @@ def test_the_agents_judge_asks_in_the_configured_order(order: str) -> None:
     )
     request = PartnerRequest(owner="r1", qid="q1", question="Where is the towel?", targets=("towel",))
     asyncio.run(judge.judge(obj, request, 0.0))
-    assert llm.users == [relevance_choice_user("a chair", "towel", "", order)]
+    assert [messages[-1].content for messages in llm.asked] == [relevance_choice_user("a chair", "towel", "", order)]
