@@ -263,7 +263,7 @@ class MemoryBus:
         replies = _Replies(self.loop, fan_out)
         asked = [self._ask(served, key, payload, replies) for served in self.network.declared("queryable", key)]
         if asked:
-            asyncio.gather(*asked).add_done_callback(lambda _: self._deliver(replies.finish))
+            asyncio.gather(*asked).add_done_callback(lambda done: self._finished(done, replies))
         else:
             self._deliver(replies.finish)
         try:
@@ -273,6 +273,12 @@ class MemoryBus:
             replies.finish()
         await asyncio.sleep(0)  # let replies scheduled before completion land
         return replies.replies
+
+    def _finished(self, done: asyncio.Future[Any], replies: _Replies) -> None:
+        """Every queryable asked is done (a handler cancelled as the loop ends is no error)."""
+        if not done.cancelled():
+            done.exception()
+        self._deliver(replies.finish)
 
     async def query_one(self, key: str, payload: bytes = b"", timeout: float = 10.0) -> bytes:
         """A query expecting one successful reply; the typed errors of the module otherwise."""

@@ -163,6 +163,8 @@ def test_query_errors_and_replies(net: Net) -> None:
         await net.settle()
         assert await b.query("t/nobody", timeout=2) == []
         assert [(r.ok, r.error) for r in await b.query("t/slow", timeout=0.3)] == [(False, "Timeout")]
+        fanned = await b.query("t/*", b"good", timeout=0.3, fan_out=True)  # t/bad answers, t/slow does not
+        assert [(r.payload, r.error) for r in fanned] == [(b"ok", ""), (b"", "Timeout")]
         assert [r.error for r in await b.query("t/bad", b"bad", timeout=2)] == ["SchemaError: field x"]
         (boom,) = await b.query("t/bad", b"boom", timeout=2)
         assert boom.error == "internal error: ValueError: not a CommCPError"
