@@ -4,9 +4,11 @@ returns, or with an error reply carrying the handler's CommCPError as an
 
 A failed query raises a typed error, so callers branch on the type, never on the text:
 :class:`~commcp_runtime.errors.NoResponder` (nothing serves the key now),
-:class:`~commcp_runtime.errors.BusTimeout` (no reply in time; Zenoh's own timeout reply is
-recognised by having no replier) and :class:`~commcp_runtime.errors.RemoteError` (the
-server answered with an error; ``kind`` is its error type)."""
+:class:`~commcp_runtime.errors.BusTimeout` (no reply in time; an error reply that is no
+:class:`~commcp_runtime.schema.ErrorReply` is Zenoh's own, sent at the query's timeout,
+by the asking session or, for a query to every replica, by the serving one) and
+:class:`~commcp_runtime.errors.RemoteError` (the server answered with an error; ``kind`` is
+its error type)."""
 
 from __future__ import annotations
 
@@ -27,14 +29,13 @@ log = logging.getLogger("commcp_runtime.bus")
 QueryHandler = Callable[[str, bytes], Awaitable[bytes]]
 
 
-TIMEOUT_KIND = "timeout"  # a Reply's ``kind`` for Zenoh's own reply at the query's timeout
-FOREIGN_KIND = "foreign"  # for an error reply that is not an ErrorReply (a peer of another make)
+TIMEOUT_KIND = "timeout"  # a Reply's ``kind`` for Zenoh's own error reply, sent at the query's timeout
 
 
 @dataclass(frozen=True)
 class Reply:
     """One reply to a query: ``payload`` on success; otherwise ``error`` (text, for a
-    person) and ``kind`` (the server's error type, or ``TIMEOUT_KIND`` / ``FOREIGN_KIND``)."""
+    person) and ``kind`` (the server's error type, or ``TIMEOUT_KIND``)."""
 
     key: str
     payload: bytes
@@ -57,12 +58,10 @@ def _convert_reply(reply: Any) -> Reply:
         return Reply(str(reply.ok.key_expr), reply.ok.payload.to_bytes())
     err = reply.err
     raw = err.payload.to_bytes() if err is not None else b""
-    if getattr(reply, "replier_id", None) is None:  # no peer sent it: Zenoh's own, at the timeout
-        return Reply("", b"", raw.decode("utf-8", "replace") or "timeout", TIMEOUT_KIND)
     try:
         sent = ErrorReply.from_bytes(raw)
-    except SchemaError:
-        return Reply("", b"", raw[:4096].decode("utf-8", "replace") or "error", FOREIGN_KIND)
+    except SchemaError:  # no handler made it: Zenoh's own, which it sends when a query times out
+        return Reply("", b"", raw[:4096].decode("utf-8", "replace") or "timeout", TIMEOUT_KIND)
     return Reply("", b"", sent.message or "error", sent.kind)
 
 

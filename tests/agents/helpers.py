@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -19,14 +18,16 @@ from commcp_runtime.bus import Bus
 from commcp_runtime.config import AgentConfig
 from commcp_runtime.schema import (
     AnswerKey,
+    CalibratedMessage,
     CameraSpec,
-    ChatMessage,
     EpisodeSpec,
     QuestionSpec,
     RobotSpec,
     RoomObjects,
+    SharedAnswer,
     TimeModel,
 )
+from tests.fakes import messages
 
 
 def question(qid: str, owner: str, target: str = "pillow") -> QuestionSpec:
@@ -59,6 +60,17 @@ def episode(run: str = "t") -> EpisodeSpec:
     )
 
 
+def r0_message(seq: int) -> CalibratedMessage:
+    """r0's message to r1 about q1: a black tv (instance 7) it may be."""
+    tv = messages.seen(7, colour="black")
+    return messages.message(seq, "r0", "r1", possible_targets=(tv,), text="I see tv", sim_time=3.0)
+
+
+def r0_answer(seq: int) -> SharedAnswer:
+    """r0's answer B (confidence 0.95) to r1's q1."""
+    return messages.answer(seq, "r0", "r1", sim_time=3.0)
+
+
 def serve_answer_key(bus: Bus, spec: EpisodeSpec, objects: dict[str, tuple[int, ...]]) -> None:
     """Serve the answer key of ``spec``'s run on ``bus``, as the sim host does for the worker."""
     rooms = tuple(RoomObjects(room=room, objects=objects.get(room, ())) for room in spec.rooms)
@@ -83,32 +95,6 @@ def commcp_brain(client: Any, spec: EpisodeSpec | None = None, seed: int = 1) ->
         Streams("tiny", 0, "r0"),
         use_tsdf=False,
     )
-
-
-@dataclass
-class RecordingClient:
-    """Stands in for the inference client: answers uniformly, keeps every prompt and context."""
-
-    prompts: list[str] = field(default_factory=list)
-    contexts: list[dict[str, Any]] = field(default_factory=list)
-
-    def _keep(self, messages: tuple[ChatMessage, ...], context: dict[str, Any] | None) -> None:
-        self.prompts += [m.content for m in messages]
-        self.contexts.append(context or {})
-
-    async def choice(
-        self,
-        messages: tuple[ChatMessage, ...],
-        options: tuple[str, ...],
-        context: dict[str, Any] | None = None,
-        **_: Any,
-    ) -> Any:
-        self._keep(messages, context)
-        return type("Result", (), {"probabilities": {o: 1.0 / len(options) for o in options}})()
-
-    async def generate(self, messages: tuple[ChatMessage, ...], context: dict[str, Any] | None = None, **_: Any) -> Any:
-        self._keep(messages, context)
-        return type("Result", (), {"text": "an analysis"})()
 
 
 def patchy_map(ex: Explorer) -> None:

@@ -26,6 +26,7 @@ from commcp_runtime.schema import (
     ChoiceReply,
     EpisodeResult,
     EpisodeSpec,
+    ErrorReply,
     GenerateBatch,
     GenerateBatchReply,
     GenerateOutcome,
@@ -322,6 +323,7 @@ def samples() -> dict[type[Message], Message]:
         ViewQuery(index=3),
         RejoinQuery(instance="0f3a9c"),
         PublicationMeta(prev=4, sent_to=("r1", "r2"), sent_seqs=(5, 7)),
+        ErrorReply(kind="SchemaError", message="field x: bad"),
     ]
     return {type(m): m for m in out}
 
