@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import dataclasses
 import logging
 import secrets
 
@@ -22,10 +21,10 @@ from agents.communication import RelevanceJudge
 from agents.conformal import Thresholds
 from agents.exploration import Decision
 from agents.inbox import Inbox, Recovered, dropped_line
-from agents.links import Addressing, addressee
 from agents.methods import Method, method
 from agents.perception import Perceiver, needs_images
-from agents.rejoin import log_rejoined, orphans, recover_everything, restore_publications, resume_action
+from agents.publication_log import PublicationLog
+from agents.rejoin import log_rejoined, orphans, recover_everything, resume_action
 from agents.seeds import Streams
 from agents.sim_link import SimLink
 from agents.threshold_files import load_thresholds
@@ -47,7 +46,7 @@ from commcp_runtime.schema import (
     Status,
 )
 from commcp_runtime.schema.codec import Message
-from commcp_runtime.schema.publications import Published, history_for, unpack_history_skips
+from commcp_runtime.schema.publications import unpack_history_skips
 from commcp_runtime.schema.transport import HistoryQuery, RejoinQuery
 from commcp_runtime.wording import counted
 
@@ -68,37 +67,29 @@ class AgentProcess:
     def __init__(self, cfg: RunConfig, rid: str, bus: Bus, thresholds: Thresholds | None = None) -> None:
         self.cfg, self.rid, self.bus = cfg, rid, bus
         self._images = needs_images(cfg)  # ask the sim for RGB and instance images only if read
-        self.seq = 0
+        self.log = PublicationLog(cfg.run, rid)  # own publications: seqs, addressing, history
         self.instance = secrets.token_hex(8)  # this process, for the sim to tell a restart (sim_host.rejoin)
-        self.sent: dict[int, Published] = {}  # every publication, by seq, for partners that missed one
-        self.addressing = Addressing()  # each receiver's previous publication (agents.links)
         self.inbox = Inbox(rid, cfg.run, self.recover)
         self.viz = AgentViz(cfg, rid)
         self.thresholds = thresholds  # read before the bus opens: a bad file fails at once
         self.sim = SimLink(cfg, rid, bus)
         self._carry: list[int] = []  # charged seqs a crashed predecessor sent but never reported
-        self._answer_seqs: set[int] = set()  # seqs of own shared answers (charged, counted apart)
         self._clients: dict[str, InferenceClient] = {}  # role -> client, for the end-of-run figures
 
+    @property
+    def seq(self) -> int:
+        """The next own publication's seq."""
+        return self.log.seq
+
     def publish(self, topic: str, msg: Message) -> int:
-        stamped = dataclasses.replace(msg, seq=self.seq)  # type: ignore[type-var]
-        payload = stamped.to_bytes()
-        to = addressee(stamped)
-        self.sent[self.seq] = (self.seq, payload, to)
-        if isinstance(msg, SharedAnswer):
-            self._answer_seqs.add(self.seq)
-        key = keys.robot_topic(self.cfg.run, self.rid, topic, to)
-        self.bus.publish(key, payload, stamped.SCHEMA, meta=self.addressing.meta(self.seq, to))
-        self.seq += 1
-        return self.seq - 1
+        out = self.log.stamp(topic, msg)
+        self.bus.publish(out.key, out.payload, out.schema, meta=out.meta)
+        return out.seq
 
     async def serve_history(self, key: str, payload: bytes) -> bytes:
-        """Own publications ``first..last`` for the robot the query's key names: what was
-        published for it (everything for the sim's record), the other seqs named as left out."""
+        """Own publications for the robot the query's key names (:meth:`PublicationLog.history`)."""
         query = HistoryQuery.from_bytes(payload)
-        top = min(query.last, self.seq - 1)
-        span = (self.sent[s] for s in range(query.first, top + 1) if s in self.sent)
-        return history_for(keys.history_asker(key), span)
+        return self.log.history(keys.history_asker(key), query.first, query.last)
 
     async def recover(self, sender: str, first: int, last: int) -> Recovered:
         """A partner's publications ``first..last`` for this robot (and the seqs that were not
@@ -207,7 +198,7 @@ class AgentProcess:
             answers=brain.book.commit(),
             message_seqs=tuple(charged),
             comm_seq=comm_seq,
-            answer_seqs=tuple(s for s in charged if s in self._answer_seqs),
+            answer_seqs=tuple(s for s in charged if s in self.log.answer_seqs),
             frontier_with_messages=with_messages,
             frontier_changed=changed,
             images=self._images,
@@ -299,10 +290,7 @@ class AgentProcess:
 
     def _restore_publications(self, rejoin: Rejoin) -> list[tuple[int, Envelope]]:
         """Own publications the sim recorded: served again as history, seq numbering goes on after them."""
-        own = restore_publications(rejoin, self.rid, self.sent)
-        self.addressing.restore(own)
-        self._answer_seqs.update(s for s, pub in own if isinstance(pub, SharedAnswer))
-        self.seq = max([self.seq, rejoin.comm_seq + 1, *(s + 1 for s, _ in own)])
+        own = self.log.restore(rejoin)
         if own:
             log.info("%s: %d own publications restored from the sim (seq goes on at %d)", self.rid, len(own), self.seq)
         return own

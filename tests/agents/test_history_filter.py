@@ -80,8 +80,8 @@ def test_the_asker_is_the_last_chunk_of_the_key_and_must_be_a_robot_id() -> None
 def test_a_robot_serves_its_history_to_each_asker_filtered() -> None:
     async def scenario() -> tuple[Recovered, Recovered]:
         proc = AgentProcess(RunConfig(run="t"), "r0", MemoryNetwork().open().as_bus())
-        proc.sent = {entry[0]: entry for entry in entries(published())}
-        proc.seq = 5
+        proc.log.sent = {entry[0]: entry for entry in entries(published())}
+        proc.log.seq = 5
         r1 = unpack_history_skips(await proc.serve_history(keys.robot_history("t", "r0", "r1"), span(1, 9)))
         sim = unpack_history_skips(
             await proc.serve_history(keys.robot_history("t", "r0", keys.RECORD_ASKER), span(0, 4))
