@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from agents.mapping.floor_maps import FloorGrids, depth_points, explored_band
 from agents.mapping.frontiers import Frontier, FrontierParams, detect_frontiers
-from agents.mapping.grids import FloorGrids, depth_points, explored_band
 from agents.mapping.selection import (
     Choice,
     FrontierRule,

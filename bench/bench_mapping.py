@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the repositor
 
 import numpy as np
 
-from agents.mapping import frontiers, grids, selection, values
+from agents.mapping import floor_maps, frontiers, selection, values
 from agents.mapping.tsdf import TsdfVolume
 from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics
 from commcp_runtime.grid import GridSpec
@@ -56,13 +56,13 @@ class Impl:
     """One implementation of the mapping step: its four modules."""
 
     name: str
-    grids: ModuleType
+    floor_maps: ModuleType
     frontiers: ModuleType
     values: ModuleType
     selection: ModuleType
 
 
-NEW = Impl("new", grids, frontiers, values, selection)
+NEW = Impl("new", floor_maps, frontiers, values, selection)
 REFERENCE = Impl("ref", ref_grids, ref_frontiers, ref_values, ref_selection)
 
 
@@ -111,7 +111,7 @@ class Agent:
 
     def __init__(self, impl: Impl, spec: GridSpec, start: tuple[float, float], seed: int) -> None:
         self.impl, self.spec = impl, spec
-        self.grids: Any = impl.grids.FloorGrids(spec, start_xy=start)
+        self.grids: Any = impl.floor_maps.FloorGrids(spec, start_xy=start)
         self.values: Any = impl.values.ValueMaps(spec)
         self.rng = np.random.default_rng(seed)
         self.watch = Stopwatch()

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.grid import GridSpec
 from sim_host.triangles import Triangles
-from sim_host.world import grid
+from sim_host.world import occupancy
 
 
 @dataclass(frozen=True)
@@ -94,13 +94,13 @@ def free_space(
     points, _ = surface_points(mesh, cell / 2.0)
     height = points[:, 2] - floor_z
     blocked = _cells(spec, points[(height >= step_m) & (height <= clearance_m)]) | first_other
-    free = first_floor & ~grid.inflate(blocked, robot_radius, cell)
+    free = first_floor & ~occupancy.inflate(blocked, robot_radius, cell)
     return FreeSpace(spec, first_floor, blocked, free, robot_radius, floor_z)
 
 
 def _downward_hits(
     mesh: Triangles, spec: GridSpec, floor_z: float, step_m: float, clearance_m: float
-) -> tuple[grid.BoolGrid, grid.BoolGrid]:
+) -> tuple[occupancy.BoolGrid, occupancy.BoolGrid]:
     """Per cell: the downward ray's first hit is floor / is something else."""
     xs, ys = spec.centres()
     gx, gy = np.meshgrid(xs, ys)
@@ -117,7 +117,7 @@ def _downward_hits(
     return floor, hit & ~floor
 
 
-def _cells(spec: GridSpec, points: NDArray[np.float64]) -> grid.BoolGrid:
+def _cells(spec: GridSpec, points: NDArray[np.float64]) -> occupancy.BoolGrid:
     """The image-order cells holding at least one of the points."""
     out = spec.zeros_rc(np.bool_)
     cells = spec.cells_rc(points)

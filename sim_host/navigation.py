@@ -34,7 +34,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 
 from commcp_runtime.geometry import Pose2D, wrap_angle
 from commcp_runtime.grid import GridSpec
-from sim_host.world import grid
+from sim_host.world import occupancy
 from sim_host.world.model import Scene
 
 if TYPE_CHECKING:
@@ -88,7 +88,7 @@ class NavGrid:
         """A box scene's grid: inside the rooms, clear of inflated walls and floor-standing
         objects (door gaps open)."""
         spec = GridSpec.covering(scene.bounds, cell, margin=cell)
-        free = grid.free_space(spec, [r.rect for r in scene.rooms], scene.walls, scene.objects, robot_radius)
+        free = occupancy.free_space(spec, [r.rect for r in scene.rooms], scene.walls, scene.objects, robot_radius)
         return cls(spec, free, robot_radius)
 
     @classmethod

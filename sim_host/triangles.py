@@ -16,8 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from commcp_runtime import household as hh
-from sim_host.world.grid import wall_boxes
 from sim_host.world.model import DOOR_HEIGHT, Scene
+from sim_host.world.occupancy import wall_boxes
 
 SURFACE_NONE, SURFACE_FLOOR, SURFACE_WALL, SURFACE_OBJECT = 0, 1, 2, 3
 

@@ -4,7 +4,7 @@ Why the TSDF is not where the planner reads its maps from: EUC derives its explo
 occupied floor-plan grids by reading its dense TSDF volume back every step. With open3d's
 sparse voxel blocks, integrating a 640x480 frame costs about 7 ms but reading voxels back
 costs 12-19 ms (REFERENCE §8), more than the integration itself, and it grows with the
-map. The 2D grids of :mod:`agents.mapping.grids` are therefore kept up to date
+map. The 2D grids of :mod:`agents.mapping.floor_maps` are therefore kept up to date
 from each frame's back-projected depth points directly (a few ms), and this volume is kept
 for what really needs fused 3D geometry: an on-demand mesh or point cloud for
 visualisation and offline inspection. Nothing in the per-step planning path reads it.

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
-from agents.mapping.grid import disc_window
+from agents.mapping.discs import disc_window
 from commcp_runtime.grid import FloatArray, GridSpec
 
 DEFAULT_RADIUS_M = 1.0

@@ -17,7 +17,7 @@ import numpy as np
 
 from commcp_runtime import household as hh
 from commcp_runtime.grid import GridSpec
-from sim_host.world import grid
+from sim_host.world import occupancy
 from sim_host.world.layout import FloorPlan
 from sim_host.world.model import WALL_THICKNESS, Rect, Room, SceneObject
 
@@ -38,11 +38,11 @@ class _RoomState:
     room: Room
     interior: Rect
     spec: GridSpec
-    walls_free: grid.BoolGrid
-    wall_obstacles: grid.BoolGrid
+    walls_free: occupancy.BoolGrid
+    wall_obstacles: occupancy.BoolGrid
     keepouts: list[Rect]
     boxes: list[Rect] = field(default_factory=list)  # footprints with clearance
-    obstacles: list[grid.Box2D] = field(default_factory=list)
+    obstacles: list[occupancy.Box2D] = field(default_factory=list)
 
 
 def furnish(rng: np.random.Generator, plan: FloorPlan) -> tuple[SceneObject, ...]:
@@ -62,8 +62,8 @@ def _room_state(room: Room, plan: FloorPlan) -> _RoomState:
     x0, y0, x1, y1 = room.rect
     interior = (x0 + half, y0 + half, x1 - half, y1 - half)
     spec = GridSpec.covering(room.rect, GRID_CELL)
-    wall_obstacles = grid.rasterize(spec, grid.wall_boxes(plan.walls))
-    free = grid.inside_rects(spec, [room.rect]) & ~grid.inflate(wall_obstacles, ROBOT_RADIUS, GRID_CELL)
+    wall_obstacles = occupancy.rasterize(spec, occupancy.wall_boxes(plan.walls))
+    free = occupancy.inside_rects(spec, [room.rect]) & ~occupancy.inflate(wall_obstacles, ROBOT_RADIUS, GRID_CELL)
     keepouts: list[Rect] = []
     for door in plan.doors:
         if room.name in door.rooms:
@@ -148,7 +148,7 @@ def _half_extents(hw: float, hd: float, yaw: float) -> tuple[float, float]:
     return (c * hw + s * hd, s * hw + c * hd)
 
 
-def _aabb(box: grid.Box2D, pad: float = 0.0) -> Rect:
+def _aabb(box: occupancy.Box2D, pad: float = 0.0) -> Rect:
     hx, hy = _half_extents(box[2], box[3], box[4])
     return (box[0] - hx - pad, box[1] - hy - pad, box[0] + hx + pad, box[1] + hy + pad)
 
@@ -167,7 +167,7 @@ def _inside(inner: Rect, outer: Rect) -> bool:
     )
 
 
-def _accept(state: _RoomState, box: grid.Box2D, clearance: float) -> bool:
+def _accept(state: _RoomState, box: occupancy.Box2D, clearance: float) -> bool:
     """Place the box if it fits and keeps the room's free space in one piece."""
     footprint = _aabb(box)
     padded = _aabb(box, clearance)
@@ -177,9 +177,9 @@ def _accept(state: _RoomState, box: grid.Box2D, clearance: float) -> bool:
         return False
     if any(_overlaps(padded, other) for other in state.boxes):
         return False
-    obstacles = grid.rasterize(state.spec, [*state.obstacles, box], state.wall_obstacles.copy())
-    free = state.walls_free & ~grid.inflate(obstacles, ROBOT_RADIUS, GRID_CELL)
-    if grid.component_count(free) != 1:
+    obstacles = occupancy.rasterize(state.spec, [*state.obstacles, box], state.wall_obstacles.copy())
+    free = state.walls_free & ~occupancy.inflate(obstacles, ROBOT_RADIUS, GRID_CELL)
+    if occupancy.component_count(free) != 1:
         return False
     state.boxes.append(padded)
     state.obstacles.append(box)
@@ -249,7 +249,7 @@ def _floor_spot(
         local = fronts[int(index)]
         x, y = _to_world(host, local)
         box = (x, y, w / 2, d / 2, host.yaw)
-        if spec.size[2] < grid.MIN_OBSTACLE_HEIGHT:
+        if spec.size[2] < occupancy.MIN_OBSTACLE_HEIGHT:
             # Flat things (mats) may lie in walkways but not under furniture.
             footprint = _aabb(box)
             fits = _inside(footprint, state.interior) and not any(

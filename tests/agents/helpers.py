@@ -9,7 +9,7 @@ import numpy as np
 from agents.agent import AgentBrain
 from agents.communication import RelevanceJudge
 from agents.exploration import Explorer
-from agents.mapping.grid import disc_mask
+from agents.mapping.discs import disc_mask
 from agents.methods import METHODS
 from agents.seeds import Streams
 from agents.vision import VisionModel

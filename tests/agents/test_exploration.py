@@ -7,7 +7,7 @@ import pytest
 
 from agents.agent import AgentBrain
 from agents.exploration import Explorer
-from agents.mapping.grid import disc_mask
+from agents.mapping.discs import disc_mask
 from agents.mapping.selection import FrontierRule
 from agents.methods import METHODS
 from agents.process import agent_streams

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from agents.exploration import Explorer
+from agents.mapping.discs import disc_mask
+from agents.mapping.floor_maps import GridParams, explored_band
 from agents.mapping.frontiers import FrontierParams
-from agents.mapping.grid import disc_mask
-from agents.mapping.grids import GridParams, explored_band
 from agents.mapping.selection import FrontierRule
 from agents.seeds import Streams
 from commcp_runtime.geometry import Pose2D

@@ -10,7 +10,7 @@ import pytest
 from commcp_runtime import household as hh
 from sim_host.navigation import NavGrid
 from sim_host.world import Scene, dumps_scene, generate_scene, load_scene, loads_scene, save_scene
-from sim_host.world.grid import obstacle_objects
+from sim_host.world.occupancy import obstacle_objects
 
 
 @cache

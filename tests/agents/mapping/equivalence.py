@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from agents.mapping.floor_maps import FloorGrids
 from agents.mapping.frontiers import detect_frontiers
-from agents.mapping.grids import FloorGrids
 from agents.mapping.selection import MapView, select_frontier
 from agents.mapping.values import ValueMaps
 from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics

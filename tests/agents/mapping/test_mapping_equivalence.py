@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from agents.mapping.floor_maps import binary_closing
 from agents.mapping.frontiers import FrontierParams, cluster_cells, detect_frontiers, frontier_mask
-from agents.mapping.grids import binary_closing
 from agents.mapping.values import ValueMaps
 from bench.bench_mapping import serpentine
 from commcp_runtime.geometry import Pose2D

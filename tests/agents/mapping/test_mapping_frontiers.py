@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from agents.mapping.floor_maps import FloorGrids
 from agents.mapping.frontiers import (
     FrontierParams,
     backoff_viewpoints,
@@ -11,7 +12,6 @@ from agents.mapping.frontiers import (
     detect_frontiers,
     frontier_mask,
 )
-from agents.mapping.grids import FloorGrids
 from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics
 from commcp_runtime.grid import BoolArray, GridSpec
 from tests.agents.mapping.boxworld import two_room_scene

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from agents.mapping.grid import disc_mask
+from agents.mapping.discs import disc_mask
 from commcp_runtime.grid import BoolArray, FloatArray, GridSpec
 
 _FOUR_CONNECTED = ndimage.generate_binary_structure(2, 1)

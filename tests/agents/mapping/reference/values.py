@@ -17,7 +17,7 @@ from collections.abc import Iterable
 import numpy as np
 from scipy import ndimage
 
-from agents.mapping.grid import disc_window
+from agents.mapping.discs import disc_window
 from commcp_runtime.grid import FloatArray, GridSpec
 
 DEFAULT_RADIUS_M = 1.0

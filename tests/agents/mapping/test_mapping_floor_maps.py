@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.mapping.grids import FloorGrids, GridParams, depth_points
+from agents.mapping.floor_maps import FloorGrids, GridParams, depth_points
 from agents.mapping.tsdf import TsdfVolume
 from commcp_runtime.geometry import Pose2D, backproject, camera_to_world, intrinsics
 from commcp_runtime.grid import GridSpec

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.mapping.grid import disc_mask
+from agents.mapping.discs import disc_mask
 from commcp_runtime.grid import GridSpec
 
 
