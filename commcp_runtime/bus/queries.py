@@ -165,11 +165,18 @@ class Queries(BusCore):
         """A query expecting one successful reply; raises NoResponder, BusTimeout or RemoteError otherwise."""
         started = self.loop.time()
         replies = await self.query(key, payload, timeout)
-        for reply in replies:
-            if reply.ok:
-                return reply.payload
-        if replies:
-            raise replies[0].failure(key)
-        if self.loop.time() - started < 0.9 * timeout:  # the query ended early: nothing serves the key
-            raise NoResponder(f"query {key}: no reply (nothing serves it now; is its server running?)")
-        raise BusTimeout(f"query {key}: no reply within {timeout:.1f} s (is its server running?)")
+        return one_payload(key, replies, self.loop.time() - started, timeout)
+
+
+def one_payload(key: str, replies: list[Reply], waited: float, timeout: float) -> bytes:
+    """The payload of a query's first successful reply, or the typed error of its failure:
+    ``RemoteError`` / ``BusTimeout`` from a failed reply; with none, ``NoResponder`` when the
+    query ended early (nothing serves the key), ``BusTimeout`` otherwise."""
+    for reply in replies:
+        if reply.ok:
+            return reply.payload
+    if replies:
+        raise replies[0].failure(key)
+    if waited < 0.9 * timeout:
+        raise NoResponder(f"query {key}: no reply (nothing serves it now; is its server running?)")
+    raise BusTimeout(f"query {key}: no reply within {timeout:.1f} s (is its server running?)")

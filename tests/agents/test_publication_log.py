@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from agents.publication_log import PublicationLog
 from commcp_runtime import keys
-from commcp_runtime.schema import PublicationMeta, Rejoin
+from commcp_runtime.schema import PublicationMeta
 from commcp_runtime.schema.publications import unpack_history_skips
 from tests.agents.helpers import r0_answer, r0_message
 from tests.fakes import messages
@@ -47,20 +45,7 @@ def test_the_history_serves_each_asker_what_was_for_it() -> None:
 def test_a_restored_log_serves_the_recorded_publications_and_numbers_on() -> None:
     old = filled()
     payloads = [payload for _, payload, _ in old.sent.values()]
-    rejoin = Rejoin(
-        run="t",
-        sender="sim",
-        seq=0,
-        sim_time=3.0,
-        robot="r0",
-        state="rejoin",
-        next_seq=2,
-        comm_seq=2,
-        pose=(0.0, 0.0, 0.0),
-        publications=np.frombuffer(b"".join(payloads), dtype=np.uint8),
-        publication_sizes=np.array([len(p) for p in payloads], dtype=np.uint32),
-        reason="",
-    )
+    rejoin = messages.rejoin(payloads, comm_seq=2)
     new = PublicationLog("t", "r0")
     own = new.restore(rejoin)
     assert [s for s, _ in own] == [0, 1, 2] and new.seq == 3 and new.answer_seqs == {2}

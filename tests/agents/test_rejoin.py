@@ -5,7 +5,6 @@ from __future__ import annotations
 import asyncio
 import logging
 
-import numpy as np
 import pytest
 
 from agents.agent import AgentBrain
@@ -15,9 +14,9 @@ from agents.process import AgentProcess
 from agents.seeds import Streams
 from commcp_runtime import keys
 from commcp_runtime.config import AgentConfig, RunConfig
-from commcp_runtime.schema import AnswerRecord, CalibratedMessage, HistoryQuery, Rejoin, SharedAnswer
+from commcp_runtime.schema import AnswerRecord, CalibratedMessage, HistoryQuery, SharedAnswer
 from commcp_runtime.schema.publications import pack_history, unpack_history
-from tests.fakes import MemoryNetwork
+from tests.fakes import MemoryNetwork, messages
 from tests.fakes.messages import request, span
 
 from .helpers import episode
@@ -52,20 +51,7 @@ def test_restore_takes_back_committed_answers_and_what_was_sent() -> None:
 def test_a_restarted_process_serves_its_restored_publications_and_numbers_on() -> None:
     req = request(0, "r0", qid="q0", target="pillow")
     payloads = [req.to_bytes(), message(1).to_bytes(), answer(2).to_bytes()]
-    rejoin = Rejoin(
-        run="t",
-        sender="sim",
-        seq=0,
-        sim_time=3.0,
-        robot="r0",
-        state="rejoin",
-        next_seq=3,
-        comm_seq=1,
-        pose=(1.0, 1.0, 0.0),
-        publications=np.frombuffer(b"".join(payloads), dtype=np.uint8),
-        publication_sizes=np.array([len(p) for p in payloads], dtype=np.uint32),
-        reason="",
-    )
+    rejoin = messages.rejoin(payloads, comm_seq=1)
 
     async def scenario() -> None:
         proc = AgentProcess(RunConfig(run="t"), "r0", MemoryNetwork().open().as_bus())

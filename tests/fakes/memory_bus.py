@@ -40,8 +40,8 @@ from typing import Any, cast
 from commcp_runtime.bus import Bus, MemberEvent, MembershipWatcher, QueryHandler, Reply, Sample, Subscription
 from commcp_runtime.bus.core import BusCore
 from commcp_runtime.bus.pubsub import MAX_META, _sample, _stamp
-from commcp_runtime.bus.queries import TIMEOUT_KIND, _Replies
-from commcp_runtime.errors import BusError, BusTimeout, CommCPError, NoResponder
+from commcp_runtime.bus.queries import TIMEOUT_KIND, _Replies, one_payload
+from commcp_runtime.errors import BusError, CommCPError
 from tests.fakes.keyexpr import check, intersects
 
 log = logging.getLogger("tests.fakes.memory_bus")
@@ -275,11 +275,4 @@ class MemoryBus:
         """A query expecting one successful reply; the typed errors of the module otherwise."""
         started = self.loop.time()
         replies = await self.query(key, payload, timeout)
-        for reply in replies:
-            if reply.ok:
-                return reply.payload
-        if replies:
-            raise replies[0].failure(key)
-        if self.loop.time() - started < 0.9 * timeout:
-            raise NoResponder(f"query {key}: no reply (nothing serves it now; is its server running?)")
-        raise BusTimeout(f"query {key}: no reply within {timeout:.1f} s (is its server running?)")
+        return one_payload(key, replies, self.loop.time() - started, timeout)

@@ -3,11 +3,14 @@ about as arguments and the rest fixed (run ``t``, sim time 0, a question about a
 
 from __future__ import annotations
 
+import numpy as np
+
 from commcp_runtime.schema import (
     Action,
     AnswerRecord,
     CalibratedMessage,
     HistoryQuery,
+    Rejoin,
     Request,
     SeenObject,
     SharedAnswer,
@@ -118,3 +121,21 @@ def action(
 def span(first: int, last: int) -> bytes:
     """A history query for the seqs ``first..last``."""
     return HistoryQuery(first=first, last=last).to_bytes()
+
+
+def rejoin(payloads: list[bytes], comm_seq: int, next_seq: int = 3, robot: str = "r0", run: str = "t") -> Rejoin:
+    """The sim's rejoin reply to a restarted ``robot`` whose recorded publications are ``payloads``."""
+    return Rejoin(
+        run=run,
+        sender="sim",
+        seq=0,
+        sim_time=3.0,
+        robot=robot,
+        state="rejoin",
+        next_seq=next_seq,
+        comm_seq=comm_seq,
+        pose=(1.0, 1.0, 0.0),
+        publications=np.frombuffer(b"".join(payloads), dtype=np.uint8),
+        publication_sizes=np.array([len(p) for p in payloads], dtype=np.uint32),
+        reason="",
+    )

@@ -52,7 +52,7 @@ class Net:
 
 @pytest.fixture(params=["zenoh", "memory"])
 def net(request: pytest.FixtureRequest, endpoint: str) -> Net:
-    return Net(request.param, endpoint, 0.3 if request.param == "zenoh" else 0.0)
+    return Net(request.param, endpoint, 0.5 if request.param == "zenoh" else 0.0)
 
 
 async def drain(sub: object, count: int) -> list[bytes]:
@@ -157,11 +157,22 @@ def served_with_errors(buses: list[Bus]) -> None:
     buses[0].queryable("t/slow", slow)
 
 
+async def reachable(bus: Bus, key: str = "t/bad") -> None:
+    """Until ``bus`` reaches ``served_with_errors``' queryables (declarations spread in the
+    background: a fixed pause is too short on a loaded machine)."""
+    for _ in range(100):
+        with contextlib.suppress(BusError):
+            if await bus.query_one(key, b"good", timeout=1.0) == b"ok":
+                return
+        await asyncio.sleep(0.05)
+    raise AssertionError(f"{key} never became reachable")
+
+
 def test_query_errors_and_replies(net: Net) -> None:
     async def scenario(buses: list[Bus], net: Net) -> None:
         served_with_errors(buses)
         b = buses[1]
-        await net.settle()
+        await reachable(b)
         assert await b.query("t/nobody", timeout=2) == []
         assert [(r.ok, r.kind) for r in await b.query("t/slow", timeout=0.3)] == [(False, TIMEOUT_KIND)]
         fanned = await b.query("t/*", b"good", timeout=0.3, fan_out=True)  # t/bad answers, t/slow does not
@@ -189,7 +200,7 @@ def test_query_one_raises_the_typed_errors(net: Net) -> None:
     async def scenario(buses: list[Bus], net: Net) -> None:
         served_with_errors(buses)
         b = buses[1]
-        await net.settle()
+        await reachable(b)
         with pytest.raises(NoResponder):
             await b.query_one("t/nobody", timeout=2)
         with pytest.raises(BusTimeout):
