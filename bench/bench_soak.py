@@ -2,8 +2,8 @@
 
 Usage: python bench/bench_soak.py [--episodes 20] [--backend oracle|transformers] [--model M] [--t-max S]
 
-Starts ONE worker process (``python -m commcp_apps worker --model oracle --backend
-oracle``), listening on a unix socket in a fresh temporary directory (the worker binds its
+Starts ONE worker process (``python -m commcp_apps worker``: the default ``models.llm``, the
+oracle), listening on a unix socket in a fresh temporary directory (the worker binds its
 own address, no port is handed over), then runs ``--episodes`` episodes one after the
 other against it with ``python -m commcp_apps up --worker-connect <endpoint>``: small
 procedural scenes (``--scene.seed=i``), 2 robots, CommCP, oracle VLM and LLM, run ids
@@ -111,8 +111,9 @@ def stop(proc: subprocess.Popen[bytes]) -> None:
 
 
 def worker_argv(model: str, backend: str, endpoint: str, connect: str | None) -> list[str]:
-    argv = [sys.executable, "-m", "commcp_apps", "worker", "--model", model, "--backend", backend,
-            "--replica", f"soak-{model}", "--listen", endpoint, "--log-level", "WARNING"]  # fmt: skip
+    argv = [sys.executable, "-m", "commcp_apps", "worker", f"--models.llm.name={model}",
+            f"--models.llm.backend={backend}", "--replica", f"soak-{model}", "--listen", endpoint,
+            "--log-level", "WARNING"]  # fmt: skip
     return argv + (["--connect", connect] if connect else [])
 
 

@@ -1,15 +1,15 @@
 """Inference worker benchmark: ``choice`` throughput and latency, batched versus batching off.
 
 Usage: python bench/bench_worker.py [--seconds S] [--rounds N] [--clients 1,4,16] [--backends transformers,oracle]
-       [--worker-flags "--no-prefix-cache --threads 1"]
+       [--worker-flags "--models.llm.prefix_cache=false --models.llm.threads=1"]
 
 The relevance workload (prefix reuse against the plain path, in-process) is
 ``bench/bench_prefix.py``. The answer prompts here repeat, so with the worker's prefix cache on
-(the default) most of each prompt is a cache hit; pass ``--worker-flags=--no-prefix-cache`` to
+(the default) most of each prompt is a cache hit; pass ``--worker-flags=--models.llm.prefix_cache=false`` to
 measure full forward passes.
 
 For each backend the script starts two worker processes at once, each listening on a Unix socket of its own
-(``python -m commcp_apps worker --backend B --max-batch 16 --batch-window-ms 5`` and
+(``python -m commcp_apps worker --models.llm.backend=B --max-batch 16 --batch-window-ms 5`` and
 the same with ``--max-batch 1``, i.e. batching off), under the model names
 ``smollm2-b16`` / ``smollm2-b1`` (both load the default SmolLM2-135M-Instruct; the name
 only routes the queries), and stops them on every path. Clients are asyncio tasks in
@@ -109,9 +109,10 @@ def worker_argv(mode: Mode, endpoint: str, window_ms: float, extra: str = "") ->
 
 
 def _worker_base(mode: Mode, endpoint: str, window_ms: float) -> list[str]:
-    return [sys.executable, "-m", "commcp_apps", "worker", "--model", mode.model, "--backend", mode.backend,
-            "--max-batch", str(mode.max_batch), "--batch-window-ms", str(window_ms), "--replica", mode.model,
-            "--listen", endpoint, "--log-level", "WARNING"]  # fmt: skip
+    return [sys.executable, "-m", "commcp_apps", "worker", f"--models.llm.name={mode.model}",
+            f"--models.llm.backend={mode.backend}", "--max-batch", str(mode.max_batch),
+            "--batch-window-ms", str(window_ms), "--replica", mode.model, "--listen", endpoint,
+            "--log-level", "WARNING"]  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -320,7 +321,9 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--backends", default="transformers,oracle", help="comma separated: transformers, oracle")
     parser.add_argument("--max-batch", type=int, default=16, help="batched mode's --max-batch")
     parser.add_argument("--window-ms", type=float, default=5.0, help="--batch-window-ms of both workers")
-    parser.add_argument("--worker-flags", default="", help="extra transformers worker flags, e.g. '--no-prefix-cache'")
+    parser.add_argument(
+        "--worker-flags", default="", help="extra transformers worker flags, e.g. '--models.llm.prefix_cache=false'"
+    )
     parser.add_argument("--ready-timeout", type=float, default=240.0, help="seconds to wait for a worker to load")
     return parser.parse_args()
 

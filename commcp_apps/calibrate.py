@@ -36,7 +36,7 @@ from agents.communication import Judgment, PartnerRequest, RelevanceJudge
 from agents.conformal import Thresholds, calibrate
 from agents.threshold_files import thresholds_path, warn_mismatch
 from commcp_apps.calibration_check import Labelled, check, mean_set_size
-from commcp_apps.launcher import local_hub, socket_dir, worker_argv
+from commcp_apps.launcher import ServedModel, local_hub, socket_dir, worker_argv
 from commcp_apps.orphans import child_hook
 from commcp_runtime.bus import Bus, BusConfig
 from commcp_runtime.bus_config import DEFAULT_LISTEN
@@ -182,10 +182,9 @@ async def run_calibration(cfg: RunConfig, args: argparse.Namespace, judge: Relev
 @contextlib.asynccontextmanager
 async def worker_for(cfg: RunConfig):  # type: ignore[no-untyped-def]
     """Start a worker for the LLM listening on a Unix socket of its own; yield the endpoint; stop it."""
-    llm = cfg.models.llm
     with socket_dir() as sockets:
         endpoint = local_hub(sockets, "calibrate")
-        argv = worker_argv(llm, "calibrate", "--listen", endpoint)
+        argv = worker_argv(ServedModel(cfg, "llm"), "calibrate", "--listen", endpoint)
         proc = await asyncio.create_subprocess_exec(*argv, start_new_session=True, preexec_fn=child_hook())
         try:
             yield endpoint

@@ -33,13 +33,15 @@ from commcp_apps.local_endpoints import local_peer as local_peer
 from commcp_apps.local_endpoints import socket_dir as socket_dir
 from commcp_apps.local_endpoints import unix_endpoint as unix_endpoint
 from commcp_apps.orphans import child_hook
-from commcp_runtime.config import ModelConfig
+from commcp_runtime.config import ModelConfig, RunConfig, to_overrides
+from commcp_runtime.config_sections import RESTART_MODES, RestartMode
+from commcp_runtime.config_variants import ModelRole
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.files import write_log_line
 
 GRACE_S = 5.0
-NEVER, ON_FAILURE = "never", "on-failure"
-RESTART_MODES = (NEVER, ON_FAILURE)
+NEVER: RestartMode = "never"
+ON_FAILURE: RestartMode = "on-failure"
 
 
 @dataclass(frozen=True)
@@ -48,7 +50,7 @@ class RestartPolicy:
     explained a condition a restart cannot change (bad input, its robot retired, the sim
     host gone), as systemd's ``RestartPreventExitStatus``."""
 
-    mode: str = NEVER
+    mode: RestartMode = NEVER
     max_restarts: int = 5  # within any window_s seconds (systemd's StartLimitBurst / IntervalSec)
     window_s: float = 60.0
     backoff_s: float = 0.5
@@ -131,15 +133,29 @@ def module_argv(module: str, *args: str) -> list[str]:
     return [sys.executable, "-m", module, *args]
 
 
-def worker_argv(model: ModelConfig, replica: str, *bus: str) -> list[str]:
-    """``commcp worker`` serving ``model`` as replica ``replica``, with its bus flags."""
-    path = ["--path", model.path] if model.path else []
-    path += ["--device", model.device] if model.device != "auto" else []
-    path += ["--dtype", model.dtype] if model.dtype != "float32" else []
-    path += ["--threads", str(model.threads)] if model.threads else []
-    path += [] if model.prefix_cache else ["--no-prefix-cache"]
+@dataclass(frozen=True)
+class ServedModel:
+    """A model a worker serves: the ``role`` model (``models.<role>``) of run configuration ``config``."""
+
+    config: RunConfig
+    role: ModelRole
+
+    @property
+    def model(self) -> ModelConfig:
+        return self.config.models.role(self.role)
+
+
+def config_args(cfg: RunConfig) -> list[str]:
+    """``cfg`` as the ``--key=value`` flags every process of a run is started with (the
+    ``[bus]`` section left out: each process has its own)."""
+    return [f"--{o}" for o in to_overrides(cfg) if not o.startswith("bus.")]
+
+
+def worker_argv(served: ServedModel, replica: str, *bus: str) -> list[str]:
+    """``commcp worker`` serving ``served`` as replica ``replica``, with its bus flags: the
+    run configuration as every process gets it (:func:`config_args`) and the role it serves."""
     return module_argv(
-        "commcp_apps", "worker", "--model", model.name, "--backend", model.backend, "--replica", replica, *bus, *path
+        "commcp_apps", "worker", "--role", served.role, *config_args(served.config), "--replica", replica, *bus
     )
 
 

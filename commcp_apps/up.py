@@ -10,6 +10,7 @@ import sys
 from commcp_apps.launcher import (
     ProcSpec,
     RestartPolicy,
+    ServedModel,
     launch,
     local_hub,
     local_peer,
@@ -18,7 +19,9 @@ from commcp_apps.launcher import (
     worker_argv,
 )
 from commcp_runtime import keys
-from commcp_runtime.config import ModelConfig, RunConfig, to_overrides
+from commcp_runtime.config import RunConfig, to_overrides
+from commcp_runtime.config_sections import RestartMode
+from commcp_runtime.config_variants import ModelRole
 from commcp_runtime.errors import CommCPError
 
 # Agents and the sim are many small numpy processes on few cores: one BLAS thread each.
@@ -35,21 +38,22 @@ def rerun_overrides(values: list[str] | None) -> list[str]:
     return out
 
 
-def worker_models(cfg: RunConfig) -> list[ModelConfig]:
+def worker_models(cfg: RunConfig) -> list[ServedModel]:
     """One worker per distinct (name, backend) among the model roles the method needs."""
     from agents.methods import method
 
-    roles = [cfg.models.vlm] + ([cfg.models.llm] if method(cfg.agent.method).communicate else [])
-    seen: dict[tuple[str, str], ModelConfig] = {}
-    for model in roles:
-        key = (model.name, model.backend)
-        if key in seen and seen[key].path != model.path:
-            raise CommCPError(f"model {model.name!r} is configured with two paths")
-        seen.setdefault(key, model)
+    roles: list[ModelRole] = ["vlm", "llm"] if method(cfg.agent.method).communicate else ["vlm"]
+    seen: dict[tuple[str, str], ServedModel] = {}
+    for role in roles:
+        served = ServedModel(cfg, role)
+        key = (served.model.name, served.model.backend)
+        if key in seen and seen[key].model.path != served.model.path:
+            raise CommCPError(f"model {served.model.name!r} is configured with two paths")
+        seen.setdefault(key, served)
     return list(seen.values())
 
 
-def restart_policy(cfg: RunConfig, mode: str) -> RestartPolicy:
+def restart_policy(cfg: RunConfig, mode: RestartMode) -> RestartPolicy:
     sup = cfg.supervise
     return RestartPolicy(mode=mode, max_restarts=sup.max_restarts, backoff_s=sup.backoff_s)
 
@@ -101,12 +105,12 @@ def worker_specs(cfg: RunConfig, hub: str, wait: str, env: dict[str, str] | None
     """The run's own inference workers: ``models.replicas`` per model its method needs,
     connecting to ``hub`` and listening beside it (``wait``: their connect-timeout flag)."""
     specs: list[ProcSpec] = []
-    for model in worker_models(cfg):
+    for served in worker_models(cfg):
         for i in range(cfg.models.replicas):
-            name = f"worker-{keys.model_chunk(model.name)}" + (f"-{i}" if cfg.models.replicas > 1 else "")
+            name = f"worker-{keys.model_chunk(served.model.name)}" + (f"-{i}" if cfg.models.replicas > 1 else "")
             zenoh = ("--zenoh-config", cfg.bus.zenoh_config) if cfg.bus.zenoh_config else ()
             listen = ("--listen", local_peer(hub, f"w{len(specs)}"))  # model names may be long: w0, w1, ...
-            argv = worker_argv(model, f"{cfg.run}-{i}", "--connect", hub, *listen, wait, *zenoh)
+            argv = worker_argv(served, f"{cfg.run}-{i}", "--connect", hub, *listen, wait, *zenoh)
             specs.append(ProcSpec(name, argv, restart=restart_policy(cfg, cfg.supervise.workers), env=dict(env or {})))
     return specs
 

@@ -50,6 +50,11 @@ def add_common(parser: argparse.ArgumentParser, bus: bool = True) -> None:
     parser.add_argument("--config", metavar="FILE", help="TOML run configuration")
     parser.add_argument("--run", metavar="ID", help="run id (key prefix commcp/<run>/)")
     parser.add_argument("--seed", type=int, help="master seed of the run")
+    parser.add_argument(
+        "--plugins",
+        metavar="MODULES",
+        help="modules to import first, comma-separated: a package registering scene sources or model backends",
+    )
     parser.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING (default INFO)")
     add_zenoh_config(parser)
     if bus:
@@ -103,7 +108,7 @@ def _epilog(command: Command) -> str:
 
 def config_from_args(args: argparse.Namespace, overrides: Sequence[str]) -> RunConfig:
     extra = list(overrides)
-    for name in ("run", "seed"):
+    for name in ("run", "seed", "plugins"):
         if getattr(args, name, None) is not None:
             extra.append(f"{name}={getattr(args, name)}")
     if getattr(args, "connect", None):

@@ -16,6 +16,7 @@ import copy
 import dataclasses
 import difflib
 import fnmatch
+import importlib
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -27,27 +28,38 @@ from commcp_runtime.config_sections import (
     AgentConfig,
     CameraConfig,
     ConformalConfig,
-    ModelConfig,
-    ModelsConfig,
     OutputConfig,
     RerunConfig,
     RobotsConfig,
-    SceneConfig,
     SimConfig,
     SuperviseConfig,
     TimeConfig,
     config_fields,
     need,
 )
+from commcp_runtime.config_variants import (
+    FileScene,
+    MeshScene,
+    ModelConfig,
+    ModelsConfig,
+    OracleModel,
+    ProceduralScene,
+    SceneConfig,
+    TransformersModel,
+)
 from commcp_runtime.errors import CommCPError, ConfigError
 from commcp_runtime.inputs import read_text_file
+from commcp_runtime.registry import variants_of
 
 
 @dataclass
 class RunConfig:
     run: str = "run0"
     seed: int = 0
-    scene: SceneConfig = field(default_factory=SceneConfig)
+    # Modules every process imports before it reads the rest of the configuration: a user's
+    # package that registers its own scene sources or model backends (docs/architecture.md).
+    plugins: tuple[str, ...] = ()
+    scene: SceneConfig = field(default_factory=ProceduralScene)
     robots: RobotsConfig = field(default_factory=RobotsConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     sim: SimConfig = field(default_factory=SimConfig)
@@ -96,6 +108,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
     if path is not None:
         data = read_config_file(path)
     set_by_overrides = [_apply_override(data, item, path) for item in overrides]
+    import_plugins(data.get("plugins", ()))
     try:
         config: RunConfig = build(RunConfig, data)
     except ConfigError as exc:
@@ -115,6 +128,16 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not a config file (invalid TOML: {exc})") from None
+
+
+def import_plugins(value: Any) -> None:
+    """Import the modules the ``plugins`` key names (each registers its variants once)."""
+    modules = _convert(value, tuple[str, ...], "plugins")
+    for module in modules:
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise ConfigError(f"plugins: cannot import {module!r} ({exc})") from None
 
 
 def _names_any(message: str, keys: list[str]) -> bool:
@@ -162,15 +185,16 @@ class _RawOverride:
 
 def build(cls: type[Any], data: dict[str, Any], prefix: str = "") -> Any:
     """Build dataclass ``cls`` from nested ``data``, rejecting unknown keys."""
+    family = variants_of(cls)
+    if family is not None:  # a section of registered kinds: the one its choice key names
+        cls = family.choose(data, prefix)
     hints = typing.get_type_hints(cls)
     names = [f.name for f in config_fields(cls)]
     for key in data:
         if f"{prefix}{key}" in RETIRED_KEYS:
             raise ConfigError(f"{prefix}{key}: {RETIRED_KEYS[prefix + key]}")
         if key not in names:
-            close = difflib.get_close_matches(key, names, n=1)
-            hint = f" (did you mean {prefix}{close[0]}?)" if close else ""
-            raise ConfigError(f"{prefix}{key}: unknown key{hint}; known: {', '.join(names)}")
+            raise ConfigError(_unknown_key(cls, key, names, prefix))
     kwargs = {k: _convert(v, hints[k], f"{prefix}{k}") for k, v in data.items()}
     try:
         return cls(**kwargs)
@@ -178,11 +202,28 @@ def build(cls: type[Any], data: dict[str, Any], prefix: str = "") -> Any:
         raise ConfigError(f"{prefix or 'config'}: {exc}") from None
 
 
+def _unknown_key(cls: type[Any], key: str, names: list[str], prefix: str) -> str:
+    """Why ``key`` is no key of section ``cls``: a close match, or the kinds that have it."""
+    family = variants_of(cls)
+    if family is not None and family.owners(key):
+        chosen = family.name_of(cls)
+        owners = ", ".join(family.owners(key))
+        return (
+            f"{prefix}{key}: not a key of {prefix}{family.key} = {chosen!r} (a key of {owners}); "
+            f"known: {', '.join(names)}"
+        )
+    close = difflib.get_close_matches(key, names, n=1)
+    hint = f" (did you mean {prefix}{close[0]}?)" if close else ""
+    return f"{prefix}{key}: unknown key{hint}; known: {', '.join(names)}"
+
+
 def _convert(value: Any, tp: Any, key: str) -> Any:
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"{key}: is a section; set its keys as {key}.<key>=...")
         return build(tp, value, f"{key}.")  # type: ignore[arg-type]
+    if typing.get_origin(tp) is typing.Literal:  # a state's name: a string, checked by its section
+        tp = str
     if isinstance(value, _RawOverride):
         return _parse_text(value.text, tp, key)
     return _check_type(value, tp, key)
@@ -253,9 +294,13 @@ __all__ = [
     "BusConfig",
     "CameraConfig",
     "ConformalConfig",
+    "FileScene",
+    "MeshScene",
     "ModelConfig",
     "ModelsConfig",
+    "OracleModel",
     "OutputConfig",
+    "ProceduralScene",
     "RerunConfig",
     "RobotsConfig",
     "RunConfig",
@@ -263,7 +308,9 @@ __all__ = [
     "SimConfig",
     "SuperviseConfig",
     "TimeConfig",
+    "TransformersModel",
     "build",
+    "import_plugins",
     "load_config",
     "read_config_file",
     "to_dict",

@@ -15,14 +15,16 @@ from typing import Any
 
 from commcp_runtime.config import RunConfig
 from commcp_runtime.config_sections import config_fields
+from commcp_runtime.registry import variants_of
 
 MEANING: dict[str, str] = {
     "run": "run id: every key of the run lives under commcp/<run>/",
     "seed": "master seed of the run (every random choice derives from it)",
+    "plugins": "modules every process imports first: a package registering scene sources or model backends",
     "scene.source": "procedural (generated from scene.seed), file (a scene JSON), mesh (an HM3D-style mesh)",
-    "scene.path": "the scene file or mesh scene (directory or .semantic.glb) for source file / mesh",
-    "scene.seed": "seed of the procedural household",
-    "scene.size": "procedural house size: small (<150 m²), medium, large (>=250 m²)",
+    "scene.seed": "seed of the procedural household (and of the questions of a scene without a questions file)",
+    "scene.size": "procedural: house size small (<150 m²), medium, large (>=250 m²)",
+    "scene.path": "file / mesh: the scene file or mesh scene (directory or .semantic.glb)",
     "robots.count": "number of robots (one agent process each)",
     "robots.questions_per_robot": "questions each robot owns",
     "robots.rejoin_grace_s": "how long the sim keeps a vanished robot's place for its restart",
@@ -59,7 +61,7 @@ MEANING: dict[str, str] = {
     "agent.perception": "sim (the sim's object list) or vlm (the VLM's PERCEIVE answer on the RGB frame)",
     "models.llm.name": "model name of the LLM role (relevance reasoning); key infer/<name>/...",
     "models.llm.backend": "oracle (a simulated model) or transformers (a local model)",
-    "models.llm.path": "model directory or GGUF file (transformers; default SmolLM2-135M)",
+    "models.llm.path": "transformers: model directory or GGUF file (default SmolLM2-135M); oracle: a profile file",
     "models.llm.timeout_s": "per-query timeout before the query is retried on another replica (s)",
     "models.llm.send_image": "send the camera image with the LLM's prompts (image-text models)",
     "models.llm.replica_wait_s": "how long a query waits for a live replica (s)",
@@ -69,7 +71,7 @@ MEANING: dict[str, str] = {
     "models.llm.prefix_cache": "transformers, text models: reuse the KV cache of prompts' shared prefix for choice",
     "models.vlm.name": "model name of the VLM role (answers, view relevance, semantic values)",
     "models.vlm.backend": "oracle (a simulated VLM from ground truth) or transformers",
-    "models.vlm.path": "model directory (transformers)",
+    "models.vlm.path": "transformers: model directory; oracle: a profile file",
     "models.vlm.timeout_s": "per-query timeout before the query is retried on another replica (s)",
     "models.vlm.send_image": "send the camera image with the VLM's prompts (image-text models)",
     "models.vlm.replica_wait_s": "how long a query waits for a live replica (s)",
@@ -112,7 +114,8 @@ class KeyDoc:
 
 def key_docs(sections: tuple[str, ...] | None = None) -> list[KeyDoc]:
     """The config keys of ``sections`` (top-level names such as ``"agent"``; None: all),
-    ``run`` and ``seed`` always included."""
+    the top-level keys (``run``, ``seed``, ``plugins``) always included. A section of
+    registered kinds lists its default kind's keys, then every other kind's own keys."""
     out: list[KeyDoc] = []
 
     def walk(obj: Any, prefix: str) -> None:
@@ -122,6 +125,7 @@ def key_docs(sections: tuple[str, ...] | None = None) -> list[KeyDoc]:
             if dataclasses.is_dataclass(value):
                 if prefix or sections is None or f.name in sections:
                     walk(value, key + ".")
+                    out.extend(_other_kinds(value, key + ".", {d.key for d in out}))
             else:
                 out.append(KeyDoc(key, _type_name(hints[f.name]), _shown(value), MEANING.get(key, "")))
 
@@ -129,9 +133,26 @@ def key_docs(sections: tuple[str, ...] | None = None) -> list[KeyDoc]:
     return out
 
 
+def _other_kinds(section: Any, prefix: str, listed: set[str]) -> list[KeyDoc]:
+    """The keys of the registered kinds of ``section``'s family that are not ``listed``."""
+    family = variants_of(type(section))
+    out: list[KeyDoc] = []
+    for cls in family.classes() if family else ():
+        hints = typing.get_type_hints(cls)
+        for f in config_fields(cls):
+            key = prefix + f.name
+            if key not in listed:
+                listed.add(key)
+                default = f.default if f.default_factory is dataclasses.MISSING else f.default_factory()
+                out.append(KeyDoc(key, _type_name(hints[f.name]), _shown(default), MEANING.get(key, "")))
+    return out
+
+
 def _type_name(hint: Any) -> str:
     if typing.get_origin(hint) is tuple:
         return "list"
+    if typing.get_origin(hint) is typing.Literal:
+        return "str"
     return getattr(hint, "__name__", str(hint))
 
 

@@ -8,17 +8,23 @@ metadata is :data:`SESSION_ONLY` is no config key: the loader neither reads nor 
 from __future__ import annotations
 
 import dataclasses
-import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Literal, get_args
 
 from commcp_runtime.errors import ConfigError
 
-MODEL_DTYPES = ("float32", "bfloat16", "float16")
-PERCEPTION_MODES = ("sim", "vlm")
+# The states and modes a section's string keys take (their ``Literal`` types).
+PerceptionMode = Literal["sim", "vlm"]
+PERCEPTION_MODES: tuple[str, ...] = get_args(PerceptionMode)
 # Orders of the relevance choice prompt (agents/prompts.py relevance_choice_user).
-RELEVANCE_PROMPTS = ("paper", "request-first")
+RelevancePrompt = Literal["paper", "request-first"]
+RELEVANCE_PROMPTS: tuple[str, ...] = get_args(RelevancePrompt)
+Renderer = Literal["raster", "raycast"]
+TimeMode = Literal["sim", "realtime"]
+RerunMode = Literal["off", "serve", "save", "connect"]
+RestartMode = Literal["never", "on-failure"]
+RESTART_MODES: tuple[str, ...] = get_args(RestartMode)
 
 # Field metadata of a section's option that the code sets, not the run's configuration.
 SESSION_ONLY: Mapping[str, bool] = {"config_key": False}
@@ -33,33 +39,6 @@ def need(ok: bool, key: str, reason: str) -> None:
     """ConfigError ``"<key>: <reason>"`` unless ``ok``."""
     if not ok:
         raise ConfigError(f"{key}: {reason}")
-
-
-@dataclass
-class SceneConfig:
-    """Where the world comes from: a procedural household, a scene JSON file or a mesh."""
-
-    source: str = "procedural"
-    path: str = ""
-    seed: int = 0
-    size: str = "small"
-
-    def __post_init__(self) -> None:
-        need(
-            self.source in ("procedural", "file", "mesh"),
-            "scene.source",
-            f"one of procedural, file, mesh; got {self.source!r}",
-        )
-        need(
-            self.size in ("small", "medium", "large"),
-            "scene.size",
-            f"one of small (<150 m²), medium, large (>=250 m²); got {self.size!r}",
-        )
-        need(
-            self.source == "procedural" or bool(self.path),
-            "scene.path",
-            f"required when scene.source = {self.source!r}",
-        )
 
 
 @dataclass
@@ -114,17 +93,17 @@ class SimConfig:
     caster (``raycast``); depth, colour and instance ids then come from that triangle the
     same way (docs/architecture.md, Rendering)."""
 
-    renderer: str = "raster"
+    renderer: Renderer = "raster"
 
     def __post_init__(self) -> None:
-        need(self.renderer in ("raster", "raycast"), "sim.renderer", f"raster or raycast, got {self.renderer!r}")
+        need(self.renderer in get_args(Renderer), "sim.renderer", f"raster or raycast, got {self.renderer!r}")
 
 
 @dataclass
 class TimeConfig:
     """The time model (docs/architecture.md, Time). ``t_max`` = 0 means ``t_max_per_sqrt_m2 * sqrt(area)``."""
 
-    mode: str = "sim"
+    mode: TimeMode = "sim"
     speed: float = 1.0
     message_rate: float = 1.0
     t_max: float = 0.0
@@ -139,7 +118,7 @@ class TimeConfig:
     sim_grace_s: float = 8.0
 
     def __post_init__(self) -> None:
-        need(self.mode in ("sim", "realtime"), "time.mode", f"sim or realtime, got {self.mode!r}")
+        need(self.mode in get_args(TimeMode), "time.mode", f"sim or realtime, got {self.mode!r}")
         need(self.speed > 0, "time.speed", f"> 0 m/s, got {self.speed}")
         need(self.message_rate > 0, "time.message_rate", f"> 0 messages/s, got {self.message_rate}")
         need(self.t_max >= 0, "time.t_max", f">= 0 s, got {self.t_max}")
@@ -175,11 +154,11 @@ class AgentConfig:
     # Where a robot's object list comes from: "sim" (the sim's semantic sensor, ground
     # truth) or "vlm" (the VLM's answer to the paper's PERCEIVE prompt on the RGB frame,
     # placed with depth and the instance mask; docs/vlm.md).
-    perception: str = "sim"
+    perception: PerceptionMode = "sim"
     # The relevance choice prompt's order: "paper" (the paper's template) or "request-first"
     # (the same sentences, the part a step's prompts share first, so that prefix KV reuse
     # covers most of it; a deviation that needs its own calibration, docs/architecture.md).
-    relevance_prompt: str = "paper"
+    relevance_prompt: RelevancePrompt = "paper"
     # The LLM's temperature (the paper's 0.7): the analysis is decoded at it, the choice's
     # option probabilities are tempered by it (p^(1/T), renormalised) before calibration,
     # the conformal filter and No-CP's sampled choice see them (docs/architecture.md).
@@ -201,53 +180,6 @@ class AgentConfig:
         need(self.tau1 >= 0 and self.tau2 >= 0, "agent.tau1/tau2", "must be >= 0")
         need(self.value_warmup_steps >= 0, "agent.value_warmup_steps", "must be >= 0")
         need(1 <= self.max_prompt_points <= 4, "agent.max_prompt_points", "1..4")
-
-
-@dataclass
-class ModelConfig:
-    """One model role served by inference workers. ``device``, ``dtype``, ``threads`` and
-    ``prefix_cache`` are the transformers backend's (``commcp worker --device/--dtype/
-    --threads/--[no-]prefix-cache``): ``auto`` is CUDA when the worker's host has it, else
-    the CPU; ``threads`` 0 is the worker's default ($OMP_NUM_THREADS, else the cores less one)."""
-
-    name: str = "oracle"
-    backend: str = "oracle"
-    path: str = ""
-    timeout_s: float = 120.0
-    send_image: bool = False
-    replica_wait_s: float = 60.0  # how long a query waits for a live replica (e.g. one restarting)
-    device: str = "auto"
-    dtype: str = "float32"
-    threads: int = 0
-    prefix_cache: bool = True
-
-    def __post_init__(self) -> None:
-        need(bool(self.name), "models.*.name", "must not be empty")
-        need(0 <= self.threads <= 1024, "models.*.threads", f"0..1024 (0: the worker's default), got {self.threads}")
-        need(
-            re.fullmatch(r"auto|cpu|mps|cuda(:\d+)?", self.device) is not None,
-            "models.*.device",
-            f"auto, cpu, mps, cuda or cuda:N; got {self.device!r}",
-        )
-        need(
-            self.dtype in MODEL_DTYPES,
-            "models.*.dtype",
-            f"one of {', '.join(MODEL_DTYPES)}; got {self.dtype!r}",
-        )
-        need(self.timeout_s > 0, "models.*.timeout_s", f"> 0, got {self.timeout_s}")
-        need(self.replica_wait_s >= 0, "models.*.replica_wait_s", f">= 0, got {self.replica_wait_s}")
-
-
-@dataclass
-class ModelsConfig:
-    """``llm``: relevance reasoning (CommCP messages); ``vlm``: answers, relevance, values."""
-
-    llm: ModelConfig = field(default_factory=ModelConfig)
-    vlm: ModelConfig = field(default_factory=ModelConfig)
-    replicas: int = 1
-
-    def __post_init__(self) -> None:
-        need(1 <= self.replicas <= 32, "models.replicas", f"1..32, got {self.replicas}")
 
 
 @dataclass
@@ -275,7 +207,7 @@ class RerunConfig:
     robots' first observations are out (the viewer builds its views); results do not depend
     on either."""
 
-    mode: str = "off"
+    mode: RerunMode = "off"
     target: str = ""
     grpc_port: int = 9876
     web_port: int = 9090
@@ -300,7 +232,7 @@ class RerunConfig:
         for name in ("camera_hz", "map_hz", "pace", "warmup_s"):
             need(getattr(self, name) >= 0, f"rerun.{name}", f">= 0, got {getattr(self, name)}")
         need(
-            self.mode in ("off", "serve", "save", "connect"),
+            self.mode in get_args(RerunMode),
             "rerun.mode",
             f"off, serve, save or connect; got {self.mode!r}",
         )
@@ -317,15 +249,15 @@ class SuperviseConfig:
     backoff doubling from ``backoff_s`` up to 8 s, at most ``max_restarts`` per process in
     any 60 s; exit code 2 is never restarted)."""
 
-    workers: str = "on-failure"
-    agents: str = "never"
+    workers: RestartMode = "on-failure"
+    agents: RestartMode = "never"
     max_restarts: int = 5
     backoff_s: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("workers", "agents"):
             value = getattr(self, name)
-            need(value in ("never", "on-failure"), f"supervise.{name}", f"never or on-failure, got {value!r}")
+            need(value in RESTART_MODES, f"supervise.{name}", f"never or on-failure, got {value!r}")
         need(0 <= self.max_restarts <= 100, "supervise.max_restarts", f"0..100, got {self.max_restarts}")
         need(0 <= self.backoff_s <= 8, "supervise.backoff_s", f"0..8, got {self.backoff_s}")
 

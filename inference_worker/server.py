@@ -36,6 +36,7 @@ import numpy as np
 
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig
+from commcp_runtime.config_variants import ModelConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.process import run_async
 from commcp_runtime.schema import (
@@ -55,6 +56,7 @@ from commcp_runtime.schema import (
 from inference_worker.answer_keys import AnswerKeys
 from inference_worker.backends.base import Backend, ChoiceItem, GenerateItem, create_backend
 from inference_worker.batching import Batcher, OverloadError, Timed
+from inference_worker.cli import WorkerOptions
 
 log = logging.getLogger(__name__)
 Requester = tuple[str, str]  # (run, sender) of a query: the batcher's round-robin unit
@@ -294,39 +296,18 @@ def _generate_item(
     )
 
 
-def backend_options(
-    backend: str,
-    model: str,
-    path: str,
-    device: str = "auto",
-    dtype: str = "float32",
-    prefix_cache: bool = True,
-    threads: int = 0,
-) -> dict[str, Any]:
-    """Constructor options for the named backend from the worker's command line
-    (``device``, ``dtype``, ``prefix_cache`` and ``threads`` concern the transformers backend only)."""
-    if backend == "transformers":
-        return {"model": path or None, "name": model, "device": device, "dtype": dtype,
-                "prefix_cache": prefix_cache, "threads": threads}  # fmt: skip
-    if backend == "oracle":
-        return {"name": model, "path": path or None}
-    return {"model": path} if path else {}
-
-
-async def serve_worker(args: argparse.Namespace, bus_config: BusConfig) -> int:
-    """Load the backend, join the bus, serve until cancelled."""
-    options = backend_options(args.backend, args.model, args.path, args.device, args.dtype,
-                              getattr(args, "prefix_cache", True), getattr(args, "threads", 0))  # fmt: skip
-    backend = await asyncio.to_thread(create_backend, args.backend, **options)
+async def serve_worker(model: ModelConfig, options: WorkerOptions, bus_config: BusConfig) -> int:
+    """Load ``model``'s backend (its registered kind's options), join the bus, serve until cancelled."""
+    backend = await asyncio.to_thread(create_backend, model.backend, **model.backend_options())
     if not backend.is_oracle:  # the first forward pass is slow; pay it before joining
         warm = ChoiceItem(messages=(("user", "Answer A or B."),), options=("A", "B"))
         await asyncio.to_thread(backend.choice_batch, [warm])
     async with await Bus.open(bus_config) as bus:
         server = WorkerServer(
-            bus, backend, args.model, args.replica or default_replica_id(),
-            max_batch_size=args.max_batch, window_s=args.batch_window_ms / 1000.0,
-            max_pending=args.max_pending, max_pending_each=getattr(args, "max_pending_each", None) or None,
-            backend_label=args.backend,
+            bus, backend, model.name, options.replica or default_replica_id(),
+            max_batch_size=options.max_batch, window_s=options.batch_window_ms / 1000.0,
+            max_pending=options.max_pending, max_pending_each=options.max_pending_each or None,
+            backend_label=model.backend,
         )  # fmt: skip
         server.serve()
         try:
@@ -337,11 +318,12 @@ async def serve_worker(args: argparse.Namespace, bus_config: BusConfig) -> int:
 
 
 def main(args: argparse.Namespace, overrides: list[str]) -> int:
-    """``commcp worker`` entry point."""
+    """``commcp worker`` entry point: serves the run configuration's ``models.<role>``."""
     from commcp_runtime.command import config_from_args
 
     cfg = config_from_args(args, overrides)
-    return run_async(lambda: serve_worker(args, worker_bus_config(cfg.bus)))
+    model, options = cfg.models.role(args.role), WorkerOptions.from_args(args)
+    return run_async(lambda: serve_worker(model, options, worker_bus_config(cfg.bus)))
 
 
 def worker_bus_config(section: BusConfig) -> BusConfig:

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from commcp_runtime.config import RunConfig
-from commcp_runtime.config_sections import SceneConfig
+from commcp_runtime.config_variants import FileScene, MeshScene, ProceduralScene, SceneConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.inputs import read_json_file
@@ -83,7 +83,7 @@ def load_world(cfg: RunConfig) -> World:
     try:
         poses = nav.sample_free_poses(rng, len(rids), min_separation_m=2.0)
     except ValueError as exc:  # no free floor cell at all
-        raise CommCPError(f"{cfg.scene.path or 'the procedural scene'}: {exc}") from None
+        raise CommCPError(f"{cfg.scene.source_path() or f'the {cfg.scene.source} scene'}: {exc}") from None
     starts = dict(zip(rids, poses, strict=True))
     return World(model, questions, starts)
 
@@ -91,15 +91,15 @@ def load_world(cfg: RunConfig) -> World:
 # --- world sources ------------------------------------------------------------------------
 
 
-def _procedural(source: SceneConfig) -> WorldModel:
+def _procedural(source: ProceduralScene) -> WorldModel:
     return box_world("procedural", generate_scene(source.seed, size_class=source.size))
 
 
-def _file(source: SceneConfig) -> WorldModel:
+def _file(source: FileScene) -> WorldModel:
     return box_world("file", read_scene_file(source.path))
 
 
-def _mesh(source: SceneConfig) -> WorldModel:
+def _mesh(source: MeshScene) -> WorldModel:
     from sim_host.mesh_world import mesh_world  # open3d (1.4 s to import) only for mesh scenes
 
     model = mesh_world(source.path)
@@ -109,52 +109,86 @@ def _mesh(source: SceneConfig) -> WorldModel:
     return model
 
 
-# The world sources by name (``scene.source``); see sim_host.sources.
-SOURCES: dict[str, Callable[[SceneConfig], WorldModel]] = {"procedural": _procedural, "file": _file, "mesh": _mesh}
+def _check_file(source: FileScene) -> None:
+    """A scene file and its questions, read and checked in full (JSON, milliseconds)."""
+    scene = read_scene_file(source.path)
+    questions = questions_path(source.path)
+    if questions.exists():
+        read_questions_file(questions, scene)
 
 
-def register_source(name: str, build: Callable[[SceneConfig], WorldModel]) -> None:
-    """Add a world source (a function from the scene configuration to a WorldModel)."""
-    SOURCES[name] = build
+def _check_mesh(source: MeshScene) -> None:
+    """A mesh scene's files exist and its annotations parse (the mesh is read by load_world)."""
+    from sim_host.mesh import read_annotations
+
+    _, notes = mesh_paths(source.path)
+    read_annotations(notes)
+    questions = questions_path(source.path)
+    if questions.is_file():
+        from sim_host.benchmark.files import load_questions
+
+        load_questions(questions)
+
+
+def _no_check(_source: SceneConfig) -> None:
+    """A source whose inputs :func:`check_inputs` does not check before the run."""
+
+
+@dataclass(frozen=True)
+class Source:
+    """A world source: ``build`` (its scene configuration to a :class:`WorldModel`) and
+    ``check``, the cheap checks of its inputs a launcher runs before it starts anything."""
+
+    build: Callable[[Any], WorldModel]
+    check: Callable[[Any], None] = _no_check
+
+
+# The world sources by name (``scene.source``, a registered SceneConfig kind); see sim_host.sources.
+SOURCES: dict[str, Source] = {
+    "procedural": Source(_procedural),
+    "file": Source(_file, _check_file),
+    "mesh": Source(_mesh, _check_mesh),
+}
+
+
+def register_source(
+    name: str,
+    build: Callable[[Any], WorldModel],
+    config: type[SceneConfig] | None = None,
+    check: Callable[[Any], None] = _no_check,
+) -> None:
+    """Add a world source: ``build`` makes a WorldModel of its scene configuration, an
+    instance of ``config`` (a :class:`SceneConfig` subclass holding the source's own keys,
+    registered here as ``scene.source = name``; None: a kind already registered under
+    ``name``); ``check`` checks its input files before a run starts."""
+    if config is not None:
+        SceneConfig.variants.register(name)(config)
+    SceneConfig.variants.get(name)  # a ConfigError when no configuration kind has the name
+    SOURCES[name] = Source(build, check)
 
 
 def build_world(source: SceneConfig) -> WorldModel:
-    build = SOURCES.get(source.source)
-    if build is None:
+    found = SOURCES.get(source.source)
+    if found is None:
         raise CommCPError(f"scene.source: no world source {source.source!r} (known: {', '.join(sorted(SOURCES))})")
-    return build(source)
+    return found.build(source)
 
 
 def check_inputs(cfg: RunConfig) -> None:
-    """The cheap checks of the run's input files (raises CommCPError "<path>: <problem>").
-
-    A scene file and its questions are read and checked in full (JSON, milliseconds); a
-    mesh scene's files must exist and its annotations parse, the mesh itself is read only
-    by :func:`load_world`.
-    """
-    source = cfg.scene
-    if source.source == "file":
-        scene = read_scene_file(source.path)
-        questions = questions_path(source.path)
-        if questions.exists():
-            read_questions_file(questions, scene)
-    elif source.source == "mesh":
-        from sim_host.mesh import read_annotations
-
-        _, notes = mesh_paths(source.path)
-        read_annotations(notes)
-        questions = questions_path(source.path)
-        if questions.is_file():
-            from sim_host.benchmark.files import load_questions
-
-            load_questions(questions)
+    """The cheap checks of the run's input files (raises CommCPError "<path>: <problem>"):
+    its source's own (a scene file and its questions are read and checked in full; a mesh
+    scene's files must exist and its annotations parse, the mesh itself is read only by
+    :func:`load_world`)."""
+    found = SOURCES.get(cfg.scene.source)
+    if found is not None:
+        found.check(cfg.scene)
 
 
 def _question_pool(cfg: RunConfig, scene: Scene) -> list[tuple[GroundedQuestion, str]]:
     from sim_host.benchmark.questions import TooFewQuestions, generate_questions
 
-    if cfg.scene.source in ("file", "mesh"):  # a mesh benchmark's pointer has its questions beside it
-        path = questions_path(cfg.scene.path)
+    if cfg.scene.source_path():  # a scene file's (a mesh benchmark's pointer's) questions lie beside it
+        path = questions_path(cfg.scene.source_path())
         if path.is_file():
             return read_questions_file(path, scene)
     # Exactly the questions the team asks (picking is greedy: the first k never depend on the count).
@@ -176,10 +210,12 @@ def _what_fits(cfg: RunConfig, available: int) -> str:
         fits.append(f"--robots.questions_per_robot={available // robots} ({robots} robots),")
     if available // per >= 1:
         fits.append(f"--robots.count={available // per} (x {per} questions),")
-    if cfg.scene.source == "procedural":
+    if isinstance(cfg.scene, ProceduralScene):
         fits.append("a larger house (--scene.size=large)")
+    elif cfg.scene.source_path():
+        fits.append(f"a questions file {questions_path(cfg.scene.source_path())}")
     else:
-        fits.append(f"a questions file {questions_path(cfg.scene.path)}")
+        fits[-1] = fits[-1].rstrip(",")
     return " ".join(fits)
 
 

@@ -6,15 +6,18 @@ questions and scoring read), a :class:`Renderer` (``render(pose, camera) -> Fram
 :class:`Navigation` (moves, free-pose sampling, reachability, path distances), the floor
 area T_max is computed from, and which instance ids the semantic sensor may list.
 
-Sources (``scene.source``) are looked up by name in :data:`sim_host.loading.SOURCES`:
+Sources (``scene.source``, each a registered kind of
+:class:`~commcp_runtime.config_variants.SceneConfig` holding its own keys) are looked up by
+name in :data:`sim_host.loading.SOURCES`:
 
 * ``procedural``: a generated household (``scene.seed``, ``scene.size``), box-rendered;
 * ``file``: a ``commcp-scene/1`` scene file, box-rendered;
 * ``mesh``: a mesh scene (HM3D layout), rendered from its own triangles and navigated on
   a grid derived from them (:mod:`sim_host.mesh`).
 
-A source is a function from the run's scene configuration to a :class:`WorldModel`;
-:func:`sim_host.loading.register_source` adds one.
+A source is a function from the run's scene configuration (an instance of its kind) to a
+:class:`WorldModel`; :func:`sim_host.loading.register_source` adds one, with its kind, from
+any package (docs/architecture.md, "Extension points").
 """
 
 from __future__ import annotations

@@ -173,8 +173,19 @@ def localize(text: str, port: int) -> str:
 
 
 def block_t_max(block: Block) -> str:
-    """The T_max a block's episodes get (the module docstring)."""
-    return T_MAX_LLM if any("--backend transformers" in c for c in block.commands) else T_MAX
+    """The T_max a block's episodes get (the module docstring): a worker's transformers
+    backend is set by an override or by the run configuration it reads."""
+    return T_MAX_LLM if any(_starts_transformers(c) for c in block.commands) else T_MAX
+
+
+def _starts_transformers(command: str) -> bool:
+    words = shlex.split(command, comments=True)
+    if words[:2] != ["commcp", "worker"]:
+        return False
+    if any(re.fullmatch(r"--models\.\w+\.backend=transformers", w) for w in words):
+        return True
+    files = [ROOT / b for a, b in itertools.pairwise(words) if a == "--config" and (ROOT / b).is_file()]
+    return any(re.search(r'^backend\s*=\s*"transformers"', f.read_text(), re.M) for f in files)
 
 
 def argv(command: str, port: int, t_max: str = T_MAX) -> list[str]:
@@ -302,13 +313,13 @@ def test_every_command_block_is_run_or_excluded() -> None:
 
 
 def processes(commands: list[list[str]]) -> set[tuple[str, str]]:
-    """(subcommand, model or robot) of each process command line, the router left out."""
+    """(subcommand, model role or robot) of each process command line, the router left out."""
     found = set()
     for words in commands:
         sub = words[words.index("commcp_apps") + 1]
         if sub == "router":
             continue
-        who = next((words[i + 1] for i, w in enumerate(words[:-1]) if w in ("--model", "--robot")), "")
+        who = next((words[i + 1] for i, w in enumerate(words[:-1]) if w in ("--role", "--robot")), "")
         found.add((sub, who))
     return found
 

@@ -202,7 +202,7 @@ def test_a_router_restart_does_not_end_the_episode(tmp_path: Path, children: Chi
     client = ["--mode", "client", "--connect", endpoint]
     router = children.start("-m", "commcp_apps", "router", "--listen", endpoint)
     sim = children.start("-m", "commcp_apps", "sim", *common, *client, f"--output.results={out}", env={"RERUN": "off"})
-    drain(children.start("-m", "commcp_apps", "worker", "--model", "oracle", "--backend", "oracle", *client))
+    drain(children.start("-m", "commcp_apps", "worker", *common, "--role", "llm", *client))
     agents = [
         children.start("-m", "commcp_apps", "agent", "--robot", rid, *common, *client, env={"RERUN": "off"})
         for rid in ("r0", "r1")

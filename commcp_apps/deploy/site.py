@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from commcp_apps.launcher import ProcSpec, launch, module_argv, worker_argv
+from commcp_apps.launcher import ProcSpec, launch, module_argv
 from commcp_apps.up import SMALL_PROCESS_ENV, restart_policy, worker_models
 from commcp_runtime.config import RunConfig, load_config
 from commcp_runtime.errors import CommCPError
@@ -134,12 +134,23 @@ def host_specs(site: Site, host: str, cfg: RunConfig) -> list[ProcSpec]:
             argv = module_argv("commcp_apps", "sim", *common, *client, *site.zenoh_config("sim"))
             specs.append(ProcSpec("sim", argv, primary=True, env=SMALL_PROCESS_ENV))
         elif proc == "worker":
-            for model in worker_models(cfg):
-                argv = worker_argv(model, f"{host}-{model.backend}", *client, *site.zenoh_config("worker"))
-                specs.append(ProcSpec(f"worker-{model.name}", argv, restart=restart_policy(cfg, cfg.supervise.workers)))
+            specs += _workers(site, host, cfg, [*common, *client])
         else:
             argv = module_argv("commcp_apps", "agent", "--robot", proc, *common, *client, *site.zenoh_config(proc))
             specs.append(ProcSpec(proc, argv, env=SMALL_PROCESS_ENV, restart=restart_policy(cfg, cfg.supervise.agents)))
+    return specs
+
+
+def _workers(site: Site, host: str, cfg: RunConfig, flags: list[str]) -> list[ProcSpec]:
+    """One worker per model of the run, reading the run's configuration (``flags``, as the
+    host's other processes do) for the model of its role."""
+    specs = []
+    for served in worker_models(cfg):
+        replica = f"--replica={host}-{served.model.backend}"
+        argv = module_argv(
+            "commcp_apps", "worker", "--role", served.role, *flags, replica, *site.zenoh_config("worker")
+        )
+        specs.append(ProcSpec(f"worker-{served.model.name}", argv, restart=restart_policy(cfg, cfg.supervise.workers)))
     return specs
 
 

@@ -155,7 +155,7 @@ class RecordConfig:
 
     @property
     def scene_path(self) -> str:
-        return str(self.data["scene"]["path"])
+        return str(self.data["scene"].get("path", ""))
 
     @property
     def robots(self) -> int:
@@ -293,7 +293,7 @@ def provenance(cfg: RunConfig, code: dict[str, str] | None = None) -> Provenance
             "vlm": f"{cfg.models.vlm.backend}:{cfg.models.vlm.name}",
             "thresholds": str(th),
             "thresholds_sha256": file_sha256(str(th)),
-            "scene_sha256": file_sha256(cfg.scene.path),
+            "scene_sha256": file_sha256(cfg.scene.source_path()),
             "platform": platform_info(),
         }
     )

@@ -29,8 +29,7 @@ from commcp_apps.evaluation.prefork import Prefork
 from commcp_apps.evaluation.progress import Progress
 from commcp_apps.evaluation.records import OK, RECORDS_FILE, EpisodeRecord, RecordFile, make_record
 from commcp_apps.evaluation.workers import ExternalWorkers, SharedWorkers, shared_models
-from commcp_apps.launcher import RestartPolicy, Supervisor, local_hub, socket_dir
-from commcp_runtime.config import ModelConfig
+from commcp_apps.launcher import RestartPolicy, ServedModel, Supervisor, local_hub, socket_dir
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.files import close_log, disk_errors, log_error
 
@@ -220,7 +219,7 @@ async def run_bench(plan: list[Episode], opts: BenchOptions, replicas: int) -> i
 
 
 def _worker_pool(
-    opts: BenchOptions, models: list[ModelConfig], replicas: int, sockets: Path, policy: RestartPolicy
+    opts: BenchOptions, models: list[ServedModel], replicas: int, sockets: Path, policy: RestartPolicy
 ) -> SharedWorkers | ExternalWorkers:
     """The workers this bench starts, or (``--worker-connect``) the ones it is given."""
     if opts.worker_endpoints:

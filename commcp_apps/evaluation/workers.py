@@ -9,8 +9,8 @@ from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from commcp_apps.launcher import ProcSpec, RestartPolicy, Supervisor, local_hub, worker_argv
-from commcp_runtime.config import ModelConfig, RunConfig
+from commcp_apps.launcher import ProcSpec, RestartPolicy, ServedModel, Supervisor, local_hub, worker_argv
+from commcp_runtime.config import RunConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.files import close_log, disk_errors, log_error
 
@@ -18,19 +18,20 @@ READY_TEXT = "serving "
 READY_TIMEOUT_S = 300.0
 
 
-def shared_models(configs: list[RunConfig]) -> list[ModelConfig]:
-    """Every distinct (name, backend) model any episode's method needs."""
+def shared_models(configs: list[RunConfig]) -> list[ServedModel]:
+    """Every distinct (name, backend) model any episode's method needs (served with the
+    configuration of the first episode that needs it)."""
     from commcp_apps.up import worker_models
 
-    seen: dict[tuple[str, str], ModelConfig] = {}
+    seen: dict[tuple[str, str], ServedModel] = {}
     for cfg in configs:
-        for model in worker_models(cfg):
-            seen.setdefault((model.name, model.backend), model)
+        for served in worker_models(cfg):
+            seen.setdefault((served.model.name, served.model.backend), served)
     return list(seen.values())
 
 
 def worker_specs(
-    models: list[ModelConfig], replicas: int, sockets: Path, tag: str, policy: RestartPolicy
+    models: list[ServedModel], replicas: int, sockets: Path, tag: str, policy: RestartPolicy
 ) -> tuple[list[ProcSpec], tuple[str, ...]]:
     """Every replica listens on its own Unix socket in ``sockets`` and connects to the
     earlier ones; agents connect to all of them, so losing any one replica (or restarting
@@ -58,7 +59,7 @@ def worker_specs(
 class SharedWorkers:
     """Start the workers, wait until each serves, stop them on exit."""
 
-    models: list[ModelConfig]
+    models: list[ServedModel]
     replicas: int
     log_path: Path
     sockets: Path

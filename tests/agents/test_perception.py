@@ -12,7 +12,7 @@ import pytest
 
 from agents import prompts
 from agents.perception import Perceiver, Report, parse_reports, perceived_objects
-from commcp_runtime.config import AgentConfig, ModelConfig, ModelsConfig, RunConfig, load_config
+from commcp_runtime.config import AgentConfig, ModelsConfig, RunConfig, TransformersModel, load_config
 from commcp_runtime.errors import ConfigError
 from commcp_runtime.geometry import Pose2D, backproject, camera_to_world, intrinsics
 from commcp_runtime.household import COLOURS
@@ -123,7 +123,7 @@ def test_perception_is_a_validated_config_key() -> None:
         load_config(None, ["agent.perception=camera"])
     with pytest.raises(ConfigError, match=r"agent\.perception: vlm needs a real VLM"):
         load_config(None, ["agent.perception=vlm"])
-    real = ModelConfig(name="tiny", backend="transformers", path="/x", send_image=True)
+    real = TransformersModel(name="tiny", path="/x", send_image=True)
     cfg = RunConfig(agent=AgentConfig(perception="vlm"), models=ModelsConfig(vlm=real))
     assert cfg.agent.perception == "vlm"
 

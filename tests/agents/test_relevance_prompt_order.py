@@ -13,7 +13,7 @@ from agents.communication import PartnerRequest, RelevanceJudge
 from agents.prompts import relevance_choice_user
 from agents.threshold_files import thresholds_path
 from commcp_runtime.config import load_config
-from commcp_runtime.config_sections import AgentConfig
+from commcp_runtime.config_sections import AgentConfig, RelevancePrompt
 from commcp_runtime.errors import ConfigError
 from commcp_runtime.schema import ObjectInfo
 
@@ -60,7 +60,7 @@ def test_request_first_prompts_of_one_request_share_all_but_the_object_part() ->
 
 def test_the_key_is_validated_and_has_its_own_thresholds() -> None:
     with pytest.raises(ConfigError, match=r"agent\.relevance_prompt"):
-        AgentConfig(relevance_prompt="object-last")
+        AgentConfig(relevance_prompt="object-last")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="request-first"):
         relevance_choice_user("a chair", "a towel", "", "reversed")
     paper = load_config(None, ["models.llm.name=smollm2"])
@@ -82,7 +82,7 @@ class _Recorder:
 
 
 @pytest.mark.parametrize("order", ["paper", "request-first"])
-def test_the_agents_judge_asks_in_the_configured_order(order: str) -> None:
+def test_the_agents_judge_asks_in_the_configured_order(order: RelevancePrompt) -> None:
     llm = _Recorder()
     agent = AgentConfig(skip_analysis=True, relevance_prompt=order)
     judge = RelevanceJudge.for_agent(llm, 7, agent)  # type: ignore[arg-type]

@@ -85,7 +85,7 @@ def test_a_child_the_supervisor_stops_is_not_failed_whatever_its_code() -> None:
 
 def test_restart_policy_checks_its_values() -> None:
     with pytest.raises(CommCPError, match="never, on-failure"):
-        RestartPolicy("always")
+        RestartPolicy("always")  # type: ignore[arg-type]
     assert [FAST.delay(n) for n in range(4)] == [0.05, 0.1, 0.2, 0.2]
 
 

@@ -35,7 +35,7 @@ def test_every_config_key_has_one_line_of_meaning_and_no_line_is_stale() -> None
         (["eval", "run"], None),
         (["agent"], ("agent", "time", "models", "conformal", "rerun", "bus")),
         (["sim"], ("scene", "robots", "camera", "sim", "time", "agent", "models", "rerun", "output", "bus")),
-        (["worker"], ("bus",)),
+        (["worker"], ("models", "bus")),
     ],
 )
 def test_help_names_every_key_of_the_sections_a_command_reads(

@@ -61,8 +61,7 @@ def short_dir() -> Iterator[Path]:
 
 def test_worker_maps_no_shared_memory_of_a_client_that_sent_it_images(children: Children, short_dir: Path) -> None:
     endpoint = f"unixsock-stream/{short_dir / 'w.sock'}"
-    proc = children.start("-m", "inference_worker", "--backend", "oracle", "--model", "oracle",
-                          "--replica", "f0", "--listen", endpoint, "--log-level", "WARNING")  # fmt: skip
+    proc = children.start("-m", "inference_worker", "--replica", "f0", "--listen", endpoint, "--log-level", "WARNING")
     image = np.random.default_rng(0).integers(0, 255, (240, 320, 3), dtype=np.uint8)  # a camera frame, 230 KB
 
     async def scenario() -> None:

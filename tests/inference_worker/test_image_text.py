@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from commcp_runtime.bus import Bus, BusConfig
-from commcp_runtime.errors import ConfigError
 from commcp_runtime.inference import InferenceClient, chat
 from inference_worker.backends.base import Backend, ChoiceItem, GenerateItem, create_backend
 from tests.conftest import Children
@@ -98,7 +97,8 @@ def test_half_precision_runs(tiny_vlm: Path) -> None:
 def test_worker_process_answers_choice_and_generate_with_an_image(
     children: Children, endpoint: str, tiny_vlm: Path
 ) -> None:
-    argv = ("--model", "tiny-vlm", "--backend", "transformers", "--path", str(tiny_vlm), "--device", "cpu")
+    argv = ("--role", "vlm", "--models.vlm.name=tiny-vlm", "--models.vlm.backend=transformers",
+            f"--models.vlm.path={tiny_vlm}", "--models.vlm.device=cpu")  # fmt: skip
     direct = create_backend("transformers", model=str(tiny_vlm), device="cpu")
 
     async def scenario() -> tuple[float, list[float]]:
@@ -133,17 +133,3 @@ def test_worker_process_answers_choice_and_generate_with_an_image(
     (proc,) = children.procs
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=10) == 0
-
-
-def test_the_workers_a_run_starts_get_its_device_and_dtype() -> None:
-    from commcp_apps.launcher import worker_argv
-    from commcp_runtime.config import ModelConfig
-
-    gpu = ModelConfig(name="smolvlm", backend="transformers", path="/m", device="cuda:1", dtype="bfloat16")
-    argv = worker_argv(gpu, "r-0")
-    assert argv[argv.index("--device") + 1] == "cuda:1" and argv[argv.index("--dtype") + 1] == "bfloat16"
-    assert "--device" not in worker_argv(ModelConfig(), "r-0") and "--dtype" not in worker_argv(ModelConfig(), "r-0")
-    with pytest.raises(ConfigError, match=r"models\.\*\.device"):
-        ModelConfig(device="gpu")
-    with pytest.raises(ConfigError, match=r"models\.\*\.dtype"):
-        ModelConfig(dtype="int8")

@@ -152,8 +152,8 @@ def test_lru_is_bounded_in_entries_and_bytes() -> None:
 def test_thread_count_flag_env_and_default(monkeypatch: pytest.MonkeyPatch) -> None:
     import os
 
+    from commcp_runtime.config import TransformersModel
     from inference_worker.backends.transformers_backend import set_threads
-    from inference_worker.server import backend_options
 
     before = torch.get_num_threads()
     try:
@@ -164,7 +164,7 @@ def test_thread_count_flag_env_and_default(monkeypatch: pytest.MonkeyPatch) -> N
         assert set_threads(0) == max(1, len(os.sched_getaffinity(0)) - 1)
     finally:
         torch.set_num_threads(before)
-    options = backend_options("transformers", "m", "", prefix_cache=False, threads=2)
+    options = TransformersModel(name="m", prefix_cache=False, threads=2).backend_options()
     assert options["prefix_cache"] is False and options["threads"] == 2
 
 

@@ -194,8 +194,7 @@ def test_each_image_gets_its_own_batch_and_reaches_the_backend(endpoint: str, mo
 
 
 def test_worker_process_serves_and_stops_on_sigterm(children: Children, endpoint: str) -> None:
-    proc = children.start("-m", "inference_worker", "--backend", "oracle", "--model", "oracle",
-                          "--replica", "p0", "--listen", endpoint)  # fmt: skip
+    proc = children.start("-m", "inference_worker", "--replica", "p0", "--listen", endpoint)
 
     async def scenario() -> None:
         async with await Bus.open(BusConfig(connect=(endpoint,))) as bus:
@@ -251,10 +250,6 @@ def test_a_query_whose_replica_dies_goes_to_the_restarted_one(children: Children
         "-m",
         "commcp_apps",
         "worker",
-        "--model",
-        "oracle",
-        "--backend",
-        "oracle",
         "--replica",
         "w0",
         "--connect",

@@ -89,4 +89,4 @@ def test_the_bench_plans_mesh_episodes(bench: tuple[Path, Path], tmp_path: Path)
     plan = build_plan(PlanSpec(("mmfbe",), out / "test", 2, 1, 2, ()))
     assert [e.run_id for e in plan] == ["b-mmfbe-scene000-s0", "b-mmfbe-scene001-s0"]
     cfg = plan[1].config(tmp_path / "r.json")
-    assert cfg.scene.source == "mesh" and cfg.scene.path.endswith("scene_001.mesh.json")
+    assert cfg.scene.source == "mesh" and cfg.scene.source_path().endswith("scene_001.mesh.json")

@@ -132,9 +132,7 @@ def test_a_shard_uses_workers_someone_else_runs(
 ) -> None:
     """``--worker-connect ENDPOINT``: the bench starts no worker and its episodes use the given one."""
     data = benchmark_data
-    worker = children.start(
-        "-m", "commcp_apps", "worker", "--model", "oracle", "--backend", "oracle", "--listen", endpoint
-    )
+    worker = children.start("-m", "commcp_apps", "worker", "--role", "vlm", "--listen", endpoint)
     out = tmp_path / "shard"
     args = ["--scenes", "1", "--seeds", "1", "--methods", "mmfbe", "--data", str(data), "--timeout", "600", T_MAX]
     text = bench(children, "run", str(out), *args, "--worker-connect", endpoint, "--shard", "0/1")
