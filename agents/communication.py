@@ -27,6 +27,7 @@ import numpy as np
 
 from agents import prompts
 from agents.conformal import Thresholds
+from agents.methods import MessageFilter
 from agents.seeds import Streams, derive_seed
 from commcp_runtime.config_sections import AgentConfig
 from commcp_runtime.inference import InferenceClient, chat
@@ -194,7 +195,7 @@ class Draws:
 
 
 def filter_option(
-    j: Judgment, filter_kind: str, thresholds: Thresholds | None, rng: Callable[[], np.random.Generator]
+    j: Judgment, filter_kind: MessageFilter, thresholds: Thresholds | None, rng: Callable[[], np.random.Generator]
 ) -> str | None:
     """The option (A or B) one judgment is kept as, or None: the conformal prediction set
     (``conformal`` and ``random``), or the LLM's choice sampled from the generator ``rng``
@@ -227,7 +228,7 @@ def random_like(
 
 def select_objects(
     judged: Sequence[tuple[ObjectInfo, Judgment]],
-    filter_kind: str,
+    filter_kind: MessageFilter,
     thresholds: Thresholds | None,
     draws: Draws,
 ) -> Selection:

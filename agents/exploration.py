@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -28,13 +28,14 @@ if TYPE_CHECKING:
     from agents.mapping.tsdf import TsdfVolume
 
 TURN_STEP = math.pi / 2
+DecisionKind = Literal["frontier", "turn", "exhausted"]  # a goal pose, a turn in place, nothing left
 
 
 @dataclass(frozen=True)
 class Decision:
     """The next action: a goal pose, or a turn in place, or nothing left to explore."""
 
-    kind: str  # "frontier" | "turn" | "exhausted"
+    kind: DecisionKind
     goal: tuple[float, float]
     yaw: float
     reason: str

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from agents.mapping.selection import FrontierRule
 from commcp_runtime.errors import CommCPError
+
+MessageFilter = Literal["conformal", "none", "random"]  # Method.message_filter
 
 
 @dataclass(frozen=True)
@@ -25,7 +28,7 @@ class Method:
     name: str
     semantic_values: bool
     communicate: bool
-    message_filter: str
+    message_filter: MessageFilter
     answer_sharing: bool
     frontier_rule: FrontierRule = "sample"
 

@@ -31,6 +31,7 @@ sys.path.insert(0, str(ROOT))
 from commcp_apps.deploy.certs import make_all  # noqa: E402
 from commcp_apps.launcher import local_hub, socket_dir  # noqa: E402
 from commcp_runtime.bus import Bus, BusConfig  # noqa: E402
+from commcp_runtime.bus_config import BusMode  # noqa: E402
 from tests.deploy.netns import Site, netns_unavailable  # noqa: E402
 from tests.deploy.test_netns import EPISODE, PORT, secure_episode  # noqa: E402
 
@@ -68,7 +69,7 @@ def summary(rtts: list[float]) -> dict[str, float]:
 
 
 def role_main(args: argparse.Namespace) -> int:
-    mode = "client" if args.zenoh_config else "peer"
+    mode: BusMode = "client" if args.zenoh_config else "peer"
     listen = (args.listen,) if args.listen else ()
     config = BusConfig(mode=mode, listen=listen, connect=tuple(args.connect), zenoh_config=args.zenoh_config)
     if args.role == "echo":

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal, get_args
 
 from commcp_runtime.certcheck import check_tls
 from commcp_runtime.config_sections import SESSION_ONLY, need
@@ -29,6 +29,7 @@ UNIX_PATH_MAX = 107  # bytes of a unix socket path (sun_path holds 108 with the 
 # What a process listens on unless asked otherwise (``commcp up`` gives each of its children
 # a unix socket in the run's private directory instead; ``commcp calibrate`` listens on none).
 DEFAULT_LISTEN = ("tcp/127.0.0.1:0",)
+BusMode = Literal["peer", "client", "router"]  # Zenoh's session modes
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,7 @@ class BusConfig:
     retry, multicast scouting, shared memory); every other key of the file is kept.
     """
 
-    mode: str = "peer"
+    mode: BusMode = "peer"
     listen: tuple[str, ...] = DEFAULT_LISTEN
     connect: tuple[str, ...] = ()
     multicast: bool = field(default=False, metadata=SESSION_ONLY)
@@ -68,7 +69,7 @@ class BusConfig:
     zenoh_config: str = ""
 
     def __post_init__(self) -> None:
-        need(self.mode in ("peer", "client", "router"), "bus.mode", f"peer, client or router, got {self.mode!r}")
+        need(self.mode in get_args(BusMode), "bus.mode", f"peer, client or router, got {self.mode!r}")
         need(
             math.isfinite(self.connect_timeout_s) and self.connect_timeout_s >= 0,
             "bus.connect_timeout_s",

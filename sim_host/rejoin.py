@@ -16,11 +16,13 @@ import asyncio
 import contextlib
 import logging
 import string
+from typing import Literal
 
 import numpy as np
 
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.schema import AnswerRecord, Rejoin
+from commcp_runtime.schema.messages import RejoinState
 from sim_host.episode import RobotState
 
 log = logging.getLogger("sim")
@@ -37,6 +39,11 @@ def instance_of(payload: bytes) -> str:
     return text
 
 
+# What the sim makes of a rejoin (Instances.verdict): a restart to count, the current instance
+# again, a refusal (its old instance has not vanished), or a robot with nothing to take over.
+Verdict = Literal["new", "same", "refused", "as-is"]
+
+
 class Instances:
     """Per robot, the process instance the sim last accepted, and whether it was seen to vanish."""
 
@@ -47,7 +54,7 @@ class Instances:
     def vanished(self, rid: str) -> None:
         self._died[rid].set()
 
-    async def verdict(self, rid: str, nonce: str, state: str, wait: float | None = None) -> str:
+    async def verdict(self, rid: str, nonce: str, state: RejoinState, wait: float | None = None) -> Verdict:
         """``new`` (a restart: count it), ``same`` (the current instance again), ``refused``,
         or ``as-is`` for a robot with nothing to take over (its instance is recorded when fresh).
         ``wait`` defaults to ``PROOF_WAIT_S`` as it is at the call (a test may shorten it)."""
@@ -82,10 +89,10 @@ def taken_over(robot: RobotState, grace: asyncio.Task[None] | None, next_seq: in
     )
 
 
-def rejoin_state(robot: RobotState, next_seq: int) -> tuple[str, str]:
+def rejoin_state(robot: RobotState, next_seq: int) -> tuple[RejoinState, str]:
     """The robot's state for a rejoin (``lost``, ``finished``, ``fresh`` or ``rejoin``) and why."""
     if robot.lost or robot.finished:
-        state = "lost" if robot.lost else "finished"
+        state: RejoinState = "lost" if robot.lost else "finished"
         reason = robot.events[-1].reason if robot.lost and robot.events else state
         return state, reason
     if next_seq == 0:

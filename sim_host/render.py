@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from commcp_runtime.config_sections import Renderer
 from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics, world_to_camera
 from sim_host.raster import RasterPicker
 from sim_host.triangles import SURFACE_FLOOR as SURFACE_FLOOR
@@ -33,7 +34,9 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-PICKERS = ("raycast", "raster")  # what finds the triangle of each pixel (docs/architecture.md, Rendering)
+# What finds the triangle of each pixel (docs/architecture.md, Rendering): the config's sim.renderer.
+Picker = Renderer
+PICKERS: tuple[Picker, ...] = ("raycast", "raster")
 SOFTWARE_RASTER_TRIANGLES = 200_000  # above this a software rasterizer is slower than the ray caster (bench_render)
 _AMBIENT = 0.35
 _LIGHT = np.array([0.3, 0.5, 1.0]) / np.linalg.norm([0.3, 0.5, 1.0])
@@ -110,7 +113,7 @@ class TriangleRenderer:
     Box scenes come through :meth:`from_scene`; a mesh scene passes its own triangles.
     """
 
-    def __init__(self, mesh: Triangles, picker: str = "raycast") -> None:
+    def __init__(self, mesh: Triangles, picker: Picker = "raycast") -> None:
         if picker not in PICKERS:
             raise ValueError(f"picker must be one of {', '.join(PICKERS)}, got {picker!r}")
         self.picker = picker
@@ -130,11 +133,11 @@ class TriangleRenderer:
         self._plane_n, self._plane_c = triangle_planes(mesh.vertices, mesh.triangles)
 
     @classmethod
-    def from_scene(cls, scene: Scene, picker: str = "raycast") -> TriangleRenderer:
+    def from_scene(cls, scene: Scene, picker: Picker = "raycast") -> TriangleRenderer:
         """The renderer of a box scene (floor slab, walls, lintels, object boxes)."""
         return cls(box_triangles(scene), picker)
 
-    def with_picker(self, picker: str) -> TriangleRenderer:
+    def with_picker(self, picker: Picker) -> TriangleRenderer:
         """The same mesh rendered with ``picker`` (``raycast`` or ``raster``), sharing its tables."""
         return self if picker == self.picker else TriangleRenderer(self._mesh, picker)
 

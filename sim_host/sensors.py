@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from commcp_runtime.config import CameraConfig
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.schema import CameraSpec, ObjectInfo
-from sim_host.render import Camera, Frame, TriangleRenderer, pixel_counts
+from sim_host.render import Camera, Frame, Picker, TriangleRenderer, pixel_counts
 from sim_host.sources import Renderer, WorldModel
 from sim_host.world.model import Scene
 
@@ -58,7 +58,7 @@ class Sensors:
         self._objects = {o.instance_id: o for o in scene.objects if o.instance_id in allowed}
 
     @classmethod
-    def of_world(cls, world: WorldModel, camera: Camera, picker: str | None = None) -> Sensors:
+    def of_world(cls, world: WorldModel, camera: Camera, picker: Picker | None = None) -> Sensors:
         """The world's sensors; ``picker`` (``raster`` / ``raycast``) re-picks a triangle
         renderer's method (a source's own renderer is used as it is)."""
         renderer = world.renderer

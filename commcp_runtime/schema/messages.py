@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Literal, get_args
 
 import numpy as np
 
@@ -149,7 +149,8 @@ class Observation(Envelope):
         return dataclasses.replace(self, rgb=np.zeros((0, 0, 3), np.uint8), instance=np.zeros((0, 0), np.int32))
 
 
-REJOIN_STATES = ("fresh", "rejoin", "finished", "lost")
+RejoinState = Literal["fresh", "rejoin", "finished", "lost"]
+REJOIN_STATES: tuple[str, ...] = get_args(RejoinState)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -22,7 +22,7 @@ import urllib.parse
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 from commcp_runtime.config import RerunConfig
 
@@ -75,6 +75,10 @@ def part_path(target: str | Path, process: str) -> Path:
     return Path(f"{target}.parts") / f"{process}.rrd"
 
 
+# Where a live sink sends: an .rrd file (save) or a viewer (connect; serve starts one and connects).
+SinkMode = Literal["save", "connect"]
+
+
 class RerunSink:
     """Runs jobs on a daemon thread against one ``RecordingStream`` of the run."""
 
@@ -82,7 +86,7 @@ class RerunSink:
 
     def __init__(
         self,
-        mode: str,
+        mode: SinkMode,
         target: str,
         run: str,
         process: str,

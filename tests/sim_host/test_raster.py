@@ -114,4 +114,4 @@ def test_the_renderer_key_is_checked() -> None:
     with pytest.raises(ConfigError, match=r"sim\.renderer"):
         load_config(None, ["sim.renderer=gpu"])
     with pytest.raises(ValueError, match="picker"):
-        TriangleRenderer.from_scene(generate_scene(0, "small"), "gpu")
+        TriangleRenderer.from_scene(generate_scene(0, "small"), "gpu")  # type: ignore[arg-type]

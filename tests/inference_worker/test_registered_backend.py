@@ -1,0 +1,70 @@
+"""A model backend registered from a user's package: its kind's keys are config keys, and
+the worker builds it from the typed model configuration (``backend_options``)."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from commcp_runtime.config import ModelConfig, load_config
+from commcp_runtime.errors import ConfigError
+from inference_worker.backends import base
+from inference_worker.backends.base import ChoiceItem, create_backend
+
+USER_MODULE = '''
+from dataclasses import dataclass
+from typing import Any
+
+from commcp_runtime.config_variants import ModelConfig
+from inference_worker.backends import register_backend
+
+
+@dataclass
+class FirstModel(ModelConfig):
+    """Puts all of the probability on option number ``pick``."""
+
+    pick: int = 0
+
+    def backend_options(self) -> dict[str, Any]:
+        return {"name": self.name, "pick": self.pick}
+
+
+@register_backend("first", config=FirstModel)
+class FirstBackend:
+    is_oracle = False
+
+    def __init__(self, name: str, pick: int) -> None:
+        self.name, self.pick = name, pick
+
+    def choice_batch(self, items):
+        return [[1.0 if i == self.pick else 0.0 for i in range(len(it.options))] for it in items]
+
+    def generate_batch(self, items):
+        return ["" for _ in items]
+'''
+MODULE = "user_first_backend"
+
+
+@pytest.fixture
+def user_package(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
+    (tmp_path / f"{MODULE}.py").write_text(USER_MODULE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    yield tmp_path
+    sys.modules.pop(MODULE, None)
+    ModelConfig.variants._classes.pop("first", None)
+    base._REGISTRY.pop("first", None)
+
+
+def test_a_registered_backend_is_built_from_its_configuration(user_package: Path) -> None:
+    with pytest.raises(ConfigError, match=r"models\.llm\.backend: no backend 'first'; registered: oracle, tra"):
+        load_config(None, ["models.llm.backend=first"])
+    cfg = load_config(None, [f"plugins={MODULE}", "models.llm.backend=first", "models.llm.pick=1"])
+    model = cfg.models.llm
+    assert model.backend == "first" and model.backend_options() == {"name": "oracle", "pick": 1}
+    with pytest.raises(ConfigError, match=r"models\.vlm\.pick: not a key of models\.vlm\.backend = 'oracle'"):
+        load_config(None, [f"plugins={MODULE}", "models.vlm.pick=1"])
+    backend = create_backend(model.backend, **model.backend_options())
+    assert backend.choice_batch([ChoiceItem(messages=(("user", "A or B?"),), options=("A", "B"))]) == [[0.0, 1.0]]
