@@ -108,8 +108,9 @@ MEANING: dict[str, str] = {
 class KeyDoc:
     key: str
     type: str
-    default: str
+    default: str  # as --help shows it
     meaning: str
+    value: Any = None  # the default itself
 
 
 def key_docs(sections: tuple[str, ...] | None = None) -> list[KeyDoc]:
@@ -127,7 +128,7 @@ def key_docs(sections: tuple[str, ...] | None = None) -> list[KeyDoc]:
                     walk(value, key + ".")
                     out.extend(_other_kinds(value, key + ".", {d.key for d in out}))
             else:
-                out.append(KeyDoc(key, _type_name(hints[f.name]), _shown(value), MEANING.get(key, "")))
+                out.append(KeyDoc(key, _type_name(hints[f.name]), _shown(value), MEANING.get(key, ""), value))
 
     walk(RunConfig(), "")
     return out
@@ -144,7 +145,7 @@ def _other_kinds(section: Any, prefix: str, listed: set[str]) -> list[KeyDoc]:
             if key not in listed:
                 listed.add(key)
                 default = f.default if f.default_factory is dataclasses.MISSING else f.default_factory()
-                out.append(KeyDoc(key, _type_name(hints[f.name]), _shown(default), MEANING.get(key, "")))
+                out.append(KeyDoc(key, _type_name(hints[f.name]), _shown(default), MEANING.get(key, ""), default))
     return out
 
 

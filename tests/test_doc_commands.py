@@ -88,7 +88,7 @@ EXCLUDED: dict[tuple[str, str], str] = {
      "/models/smolvlm-256m"): "downloads model weights from the network",
     ("docs/vlm.md", "commcp up --robots 2 --method commcp \\"): "needs the SmolVLM weights in "
      "/models/smolvlm-256m (the download above)",
-    ("docs/vlm.md", "commcp worker --model smolvlm --backend transformers --path /models/smolvlm-256m \\"): "a "
+    ("docs/vlm.md", "commcp worker --role vlm --models.vlm.name=smolvlm --models.vlm.backend=transformers \\"): "a "
      "CUDA worker on a GPU host and `commcp up ...`, an elided command line",
     ("deploy/README.md", "ssh b mkdir -p commcp/deploy/certs"): "copies to a second host over ssh",
     ("deploy/README.md", "b$ commcp deploy up deploy/site.toml --host b     # worker(s) and r1, client mode, "

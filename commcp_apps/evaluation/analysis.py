@@ -13,7 +13,8 @@ from typing import Any
 
 from commcp_apps.evaluation import metrics as m
 from commcp_apps.evaluation.records import OK, EpisodeRecord
-from commcp_runtime.config import load_config, to_dict
+from commcp_runtime.config import load_config
+from commcp_runtime.config_help import key_docs
 from commcp_runtime.files import write_atomic
 
 METHOD_ORDER = ("commcp", "no-cp", "com-control", "no-answer-sharing", "mmeuc", "mmfbe")
@@ -65,7 +66,7 @@ def _flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 def non_default_settings(rec: EpisodeRecord) -> list[str]:
     """``key=value`` for every setting of the record's config that differs from the defaults,
     leaving out what each episode sets itself (seed, method, scene, rate, team size)."""
-    defaults = _flat(to_dict(load_config(None, [])))
+    defaults = {d.key: d.value for d in key_docs()}  # every kind's keys (scene sources, model backends)
     used = _flat(rec.config.data)
     return [
         f"{k}={v}"
