@@ -7,7 +7,10 @@ section is :class:`~commcp_runtime.bus_config.BusConfig`, what the bus opens wit
 :func:`load_config` rejects unknown keys and bad values with a
 :class:`~commcp_runtime.errors.ConfigError` that names the key.
 
-Overrides are ``section.key=value`` strings (the CLI accepts ``--agent.tau2=10``).
+Overrides are ``section.key=value`` strings (the CLI accepts ``--agent.tau2=10``). A section
+of registered kinds (``scene``, ``models.*``; :mod:`commcp_runtime.registry`) is built as
+the kind its choice key names, and its other keys are checked against that kind's fields;
+the modules the ``plugins`` key names are imported first (they register kinds of their own).
 """
 
 from __future__ import annotations
