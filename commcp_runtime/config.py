@@ -111,8 +111,8 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
     if path is not None:
         data = read_config_file(path)
     set_by_overrides = [_apply_override(data, item, path) for item in overrides]
-    import_plugins(data.get("plugins", ()))
     try:
+        import_plugins(data.get("plugins", ()))
         config: RunConfig = build(RunConfig, data)
     except ConfigError as exc:
         if path is None or _names_any(str(exc), set_by_overrides):

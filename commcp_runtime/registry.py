@@ -60,6 +60,10 @@ class Variants:
 
         return decorate
 
+    def unregister(self, name: str) -> None:
+        """Forget the kind registered as ``name`` (a test's own kind, once it is done)."""
+        self._classes.pop(name, None)
+
     def names(self) -> list[str]:
         """The registered names, in registration order."""
         return list(self._classes)

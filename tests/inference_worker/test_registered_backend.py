@@ -54,7 +54,7 @@ def user_package(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Pa
     monkeypatch.syspath_prepend(str(tmp_path))
     yield tmp_path
     sys.modules.pop(MODULE, None)
-    ModelConfig.variants._classes.pop("first", None)
+    ModelConfig.variants.unregister("first")
     base._REGISTRY.pop("first", None)
 
 

@@ -51,7 +51,7 @@ def user_package(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Pa
     monkeypatch.syspath_prepend(str(tmp_path))
     yield tmp_path
     sys.modules.pop(MODULE, None)
-    SceneConfig.variants._classes.pop("house", None)
+    SceneConfig.variants.unregister("house")
     loading.SOURCES.pop("house", None)
 
 
