@@ -16,9 +16,11 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+from typing import Literal
 
 from commcp_runtime.errors import SchemaError
 from commcp_runtime.schema import AnswerRecord, Rejoin, RejoinQuery, ViewQuery
+from commcp_runtime.schema.messages import RejoinState
 from commcp_runtime.schema.transport import packed
 from sim_host.episode import RobotState
 
@@ -48,6 +50,11 @@ def view_index(payload: bytes, count: int, rid: str) -> int:
     return index
 
 
+# What the sim makes of a rejoin (Instances.verdict): a restart to count, the current instance
+# again, a refusal (its old instance has not vanished), or a robot with nothing to take over.
+Verdict = Literal["new", "same", "refused", "as-is"]
+
+
 class Instances:
     """Per robot, the process instance the sim last accepted, and whether it was seen to vanish."""
 
@@ -58,7 +65,7 @@ class Instances:
     def vanished(self, rid: str) -> None:
         self._died[rid].set()
 
-    async def verdict(self, rid: str, nonce: str, state: str, wait: float | None = None) -> str:
+    async def verdict(self, rid: str, nonce: str, state: RejoinState, wait: float | None = None) -> Verdict:
         """``new`` (a restart: count it), ``same`` (the current instance again), ``refused``,
         or ``as-is`` for a robot with nothing to take over (its instance is recorded when fresh).
         ``wait`` defaults to ``PROOF_WAIT_S`` as it is at the call (a test may shorten it)."""
@@ -93,10 +100,10 @@ def taken_over(robot: RobotState, grace: asyncio.Task[None] | None, next_seq: in
     )
 
 
-def rejoin_state(robot: RobotState, next_seq: int) -> tuple[str, str]:
+def rejoin_state(robot: RobotState, next_seq: int) -> tuple[RejoinState, str]:
     """The robot's state for a rejoin (``lost``, ``finished``, ``fresh`` or ``rejoin``) and why."""
     if robot.lost or robot.finished:
-        state = "lost" if robot.lost else "finished"
+        state: RejoinState = "lost" if robot.lost else "finished"
         reason = robot.events[-1].reason if robot.lost and robot.events else state
         return state, reason
     if next_seq == 0:
