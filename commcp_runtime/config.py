@@ -215,8 +215,11 @@ def _unknown_key(cls: type[Any], key: str, names: list[str], prefix: str) -> str
             f"{prefix}{key}: not a key of {prefix}{family.key} = {chosen!r} (a key of {owners}); "
             f"known: {', '.join(names)}"
         )
-    close = difflib.get_close_matches(key, names, n=1)
+    others = sorted({f.name for kind in family.classes() for f in config_fields(kind)} - set(names)) if family else []
+    close = difflib.get_close_matches(key, [*names, *others], n=1)
     hint = f" (did you mean {prefix}{close[0]}?)" if close else ""
+    if close and family is not None and close[0] in others:
+        hint = f" (did you mean {prefix}{close[0]}? a key of {', '.join(family.owners(close[0]))})"
     return f"{prefix}{key}: unknown key{hint}; known: {', '.join(names)}"
 
 
