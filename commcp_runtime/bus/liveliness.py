@@ -50,6 +50,13 @@ class MembershipWatcher:
         except TimeoutError:
             raise BusError(f"timed out after {timeout:.1f} s waiting for {what}") from None
 
+    async def first_member(self, key: str, timeout: float, close: Callable[[], None]) -> None:
+        """Wait until a token under ``key`` is seen (BusError after ``timeout``), then ``close``."""
+        try:
+            await self.wait_until(bool, timeout, what=key)
+        finally:
+            close()
+
 
 class Liveliness(BusCore):
     """The bus' liveliness operations."""
@@ -70,7 +77,4 @@ class Liveliness(BusCore):
     async def wait_for_member(self, key: str, timeout: float) -> None:
         """Wait until a liveliness token matching ``key`` exists (a server is up)."""
         watcher = self.watch_members(key)
-        try:
-            await watcher.wait_until(lambda members: bool(members), timeout, what=key)
-        finally:
-            self._undeclare(watcher._handle)
+        await watcher.first_member(key, timeout, lambda: self._undeclare(watcher._handle))

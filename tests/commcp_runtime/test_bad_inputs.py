@@ -23,7 +23,10 @@ CONFIG_TEXT = {
     "invalid-toml": ("[agent\n", "invalid TOML"),
     "truncated": ('[scene]\nsource = "fi', "invalid TOML"),
     "wrong-type": ('[agent]\ntau2 = "ten"\n', "agent.tau2: expected float"),
-    "unknown-key": ('[scene]\npaht = "x.json"\n', "scene.paht: unknown key (did you mean scene.path? a key of file, mesh)"),
+    "unknown-key": (
+        '[scene]\npaht = "x.json"\n',
+        "scene.paht: unknown key (did you mean scene.path? a key of file, mesh)",
+    ),
     "unknown-section": ("[scenes]\nsize = 'small'\n", "scenes: unknown key"),
     "bad-value": ("[time]\nspeed = -1\n", "time.speed: > 0 m/s"),
     "section-as-value": ("scene = 3\n", "scene: is a section"),

@@ -215,10 +215,7 @@ class MemoryBus:
     async def wait_for_member(self, key: str, timeout: float) -> None:
         """Wait until a liveliness token matching ``key`` exists (a server is up)."""
         watcher = self.watch_members(key)
-        try:
-            await watcher.wait_until(lambda members: bool(members), timeout, what=key)
-        finally:
-            self._undeclare(watcher._handle)
+        await watcher.first_member(key, timeout, lambda: self._undeclare(watcher._handle))
 
     def queryable(self, key: str, handler: QueryHandler) -> Any:
         """Serve ``key``: ``handler(query_key, payload)`` runs on this bus' loop."""

@@ -3,6 +3,8 @@ about as arguments and the rest fixed (run ``t``, sim time 0, a question about a
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from commcp_runtime.schema import (
@@ -92,7 +94,7 @@ def answer(
     )
 
 
-def action(
+def step(
     seq: int,
     kind: str,
     sender: str = "r0",
@@ -102,8 +104,11 @@ def action(
     yaw: float = 0.0,
     answers: tuple[AnswerRecord, ...] = (),
     comm_seq: int = -1,
-) -> bytes:
-    """A robot's step (``observe``, ``move``, ``stop``), encoded as the sim host receives it."""
+    sent: tuple[int, ...] = (),
+    images: bool = True,
+) -> Action:
+    """A robot's step (``observe``, ``move``, ``stop``); ``sent``: the seqs of the
+    publications it reports (``comm_seq`` is then their highest unless given)."""
     return Action(
         run=run,
         sender=sender,
@@ -113,9 +118,15 @@ def action(
         goal=goal,
         goal_yaw=yaw,
         answers=answers,
-        message_seqs=(),
-        comm_seq=comm_seq,
-    ).to_bytes()
+        message_seqs=sent,
+        comm_seq=max((comm_seq, *sent)),
+        images=images,
+    )
+
+
+def action(seq: int, kind: str, sender: str = "r0", **fields: Any) -> bytes:
+    """:func:`step`, encoded as the sim host receives it."""
+    return step(seq, kind, sender, **fields).to_bytes()
 
 
 def span(first: int, last: int) -> bytes:

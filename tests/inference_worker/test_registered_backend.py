@@ -3,7 +3,6 @@ the worker builds it from the typed model configuration (``backend_options``).""
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -13,6 +12,7 @@ from commcp_runtime.config import ModelConfig, load_config
 from commcp_runtime.errors import ConfigError
 from inference_worker.backends import base
 from inference_worker.backends.base import ChoiceItem, create_backend
+from tests.fakes.plugins import user_module
 
 USER_MODULE = '''
 from dataclasses import dataclass
@@ -48,14 +48,15 @@ class FirstBackend:
 MODULE = "user_first_backend"
 
 
-@pytest.fixture
-def user_package(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
-    (tmp_path / f"{MODULE}.py").write_text(USER_MODULE)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    yield tmp_path
-    sys.modules.pop(MODULE, None)
+def _unregister() -> None:
     ModelConfig.variants.unregister("first")
     base._REGISTRY.pop("first", None)
+
+
+@pytest.fixture
+def user_package(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
+    with user_module(tmp_path, monkeypatch, MODULE, USER_MODULE, _unregister) as folder:
+        yield folder
 
 
 def test_a_registered_backend_is_built_from_its_configuration(user_package: Path) -> None:

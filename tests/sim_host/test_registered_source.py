@@ -18,6 +18,7 @@ from commcp_runtime.errors import CommCPError, ConfigError
 from sim_host import loading
 from sim_host.loading import load_world
 from tests.conftest import ROOT
+from tests.fakes.plugins import user_module
 
 # What a user writes in a package of their own: a kind of scene with its own key, and the
 # world source that builds it (here a procedural household whose size class is its key).
@@ -44,15 +45,16 @@ register_source("house", build, HouseScene)
 MODULE = "user_house_source"
 
 
+def _unregister() -> None:
+    SceneConfig.variants.unregister("house")
+    loading.SOURCES.pop("house", None)
+
+
 @pytest.fixture
 def user_package(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
     """The user's module on ``sys.path``; its registrations undone afterwards."""
-    (tmp_path / f"{MODULE}.py").write_text(USER_MODULE)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    yield tmp_path
-    sys.modules.pop(MODULE, None)
-    SceneConfig.variants.unregister("house")
-    loading.SOURCES.pop("house", None)
+    with user_module(tmp_path, monkeypatch, MODULE, USER_MODULE, _unregister) as folder:
+        yield folder
 
 
 def test_a_registered_source_runs_through_config_and_loading(user_package: Path) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+from typing import Any
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from commcp_runtime.config import load_config
 from commcp_runtime.schema import Action, AnswerRecord, EpisodeResult, Observation
 from sim_host.loading import load_world
 from sim_host.sim_world import SimWorld
+from tests.fakes import messages
 
 RUN = "world"
 
@@ -20,29 +22,8 @@ def world(robots: int = 2) -> SimWorld:
     return SimWorld(cfg, load_world(cfg))
 
 
-def act(
-    rid: str,
-    seq: int,
-    kind: str,
-    goal: tuple[float, float] = (0.0, 0.0),
-    answers: tuple[AnswerRecord, ...] = (),
-    images: bool = True,
-    sent: tuple[int, ...] = (),
-) -> Action:
-    """An action of ``rid``; ``sent``: the seqs of its publications this step reports."""
-    return Action(
-        run=RUN,
-        sender=rid,
-        seq=seq,
-        sim_time=0.0,
-        kind=kind,
-        goal=goal,
-        goal_yaw=0.0,
-        answers=answers,
-        message_seqs=sent,
-        comm_seq=max(sent, default=-1),
-        images=images,
-    )
+def act(rid: str, seq: int, kind: str, goal: tuple[float, float] = (0.0, 0.0), **fields: Any) -> Action:
+    return messages.step(seq, kind, rid, run=RUN, goal=goal, **fields)
 
 
 async def walk(sim: SimWorld) -> list[Observation]:
