@@ -202,15 +202,24 @@ class Inbox:
 
     def _beyond_window(self, sender: str, seq: int, where: str) -> None:
         self.warnings.warn(
-            "beyond-window", "dropped %s's seq %d on %s: beyond %d seqs past the last one accounted for",
-            sender, seq, where, SEQ_WINDOW,
-        )  # fmt: skip
+            "beyond-window",
+            "dropped %s's seq %d on %s: beyond %d seqs past the last one accounted for",
+            sender,
+            seq,
+            where,
+            SEQ_WINDOW,
+        )
 
     def _over_budget(self, sender: str, seq: int, where: str, record: SenderRecord) -> None:
         self.warnings.warn(
-            "over-budget", "dropped %s's seq %d on %s: %d publications (%d bytes) of it are held already",
-            sender, seq, where, len(record.received), record.held_bytes,
-        )  # fmt: skip
+            "over-budget",
+            "dropped %s's seq %d on %s: %d publications (%d bytes) of it are held already",
+            sender,
+            seq,
+            where,
+            len(record.received),
+            record.held_bytes,
+        )
 
     def _decoded(self, payload: bytes, sender: str, where: str) -> Envelope | None:
         """The publication of ``sender`` (of this run, valid); None (counted) when it is not."""

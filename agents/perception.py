@@ -172,9 +172,12 @@ def colour_cost(colour: str, segment: Segment) -> float:
 def match_segments(reports: list[Report], segs: list[Segment]) -> list[tuple[Report, Segment]]:
     """Each report to at most one segment and back, cheapest colour distance first."""
     pairs = sorted(
-        ((colour_cost(r.colour, s), -s.pixels, i, s.instance_id, i_s) for i, r in enumerate(reports) for i_s, s in
-         enumerate(segs))
-    )  # fmt: skip
+        (
+            (colour_cost(r.colour, s), -s.pixels, i, s.instance_id, i_s)
+            for i, r in enumerate(reports)
+            for i_s, s in enumerate(segs)
+        )
+    )
     used_r: set[int] = set()
     used_s: set[int] = set()
     matched: list[tuple[int, int]] = []

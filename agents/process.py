@@ -263,16 +263,27 @@ class AgentProcess:
         """The line a quiet run prints: how far the robot is, or where it stopped."""
         if stopped:
             sent, shared = counted(brain.messages_sent, "message"), counted(brain.answers_shared, "answer")
-            progress.info("%s stopped at %.1f s after %s, %s sent, %s shared", self.rid, obs.sim_time,
-                          counted(steps, "step"), sent, shared)  # fmt: skip
+            progress.info(
+                "%s stopped at %.1f s after %s, %s sent, %s shared",
+                self.rid,
+                obs.sim_time,
+                counted(steps, "step"),
+                sent,
+                shared,
+            )
             return
         own = brain.book.own()
         done = len(own) - len(brain.book.own_open())
         messages = counted(brain.messages_sent, "message")
         progress.info(
-            "%s at %.1f s, step %d: %d/%d own questions answered, %s sent", self.rid, obs.sim_time, steps, done,
-            len(own), messages,
-        )  # fmt: skip
+            "%s at %.1f s, step %d: %d/%d own questions answered, %s sent",
+            self.rid,
+            obs.sim_time,
+            steps,
+            done,
+            len(own),
+            messages,
+        )
 
     def _log_figures(self) -> None:
         """Where time went: the bus latency of partners' publications, each model's queue and

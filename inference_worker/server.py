@@ -126,8 +126,13 @@ class WorkerServer:
             self.bus.queryable(keys.infer_replica(self.model, kind, self.replica), handler)
             self.bus.queryable(keys.infer(self.model, kind), handler)
         self.bus.declare_token(keys.alive_infer(self.model, self.replica))
-        log.info("serving %s (backend %s%s) as replica %s", self.model, self.backend.name,
-                 ", oracle" if self.backend.is_oracle else "", self.replica)  # fmt: skip
+        log.info(
+            "serving %s (backend %s%s) as replica %s",
+            self.model,
+            self.backend.name,
+            ", oracle" if self.backend.is_oracle else "",
+            self.replica,
+        )
 
     async def close(self) -> None:
         await self.choices.close()
@@ -312,11 +317,16 @@ async def serve_worker(model: ModelConfig, options: WorkerOptions, bus_config: B
         await asyncio.to_thread(backend.choice_batch, [warm])
     async with await Bus.open(bus_config) as bus:
         server = WorkerServer(
-            bus, backend, model.name, options.replica or default_replica_id(),
-            max_batch_size=options.max_batch, window_s=options.batch_window_ms / 1000.0,
-            max_pending=options.max_pending, max_pending_each=options.max_pending_each or None,
+            bus,
+            backend,
+            model.name,
+            options.replica or default_replica_id(),
+            max_batch_size=options.max_batch,
+            window_s=options.batch_window_ms / 1000.0,
+            max_pending=options.max_pending,
+            max_pending_each=options.max_pending_each or None,
             backend_label=model.backend,
-        )  # fmt: skip
+        )
         server.serve()
         try:
             await asyncio.Event().wait()

@@ -11,7 +11,9 @@ Lazy imports inside functions and ``"module:function"`` strings count as imports
 from __future__ import annotations
 
 import ast
+import io
 import re
+import tokenize
 from pathlib import Path
 
 import pytest
@@ -427,3 +429,56 @@ def test_the_payload_checker_flags_bytes_made_by_hand() -> None:
     assert hand_made_bytes(CLEAN) == []
     planted = hand_made_bytes(PLANTED, "agents/sim_link.py") + hand_made_bytes(PLANTED, "commcp_runtime/bus/pubsub.py")
     assert len(unexplained(planted)) == 14  # an allowed module's other functions are not allowed
+
+
+# --- the formatter formats every line of the packages (issue 33) ----------------------------
+#
+# ``# fmt: skip`` (a line), ``# fmt: off`` (a block, up to ``# fmt: on``) and YAPF's
+# ``# yapf: disable``, which ruff format honours too, keep code out of the formatter: in the
+# packages they only ever squeezed a module under the 400-line rule, which a split along a
+# seam is for. Only comments count (a string that mentions one is no pragma); bench/ and
+# scripts/ may keep theirs.
+
+FORMATTER_OFF = re.compile(r"fmt:\s*(skip|off)|yapf:\s*disable")
+
+
+def formatter_off(source: str) -> list[int]:
+    """The lines of ``source`` with a comment that turns the formatter off; a pragma may
+    share its comment with others (``# noqa: E501  # fmt: skip``)."""
+    return [
+        tok.start[0]
+        for tok in tokenize.generate_tokens(io.StringIO(source).readline)
+        if tok.type == tokenize.COMMENT and any(FORMATTER_OFF.fullmatch(p.strip()) for p in tok.string.split("#"))
+    ]
+
+
+def test_no_formatter_pragma_in_the_packages() -> None:
+    wrong = [
+        f"{path.relative_to(ROOT)}:{line}" for path in modules().values() for line in formatter_off(path.read_text())
+    ]
+    assert not wrong, "the formatter is turned off (let ruff format it; split a long module):\n" + "\n".join(wrong)
+
+
+PLANTED_FORMATTER_OFF = {
+    "skip": "x = f(a,\n      b)  # fmt: skip\n",
+    "off": "# fmt: off\nTABLE = [\n    1, 2,\n]\n# fmt: on\n",
+    "beside another pragma": "y = g(a, b)  # noqa: E501  # fmt: skip\n",
+    "tight": "z = 1  #fmt:off\n",
+    "yapf": "# yapf: disable\nw = [1,2]\n",
+}
+
+
+@pytest.mark.parametrize("case", sorted(PLANTED_FORMATTER_OFF))
+def test_the_formatter_check_fails_on_a_planted_case(case: str) -> None:
+    assert formatter_off(PLANTED_FORMATTER_OFF[case])
+
+
+def test_the_formatter_check_names_the_lines_and_passes_clean_source() -> None:
+    assert formatter_off("a = 1\nb = [2,\n 3]  # fmt: skip\n# fmt: off\n") == [3, 4]
+    clean = (
+        'HELP = "end the line with # fmt: skip"\n'
+        "# fmt: on\n"
+        "x = 1  # the fmt: skip comment is not allowed here\n"
+        "y = 2  # noqa: E501\n"
+    )
+    assert formatter_off(clean) == []

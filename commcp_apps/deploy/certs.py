@@ -62,13 +62,28 @@ def _san(name: str, hosts: list[str]) -> str:
     return ",".join(out)
 
 
+# A new P-256 key, not encrypted (the files are mode 0600): what each ``openssl req`` makes.
+NEW_KEY = ("-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes")
+
+
 def make_ca(out: Path, days: int) -> None:
     _openssl(
-        "req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes",
-        "-keyout", str(out / "ca.key"), "-out", str(out / "ca.pem"), "-days", str(days),
-        "-subj", "/CN=commcp-ca", "-addext", "basicConstraints=critical,CA:TRUE",
-        "-addext", "keyUsage=critical,keyCertSign,cRLSign",
-    )  # fmt: skip
+        "req",
+        "-x509",
+        *NEW_KEY,
+        "-keyout",
+        str(out / "ca.key"),
+        "-out",
+        str(out / "ca.pem"),
+        "-days",
+        str(days),
+        "-subj",
+        "/CN=commcp-ca",
+        "-addext",
+        "basicConstraints=critical,CA:TRUE",
+        "-addext",
+        "keyUsage=critical,keyCertSign,cRLSign",
+    )
     os.chmod(out / "ca.key", 0o600)
 
 
@@ -76,21 +91,22 @@ def make_cert(out: Path, name: str, hosts: list[str], days: int) -> None:
     """``name``'s key and certificate, signed by the CA in ``out``."""
     check_chunk(name, "identity")
     key, csr, ext = out / f"{name}.key", out / f"{name}.csr", out / f"{name}.ext"
-    _openssl(
-        "req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes",
-        "-keyout", str(key), "-out", str(csr), "-subj", f"/CN={name}",
-    )  # fmt: skip
+    _openssl("req", *NEW_KEY, "-keyout", str(key), "-out", str(csr), "-subj", f"/CN={name}")
     ext.write_text(
         f"subjectAltName={_san(name, hosts)}\nbasicConstraints=CA:FALSE\n"
         "keyUsage=digitalSignature,keyEncipherment\nextendedKeyUsage=serverAuth,clientAuth\n"
     )
-    _openssl(
-        "x509", "-req", "-in", str(csr), "-CA", str(out / "ca.pem"), "-CAkey", str(out / "ca.key"),
-        "-CAcreateserial", "-out", str(out / f"{name}.pem"), "-days", str(days), "-extfile", str(ext),
-    )  # fmt: skip
+    _sign(out, csr, ext, out / f"{name}.pem", days)
     os.chmod(key, 0o600)
     csr.unlink()
     ext.unlink()
+
+
+def _sign(out: Path, csr: Path, ext: Path, pem: Path, days: int) -> None:
+    """The certificate ``pem`` for the request ``csr`` with the extensions ``ext``, signed by
+    the CA in ``out``."""
+    ca = ("-CA", str(out / "ca.pem"), "-CAkey", str(out / "ca.key"), "-CAcreateserial")
+    _openssl("x509", "-req", "-in", str(csr), *ca, "-out", str(pem), "-days", str(days), "-extfile", str(ext))
 
 
 def client_config(name: str) -> dict[str, Any]:

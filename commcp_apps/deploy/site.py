@@ -75,10 +75,23 @@ def load_site(path: Path) -> Site:
     _need(isinstance(robots, int) and 1 <= robots <= 64, path, "site.robots: 1 to 64")
     _need(isinstance(router, str) and "/" in router, path, "site.router: the router's endpoint, e.g. tls/10.0.0.1:7447")
     out = Site(
-        path, run, robots, router, _relative(path, site.get("config", "")), _relative(path, site.get("certs", "")),
-        tuple(site.get("overrides", ())), {},
-    )  # fmt: skip
-    known = {"router", "sim", "worker", *out.rids}
+        path,
+        run,
+        robots,
+        router,
+        _relative(path, site.get("config", "")),
+        _relative(path, site.get("certs", "")),
+        tuple(site.get("overrides", ())),
+        {},
+    )
+    _place(path, hosts, out)
+    return out
+
+
+def _place(path: Path, hosts: dict[str, Any], site: Site) -> None:
+    """The ``[hosts.<name>]`` tables into ``site.hosts``: each process on one host (a worker
+    on any number of them), and every process placed."""
+    known = {"router", "sim", "worker", *site.rids}
     placed: dict[str, str] = {}
     for name, host in hosts.items():
         procs = host.get("processes") if isinstance(host, dict) else None
@@ -92,11 +105,10 @@ def load_site(path: Path) -> Site:
             _need(proc in known, path, f"hosts.{name}: unknown process {proc!r} (one of {', '.join(sorted(known))})")
             _need(proc == "worker" or proc not in placed, path, f"{proc} runs on both {placed.get(proc)} and {name}")
             placed[proc] = name
-        out.hosts[name] = tuple(procs)
-    for proc in ("router", "sim", *out.rids):
+        site.hosts[name] = tuple(procs)
+    for proc in ("router", "sim", *site.rids):
         _need(proc in placed, path, f"no host runs {proc}")
     _need("worker" in placed, path, "no host runs a worker")
-    return out
 
 
 def run_config(site: Site) -> RunConfig:

@@ -134,6 +134,31 @@ def _bar_marks(ax: Axes, cells: list[tuple[float, tuple[float, float, int] | Non
             ax.text(x, 0.0, NO_DATA, rotation=90, ha="center", va="bottom", fontsize=6.5, color="grey")
 
 
+HATCHES = ("", "//", "..", "xx", "\\\\", "++", "oo", "--")
+
+
+def _series_bars(
+    ax: Axes, k: int, name: str, cells: list[tuple[float, tuple[float, float, int] | None]], width: float
+) -> None:
+    """Series ``name``'s bars (the colour and hatch of its place ``k``) at ``cells``, with
+    their error bars and marks."""
+    shown = [(x, c) for x, c in cells if c is not None]
+    errs = [0.0 if math.isnan(ci95(se, n)) else ci95(se, n) for _, (_, se, n) in shown]
+    look: dict[str, Any] = {"color": _style(name, k)[0], "hatch": HATCHES[k % len(HATCHES)], "edgecolor": "white"}
+    ax.bar(
+        [x for x, _ in shown],
+        [c[0] for _, c in shown],
+        width,
+        yerr=errs,
+        capsize=3,
+        label=name,
+        **look,
+        linewidth=0.3,
+        error_kw={"elinewidth": 1.0},
+    )
+    _bar_marks(ax, cells, errs)
+
+
 def bars(
     groups: dict[str, dict[str, tuple[float, float, int]]], ylabel: str, title: str, backend: str, path: Path
 ) -> Path:
@@ -145,16 +170,9 @@ def bars(
     series = [s for s in STYLES if s in present] + sorted(present - set(STYLES))
     width = 0.8 / max(1, len(series))
     fig, ax = plt.subplots(figsize=(max(5.0, 1.2 * len(labels) + 2) + 1.6, 4.0))
-    hatches = ("", "//", "..", "xx", "\\\\", "++", "oo", "--")
     for k, name in enumerate(series):
         xs = [i + (k - (len(series) - 1) / 2) * width for i in range(len(labels))]
-        cells = [(x, groups[label].get(name)) for x, label in zip(xs, labels, strict=True)]
-        shown = [(x, c) for x, c in cells if c is not None]
-        errs = [0.0 if math.isnan(ci95(se, n)) else ci95(se, n) for _, (_, se, n) in shown]
-        look: dict[str, Any] = {"color": _style(name, k)[0], "hatch": hatches[k % len(hatches)], "edgecolor": "white"}
-        ax.bar([x for x, _ in shown], [c[0] for _, c in shown], width, yerr=errs, capsize=3, label=name, **look,
-               linewidth=0.3, error_kw={"elinewidth": 1.0})  # fmt: skip
-        _bar_marks(ax, cells, errs)
+        _series_bars(ax, k, name, [(x, groups[label].get(name)) for x, label in zip(xs, labels, strict=True)], width)
     ax.set_xticks(range(len(labels)), labels)
     ax.set_ylabel(ylabel)
     ax.axhline(0.0, color="grey", linewidth=0.8)

@@ -95,9 +95,7 @@ class ImageTextModel:
 
     def _inputs(self, texts: list[str], images: list[np.ndarray | None]) -> Any:
         with_images = [[image] for image in images if image is not None]
-        inputs = self.processor(
-            text=texts, images=with_images or None, padding=True, return_tensors="pt"
-        )  # fmt: skip
+        inputs = self.processor(text=texts, images=with_images or None, padding=True, return_tensors="pt")
         return inputs.to(device=self.device, dtype=self.model.dtype)
 
     def choice(self, items: list[ChoiceItem], option_ids: OptionIds) -> list[list[float]]:

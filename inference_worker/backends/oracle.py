@@ -63,8 +63,7 @@ RELATION_WORDS = {
     "C": "is not strongly related to",
     "D": "is a structural or common feature, not informative about",
 }
-NUMBER_WORDS = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight",
-                "nine", "ten")  # fmt: skip
+NUMBER_WORDS = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten")
 
 
 @dataclass(frozen=True)
@@ -188,9 +187,16 @@ class OracleBackend:
             return list(truth.fixed)
         fresh = content_seed(truth.seed, sample_seed) if truth.sample_share > 0 else None
         return observe(
-            n, truth.index, truth.strength, truth.seed, truth.confuser, truth.bias, truth.overconfidence,
-            sample_seed=fresh, sample_share=truth.sample_share,
-        )  # fmt: skip
+            n,
+            truth.index,
+            truth.strength,
+            truth.seed,
+            truth.confuser,
+            truth.bias,
+            truth.overconfidence,
+            sample_seed=fresh,
+            sample_share=truth.sample_share,
+        )
 
     # ---- kinds ---------------------------------------------------------------------
 

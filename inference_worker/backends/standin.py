@@ -69,8 +69,16 @@ class StandInParams:
     min_pixels: int = 1
 
     def __post_init__(self) -> None:
-        positive = ("vlm_signal", "vlm_overconfidence", "pixel_scale", "relevance_width",
-                    "llm_signal", "llm_overconfidence", "direction_radius", "count_exponent")  # fmt: skip
+        positive = (
+            "vlm_signal",
+            "vlm_overconfidence",
+            "pixel_scale",
+            "relevance_width",
+            "llm_signal",
+            "llm_overconfidence",
+            "direction_radius",
+            "count_exponent",
+        )
         for name in positive:
             if not float(getattr(self, name)) > 0:
                 raise CommCPError(f"stand-in parameter {name} must be > 0, got {getattr(self, name)}")

@@ -237,8 +237,13 @@ class TransformersBackend:
             if reused is not None:
                 return reused
         batch = self._left_pad(seqs)
-        out = self.model(input_ids=batch.ids, attention_mask=batch.mask, position_ids=batch.positions,
-                         use_cache=False, **self._keep_kwarg)  # fmt: skip
+        out = self.model(
+            input_ids=batch.ids,
+            attention_mask=batch.mask,
+            position_ids=batch.positions,
+            use_cache=False,
+            **self._keep_kwarg,
+        )
         logits: torch.Tensor = out.logits[:, -1, :]
         return logits
 
