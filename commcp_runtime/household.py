@@ -1,8 +1,14 @@
-"""Household taxonomy: room types, furniture, small objects, colours, states, relations.
+"""Household taxonomy: the vocabulary every process shares.
 
-Plain data plus lookup functions, shared by the procedural world generator (what goes
-where), the question generator and the relevance oracle (how related two categories are).
-No numpy here on purpose: the inference worker's oracle imports this module.
+Room types, object categories, the colour and state words, synonyms and generic names
+(:func:`canonical_category`), and how categories go together: the room types a piece of
+furniture stands in, the furniture a small object goes on, the states a category takes.
+From these the relevance oracle tells how related two categories are (:func:`relation`),
+the question generator what a room is likely to hold, perception what a reported name is.
+No numpy here on purpose: the inference worker's oracle imports this module. What only the
+procedural world generator needs (sizes, counts, where in a room a piece stands, the colours
+each category comes in, the building's colours) is the sim host's
+(:mod:`sim_host.world.furniture`).
 
 Category names are lower-case words separated by single spaces ("coffee table").
 :func:`canonical_category` maps synonyms and plurals ("couch", "pillows") onto them.
@@ -11,13 +17,9 @@ Category names are lower-case words separated by single spaces ("coffee table").
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
 from functools import lru_cache
 
 RGB = tuple[int, int, int]
-# Width (object x), depth (object y), height (z) in metres. For furniture against a wall the
-# width runs along the wall and the depth away from it (a bed is 1.6 wide, 2.0 deep).
-Size = tuple[float, float, float]
 
 ROOM_TYPES: tuple[str, ...] = (
     "living room",
@@ -30,7 +32,8 @@ ROOM_TYPES: tuple[str, ...] = (
     "laundry",
 )
 
-# Named colours an object can take; RGB used by the renderer.
+# The colour words an object can be named by, with the RGB the renderer paints (and
+# perception and the oracle compare a segment's colour with).
 COLOURS: dict[str, RGB] = {
     "white": (235, 235, 230),
     "black": (30, 30, 32),
@@ -46,10 +49,6 @@ COLOURS: dict[str, RGB] = {
     "purple": (120, 60, 150),
     "silver": (190, 190, 195),
 }
-
-# Colours of the building itself (not objects): used by the renderer for walls and floor.
-WALL_RGB: RGB = (210, 205, 195)
-FLOOR_RGB: RGB = (160, 140, 115)
 
 # Structural or ubiquitous features: seeing one says nothing about where a target is.
 STRUCTURAL_CATEGORIES: frozenset[str] = frozenset(
@@ -79,147 +78,105 @@ STATE_PAIRS: dict[str, tuple[str, str]] = {
     "open": ("open", "closed"),
 }
 
-_WOOD = ("brown", "beige", "white", "black")
-_FABRIC = ("grey", "blue", "red", "green", "beige", "brown")
-_BRIGHT = ("red", "blue", "green", "yellow", "orange", "pink", "purple", "white")
-_APPLIANCE = ("white", "silver", "black")
-
-
-@dataclass(frozen=True)
-class FurnitureSpec:
-    """A piece of furniture: which rooms hold it, how many, and whether it hugs a wall."""
-
-    category: str
-    size: Size
-    rooms: tuple[str, ...]
-    count: tuple[int, int]  # inclusive range per room of a listed type
-    against_wall: bool
-    colours: tuple[str, ...]
-    states: tuple[str, ...] = ()
-
-
-@dataclass(frozen=True)
-class SmallObjectSpec:
-    """A small object, placed on (or, if ``on_floor``, beside) one of its host furniture."""
-
-    category: str
-    size: Size
-    hosts: tuple[str, ...]
-    count: tuple[int, int]  # inclusive range per host instance
-    colours: tuple[str, ...]
-    states: tuple[str, ...] = ()
-    on_floor: bool = False
-
-
 _ON_OFF = STATE_PAIRS["power"]
 _OPEN_CLOSED = STATE_PAIRS["open"]
 
-_F = FurnitureSpec
-FURNITURE: dict[str, FurnitureSpec] = {
-    f.category: f
-    for f in (
-        _F("sofa", (2.0, 0.9, 0.85), ("living room",), (1, 1), True, _FABRIC),
-        _F("armchair", (0.8, 0.8, 0.9), ("living room",), (0, 2), False, _FABRIC),
-        _F("coffee table", (1.1, 0.6, 0.45), ("living room",), (1, 1), False, _WOOD),
-        _F("tv stand", (1.6, 0.45, 0.5), ("living room", "bedroom"), (0, 1), True, _WOOD),
-        _F("bookshelf", (1.0, 0.35, 1.8), ("living room", "office"), (0, 1), True, _WOOD),
-        _F(
-            "floor lamp",
-            (0.4, 0.4, 1.6),
-            ("living room", "office"),
-            (0, 1),
-            False,
-            ("black", "white", "silver"),
-            _ON_OFF,
-        ),
-        _F("side table", (0.5, 0.5, 0.55), ("living room",), (0, 2), False, _WOOD),
-        _F("kitchen counter", (2.4, 0.6, 0.9), ("kitchen",), (1, 2), True, _WOOD),
-        _F("fridge", (0.8, 0.7, 1.8), ("kitchen",), (1, 1), True, _APPLIANCE, _OPEN_CLOSED),
-        _F("stove", (0.75, 0.65, 0.9), ("kitchen",), (1, 1), True, _APPLIANCE, _ON_OFF),
-        _F("kitchen table", (1.2, 0.8, 0.75), ("kitchen",), (0, 1), False, _WOOD),
-        _F("bed", (1.6, 2.0, 0.55), ("bedroom",), (1, 1), True, _FABRIC),
-        _F("nightstand", (0.5, 0.45, 0.55), ("bedroom",), (1, 2), True, _WOOD),
-        _F("wardrobe", (1.4, 0.6, 2.0), ("bedroom",), (1, 1), True, _WOOD, _OPEN_CLOSED),
-        _F("dresser", (1.2, 0.5, 0.9), ("bedroom",), (0, 1), True, _WOOD),
-        _F("toilet", (0.4, 0.7, 0.8), ("bathroom",), (1, 1), True, ("white",)),
-        _F("bathtub", (1.7, 0.75, 0.6), ("bathroom",), (0, 1), True, ("white", "beige")),
-        _F("bathroom sink", (0.6, 0.45, 0.85), ("bathroom",), (1, 1), True, ("white",)),
-        _F("towel rack", (0.6, 0.2, 1.0), ("bathroom",), (0, 1), True, ("silver", "white")),
-        _F("shoe rack", (1.0, 0.35, 0.5), ("hallway",), (1, 1), True, _WOOD),
-        _F("coat rack", (0.5, 0.5, 1.8), ("hallway",), (0, 1), False, ("black", "brown")),
-        _F("console table", (1.0, 0.35, 0.8), ("hallway",), (0, 1), True, _WOOD),
-        _F("dining table", (1.8, 0.9, 0.75), ("dining room",), (1, 1), False, _WOOD),
-        _F("dining chair", (0.45, 0.5, 0.9), ("dining room",), (2, 4), False, _WOOD),
-        _F("sideboard", (1.6, 0.45, 0.85), ("dining room",), (0, 1), True, _WOOD),
-        _F("desk", (1.4, 0.7, 0.75), ("office", "bedroom"), (0, 1), True, _WOOD),
-        _F("office chair", (0.6, 0.6, 1.0), ("office",), (1, 1), False, ("black", "grey")),
-        _F("filing cabinet", (0.45, 0.6, 1.0), ("office",), (0, 1), True, ("grey", "black", "white"), _OPEN_CLOSED),
-        _F("washing machine", (0.6, 0.6, 0.85), ("laundry",), (1, 1), True, _APPLIANCE, _OPEN_CLOSED),
-        _F("dryer", (0.6, 0.6, 0.85), ("laundry",), (0, 1), True, _APPLIANCE, _OPEN_CLOSED),
-        _F("laundry shelf", (1.0, 0.4, 1.6), ("laundry",), (0, 1), True, ("white", "grey")),
-        _F("ironing board", (1.2, 0.35, 0.9), ("laundry",), (0, 1), False, ("white", "blue")),
-        _F("potted plant", (0.4, 0.4, 1.0), ("living room", "hallway", "office"), (0, 1), False, ("green",)),
-    )
+# The room types each piece of furniture stands in (table order: the generator's order).
+FURNITURE_ROOMS: dict[str, tuple[str, ...]] = {
+    "sofa": ("living room",),
+    "armchair": ("living room",),
+    "coffee table": ("living room",),
+    "tv stand": ("living room", "bedroom"),
+    "bookshelf": ("living room", "office"),
+    "floor lamp": ("living room", "office"),
+    "side table": ("living room",),
+    "kitchen counter": ("kitchen",),
+    "fridge": ("kitchen",),
+    "stove": ("kitchen",),
+    "kitchen table": ("kitchen",),
+    "bed": ("bedroom",),
+    "nightstand": ("bedroom",),
+    "wardrobe": ("bedroom",),
+    "dresser": ("bedroom",),
+    "toilet": ("bathroom",),
+    "bathtub": ("bathroom",),
+    "bathroom sink": ("bathroom",),
+    "towel rack": ("bathroom",),
+    "shoe rack": ("hallway",),
+    "coat rack": ("hallway",),
+    "console table": ("hallway",),
+    "dining table": ("dining room",),
+    "dining chair": ("dining room",),
+    "sideboard": ("dining room",),
+    "desk": ("office", "bedroom"),
+    "office chair": ("office",),
+    "filing cabinet": ("office",),
+    "washing machine": ("laundry",),
+    "dryer": ("laundry",),
+    "laundry shelf": ("laundry",),
+    "ironing board": ("laundry",),
+    "potted plant": ("living room", "hallway", "office"),
 }
 
-_S = SmallObjectSpec
-SMALL_OBJECTS: dict[str, SmallObjectSpec] = {
-    s.category: s
-    for s in (
-        _S("pillow", (0.5, 0.35, 0.15), ("bed", "sofa"), (1, 2), _BRIGHT),
-        _S("cushion", (0.4, 0.4, 0.12), ("sofa", "armchair", "bed"), (0, 2), _BRIGHT),
-        _S("blanket", (0.8, 0.6, 0.05), ("bed", "sofa"), (0, 1), _FABRIC),
-        _S("tv", (1.1, 0.1, 0.65), ("tv stand",), (1, 1), ("black",), _ON_OFF),
-        _S("remote", (0.18, 0.05, 0.03), ("coffee table", "sofa", "tv stand"), (0, 1), ("black", "grey")),
-        _S("book", (0.22, 0.16, 0.04), ("bookshelf", "coffee table", "nightstand", "desk"), (0, 2), _BRIGHT),
-        _S("vase", (0.15, 0.15, 0.3), ("coffee table", "sideboard", "console table", "dining table"), (0, 1), _BRIGHT),
-        _S(
-            "table lamp",
-            (0.3, 0.3, 0.5),
-            ("nightstand", "side table", "dresser"),
-            (0, 1),
-            ("white", "beige", "black"),
-            _ON_OFF,
-        ),
-        _S("alarm clock", (0.15, 0.08, 0.1), ("nightstand",), (0, 1), ("black", "white", "red")),
-        _S("microwave", (0.5, 0.38, 0.3), ("kitchen counter",), (0, 1), _APPLIANCE, _OPEN_CLOSED),
-        _S("kettle", (0.2, 0.18, 0.25), ("kitchen counter", "stove"), (0, 1), _APPLIANCE),
-        _S("toaster", (0.28, 0.18, 0.2), ("kitchen counter",), (0, 1), (*_APPLIANCE, "red")),
-        _S("cutting board", (0.4, 0.25, 0.02), ("kitchen counter",), (0, 1), ("brown",)),
-        _S("fruit bowl", (0.3, 0.3, 0.12), ("kitchen counter", "kitchen table", "dining table"), (0, 1), _BRIGHT),
-        _S("pot", (0.28, 0.28, 0.18), ("stove",), (0, 1), ("silver", "black", "red")),
-        _S("plate", (0.26, 0.26, 0.03), ("dining table", "kitchen table"), (1, 4), ("white", "blue", "black")),
-        _S("fork", (0.2, 0.03, 0.02), ("dining table",), (0, 2), ("silver",)),
-        _S("knife", (0.22, 0.03, 0.02), ("dining table", "kitchen counter"), (0, 2), ("silver",)),
-        _S("spoon", (0.18, 0.04, 0.02), ("dining table",), (0, 2), ("silver",)),
-        _S("napkin", (0.2, 0.2, 0.01), ("dining table",), (0, 2), ("white", "red", "yellow")),
-        _S("cup", (0.09, 0.09, 0.1), ("dining table", "kitchen counter", "desk", "coffee table"), (0, 2), _BRIGHT),
-        _S("candle", (0.08, 0.08, 0.2), ("dining table", "sideboard"), (0, 1), ("white", "red")),
-        _S("towel", (0.5, 0.1, 0.6), ("towel rack", "bathtub"), (1, 1), _BRIGHT),
-        _S("bath mat", (0.8, 0.5, 0.01), ("bathtub", "bathroom sink"), (1, 1), _BRIGHT, on_floor=True),
-        _S("toothbrush", (0.2, 0.03, 0.03), ("bathroom sink",), (0, 2), _BRIGHT),
-        _S("soap", (0.09, 0.06, 0.04), ("bathroom sink", "bathtub"), (0, 1), ("white", "yellow", "pink")),
-        _S("toilet paper", (0.12, 0.12, 0.11), ("toilet",), (1, 1), ("white",)),
-        _S("shoes", (0.3, 0.2, 0.12), ("shoe rack",), (1, 2), ("black", "brown", "white")),
-        _S("umbrella", (0.12, 0.12, 0.9), ("coat rack", "shoe rack"), (0, 1), _BRIGHT, on_floor=True),
-        _S("keys", (0.08, 0.05, 0.02), ("console table",), (0, 1), ("silver",)),
-        _S("laptop", (0.34, 0.24, 0.02), ("desk", "coffee table", "bed"), (0, 1), ("silver", "black"), _ON_OFF),
-        _S("monitor", (0.6, 0.18, 0.42), ("desk",), (0, 1), ("black",), _ON_OFF),
-        _S("keyboard", (0.44, 0.14, 0.03), ("desk",), (0, 1), ("black", "white")),
-        _S("desk lamp", (0.2, 0.2, 0.45), ("desk",), (0, 1), ("black", "white", "silver"), _ON_OFF),
-        _S("pen", (0.14, 0.01, 0.01), ("desk",), (0, 2), ("blue", "black", "red")),
-        _S("detergent", (0.2, 0.12, 0.3), ("washing machine", "laundry shelf"), (0, 1), ("blue", "orange", "green")),
-        _S(
-            "laundry basket",
-            (0.5, 0.4, 0.5),
-            ("washing machine", "dryer"),
-            (0, 1),
-            ("white", "beige", "blue"),
-            on_floor=True,
-        ),
-        _S("clothes", (0.35, 0.3, 0.05), ("ironing board", "bed", "dryer"), (0, 1), _BRIGHT),
-        _S("plant pot", (0.15, 0.15, 0.2), ("sideboard", "desk", "console table"), (0, 1), ("green",)),
-    )
+# The furniture each small object is placed on (or beside).
+SMALL_OBJECT_HOSTS: dict[str, tuple[str, ...]] = {
+    "pillow": ("bed", "sofa"),
+    "cushion": ("sofa", "armchair", "bed"),
+    "blanket": ("bed", "sofa"),
+    "tv": ("tv stand",),
+    "remote": ("coffee table", "sofa", "tv stand"),
+    "book": ("bookshelf", "coffee table", "nightstand", "desk"),
+    "vase": ("coffee table", "sideboard", "console table", "dining table"),
+    "table lamp": ("nightstand", "side table", "dresser"),
+    "alarm clock": ("nightstand",),
+    "microwave": ("kitchen counter",),
+    "kettle": ("kitchen counter", "stove"),
+    "toaster": ("kitchen counter",),
+    "cutting board": ("kitchen counter",),
+    "fruit bowl": ("kitchen counter", "kitchen table", "dining table"),
+    "pot": ("stove",),
+    "plate": ("dining table", "kitchen table"),
+    "fork": ("dining table",),
+    "knife": ("dining table", "kitchen counter"),
+    "spoon": ("dining table",),
+    "napkin": ("dining table",),
+    "cup": ("dining table", "kitchen counter", "desk", "coffee table"),
+    "candle": ("dining table", "sideboard"),
+    "towel": ("towel rack", "bathtub"),
+    "bath mat": ("bathtub", "bathroom sink"),
+    "toothbrush": ("bathroom sink",),
+    "soap": ("bathroom sink", "bathtub"),
+    "toilet paper": ("toilet",),
+    "shoes": ("shoe rack",),
+    "umbrella": ("coat rack", "shoe rack"),
+    "keys": ("console table",),
+    "laptop": ("desk", "coffee table", "bed"),
+    "monitor": ("desk",),
+    "keyboard": ("desk",),
+    "desk lamp": ("desk",),
+    "pen": ("desk",),
+    "detergent": ("washing machine", "laundry shelf"),
+    "laundry basket": ("washing machine", "dryer"),
+    "clothes": ("ironing board", "bed", "dryer"),
+    "plant pot": ("sideboard", "desk", "console table"),
+}
+
+# The states a category takes (one of the pairs of STATE_PAIRS); other categories take none.
+CATEGORY_STATES: dict[str, tuple[str, str]] = {
+    "door": _OPEN_CLOSED,
+    "floor lamp": _ON_OFF,
+    "fridge": _OPEN_CLOSED,
+    "stove": _ON_OFF,
+    "wardrobe": _OPEN_CLOSED,
+    "filing cabinet": _OPEN_CLOSED,
+    "washing machine": _OPEN_CLOSED,
+    "dryer": _OPEN_CLOSED,
+    "tv": _ON_OFF,
+    "table lamp": _ON_OFF,
+    "microwave": _OPEN_CLOSED,
+    "laptop": _ON_OFF,
+    "monitor": _ON_OFF,
+    "desk lamp": _ON_OFF,
 }
 
 # Synonyms and generic names. A generic name (e.g. "lamp") is the same category ("A") as
@@ -282,8 +239,8 @@ def normalize(name: str) -> str:
 
 def _known(name: str) -> bool:
     return (
-        name in FURNITURE
-        or name in SMALL_OBJECTS
+        name in FURNITURE_ROOMS
+        or name in SMALL_OBJECT_HOSTS
         or name in STRUCTURAL_CATEGORIES
         or name in SYNONYMS
         or name in GENERIC
@@ -321,12 +278,12 @@ def rooms_of_category(name: str) -> frozenset[str]:
     """Room types where the category typically occurs (empty for structural / unknown)."""
     rooms: set[str] = set()
     for cat in _kinds(canonical_category(name)):
-        if cat in FURNITURE:
-            rooms.update(FURNITURE[cat].rooms)
-        elif cat in SMALL_OBJECTS:
-            for host in SMALL_OBJECTS[cat].hosts:
-                if host in FURNITURE:
-                    rooms.update(FURNITURE[host].rooms)
+        if cat in FURNITURE_ROOMS:
+            rooms.update(FURNITURE_ROOMS[cat])
+        elif cat in SMALL_OBJECT_HOSTS:
+            for host in SMALL_OBJECT_HOSTS[cat]:
+                if host in FURNITURE_ROOMS:
+                    rooms.update(FURNITURE_ROOMS[host])
     return frozenset(rooms)
 
 
@@ -341,36 +298,19 @@ def hosts_of_category(name: str) -> frozenset[str]:
     """Furniture a small object is placed on or beside (empty for furniture / unknown)."""
     hosts: set[str] = set()
     for cat in _kinds(canonical_category(name)):
-        if cat in SMALL_OBJECTS:
-            hosts.update(SMALL_OBJECTS[cat].hosts)
+        if cat in SMALL_OBJECT_HOSTS:
+            hosts.update(SMALL_OBJECT_HOSTS[cat])
     return frozenset(hosts)
 
 
 def states_of(name: str) -> tuple[str, ...]:
     """The state values a category can take ((), ("on", "off") or ("open", "closed"))."""
-    cat = canonical_category(name)
-    if cat == "door":
-        return _OPEN_CLOSED
-    if cat in FURNITURE:
-        return FURNITURE[cat].states
-    if cat in SMALL_OBJECTS:
-        return SMALL_OBJECTS[cat].states
-    return ()
-
-
-def furniture_for_room(room_type: str) -> tuple[FurnitureSpec, ...]:
-    """Furniture specs that may appear in a room of the given type, in table order."""
-    return tuple(f for f in FURNITURE.values() if room_type in f.rooms)
-
-
-def small_objects_for_host(host_category: str) -> tuple[SmallObjectSpec, ...]:
-    """Small-object specs that may be placed on / beside the given furniture."""
-    return tuple(s for s in SMALL_OBJECTS.values() if host_category in s.hosts)
+    return CATEGORY_STATES.get(canonical_category(name), ())
 
 
 def all_categories() -> tuple[str, ...]:
     """Every placeable object category (furniture then small objects)."""
-    return (*FURNITURE, *SMALL_OBJECTS)
+    return (*FURNITURE_ROOMS, *SMALL_OBJECT_HOSTS)
 
 
 def is_structural(name: str) -> bool:

@@ -21,6 +21,10 @@ from sim_host.world.occupancy import wall_boxes
 
 SURFACE_NONE, SURFACE_FLOOR, SURFACE_WALL, SURFACE_OBJECT = 0, 1, 2, 3
 
+# Colours of a box scene's building itself (not objects): its walls and floor.
+WALL_RGB: hh.RGB = (210, 205, 195)
+FLOOR_RGB: hh.RGB = (160, 140, 115)
+
 # Box corners (unit cube, centred) and its 12 triangles, wound counter-clockwise outside.
 _CORNERS = np.array([[x, y, z] for z in (-0.5, 0.5) for y in (-0.5, 0.5) for x in (-0.5, 0.5)])
 _BOX_TRIS = np.array(
@@ -125,15 +129,15 @@ def box_triangles(scene: Scene) -> Triangles:
     parts = _BoxParts()
     x0, y0, x1, y1 = scene.bounds
     floor_centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, -0.025])
-    parts.add(floor_centre, np.array([x1 - x0, y1 - y0, 0.05]), 0.0, 0, hh.FLOOR_RGB, SURFACE_FLOOR)
+    parts.add(floor_centre, np.array([x1 - x0, y1 - y0, 0.05]), 0.0, 0, FLOOR_RGB, SURFACE_FLOOR)
     height = scene.wall_height
     for cx, cy, hl, ht, yaw in wall_boxes(scene.walls):
         size = np.array([2 * hl, 2 * ht, height])
-        parts.add(np.array([cx, cy, height / 2]), size, yaw, 0, hh.WALL_RGB, SURFACE_WALL)
+        parts.add(np.array([cx, cy, height / 2]), size, yaw, 0, WALL_RGB, SURFACE_WALL)
     for door in scene.doors:  # the lintel above each doorway
         length = (door.width, 0.1) if door.along_x else (0.1, door.width)
         centre = np.array([*door.center, (DOOR_HEIGHT + height) / 2])
-        parts.add(centre, np.array([*length, height - DOOR_HEIGHT]), 0.0, 0, hh.WALL_RGB, SURFACE_WALL)
+        parts.add(centre, np.array([*length, height - DOOR_HEIGHT]), 0.0, 0, WALL_RGB, SURFACE_WALL)
     for obj in scene.objects:
         parts.add(np.array(obj.position), np.array(obj.size), obj.yaw, obj.instance_id, obj.rgb, SURFACE_OBJECT)
     return parts.triangles()

@@ -47,6 +47,7 @@ from commcp_runtime.errors import CommCPError
 from commcp_runtime.schema import GroundedQuestion
 from commcp_runtime.schema.messages import LETTERS, QUESTION_TYPES
 from sim_host.benchmark.phrases import plural, room_phrase, subject_phrase, there_is
+from sim_host.world.furniture import FURNITURE, SMALL_OBJECTS
 from sim_host.world.model import Scene, SceneObject
 
 QUESTIONS_PER_SCENE = 12
@@ -107,7 +108,7 @@ def _location(scene: Scene, rng: np.random.Generator) -> list[Draft]:
 
 
 def _palette(category: str) -> list[str]:
-    spec = hh.FURNITURE.get(category) or hh.SMALL_OBJECTS.get(category)
+    spec = FURNITURE.get(category) or SMALL_OBJECTS.get(category)
     return list(spec.colours) if spec else []
 
 
@@ -147,7 +148,7 @@ def _counting(scene: Scene, rng: np.random.Generator) -> list[Draft]:
 
 
 def _large_furniture(scene: Scene, room: str) -> list[SceneObject]:
-    furniture = [o for o in scene.objects if o.room == room and not o.host and o.category in hh.FURNITURE]
+    furniture = [o for o in scene.objects if o.room == room and not o.host and o.category in FURNITURE]
     return sorted(furniture, key=lambda o: (-o.size[0] * o.size[1], o.instance_id))[:4]
 
 

@@ -1,4 +1,5 @@
-"""Furniture and small objects, placed room by room from the household taxonomy.
+"""Furniture and small objects, placed room by room from the furniture tables
+(:mod:`sim_host.world.furniture`).
 
 Furniture is placed by rejection sampling: inside the room, clear of other furniture and
 of the space in front of doors, and never splitting the room's navigable space into two
@@ -18,6 +19,7 @@ import numpy as np
 from commcp_runtime import household as hh
 from commcp_runtime.grid import GridSpec
 from sim_host.world import occupancy
+from sim_host.world.furniture import FurnitureSpec, Size, SmallObjectSpec, furniture_for_room, small_objects_for_host
 from sim_host.world.layout import FloorPlan
 from sim_host.world.model import WALL_THICKNESS, Rect, Room, SceneObject
 
@@ -78,7 +80,7 @@ def _room_state(room: Room, plan: FloorPlan) -> _RoomState:
 
 def _furnish_room(rng: np.random.Generator, state: _RoomState, ids: Iterator[int]) -> Iterator[SceneObject]:
     # Required and large pieces first, while there is room for them.
-    specs = sorted(hh.furniture_for_room(state.room.room_type), key=lambda f: (-f.count[0], -f.size[0] * f.size[1]))
+    specs = sorted(furniture_for_room(state.room.room_type), key=lambda f: (-f.count[0], -f.size[0] * f.size[1]))
     for spec in specs:
         for _ in range(int(rng.integers(spec.count[0], spec.count[1] + 1))):
             placed = _place_furniture(rng, state, spec)
@@ -98,7 +100,7 @@ def _furnish_room(rng: np.random.Generator, state: _RoomState, ids: Iterator[int
 
 
 def _place_furniture(
-    rng: np.random.Generator, state: _RoomState, spec: hh.FurnitureSpec
+    rng: np.random.Generator, state: _RoomState, spec: FurnitureSpec
 ) -> tuple[float, float, float] | None:
     w, d = spec.size[0], spec.size[1]
     for _ in range(ATTEMPTS):
@@ -190,7 +192,7 @@ def _small_objects(
     rng: np.random.Generator, state: _RoomState, host: SceneObject, ids: Iterator[int]
 ) -> Iterator[SceneObject]:
     on_top: list[Rect] = []  # host-local footprints already on the host's top
-    for spec in hh.small_objects_for_host(host.category):
+    for spec in small_objects_for_host(host.category):
         for _ in range(int(rng.integers(spec.count[0], spec.count[1] + 1))):
             local = _floor_spot(rng, state, host, spec) if spec.on_floor else _top_spot(rng, host, spec, on_top)
             if local is None:
@@ -218,7 +220,7 @@ def _to_world(host: SceneObject, local: tuple[float, float]) -> tuple[float, flo
 
 
 def _top_spot(
-    rng: np.random.Generator, host: SceneObject, spec: hh.SmallObjectSpec, taken: list[Rect]
+    rng: np.random.Generator, host: SceneObject, spec: SmallObjectSpec, taken: list[Rect]
 ) -> tuple[float, float] | None:
     """A free spot on the host's top, in host-local coordinates."""
     room_u, room_v = (host.size[0] - spec.size[0]) / 2.0, (host.size[1] - spec.size[1]) / 2.0
@@ -235,7 +237,7 @@ def _top_spot(
 
 
 def _floor_spot(
-    rng: np.random.Generator, state: _RoomState, host: SceneObject, spec: hh.SmallObjectSpec
+    rng: np.random.Generator, state: _RoomState, host: SceneObject, spec: SmallObjectSpec
 ) -> tuple[float, float] | None:
     """A spot on the floor in front of or beside the host, in host-local coordinates."""
     w, d = spec.size[0], spec.size[1]
@@ -266,7 +268,7 @@ def _make_object(
     rng: np.random.Generator,
     instance_id: int,
     category: str,
-    size: hh.Size,
+    size: Size,
     colours: tuple[str, ...],
     states: tuple[str, ...],
     position: tuple[float, float, float],

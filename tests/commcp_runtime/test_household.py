@@ -1,4 +1,4 @@
-"""Household taxonomy: consistency of the tables and the relation() contract."""
+"""Household taxonomy: consistency of the shared tables and the relation() contract."""
 
 from __future__ import annotations
 
@@ -8,19 +8,20 @@ from commcp_runtime import household as hh
 
 
 def test_every_host_is_furniture_and_every_room_is_known() -> None:
-    for spec in hh.SMALL_OBJECTS.values():
-        assert spec.hosts, spec.category
-        assert all(h in hh.FURNITURE for h in spec.hosts), spec.category
-        assert all(c in hh.COLOURS for c in spec.colours), spec.category
-    for furniture in hh.FURNITURE.values():
-        assert all(r in hh.ROOM_TYPES for r in furniture.rooms), furniture.category
-        assert all(c in hh.COLOURS for c in furniture.colours), furniture.category
-        assert 0 <= furniture.count[0] <= furniture.count[1]
+    for category, hosts in hh.SMALL_OBJECT_HOSTS.items():
+        assert hosts, category
+        assert all(h in hh.FURNITURE_ROOMS for h in hosts), category
+    for category, rooms in hh.FURNITURE_ROOMS.items():
+        assert rooms, category
+        assert all(r in hh.ROOM_TYPES for r in rooms), category
+    assert not set(hh.FURNITURE_ROOMS) & set(hh.SMALL_OBJECT_HOSTS)
 
 
-def test_every_room_type_has_required_furniture() -> None:
-    for room in hh.ROOM_TYPES:
-        assert any(f.count[0] >= 1 for f in hh.furniture_for_room(room)), room
+def test_every_state_is_a_state_pair_of_a_known_category() -> None:
+    known = set(hh.all_categories()) | hh.STRUCTURAL_CATEGORIES
+    for category, states in hh.CATEGORY_STATES.items():
+        assert category in known, category
+        assert states in hh.STATE_PAIRS.values(), category
 
 
 def test_synonyms_resolve_to_known_categories() -> None:

@@ -10,6 +10,7 @@ import pytest
 from commcp_runtime import household as hh
 from sim_host.navigation import NavGrid
 from sim_host.world import Scene, dumps_scene, generate_scene, load_scene, loads_scene, save_scene
+from sim_host.world.furniture import small_objects_for_host
 from sim_host.world.occupancy import obstacle_objects
 
 
@@ -85,7 +86,7 @@ def test_objects_are_consistent(seed: int, size_class: str) -> None:
         assert obj.rgb == hh.COLOURS[obj.colour]
         if obj.host:
             host = by_id[obj.host]
-            assert obj.category in {sp.category for sp in hh.small_objects_for_host(host.category)}
+            assert obj.category in {sp.category for sp in small_objects_for_host(host.category)}
             if not obj.on_floor:
                 assert abs(obj.position[2] - obj.size[2] / 2 - host.size[2]) < 1e-6
 
