@@ -29,7 +29,7 @@ from agents import prompts
 from agents.conformal import Thresholds
 from agents.methods import MessageFilter
 from agents.seeds import Streams, derive_seed
-from commcp_runtime.config_sections import AgentConfig
+from commcp_runtime.config.sections import AgentConfig
 from commcp_runtime.inference import InferenceClient, chat
 from commcp_runtime.schema import LETTERS, ObjectInfo, SeenObject
 from commcp_runtime.schema.codec import to_json

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from commcp_runtime.config_sections import RELEVANCE_PROMPTS
+from commcp_runtime.config.sections import RELEVANCE_PROMPTS
 from commcp_runtime.schema import LETTERS, ObjectInfo, QuestionSpec
 
 PERCEIVE = (

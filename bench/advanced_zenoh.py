@@ -21,7 +21,7 @@ from commcp_apps.deploy.certs import make_all, router_config
 from commcp_apps.launcher import local_hub
 from commcp_runtime import keys
 from commcp_runtime.bus.opening import clear_stale_socket
-from commcp_runtime.bus_config import BusConfig
+from commcp_runtime.config.bus import BusConfig
 
 RUN = "adv"
 HEARTBEAT_S = 0.5

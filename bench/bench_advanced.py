@@ -76,7 +76,7 @@ from bench.advanced_zenoh import (  # noqa: E402
 )
 from commcp_apps.launcher import local_hub, socket_dir  # noqa: E402
 from commcp_runtime import keys  # noqa: E402
-from commcp_runtime.bus_config import BusConfig  # noqa: E402
+from commcp_runtime.config.bus import BusConfig  # noqa: E402
 
 
 def seqs(s: Sessions, endpoint: str) -> None:

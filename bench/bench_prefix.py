@@ -41,7 +41,7 @@ import numpy as np
 import torch
 
 from agents.prompts import ONE_LETTER_SYSTEM, relevance_choice_user
-from commcp_runtime.config_sections import RELEVANCE_PROMPTS
+from commcp_runtime.config.sections import RELEVANCE_PROMPTS
 from inference_worker.backends.base import ChoiceItem
 from inference_worker.backends.image_text import softmax_at
 from inference_worker.backends.transformers_backend import TransformersBackend

@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 from commcp_apps.deploy.certs import make_all  # noqa: E402
 from commcp_apps.launcher import local_hub, socket_dir  # noqa: E402
 from commcp_runtime.bus import Bus, BusConfig  # noqa: E402
-from commcp_runtime.bus_config import BusMode  # noqa: E402
+from commcp_runtime.config.bus import BusMode  # noqa: E402
 from tests.deploy.netns import Site, netns_unavailable  # noqa: E402
 from tests.deploy.test_netns import EPISODE, PORT, secure_episode  # noqa: E402
 

@@ -39,8 +39,8 @@ from commcp_apps.calibration_check import Labelled, check, mean_set_size
 from commcp_apps.launcher import ServedModel, local_hub, socket_dir, worker_argv
 from commcp_apps.orphans import child_hook
 from commcp_runtime.bus import Bus, BusConfig
-from commcp_runtime.bus_config import DEFAULT_LISTEN
 from commcp_runtime.config import RunConfig
+from commcp_runtime.config.bus import DEFAULT_LISTEN
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.inference import InferenceClient
 from commcp_runtime.process import run_async

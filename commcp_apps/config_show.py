@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from commcp_apps.up import up_config
-from commcp_runtime.config_toml import dump_toml
+from commcp_runtime.config.toml import dump_toml
 
 
 def main(args: argparse.Namespace, overrides: list[str]) -> int:

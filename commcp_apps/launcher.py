@@ -34,8 +34,8 @@ from commcp_apps.local_endpoints import socket_dir as socket_dir
 from commcp_apps.local_endpoints import unix_endpoint as unix_endpoint
 from commcp_apps.orphans import child_hook
 from commcp_runtime.config import ModelConfig, RunConfig, to_overrides
-from commcp_runtime.config_sections import RESTART_MODES, RestartMode
-from commcp_runtime.config_variants import ModelRole
+from commcp_runtime.config.sections import RESTART_MODES, RestartMode
+from commcp_runtime.config.variants import ModelRole
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.files import write_log_line
 

@@ -15,7 +15,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from commcp_runtime.bus_config import UNIX_PATH_MAX, UNIXSOCK, unix_socket_path
+from commcp_runtime.config.bus import UNIX_PATH_MAX, UNIXSOCK, unix_socket_path
 from commcp_runtime.errors import CommCPError
 
 

@@ -22,7 +22,7 @@ import logging
 import os
 
 from commcp_runtime.bus import Bus, BusConfig
-from commcp_runtime.bus_config import file_endpoints
+from commcp_runtime.config.bus import file_endpoints
 from commcp_runtime.process import run_async
 
 log = logging.getLogger(__name__)

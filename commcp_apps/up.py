@@ -20,8 +20,8 @@ from commcp_apps.launcher import (
 )
 from commcp_runtime import keys
 from commcp_runtime.config import RunConfig, to_overrides
-from commcp_runtime.config_sections import RestartMode
-from commcp_runtime.config_variants import ModelRole
+from commcp_runtime.config.sections import RestartMode
+from commcp_runtime.config.variants import ModelRole
 from commcp_runtime.errors import CommCPError
 
 # Agents and the sim are many small numpy processes on few cores: one BLAS thread each.

@@ -101,7 +101,7 @@ def build_parser(commands: Sequence[Command], prog: str, description: str) -> ar
 def _epilog(command: Command) -> str:
     if not command.common or command.sections == ():
         return ""
-    from commcp_runtime.config_help import keys_epilog
+    from commcp_runtime.config.help import keys_epilog
 
     return keys_epilog(command.sections)
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any, NoReturn
 
 from commcp_runtime.command import Command
-from commcp_runtime.config_variants import MODEL_ROLES
+from commcp_runtime.config.variants import MODEL_ROLES
 
 # The worker's model flags before it read the run configuration, with the key that replaced each.
 RETIRED_FLAGS = {

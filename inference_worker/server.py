@@ -36,7 +36,7 @@ import numpy as np
 
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig
-from commcp_runtime.config_variants import ModelConfig
+from commcp_runtime.config.variants import ModelConfig
 from commcp_runtime.errors import CommCPError, Overloaded
 from commcp_runtime.process import run_async
 from commcp_runtime.schema import (

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from commcp_runtime.config import RunConfig
-from commcp_runtime.config_variants import FileScene, MeshScene, ProceduralScene, SceneConfig
+from commcp_runtime.config.variants import FileScene, MeshScene, ProceduralScene, SceneConfig
 from commcp_runtime.errors import CommCPError
 from commcp_runtime.geometry import Pose2D
 from commcp_runtime.inputs import read_json_file

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from commcp_runtime.config_sections import Renderer
+from commcp_runtime.config.sections import Renderer
 from commcp_runtime.geometry import Pose2D, camera_to_world, intrinsics, world_to_camera
 from sim_host.raster import RasterPicker
 from sim_host.triangles import SURFACE_FLOOR as SURFACE_FLOOR

@@ -7,7 +7,7 @@ questions and scoring read), a :class:`Renderer` (``render(pose, camera) -> Fram
 area T_max is computed from, and which instance ids the semantic sensor may list.
 
 Sources (``scene.source``, each a registered kind of
-:class:`~commcp_runtime.config_variants.SceneConfig` holding its own keys) are looked up by
+:class:`~commcp_runtime.config.variants.SceneConfig` holding its own keys) are looked up by
 name in :data:`sim_host.loading.SOURCES`:
 
 * ``procedural``: a generated household (``scene.seed``, ``scene.size``), box-rendered;

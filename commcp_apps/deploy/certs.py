@@ -12,7 +12,7 @@ Files in ``DIR``: ``ca.pem`` (``ca.key`` stays with whoever signs), ``<id>.pem``
 ``<id>.key`` (mode 0600), ``<id>.json5`` (that process' ``--zenoh-config``) and
 ``router.json5`` (``commcp router --config``: TLS listen, mutual TLS, the access control).
 Paths inside the configurations are relative to the directory: ``commcp`` resolves them
-against the file's own directory (:data:`commcp_runtime.bus_config.CONFIG_FILE_KEYS`), so
+against the file's own directory (:data:`commcp_runtime.config.bus.CONFIG_FILE_KEYS`), so
 copy the directory anywhere, but give the files to ``commcp`` commands, not to other Zenoh
 programs (which resolve them against their working directory).
 """

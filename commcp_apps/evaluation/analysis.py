@@ -14,7 +14,7 @@ from typing import Any
 from commcp_apps.evaluation import metrics as m
 from commcp_apps.evaluation.records import OK, EpisodeRecord
 from commcp_runtime.config import load_config
-from commcp_runtime.config_help import key_docs
+from commcp_runtime.config.help import key_docs
 from commcp_runtime.files import write_atomic
 from commcp_runtime.schema import METHODS
 

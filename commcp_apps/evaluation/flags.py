@@ -23,7 +23,7 @@ DATA_HELP = (
 
 def add_eval_arguments(ev: argparse.ArgumentParser) -> None:
     """``eval``'s subcommands: ``run``, ``report``, ``merge`` (``args.action`` names the one given)."""
-    from commcp_runtime.config_help import keys_epilog
+    from commcp_runtime.config.help import keys_epilog
 
     sub = ev.add_subparsers(dest="action", required=True, metavar="ACTION")
     run = sub.add_parser(

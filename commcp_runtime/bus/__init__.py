@@ -12,7 +12,7 @@ the other subscribers never wait for it.
 Modules: :mod:`~commcp_runtime.bus.session` (:class:`Bus`: open, close),
 :mod:`~commcp_runtime.bus.pubsub`, :mod:`~commcp_runtime.bus.queries`,
 :mod:`~commcp_runtime.bus.liveliness`, :mod:`~commcp_runtime.bus.opening`; the session's
-configuration is :class:`~commcp_runtime.bus_config.BusConfig` (the run's ``[bus]``).
+configuration is :class:`~commcp_runtime.config.bus.BusConfig` (the run's ``[bus]``).
 """
 
 from commcp_runtime.bus.liveliness import MemberEvent, MembershipWatcher
@@ -20,7 +20,7 @@ from commcp_runtime.bus.opening import clear_stale_socket
 from commcp_runtime.bus.pubsub import Sample, Subscription
 from commcp_runtime.bus.queries import QueryHandler, Reply
 from commcp_runtime.bus.session import Bus
-from commcp_runtime.bus_config import CONNECT_RETRY, UNIX_PATH_MAX, UNIXSOCK, BusConfig, unix_socket_path
+from commcp_runtime.config.bus import CONNECT_RETRY, UNIX_PATH_MAX, UNIXSOCK, BusConfig, unix_socket_path
 
 __all__ = [
     "CONNECT_RETRY",

@@ -15,7 +15,7 @@ from typing import Any
 
 import zenoh
 
-from commcp_runtime.bus_config import BusConfig, unix_socket_path
+from commcp_runtime.config.bus import BusConfig, unix_socket_path
 from commcp_runtime.errors import BusError
 
 log = logging.getLogger("commcp_runtime.bus")

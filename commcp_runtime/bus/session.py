@@ -9,7 +9,7 @@ from commcp_runtime.bus.liveliness import Liveliness
 from commcp_runtime.bus.opening import Opening, clear_stale_socket, open_error
 from commcp_runtime.bus.pubsub import PubSub
 from commcp_runtime.bus.queries import Queries
-from commcp_runtime.bus_config import BusConfig
+from commcp_runtime.config.bus import BusConfig
 from commcp_runtime.errors import BusError
 
 

@@ -24,7 +24,7 @@ from typing import Any, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
-from commcp_runtime.config_variants import ModelConfig
+from commcp_runtime.config.variants import ModelConfig
 from commcp_runtime.errors import CommCPError
 
 ROLES = frozenset({"system", "user", "assistant"})
@@ -116,7 +116,7 @@ _BUILTIN_MODULES: dict[str, str] = {
 
 def register_backend(name: str, config: type[ModelConfig] | None = None) -> Callable[[F], F]:
     """Class / factory decorator: make ``create_backend(name, ...)`` build it. ``config``:
-    the :class:`~commcp_runtime.config_variants.ModelConfig` kind holding the backend's own
+    the :class:`~commcp_runtime.config.variants.ModelConfig` kind holding the backend's own
     keys, registered here as ``models.<role>.backend = name`` (None: one registered
     already, as the built-in backends' are in the core); its ``backend_options()`` are the
     keyword options the worker builds the backend with."""

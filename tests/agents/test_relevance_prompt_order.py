@@ -11,7 +11,7 @@ from agents.communication import PartnerRequest, RelevanceJudge
 from agents.prompts import relevance_choice_user
 from agents.threshold_files import thresholds_path
 from commcp_runtime.config import load_config
-from commcp_runtime.config_sections import AgentConfig, RelevancePrompt
+from commcp_runtime.config.sections import AgentConfig, RelevancePrompt
 from commcp_runtime.errors import ConfigError
 from commcp_runtime.schema import ObjectInfo
 from tests.fakes.models import RecordingClient

@@ -19,8 +19,8 @@ import pytest
 from commcp_apps.calibrate import calibrate_bus
 from commcp_apps.launcher import local_hub, local_peer
 from commcp_apps.up import process_specs
-from commcp_runtime.bus_config import unix_socket_path
 from commcp_runtime.config import load_config
+from commcp_runtime.config.bus import unix_socket_path
 from commcp_runtime.errors import CommCPError
 from tests.commcp_apps.test_orphans import descendants
 from tests.conftest import ROOT, stop_process_groups

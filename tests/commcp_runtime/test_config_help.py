@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from commcp_runtime.config import RunConfig, load_config
-from commcp_runtime.config_help import MEANING, key_docs
-from commcp_runtime.config_toml import dump_toml
+from commcp_runtime.config.help import MEANING, key_docs
+from commcp_runtime.config.toml import dump_toml
 from tests.conftest import ROOT
 
 

@@ -10,9 +10,9 @@ from typing import ClassVar
 import pytest
 
 from commcp_runtime.config import FileScene, OracleModel, ProceduralScene, TransformersModel, load_config
-from commcp_runtime.config_toml import dump_toml
+from commcp_runtime.config.registry import Variants
+from commcp_runtime.config.toml import dump_toml
 from commcp_runtime.errors import ConfigError
-from commcp_runtime.registry import Variants
 
 FAMILY = Variants("thing", "kind", default="plain")
 

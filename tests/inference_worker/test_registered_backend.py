@@ -18,7 +18,7 @@ USER_MODULE = '''
 from dataclasses import dataclass
 from typing import Any
 
-from commcp_runtime.config_variants import ModelConfig
+from commcp_runtime.config.variants import ModelConfig
 from inference_worker.backends import register_backend
 
 

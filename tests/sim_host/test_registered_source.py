@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from commcp_runtime.config import SceneConfig, load_config
-from commcp_runtime.config_help import key_docs
-from commcp_runtime.config_toml import dump_toml
+from commcp_runtime.config.help import key_docs
+from commcp_runtime.config.toml import dump_toml
 from commcp_runtime.errors import CommCPError, ConfigError
 from sim_host import loading
 from sim_host.loading import load_world
@@ -25,7 +25,7 @@ from tests.fakes.plugins import user_module
 USER_MODULE = """
 from dataclasses import dataclass
 
-from commcp_runtime.config_variants import SceneConfig
+from commcp_runtime.config.variants import SceneConfig
 from sim_host.loading import register_source
 from sim_host.sources import WorldModel, box_world
 from sim_host.world import generate_scene

@@ -1,6 +1,6 @@
 """The sections of a run's configuration of one kind each (``[bus]`` is
-:mod:`commcp_runtime.bus_config`; ``[scene]`` and ``[models.*]``, which come in registered
-kinds, are :mod:`commcp_runtime.config_variants`), and the ``Literal`` types of their modes.
+:mod:`commcp_runtime.config.bus`; ``[scene]`` and ``[models.*]``, which come in registered
+kinds, are :mod:`commcp_runtime.config.variants`), and the ``Literal`` types of their modes.
 
 Every section is a dataclass whose ``__post_init__`` checks its values and raises a
 :class:`~commcp_runtime.errors.ConfigError` naming the key (:func:`need`). A field whose

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from commcp_runtime.config import RunConfig
-from commcp_runtime.config_sections import config_fields
-from commcp_runtime.registry import variants_of
+from commcp_runtime.config.registry import variants_of
+from commcp_runtime.config.sections import config_fields
 
 MEANING: dict[str, str] = {
     "run": "run id: every key of the run lives under commcp/<run>/",

@@ -2,13 +2,13 @@
 
 One :class:`RunConfig` describes a run: scene, robots, camera, time model, method switches,
 models, conformal calibration, bus and visualisation. Every section is a dataclass whose
-``__post_init__`` checks its values (:mod:`commcp_runtime.config_sections`; the ``[bus]``
-section is :class:`~commcp_runtime.bus_config.BusConfig`, what the bus opens with);
+``__post_init__`` checks its values (:mod:`commcp_runtime.config.sections`; the ``[bus]``
+section is :class:`~commcp_runtime.config.bus.BusConfig`, what the bus opens with);
 :func:`load_config` rejects unknown keys and bad values with a
 :class:`~commcp_runtime.errors.ConfigError` that names the key.
 
 Overrides are ``section.key=value`` strings (the CLI accepts ``--agent.tau2=10``). A section
-of registered kinds (``scene``, ``models.*``; :mod:`commcp_runtime.registry`) is built as
+of registered kinds (``scene``, ``models.*``; :mod:`commcp_runtime.config.registry`) is built as
 the kind its choice key names, and its other keys are checked against that kind's fields;
 the modules the ``plugins`` key names are imported first (they register kinds of their own).
 """
@@ -26,8 +26,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from commcp_runtime.bus_config import BusConfig
-from commcp_runtime.config_sections import (
+from commcp_runtime.config.bus import BusConfig
+from commcp_runtime.config.registry import variants_of
+from commcp_runtime.config.sections import (
     AgentConfig,
     CameraConfig,
     ConformalConfig,
@@ -40,7 +41,7 @@ from commcp_runtime.config_sections import (
     config_fields,
     need,
 )
-from commcp_runtime.config_variants import (
+from commcp_runtime.config.variants import (
     FileScene,
     MeshScene,
     ModelConfig,
@@ -52,7 +53,6 @@ from commcp_runtime.config_variants import (
 )
 from commcp_runtime.errors import CommCPError, ConfigError
 from commcp_runtime.inputs import read_text_file
-from commcp_runtime.registry import variants_of
 
 
 @dataclass

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal, get_args
 
 from commcp_runtime.certcheck import check_tls
-from commcp_runtime.config_sections import SESSION_ONLY, need
+from commcp_runtime.config.sections import SESSION_ONLY, need
 from commcp_runtime.errors import CommCPError
 
 if TYPE_CHECKING:

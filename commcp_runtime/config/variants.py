@@ -1,4 +1,4 @@
-"""The sections that come in registered kinds (:mod:`commcp_runtime.registry`): the scene's
+"""The sections that come in registered kinds (:mod:`commcp_runtime.config.registry`): the scene's
 sources (``scene.source``) and a model role's backends (``models.<role>.backend``).
 
 Each base class holds the keys every kind has; each registered subclass only its own. A
@@ -14,8 +14,8 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal, get_args
 
-from commcp_runtime.config_sections import need
-from commcp_runtime.registry import Variants
+from commcp_runtime.config.registry import Variants
+from commcp_runtime.config.sections import need
 
 SceneSize = Literal["small", "medium", "large"]
 ModelDtype = Literal["float32", "bfloat16", "float16"]
