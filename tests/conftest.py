@@ -19,6 +19,35 @@ from commcp_apps.launcher import local_hub, socket_dir
 ROOT = Path(__file__).resolve().parent.parent
 
 
+# The fast lane's tests that may open a Zenoh session in the test process: the bus' own
+# tests and those about the transport itself. Every other test talks through tests/fakes'
+# MemoryBus, or is marked slow (a whole process over Zenoh is an end-to-end test).
+ZENOH_TESTS = (
+    "tests/commcp_runtime/test_bus.py",
+    "tests/commcp_runtime/test_bus_faults.py",
+    "tests/fakes/test_conformance.py",
+    "tests/inference_worker/test_footprint.py",  # shared memory in the transport
+    "tests/security/",
+    "tests/deploy/",
+)
+
+
+@pytest.fixture(autouse=True)
+def _zenoh_only_where_allowed(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A fast-lane test outside ``ZENOH_TESTS`` that opens a Zenoh session fails, naming the way out."""
+    path = Path(str(request.node.fspath)).resolve().relative_to(ROOT).as_posix()
+    if request.node.get_closest_marker("slow") or path.startswith(ZENOH_TESTS):
+        return
+    import zenoh
+
+    def refuse(*_args: Any, **_kwargs: Any) -> Any:
+        raise AssertionError(
+            f"{path} opens a Zenoh session in the fast lane: use tests/fakes' MemoryBus, or mark the test slow"
+        )
+
+    monkeypatch.setattr(zenoh, "open", refuse)
+
+
 @pytest.fixture
 def endpoint() -> Iterator[str]:
     """A Unix-socket Zenoh endpoint in a fresh directory: whoever listens on it binds it,

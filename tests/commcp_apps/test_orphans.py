@@ -71,6 +71,7 @@ def kill_and_count_survivors(argv: list[str], expect: int, tmp_path: Path, start
         log.close()
 
 
+@pytest.mark.slow  # a whole commcp up over Zenoh: end to end
 def test_kill_9_of_commcp_up_leaves_no_process_of_its_run(tmp_path: Path) -> None:
     argv = [sys.executable, "-m", "commcp_apps", "up", "--robots", "2", "--seed", "3", "--run", "orphans"]
     assert kill_and_count_survivors(argv, 4, tmp_path) == set()  # sim, worker, r0, r1

@@ -94,6 +94,7 @@ def test_half_precision_runs(tiny_vlm: Path) -> None:
     assert sum(probs) == pytest.approx(1.0, abs=1e-9)
 
 
+@pytest.mark.slow  # a worker process over Zenoh: end to end
 def test_worker_process_answers_choice_and_generate_with_an_image(
     children: Children, endpoint: str, tiny_vlm: Path
 ) -> None:

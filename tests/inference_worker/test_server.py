@@ -192,6 +192,7 @@ def test_each_image_gets_its_own_batch_and_reaches_the_backend(monkeypatch: pyte
     with_worker(scenario)
 
 
+@pytest.mark.slow  # a worker process over Zenoh: end to end
 def test_worker_process_serves_and_stops_on_sigterm(children: Children, endpoint: str) -> None:
     proc = children.start("-m", "inference_worker", "--replica", "p0", "--listen", endpoint)
 
@@ -243,6 +244,7 @@ def test_no_replica_within_the_wait_is_one_clear_error() -> None:
     asyncio.run(main())
 
 
+@pytest.mark.slow  # a worker process over Zenoh: end to end
 def test_a_query_whose_replica_dies_goes_to_the_restarted_one(children: Children, endpoint: str) -> None:
     """The replica process is killed while it holds a query; the same replica id comes back
     (as a supervisor restarts it) and the query is answered, using no failed attempt."""
