@@ -41,12 +41,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents import prompts
-from agents.seeds import derive_seed
+from agents.vision import VisionModel
 from commcp_runtime.config import RunConfig
 from commcp_runtime.geometry import backproject
 from commcp_runtime.household import COLOURS, canonical_category, is_structural, rooms_of_category
-from commcp_runtime.inference import InferenceClient, chat
 from commcp_runtime.schema import ObjectInfo, Observation
 
 log = logging.getLogger("agent")
@@ -214,28 +212,21 @@ def perceived_objects(text: str, obs: Observation, k: np.ndarray, c2w: np.ndarra
 
 
 class Perceiver:
-    """Asks the VLM worker PERCEIVE on each frame (greedy, so a frame gives one answer)."""
+    """The objects a frame holds, by the VLM's PERCEIVE answer (:meth:`VisionModel.perceive`),
+    parsed and placed on the frame's segments."""
 
-    def __init__(self, client: InferenceClient, seed: int, max_new_tokens: int = PERCEIVE_TOKENS) -> None:
-        self.client, self.seed, self.max_new_tokens = client, seed, max_new_tokens
+    def __init__(self, vlm: VisionModel, max_new_tokens: int = PERCEIVE_TOKENS) -> None:
+        self.vlm, self.max_new_tokens = vlm, max_new_tokens
 
     async def perceive(self, obs: Observation, k: np.ndarray, c2w: np.ndarray) -> list[ObjectInfo]:
-        reply = await self.client.generate(
-            chat(None, prompts.PERCEIVE),
-            max_new_tokens=self.max_new_tokens,
-            temperature=0.0,
-            context={"kind": "perceive"},
-            seed=derive_seed(self.seed, "perceive"),
-            sim_time=obs.sim_time,
-            image=obs.rgb,
-        )
-        objects = perceived_objects(reply.text, obs, k, c2w)
+        text = await self.vlm.perceive(obs.rgb, obs.sim_time, self.max_new_tokens)
+        objects = perceived_objects(text, obs, k, c2w)
         log.info(
             "%s step %d perceives %s (VLM said %r)",
             obs.robot,
             obs.step,
             ", ".join(f"{o.colour} {o.category}".strip() for o in objects) or "nothing placeable",
-            reply.text[:200],
+            text[:200],
         )
         return objects
 

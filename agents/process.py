@@ -159,13 +159,14 @@ class AgentProcess:
             await llm.wait_ready()
             judge = RelevanceJudge.for_agent(llm, seed, self.cfg.agent)
         await vlm.wait_ready()
-        perceiver = Perceiver(vlm, seed) if self.cfg.agent.perception == "vlm" else None
+        vision = VisionModel(vlm, seed, models.vlm.send_image, spec.scene_id)
+        perceiver = Perceiver(vision) if self.cfg.agent.perception == "vlm" else None
         return AgentBrain(
             self.rid,
             spec,
             self.cfg.agent,
             m,
-            VisionModel(vlm, seed, models.vlm.send_image, spec.scene_id),
+            vision,
             judge,
             self.thresholds if self.thresholds is not None else load_thresholds(self.cfg, m),
             streams,

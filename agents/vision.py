@@ -73,6 +73,20 @@ class VisionModel:
         )
         return result.probabilities
 
+    async def perceive(self, image: np.ndarray, t: float, max_new_tokens: int) -> str:
+        """The VLM's PERCEIVE answer on a frame (greedy, so a frame gives one answer); the image
+        goes whatever ``send_image`` says: perception needs it."""
+        reply = await self.client.generate(
+            chat(None, prompts.PERCEIVE),
+            max_new_tokens=max_new_tokens,
+            temperature=0.0,
+            context={"kind": "perceive"},
+            seed=derive_seed(self.seed, "perceive"),
+            sim_time=t,
+            image=image,
+        )
+        return reply.text
+
     async def answer(self, q: QuestionSpec, view: View, image: np.ndarray | None, t: float) -> dict[str, float]:
         letters = tuple(LETTERS[: len(q.choices)])
         return await self._choice(

@@ -12,6 +12,7 @@ import pytest
 
 from agents import prompts
 from agents.perception import Perceiver, Report, parse_reports, perceived_objects
+from agents.vision import VisionModel
 from commcp_runtime.config import AgentConfig, ModelsConfig, RunConfig, TransformersModel, load_config
 from commcp_runtime.errors import ConfigError
 from commcp_runtime.geometry import Pose2D, backproject, camera_to_world, intrinsics
@@ -107,7 +108,7 @@ def test_the_brain_prompts_about_what_it_perceived_only() -> None:
     spec = episode()
     spec = dataclasses.replace(spec, camera=dataclasses.replace(spec.camera, width=W, height=H))
     brain = commcp_brain(cast(Any, client), spec)
-    brain.perceiver = Perceiver(cast(Any, client), seed=1)
+    brain.perceiver = Perceiver(VisionModel(cast(Any, client), seed=1))
     obs = frame(truth)
     asyncio.run(brain.think(obs))
     assert client.prompts[0] == prompts.PERCEIVE and client.images[0] is obs.rgb
@@ -136,7 +137,7 @@ def test_a_restarted_agent_perceives_its_past_views_again() -> None:
 
     def brain(client: PerceivingClient) -> Any:
         b = commcp_brain(cast(Any, client), spec)
-        b.perceiver = Perceiver(cast(Any, client), seed=1)
+        b.perceiver = Perceiver(VisionModel(cast(Any, client), seed=1))
         return b
 
     lived, relived = PerceivingClient(answer="pillow, red"), PerceivingClient(answer="pillow, red")
