@@ -7,33 +7,39 @@ of registered kinds: scene sources, model backends), :mod:`~commcp_runtime.confi
 (writing a configuration as TOML), :mod:`~commcp_runtime.config.help` (the keys' help).
 """
 
+from commcp_runtime.config.bus import (
+    BusConfig,
+)
 from commcp_runtime.config.run import (
     RETIRED_KEYS,
-    AgentConfig,
-    BusConfig,
-    CameraConfig,
-    ConformalConfig,
-    FileScene,
-    MeshScene,
-    ModelConfig,
-    ModelsConfig,
-    OracleModel,
-    OutputConfig,
-    ProceduralScene,
-    RerunConfig,
-    RobotsConfig,
     RunConfig,
-    SceneConfig,
-    SimConfig,
-    SuperviseConfig,
-    TimeConfig,
-    TransformersModel,
     build,
     import_plugins,
     load_config,
     read_config_file,
     to_dict,
     to_overrides,
+)
+from commcp_runtime.config.sections import (
+    AgentConfig,
+    CameraConfig,
+    ConformalConfig,
+    OutputConfig,
+    RerunConfig,
+    RobotsConfig,
+    SimConfig,
+    SuperviseConfig,
+    TimeConfig,
+)
+from commcp_runtime.config.variants import (
+    FileScene,
+    MeshScene,
+    ModelConfig,
+    ModelsConfig,
+    OracleModel,
+    ProceduralScene,
+    SceneConfig,
+    TransformersModel,
 )
 
 __all__ = [

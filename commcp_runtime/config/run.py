@@ -42,14 +42,9 @@ from commcp_runtime.config.sections import (
     need,
 )
 from commcp_runtime.config.variants import (
-    FileScene,
-    MeshScene,
-    ModelConfig,
     ModelsConfig,
-    OracleModel,
     ProceduralScene,
     SceneConfig,
-    TransformersModel,
 )
 from commcp_runtime.errors import CommCPError, ConfigError
 from commcp_runtime.inputs import read_text_file
@@ -292,33 +287,3 @@ def to_overrides(config: RunConfig) -> list[str]:
 
     walk(config, "")
     return out
-
-
-__all__ = [
-    "RETIRED_KEYS",
-    "AgentConfig",
-    "BusConfig",
-    "CameraConfig",
-    "ConformalConfig",
-    "FileScene",
-    "MeshScene",
-    "ModelConfig",
-    "ModelsConfig",
-    "OracleModel",
-    "OutputConfig",
-    "ProceduralScene",
-    "RerunConfig",
-    "RobotsConfig",
-    "RunConfig",
-    "SceneConfig",
-    "SimConfig",
-    "SuperviseConfig",
-    "TimeConfig",
-    "TransformersModel",
-    "build",
-    "import_plugins",
-    "load_config",
-    "read_config_file",
-    "to_dict",
-    "to_overrides",
-]
