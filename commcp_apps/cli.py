@@ -98,6 +98,12 @@ def _dataset_flags(dataset: argparse.ArgumentParser) -> None:
     )
 
 
+def _models_flags(parser: argparse.ArgumentParser) -> None:
+    from commcp_apps.models import add_arguments
+
+    add_arguments(parser)
+
+
 def _calibrate_flags(cal: argparse.ArgumentParser) -> None:
     cal.add_argument("--data", default="data/mmeqa", help="benchmark directory (calibration split)")
     cal.add_argument("--out", default="", help="thresholds file to write")
@@ -158,6 +164,13 @@ COMMANDS: tuple[Command, ...] = (
         _dataset_flags,
         bus=False,
         aliases=("benchmark",),
+    ),
+    Command(
+        "models",
+        "model files: convert the shipped GGUF into a model directory for the vLLM backend",
+        "commcp_apps.models:main",
+        _models_flags,
+        common=False,
     ),
     Command(
         "calibrate",

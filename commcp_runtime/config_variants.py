@@ -154,6 +154,82 @@ class TransformersModel(ModelConfig):
         }
 
 
+VLLM_DEVICE = r"auto|cpu|cuda(:\d+)?"
+SingleProcess = Literal["auto", "yes", "no"]
+
+
+@ModelConfig.variants.register("vllm")
+@dataclass
+class VllmModel(ModelConfig):
+    """A model served by vLLM in the worker process (docs/vllm.md). ``path``: a model
+    directory (``commcp models convert``), a ``.gguf`` file converted once into the model
+    cache, or "" for the shipped SmolLM2. ``threads`` 0: vLLM's default; ``reserved_cpus``:
+    the cores vLLM keeps for its scheduler on a CPU (``VLLM_CPU_NUM_OF_RESERVED_CPU``);
+    ``single_process`` (default on a CPU): the engine in the worker's own process
+    (``VLLM_ENABLE_V1_MULTIPROCESSING=0``, no engine processes to orphan); ``state_dir``:
+    where vLLM's caches and sockets go ("": a directory of the worker's own under the
+    system's temporary directory)."""
+
+    device: str = "auto"
+    dtype: ModelDtype = "float32"
+    threads: int = 0
+    reserved_cpus: int = 0
+    tensor_parallel_size: int = 1
+    gpu_memory_utilization: float = 0.9
+    block_size: int = 32
+    prefix_cache: bool = True
+    enforce_eager: bool = True
+    single_process: SingleProcess = "auto"  # auto: on a CPU
+    max_model_len: int = 2048
+    state_dir: str = ""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        need(
+            re.fullmatch(VLLM_DEVICE, self.device) is not None,
+            "models.*.device",
+            f"auto, cpu, cuda or cuda:N; got {self.device!r}",
+        )
+        need(self.dtype in MODEL_DTYPES, "models.*.dtype", f"one of {', '.join(MODEL_DTYPES)}; got {self.dtype!r}")
+        need(0 <= self.threads <= 1024, "models.*.threads", f"0..1024 (0: vLLM's default), got {self.threads}")
+        need(0 <= self.reserved_cpus <= 64, "models.*.reserved_cpus", f"0..64, got {self.reserved_cpus}")
+        need(
+            1 <= self.tensor_parallel_size <= 64,
+            "models.*.tensor_parallel_size",
+            f"1..64, got {self.tensor_parallel_size}",
+        )
+        need(
+            0.0 < self.gpu_memory_utilization <= 1.0,
+            "models.*.gpu_memory_utilization",
+            f"in (0, 1], got {self.gpu_memory_utilization}",
+        )
+        need(self.block_size in (16, 32, 64, 128), "models.*.block_size", f"16, 32, 64 or 128; got {self.block_size}")
+        need(
+            self.single_process in get_args(SingleProcess),
+            "models.*.single_process",
+            f"auto, yes or no; got {self.single_process!r}",
+        )
+        need(self.max_model_len >= 64, "models.*.max_model_len", f">= 64, got {self.max_model_len}")
+
+    def backend_options(self) -> dict[str, Any]:
+        return {
+            "model": self.path or None,
+            "name": self.name,
+            "device": self.device,
+            "dtype": self.dtype,
+            "threads": self.threads,
+            "reserved_cpus": self.reserved_cpus,
+            "tensor_parallel_size": self.tensor_parallel_size,
+            "gpu_memory_utilization": self.gpu_memory_utilization,
+            "block_size": self.block_size,
+            "prefix_cache": self.prefix_cache,
+            "enforce_eager": self.enforce_eager,
+            "single_process": self.single_process,
+            "max_model_len": self.max_model_len,
+            "state_dir": self.state_dir,
+        }
+
+
 ModelRole = Literal["llm", "vlm"]
 MODEL_ROLES: tuple[str, ...] = get_args(ModelRole)
 

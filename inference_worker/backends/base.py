@@ -111,6 +111,7 @@ _REGISTRY: dict[str, BackendFactory] = {}
 _BUILTIN_MODULES: dict[str, str] = {
     "oracle": "inference_worker.backends.oracle",
     "transformers": "inference_worker.backends.transformers_backend",
+    "vllm": "inference_worker.backends.vllm_backend",  # imports vllm only when built
 }
 
 
