@@ -2,7 +2,8 @@
 
 ``requirements.lock`` at the repository root is written by ``scripts/lock.sh`` (pip-compile
 over ``pyproject.toml``'s dependencies, its ``worker`` and ``dev`` extras and the build
-backend, then the packages of ``[tool.commcp.lock] no-deps``) and installed, exactly, by
+backend, then the packages of ``[tool.commcp.lock] no-deps``; an extra named in
+``[tool.commcp.lock] separate``, such as ``vllm``, is no input of it) and installed, exactly, by
 ``scripts/install.sh``. Its header carries a digest of the inputs it was made from, so a
 test can tell a dependency added to ``pyproject.toml`` without relocking; ``install.sh``
 leaves the lock's own digest in the virtual environment (:data:`MARKER`), so every record's
@@ -40,12 +41,15 @@ def lock_inputs(pyproject: Path = PYPROJECT) -> dict[str, Any]:
     """What the lock is made from: every requirement ``pyproject.toml`` states."""
     data = tomllib.loads(pyproject.read_text())
     project = data.get("project", {})
+    locking = data.get("tool", {}).get("commcp", {}).get("lock", {})
+    separate = set(locking.get("separate", []))  # extras with a lock of their own
+    extras = {k: sorted(v) for k, v in sorted(project.get("optional-dependencies", {}).items()) if k not in separate}
     return {
         "requires-python": project.get("requires-python", ""),
         "build-system": sorted(data.get("build-system", {}).get("requires", [])),
         "dependencies": sorted(project.get("dependencies", [])),
-        "optional-dependencies": {k: sorted(v) for k, v in sorted(project.get("optional-dependencies", {}).items())},
-        "no-deps": sorted(data.get("tool", {}).get("commcp", {}).get("lock", {}).get("no-deps", [])),
+        "optional-dependencies": extras,
+        "no-deps": sorted(locking.get("no-deps", [])),
     }
 
 

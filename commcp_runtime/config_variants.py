@@ -176,6 +176,7 @@ class VllmModel(ModelConfig):
     reserved_cpus: int = 0
     tensor_parallel_size: int = 1
     gpu_memory_utilization: float = 0.9
+    cpu_kv_cache_gib: int = 1  # on a CPU: the KV cache's size (vLLM's own default takes most of the memory)
     block_size: int = 32
     prefix_cache: bool = True
     enforce_eager: bool = True
@@ -203,6 +204,7 @@ class VllmModel(ModelConfig):
             "models.*.gpu_memory_utilization",
             f"in (0, 1], got {self.gpu_memory_utilization}",
         )
+        need(1 <= self.cpu_kv_cache_gib <= 1024, "models.*.cpu_kv_cache_gib", f"1..1024, got {self.cpu_kv_cache_gib}")
         need(self.block_size in (16, 32, 64, 128), "models.*.block_size", f"16, 32, 64 or 128; got {self.block_size}")
         need(
             self.single_process in get_args(SingleProcess),
@@ -221,6 +223,7 @@ class VllmModel(ModelConfig):
             "reserved_cpus": self.reserved_cpus,
             "tensor_parallel_size": self.tensor_parallel_size,
             "gpu_memory_utilization": self.gpu_memory_utilization,
+            "cpu_kv_cache_gib": self.cpu_kv_cache_gib,
             "block_size": self.block_size,
             "prefix_cache": self.prefix_cache,
             "enforce_eager": self.enforce_eager,

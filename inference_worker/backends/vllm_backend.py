@@ -90,7 +90,7 @@ def model_directory(model: str | None) -> Path:
     return target
 
 
-def engine_environment(state: Path, threads: int, reserved_cpus: int) -> dict[str, str]:
+def engine_environment(state: Path, threads: int, reserved_cpus: int, kv_gib: int) -> dict[str, str]:
     """The environment vLLM reads: its caches and sockets under ``state``, no usage report,
     the CPU threads it binds and the cores it keeps for its scheduler."""
     env = {
@@ -101,6 +101,7 @@ def engine_environment(state: Path, threads: int, reserved_cpus: int) -> dict[st
         "VLLM_RPC_BASE_PATH": str(state / "sockets"),
         "TMPDIR": str(state / "sockets"),
         "VLLM_CPU_NUM_OF_RESERVED_CPU": str(reserved_cpus),
+        "VLLM_CPU_KVCACHE_SPACE": str(kv_gib),
     }
     if threads > 0:
         cores = sorted(os.sched_getaffinity(0))[:threads]
@@ -143,6 +144,7 @@ class VllmBackend:
         reserved_cpus: int = 0,
         tensor_parallel_size: int = 1,
         gpu_memory_utilization: float = 0.9,
+        cpu_kv_cache_gib: int = 1,
         block_size: int = 32,
         prefix_cache: bool = True,
         enforce_eager: bool = True,
@@ -154,15 +156,8 @@ class VllmBackend:
         directory = model_directory(model)
         self.name = name or directory.name
         self._state, self._own_state = _state_dir(state_dir)
-        os.environ.update(engine_environment(self._state, threads, reserved_cpus))
-        (self._state / "sockets").mkdir(parents=True, exist_ok=True)
-        tempfile.tempdir = None  # re-read TMPDIR
-        vllm = import_vllm()  # vLLM reads its environment when it uses it, not at import
-        platform = self._check_device(vllm, device)
-        one = single_process == "yes" or (single_process == "auto" and platform == "cpu")
-        os.environ["VLLM_ENABLE_V1_MULTIPROCESSING"] = "0" if one else "1"
+        vllm = self._prepare(device, threads, reserved_cpus, cpu_kv_cache_gib, single_process)
         self._sampling = vllm.SamplingParams
-        self._tokens_prompt = vllm.inputs.TokensPrompt
         self.llm: Any = vllm.LLM(
             model=str(directory), dtype=dtype, tensor_parallel_size=tensor_parallel_size,
             gpu_memory_utilization=gpu_memory_utilization, block_size=block_size,
@@ -176,10 +171,26 @@ class VllmBackend:
         self._closed = False
         atexit.register(self.close)
 
+    def _prepare(self, device: str, threads: int, reserved_cpus: int, kv_gib: int, single_process: str) -> Any:
+        """Set vLLM's environment (it reads it when it uses it, not at import); the module."""
+        os.environ.update(engine_environment(self._state, threads, reserved_cpus, kv_gib))
+        (self._state / "sockets").mkdir(parents=True, exist_ok=True)
+        tempfile.tempdir = None  # re-read TMPDIR
+        vllm = import_vllm()
+        platform = self._check_device(vllm, device)
+        one = single_process == "yes" or (single_process == "auto" and platform == "cpu")
+        os.environ["VLLM_ENABLE_V1_MULTIPROCESSING"] = "0" if one else "1"
+        from vllm.inputs import TokensPrompt
+
+        self._tokens_prompt = TokensPrompt
+        return vllm
+
     @staticmethod
     def _check_device(vllm: Any, device: str) -> str:
         """The platform vLLM runs on (``cpu``, ``cuda``); CommCPError when ``device`` names another."""
-        platform = str(vllm.platforms.current_platform.device_type)
+        from vllm.platforms import current_platform
+
+        platform = str(current_platform.device_type)
         if device.split(":")[0] not in ("auto", platform):
             raise CommCPError(f"backend vllm: device {device!r}, but this vLLM build runs on {platform!r}")
         return platform

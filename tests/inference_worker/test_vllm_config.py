@@ -14,7 +14,7 @@ from commcp_runtime.config import load_config
 from commcp_runtime.config_variants import VllmModel
 from commcp_runtime.errors import CommCPError, ConfigError
 from inference_worker.backends.base import available_backends, create_backend
-from inference_worker.backends.vllm_backend import check_not_uniform, import_vllm, renormalise
+from inference_worker.backends.vllm_backend import check_not_uniform, import_vllm, model_directory, renormalise
 from inference_worker.backends.vllm_model import check_model_dir
 
 HAS_VLLM = importlib.util.find_spec("vllm") is not None
@@ -63,7 +63,7 @@ def test_missing_vllm_is_one_line(tmp_path: Path) -> None:
 
 def test_a_missing_directory_is_one_line(tmp_path: Path) -> None:
     with pytest.raises(CommCPError, match=r"no model directory .*commcp models convert") as caught:
-        create_backend("vllm", model=str(tmp_path / "nowhere"))
+        model_directory(str(tmp_path / "nowhere"))
     assert "\n" not in str(caught.value)
 
 
