@@ -173,7 +173,10 @@ class VllmBackend:
 
     def _prepare(self, device: str, threads: int, reserved_cpus: int, kv_gib: int, single_process: str) -> Any:
         """Set vLLM's environment (it reads it when it uses it, not at import); the module."""
-        os.environ.update(engine_environment(self._state, threads, reserved_cpus, kv_gib))
+        env = engine_environment(self._state, threads, reserved_cpus, kv_gib)
+        env["VLLM_ENABLE_V1_MULTIPROCESSING"] = ""  # set below, once the platform is known
+        self._saved_env = {k: os.environ.get(k) for k in env}  # put back on close
+        os.environ.update(env)
         (self._state / "sockets").mkdir(parents=True, exist_ok=True)
         tempfile.tempdir = None  # re-read TMPDIR
         vllm = import_vllm()
@@ -249,6 +252,12 @@ class VllmBackend:
             if core is not None:
                 core.shutdown()
             self.llm = None
+        for key, value in self._saved_env.items():  # TMPDIR above all: its directory goes now
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+        tempfile.tempdir = None
         shutil.rmtree(self._state / "sockets", ignore_errors=True)
         if self._own_state:
             shutil.rmtree(self._state, ignore_errors=True)
