@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import atexit
 import importlib.util
+import logging
 import math
 import os
 import shutil
@@ -177,9 +178,11 @@ class VllmBackend:
         env["VLLM_ENABLE_V1_MULTIPROCESSING"] = ""  # set below, once the platform is known
         self._saved_env = {k: os.environ.get(k) for k in env}  # put back on close
         os.environ.update(env)
+        os.environ.setdefault("VLLM_LOGGING_LEVEL", "WARNING")  # a worker's log: no engine banner per start
         (self._state / "sockets").mkdir(parents=True, exist_ok=True)
         tempfile.tempdir = None  # re-read TMPDIR
         vllm = import_vllm()
+        logging.getLogger("vllm.v1.worker.cpu_worker").addFilter(_quiet_thread_warning)
         platform = self._check_device(vllm, device)
         one = single_process == "yes" or (single_process == "auto" and platform == "cpu")
         os.environ["VLLM_ENABLE_V1_MULTIPROCESSING"] = "0" if one else "1"
@@ -261,6 +264,12 @@ class VllmBackend:
         shutil.rmtree(self._state / "sockets", ignore_errors=True)
         if self._own_state:
             shutil.rmtree(self._state, ignore_errors=True)
+
+
+def _quiet_thread_warning(record: logging.LogRecord) -> bool:
+    """Drop vLLM's CPU warning that it ignores ``torch.set_num_threads`` (its binding replaces
+    that function with one that warns: a line per call of anything that sets threads)."""
+    return "set_num_threads" not in record.getMessage()
 
 
 def _state_dir(state_dir: str) -> tuple[Path, bool]:
