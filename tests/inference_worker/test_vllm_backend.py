@@ -167,3 +167,14 @@ def group_alive(pgid: int) -> bool:
     except ProcessLookupError:
         return False
     return True
+
+
+def test_a_two_robot_episode_runs_on_the_vllm_worker(model_dir: Path, tmp_path: Path) -> None:
+    from tests.test_end_to_end import up
+
+    result, log = up(
+        tmp_path, "--robots", "2", "--method", "commcp", "--models.llm.name=smollm2", "--models.llm.backend=vllm",
+        f"--models.llm.path={model_dir}", "--models.llm.replica_wait_s=600", "--time.t_max=1", timeout=900,
+    )  # fmt: skip
+    assert "llm vllm:smollm2" in log and "serving smollm2" in log
+    assert result
