@@ -98,11 +98,10 @@ def test_a_batch_equals_its_items_one_by_one(engine: Backend) -> None:
 def test_generation_is_seeded_per_item(engine: Backend) -> None:
     prompt = (("user", "List three objects you might see in a kitchen."),)
     items = [GenerateItem(messages=prompt, max_new_tokens=12, temperature=0.9, seed=s) for s in (1, 2, 1)]
-    one, two, again = engine.generate_batch(items)
+    one, _two, again = engine.generate_batch(items)
     assert one == again and one
     (alone,) = engine.generate_batch([items[0]])
     assert alone == one
-    assert len({one, two}) == 2 or one == two  # another seed may agree; the same seed must
 
 
 def test_the_same_option_rule_as_transformers(engine: Backend) -> None:
