@@ -160,16 +160,20 @@ class VllmBackend:
         vllm = self._prepare(device, threads, reserved_cpus, cpu_kv_cache_gib, single_process)
         self._sampling = vllm.SamplingParams
         self.llm: Any = vllm.LLM(
-            model=str(directory), dtype=dtype, tensor_parallel_size=tensor_parallel_size,
-            gpu_memory_utilization=gpu_memory_utilization, block_size=block_size,
-            enable_prefix_caching=prefix_cache, enforce_eager=enforce_eager,
-            max_model_len=max_model_len, seed=0,
-        )  # fmt: skip
+            model=str(directory),
+            dtype=dtype,
+            tensor_parallel_size=tensor_parallel_size,
+            gpu_memory_utilization=gpu_memory_utilization,
+            block_size=block_size,
+            enable_prefix_caching=prefix_cache,
+            enforce_eager=enforce_eager,
+            max_model_len=max_model_len,
+            seed=0,
+        )
         self.tokenizer: Any = self.llm.get_tokenizer()
         self.vocab = int(self.llm.llm_engine.model_config.get_vocab_size())
         self.options = OptionTokens(self.tokenizer, self.name)
-        self._lock = threading.Lock()  # the engine serves one call at a time
-        self._closed = False
+        self._lock, self._closed = threading.Lock(), False  # the engine serves one call at a time
         atexit.register(self.close)
 
     def _prepare(self, device: str, threads: int, reserved_cpus: int, kv_gib: int, single_process: str) -> Any:

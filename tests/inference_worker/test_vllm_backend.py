@@ -42,8 +42,18 @@ LETTERS = ("A", "B", "C", "D")
 # largest |d log-prob| of 5.2e-5 over 48 relevance prompts; 1e-3 in probability leaves room
 # for a different summation order on another CPU and still fails a wrong token or template.
 AGREE = 1e-3
-OBJECTS = ("a chair", "a sofa", "a bathtub", "a kitchen counter", "a pillow", "a television", "a toilet",
-           "a bed", "a lamp", "a fridge")  # fmt: skip
+OBJECTS = (
+    "a chair",
+    "a sofa",
+    "a bathtub",
+    "a kitchen counter",
+    "a pillow",
+    "a television",
+    "a toilet",
+    "a bed",
+    "a lamp",
+    "a fridge",
+)
 REQUESTS = ("a towel", "a nightstand")
 
 
@@ -136,13 +146,28 @@ def test_a_directory_that_serves_uniform_log_probs_is_caught(
 def test_worker_process_serves_and_stops_its_engine_on_sigterm(
     children: Children, endpoint: str, model_dir: Path
 ) -> None:
-    argv = ("--role", "llm", "--models.llm.name=smol-vllm", "--models.llm.backend=vllm",
-            f"--models.llm.path={model_dir}", "--models.llm.device=cpu")  # fmt: skip
+    argv = (
+        "--role",
+        "llm",
+        "--models.llm.name=smol-vllm",
+        "--models.llm.backend=vllm",
+        f"--models.llm.path={model_dir}",
+        "--models.llm.device=cpu",
+    )
 
     async def scenario() -> None:
         async with await Bus.open(BusConfig(listen=(endpoint,))) as bus:
-            children.start("-m", "commcp_apps", "worker", *argv, "--replica", "v0", "--connect", endpoint,
-                           env={"VLLM_LOGGING_LEVEL": "WARNING"})  # fmt: skip
+            children.start(
+                "-m",
+                "commcp_apps",
+                "worker",
+                *argv,
+                "--replica",
+                "v0",
+                "--connect",
+                endpoint,
+                env={"VLLM_LOGGING_LEVEL": "WARNING"},
+            )
             llm = InferenceClient(bus, "smol-vllm", run="t", sender="r0", timeout=120)
             await llm.wait_ready(300)
             item = relevance_items()[0]
@@ -172,8 +197,17 @@ def test_a_two_robot_episode_runs_on_the_vllm_worker(model_dir: Path, tmp_path: 
     from tests.test_end_to_end import up
 
     result, log = up(
-        tmp_path, "--robots", "2", "--method", "commcp", "--models.llm.name=smollm2", "--models.llm.backend=vllm",
-        f"--models.llm.path={model_dir}", "--models.llm.replica_wait_s=600", "--time.t_max=1", timeout=900,
-    )  # fmt: skip
+        tmp_path,
+        "--robots",
+        "2",
+        "--method",
+        "commcp",
+        "--models.llm.name=smollm2",
+        "--models.llm.backend=vllm",
+        f"--models.llm.path={model_dir}",
+        "--models.llm.replica_wait_s=600",
+        "--time.t_max=1",
+        timeout=900,
+    )
     assert "llm vllm:smollm2" in log and "serving smollm2" in log
     assert result

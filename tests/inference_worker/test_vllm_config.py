@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from commcp_runtime.config import load_config
-from commcp_runtime.config_variants import VllmModel
+from commcp_runtime.config.variants import VllmModel
 from commcp_runtime.errors import CommCPError, ConfigError
 from inference_worker.backends.base import available_backends, create_backend
 from inference_worker.backends.vllm_backend import check_not_uniform, import_vllm, model_directory, renormalise
