@@ -156,9 +156,9 @@ class AgentProcess:
                 replica_wait_s=models.llm.replica_wait_s,
             )
             self._clients["llm"] = llm
-            await llm.wait_ready()
+            await llm.wait_ready(models.llm.replica_wait_s)  # a model that loads slowly (vLLM) is waited for
             judge = RelevanceJudge.for_agent(llm, seed, self.cfg.agent)
-        await vlm.wait_ready()
+        await vlm.wait_ready(models.vlm.replica_wait_s)
         vision = VisionModel(vlm, seed, models.vlm.send_image, spec.scene_id)
         perceiver = Perceiver(vision) if self.cfg.agent.perception == "vlm" else None
         return AgentBrain(

@@ -94,7 +94,8 @@ class ModelConfig:
     path: str = ""
     timeout_s: float = 120.0
     send_image: bool = False
-    replica_wait_s: float = 60.0  # how long a query waits for a live replica (e.g. one restarting)
+    # how long an agent waits for a live replica: at its start (a model loading) and per query (one restarting)
+    replica_wait_s: float = 60.0
 
     def __post_init__(self) -> None:
         self.backend = self.variants.settle(self)
