@@ -1,12 +1,15 @@
-"""Per-field validators and JSON converters compiled once per record class.
+"""Per-field validators and JSON converters, compiled once per record class.
 
-:func:`commcp_runtime.schema.codec.check_value` interprets a field's annotation on every
-construction, and it formats a path for every element on the way, so that an error can
-name the exact field. Agents build and decode a few dozen records per step, so that
-interpretation costs milliseconds. These compiled functions do the same checks with the
-annotation already resolved, and build no error text: on any failure they raise
-:class:`Invalid`. The codec then runs the interpreted path again, which raises the precise
-:class:`~commcp_runtime.errors.SchemaError`. Both paths accept exactly the same values.
+A field's rules (its annotation and metadata: types, ranges, lengths, choices, ids, array
+dtype and dimensions, item counts) are written only here; a free JSON object's check, which
+reads the state of the decoding, comes from the codec. Each field's annotation is resolved once
+into a function that validates a value and returns it normalised (lists to tuples, ints to
+floats for float fields); agents build and decode a few dozen records per step, so the
+checks build no text while a value passes. A failing check raises :class:`Invalid` with its
+reason, formatted only then; a container check that catches it adds the element's index
+(``[2]``), the record the field's name, and the codec turns it into the
+:class:`~commcp_runtime.errors.SchemaError` naming the exact field
+(``observation.marks[2].seq: must be >= 0, got -1``).
 """
 
 from __future__ import annotations
@@ -16,26 +19,46 @@ import math
 import re
 import types
 import typing
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any, Union
 
 import numpy as np
 
 Check = Callable[[Any], Any]
-JsonCheck = Callable[[Any, Mapping[str, Any], str], Any]
+JsonCheck = Callable[[Any, Mapping[str, Any]], Any]
 
 
 class Invalid(Exception):
-    """A compiled check failed; the interpreted path will say why."""
+    """A value broke a rule: ``reason``, at ``path`` below the level that caught it.
+
+    ``path`` is ``""`` (the value itself), ``"[2]"`` or ``"marks[2].seq"``. ``whole``: the
+    reason is a record's own message, which names its fields (``"seq: must be >= 0, got -1"``)
+    and goes after the path with a dot.
+    """
+
+    def __init__(self, reason: str, path: str = "", whole: bool = False) -> None:
+        super().__init__(reason)
+        self.reason, self.path, self.whole = reason, path, whole
+
+    def within(self, part: str) -> Invalid:
+        """This failure seen one level up: ``part`` (a field name or ``[i]``) before its path."""
+        self.path = part + self.path if not self.path or self.path[0] == "[" else f"{part}.{self.path}"
+        return self
+
+    def message(self, name: str) -> str:
+        """The text a person reads; ``name`` (the record's) stands in for an empty path."""
+        if self.whole:
+            return f"{self.path}.{self.reason}" if self.path else self.reason
+        return f"{self.path or name}: {self.reason}"
 
 
-def _fail(_value: Any) -> Any:
-    raise Invalid
+def _expected(what: str, value: Any) -> Invalid:
+    return Invalid(f"expected {what}, got {type(value).__name__}")
 
 
 @functools.lru_cache(maxsize=512)
 def origin(tp: Any) -> Any:
-    """``typing.get_origin``, cached (the interpreted checks ask it for every field)."""
+    """``typing.get_origin``, cached."""
     return typing.get_origin(tp)
 
 
@@ -63,7 +86,7 @@ def compile_check(
     default_max_text: int,
     ident: re.Pattern[str],
 ) -> Check:
-    """The compiled form of ``check_value(value, tp, meta, path)`` (same rules, same order)."""
+    """The check of a field annotated ``tp`` with metadata ``meta``: returns the value normalised."""
 
     def sub(inner_tp: Any) -> Check:
         return compile_check(inner_tp, meta, record, check_json, default_max_items, default_max_text, ident)
@@ -76,19 +99,57 @@ def compile_check(
     if kind is tuple:
         return _tuple_check(args(tp), meta, sub, default_max_items)
     if kind is dict or tp is dict:
-        return lambda v: check_json(v, meta, "")
+        return lambda v: check_json(v, meta)
+    if tp in (bool, int, float, str, np.ndarray):
+        return _scalar_check(tp, meta, default_max_text, ident)
+    if isinstance(tp, type) and issubclass(tp, record):
+        return _instance_check(tp)
+
+    def unsupported(_v: Any) -> Any:
+        raise Invalid(f"unsupported annotation {tp!r}")
+
+    return unsupported
+
+
+def _scalar_check(tp: type, meta: Mapping[str, Any], default_max_text: int, ident: re.Pattern[str]) -> Check:
     if tp is bool:
-        return lambda v: v if isinstance(v, bool) else _fail(v)
-    if tp in (int, float):
-        return _number_check(tp, meta)
+        return _instance_check(bool)
     if tp is str:
         return _text_check(meta, default_max_text, ident)
     if tp is np.ndarray:
-        dtype, ndim = np.dtype(meta["dtype"]), meta["ndim"]
-        return lambda v: v if isinstance(v, np.ndarray) and v.dtype == dtype and v.ndim == ndim else _fail(v)
-    if isinstance(tp, type) and issubclass(tp, record):
-        return lambda v: v if isinstance(v, tp) else _fail(v)
-    return _fail
+        return _array_check(meta)
+    return _number_check(tp, meta)
+
+
+def _instance_check(tp: type) -> Check:
+    def instance(v: Any) -> Any:
+        if not isinstance(v, tp):
+            raise _expected(tp.__name__, v)
+        return v
+
+    return instance
+
+
+def _each(item: Check, v: Any) -> tuple[Any, ...]:
+    """``v``'s elements, each through ``item``."""
+    out: list[Any] = []
+    try:
+        for x in v:
+            out.append(item(x))
+    except Invalid as exc:
+        raise exc.within(f"[{len(out)}]") from None
+    return tuple(out)
+
+
+def _elements(checks: Iterable[Check], v: Any) -> tuple[Any, ...]:
+    """``v``'s elements, each through its own check (``checks``: one per element)."""
+    out: list[Any] = []
+    try:
+        for check, x in zip(checks, v, strict=True):
+            out.append(check(x))
+    except Invalid as exc:
+        raise exc.within(f"[{len(out)}]") from None
+    return tuple(out)
 
 
 def _tuple_check(
@@ -96,22 +157,23 @@ def _tuple_check(
 ) -> Check:
     hi, lo = meta.get("max_items", default_max_items), meta.get("min_items", 0)
     if len(shape) == 2 and shape[1] is Ellipsis:
-        item = sub(shape[0])
+        item, fixed = sub(shape[0]), None
+    else:
+        fixed = [sub(a) for a in shape]
 
-        def homogeneous(v: Any) -> Any:
-            if not isinstance(v, tuple | list) or len(v) > hi or len(v) < lo:
-                raise Invalid
-            return tuple([item(x) for x in v])
+    def sequence(v: Any) -> Any:
+        if not isinstance(v, tuple | list):
+            raise _expected("a sequence", v)
+        n = len(v)
+        if n > hi or n < lo:
+            raise Invalid(f"must hold {lo}..{hi} items, got {n}")
+        if fixed is None:
+            return _each(item, v)
+        if n != len(fixed):
+            raise Invalid(f"expected {len(fixed)} items, got {n}")
+        return _elements(fixed, v)
 
-        return homogeneous
-    checks = [sub(a) for a in shape]
-
-    def fixed(v: Any) -> Any:
-        if not isinstance(v, tuple | list) or len(v) > hi or len(v) < lo or len(v) != len(checks):
-            raise Invalid
-        return tuple([c(x) for c, x in zip(checks, v, strict=True)])
-
-    return fixed
+    return sequence
 
 
 def _number_check(tp: type, meta: Mapping[str, Any]) -> Check:
@@ -120,14 +182,14 @@ def _number_check(tp: type, meta: Mapping[str, Any]) -> Check:
 
     def number(v: Any) -> Any:
         if isinstance(v, bool) or not isinstance(v, int | float) or (not is_float and not isinstance(v, int)):
-            raise Invalid
+            raise _expected(tp.__name__, v)
         out = float(v) if is_float else int(v)
-        if (
-            (is_float and finite and not math.isfinite(out))
-            or (lo is not None and out < lo)
-            or (hi is not None and out > hi)
-        ):
-            raise Invalid
+        if is_float and finite and not math.isfinite(out):
+            raise Invalid(f"must be finite, got {out}")
+        if lo is not None and out < lo:
+            raise Invalid(f"must be >= {lo}, got {out}")
+        if hi is not None and out > hi:
+            raise Invalid(f"must be <= {hi}, got {out}")
         return out
 
     return number
@@ -137,21 +199,37 @@ def _text_check(meta: Mapping[str, Any], default_max_text: int, ident: re.Patter
     max_len, choices, is_ident = meta.get("max_len", default_max_text), meta.get("choices", ()), meta.get("ident")
 
     def text(v: Any) -> Any:
-        if (
-            not isinstance(v, str)
-            or len(v) > max_len
-            or (choices and v not in choices)
-            or (is_ident and not ident.match(v))
-        ):
-            raise Invalid
+        if not isinstance(v, str):
+            raise _expected("str", v)
+        if len(v) > max_len:
+            raise Invalid(f"longer than {max_len} characters ({len(v)})")
+        if choices and v not in choices:
+            raise Invalid(f"must be one of {', '.join(choices)}; got {v!r}")
+        if is_ident and not ident.match(v):
+            raise Invalid(f"not a valid id (letters, digits, '_', '-', '.'; max 64): {v!r}")
         return v
 
     return text
 
 
+def _array_check(meta: Mapping[str, Any]) -> Check:
+    dtype, ndim = np.dtype(meta["dtype"]), meta["ndim"]
+
+    def array(v: Any) -> Any:
+        if not isinstance(v, np.ndarray):
+            raise _expected("numpy array", v)
+        if v.dtype != dtype:
+            raise Invalid(f"dtype must be {meta['dtype']}, got {v.dtype}")
+        if v.ndim != ndim:
+            raise Invalid(f"must have {ndim} dimensions, got shape {v.shape}")
+        return v
+
+    return array
+
+
 def compile_from_json(tp: Any, record: type) -> Check:
-    """The compiled form of the codec's ``_from_json(value, tp, path)``: lists to tuples,
-    objects to nested records (whose own errors make the caller fall back)."""
+    """The converter of decoded JSON to a field annotated ``tp``: lists to tuples, objects to
+    nested records (built by their ``_from_json``, which raises :class:`Invalid` below them)."""
     inner = optional_inner(tp)
     if inner is not None:
         convert_inner = compile_from_json(inner, record)
@@ -160,23 +238,21 @@ def compile_from_json(tp: Any, record: type) -> Check:
         shape = args(tp)
         if len(shape) == 2 and shape[1] is Ellipsis:
             item = compile_from_json(shape[0], record)
-            return lambda v: tuple([item(x) for x in v]) if isinstance(v, list) else v
+            return lambda v: _each(item, v) if isinstance(v, list) else v
         parts = [compile_from_json(a, record) for a in shape]
 
         def fixed(v: Any) -> Any:
             if not isinstance(v, list):
                 return v
-            if len(v) == len(parts):
-                return tuple([p(x) for p, x in zip(parts, v, strict=True)])
-            return tuple(v)
+            return _elements(parts, v) if len(v) == len(parts) else tuple(v)
 
         return fixed
     if isinstance(tp, type) and issubclass(tp, record):
 
         def nested(v: Any) -> Any:
             if not isinstance(v, dict):
-                raise Invalid
-            return tp._from_fields(v)  # type: ignore[attr-defined]
+                raise Invalid(f"expected an object for {tp.__name__}, got {type(v).__name__}")
+            return tp._from_json(v)  # type: ignore[attr-defined]
 
         return nested
     return lambda v: v
