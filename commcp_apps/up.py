@@ -198,8 +198,17 @@ def demo_banner(cfg: RunConfig) -> str:
     return text
 
 
+def demo_defaults(overrides: list[str]) -> list[str]:
+    """The demo's defaults under ``overrides``: without its scene size when another scene
+    source is chosen (``scene.size`` is a key of the procedural source only)."""
+    sources = [o.lstrip("-").partition("=")[2] for o in overrides if o.lstrip("-").startswith("scene.source=")]
+    if sources and sources[-1] != "procedural":
+        return [d for d in DEMO_DEFAULTS if not d.startswith("scene.size=")]
+    return list(DEMO_DEFAULTS)
+
+
 def demo_main(args: argparse.Namespace, overrides: list[str]) -> int:
-    defaults = list(DEMO_DEFAULTS)
+    defaults = demo_defaults(overrides)
     if getattr(args, "oracle_llm", False):
         defaults += ["models.llm.name=oracle", "models.llm.backend=oracle"]
     cfg = up_config(args, defaults + list(overrides))
