@@ -10,6 +10,7 @@ source (:func:`sim_host.loading.register_source`) or a backend
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal, get_args
@@ -108,6 +109,13 @@ class ModelConfig:
         (:func:`inference_worker.backends.create_backend`)."""
         return {"model": self.path} if self.path else {}
 
+    def local_options(self) -> dict[str, Any]:
+        """A local model's options: what to load (``path``, None for the shipped model), its
+        ``name``, and every key of its own kind, under the key's name."""
+        shared = {f.name for f in dataclasses.fields(ModelConfig)}
+        own = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in shared}
+        return {"model": self.path or None, "name": self.name, **own}
+
 
 @ModelConfig.variants.register("oracle")
 @dataclass
@@ -145,14 +153,7 @@ class TransformersModel(ModelConfig):
         )
 
     def backend_options(self) -> dict[str, Any]:
-        return {
-            "model": self.path or None,
-            "name": self.name,
-            "device": self.device,
-            "dtype": self.dtype,
-            "prefix_cache": self.prefix_cache,
-            "threads": self.threads,
-        }
+        return self.local_options()
 
 
 VLLM_DEVICE = r"auto|cpu|cuda(:\d+)?"
@@ -215,23 +216,7 @@ class VllmModel(ModelConfig):
         need(self.max_model_len >= 64, "models.*.max_model_len", f">= 64, got {self.max_model_len}")
 
     def backend_options(self) -> dict[str, Any]:
-        return {
-            "model": self.path or None,
-            "name": self.name,
-            "device": self.device,
-            "dtype": self.dtype,
-            "threads": self.threads,
-            "reserved_cpus": self.reserved_cpus,
-            "tensor_parallel_size": self.tensor_parallel_size,
-            "gpu_memory_utilization": self.gpu_memory_utilization,
-            "cpu_kv_cache_gib": self.cpu_kv_cache_gib,
-            "block_size": self.block_size,
-            "prefix_cache": self.prefix_cache,
-            "enforce_eager": self.enforce_eager,
-            "single_process": self.single_process,
-            "max_model_len": self.max_model_len,
-            "state_dir": self.state_dir,
-        }
+        return self.local_options()
 
 
 ModelRole = Literal["llm", "vlm"]
