@@ -132,9 +132,10 @@ def test_a_secure_episode_across_namespaces_matches_loopback_even_under_attack(
     r0_log = (tmp_path / "r0.log").read_text()
     assert "conflict" in r0_log or "shared answer" in r0_log, r0_log[-2000:]  # the replays reached r0's inbox, dropped
     r1_log = (tmp_path / "r1.log").read_text()
-    assert "r0's seq" not in r1_log and "agents.inbox" not in r1_log, r1_log[
-        -2000:
-    ]  # nothing under r0's keys got through
+    # nothing forged under r0's keys got through: r1's inbox dropped none of "r0's" publications
+    # (a gap that r1 waits for and recovers from r0's history is normal: r1 may subscribe late)
+    dropped = [line for line in r1_log.splitlines() if " agents.inbox: " in line and "dropped r0's" in line]
+    assert not dropped, "\n".join(dropped)
 
 
 @pytest.mark.timeout(120)
