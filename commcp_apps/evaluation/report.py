@@ -8,7 +8,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from commcp_apps.evaluation import analysis as a
-from commcp_apps.evaluation import exploration, plots
+from commcp_apps.evaluation import claims, exploration, plots
 from commcp_apps.evaluation import metrics as m
 from commcp_apps.evaluation.messages import message_effect_table
 from commcp_apps.evaluation.plots import NO_DATA
@@ -38,7 +38,13 @@ DEFINITIONS = """\
   nearest reachable cell of every evidence object of its own questions (NavGrid 8-connected
   shortest paths, 1 m/s); a question counts as correctly answered when its last evidence object is
   reached; team time = max over robots. No viewing, turning, messages or reasoning time.
-- Comparisons use only the (scene, seed) pairs every compared group ran."""
+- Comparisons use only the (scene, seed) pairs every compared group ran.
+- **The paper's claims**: each interval is clustered by scene: per scene, the mean over the seeds
+  both groups ran of a − b; then the mean over scenes ± t·SE at (scenes − 1) degrees of freedom.
+  Verdicts follow a rule: a claimed order *matches* when the interval excludes 0 on the paper's
+  side, *differs* when it excludes 0 on the other, and is *not resolved* when it holds 0; a
+  claimed likeness (≈) *matches* within ±0.05 and *differs* wholly outside it; a claimed number
+  *matches* when the interval holds it."""
 
 
 def _or(value: str | None, missing: str) -> str:
@@ -198,14 +204,14 @@ def oracle_section(groups: dict[str, list[EpisodeRecord]], tours: list[EpisodeRe
     return rows
 
 
-def header(all_recs: list[EpisodeRecord], ok: list[EpisodeRecord], results_dir: Path) -> list[str]:
+def header(all_recs: list[EpisodeRecord], ok: list[EpisodeRecord]) -> list[str]:
     prov = ok[0].provenance if ok else Provenance()
     failed = [r for r in all_recs if r.status != OK]
     lines_out = [
         "# CommCP benchmark report",
         "",
         f"Backend(s): **{', '.join(m.backends(ok)) or 'none'}**. Records: {len(ok)} finished episodes, "
-        f"{len(failed)} failed (latest record per run id) in `{results_dir / RECORDS_FILE}`.",
+        f"{len(failed)} failed (latest record per run id) in `{RECORDS_FILE}`.",
         f"Code: {code_versions(ok)}, commcp_runtime "
         f"{_or(prov.commcp_runtime, '?')}; thresholds `{Path(_or(prov.thresholds, '')).name}` "
         f"sha256 `{_or(prov.thresholds_sha256, '')[:16]}…`.",
@@ -316,7 +322,8 @@ def commands(results_dir: Path) -> list[str]:
     if not path.exists():
         return []
     seen = list(dict.fromkeys(path.read_text().splitlines()))
-    return ["## Commands", "", "```", *seen, f"commcp eval report {results_dir}", "```", ""]
+    # RESULTS, not the path: the report is the same wherever its records are unpacked
+    return ["## Commands", "", "```", *seen, "commcp eval report RESULTS", "```", ""]
 
 
 def main_section(
@@ -356,11 +363,13 @@ def write_report(results_dir: Path) -> Path:
     like = next(iter(groups.values()), [])
     tours = a.tour_records(a.TourCache(results_dir / a.TOUR_CACHE).results(like), like)
     body = [
-        *header(latest, ok, results_dir),
+        *header(latest, ok),
         *settings_lines(ok, other_overrides),
         "## Definitions",
         "",
         DEFINITIONS,
+        "",
+        *claims.claims_table(ok, groups),
         "",
         *main_section(ok, groups, tours, backend, results_dir),
         "## Scene size",
