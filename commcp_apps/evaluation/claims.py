@@ -14,7 +14,7 @@ Verdicts, by the claim's kind:
 - ``about`` (the paper says a ≈ b): *matches* when the interval lies within
   ±:data:`MARGIN`, *differs* when it lies wholly outside it, *not resolved* otherwise.
 - ``equals`` (the paper gives a number): *matches* when the interval holds it.
-- ``zero`` (a spread the paper says is none): *matches* when every spread is exactly 0.
+- MMFBE's spread over seeds, which the paper says is none: *matches* when every spread is exactly 0.
 
 A claim whose records are absent is *not run*.
 """
@@ -33,7 +33,7 @@ from commcp_apps.evaluation import metrics as m
 from commcp_apps.evaluation.records import EpisodeRecord
 
 MARGIN = 0.05  # SR: what "about the same" allows either way
-Kind = Literal["greater", "about", "equals", "zero"]
+Kind = Literal["greater", "about", "equals"]
 Value = Callable[[EpisodeRecord], float]
 Groups = dict[str, list[EpisodeRecord]]
 
@@ -131,11 +131,9 @@ def verdict(iv: Interval, kind: Kind, target: float = 0.0) -> tuple[str, str]:
         if iv.low > MARGIN or iv.high < -MARGIN:
             return DIFFERS, f"the interval lies outside ±{MARGIN:g}"
         return UNRESOLVED, f"the interval reaches past ±{MARGIN:g}"
-    if kind == "equals":
-        if iv.low <= target <= iv.high:
-            return MATCHES, f"the interval holds {target:g}"
-        return DIFFERS, f"the interval excludes {target:g}"
-    raise ValueError(f"verdict of a {kind!r} claim needs spreads, not an interval")
+    if iv.low <= target <= iv.high:  # "equals"
+        return MATCHES, f"the interval holds {target:g}"
+    return DIFFERS, f"the interval excludes {target:g}"
 
 
 @dataclass(frozen=True)
@@ -154,18 +152,6 @@ def claim(text: str, paper: str, iv: Interval, kind: Kind, target: float = 0.0) 
     return Claim(text, paper, iv.text(), found, why)
 
 
-def sr(tau: float) -> Value:
-    return lambda rec: m.sr_at(rec.summary, tau)
-
-
-def completion(rec: EpisodeRecord) -> float:
-    return rec.summary.completion_time
-
-
-def _get(groups: Groups, name: str) -> list[EpisodeRecord]:
-    return groups.get(name, [])
-
-
 # The 2-robot, 1 message/s claims (Sec. V-B, Fig. 4a–c): text, the paper's number, a, b,
 # the value of a, the value of b (None: the same), the kind.
 MAIN: tuple[tuple[str, str, str, str, Value, Value | None, Kind], ...] = (
@@ -174,8 +160,8 @@ MAIN: tuple[tuple[str, str, str, str, Value, Value | None, Kind], ...] = (
         "0.68 − 0.65 = +0.03",
         "commcp",
         "mmfbe",
-        sr(0.4),
-        sr(0.8),
+        m.sr_of(0.4),
+        m.sr_of(0.8),
         "greater",
     ),
     (
@@ -183,20 +169,20 @@ MAIN: tuple[tuple[str, str, str, str, Value, Value | None, Kind], ...] = (
         "594 − 445 = +149 s",
         "mmfbe",
         "commcp",
-        completion,
+        m.completion_of,
         None,
         "greater",
     ),
-    ("CommCP − No-CP, SR@0.4: calibration helps", "> 0 (Fig. 4b)", "commcp", "no-cp", sr(0.4), None, "greater"),
-    ("No-CP − MMEuC, SR@0.4: No-CP about MMEuC", "≈ 0 (Fig. 4b)", "no-cp", "mmeuc", sr(0.4), None, "about"),
-    ("CommCP − MMEuC, SR@0.4: communication helps", "> 0 (Fig. 4a)", "commcp", "mmeuc", sr(0.4), None, "greater"),
-    ("MMFBE − MMEuC, SR@0.4: MMEuC below even MMFBE", "> 0 (Fig. 4a)", "mmfbe", "mmeuc", sr(0.4), None, "greater"),
+    ("CommCP − No-CP, SR@0.4: calibration helps", "> 0 (Fig. 4b)", "commcp", "no-cp", m.sr_of(0.4), None, "greater"),
+    ("No-CP − MMEuC, SR@0.4: No-CP about MMEuC", "≈ 0 (Fig. 4b)", "no-cp", "mmeuc", m.sr_of(0.4), None, "about"),
+    ("CommCP − MMEuC, SR@0.4: communication helps", "> 0 (Fig. 4a)", "commcp", "mmeuc", m.sr_of(0.4), None, "greater"),
+    ("MMFBE − MMEuC, SR@0.4: MMEuC below even MMFBE", "> 0 (Fig. 4a)", "mmfbe", "mmeuc", m.sr_of(0.4), None, "greater"),
     (
         "CommCP − Com-Control, SR@0.4: quality over quantity",
         "> 0 (Fig. 4c)",
         "commcp",
         "com-control",
-        sr(0.4),
+        m.sr_of(0.4),
         None,
         "greater",
     ),
@@ -247,16 +233,11 @@ def _highest_final_sr(groups: Groups) -> list[Claim]:
 
 def _zero_spread(records: Sequence[EpisodeRecord]) -> Claim:
     text, paper = "MMFBE's spread over seeds (NTC, final SR; max over scenes)", "0 (deterministic FBE)"
-    by_scene: dict[str, list[EpisodeRecord]] = defaultdict(list)
-    for rec in records:
-        by_scene[m.scene_of(rec)].append(rec)
-    multi = [rs for rs in by_scene.values() if len(rs) > 1]
-    if not multi:
+    spread = m.seed_spread(records)
+    if spread is None:
         return Claim(text, paper, "–", NOT_RUN, "no scene with two seeds")
-    ntc = max(max(map(m.ntc_of, rs)) - min(map(m.ntc_of, rs)) for rs in multi)
-    final = max(max(map(m.final_sr_of, rs)) - min(map(m.final_sr_of, rs)) for rs in multi)
-    ours = f"{ntc:.3f}, {final:.3f} ({len(multi)} scenes)"
-    if ntc == 0 and final == 0:
+    ours = f"{spread.ntc:.3f}, {spread.final_sr:.3f} ({spread.scenes} scenes)"
+    if spread.ntc == 0 and spread.final_sr == 0:
         return Claim(text, paper, ours, MATCHES, "every scene gives the same result on every seed")
     return Claim(text, paper, ours, DIFFERS, "some scene's result changes with the seed")
 
@@ -267,7 +248,7 @@ def bucket_advantage(groups: Groups, bucket: str) -> Interval:
     def inside(recs: Sequence[EpisodeRecord]) -> list[EpisodeRecord]:
         return [r for r in recs if m.bucket_of(r.summary.area_m2) == bucket]
 
-    return paired(inside(_get(groups, "mmfbe")), inside(_get(groups, "commcp")), m.ntc_of)
+    return paired(inside(groups.get("mmfbe", [])), inside(groups.get("commcp", [])), m.ntc_of)
 
 
 def size_claims(groups: Groups) -> list[Claim]:
@@ -288,7 +269,7 @@ def rate_claims(records: Sequence[EpisodeRecord], groups: Groups) -> list[Claim]
     """The message-rate ablation (Fig. 4d): CommCP above MMFBE at every rate; faster
     messages, a faster start; the same final SR."""
     per_rate = a.rate_sweep(records).get("commcp", {})
-    mmfbe = _get(groups, "mmfbe")
+    mmfbe = groups.get("mmfbe", [])
     if len(per_rate) < 2:
         return [
             Claim(
@@ -300,7 +281,7 @@ def rate_claims(records: Sequence[EpisodeRecord], groups: Groups) -> list[Claim]
             )
         ]
     rows = [
-        claim(f"CommCP at {rate:g}/s − MMFBE, SR@0.4", "> 0 (Fig. 4d)", paired(recs, mmfbe, sr(0.4)), "greater")
+        claim(f"CommCP at {rate:g}/s − MMFBE, SR@0.4", "> 0 (Fig. 4d)", paired(recs, mmfbe, m.sr_of(0.4)), "greater")
         for rate, recs in per_rate.items()
     ]
     low, high = min(per_rate), max(per_rate)
@@ -308,7 +289,7 @@ def rate_claims(records: Sequence[EpisodeRecord], groups: Groups) -> list[Claim]
         claim(
             f"CommCP at {high:g}/s − at {low:g}/s, SR@0.4: faster messages, a faster start",
             "> 0 (Fig. 4d)",
-            paired(per_rate[high], per_rate[low], sr(0.4)),
+            paired(per_rate[high], per_rate[low], m.sr_of(0.4)),
             "greater",
         )
     )
@@ -341,7 +322,7 @@ def team_claims(records: Sequence[EpisodeRecord], robots: int = 3) -> list[Claim
         claim(
             f"CommCP − {NAMES.get(name, name)}, SR@0.4, {robots} robots",
             "> 0 (Fig. 4e)",
-            paired(mine, recs, sr(0.4)),
+            paired(mine, recs, m.sr_of(0.4)),
             "greater",
         )
         for name, recs in teams.items()

@@ -198,6 +198,38 @@ def final_sr_of(rec: EpisodeRecord) -> float:
     return rec.summary.success_rate
 
 
+def completion_of(rec: EpisodeRecord) -> float:
+    return rec.summary.completion_time
+
+
+def sr_of(tau: float) -> Callable[[EpisodeRecord], float]:
+    """SR(τ) of one episode record."""
+    return lambda rec: sr_at(rec.summary, tau)
+
+
+@dataclass(frozen=True)
+class SeedSpread:
+    """Over the ``scenes`` run with two seeds or more: the largest max − min of NTC and of final SR."""
+
+    scenes: int
+    ntc: float
+    final_sr: float
+
+
+def seed_spread(records: Iterable[EpisodeRecord]) -> SeedSpread | None:
+    """How much a scene's result varies over its seeds (0 for a deterministic method); None
+    when no scene has two seeds."""
+    by_scene = group(records, scene_of)
+    multi = [rs for rs in by_scene.values() if len(rs) > 1]
+    if not multi:
+        return None
+
+    def spread(value: Callable[[EpisodeRecord], float]) -> float:
+        return max(max(map(value, rs)) - min(map(value, rs)) for rs in multi)
+
+    return SeedSpread(len(multi), spread(ntc_of), spread(final_sr_of))
+
+
 @dataclass(frozen=True)
 class Paired:
     """A paired difference: mean and standard error over ``n`` pairs (nan where undefined)."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 from commcp_apps.evaluation import analysis as a
@@ -271,16 +271,11 @@ def settings_lines(ok: list[EpisodeRecord], other_overrides: int) -> list[str]:
     return [*out, ""]
 
 
-def sr_at(tau: float) -> Callable[[EpisodeRecord], float]:
-    """SR(τ) of one episode record."""
-    return lambda rec: m.sr_at(rec.summary, tau)
-
-
 def paired_section(groups: dict[str, list[EpisodeRecord]], base: str = "commcp") -> list[str]:
     """CommCP minus every other method on the (scene, seed) pairs both ran: mean ± SE."""
     if base not in groups:
         return ["(no CommCP episodes to compare with)"]
-    values = (("SR@0.4", sr_at(0.4)), ("SR@0.8", sr_at(0.8)), ("final SR", m.final_sr_of), ("NTC", m.ntc_of))
+    values = (("SR@0.4", m.sr_of(0.4)), ("SR@0.8", m.sr_of(0.8)), ("final SR", m.final_sr_of), ("NTC", m.ntc_of))
     rows = [
         "| CommCP − method | pairs | " + " | ".join(name for name, _ in values) + " |",
         "|---|---:|" + "---:|" * len(values),
@@ -305,15 +300,9 @@ def seed_spread(groups: dict[str, list[EpisodeRecord]]) -> list[str]:
     """Per method, how much a scene's NTC and final SR vary over its seeds (0 for a deterministic method)."""
     rows = ["| method | scenes with ≥ 2 seeds | max NTC spread | max final-SR spread |", "|---|---:|---:|---:|"]
     for name, recs in groups.items():
-        by_scene: dict[str, list[EpisodeRecord]] = {}
-        for rec in recs:
-            by_scene.setdefault(m.pair_key(rec)[0], []).append(rec)
-        multi = [rs for rs in by_scene.values() if len(rs) > 1]
-        if not multi:
-            continue
-        ntc = max(max(map(m.ntc_of, rs)) - min(map(m.ntc_of, rs)) for rs in multi)
-        sr = max(max(map(m.final_sr_of, rs)) - min(map(m.final_sr_of, rs)) for rs in multi)
-        rows.append(f"| {name} | {len(multi)} | {ntc:.3f} | {sr:.3f} |")
+        spread = m.seed_spread(recs)
+        if spread is not None:
+            rows.append(f"| {name} | {spread.scenes} | {spread.ntc:.3f} | {spread.final_sr:.3f} |")
     return ["Spread over seeds (max − min per scene):", "", *rows] if len(rows) > 2 else []
 
 

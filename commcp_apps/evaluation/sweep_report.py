@@ -28,14 +28,14 @@ from commcp_apps.evaluation.records import (
     file_sha256,
     succeeded,
 )
-from commcp_apps.evaluation.report import code_versions, commands, fmt, sr_at, summary_table
+from commcp_apps.evaluation.report import code_versions, commands, fmt, summary_table
 from commcp_apps.evaluation.sweep import LLM_LEVELS
 from commcp_runtime.files import write_atomic
 
 COMPARISONS = (("commcp", "no-cp"), ("commcp", "com-control"))
 LABELS = {"commcp": "CommCP", "no-cp": "No-CP", "com-control": "Com-Control"}
 VALUES: tuple[tuple[str, Callable[[EpisodeRecord], float]], ...] = (
-    ("SR@0.4", sr_at(0.4)),
+    ("SR@0.4", m.sr_of(0.4)),
     ("NTC", m.ntc_of),
     ("final SR", m.final_sr_of),
 )
