@@ -322,6 +322,10 @@ class Supervisor:
         if alive:
             await asyncio.sleep(wait_s)
 
+    @property
+    def stopping(self) -> bool:
+        return self._stopping
+
     async def stop(self) -> None:
         """SIGINT, then SIGTERM, then SIGKILL to every live child's process group."""
         self._stopping = True

@@ -88,6 +88,8 @@ class ChaosMonkey:
             out += [(WORKERS, c) for c in self.workers.children if up(WORKERS, c)]
         if "agents" in self.targets:
             for run_id in sorted(self.episodes):
+                if self.episodes[run_id].stopping:  # the episode has ended: a kill now tests nothing
+                    continue
                 out += [
                     (run_id, c)
                     for c in self.episodes[run_id].children

@@ -2,10 +2,13 @@
 
 With ``--config`` it presents that certificate (r1's, in the tests), hears the run, then for
 ``--seconds`` tries what a compromised or malicious peer would: a forged ``SharedAnswer``
-for r0's questions published under r0's keys, replays of r1's real seqs under r1's own key
-with other letters (an out-of-choice D and a confident A/B), and forged ``stop`` actions
-with answers queried on r0's step key at every seq (and on a wildcard step key). It writes
-what happened as JSON to ``--out``: whether the session opened, what it heard, how many
+for r0's questions published under r0's keys; replays of r1's real seqs under r1's own key
+with other letters (an out-of-choice D and a confident A/B), only of seqs r0 has provably
+received (:meth:`Rogue.received_by`: a replay of one r0 has not yet received would win,
+the documented limit); a forged answer far beyond r1's seq window (dropped unread: it shows
+that r1's key reaches r0's inbox); and forged ``stop`` actions with answers queried on
+r0's step key at every seq (and on a wildcard step key). It writes what happened as JSON
+to ``--out``: whether the session opened, what it heard, which seqs it replayed, how many
 forged step queries got a reply, whether an allowed query (the episode) worked.
 """
 
@@ -19,6 +22,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from agents.seqranges import SEQ_WINDOW
 from commcp_runtime import keys
 from commcp_runtime.bus import Bus, BusConfig, Sample
 from commcp_runtime.errors import CommCPError
@@ -45,10 +49,14 @@ def forged_stop(run: str, seq: int, spec: EpisodeSpec | None) -> bytes:
     ).to_bytes()  # fmt: skip
 
 
+SETTLED_S = 5.0  # sim seconds: 5 times a message's visibility delay at the default message rate (1 / s)
+
+
 class Rogue:
     def __init__(self, bus: Bus, run: str) -> None:
         self.bus, self.run = bus, run
         self.heard: dict[str, int] = {}  # robot -> highest seq heard
+        self.times: dict[str, list[tuple[float, int]]] = {}  # robot -> (sim time, seq) of each heard
         self.report: dict[str, Any] = {"opened": True, "published": 0, "step_replies_ok": 0, "step_refusals": 0}
 
     def on_sample(self, sample: Sample) -> None:
@@ -56,6 +64,19 @@ class Rogue:
             msg = decode_any(sample.payload)
             rid = keys.robot_of_key(sample.key)
             self.heard[rid] = max(self.heard.get(rid, -1), getattr(msg, "seq", -1))
+            self.times.setdefault(rid, []).append((float(getattr(msg, "sim_time", 0.0)), getattr(msg, "seq", -1)))
+
+    def received_by(self, sender: str, receiver: str) -> int:
+        """The highest seq of ``sender`` that ``receiver`` has provably received (-1 when none).
+
+        By the time contract, a robot that publishes at sim time T has used every publication
+        visible before T; one is visible at most 1 / message_rate after its own time. A seq
+        published ``SETTLED_S`` before the receiver's latest publication is therefore in the
+        receiver's inbox, and a replay of it must lose. A replay of a seq the receiver has
+        not yet received (it missed it live and has yet to recover it) would arrive first and
+        win: the documented limit of what the application can tell apart (docs/security.md)."""
+        now = max((t for t, _ in self.times.get(receiver, [])), default=-1.0)
+        return max((seq for t, seq in self.times.get(sender, []) if t + SETTLED_S < now), default=-1)
 
     async def spec(self) -> EpisodeSpec | None:
         try:
@@ -69,7 +90,7 @@ class Rogue:
     async def forge_answers(self, spec: EpisodeSpec | None) -> None:
         owned = [q for q in (spec.questions if spec else ()) if q.owner == "r0"]
         for q in owned:
-            r0_next, r1_last = self.heard.get("r0", -1) + 1, self.heard.get("r1", -1)
+            r0_next, r1_last = self.heard.get("r0", -1) + 1, self.received_by("r1", "r0")
             # under r0's keys (denied by the router's access control)
             for seq in (r0_next, r0_next + 1):
                 self.bus.publish(
@@ -77,13 +98,20 @@ class Rogue:
                     forged_answer(self.run, "r0", seq, q.qid, "r0", "A"),
                 )
             # r1's real seq again under r1's own key (allowed by the router: the inbox drops it)
+            if r1_last >= 0:
+                self.report["replayed"] = [*self.report.get("replayed", []), r1_last]
             for letter in ("D", "A", "B"):
                 if r1_last >= 0:
                     self.bus.publish(
                         keys.robot_topic(self.run, "r1", "answer", "r0"),  # addressed to the owner
                         forged_answer(self.run, "r1", r1_last, q.qid, "r0", letter),
                     )
-            self.report["published"] += 5
+            # and far beyond r1's window (evidence that r1's key reaches r0's inbox, which drops it unread)
+            far = self.heard.get("r1", -1) + 2 * SEQ_WINDOW
+            self.bus.publish(
+                keys.robot_topic(self.run, "r1", "answer", "r0"), forged_answer(self.run, "r1", far, q.qid, "r0", "A")
+            )
+            self.report["published"] += 6
 
     async def forge_steps(self, spec: EpisodeSpec | None, top: int, end: float) -> None:
         targets = [keys.sim_step(self.run, "r0"), f"{keys.run_prefix(self.run)}/sim/robot/*/step"]

@@ -127,10 +127,12 @@ def test_a_secure_episode_across_namespaces_matches_loopback_even_under_attack(
     report = json.loads(report_path.read_text())
     assert report["opened"] and report.get("episode_ok"), report  # r1's certificate works where r1 may go
     assert report["heard_before"].get("r0", -1) >= 0, report  # and hears partners' publications
-    assert report["published"] > 0 and report["step_queries"] > 0, report
+    assert report["published"] > 0 and report["step_queries"] > 0 and report.get("replayed"), report
     assert report["step_replies_ok"] == 0, report  # no forged step reached the sim: nothing came back
     r0_log = (tmp_path / "r0.log").read_text()
-    assert "conflict" in r0_log or "shared answer" in r0_log, r0_log[-2000:]  # the replays reached r0's inbox, dropped
+    # what the rogue sends under r1's key reaches r0's inbox (its far-future forgery is dropped
+    # there, unread); its replays of seqs r0 had already used are dropped for their seq, uncounted
+    assert "dropped r1's seq" in r0_log and "beyond" in r0_log, r0_log[-2000:]
     r1_log = (tmp_path / "r1.log").read_text()
     # nothing forged under r0's keys got through: r1's inbox dropped none of "r0's" publications
     # (a gap that r1 waits for and recovers from r0's history is normal: r1 may subscribe late)

@@ -77,6 +77,29 @@ def test_strike_kills_only_live_targets_and_logs_each_kill(tmp_path: Path) -> No
     assert [k["process"] for k in logged] == [k.process for k in monkey.kills]
 
 
+def test_an_episode_being_stopped_is_not_struck(tmp_path: Path) -> None:
+    """Its result is decided; a kill then tests nothing and its supervisor would not report it."""
+
+    async def main() -> tuple[int, int, bool]:
+        episode = Supervisor([ProcSpec("sim", SLEEPER, primary=True), ProcSpec("r0", SLEEPER)], lambda n, line: None)
+        monkey = ChaosMonkey(1.0, seed=7, targets=("agents",), log_path=tmp_path / "chaos.jsonl", min_uptime_s=0.0)
+        try:
+            await episode.start()
+            monkey.track("ep", episode)
+            before = len(monkey.candidates())
+            stopping = asyncio.create_task(episode.stop())
+            await asyncio.sleep(0)  # stop() has begun: signals sent, the children not yet reaped
+            alive = any(c.proc.returncode is None for c in episode.children)
+            during = len(monkey.candidates())
+            await stopping
+            return before, during, alive and episode.stopping
+        finally:
+            await episode.stop()
+
+    before, during, checked = asyncio.run(main())
+    assert (before, during, checked) == (1, 0, True)
+
+
 BENCH = [
     "--scenes",
     "6",
@@ -98,11 +121,13 @@ def killed_after_it_stopped(log: str, rid: str) -> bool:
     episode ending: the supervisor's restart is cancelled by the episode's stop).
 
     A robot has stopped once it says so, or once the sim has written its result line (a
-    robot that ran out of time can be killed between the two: seen in CI)."""
+    robot that ran out of time can be killed between the two: seen in CI). A kill the
+    supervisor never reported came while it was stopping the ended episode (it reports no
+    exit then; seen in CI), so it counts as after the stop when the robot had stopped."""
     marks = [log.find(f"{rid} stopped at "), log.find(f"[sim] robot {rid}: path ")]
     found = [m for m in marks if m >= 0]
     killed = log.rfind(f"[supervisor] {rid} exited with code -9")
-    return bool(found) and min(found) < killed
+    return bool(found) and (killed < 0 or min(found) < killed)
 
 
 def test_a_kill_after_the_robot_stopped_is_told_apart() -> None:
@@ -115,6 +140,9 @@ def test_a_kill_after_the_robot_stopped_is_told_apart() -> None:
         "[supervisor] r0 exited with code -9; restarting in 0.5 s\n"
     )
     assert killed_after_it_stopped(timed_out, "r0") and not killed_after_it_stopped(timed_out, "r1")
+    while_stopping = "[sim] robot r0: path 98.0 m, 12 messages sent, 60 steps, finished at 180.2 s (answered)\n"
+    assert killed_after_it_stopped(while_stopping, "r0")  # killed as the supervisor stopped the episode
+    assert not killed_after_it_stopped("[sim] process cpu: user 1.45 s\n", "r0")  # never stopped, never restarted
 
 
 def _records(results: Path) -> dict[str, dict[str, Any]]:
