@@ -88,9 +88,7 @@ USAGE = """\
 # requirements-vllm.lock: the environment of the vllm extra (docs/vllm.md), every package at
 # an exact version with hashes, for Python 3.11 on x86-64 Linux. Install it into an
 # environment of its own (not the project's .venv, whose requirements.lock it does not change):
-#     python3.11 -m venv ../vllm-venv
-#     ../vllm-venv/bin/pip install --no-deps -r requirements-vllm.lock
-#     ../vllm-venv/bin/pip install --no-deps -e .
+#     bash scripts/install_vllm.sh      # into .venv-vllm, hashes checked, --no-deps
 # Remade by `bash scripts/lock.sh --vllm` (pip-tools 7.7.0, this machine's pip configuration:
 # torch's CPU wheel from its find-links) from requirements-vllm.in.
 """
