@@ -40,6 +40,7 @@ from inference_worker.backends.base import (
 )
 from inference_worker.backends.option_tokens import OptionTokens
 from inference_worker.backends.vllm_model import check_model_dir
+from inference_worker.reaper import start_reaper, stop_reaper
 
 UNIFORM_TOL = 1e-3  # option log-probs this close to -ln(vocab): an engine serving no weights
 
@@ -158,6 +159,8 @@ class VllmBackend:
         self.name = name or directory.name
         self._state, self._own_state = _state_dir(state_dir)
         vllm = self._prepare(device, threads, reserved_cpus, cpu_kv_cache_gib, single_process)
+        # vLLM's engine processes outlive a worker killed with SIGKILL: a reaper kills them then.
+        self._reaper = start_reaper() if self._multiprocess else None
         self._sampling = vllm.SamplingParams
         self.llm: Any = vllm.LLM(
             model=str(directory),
@@ -189,6 +192,7 @@ class VllmBackend:
         logging.getLogger("vllm.v1.worker.cpu_worker").addFilter(_quiet_thread_warning)
         platform = self._check_device(vllm, device)
         one = single_process == "yes" or (single_process == "auto" and platform == "cpu")
+        self._multiprocess = not one
         os.environ["VLLM_ENABLE_V1_MULTIPROCESSING"] = "0" if one else "1"
         from vllm.inputs import TokensPrompt
 
@@ -259,6 +263,7 @@ class VllmBackend:
             if core is not None:
                 core.shutdown()
             self.llm = None
+            stop_reaper(self._reaper)
         for key, value in self._saved_env.items():  # TMPDIR above all: its directory goes now
             if value is None:
                 os.environ.pop(key, None)

@@ -27,6 +27,7 @@ from commcp_runtime.inference import InferenceClient, chat
 from inference_worker.backends import vllm_backend
 from inference_worker.backends.base import Backend, ChoiceItem, GenerateItem, create_backend
 from inference_worker.backends.vllm_backend import model_directory
+from inference_worker.reaper import descendants, kill_survivors
 from tests.conftest import Children
 
 pytestmark = [
@@ -143,17 +144,20 @@ def test_a_directory_that_serves_uniform_log_probs_is_caught(
         backend.close()  # type: ignore[attr-defined]
 
 
-def test_worker_process_serves_and_stops_its_engine_on_sigterm(
-    children: Children, endpoint: str, model_dir: Path
-) -> None:
-    argv = (
+def worker_argv(model_dir: Path, *extra: str) -> tuple[str, ...]:
+    return (
         "--role",
         "llm",
         "--models.llm.name=smol-vllm",
         "--models.llm.backend=vllm",
         f"--models.llm.path={model_dir}",
         "--models.llm.device=cpu",
+        *extra,
     )
+
+
+def serve_one_choice(children: Children, endpoint: str, argv: tuple[str, ...]) -> None:
+    """Start a vLLM worker process and have it answer one ``choice`` over the bus."""
 
     async def scenario() -> None:
         async with await Bus.open(BusConfig(listen=(endpoint,))) as bus:
@@ -176,6 +180,12 @@ def test_worker_process_serves_and_stops_its_engine_on_sigterm(
             assert sum(result.probabilities.values()) == pytest.approx(1.0)
 
     asyncio.run(scenario())
+
+
+def test_worker_process_serves_and_stops_its_engine_on_sigterm(
+    children: Children, endpoint: str, model_dir: Path
+) -> None:
+    serve_one_choice(children, endpoint, worker_argv(model_dir))
     (proc,) = children.procs
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=60) == 0
@@ -183,6 +193,38 @@ def test_worker_process_serves_and_stops_its_engine_on_sigterm(
     while time.monotonic() < deadline and group_alive(proc.pid):
         time.sleep(0.2)
     assert not group_alive(proc.pid), "a process of the worker's group outlived it (an orphaned engine)"
+
+
+def test_a_sigkilled_multiprocess_worker_leaves_no_engine_process(
+    children: Children, endpoint: str, model_dir: Path
+) -> None:
+    """``single_process = "no"``: vLLM's engine-core and worker processes; the worker's reaper
+    kills them when the worker is killed with SIGKILL (no exit hook runs)."""
+    serve_one_choice(children, endpoint, worker_argv(model_dir, "--models.llm.single_process=no"))
+    (proc,) = children.procs
+    below = descendants(proc.pid)
+    assert len(below) >= 2, f"no engine processes under the worker: {below}"  # the reaper and the engine
+    proc.kill()
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and kill_survivors_dry(below):
+        time.sleep(0.2)
+    left = kill_survivors_dry(below)
+    kill_survivors(below)  # a failing run leaves nothing behind either
+    assert not left, "an engine process outlived the SIGKILLed worker"
+
+
+def kill_survivors_dry(snapshot: dict[int, str]) -> list[int]:
+    """The processes of ``snapshot`` still running (same pid and start time), zombies aside."""
+    running = []
+    for pid, start in snapshot.items():
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[19] == start and fields[0] != "Z":
+            running.append(pid)
+    return running
 
 
 def group_alive(pgid: int) -> bool:
