@@ -159,8 +159,6 @@ class VllmBackend:
         self.name = name or directory.name
         self._state, self._own_state = _state_dir(state_dir)
         vllm = self._prepare(device, threads, reserved_cpus, cpu_kv_cache_gib, single_process)
-        # vLLM's engine processes outlive a worker killed with SIGKILL: a reaper kills them then.
-        self._reaper = start_reaper() if self._multiprocess else None
         self._sampling = vllm.SamplingParams
         self.llm: Any = vllm.LLM(
             model=str(directory),
@@ -192,8 +190,9 @@ class VllmBackend:
         logging.getLogger("vllm.v1.worker.cpu_worker").addFilter(_quiet_thread_warning)
         platform = self._check_device(vllm, device)
         one = single_process == "yes" or (single_process == "auto" and platform == "cpu")
-        self._multiprocess = not one
         os.environ["VLLM_ENABLE_V1_MULTIPROCESSING"] = "0" if one else "1"
+        # vLLM's engine processes outlive a worker killed with SIGKILL: the reaper kills them then.
+        self._reaper = None if one else start_reaper()
         from vllm.inputs import TokensPrompt
 
         self._tokens_prompt = TokensPrompt
