@@ -15,7 +15,12 @@ from commcp_apps.evaluation.report import write_report
 
 ROOT = Path(__file__).resolve().parents[3]
 # Results directories whose report.md is the current report code's output on their records.
-REPRODUCIBLE = [ROOT / "tests/data/report-slice"]
+SWEEP_LEVELS = ("oracle-llm-weak", "oracle", "oracle-llm-strong", "oracle-llm-overconfident")
+REPRODUCIBLE = [
+    ROOT / "tests/data/report-slice",
+    ROOT / "docs/results/record",  # the benchmark of record: 1,540 records, about 10 s
+    *(ROOT / "docs/results/record/sweep" / level for level in SWEEP_LEVELS),
+]
 CARRIED = ("oracle_tour.json", "commands.txt")
 
 
@@ -30,7 +35,7 @@ def unpack(source: Path, into: Path) -> None:
             shutil.copy(source / name, into / name)
 
 
-@pytest.mark.parametrize("source", REPRODUCIBLE, ids=lambda p: p.name)
+@pytest.mark.parametrize("source", REPRODUCIBLE, ids=lambda p: str(p.relative_to(ROOT)))
 def test_the_committed_report_is_rebuilt_byte_for_byte(source: Path, tmp_path: Path) -> None:
     target = tmp_path / "elsewhere" / source.name
     unpack(source, target)
