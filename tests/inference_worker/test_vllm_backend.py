@@ -2,7 +2,7 @@
 
 Needs the ``vllm`` extra (docs/vllm.md): the default install has no vLLM and these tests are
 skipped there. Run them in the extra's environment: ``bash scripts/install_vllm.sh`` then
-``bash scripts/test_vllm.sh`` (CI does both, after the default lane).
+``bash scripts/test_vllm.sh`` (not part of CI yet).
 The engine starts in about 20-70 s on 2 shared cores (slow lane).
 """
 
@@ -13,6 +13,7 @@ import importlib.util
 import os
 import shutil
 import signal
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -43,6 +44,7 @@ LETTERS = ("A", "B", "C", "D")
 # largest |d log-prob| of 5.2e-5 over 48 relevance prompts; 1e-3 in probability leaves room
 # for a different summation order on another CPU and still fails a wrong token or template.
 AGREE = 1e-3
+SYSTEM_TMP = tempfile.gettempdir()  # read at import, before any engine changes TMPDIR
 OBJECTS = (
     "a chair",
     "a sofa",
@@ -157,7 +159,9 @@ def worker_argv(model_dir: Path, *extra: str) -> tuple[str, ...]:
 
 
 def serve_one_choice(children: Children, endpoint: str, argv: tuple[str, ...]) -> None:
-    """Start a vLLM worker process and have it answer one ``choice`` over the bus."""
+    """Start a vLLM worker process and have it answer one ``choice`` over the bus. The worker
+    gets the system's temporary directory: this module's engine has pointed TMPDIR into its own
+    sockets directory, and engine sockets below that path exceed the 107-byte socket path limit."""
 
     async def scenario() -> None:
         async with await Bus.open(BusConfig(listen=(endpoint,))) as bus:
@@ -170,7 +174,7 @@ def serve_one_choice(children: Children, endpoint: str, argv: tuple[str, ...]) -
                 "v0",
                 "--connect",
                 endpoint,
-                env={"VLLM_LOGGING_LEVEL": "WARNING"},
+                env={"VLLM_LOGGING_LEVEL": "WARNING", "TMPDIR": SYSTEM_TMP},
             )
             llm = InferenceClient(bus, "smol-vllm", run="t", sender="r0", timeout=120)
             await llm.wait_ready(300)
