@@ -27,14 +27,14 @@ PROC = Path("/proc")
 Snapshot = dict[int, str]  # pid -> start time (field 22 of /proc/PID/stat)
 
 
-def _stat(pid: int) -> tuple[int, str] | None:
-    """(parent pid, start time) of ``pid``, or None when it is gone."""
+def _stat(pid: int) -> tuple[int, str, str] | None:
+    """(parent pid, start time, state letter) of ``pid``, or None when it is gone."""
     try:
         text = (PROC / str(pid) / "stat").read_text()
     except OSError:
         return None
     fields = text[text.rindex(")") + 2 :].split()  # after "pid (comm) "; comm may hold spaces
-    return int(fields[1]), fields[19]
+    return int(fields[1]), fields[19], fields[0]
 
 
 def descendants(root: int) -> Snapshot:
@@ -55,17 +55,25 @@ def descendants(root: int) -> Snapshot:
     return found
 
 
+def running(snapshot: Snapshot) -> list[int]:
+    """The processes of ``snapshot`` that still run (same pid, same start time), zombies aside."""
+    found = []
+    for pid, start in snapshot.items():
+        stat = _stat(pid)
+        if stat is not None and stat[1] == start and stat[2] != "Z":
+            found.append(pid)
+    return found
+
+
 def kill_survivors(snapshot: Snapshot) -> list[int]:
     """SIGKILL each process of ``snapshot`` that still runs (same pid, same start time)."""
     killed = []
-    for pid, start in snapshot.items():
-        stat = _stat(pid)
-        if stat is not None and stat[1] == start:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                continue
-            killed.append(pid)
+    for pid in running(snapshot):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            continue
+        killed.append(pid)
     return killed
 
 

@@ -63,13 +63,13 @@ def _tokenizer(specials: tuple[str, ...], eos: str, **extra: str) -> Any:
     )
 
 
-def _llama(tokenizer: Any) -> Any:
+def _llama(tokenizer: Any, hidden: int = 32) -> Any:
     from transformers import LlamaConfig
 
     return LlamaConfig(
         vocab_size=len(tokenizer),
-        hidden_size=32,
-        intermediate_size=64,
+        hidden_size=hidden,
+        intermediate_size=2 * hidden,
         num_hidden_layers=2,
         num_attention_heads=2,
         num_key_value_heads=2,
@@ -128,8 +128,10 @@ def build_tiny_vlm(directory: Path, seed: int = 0) -> Path:
     return _save(model, processor, tokenizer, directory)
 
 
-def build_tiny_idefics3(directory: Path, seed: int = 0) -> Path:
-    """Write the tiny Idefics3 (SmolVLM-style) model, tokenizer and processor into ``directory``."""
+def build_tiny_idefics3(directory: Path, seed: int = 0, hidden: int = 32) -> Path:
+    """Write the tiny Idefics3 (SmolVLM-style) model, tokenizer and processor into ``directory``
+    (``hidden``: the language model's width over its 2 heads; vLLM's CPU attention has no
+    head size 16, so a vLLM test takes 64)."""
     import torch
     from transformers import (
         Idefics3Config,
@@ -151,7 +153,7 @@ def build_tiny_idefics3(directory: Path, seed: int = 0) -> Path:
     )
     config = Idefics3Config(
         vision_config=vision,
-        text_config=_llama(tokenizer),
+        text_config=_llama(tokenizer, hidden),
         image_token_id=tokenizer.convert_tokens_to_ids("<image>"),
         scale_factor=2,
         # taken from **kwargs in Idefics3Config.__post_init__, so not in the typed signature

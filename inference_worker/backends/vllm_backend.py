@@ -11,6 +11,12 @@ default of 128 gives no hit on prompts shorter than 128 tokens).
 
 ``generate``: seeded per item (``SamplingParams.seed``), greedy at temperature 0.
 
+Image-text models (a ``vision_config`` in the directory's ``config.json``: Idefics3 / SmolVLM,
+PaliGemma and the others vLLM serves): a query with an image goes as the processor's chat
+text (the image first in the last user turn, as the transformers backend renders it) with
+the image as vLLM's ``multi_modal_data``; vLLM's processor expands the image tokens. A query
+without an image goes as token ids, as for a text model.
+
 vLLM is imported when the backend is built, never at import time: the project's default
 install has no vLLM, and ``create_backend("vllm")`` there is a one-line CommCPError. See
 docs/vllm.md for installing the extra and converting the shipped GGUF.
@@ -29,6 +35,8 @@ import threading
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from commcp_runtime.errors import CommCPError
 from inference_worker.backends.base import (
     ChoiceItem,
@@ -43,6 +51,9 @@ from inference_worker.backends.vllm_model import check_model_dir
 from inference_worker.reaper import start_reaper, stop_reaper
 
 UNIFORM_TOL = 1e-3  # option log-probs this close to -ln(vocab): an engine serving no weights
+LOG = logging.getLogger(__name__)
+UNIX_PATH_MAX = 107  # the longest path a Unix socket binds (sun_path's 108 bytes, NUL included)
+SOCKET_NAME = 37  # what vLLM appends to VLLM_RPC_BASE_PATH: "/" and a uuid4 (multiprocessing's are shorter)
 
 
 def require_vllm() -> None:
@@ -92,16 +103,41 @@ def model_directory(model: str | None) -> Path:
     return target
 
 
-def engine_environment(state: Path, threads: int, reserved_cpus: int, kv_gib: int) -> dict[str, str]:
-    """The environment vLLM reads: its caches and sockets under ``state``, no usage report,
-    the CPU threads it binds and the cores it keeps for its scheduler."""
+def sockets_fit(directory: Path) -> bool:
+    """Whether the sockets vLLM makes in ``directory`` have paths a Unix socket can bind."""
+    return len(os.fsencode(directory)) + SOCKET_NAME <= UNIX_PATH_MAX
+
+
+def sockets_dir(state: Path, fallback: Path = Path("/tmp")) -> Path:
+    """The directory for vLLM's sockets, made here: ``state/sockets`` where its sockets' paths
+    fit in 107 bytes, else a new short directory under ``fallback`` (said in the log). A deep
+    run directory would otherwise fail the engine's start, or hang its processes."""
+    inside = state / "sockets"
+    if sockets_fit(inside):
+        inside.mkdir(parents=True, exist_ok=True)
+        return inside
+    if fallback.is_dir() and sockets_fit(fallback / "commcp-vllm-xxxxxxxx"):
+        short = Path(tempfile.mkdtemp(prefix="commcp-vllm-", dir=fallback))
+        LOG.warning("vLLM's sockets go to %s: under %s their paths would pass %d bytes", short, state, UNIX_PATH_MAX)
+        return short
+    raise CommCPError(
+        f"backend vllm: the sockets under {inside} would pass the {UNIX_PATH_MAX}-byte limit of a Unix "
+        f"socket's path, and {fallback} is no short directory to use instead; set models.<role>.state_dir "
+        "to a shorter path"
+    )
+
+
+def engine_environment(state: Path, sockets: Path, threads: int, reserved_cpus: int, kv_gib: int) -> dict[str, str]:
+    """The environment vLLM reads: its caches under ``state``, its sockets (and its processes'
+    temporary files) in ``sockets``, no usage report, the CPU threads it binds and the cores it
+    keeps for its scheduler."""
     env = {
         "VLLM_NO_USAGE_STATS": "1",
         "DO_NOT_TRACK": "1",
         "VLLM_CACHE_ROOT": str(state / "cache"),
         "TORCHINDUCTOR_CACHE_DIR": str(state / "inductor"),
-        "VLLM_RPC_BASE_PATH": str(state / "sockets"),
-        "TMPDIR": str(state / "sockets"),
+        "VLLM_RPC_BASE_PATH": str(sockets),
+        "TMPDIR": str(sockets),
         "VLLM_CPU_NUM_OF_RESERVED_CPU": str(reserved_cpus),
         "VLLM_CPU_KVCACHE_SPACE": str(kv_gib),
     }
@@ -132,7 +168,8 @@ def check_not_uniform(logprobs: list[float], vocab: int, model: str) -> None:
 
 @register_backend("vllm")
 class VllmBackend:
-    """A causal LM served by a vLLM engine in (or, with ``single_process`` no, under) this process."""
+    """A causal LM or image-text model served by a vLLM engine in (or, with ``single_process``
+    no, under) this process."""
 
     is_oracle = False
 
@@ -157,6 +194,7 @@ class VllmBackend:
         require_vllm()  # before the environment is changed for it
         directory = model_directory(model)
         self.name = name or directory.name
+        self.vision = "vision_config" in check_model_dir(directory)
         self._state, self._own_state = _state_dir(state_dir)
         vllm = self._prepare(device, threads, reserved_cpus, cpu_kv_cache_gib, single_process)
         self._sampling = vllm.SamplingParams
@@ -170,21 +208,34 @@ class VllmBackend:
             enforce_eager=enforce_eager,
             max_model_len=max_model_len,
             seed=0,
+            **({"limit_mm_per_prompt": {"image": 1}} if self.vision else {}),
         )
+        self._load_tokens(directory)
+        self._lock, self._closed = threading.Lock(), False  # the engine serves one call at a time
+        self._at_exit()
+
+    def _load_tokens(self, directory: Path) -> None:
+        """The engine's tokenizer and vocabulary, the option-token rule, an image-text model's processor."""
         self.tokenizer: Any = self.llm.get_tokenizer()
+        self.processor: Any = _processor(directory) if self.vision else None
         self.vocab = int(self.llm.llm_engine.model_config.get_vocab_size())
         self.options = OptionTokens(self.tokenizer, self.name)
-        self._lock, self._closed = threading.Lock(), False  # the engine serves one call at a time
+
+    def _at_exit(self) -> None:
+        """Close at the interpreter's exit, then remove the directories (atexit runs last-in
+        first): torch and vLLM keep paths under them for the process's life (inductor's
+        precompiled headers under TMPDIR), which a later engine in this process would miss."""
+        atexit.register(_remove, self._sockets, *([self._state] if self._own_state else []))
         atexit.register(self.close)
 
     def _prepare(self, device: str, threads: int, reserved_cpus: int, kv_gib: int, single_process: str) -> Any:
         """Set vLLM's environment (it reads it when it uses it, not at import); the module."""
-        env = engine_environment(self._state, threads, reserved_cpus, kv_gib)
+        self._sockets = sockets_dir(self._state)
+        env = engine_environment(self._state, self._sockets, threads, reserved_cpus, kv_gib)
         env["VLLM_ENABLE_V1_MULTIPROCESSING"] = ""  # set below, once the platform is known
         self._saved_env = {k: os.environ.get(k) for k in env}  # put back on close
         os.environ.update(env)
         os.environ.setdefault("VLLM_LOGGING_LEVEL", "WARNING")  # a worker's log: no engine banner per start
-        (self._state / "sockets").mkdir(parents=True, exist_ok=True)
         tempfile.tempdir = None  # re-read TMPDIR
         vllm = import_vllm()
         logging.getLogger("vllm.v1.worker.cpu_worker").addFilter(_quiet_thread_warning)
@@ -208,24 +259,43 @@ class VllmBackend:
             raise CommCPError(f"backend vllm: device {device!r}, but this vLLM build runs on {platform!r}")
         return platform
 
-    def prompt_text(self, messages: tuple[Message, ...]) -> str:
-        """The chat prompt ending with the assistant's generation prompt (as transformers')."""
+    def prompt_text(self, messages: tuple[Message, ...], with_image: bool = False) -> str:
+        """The chat prompt ending with the assistant's generation prompt (as transformers'):
+        an image-text model's through its processor (the image placeholder unexpanded)."""
+        if self.processor is not None:
+            from inference_worker.backends.image_text import chat_parts
+
+            parts = chat_parts(messages, with_image)
+            return str(self.processor.apply_chat_template(parts, add_generation_prompt=True))
         chat = [{"role": r, "content": c} for r, c in messages]
         return str(self.tokenizer.apply_chat_template(chat, add_generation_prompt=True, tokenize=False))
+
+    def _request(self, messages: tuple[Message, ...], image: np.ndarray | None) -> tuple[Any, str, list[int]]:
+        """(what vLLM is sent, the prompt text, its token ids): token ids, or for a query with
+        an image the text and the image (vLLM expands the image tokens itself)."""
+        if image is not None and not self.vision:
+            raise CommCPError(f"backend vllm: model {self.name} is text-only; it cannot answer a query with an image")
+        text = self.prompt_text(messages, image is not None)
+        seq = self.options.encode(text)
+        if image is None:
+            return self._tokens_prompt(prompt_token_ids=seq), text, seq
+        from PIL import Image
+
+        return {"prompt": text, "multi_modal_data": {"image": Image.fromarray(image)}}, text, seq
 
     def choice_batch(self, items: list[ChoiceItem]) -> list[list[float]]:
         """The option tokens' next-token probabilities, renormalised, in one engine call."""
         for item in items:
             validate_choice_item(item)
-            _no_image(item.image, self.name)
-        prompts = [self.prompt_text(item.messages) for item in items]
-        seqs = [self.options.encode(p) for p in prompts]
-        option_ids = [self.options.ids(p, it.options, s) for p, s, it in zip(prompts, seqs, items, strict=True)]
+        requests = [self._request(item.messages, item.image) for item in items]
+        option_ids = [
+            self.options.ids(text, it.options, seq) for (_, text, seq), it in zip(requests, items, strict=True)
+        ]
         params = [
             self._sampling(max_tokens=1, temperature=0.0, logprobs=len(ids), logprob_token_ids=ids)
             for ids in option_ids
         ]
-        outputs = self._generate(seqs, params)
+        outputs = self._generate([r[0] for r in requests], params)
         rows = []
         for out, ids in zip(outputs, option_ids, strict=True):
             found = out.outputs[0].logprobs[0]
@@ -238,22 +308,21 @@ class VllmBackend:
         """Each item decoded with its own seed (greedy at temperature 0), in one engine call."""
         for item in items:
             validate_generate_item(item)
-            _no_image(item.image, self.name)
-        seqs = [self.options.encode(self.prompt_text(it.messages)) for it in items]
+        prompts = [self._request(it.messages, it.image)[0] for it in items]
         params = [
             self._sampling(max_tokens=it.max_new_tokens, temperature=it.temperature, seed=it.seed) for it in items
         ]
-        return [str(out.outputs[0].text).strip() for out in self._generate(seqs, params)]
+        return [str(out.outputs[0].text).strip() for out in self._generate(prompts, params)]
 
-    def _generate(self, seqs: list[list[int]], params: list[Any]) -> list[Any]:
-        prompts = [self._tokens_prompt(prompt_token_ids=s) for s in seqs]
+    def _generate(self, prompts: list[Any], params: list[Any]) -> list[Any]:
         with self._lock:
             if self._closed:
                 raise CommCPError(f"backend vllm: model {self.name} is shut down")
             return list(self.llm.generate(prompts, params, use_tqdm=False))
 
     def close(self) -> None:
-        """Shut the engine (and its processes, if any) down; remove the sockets directory."""
+        """Shut the engine (and its processes, if any) down and put the environment back; its
+        directories are removed at the interpreter's exit."""
         with self._lock:
             if self._closed:
                 return
@@ -269,9 +338,6 @@ class VllmBackend:
             else:
                 os.environ[key] = value
         tempfile.tempdir = None
-        shutil.rmtree(self._state / "sockets", ignore_errors=True)
-        if self._own_state:
-            shutil.rmtree(self._state, ignore_errors=True)
 
 
 def _quiet_thread_warning(record: logging.LogRecord) -> bool:
@@ -287,6 +353,13 @@ def _state_dir(state_dir: str) -> tuple[Path, bool]:
     return Path(tempfile.mkdtemp(prefix="commcp-vllm-")), True
 
 
-def _no_image(image: object, name: str) -> None:
-    if image is not None:
-        raise CommCPError(f"backend vllm: model {name} is served text-only; it cannot answer a query with an image")
+def _remove(*directories: Path) -> None:
+    for directory in directories:
+        shutil.rmtree(directory, ignore_errors=True)
+
+
+def _processor(directory: Path) -> Any:
+    """The image-text model's Hugging Face processor (its chat template renders image parts)."""
+    from transformers import AutoProcessor
+
+    return AutoProcessor.from_pretrained(str(directory))  # type: ignore[no-untyped-call]

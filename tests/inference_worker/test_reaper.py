@@ -3,15 +3,13 @@ spawned engine processes may be), and never a process that merely reuses a pid."
 
 from __future__ import annotations
 
-import os
-import signal
 import subprocess
 import sys
 import time
 
 import pytest
 
-from inference_worker.reaper import descendants, kill_survivors
+from inference_worker.reaper import Snapshot, descendants, kill_survivors, running
 
 # A stand-in for a worker: optionally its reaper, then a grandchild in a new session (a group
 # kill of the worker would not reach it), its pid printed, then it waits to be killed.
@@ -26,33 +24,24 @@ time.sleep(120)
 """
 
 
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    with open(f"/proc/{pid}/stat") as f:
-        return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-
-
-def gone_within(pid: int, seconds: float) -> bool:
+def gone_within(process: Snapshot, seconds: float) -> bool:
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
-        if not alive(pid):
+        if not running(process):
             return True
         time.sleep(0.05)
-    return not alive(pid)
+    return not running(process)
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc")
 @pytest.mark.parametrize("mode", ["reaper", "none"])
 def test_a_sigkilled_workers_grandchild_dies_only_with_a_reaper(mode: str) -> None:
     worker = subprocess.Popen([sys.executable, "-c", WORKER, mode], stdout=subprocess.PIPE, text=True)
-    grandchild = 0
+    grandchild: Snapshot = {}
     try:
         assert worker.stdout is not None
-        grandchild = int(worker.stdout.readline())
-        assert grandchild in descendants(worker.pid)
+        pid = int(worker.stdout.readline())
+        grandchild = {pid: descendants(worker.pid)[pid]}
         time.sleep(1.0)  # the reaper (every 0.1 s) has seen the grandchild
         worker.kill()
         worker.wait(timeout=10)
@@ -62,8 +51,7 @@ def test_a_sigkilled_workers_grandchild_dies_only_with_a_reaper(mode: str) -> No
             assert not gone_within(grandchild, 1)
     finally:
         worker.kill()
-        if grandchild and alive(grandchild):
-            os.kill(grandchild, signal.SIGKILL)
+        kill_survivors(grandchild)
 
 
 def test_a_reused_pid_is_not_killed() -> None:

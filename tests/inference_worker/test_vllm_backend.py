@@ -2,7 +2,7 @@
 
 Needs the ``vllm`` extra (docs/vllm.md): the default install has no vLLM and these tests are
 skipped there. Run them in the extra's environment: ``bash scripts/install_vllm.sh`` then
-``bash scripts/test_vllm.sh`` (not part of CI yet).
+``bash scripts/test_vllm.sh`` (``.ci/run`` runs both after the default lane).
 The engine starts in about 20-70 s on 2 shared cores (slow lane).
 """
 
@@ -28,7 +28,7 @@ from commcp_runtime.inference import InferenceClient, chat
 from inference_worker.backends import vllm_backend
 from inference_worker.backends.base import Backend, ChoiceItem, GenerateItem, create_backend
 from inference_worker.backends.vllm_backend import model_directory
-from inference_worker.reaper import descendants, kill_survivors
+from inference_worker.reaper import descendants, kill_survivors, running
 from tests.conftest import Children
 
 pytestmark = [
@@ -115,6 +115,12 @@ def test_generation_is_seeded_per_item(engine: Backend) -> None:
     assert one == again and one
     (alone,) = engine.generate_batch([items[0]])
     assert alone == one
+
+
+def test_a_text_model_refuses_an_image_in_one_line(engine: Backend) -> None:
+    image = np.zeros((32, 32, 3), dtype=np.uint8)
+    with pytest.raises(CommCPError, match="is text-only; it cannot answer a query with an image"):
+        engine.choice_batch([ChoiceItem(messages=(("user", "Is the TV on?"),), options=("Yes", "No"), image=image)])
 
 
 def test_the_same_option_rule_as_transformers(engine: Backend) -> None:
@@ -211,24 +217,11 @@ def test_a_sigkilled_multiprocess_worker_leaves_no_engine_process(
     proc.kill()
     proc.wait(timeout=30)
     deadline = time.monotonic() + 20
-    while time.monotonic() < deadline and kill_survivors_dry(below):
+    while time.monotonic() < deadline and running(below):
         time.sleep(0.2)
-    left = kill_survivors_dry(below)
+    left = running(below)
     kill_survivors(below)  # a failing run leaves nothing behind either
     assert not left, "an engine process outlived the SIGKILLed worker"
-
-
-def kill_survivors_dry(snapshot: dict[int, str]) -> list[int]:
-    """The processes of ``snapshot`` still running (same pid and start time), zombies aside."""
-    running = []
-    for pid, start in snapshot.items():
-        try:
-            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if fields[19] == start and fields[0] != "Z":
-            running.append(pid)
-    return running
 
 
 def group_alive(pgid: int) -> bool:

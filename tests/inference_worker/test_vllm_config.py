@@ -6,6 +6,8 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -14,7 +16,13 @@ from commcp_runtime.config import load_config
 from commcp_runtime.config.variants import VllmModel
 from commcp_runtime.errors import CommCPError, ConfigError
 from inference_worker.backends.base import available_backends, create_backend
-from inference_worker.backends.vllm_backend import check_not_uniform, import_vllm, model_directory, renormalise
+from inference_worker.backends.vllm_backend import (
+    check_not_uniform,
+    import_vllm,
+    model_directory,
+    renormalise,
+    sockets_dir,
+)
 from inference_worker.backends.vllm_model import check_model_dir
 
 HAS_VLLM = importlib.util.find_spec("vllm") is not None
@@ -87,3 +95,42 @@ def test_renormalise_and_the_uniform_guard() -> None:
     check_not_uniform([-1.0, -2.0], 49152, "m")
     with pytest.raises(CommCPError, match="uniform"):
         check_not_uniform([-math.log(49152)] * 4, 49152, "m")
+
+
+def _bind_socket_in(directory: Path) -> None:
+    """Bind a Unix socket where vLLM would put one: the directory, "/", a uuid4."""
+    import socket
+    import uuid
+
+    with socket.socket(socket.AF_UNIX) as sock:
+        sock.bind(str(directory / str(uuid.uuid4())))
+
+
+def test_sockets_stay_under_a_short_state_dir() -> None:
+    state = Path(tempfile.mkdtemp(prefix="s", dir="/tmp"))
+    try:
+        sockets = sockets_dir(state)
+        assert sockets == state / "sockets" and sockets.is_dir()
+        _bind_socket_in(sockets)
+    finally:
+        shutil.rmtree(state)
+
+
+def test_sockets_of_a_deep_state_dir_go_to_a_short_directory(tmp_path: Path) -> None:
+    state = tmp_path / ("d" * 60) / "run" / "vllm"
+    with pytest.raises(OSError):  # what the engine would meet there (the CI failure of b89e2ac)
+        (state / "sockets").mkdir(parents=True)
+        _bind_socket_in(state / "sockets")
+    sockets = sockets_dir(state)
+    try:
+        assert not sockets.is_relative_to(state) and sockets.parent == Path("/tmp")
+        _bind_socket_in(sockets)
+    finally:
+        shutil.rmtree(sockets)
+
+
+def test_no_short_directory_is_one_line(tmp_path: Path) -> None:
+    deep = tmp_path / ("d" * 80)
+    deep.mkdir()
+    with pytest.raises(CommCPError, match=r"107-byte limit.*state_dir"):
+        sockets_dir(deep, fallback=deep)
