@@ -1,7 +1,7 @@
 """How far a live Rerun web viewer lags behind the episode it shows, in sim seconds.
 
-    python bench/bench_rerun_lag.py                       # 2-robot demo, pace 5 and unpaced
-    python bench/bench_rerun_lag.py --robots 8 --pace 5   # 8 robots (commcp up, CommCP)
+    python bench/bench_rerun_lag.py                       # 2-robot demo, pace 2.5 (the default) and unpaced
+    python bench/bench_rerun_lag.py --robots 8 --pace 2.5 # 8 robots (commcp up, CommCP)
     python bench/bench_rerun_lag.py --pace 5 --shot docs/rerun-live.png   # the README's screenshot
 
 Starts a Rerun server with its web viewer on loopback (``rerun --serve-web``), opens the
@@ -11,7 +11,7 @@ server (``commcp demo --oracle-llm`` for 2 robots, ``commcp up --robots N --meth
 --models.llm.backend=oracle`` otherwise) and every half second compares:
 
 * **sent**: the newest sim time any robot has stepped to (the agents' per-step lines,
-  timestamped as they arrive), and
+  timestamped as they arrive; a robot's stop is not a step, see :class:`Sent`), and
 * **shown**: the viewer's time cursor on the ``sim`` timeline (the default blueprint
   follows the newest data), read from the viewer's own state.
 
@@ -47,7 +47,6 @@ from rerun_screenshot import FLAGS, DevTools, Viewer, rerun_cli  # noqa: E402
 
 VERBOSE = bool(os.environ.get("BENCH_VERBOSE"))
 STEP = re.compile(r" step \d+ t=([\d.]+) ")
-STOPPED = re.compile(r" stopped at ([\d.]+) s")
 
 
 @dataclass(frozen=True)
@@ -69,7 +68,12 @@ def free_port() -> int:
 
 @dataclass
 class Sent:
-    """The newest sim time the run has stepped to, by wall time (fed from its output)."""
+    """The newest sim time the run has stepped to, by wall time (fed from its output): the
+    agents' step lines, each an observation a robot logs. A robot's "stopped at T" line is
+    not one: T includes its last step's messages (the time model charges them), the sim
+    releases a stop without pacing, and nothing is logged at T, so no viewer can show it
+    until other robots get there (counted as sent, those stops were the 8-robot runs'
+    largest lags: r0 stopped at 40.2 s while the others stepped at 21 s)."""
 
     times: list[tuple[float, float]] = field(default_factory=list)
     lines: list[str] = field(default_factory=list)
@@ -77,9 +81,11 @@ class Sent:
     def feed(self, stream: object) -> None:
         for line in stream:  # type: ignore[attr-defined]
             self.lines.append(line)
-            match = STEP.search(line) or STOPPED.search(line)
+            match = STEP.search(line)
             if match:
                 self.times.append((time.time(), float(match.group(1))))
+                if VERBOSE:
+                    print(f"    {time.time():.1f} run: {line.strip()[:110]}", flush=True)
 
     def at(self, wall: float) -> float | None:
         seen = [t for w, t in self.times if w <= wall]
@@ -227,7 +233,7 @@ def _p95(values: list[float]) -> float:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--robots", type=int, default=2)
-    p.add_argument("--pace", type=float, nargs="+", default=[5.0, 0.0], help="sim s per wall s; 0 = unpaced")
+    p.add_argument("--pace", type=float, nargs="+", default=[2.5, 0.0], help="sim s per wall s; 0 = unpaced")
     p.add_argument("--t-max", type=float, default=250.0)
     p.add_argument("--settle", type=float, default=120.0, help="most seconds to wait for the viewer after the run")
     p.add_argument("--size", default=Options.size, help="chromium's window, W,H (the screenshots' 1600,1000)")

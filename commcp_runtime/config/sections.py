@@ -215,7 +215,7 @@ class RerunConfig:
     web_port: int = 9090
     camera_hz: float = 2.0
     map_hz: float = 4.0
-    pace: float = 5.0
+    pace: float = 2.5
     warmup_s: float = 10.0
 
     @property

@@ -39,10 +39,10 @@ def test_wait_sleeps_the_delay() -> None:
 def test_only_a_live_viewer_paces_the_sim() -> None:
     assert load_config(None, []).rerun.live_pace == 0.0
     assert load_config(None, ["rerun.mode=save", "rerun.target=x.rrd"]).rerun.live_pace == 0.0
-    assert load_config(None, ["rerun.mode=serve"]).rerun.live_pace == 5.0
+    assert load_config(None, ["rerun.mode=serve"]).rerun.live_pace == 2.5
     assert (
         load_config(None, ["rerun.mode=connect", "rerun.target=rerun+http://127.0.0.1:9876/proxy"]).rerun.live_pace
-        == 5.0
+        == 2.5
     )
     assert load_config(None, ["rerun.mode=serve", "rerun.pace=0"]).rerun.live_pace == 0.0
 
