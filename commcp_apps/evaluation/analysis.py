@@ -25,6 +25,10 @@ TOUR_CACHE = "oracle_tour.json"
 _OVERRIDES_TAG = re.compile(r"-x[0-9a-f]{8}$")
 # Keys every episode sets itself, or that the run-id variant already names.
 _PER_EPISODE = ("run", "seed", "agent.method", "scene.", "output.", "bus.", "robots.count", "time.message_rate")
+# The viewer's settings change no result (pacing only delays observations already decided;
+# the rates bound what is drawn), so a report does not list them, nor change when their
+# defaults do (rerun.pace went 5 -> 2.5 after the benchmark of record ran).
+_NO_EFFECT = ("rerun.",)
 
 
 def _suffix(rec: EpisodeRecord) -> str:
@@ -66,14 +70,20 @@ def _flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def non_default_settings(rec: EpisodeRecord) -> list[str]:
     """``key=value`` for every setting of the record's config that differs from the defaults,
-    leaving out what each episode sets itself (seed, method, scene, rate, team size)."""
+    leaving out what each episode sets itself (seed, method, scene, rate, team size) and the
+    viewer's settings, which change no result."""
     defaults = {d.key: d.value for d in key_docs()}  # every kind's keys (scene sources, model backends)
     used = _flat(rec.config.data)
     return [
         f"{k}={v}"
         for k, v in sorted(used.items())
-        if defaults.get(k) != v and not any(k == p or (p.endswith(".") and k.startswith(p)) for p in _PER_EPISODE)
+        if defaults.get(k) != v and not _matches(k, _PER_EPISODE + _NO_EFFECT)
     ]
+
+
+def _matches(key: str, patterns: tuple[str, ...]) -> bool:
+    """``key`` is one of ``patterns``, or under one of them that ends with a dot."""
+    return any(key == p or (p.endswith(".") and key.startswith(p)) for p in patterns)
 
 
 def ordered(methods: Sequence[str]) -> list[str]:
