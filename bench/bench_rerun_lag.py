@@ -28,14 +28,12 @@ import base64
 import os
 import re
 import shutil
-import socket
 import statistics
 import subprocess
 import sys
 import tempfile
 import threading
 import time
-import urllib.parse
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,7 +41,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from rerun_screenshot import FLAGS, DevTools, Viewer, rerun_cli  # noqa: E402
+from rerun_screenshot import DevTools, Viewer, start_browser, start_server, viewer_url  # noqa: E402
 
 VERBOSE = bool(os.environ.get("BENCH_VERBOSE"))
 STEP = re.compile(r" step \d+ t=([\d.]+) ")
@@ -56,14 +54,6 @@ class Options:
     shot: Path | None = None  # --shot: a screenshot of the viewer once it shows the end
     extra: tuple[str, ...] = ()  # --set KEY=VALUE: more overrides for the run
     size: str = "1600,1000"  # --size: chromium's window (software WebGL draws every pixel on the CPU)
-
-
-def free_port() -> int:
-    """A free loopback port (the server and the browser bind it a moment later: a bench, so
-    a rare race just fails the run)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass
@@ -131,25 +121,13 @@ def cursor_s(viewer: Viewer) -> float | None:
 
 
 def measure(robots: int, pace: float, t_max: float, settle_s: float, opts: Options) -> Outcome:
-    grpc, web, devtools = free_port(), free_port(), free_port()
+    server, grpc, web = start_server()
     proxy = f"rerun+http://127.0.0.1:{grpc}/proxy"
-    url = f"http://127.0.0.1:{web}/?url=" + urllib.parse.quote(proxy, safe="")
-    server_argv = [rerun_cli(), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc)]
-    server = subprocess.Popen(
-        [*server_argv, "--web-viewer-port", str(web)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
     profile = tempfile.mkdtemp()
     procs: list[Any] = [server]
     try:
-        time.sleep(2.0)
-        browser_argv = ["chromium", *FLAGS, f"--user-data-dir={profile}", f"--window-size={opts.size}"]
-        procs.append(
-            subprocess.Popen(
-                [*browser_argv, f"--remote-debugging-port={devtools}", url],
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-            )
-        )
+        browser, devtools = start_browser(profile, opts.size, viewer_url(grpc, web))
+        procs.append(browser)
         viewer = Viewer(DevTools(devtools), "sim", None)
         print(f"  viewer up after {wait_for_page(viewer):.0f} s; starting the run", flush=True)
         time.sleep(3.0)

@@ -3,7 +3,7 @@
     python scripts/rerun_screenshot.py run.rrd docs/rerun-live.png
     python scripts/rerun_screenshot.py 'http://127.0.0.1:9090/?url=...' out.png   # a live viewer
 
-Serves ``run.rrd`` with ``rerun --serve-web`` (gRPC 19876, web 19090 on loopback), or takes
+Serves ``run.rrd`` with ``rerun --serve-web`` (on loopback ports the server picks itself), or takes
 the URL of a running web viewer (what ``commcp up --rerun serve`` prints), opens the viewer
 in headless Chromium with software WebGL (SwiftShader) and captures the page over the
 DevTools protocol once the recording is loaded and shown at its end: the script polls the
@@ -24,12 +24,14 @@ import argparse
 import base64
 import json
 import os
+import re
 import shutil
 import socket
 import struct
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import urllib.parse
 import urllib.request
@@ -50,6 +52,49 @@ FLAGS = [
     "--enable-unsafe-swiftshader",
     "--ignore-gpu-blocklist",
 ]
+
+
+GRPC_LINE = re.compile(r"Listening for gRPC connections on 127\.0\.0\.1:(\d+)")
+WEB_LINE = re.compile(r"Hosting a web-viewer at http://127\.0\.0\.1:(\d+)")
+
+
+def start_server(*source: str, timeout_s: float = 30.0) -> tuple[subprocess.Popen[str], int, int]:
+    """``rerun --serve-web`` on loopback ports it binds itself (port 0): (the server, its gRPC
+    port, its web viewer's port), read from its log; the rest of its log is drained."""
+    argv = [rerun_cli(), "--serve-web", "--bind", "127.0.0.1", "--port", "0", "--web-viewer-port", "0", *source]
+    server = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    assert server.stderr is not None
+    ports: dict[str, int] = {}
+    deadline = time.monotonic() + timeout_s
+    while len(ports) < 2 and time.monotonic() < deadline and (line := server.stderr.readline()):
+        for name, pattern in (("grpc", GRPC_LINE), ("web", WEB_LINE)):
+            if match := pattern.search(line):
+                ports[name] = int(match.group(1))
+    if len(ports) < 2:
+        server.kill()
+        raise SystemExit(f"error: the Rerun server did not say its ports in {timeout_s:g} s")
+    threading.Thread(target=server.stderr.read, daemon=True).start()
+    return server, ports["grpc"], ports["web"]
+
+
+def viewer_url(grpc: int, web: int) -> str:
+    return f"http://127.0.0.1:{web}/?url=" + urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
+
+
+def start_browser(profile: str, size: str, url: str, timeout_s: float = 30.0) -> tuple[subprocess.Popen[bytes], int]:
+    """Headless Chromium on ``url`` with its DevTools on a port it binds itself (port 0):
+    (the browser, that port, read from ``DevToolsActivePort`` in its profile)."""
+    argv = ["chromium", *FLAGS, f"--user-data-dir={profile}", f"--window-size={size}", "--remote-debugging-port=0"]
+    browser = subprocess.Popen([*argv, url], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    active = Path(profile) / "DevToolsActivePort"
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        first = active.read_text().split("\n", 1)[0] if active.is_file() else ""
+        if first.isdigit():
+            return browser, int(first)
+        time.sleep(0.1)
+    browser.kill()
+    raise SystemExit(f"error: chromium did not open its DevTools port in {timeout_s:g} s")
 
 
 class DevTools:
@@ -251,26 +296,15 @@ def recording_end(path: str, timeline: str) -> int | None:
 
 
 def shoot(source: str, out: Path, wait_s: float, size: str, settle_s: float = 8.0, **opts: Any) -> Shown:
-    grpc, web, devtools = 19876, 19090, 19222
     server = None
     url = source
     if not source.startswith("http"):
-        server = subprocess.Popen(
-            [rerun_cli(), "--serve-web", "--port", str(grpc), "--web-viewer-port", str(web), source],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        url = f"http://127.0.0.1:{web}/?url=" + urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
-        time.sleep(3)
+        server, grpc, web = start_server(source)
+        url = viewer_url(grpc, web)
     profile = tempfile.mkdtemp()
     browser = None
     try:
-        browser = subprocess.Popen(
-            ["chromium", *FLAGS, f"--user-data-dir={profile}", f"--window-size={size}",
-             f"--remote-debugging-port={devtools}", url],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )  # fmt: skip
+        browser, devtools = start_browser(profile, size, url)
         viewer = Viewer(DevTools(devtools), opts.get("timeline", "sim"), opts.get("trace"))
         expect = None if source.startswith("http") else recording_end(source, viewer.timeline)
         last = viewer.settle(wait_s, settle_s, expect)

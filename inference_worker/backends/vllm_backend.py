@@ -270,18 +270,19 @@ class VllmBackend:
         chat = [{"role": r, "content": c} for r, c in messages]
         return str(self.tokenizer.apply_chat_template(chat, add_generation_prompt=True, tokenize=False))
 
-    def _request(self, messages: tuple[Message, ...], image: np.ndarray | None) -> tuple[Any, str, list[int]]:
+    def _request(self, messages: tuple[Message, ...], image: np.ndarray | None) -> tuple[Any, str, list[int] | None]:
         """(what vLLM is sent, the prompt text, its token ids): token ids, or for a query with
-        an image the text and the image (vLLM expands the image tokens itself)."""
+        an image the text and the image (vLLM expands the image tokens itself; the option
+        tokens' rule tokenises the text only when its memo misses)."""
         if image is not None and not self.vision:
             raise CommCPError(f"backend vllm: model {self.name} is text-only; it cannot answer a query with an image")
         text = self.prompt_text(messages, image is not None)
-        seq = self.options.encode(text)
         if image is None:
+            seq = self.options.encode(text)
             return self._tokens_prompt(prompt_token_ids=seq), text, seq
         from PIL import Image
 
-        return {"prompt": text, "multi_modal_data": {"image": Image.fromarray(image)}}, text, seq
+        return {"prompt": text, "multi_modal_data": {"image": Image.fromarray(image)}}, text, None
 
     def choice_batch(self, items: list[ChoiceItem]) -> list[list[float]]:
         """The option tokens' next-token probabilities, renormalised, in one engine call."""
