@@ -10,4 +10,7 @@ echo "[test] ruff check" && .venv/bin/ruff check .
 echo "[test] ruff format --check" && .venv/bin/ruff format --check .
 echo "[test] mypy (strict)" && .venv/bin/mypy
 # pytest exits 5 when it collects no tests; set -e makes that a failure, never a pass.
-exec .venv/bin/python -m pytest "$@"
+# Two pytest-xdist workers share the tests (most tests wait on the processes they start, so
+# two keep both cores busy); a worker that is free takes tests from the other's queue
+# (worksteal). `bash scripts/test.sh -n 0` runs them in this process, one after the other.
+exec .venv/bin/python -m pytest -n 2 --dist worksteal "$@"
