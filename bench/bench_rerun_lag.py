@@ -54,6 +54,7 @@ class Options:
     shot: Path | None = None  # --shot: a screenshot of the viewer once it shows the end
     extra: tuple[str, ...] = ()  # --set KEY=VALUE: more overrides for the run
     size: str = "1600,1000"  # --size: chromium's window (software WebGL draws every pixel on the CPU)
+    idle_s: float = 3.0  # --idle: seconds the loaded viewer is left alone before the run starts
 
 
 @dataclass
@@ -130,7 +131,7 @@ def measure(robots: int, pace: float, t_max: float, settle_s: float, opts: Optio
         procs.append(browser)
         viewer = Viewer(DevTools(devtools), "sim", None)
         print(f"  viewer up after {wait_for_page(viewer):.0f} s; starting the run", flush=True)
-        time.sleep(3.0)
+        time.sleep(opts.idle_s)
         return _episode(viewer, (robots, pace, t_max, settle_s), proxy, procs, opts)
     finally:
         for proc in reversed(procs):
@@ -213,12 +214,13 @@ def main() -> None:
     p.add_argument("--robots", type=int, default=2)
     p.add_argument("--pace", type=float, nargs="+", default=[2.5, 0.0], help="sim s per wall s; 0 = unpaced")
     p.add_argument("--t-max", type=float, default=250.0)
+    p.add_argument("--idle", type=float, default=Options.idle_s, help="seconds the loaded viewer idles before the run")
     p.add_argument("--settle", type=float, default=120.0, help="most seconds to wait for the viewer after the run")
     p.add_argument("--size", default=Options.size, help="chromium's window, W,H (the screenshots' 1600,1000)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="an override for the run")
     p.add_argument("--shot", type=Path, help="write a PNG of the viewer at the end of the last run")
     args = p.parse_args()
-    opts = Options(args.shot, tuple(f"--{kv}" for kv in args.set), args.size)
+    opts = Options(args.shot, tuple(f"--{kv}" for kv in args.set), args.size, args.idle)
     if shutil.which("chromium") is None:
         raise SystemExit("error: chromium is not on PATH (apt-get install chromium)")
     outcomes = []
