@@ -213,8 +213,8 @@ class RerunConfig:
     target: str = ""
     grpc_port: int = 9876
     web_port: int = 9090
-    camera_hz: float = 2.0
-    map_hz: float = 4.0
+    camera_hz: float = 1.0
+    map_hz: float = 1.0
     pace: float = 2.5
     warmup_s: float = 10.0
 
