@@ -41,7 +41,9 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from rerun_screenshot import DevTools, Viewer, start_browser, start_server, viewer_url  # noqa: E402
+from rerun_screenshot import DevTools, Viewer, start_browser, start_server  # noqa: E402
+
+from commcp_apps.viz.serve import grpc_url, web_url  # noqa: E402
 
 VERBOSE = bool(os.environ.get("BENCH_VERBOSE"))
 STEP = re.compile(r" step \d+ t=([\d.]+) ")
@@ -123,11 +125,11 @@ def cursor_s(viewer: Viewer) -> float | None:
 
 def measure(robots: int, pace: float, t_max: float, settle_s: float, opts: Options) -> Outcome:
     server, grpc, web = start_server()
-    proxy = f"rerun+http://127.0.0.1:{grpc}/proxy"
+    proxy = grpc_url(grpc)
     profile = tempfile.mkdtemp()
     procs: list[Any] = [server]
     try:
-        browser, devtools = start_browser(profile, opts.size, viewer_url(grpc, web))
+        browser, devtools = start_browser(profile, opts.size, web_url(web, proxy))
         procs.append(browser)
         viewer = Viewer(DevTools(devtools), "sim", None)
         print(f"  viewer up after {wait_for_page(viewer):.0f} s; starting the run", flush=True)

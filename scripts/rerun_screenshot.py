@@ -39,6 +39,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from commcp_apps.viz.serve import grpc_url, web_url
+
 FLAGS = [
     "--headless",
     "--no-sandbox",
@@ -75,10 +77,6 @@ def start_server(*source: str, timeout_s: float = 30.0) -> tuple[subprocess.Pope
         raise SystemExit(f"error: the Rerun server did not say its ports in {timeout_s:g} s")
     threading.Thread(target=server.stderr.read, daemon=True).start()
     return server, ports["grpc"], ports["web"]
-
-
-def viewer_url(grpc: int, web: int) -> str:
-    return f"http://127.0.0.1:{web}/?url=" + urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
 
 
 def start_browser(profile: str, size: str, url: str, timeout_s: float = 30.0) -> tuple[subprocess.Popen[bytes], int]:
@@ -300,7 +298,7 @@ def shoot(source: str, out: Path, wait_s: float, size: str, settle_s: float = 8.
     url = source
     if not source.startswith("http"):
         server, grpc, web = start_server(source)
-        url = viewer_url(grpc, web)
+        url = web_url(web, grpc_url(grpc))
     profile = tempfile.mkdtemp()
     browser = None
     try:
