@@ -12,6 +12,7 @@ import logging
 import math
 import time
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -87,26 +88,30 @@ class MapSnapshot:
         )
         goal = [(*self.goal, MARK_Z)] if self.goal else []
         rec.log(paths.robot(rid, "map/goal"), rr.Points3D(goal, radii=0.15, colors=(255, 60, 60)))
-        self._log_track(rec, rid)
+        log_track(rec, rid, self.pose, self.path)
 
-    def _log_track(self, rec: RecordingStream, rid: str) -> None:
-        import rerun as rr
 
-        x, y, yaw = self.pose
-        rec.log(
-            paths.robot(rid, "map/pose"),
-            rr.Arrows3D(
-                origins=[(x, y, MARK_Z)],
-                vectors=[(0.8 * np.cos(yaw), 0.8 * np.sin(yaw), 0.0)],
-                radii=0.08,
-                labels=[rid],
-                colors=(255, 255, 255),
-            ),
-        )
-        rec.log(
-            paths.robot(rid, "map/path"),
-            rr.LineStrips3D([[(px, py, MARK_Z) for px, py in self.path]], radii=0.04, colors=(255, 120, 200)),
-        )
+def log_track(
+    rec: RecordingStream, rid: str, pose: tuple[float, float, float], path: list[tuple[float, float]]
+) -> None:
+    """The robot's pose arrow and its path so far: a few hundred bytes, logged every step."""
+    import rerun as rr
+
+    x, y, yaw = pose
+    rec.log(
+        paths.robot(rid, "map/pose"),
+        rr.Arrows3D(
+            origins=[(x, y, MARK_Z)],
+            vectors=[(0.8 * np.cos(yaw), 0.8 * np.sin(yaw), 0.0)],
+            radii=0.08,
+            labels=[rid],
+            colors=(255, 255, 255),
+        ),
+    )
+    rec.log(
+        paths.robot(rid, "map/path"),
+        rr.LineStrips3D([[(px, py, MARK_Z) for px, py in path]], radii=0.04, colors=(255, 120, 200)),
+    )
 
 
 def detections_points(detections: tuple[Detection, ...]) -> rr.Points3D:
@@ -249,8 +254,10 @@ class _Marks:
 class AgentViz:
     """Owned by an agent process: one call per step and per publication batch."""
 
-    def __init__(self, cfg: RunConfig, rid: str, sink: Sink | None = None) -> None:
-        self.rid = rid
+    def __init__(
+        self, cfg: RunConfig, rid: str, sink: Sink | None = None, clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        self.rid, self.clock = rid, clock
         self.sink = sink if sink is not None else open_sink(cfg.rerun, cfg.run, rid)
         self.path: list[tuple[float, float]] = []
         self.marks = _Marks([], [], [])
@@ -264,13 +271,13 @@ class AgentViz:
             atexit.register(self.report)
 
     def step(self, obs: Observation, brain: AgentBrain, decision: Decision | None) -> None:
-        """After a decision: camera, map, frontiers, goal, pose and path, status changes
-        (live, each at its bounded rate; a step left out is sent at exit if it was the last)."""
+        """After a decision: pose and path every step; camera, map, frontiers and goal (live,
+        each at its bounded rate; a step left out is sent at exit if it was the last); status changes."""
         if not self.sink.enabled:
             return
         start = time.perf_counter()
         self.path.append((obs.pose[0], obs.pose[1]))
-        now = time.monotonic()
+        now = self.clock()
         camera, maps = self.camera_pace.due(now), self.map_pace.due(now)
         self._submit(obs, brain, decision, camera, maps)
         self.pending = None if camera and maps else (obs, brain, decision)
@@ -280,10 +287,10 @@ class AgentViz:
 
     def _submit(self, obs: Observation, brain: AgentBrain, decision: Decision | None, camera: bool, maps: bool) -> None:
         snap = snapshot(brain, obs, decision, self.path) if maps else None
-        if camera or snap is not None:
-            self.sink.submit(
-                lambda rec: _step_job(rec, self.rid, obs if camera else None, snap), obs.sim_time, obs.step
-            )
+        track = None if snap is not None else (obs.pose, list(self.path))
+        self.sink.submit(
+            lambda rec: _step_job(rec, self.rid, obs if camera else None, snap, track), obs.sim_time, obs.step
+        )
 
     def _status(self, brain: AgentBrain, obs: Observation) -> None:
         answered = tuple(sorted(q for q in brain.book.accepted if brain.book.questions[q].owner == self.rid))
@@ -334,11 +341,20 @@ class AgentViz:
         self.sink.close()
 
 
-def _step_job(rec: RecordingStream, rid: str, obs: Observation | None, snap: MapSnapshot | None) -> None:
+Track = tuple[tuple[float, float, float], list[tuple[float, float]]]  # pose, path
+
+
+def _step_job(
+    rec: RecordingStream, rid: str, obs: Observation | None, snap: MapSnapshot | None, track: Track | None
+) -> None:
+    """Camera and maps when their caps let them through; the track (pose, path) otherwise,
+    so that the robot moves and the timeline follows every step."""
     if obs is not None:
         log_camera(rec, rid, obs)
     if snap is not None:
         snap.log(rec, rid)
+    elif track is not None:
+        log_track(rec, rid, *track)
 
 
 class Pacer:

@@ -5,7 +5,8 @@
     python bench/bench_rerun_lag.py --pace 5 --shot docs/rerun-live.png   # the README's screenshot
 
 Starts a Rerun server with its web viewer on loopback (``rerun --serve-web``), opens the
-viewer in headless Chromium (software WebGL, as ``scripts/rerun_screenshot.py`` does) and
+viewer in headless Chromium (software WebGL, as ``scripts/rerun_screenshot.py`` does; ``--gl``
+``llvmpipe``, Mesa's, the default, or ``swiftshader``, Chromium's own) and
 waits until the page's viewer is up; then runs the episode with ``--rerun connect`` to that
 server (``commcp demo --oracle-llm`` for 2 robots, ``commcp up --robots N --method commcp
 --models.llm.backend=oracle`` otherwise) and every half second compares:
@@ -41,7 +42,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from rerun_screenshot import DevTools, Viewer, start_browser, start_server  # noqa: E402
+from rerun_screenshot import GL_FLAGS, DevTools, Viewer, start_browser, start_server  # noqa: E402
 
 from commcp_apps.viz.serve import grpc_url, web_url  # noqa: E402
 
@@ -57,6 +58,7 @@ class Options:
     extra: tuple[str, ...] = ()  # --set KEY=VALUE: more overrides for the run
     size: str = "1600,1000"  # --size: chromium's window (software WebGL draws every pixel on the CPU)
     idle_s: float = 3.0  # --idle: seconds the loaded viewer is left alone before the run starts
+    gl: str = "llvmpipe"  # --gl: WebGL's software rasterizer (rerun_screenshot.GL_FLAGS)
 
 
 @dataclass
@@ -129,10 +131,11 @@ def measure(robots: int, pace: float, t_max: float, settle_s: float, opts: Optio
     profile = tempfile.mkdtemp()
     procs: list[Any] = [server]
     try:
-        browser, devtools = start_browser(profile, opts.size, web_url(web, proxy))
+        browser, devtools = start_browser(profile, opts.size, web_url(web, proxy), opts.gl)
         procs.append(browser)
         viewer = Viewer(DevTools(devtools), "sim", None)
-        print(f"  viewer up after {wait_for_page(viewer):.0f} s; starting the run", flush=True)
+        up_s = wait_for_page(viewer)
+        print(f"  viewer up after {up_s:.0f} s (WebGL: {viewer.webgl_renderer()}); starting the run", flush=True)
         time.sleep(opts.idle_s)
         return _episode(viewer, (robots, pace, t_max, settle_s), proxy, procs, opts)
     finally:
@@ -181,7 +184,7 @@ def _episode(
     load = " ".join(f"{x:.1f}" for x in os.getloadavg())
     if opts.shot is not None:
         shoot(viewer, opts.shot, sim_end)
-    return Outcome(robots, pace, ended - start, sim_end, lags, opts.size, catch_up, load)
+    return Outcome(robots, pace, ended - start, sim_end, lags, f"{opts.size} {opts.gl}", catch_up, load)
 
 
 def shoot(viewer: Viewer, out: Path, sim_end: float) -> None:
@@ -221,8 +224,9 @@ def main() -> None:
     p.add_argument("--size", default=Options.size, help="chromium's window, W,H (the screenshots' 1600,1000)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="an override for the run")
     p.add_argument("--shot", type=Path, help="write a PNG of the viewer at the end of the last run")
+    p.add_argument("--gl", choices=sorted(GL_FLAGS), default=Options.gl, help="WebGL's software rasterizer")
     args = p.parse_args()
-    opts = Options(args.shot, tuple(f"--{kv}" for kv in args.set), args.size, args.idle)
+    opts = Options(args.shot, tuple(f"--{kv}" for kv in args.set), args.size, args.idle, args.gl)
     if shutil.which("chromium") is None:
         raise SystemExit("error: chromium is not on PATH (apt-get install chromium)")
     outcomes = []

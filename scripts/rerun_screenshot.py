@@ -5,7 +5,7 @@
 
 Serves ``run.rrd`` with ``rerun --serve-web`` (on loopback ports the server picks itself), or takes
 the URL of a running web viewer (what ``commcp up --rerun serve`` prints), opens the viewer
-in headless Chromium with software WebGL (SwiftShader) and captures the page over the
+in headless Chromium with software WebGL (SwiftShader; ``--gl llvmpipe`` for Mesa's) and captures the page over the
 DevTools protocol once the recording is loaded and shown at its end: the script polls the
 viewer's own state (``viewer_state()`` of the page's viewer handle, the Viewer Control
 API's state message) until the ``--timeline`` (default ``sim``) has reached the file's own
@@ -50,10 +50,15 @@ FLAGS = [
     "--disable-component-update",
     "--disable-sync",
     "--use-gl=angle",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
     "--ignore-gpu-blocklist",
 ]
+# WebGL without a GPU: Chromium's own SwiftShader (what it falls back to on a machine without
+# one), or Mesa's llvmpipe through EGL (Debian libegl-mesa0 + libgl1-mesa-dri, which
+# scripts/install.sh installs); both draw on the CPU, llvmpipe about twice as fast here.
+GL_FLAGS = {
+    "swiftshader": ["--use-angle=swiftshader", "--enable-unsafe-swiftshader"],
+    "llvmpipe": ["--use-angle=gl-egl"],
+}
 
 
 GRPC_LINE = re.compile(r"Listening for gRPC connections on 127\.0\.0\.1:(\d+)")
@@ -79,10 +84,14 @@ def start_server(*source: str, timeout_s: float = 30.0) -> tuple[subprocess.Pope
     return server, ports["grpc"], ports["web"]
 
 
-def start_browser(profile: str, size: str, url: str, timeout_s: float = 30.0) -> tuple[subprocess.Popen[bytes], int]:
+def start_browser(
+    profile: str, size: str, url: str, gl: str = "swiftshader", timeout_s: float = 30.0
+) -> tuple[subprocess.Popen[bytes], int]:
     """Headless Chromium on ``url`` with its DevTools on a port it binds itself (port 0):
-    (the browser, that port, read from ``DevToolsActivePort`` in its profile)."""
-    argv = ["chromium", *FLAGS, f"--user-data-dir={profile}", f"--window-size={size}", "--remote-debugging-port=0"]
+    (the browser, that port, read from ``DevToolsActivePort`` in its profile). ``gl``: a key of
+    :data:`GL_FLAGS`, the software rasterizer of its WebGL."""
+    argv = ["chromium", *FLAGS, *GL_FLAGS[gl], f"--user-data-dir={profile}", f"--window-size={size}"]
+    argv.append("--remote-debugging-port=0")
     browser = subprocess.Popen([*argv, url], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     active = Path(profile) / "DevToolsActivePort"
     deadline = time.monotonic() + timeout_s
@@ -238,6 +247,13 @@ def shown(state: bytes, timeline: str) -> Shown:
     return Shown(None, None)
 
 
+RENDERER_JS = (
+    "(() => { const gl = document.createElement('canvas').getContext('webgl2'); if (!gl) return 'no WebGL 2';"
+    " const info = gl.getExtension('WEBGL_debug_renderer_info');"
+    " return gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER); })()"
+)
+
+
 class Viewer:
     """The viewer in the page: its state, polled until the recording is loaded and shown at its end."""
 
@@ -260,6 +276,13 @@ class Viewer:
             self.trace.write(f"{time.time():.2f},{time.monotonic() - self.start:.2f},{sec[0]},{sec[1]}\n")
             self.trace.flush()
         return now
+
+    def webgl_renderer(self) -> str:
+        """The page's WebGL renderer, as WebGL reports it (which rasterizer draws the viewer)."""
+        self.ident += 1
+        reply = self.page.call(self.ident, "Runtime.evaluate", {"expression": RENDERER_JS, "returnByValue": True})
+        result = reply.get("result")
+        return str(result.get("result", {}).get("value", "?")) if isinstance(result, dict) else "?"
 
     def settle(self, wait_s: float, settle_s: float, expect: int | None = None, poll_s: float = 1.0) -> Shown:
         """Poll until the timeline's end reached ``expect`` (a file's own end) or, live, has
@@ -302,8 +325,9 @@ def shoot(source: str, out: Path, wait_s: float, size: str, settle_s: float = 8.
     profile = tempfile.mkdtemp()
     browser = None
     try:
-        browser, devtools = start_browser(profile, size, url)
+        browser, devtools = start_browser(profile, size, url, opts.get("gl", "swiftshader"))
         viewer = Viewer(DevTools(devtools), opts.get("timeline", "sim"), opts.get("trace"))
+        print(f"WebGL: {viewer.webgl_renderer()}", flush=True)
         expect = None if source.startswith("http") else recording_end(source, viewer.timeline)
         last = viewer.settle(wait_s, settle_s, expect)
         time.sleep(2.0)  # the frame of the last state painted
@@ -332,10 +356,12 @@ def main() -> None:
     p.add_argument("--timeline", default="sim", help="the timeline to wait on")
     p.add_argument("--trace", type=Path, help="CSV of each poll: wall_s, end_s, cursor_s")
     p.add_argument("--size", default="1600,1000", help="window size, W,H")
+    p.add_argument("--gl", choices=sorted(GL_FLAGS), default="swiftshader", help="WebGL's software rasterizer")
     args = p.parse_args()
     if not args.source.startswith("http") and not Path(args.source).is_file():
         raise SystemExit(f"error: no recording at {args.source}")
-    shoot(args.source, args.out, args.wait, args.size, args.settle, timeline=args.timeline, trace=args.trace)
+    opts = {"timeline": args.timeline, "trace": args.trace, "gl": args.gl}
+    shoot(args.source, args.out, args.wait, args.size, args.settle, **opts)
 
 
 if __name__ == "__main__":

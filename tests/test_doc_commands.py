@@ -28,7 +28,9 @@ so that the commands stay the user's:
   benchmark is generated into the scratch directory's ``data/mmeqa`` as for a user;
 * Rerun's ports are free ports: ``--rerun serve`` also gets ``--rerun.grpc_port=P
   --rerun.web_port=Q``, and the viewer port ``9876`` of a ``--rerun connect`` URL is a free
-  port no viewer listens on (a run must not need its viewer).
+  port no viewer listens on (a run must not need its viewer); a live run (``--rerun serve`` or
+  ``connect``) also gets ``--rerun.warmup_s=0``: its clock does not hold for a viewer to build
+  its views (``tests/sim_host/test_pacing.py`` checks the hold).
 
 Every process a block starts is in a session of its own and stopped (SIGTERM, then SIGKILL)
 when its command ends, fails or outlives its timeout.
@@ -64,6 +66,7 @@ T_MAX = "--time.t_max=5"
 T_MAX_LLM = "--time.t_max=2"  # a block with a transformers worker: steps at t=0 and 1.8 s (the first LLM calls)
 EVAL_RUN = ("--scenes", "1", "--seeds", "1", "--methods", "commcp", T_MAX)
 RERUN_VIEWER_PORT = "9876"
+NO_HOLD = "--rerun.warmup_s=0"  # a live run's clock starts at once (no person is waiting for a viewer)
 SHELL = ("", "bash", "sh", "shell", "console")
 COMMAND = re.compile(
     r"^(\w+\$\s+)?(#!|\.venv/|(commcp|python|bash|rerun|huggingface-cli|sudo|ssh|scp|apt-get|export|cd)(\s|$))"
@@ -206,8 +209,11 @@ def argv(command: str, port: int, t_max: str = T_MAX) -> list[str]:
             words += EVAL_RUN
         elif sub[:1] in (["sim"], ["agent"], ["up"], ["demo"]):
             words.append(t_max)
-        if any(a == "--rerun" and b == "serve" for a, b in itertools.pairwise(words)):
+        live = [b for a, b in itertools.pairwise(words) if a == "--rerun" and b in ("serve", "connect")]
+        if live == ["serve"]:
             words += [f"--rerun.grpc_port={free_port()}", f"--rerun.web_port={free_port()}"]
+        if live:
+            words.append(NO_HOLD)
     return words
 
 
@@ -292,6 +298,9 @@ def test_the_marker_parser_reads_modes_prompts_and_comments() -> None:
     assert block.commands == ("commcp router  # x", "commcp sim")
     assert argv(block.commands[0], 9)[1:] == ["-m", "commcp_apps", "router"]
     assert argv("commcp sim --connect tls/192.168.1.10:7447", 9)[-2:] == ["tls/127.0.0.1:9", T_MAX]
+    assert argv("commcp demo --rerun serve", 9)[-1] == NO_HOLD
+    assert argv("commcp up --rerun connect rerun+http://127.0.0.1:9876/proxy", 9)[-2:] == [T_MAX, NO_HOLD]
+    assert NO_HOLD not in argv("commcp up --rerun save run.rrd", 9)
     with pytest.raises(ValueError, match="sequence or together"):
         marked_blocks("t.md", "<!-- doc-test: maybe -->\n```\nx\n```\n")
 

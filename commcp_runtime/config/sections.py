@@ -216,7 +216,7 @@ class RerunConfig:
     camera_hz: float = 1.0
     map_hz: float = 1.0
     pace: float = 2.5
-    warmup_s: float = 10.0
+    warmup_s: float = 30.0
 
     @property
     def live_pace(self) -> float:

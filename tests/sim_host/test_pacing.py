@@ -56,7 +56,7 @@ def test_a_warmup_holds_everything_after_the_first_observations() -> None:
 
 
 def test_the_warmup_is_only_for_a_paced_live_viewer() -> None:
-    assert load_config(None, ["rerun.mode=serve"]).rerun.live_warmup_s == 10.0
+    assert load_config(None, ["rerun.mode=serve"]).rerun.live_warmup_s == 30.0
     assert load_config(None, ["rerun.mode=serve", "rerun.pace=0"]).rerun.live_warmup_s == 0.0
     assert load_config(None, ["rerun.mode=save", "rerun.target=x.rrd"]).rerun.live_warmup_s == 0.0
     assert load_config(None, ["rerun.mode=serve", "rerun.warmup_s=0"]).rerun.live_warmup_s == 0.0
