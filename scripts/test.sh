@@ -8,7 +8,9 @@ export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1
 echo "[test] lock" && .venv/bin/python -m commcp_apps.lockfile check
 echo "[test] ruff check" && .venv/bin/ruff check .
 echo "[test] ruff format --check" && .venv/bin/ruff format --check .
-echo "[test] mypy (strict)" && .venv/bin/mypy
+# mypy on two worker processes (its -n, experimental in mypy 2.x, same findings): a clean
+# clone's first check 56 s against 80 s in one process.
+echo "[test] mypy (strict)" && .venv/bin/mypy -n 2
 # pytest exits 5 when it collects no tests; set -e makes that a failure, never a pass.
 # Two pytest-xdist workers share the tests (most tests wait on the processes they start, so
 # two keep both cores busy); a worker that is free takes tests from the other's queue

@@ -130,13 +130,16 @@ def test_connect_timeout_is_a_bus_config_key() -> None:
         BusConfig(connect_timeout_s=float("nan"))
 
 
+AGENT = [sys.executable, "-m", "commcp_apps", "agent", "--robot", "r0"]
+
+
 def test_the_cli_fails_on_an_endpoint_where_nothing_listens() -> None:
     """``commcp agent --connect`` at nothing: one line naming the endpoint, exit code 2,
-    within the default connect timeout (10 s) plus start-up."""
+    within its connect timeout (2 s here; 10 s by default) plus start-up."""
     with dead_tcp_endpoint() as endpoint:
         start = time.perf_counter()
         done = subprocess.run(
-            [sys.executable, "-m", "commcp_apps", "agent", "--robot", "r0", "--connect", endpoint],
+            [*AGENT, "--connect", endpoint, "--bus.connect_timeout_s=2"],
             cwd=ROOT,
             capture_output=True,
             text=True,
@@ -146,7 +149,7 @@ def test_the_cli_fails_on_an_endpoint_where_nothing_listens() -> None:
     errors = [line for line in done.stderr.strip().splitlines() if " I " not in line]  # info lines aside
     assert done.returncode == 2, done.stderr
     assert len(errors) == 1 and endpoint in errors[0] and "Traceback" not in done.stderr, errors
-    assert elapsed < 20.0, elapsed
+    assert 2.0 <= elapsed < 12.0, elapsed
 
 
 def test_a_process_stopped_while_it_waits_to_connect_exits_at_once(children: Children, short_dir: Path) -> None:
