@@ -50,7 +50,9 @@ def prepare(cfg: RunConfig) -> tuple[RunConfig, list[ProcSpec]]:
             ",".join(f"r{i}" for i in range(cfg.robots.count)),
         ),
     )
-    print(f"[up] rerun: open {web_url(web_port, url)} in a browser (or `rerun {url}`)", flush=True)
+    hold = cfg.rerun.live_warmup_s
+    wait = f"; the sim's clock waits {hold:g} s after the first frames while it loads" if hold > 0 else ""
+    print(f"[up] rerun: open {web_url(web_port, url)} in a browser (or `rerun {url}`){wait}", flush=True)
     return dataclasses.replace(cfg, rerun=dataclasses.replace(cfg.rerun, mode="connect", target=url)), [viewer]
 
 

@@ -60,3 +60,13 @@ def test_the_warmup_is_only_for_a_paced_live_viewer() -> None:
     assert load_config(None, ["rerun.mode=serve", "rerun.pace=0"]).rerun.live_warmup_s == 0.0
     assert load_config(None, ["rerun.mode=save", "rerun.target=x.rrd"]).rerun.live_warmup_s == 0.0
     assert load_config(None, ["rerun.mode=serve", "rerun.warmup_s=0"]).rerun.live_warmup_s == 0.0
+
+
+def test_serve_tells_the_user_how_long_the_clock_waits_for_the_viewer(capsys: pytest.CaptureFixture[str]) -> None:
+    from commcp_apps.viz import launch
+
+    launch.prepare(load_config(None, ["rerun.mode=serve"]))
+    assert "the sim's clock waits 30 s after the first frames" in capsys.readouterr().out
+    launch.prepare(load_config(None, ["rerun.mode=serve", "rerun.pace=0"]))
+    line = capsys.readouterr().out
+    assert "open http://127.0.0.1:9090/" in line and "waits" not in line
