@@ -6,6 +6,12 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1
 echo "[test] lock" && .venv/bin/python -m commcp_apps.lockfile check
+# The project's bytecode, written once (under 1 s): the suite starts hundreds of Python
+# processes, and where PYTHONDONTWRITEBYTECODE is set (as on this project's CI machine) none
+# of them writes what it compiles, so each compiled the modules it imports again (an agent's
+# imports: 0.88 s without the project's bytecode, 0.71 s with it; a short 2-robot `commcp up`,
+# 7.7 against 7.4 s of user CPU).
+echo "[test] bytecode" && .venv/bin/python -m compileall -q -j 0 commcp_runtime agents inference_worker sim_host commcp_apps tests bench scripts >/dev/null
 echo "[test] ruff check" && .venv/bin/ruff check .
 echo "[test] ruff format --check" && .venv/bin/ruff format --check .
 # mypy on two worker processes (its -n, experimental in mypy 2.x, same findings): a clean
