@@ -24,6 +24,7 @@ import argparse
 import base64
 import json
 import os
+import queue
 import re
 import shutil
 import socket
@@ -37,7 +38,7 @@ import urllib.parse
 import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from commcp_apps.viz.serve import grpc_url, web_url
 
@@ -71,17 +72,37 @@ def start_server(*source: str, timeout_s: float = 30.0) -> tuple[subprocess.Pope
     argv = [rerun_cli(), "--serve-web", "--bind", "127.0.0.1", "--port", "0", "--web-viewer-port", "0", *source]
     server = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     assert server.stderr is not None
-    ports: dict[str, int] = {}
-    deadline = time.monotonic() + timeout_s
-    while len(ports) < 2 and time.monotonic() < deadline and (line := server.stderr.readline()):
-        for name, pattern in (("grpc", GRPC_LINE), ("web", WEB_LINE)):
-            if match := pattern.search(line):
-                ports[name] = int(match.group(1))
+    ports = ports_from(server.stderr, timeout_s)
     if len(ports) < 2:
         server.kill()
         raise SystemExit(f"error: the Rerun server did not say its ports in {timeout_s:g} s")
-    threading.Thread(target=server.stderr.read, daemon=True).start()
     return server, ports["grpc"], ports["web"]
+
+
+def ports_from(log: IO[str], timeout_s: float) -> dict[str, int]:
+    """The gRPC and web ports a server's log names, waiting at most ``timeout_s`` even when it
+    prints nothing: a thread reads the log (to its end, so the server never blocks on it)."""
+    lines: queue.Queue[str | None] = queue.Queue()
+
+    def drain() -> None:
+        for line in log:
+            lines.put(line)
+        lines.put(None)
+
+    threading.Thread(target=drain, daemon=True).start()
+    ports: dict[str, int] = {}
+    deadline = time.monotonic() + timeout_s
+    while len(ports) < 2 and (left := deadline - time.monotonic()) > 0:
+        try:
+            line = lines.get(timeout=left)
+        except queue.Empty:
+            break
+        if line is None:
+            break
+        for name, pattern in (("grpc", GRPC_LINE), ("web", WEB_LINE)):
+            if match := pattern.search(line):
+                ports[name] = int(match.group(1))
+    return ports
 
 
 def start_browser(
