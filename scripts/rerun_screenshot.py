@@ -24,23 +24,19 @@ import argparse
 import base64
 import json
 import os
-import queue
-import re
 import shutil
 import socket
 import struct
 import subprocess
-import sys
 import tempfile
-import threading
 import time
 import urllib.parse
 import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
-from commcp_apps.viz.serve import grpc_url, web_url
+from commcp_apps.viz.serve import grpc_url, ports_from, rerun_binary, web_url
 
 FLAGS = [
     "--headless",
@@ -62,10 +58,6 @@ GL_FLAGS = {
 }
 
 
-GRPC_LINE = re.compile(r"Listening for gRPC connections on 127\.0\.0\.1:(\d+)")
-WEB_LINE = re.compile(r"Hosting a web-viewer at http://127\.0\.0\.1:(\d+)")
-
-
 def start_server(*source: str, timeout_s: float = 30.0) -> tuple[subprocess.Popen[str], int, int]:
     """``rerun --serve-web`` on loopback ports it binds itself (port 0): (the server, its gRPC
     port, its web viewer's port), read from its log; the rest of its log is drained."""
@@ -77,32 +69,6 @@ def start_server(*source: str, timeout_s: float = 30.0) -> tuple[subprocess.Pope
         server.kill()
         raise SystemExit(f"error: the Rerun server did not say its ports in {timeout_s:g} s")
     return server, ports["grpc"], ports["web"]
-
-
-def ports_from(log: IO[str], timeout_s: float) -> dict[str, int]:
-    """The gRPC and web ports a server's log names, waiting at most ``timeout_s`` even when it
-    prints nothing: a thread reads the log (to its end, so the server never blocks on it)."""
-    lines: queue.Queue[str | None] = queue.Queue()
-
-    def drain() -> None:
-        for line in log:
-            lines.put(line)
-        lines.put(None)
-
-    threading.Thread(target=drain, daemon=True).start()
-    ports: dict[str, int] = {}
-    deadline = time.monotonic() + timeout_s
-    while len(ports) < 2 and (left := deadline - time.monotonic()) > 0:
-        try:
-            line = lines.get(timeout=left)
-        except queue.Empty:
-            break
-        if line is None:
-            break
-        for name, pattern in (("grpc", GRPC_LINE), ("web", WEB_LINE)):
-            if match := pattern.search(line):
-                ports[name] = int(match.group(1))
-    return ports
 
 
 def start_browser(
@@ -185,19 +151,11 @@ class DevTools:
 
 def rerun_cli() -> str:
     """The viewer binary itself (the ``rerun`` entry point is a wrapper that would outlive
-    a terminate)."""
+    a terminate): :func:`commcp_apps.viz.serve.rerun_binary`."""
     try:
-        import rerun_cli as package
-
-        binary = Path(package.__file__).parent / "rerun"
-        if binary.is_file():
-            return str(binary)
-    except ImportError:
-        pass
-    found = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
-    if not found:
-        raise SystemExit("rerun CLI not found (pip install rerun-sdk)")
-    return found
+        return rerun_binary()
+    except FileNotFoundError as exc:
+        raise SystemExit(f"error: {exc} was not found") from None
 
 
 def _varint(data: bytes, i: int) -> tuple[int, int]:

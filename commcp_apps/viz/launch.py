@@ -38,17 +38,7 @@ def prepare(cfg: RunConfig) -> tuple[RunConfig, list[ProcSpec]]:
     url = grpc_url(grpc_port)
     viewer = ProcSpec(
         "viewer",
-        module_argv(
-            "commcp_apps.viz.serve",
-            "--run",
-            cfg.run,
-            "--grpc-port",
-            str(grpc_port),
-            "--web-port",
-            str(web_port),
-            "--robots",
-            ",".join(f"r{i}" for i in range(cfg.robots.count)),
-        ),
+        module_argv("commcp_apps.viz.serve", "--grpc-port", str(grpc_port), "--web-port", str(web_port)),
     )
     hold = cfg.rerun.live_warmup_s
     wait = f"; the sim's clock waits {hold:g} s after the first frames while it loads" if hold > 0 else ""
