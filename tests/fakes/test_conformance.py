@@ -176,7 +176,11 @@ def test_query_errors_and_replies(net: Net) -> None:
         assert await b.query("t/nobody", timeout=2) == []
         assert [(r.ok, r.kind) for r in await b.query("t/slow", timeout=0.3)] == [(False, TIMEOUT_KIND)]
         fanned = await b.query("t/*", b"good", timeout=0.3, fan_out=True)  # t/bad answers, t/slow does not
-        assert [(r.payload, r.kind) for r in fanned] == [(b"ok", ""), (b"", TIMEOUT_KIND)]
+        assert [r.payload for r in fanned if r.ok] == [b"ok"]
+        # t/slow's timeout; Zenoh may add one more for a route that had not finished in time (seen
+        # once in CI on two loaded cores: [ok, timeout, timeout]), never anything else.
+        failed = [(r.payload, r.kind) for r in fanned if not r.ok]
+        assert failed and set(failed) == {(b"", TIMEOUT_KIND)}, fanned
         assert [(r.kind, r.error) for r in await b.query("t/bad", b"bad", timeout=2)] == [("SchemaError", "field x")]
         (boom,) = await b.query("t/bad", b"boom", timeout=2)
         assert (boom.kind, boom.error) == ("InternalError", "internal error: ValueError: not a CommCPError")
