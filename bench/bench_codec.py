@@ -2,8 +2,10 @@
 
     python bench/bench_codec.py [--repeat N]
 
-Prints microseconds per operation for a ChoiceQuery like the agent's (question, 10 visible
-objects in the context) and its ChoiceReply, and for a 320x240 Observation.
+Prints microseconds per operation (the best of 5 rounds) for a ChoiceQuery like the agent's (question, 10 visible
+objects in the context) and its ChoiceReply, for a 320x240 Observation, and for a batch of
+64 relevance choice prompts (the judge's second stage: one object against 64 partner
+requests, the prompts' own text and context) and its reply, per batch.
 """
 
 from __future__ import annotations
@@ -15,9 +17,18 @@ from typing import Any
 
 import numpy as np
 
+from agents import prompts
 from commcp_runtime.schema import ObjectInfo, Observation
 from commcp_runtime.schema.codec import to_json
-from commcp_runtime.schema.messages import ChatMessage, ChoiceQuery, ChoiceReply
+from commcp_runtime.schema.messages import (
+    ChatMessage,
+    ChoiceBatch,
+    ChoiceBatchReply,
+    ChoiceOutcome,
+    ChoicePrompt,
+    ChoiceQuery,
+    ChoiceReply,
+)
 
 
 def _objects(n: int) -> tuple[ObjectInfo, ...]:
@@ -57,12 +68,17 @@ def _query(objects: tuple[ObjectInfo, ...]) -> ChoiceQuery:
     )
 
 
-def _time(label: str, fn: Callable[[], Any], repeat: int) -> None:
+def _time(label: str, fn: Callable[[], Any], repeat: int, rounds: int = 5) -> None:
+    """The best of ``rounds`` rounds of ``repeat`` calls, per call (the least disturbed by the
+    machine's other load)."""
     fn()
-    start = time.perf_counter()
-    for _ in range(repeat):
-        fn()
-    print(f"{label:<34} {(time.perf_counter() - start) / repeat * 1e6:9.1f} us")
+    best = float("inf")
+    for _ in range(rounds):
+        start = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        best = min(best, (time.perf_counter() - start) / repeat)
+    print(f"{label:<34} {best * 1e6:9.1f} us")
 
 
 def _reply() -> ChoiceReply:
@@ -104,9 +120,59 @@ def _observation(objects: tuple[ObjectInfo, ...]) -> Observation:
     )
 
 
+def _relevance_batch(obj: ObjectInfo, n: int = 64) -> ChoiceBatch:
+    """``n`` relevance choice prompts about ``obj``, one per partner request (as the judge asks)."""
+    observed = f"a {obj.category}"
+    out = []
+    for i in range(n):
+        target = f"the red cushion number {i}"
+        analysis = "The sofa is often near cushions, so it may be relevant. " * 3
+        messages = (
+            ChatMessage(role="system", content=prompts.ONE_LETTER_SYSTEM),
+            ChatMessage(role="user", content=prompts.relevance_choice_user(observed, target, analysis, "paper")),
+        )
+        context = {
+            "kind": "object_relevance",
+            "observed": to_json(obj),
+            "request": {"qid": f"r{i % 31}-q{i % 3}", "target_categories": ["cushion"]},
+            "analysis": True,
+        }
+        out.append(ChoicePrompt(messages=messages, options=("A", "B", "C", "D"), context=context, seed=i))
+    return ChoiceBatch(run="bench", sender="r0", seq=1, sim_time=1.0, model="oracle", prompts=tuple(out))
+
+
+def _batch_reply(n: int = 64) -> ChoiceBatchReply:
+    outcome = ChoiceOutcome(probabilities=(0.1, 0.2, 0.3, 0.4), error="")
+    return ChoiceBatchReply(
+        run="bench",
+        sender="w",
+        seq=1,
+        sim_time=1.0,
+        model="oracle",
+        backend="oracle",
+        error="",
+        queue_s=0.001,
+        compute_s=0.002,
+        batch_size=n,
+        replica="w-0",
+        outcomes=(outcome,) * n,
+    )
+
+
+def _batches(objects: tuple[ObjectInfo, ...], repeat: int) -> None:
+    batch, reply = _relevance_batch(objects[0]), _batch_reply()
+    wire, reply_wire = batch.to_bytes(), reply.to_bytes()
+    print(f"(a batch of {len(batch.prompts)} prompts: {len(wire)} bytes; its reply {len(reply_wire)} bytes)")
+    _time("ChoiceBatch x64 construct", lambda: _relevance_batch(objects[0]), repeat)
+    _time("ChoiceBatch x64 encode", batch.to_bytes, repeat)
+    _time("ChoiceBatch x64 decode", lambda: ChoiceBatch.from_bytes(wire), repeat)
+    _time("ChoiceBatchReply x64 encode", reply.to_bytes, repeat)
+    _time("ChoiceBatchReply x64 decode", lambda: ChoiceBatchReply.from_bytes(reply_wire), repeat)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=2000)
+    parser.add_argument("--repeat", type=int, default=1000)
     args = parser.parse_args()
     objects = _objects(10)
     query = _query(objects)
@@ -122,6 +188,7 @@ def main() -> None:
     _time("ChoiceReply decode", lambda: ChoiceReply.from_bytes(reply_wire), args.repeat)
     _time("Observation 320x240 encode", obs.to_bytes, max(1, args.repeat // 10))
     _time("Observation 320x240 decode", lambda: Observation.from_bytes(obs_wire), max(1, args.repeat // 10))
+    _batches(objects, max(1, args.repeat // 20))
 
 
 if __name__ == "__main__":

@@ -21,8 +21,8 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 
 from commcp_runtime.errors import SchemaError
-from commcp_runtime.schema.compiled import Check, Invalid, compile_check, compile_from_json
-from commcp_runtime.schema.wire import arrays_of, fields_of, frame, split
+from commcp_runtime.schema.compiled import Check, Invalid, compile_check
+from commcp_runtime.schema.wire import HEADER, arrays_of, fields_of, frame, split
 
 DEFAULT_MAX_TEXT = 256
 DEFAULT_MAX_ITEMS = 4096
@@ -69,7 +69,8 @@ def json_object(max_bytes: int = 256 * 1024) -> Any:
 _HINTS: dict[type, dict[str, Any]] = {}
 _FIELDS: dict[type, tuple[dataclasses.Field[Any], ...]] = {}
 _CHECKS: dict[type, list[tuple[str, Check]]] = {}
-_CONVERTERS: dict[type, tuple[list[tuple[str, Check, bool]], frozenset[str]]] = {}
+_DECODERS: dict[type, tuple[list[tuple[str, Check, Any]], frozenset[str], tuple[str, ...]]] = {}
+_REQUIRED = object()  # a decoder's default for a field without one
 
 
 def _hints(cls: type) -> dict[str, Any]:
@@ -102,72 +103,124 @@ def _checks(cls: type) -> list[tuple[str, Check]]:
     return found
 
 
-def _converters(cls: type) -> tuple[list[tuple[str, Check, bool]], frozenset[str]]:
-    """The class's compiled JSON-to-field converters, whether each field is required, the names."""
-    found = _CONVERTERS.get(cls)
+def _decoders(cls: type) -> tuple[list[tuple[str, Check, Any]], frozenset[str], tuple[str, ...]]:
+    """The class's compiled checks of decoded JSON fields with each field's default (a
+    function, or ``_REQUIRED``), the field names, and the names of the required fields."""
+    found = _DECODERS.get(cls)
     if found is None:
-        hints = _hints(cls)
-        fields = _fields(cls)
+        hints, fields = _hints(cls), _fields(cls)
         found = (
             [
                 (
                     f.name,
-                    compile_from_json(hints[f.name], Record),
-                    f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING,
+                    compile_check(
+                        hints[f.name],
+                        f.metadata,
+                        Record,
+                        _check_json,
+                        DEFAULT_MAX_ITEMS,
+                        DEFAULT_MAX_TEXT,
+                        ID_PATTERN,
+                        decode=True,
+                    ),
+                    _default_of(f),
                 )
                 for f in fields
             ],
             frozenset(f.name for f in fields),
+            tuple(f.name for f in fields if _default_of(f) is _REQUIRED),
         )
-        _CONVERTERS[cls] = found
+        _DECODERS[cls] = found
     return found
+
+
+def _default_of(f: dataclasses.Field[Any]) -> Any:
+    if f.default is not dataclasses.MISSING:
+        value = f.default
+        return lambda: value
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory
+    return _REQUIRED
+
+
+_CONTAINERS = (dict, list, tuple)
 
 
 def _json_depth(value: Any, depth: int = 0) -> int:
     """Nesting depth of containers (a scalar adds none); stops counting past the limit."""
-    level = [value] if isinstance(value, dict | list | tuple) else []
+    level = [value] if isinstance(value, _CONTAINERS) else []
     while level and depth <= MAX_JSON_DEPTH:  # one pass per nesting level, no call per container
         depth += 1
-        below: list[Any] = []
-        for container in level:
-            for child in container.values() if isinstance(container, dict) else container:
-                if isinstance(child, dict | list | tuple):
-                    below.append(child)
-        level = below
+        level = [
+            child
+            for container in level
+            for child in (container.values() if isinstance(container, dict) else container)
+            if isinstance(child, _CONTAINERS)
+        ]
     return depth
 
 
-# While a payload is decoded: its header's length when the header held no NaN/Infinity
-# constants, so any JSON object inside it is JSON-serialisable and at most that long.
-_DECODED_JSON_BYTES: contextvars.ContextVar[int] = contextvars.ContextVar("decoded_json_bytes", default=-1)
+def _brackets(text: str | bytes, start: int = 0, end: int | None = None) -> int:
+    """How many containers JSON ``text`` opens (its brackets, those inside strings too): a
+    bound on its nesting depth, counted at C speed."""
+    if isinstance(text, str):
+        return text.count("{", start, end) + text.count("[", start, end)
+    return text.count(b"{", start, end) + text.count(b"[", start, end)
+
+
+class _Header:
+    """The header of the payload being decoded, valid JSON without NaN / Infinity constants:
+    any JSON object inside it is JSON-serialisable and at most as long; ``shallow``: it opens
+    so few containers that none inside it (below the header's own object and its
+    ``fields``) can be nested too deep."""
+
+    def __init__(self, payload: bytes, length: int) -> None:
+        self.length = length
+        self.shallow = _brackets(payload, HEADER.size, HEADER.size + length) - 2 <= MAX_JSON_DEPTH
+
+
+# While a payload is decoded: its header, when it held no NaN/Infinity constants.
+_DECODED_HEADER: contextvars.ContextVar[_Header | None] = contextvars.ContextVar("decoded_header", default=None)
 
 
 def _check_json(value: Any, meta: Mapping[str, Any]) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise Invalid(f"expected a JSON object, got {type(value).__name__}")
     max_bytes = meta.get("max_bytes", 256 * 1024)
-    if not 0 <= _DECODED_JSON_BYTES.get() <= max_bytes:  # else: known valid and small enough
+    header = _DECODED_HEADER.get()
+    if header is None or header.length > max_bytes:  # else: known valid and small enough
         try:
             encoded = json.dumps(value, allow_nan=False, separators=(",", ":"))
         except (TypeError, ValueError) as exc:
             raise Invalid(f"not JSON-serialisable ({exc})") from None
         if len(encoded) > max_bytes:
             raise Invalid(f"JSON object too large ({len(encoded)} bytes)")
-    if _json_depth(value) > MAX_JSON_DEPTH:
+        shallow = _brackets(encoded) <= MAX_JSON_DEPTH
+    else:
+        shallow = header.shallow
+    if not shallow and _json_depth(value) > MAX_JSON_DEPTH:
         raise Invalid(f"nested deeper than {MAX_JSON_DEPTH}")
     return value
+
+
+_PLAIN = frozenset({str, int, float, bool, type(None)})  # JSON as they are
+_NAMES: dict[type, tuple[str, ...]] = {}
 
 
 def to_json(value: Any) -> Any:
     """A record (or tuple of records) as plain JSON data; arrays are not supported here."""
     if isinstance(value, Record):
+        kind = type(value)
+        names = _NAMES.get(kind)
+        if names is None:
+            names = _NAMES[kind] = tuple(f.name for f in _fields(kind))
         out = {}
-        for f in _fields(type(value)):
-            v = getattr(value, f.name)
-            out[f.name] = v if v is None or isinstance(v, str | int | float) else to_json(v)
+        for name in names:
+            v = getattr(value, name)
+            out[name] = v if type(v) in _PLAIN else to_json(v)
         return out
     if isinstance(value, tuple):
-        return [v if v is None or isinstance(v, str | int | float) else to_json(v) for v in value]
+        return [v if type(v) in _PLAIN else to_json(v) for v in value]
     return value
 
 
@@ -177,7 +230,10 @@ class Record:
     def __post_init__(self) -> None:
         try:
             for name, check in _checks(type(self)):
-                object.__setattr__(self, name, check(getattr(self, name)))
+                value = getattr(self, name)
+                checked = check(value)
+                if checked is not value:  # normalised (a list to a tuple, an int to a float)
+                    object.__setattr__(self, name, checked)
         except Invalid as exc:
             raise SchemaError(exc.within(name).message(name)) from None
         self.check()
@@ -195,23 +251,31 @@ class Record:
 
     @classmethod
     def _from_json(cls: type[T], data: Mapping[str, Any]) -> T:
-        """Like ``_from_fields``, but a failure is an :class:`Invalid` with its path in the record."""
-        converters, names = _converters(cls)
+        """Like ``_from_fields``, but a failure is an :class:`Invalid` with its path in the record.
+
+        The record is made without ``__init__``: unknown and missing fields are named first,
+        then each field goes through its decoding check once (which converts lists to tuples
+        and objects to nested records, and validates them as construction would), a field
+        left out taking its default (checked too), then the cross-field :meth:`check` runs.
+        """
+        decoders, names, required = _decoders(cls)
         if not names.issuperset(data):
             raise Invalid(f"unknown field(s) {', '.join(sorted(set(data) - names))}")
-        kwargs = {}
-        for name, convert, required in converters:
-            if name in data:
-                try:
-                    kwargs[name] = convert(data[name])
-                except Invalid as exc:
-                    raise exc.within(name) from None
-            elif required:
+        for name in required:
+            if name not in data:
                 raise Invalid("missing", name)
+        record = object.__new__(cls)
+        for name, decode, default in decoders:
+            value = data[name] if name in data else default()
+            try:
+                object.__setattr__(record, name, decode(value))
+            except Invalid as exc:
+                raise exc.within(name) from None
         try:
-            return cls(**kwargs)
+            record.check()
         except SchemaError as exc:
             raise Invalid(str(exc), whole=True) from None
+        return record
 
 
 class Message(Record):
@@ -252,12 +316,13 @@ class Message(Record):
     def from_bytes(cls: type[T], payload: bytes | bytearray | memoryview) -> T:
         token = None
         try:
-            header, body, json_bytes = split(bytes(payload))
+            whole = bytes(payload)
+            header, body, json_bytes = split(whole)
             if header.get("schema") != getattr(cls, "SCHEMA", None):
                 raise SchemaError(f"schema: expected {getattr(cls, 'SCHEMA', '?')}, got {header.get('schema')!r}")
             data = fields_of(header)
             data.update(arrays_of(_array_fields(cls), header, body))
-            token = _DECODED_JSON_BYTES.set(json_bytes)
+            token = _DECODED_HEADER.set(_Header(whole, json_bytes) if json_bytes >= 0 else None)
             return cls._from_fields(data)
         except SchemaError:
             raise
@@ -265,7 +330,7 @@ class Message(Record):
             raise SchemaError(f"payload: malformed ({type(exc).__name__}: {exc})") from None
         finally:
             if token is not None:
-                _DECODED_JSON_BYTES.reset(token)
+                _DECODED_HEADER.reset(token)
 
 
 def _array_fields(cls: type) -> dict[str, Mapping[str, Any]]:

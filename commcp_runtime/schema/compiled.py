@@ -1,4 +1,4 @@
-"""Per-field validators and JSON converters, compiled once per record class.
+"""Per-field validators, for constructed values and for decoded JSON, compiled once per record class.
 
 A field's rules (its annotation and metadata: types, ranges, lengths, choices, ids, array
 dtype and dimensions, item counts) are written only here; a free JSON object's check, which
@@ -85,11 +85,16 @@ def compile_check(
     default_max_items: int,
     default_max_text: int,
     ident: re.Pattern[str],
+    decode: bool = False,
 ) -> Check:
-    """The check of a field annotated ``tp`` with metadata ``meta``: returns the value normalised."""
+    """The check of a field annotated ``tp`` with metadata ``meta``: returns the value normalised.
+
+    ``decode``: the check of decoded JSON instead of a constructed value, where a nested
+    record arrives as a JSON object and is built (and checked) by its class's ``_from_json``.
+    """
 
     def sub(inner_tp: Any) -> Check:
-        return compile_check(inner_tp, meta, record, check_json, default_max_items, default_max_text, ident)
+        return compile_check(inner_tp, meta, record, check_json, default_max_items, default_max_text, ident, decode)
 
     inner = optional_inner(tp)
     if inner is not None:
@@ -103,7 +108,7 @@ def compile_check(
     if tp in (bool, int, float, str, np.ndarray):
         return _scalar_check(tp, meta, default_max_text, ident)
     if isinstance(tp, type) and issubclass(tp, record):
-        return _instance_check(tp)
+        return _record_from_json(tp) if decode else _instance_check(tp)
 
     def unsupported(_v: Any) -> Any:
         raise Invalid(f"unsupported annotation {tp!r}")
@@ -227,32 +232,12 @@ def _array_check(meta: Mapping[str, Any]) -> Check:
     return array
 
 
-def compile_from_json(tp: Any, record: type) -> Check:
-    """The converter of decoded JSON to a field annotated ``tp``: lists to tuples, objects to
-    nested records (built by their ``_from_json``, which raises :class:`Invalid` below them)."""
-    inner = optional_inner(tp)
-    if inner is not None:
-        convert_inner = compile_from_json(inner, record)
-        return lambda v: None if v is None else convert_inner(v)
-    if origin(tp) is tuple:
-        shape = args(tp)
-        if len(shape) == 2 and shape[1] is Ellipsis:
-            item = compile_from_json(shape[0], record)
-            return lambda v: _each(item, v) if isinstance(v, list) else v
-        parts = [compile_from_json(a, record) for a in shape]
+def _record_from_json(tp: type) -> Check:
+    """A nested record from its decoded JSON object (its ``_from_json`` raises :class:`Invalid` below it)."""
 
-        def fixed(v: Any) -> Any:
-            if not isinstance(v, list):
-                return v
-            return _elements(parts, v) if len(v) == len(parts) else tuple(v)
+    def nested(v: Any) -> Any:
+        if not isinstance(v, dict):
+            raise Invalid(f"expected an object for {tp.__name__}, got {type(v).__name__}")
+        return tp._from_json(v)  # type: ignore[attr-defined]
 
-        return fixed
-    if isinstance(tp, type) and issubclass(tp, record):
-
-        def nested(v: Any) -> Any:
-            if not isinstance(v, dict):
-                raise Invalid(f"expected an object for {tp.__name__}, got {type(v).__name__}")
-            return tp._from_json(v)  # type: ignore[attr-defined]
-
-        return nested
-    return lambda v: v
+    return nested

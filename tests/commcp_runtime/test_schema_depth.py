@@ -54,3 +54,25 @@ def test_decoding_refuses_a_context_nested_too_deep(extra: int) -> None:
     assert _json_depth(ok.context) == MAX_JSON_DEPTH
     with pytest.raises(SchemaError, match="nested deeper"):
         ChoiceQuery.from_bytes(deeper_on_the_wire(payload, nested(MAX_JSON_DEPTH + 1 + extra)))
+
+
+def test_a_shallow_context_is_not_walked_and_a_bracketed_one_is(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Built or decoded, a JSON object with few brackets in its text is known shallow without
+    walking it; brackets in its strings make the codec walk it, and it still passes."""
+    from commcp_runtime.schema import codec
+
+    walked: list[int] = []
+    real = codec._json_depth
+
+    def counted(value: Any) -> int:
+        walked.append(1)
+        return real(value)
+
+    monkeypatch.setattr(codec, "_json_depth", counted)
+    shallow = {"kind": "x", "observed": {"position": [1.0, 2.0]}}
+    ChoiceQuery.from_bytes(query(shallow).to_bytes())
+    assert walked == []
+    bracketed = {"kind": "[" * (MAX_JSON_DEPTH + 1)}
+    decoded = ChoiceQuery.from_bytes(query(bracketed).to_bytes())
+    assert decoded.context == bracketed
+    assert walked == [1, 1]  # built once, decoded once
