@@ -32,7 +32,7 @@ from commcp_runtime.grid import FloatArray, GridSpec
 DEFAULT_RADIUS_M = 1.0
 DEFAULT_SIGMA_CELLS = 5.0
 GAUSSIAN_TRUNCATE = 4.0  # scipy's default: the kernel reaches int(4 σ + 0.5) cells
-CACHED_FINALS = 4  # final maps kept, one per ordered list of open questions
+CACHED_FINALS = 8  # final maps kept, one per ordered list of open questions and layers (with messages or without)
 MAX_PENDING = 32  # written windows remembered per cached map
 
 Window = tuple[slice, slice]
@@ -155,7 +155,7 @@ class ValueMaps:
         self.spec = spec
         self.sigma_cells = sigma_cells
         self._questions: dict[str, QuestionValues] = {}
-        self._finals: dict[tuple[str, ...], _Final] = {}
+        self._finals: dict[tuple[tuple[str, ...], bool], _Final] = {}  # by (questions, own layers only)
         self._whole: Window = (slice(0, spec.nx), slice(0, spec.ny))
 
     def question(self, question_id: str) -> QuestionValues:
@@ -189,52 +189,52 @@ class ValueMaps:
     def final(self, open_questions: Iterable[str]) -> FloatArray:
         """Mean over the open questions of SV = max(own, com), Gaussian-smoothed; all
         zeros when no question is open. A fresh array (the cache is never handed out)."""
-        ids = tuple(open_questions)
-        if not ids:
-            return self.spec.zeros_xy(np.float64)
-        cached = self._finals.get(ids)
-        if cached is None or cached.sigma_cells != self.sigma_cells:
-            for qid in ids:
-                self.question(qid)
-            mean = self._mean(ids, self._whole)
-            cached = _Final(mean, smooth(mean, self.sigma_cells), self.sigma_cells)
-            self._finals.pop(ids, None)
-            if len(self._finals) >= CACHED_FINALS:
-                del self._finals[next(iter(self._finals))]
-            self._finals[ids] = cached
-        elif cached.pending:
-            self._refresh(ids, cached)
-        return cached.smoothed.copy()
+        return self._final(tuple(open_questions), own_only=False)
 
     def has_com(self, open_questions: Iterable[str]) -> bool:
         """Whether a partner's message was written into any of these questions' maps."""
         return any(q in self._questions and self._questions[q].com.written_any for q in open_questions)
 
     def final_own(self, open_questions: Iterable[str]) -> FloatArray:
-        """:meth:`final` as it would be without partners' messages (own layers only;
-        computed whole, not cached: asked only on steps whose map holds messages)."""
-        ids = tuple(open_questions)
+        """:meth:`final` as it would be without partners' messages (own layers only)."""
+        return self._final(tuple(open_questions), own_only=True)
+
+    def _final(self, ids: tuple[str, ...], own_only: bool) -> FloatArray:
+        """A final map, cached by its questions and layers and brought up to date by the
+        windows written since (the same values as computing it whole)."""
         if not ids:
             return self.spec.zeros_xy(np.float64)
-        total = self.spec.zeros_xy(np.float64)
-        for qid in ids:
-            total += self.question(qid).own.values()
-        return smooth(total / len(ids), self.sigma_cells)
+        key = (ids, own_only)
+        cached = self._finals.get(key)
+        if cached is None or cached.sigma_cells != self.sigma_cells:
+            for qid in ids:
+                self.question(qid)
+            mean = self._mean(ids, self._whole, own_only)
+            cached = _Final(mean, smooth(mean, self.sigma_cells), self.sigma_cells)
+            self._finals.pop(key, None)
+            if len(self._finals) >= CACHED_FINALS:
+                del self._finals[next(iter(self._finals))]
+            self._finals[key] = cached
+        elif cached.pending:
+            self._refresh(key, cached)
+        return cached.smoothed.copy()
 
-    def _mean(self, ids: tuple[str, ...], window: Window) -> FloatArray:
-        """Mean over ``ids`` of SV in ``window`` (summed in the order of ``ids``)."""
+    def _mean(self, ids: tuple[str, ...], window: Window, own_only: bool = False) -> FloatArray:
+        """Mean over ``ids`` of SV in ``window`` (summed in the order of ``ids``); of the own
+        layers only with ``own_only``."""
         wx, wy = window
         total = np.zeros((wx.stop - wx.start, wy.stop - wy.start), dtype=np.float64)
         for qid in ids:
-            total += self._questions[qid].combined_in(window)
+            layers = self._questions[qid]
+            total += layers.own.values_in(window) if own_only else layers.combined_in(window)
         return total / len(ids)
 
-    def _refresh(self, ids: tuple[str, ...], cached: _Final) -> None:
+    def _refresh(self, key: tuple[tuple[str, ...], bool], cached: _Final) -> None:
         """Bring a cached final map up to date after writes to ``cached.pending``."""
         written = merge_windows(cached.pending)
         cached.pending = []
         for window in written:
-            cached.mean[window] = self._mean(ids, window)
+            cached.mean[window] = self._mean(key[0], window, key[1])
         reach = smoothing_radius(self.sigma_cells)
         grown = merge_windows([_grow(self.spec, w, reach) for w in written])
         # Filtering a window costs its input window plus the output rows of that input.

@@ -62,3 +62,25 @@ def test_smoothed_layer_spreads_but_keeps_mass_inside() -> None:
     raw, smooth = layer.values(), layer.smoothed()
     assert smooth.sum() == pytest.approx(raw.sum(), rel=1e-6)
     assert smooth[SPEC.index_xy(6.5, 4.0)] > 0.0 == raw[SPEC.index_xy(6.5, 4.0)]
+
+
+def test_final_maps_kept_up_to_date_equal_those_computed_whole() -> None:
+    """The cached final maps, with and without messages, brought up to date by the windows
+    written since, hold exactly the values of a map computed whole from the layers."""
+    from agents.mapping.values import smooth
+
+    spec = GridSpec.from_bounds(0.0, 0.0, 30.0, 20.0)  # large enough for windowed updates
+    maps, rng = ValueMaps(spec), np.random.default_rng(3)
+    ids = ("a", "b")
+    for step in range(12):
+        for _ in range(3):
+            xy = (float(rng.uniform(0.5, 29.5)), float(rng.uniform(0.5, 19.5)))
+            qid = ids[int(rng.integers(2))]
+            if rng.random() < 0.7:
+                maps.write_own(qid, xy, float(rng.random()))
+            else:
+                maps.write_com(qid, xy, float(rng.random()))
+        own = sum((maps.question(q).own.values() for q in ids), spec.zeros_xy(np.float64)) / len(ids)
+        both = sum((maps.question(q).combined() for q in ids), spec.zeros_xy(np.float64)) / len(ids)
+        assert np.array_equal(maps.final_own(ids), smooth(own, maps.sigma_cells)), step
+        assert np.array_equal(maps.final(ids), smooth(both, maps.sigma_cells)), step
