@@ -14,7 +14,12 @@ join ends the start-up stage. Per team size it prints:
 - **episode**: CPU ms per robot step of each kind after that (sim, the agents together,
   the workers together, the launcher), their sum, and its ratio to the smallest team;
 - steps, wall seconds, and the CPU the sampler could not attribute (a process's last
-  0.1 s, from ``getrusage`` of the children; small).
+  0.1 s, from ``getrusage`` of the children; small);
+- the prompts the workers served (choice and generation, from each worker's closing line) per
+  robot step, and the agents' and workers' episode CPU per prompt: the method's work per
+  step grows with the team (each fresh object against every partner's requests, every
+  partner's open questions), so the ratio of the totals measures that work as much as the
+  runtime's overhead, which the cost per prompt shows apart.
 
 Then it runs ``bench/bench_render.py`` (raycast against raster, 320 x 240) so both figures
 come from one run on one load. Keep the machine quiet: the figures measure all its load.
@@ -25,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import resource
 import subprocess
 import sys
@@ -38,6 +44,7 @@ import psutil
 
 ROOT = Path(__file__).resolve().parent.parent
 KINDS = ("sim", "agent", "worker", "launcher")
+SERVED = re.compile(r"served (\d+) choice and (\d+) generation prompts")
 
 
 def kind_of(argv: list[str]) -> str:
@@ -89,9 +96,13 @@ class CpuSampler:
             self.sample()
 
 
-def by_kind(samples: dict[int, tuple[str, float]]) -> dict[str, float]:
+def by_kind(samples: dict[int, tuple[str, float]], kinds: dict[int, str]) -> dict[str, float]:
+    """CPU seconds by process kind, each pid counted as the kind ``kinds`` gives it (its
+    last seen): a child sampled after its fork but before its exec showed the launcher's
+    command line, and its CPU until then must not move from the launcher to its own kind."""
     out = dict.fromkeys(KINDS, 0.0)
-    for kind, cpu in samples.values():
+    for pid, (kind, cpu) in samples.items():
+        kind = kinds.get(pid, kind)
         if kind in out:
             out[kind] += cpu
     return out
@@ -105,10 +116,17 @@ class Row:
     startup_s: dict[str, float] = field(default_factory=dict)
     episode_ms_per_step: dict[str, float] = field(default_factory=dict)
     unattributed_s: float = 0.0
+    prompts: int = 0
 
     @property
     def total_ms(self) -> float:
         return sum(self.episode_ms_per_step.values())
+
+    @property
+    def us_per_prompt(self) -> float:
+        """The agents' and workers' episode CPU per prompt served (µs)."""
+        e = self.episode_ms_per_step
+        return 1e3 * (e["agent"] + e["worker"]) * self.steps / max(self.prompts, 1)
 
 
 def watch_joins(proc: subprocess.Popen[str], robots: int, sampler: CpuSampler, lines: list[str]) -> None:
@@ -142,7 +160,8 @@ def run_one(robots: int, t_max: float, method: str) -> Row:
     if proc.returncode != 0 or sampler.marked is None:
         raise SystemExit(f"{robots} robots: commcp up failed ({proc.returncode}):\n{''.join(lines)[-3000:]}")
     steps = sum(int(r["steps"]) for r in json.loads(out.read_text())["robots"])
-    startup, final = by_kind(sampler.marked), by_kind(sampler.last)
+    kinds = {pid: kind for pid, (kind, _) in sampler.last.items()}
+    startup, final = by_kind(sampler.marked, kinds), by_kind(sampler.last, kinds)
     total = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return Row(
         robots=robots,
@@ -151,21 +170,27 @@ def run_one(robots: int, t_max: float, method: str) -> Row:
         startup_s={k: round(v, 2) for k, v in startup.items()},
         episode_ms_per_step={k: round(1e3 * (final[k] - startup[k]) / max(steps, 1), 2) for k in KINDS},
         unattributed_s=round(total - sum(final.values()), 2),
+        prompts=served(lines),
     )
+
+
+def served(lines: list[str]) -> int:
+    """The prompts every worker of the run served, from their closing lines."""
+    return sum(int(m[1]) + int(m[2]) for m in (SERVED.search(line) for line in lines) if m)
 
 
 def table(rows: list[Row]) -> str:
     base = rows[0].total_ms
     head = ("| N | steps | wall s | start-up CPU s: sim / agents / workers / launcher "
             "| episode CPU ms per robot step: sim / agents / workers / launcher | total | ratio to N = "
-            f"{rows[0].robots} | unattributed CPU s |")  # fmt: skip
-    out = [head, "|---:|---:|---:|---|---|---:|---:|---:|"]
+            f"{rows[0].robots} | unattributed CPU s | prompts per step | agents + workers µs per prompt |")  # fmt: skip
+    out = [head, "|---:|---:|---:|---|---|---:|---:|---:|---:|---:|"]
     for r in rows:
         s, e = r.startup_s, r.episode_ms_per_step
         out.append(
             f"| {r.robots} | {r.steps} | {r.wall_s} | {' / '.join(f'{s[k]:.1f}' for k in KINDS)} "
             f"| {' / '.join(f'{e[k]:.1f}' for k in KINDS)} | {r.total_ms:.1f} | {r.total_ms / base:.2f} "
-            f"| {r.unattributed_s:.1f} |"
+            f"| {r.unattributed_s:.1f} | {r.prompts / max(r.steps, 1):.1f} | {r.us_per_prompt:.0f} |"
         )
     return "\n".join(out)
 

@@ -82,6 +82,7 @@ class Batcher(Generic[I, R]):
         self._queues: dict[Hashable, deque[_Pending[I, R]]] = {}  # requester -> its items, oldest first
         self._turn: deque[Hashable] = deque()  # requesters with items queued, next to serve first
         self._count = 0
+        self.accepted = 0  # items queued in all (read by the worker's closing line)
         self._arrived = asyncio.Event()
         self._task: asyncio.Task[None] | None = None
         self._closed = False
@@ -125,6 +126,7 @@ class Batcher(Generic[I, R]):
             queue.append(_Pending(item, future, now))
             futures.append(future)
         self._count += len(items)
+        self.accepted += len(items)
         self._arrived.set()
         if self._task is None:
             self._task = loop.create_task(self._consume(), name="batcher")

@@ -137,6 +137,8 @@ class WorkerServer:
     async def close(self) -> None:
         await self.choices.close()
         await self.generations.close()
+        # One line, read by bench/bench_step_cost.py (prompts per robot step).
+        log.info("served %d choice and %d generation prompts", self.choices.accepted, self.generations.accepted)
 
     async def _keyed(self, run: str, context: dict[str, Any]) -> dict[str, Any]:
         """``context`` with the run's answer key, for a backend that wants it (a stand-in)."""

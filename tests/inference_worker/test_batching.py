@@ -62,6 +62,7 @@ def test_full_queue_raises_overload_at_once() -> None:
         with pytest.raises(OverloadError, match="queue full"):
             batcher.submit(99)
         assert [r.value for r in await asyncio.gather(*first)] == [0, 1]
+        assert batcher.accepted == 2  # the refused item is not counted
         await batcher.close()
 
     asyncio.run(main())
