@@ -81,22 +81,23 @@ def _time(label: str, fn: Callable[[], Any], repeat: int, rounds: int = 5) -> No
     print(f"{label:<34} {best * 1e6:9.1f} us")
 
 
+# A worker reply's envelope and figures, as the worker fills them in.
+_REPLY: dict[str, Any] = {
+    "run": "bench",
+    "sender": "w",
+    "seq": 1,
+    "sim_time": 1.0,
+    "model": "oracle",
+    "backend": "oracle",
+    "error": "",
+    "queue_s": 0.001,
+    "compute_s": 0.002,
+    "replica": "w-0",
+}
+
+
 def _reply() -> ChoiceReply:
-    return ChoiceReply(
-        run="bench",
-        sender="w",
-        seq=1,
-        sim_time=1.0,
-        model="oracle",
-        backend="oracle",
-        options=("A", "B", "C", "D"),
-        probabilities=(0.1, 0.2, 0.3, 0.4),
-        error="",
-        queue_s=0.001,
-        compute_s=0.002,
-        batch_size=1,
-        replica="w-0",
-    )
+    return ChoiceReply(**_REPLY, options=("A", "B", "C", "D"), probabilities=(0.1, 0.2, 0.3, 0.4), batch_size=1)
 
 
 def _observation(objects: tuple[ObjectInfo, ...]) -> Observation:
@@ -143,20 +144,7 @@ def _relevance_batch(obj: ObjectInfo, n: int = 64) -> ChoiceBatch:
 
 def _batch_reply(n: int = 64) -> ChoiceBatchReply:
     outcome = ChoiceOutcome(probabilities=(0.1, 0.2, 0.3, 0.4), error="")
-    return ChoiceBatchReply(
-        run="bench",
-        sender="w",
-        seq=1,
-        sim_time=1.0,
-        model="oracle",
-        backend="oracle",
-        error="",
-        queue_s=0.001,
-        compute_s=0.002,
-        batch_size=n,
-        replica="w-0",
-        outcomes=(outcome,) * n,
-    )
+    return ChoiceBatchReply(**_REPLY, batch_size=n, outcomes=(outcome,) * n)
 
 
 def _batches(objects: tuple[ObjectInfo, ...], repeat: int) -> None:

@@ -85,21 +85,19 @@ def _fields(cls: type) -> tuple[dataclasses.Field[Any], ...]:
     return _FIELDS[cls]
 
 
+def _field_check(cls: type, f: dataclasses.Field[Any], decode: bool = False) -> Check:
+    """The compiled check of one field (see :mod:`commcp_runtime.schema.compiled`); ``decode``:
+    of its decoded JSON, which builds nested records."""
+    return compile_check(
+        _hints(cls)[f.name], f.metadata, Record, _check_json, DEFAULT_MAX_ITEMS, DEFAULT_MAX_TEXT, ID_PATTERN, decode
+    )
+
+
 def _checks(cls: type) -> list[tuple[str, Check]]:
-    """The class's compiled field checks (see :mod:`commcp_runtime.schema.compiled`)."""
+    """The class's compiled field checks."""
     found = _CHECKS.get(cls)
     if found is None:
-        hints = _hints(cls)
-        found = [
-            (
-                f.name,
-                compile_check(
-                    hints[f.name], f.metadata, Record, _check_json, DEFAULT_MAX_ITEMS, DEFAULT_MAX_TEXT, ID_PATTERN
-                ),
-            )
-            for f in _fields(cls)
-        ]
-        _CHECKS[cls] = found
+        found = _CHECKS[cls] = [(f.name, _field_check(cls, f)) for f in _fields(cls)]
     return found
 
 
@@ -108,29 +106,10 @@ def _decoders(cls: type) -> tuple[list[tuple[str, Check, Any]], frozenset[str], 
     function, or ``_REQUIRED``), the field names, and the names of the required fields."""
     found = _DECODERS.get(cls)
     if found is None:
-        hints, fields = _hints(cls), _fields(cls)
-        found = (
-            [
-                (
-                    f.name,
-                    compile_check(
-                        hints[f.name],
-                        f.metadata,
-                        Record,
-                        _check_json,
-                        DEFAULT_MAX_ITEMS,
-                        DEFAULT_MAX_TEXT,
-                        ID_PATTERN,
-                        decode=True,
-                    ),
-                    _default_of(f),
-                )
-                for f in fields
-            ],
-            frozenset(f.name for f in fields),
-            tuple(f.name for f in fields if _default_of(f) is _REQUIRED),
-        )
-        _DECODERS[cls] = found
+        decoders = [(f.name, _field_check(cls, f, decode=True), _default_of(f)) for f in _fields(cls)]
+        names = frozenset(name for name, _, _ in decoders)
+        required = tuple(name for name, _, default in decoders if default is _REQUIRED)
+        found = _DECODERS[cls] = (decoders, names, required)
     return found
 
 
